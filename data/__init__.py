@@ -1,0 +1,1 @@
+"""Shipped case files and the paper's reference tables (package data of hmpnm)."""

@@ -1,0 +1,1 @@
+"""Jinja2 templates of DEM inputs (package data of hmpnm)."""

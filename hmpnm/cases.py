@@ -1,0 +1,64 @@
+"""The shipped cases: the paper's S1–S50 and its experiments E1–E8."""
+
+from __future__ import annotations
+
+import re
+from functools import cache
+from importlib import resources
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from .case import Case, load_case
+from .errors import CaseError
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+_ID = re.compile(r"^S([1-9]|[1-4][0-9]|50)$")
+
+
+def _data_file(name: str) -> Path:
+    return Path(str(resources.files("hmpnm.data").joinpath(name)))
+
+
+def paper_ids() -> list[str]:
+    """The ids of the paper's simulation cases, S1 … S50, in order."""
+    return [f"S{i}" for i in range(1, 51)]
+
+
+@cache
+def _paper(case_id: str) -> Case:
+    return load_case(_data_file(f"cases/{case_id}.toml"))
+
+
+def paper(case_id: str) -> Case:
+    """The paper's case ``case_id`` (S1 … S50) with its common settings
+    (a = 1 mm, λ = 0.3, n = 50, water defending, quarter domain, seed 0)."""
+    key = case_id.strip().upper()
+    if not _ID.match(key):
+        raise CaseError(f"case id {case_id!r}: the paper's cases are S1 … S50")
+    return _paper(key)
+
+
+def resolve(spec: str | Path) -> Case:
+    """A case from a shipped id (``S17``) or a TOML file path."""
+    text = str(spec)
+    if _ID.match(text.strip().upper()) and not Path(text).exists():
+        return paper(text)
+    if text.lower().endswith(".toml") or Path(text).exists():
+        return load_case(text)
+    raise CaseError(f"case {text!r}: neither a shipped case id (S1 … S50) nor a TOML file")
+
+
+def paper_table() -> pd.DataFrame:
+    """Tables 1–2 as printed: inputs (paper units) and the four printed ratios."""
+    import pandas as pd
+
+    return pd.read_csv(_data_file("paper_simulation_cases.csv")).set_index("case")
+
+
+def experiments() -> pd.DataFrame:
+    """Table 3: the Hele-Shaw experiments E1–E8 with their printed ratios."""
+    import pandas as pd
+
+    return pd.read_csv(_data_file("paper_experiment_cases.csv")).set_index("case")

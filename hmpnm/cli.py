@@ -1,0 +1,158 @@
+"""The ``hmpnm`` command line: argument parsing, progress, exit codes — nothing else.
+
+Exit status: 0 success, 1 some work failed (e.g. cases of a sweep), 2 bad input
+(one line on stderr, no traceback).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from .errors import CaseError, HmpnmError
+
+EXIT_OK = 0
+EXIT_FAILED = 1
+EXIT_USAGE = 2
+
+
+class _UsageError(Exception):
+    pass
+
+
+class _Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors are one line and an exit status of 2."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        raise _UsageError(f"{self.prog}: {message}")
+
+
+def _case_list(specs: Sequence[str]) -> list:
+    from .cases import paper, paper_ids, resolve
+
+    if not specs:
+        return [paper(i) for i in paper_ids()]
+    return [resolve(s) for s in specs]
+
+
+def _cmd_cases(args: argparse.Namespace) -> int:
+    from . import dimensionless as dl
+    from .cases import paper_table
+
+    table = paper_table()[
+        ["gamma_mN_per_m", "mu_in_mPa_s", "Q_m3_per_s", "Estar_kPa", "sigma_eff_kPa"]
+    ].copy()
+    table["regime"] = [
+        dl.classify_regime(a, b)
+        for a, b in zip(paper_table()["Pc_over_Pfrac"], paper_table()["Pv_over_Pfrac"], strict=True)
+    ]
+    print(table.to_string())
+    return EXIT_OK
+
+
+def _cmd_dimensionless(args: argparse.Namespace) -> int:
+    from . import dimensionless as dl
+    from .cases import paper_table
+    from .io import atomic_path
+
+    cases = _case_list(args.cases)
+    ours = dl.table(cases, stiffness_convention=args.stiffness)
+    cmp = dl.compare_with_reference(ours, paper_table())
+    full = ours.join(cmp.drop(columns=[*dl.PRINTED_RATIOS, "regime"]))
+    if args.out:
+        with atomic_path(args.out) as tmp:
+            full.to_csv(tmp)
+    shown = cmp.copy()
+    for name in dl.PRINTED_RATIOS:
+        shown[f"{name}_rel_err"] = shown[f"{name}_rel_err"].map(
+            lambda e: "" if e != e else f"{100 * e:.2f}%"
+        )
+    import pandas as pd
+
+    with pd.option_context("display.width", 250, "display.max_columns", 50):
+        print(shown.to_string(float_format=lambda v: f"{v:.3g}"))
+    worst = cmp[[f"{n}_rel_err" for n in dl.PRINTED_RATIOS]].max().max()
+    if worst == worst:
+        print(f"largest relative error against the paper: {100 * worst:.3f}%")
+    if args.out:
+        print(f"wrote {args.out}", file=sys.stderr)
+    return EXIT_OK
+
+
+def _cmd_regime_map(args: argparse.Namespace) -> int:
+    from . import dimensionless as dl
+    from . import figures
+    from .cases import experiments
+
+    cases = _case_list(args.cases)
+    sims = dl.table(cases, stiffness_convention=args.stiffness)
+    fig = figures.regime_map(sims, experiments())
+    figures.save(fig, args.out)
+    print(f"wrote {args.out}", file=sys.stderr)
+    return EXIT_OK
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from . import __version__
+
+    parser = _Parser(
+        prog="hmpnm",
+        description="Flow-driven deformation of granular porous media (HM-PNM).",
+    )
+    parser.add_argument("--version", action="version", version=f"hmpnm {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub.required = True
+
+    p = sub.add_parser("cases", help="list the shipped paper cases S1–S50")
+    p.set_defaults(func=_cmd_cases)
+
+    p = sub.add_parser(
+        "dimensionless", help="dimensionless numbers of cases beside the paper's printed ones"
+    )
+    p.add_argument(
+        "cases", nargs="*", metavar="CASE", help="case ids (S17) or TOML files; default all S1–S50"
+    )
+    p.add_argument("--out", type=Path, help="also write the full table as CSV here")
+    p.add_argument(
+        "--stiffness",
+        choices=["grain", "medium"],
+        default="grain",
+        help="modulus convention of Pfrac (default grain: E = 2E*, as in the paper's tables)",
+    )
+    p.set_defaults(func=_cmd_dimensionless)
+
+    p = sub.add_parser("regime-map", help="draw the Pc/Pfrac–Pv/Pfrac regime map as PNG")
+    p.add_argument(
+        "cases", nargs="*", metavar="CASE", help="case ids or TOML files; default all S1–S50"
+    )
+    p.add_argument("--out", type=Path, required=True, help="PNG file to write")
+    p.add_argument("--stiffness", choices=["grain", "medium"], default="grain")
+    p.set_defaults(func=_cmd_regime_map)
+
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``hmpnm`` command; returns the exit status."""
+    try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        return int(args.func(args))
+    except _UsageError as exc:
+        print(f"{exc} (see 'hmpnm --help')", file=sys.stderr)
+        return EXIT_USAGE
+    except CaseError as exc:
+        print(f"hmpnm: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except HmpnmError as exc:
+        print(f"hmpnm: error: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return EXIT_FAILED
+    except KeyboardInterrupt:
+        print("hmpnm: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,30 @@
+"""The named errors hmpnm raises. Every one is an ``HmpnmError``."""
+
+from __future__ import annotations
+
+
+class HmpnmError(Exception):
+    """Base class of every error hmpnm raises on purpose."""
+
+
+class CaseError(HmpnmError, ValueError):
+    """An input (dataclass field, case-file key, CLI argument) is invalid.
+
+    The message names the field, the value given and the allowed range.
+    """
+
+
+class FlowDidNotConverge(HmpnmError):
+    """The flow engine's pressure / active-set solve did not reach its tolerance."""
+
+
+class MechanicsDidNotConverge(HmpnmError):
+    """A mechanics solve did not reach its force tolerance."""
+
+
+class BackendError(HmpnmError):
+    """A mechanics backend failed (unknown name, crashed worker, engine error)."""
+
+
+class BackendUnavailable(BackendError):
+    """A backend's engine is not installed on this machine."""

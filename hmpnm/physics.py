@@ -1,0 +1,63 @@
+"""Pure pore-scale physics over numpy arrays, SI units throughout."""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+FloatArray = NDArray[np.float64]
+
+
+def conductance(radius: ArrayLike, length: ArrayLike, viscosity: ArrayLike) -> FloatArray:
+    """Hagen–Poiseuille throat conductance g = π r⁴ / (8 μ L), m³/(s·Pa).
+
+    radius and length in m, viscosity in Pa·s.
+    """
+    r = np.asarray(radius, dtype=float)
+    return (
+        np.pi * r**4 / (8.0 * np.asarray(viscosity, dtype=float) * np.asarray(length, dtype=float))
+    )
+
+
+def entry_pressure(
+    radius: ArrayLike, interfacial_tension: float, contact_angle: float = 0.0
+) -> FloatArray:
+    """Young–Laplace entry pressure of a cylindrical throat, 2γ cosθ / r, Pa."""
+    return 2.0 * interfacial_tension * np.cos(contact_angle) / np.asarray(radius, dtype=float)
+
+
+def hertz_force(overlap: ArrayLike, effective_modulus: float, radius: float) -> FloatArray:
+    """Normal Hertz force between two equal spheres, (4/3) E* √(a/2) h^{3/2}, N.
+
+    overlap h in m (zero force for h ≤ 0: no tension), E* in Pa, a in m.
+    """
+    h = np.maximum(np.asarray(overlap, dtype=float), 0.0)
+    return (4.0 / 3.0) * effective_modulus * np.sqrt(radius / 2.0) * h**1.5
+
+
+def hertz_stiffness(overlap: ArrayLike, effective_modulus: float, radius: float) -> FloatArray:
+    """Tangent normal stiffness dF/dh = 2 E* √(a h / 2), N/m (the paper's Eq. 1)."""
+    h = np.maximum(np.asarray(overlap, dtype=float), 0.0)
+    return 2.0 * effective_modulus * np.sqrt(radius * h / 2.0)
+
+
+def hertz_overlap(force: ArrayLike, effective_modulus: float, radius: float) -> FloatArray:
+    """Inverse of :func:`hertz_force`: the overlap h that carries ``force`` (N), m."""
+    f = np.maximum(np.asarray(force, dtype=float), 0.0)
+    return (3.0 * f / (4.0 * effective_modulus * np.sqrt(radius / 2.0))) ** (2.0 / 3.0)
+
+
+def confining_contact_force(radius: float, confining_stress: float) -> float:
+    """Contact force carried by every contact under σ' on (2a)² faces: F0 = 4a²σ', N."""
+    return 4.0 * radius**2 * confining_stress
+
+
+def initial_contraction(radius: float, effective_modulus: float, confining_stress: float) -> float:
+    """Initial Hertz overlap h0 of every contact under the confining stress, m."""
+    f0 = confining_contact_force(radius, confining_stress)
+    return float(hertz_overlap(f0, effective_modulus, radius))
+
+
+def pore_volume(radius: float) -> float:
+    """Volume of one lattice pore: a (2a)³ cell less one sphere's worth of solid, m³."""
+    return (8.0 - 4.0 * np.pi / 3.0) * radius**3

@@ -1,0 +1,183 @@
+"""Bad input gets a clear error naming the field (dataclasses, TOML, CLI)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+
+from hmpnm.case import (
+    DemSettings,
+    Fluids,
+    Grains,
+    Injection,
+    NetworkSpec,
+    RunSettings,
+    case_to_toml,
+    load_case,
+)
+from hmpnm.cases import paper
+from hmpnm.errors import CaseError
+
+GOOD_FLUIDS = {"interfacial_tension_N_per_m": 0.045, "invading_viscosity_Pa_s": 0.028}
+GOOD_GRAINS = {"effective_modulus_Pa": 5e5, "confining_stress_Pa": 2.5e3}
+
+# (constructor, kwargs, text that must appear in the message)
+DATACLASS_CASES = [
+    (Grains, {**GOOD_GRAINS, "radius_m": -1e-3}, "Grains.radius_m"),
+    (Grains, {**GOOD_GRAINS, "radius_m": 0.0}, "Grains.radius_m"),
+    (Grains, {**GOOD_GRAINS, "radius_m": math.nan}, "Grains.radius_m"),
+    (Grains, {**GOOD_GRAINS, "effective_modulus_Pa": math.inf}, "Grains.effective_modulus_Pa"),
+    (Grains, {**GOOD_GRAINS, "confining_stress_Pa": -5.0}, "Grains.confining_stress_Pa"),
+    (Grains, {**GOOD_GRAINS, "poisson_ratio": 0.5}, "Grains.poisson_ratio"),
+    (Grains, {**GOOD_GRAINS, "friction_coefficient": -0.1}, "Grains.friction_coefficient"),
+    (Injection, {"rate_m3_per_s": 0.0}, "Injection.rate_m3_per_s"),
+    (Injection, {"rate_m3_per_s": -1e-6}, "Injection.rate_m3_per_s"),
+    (Injection, {"rate_m3_per_s": "fast"}, "Injection.rate_m3_per_s"),
+    (Fluids, {**GOOD_FLUIDS, "interfacial_tension_N_per_m": 0}, "Fluids.interfacial_tension"),
+    (Fluids, {**GOOD_FLUIDS, "invading_viscosity_Pa_s": math.nan}, "Fluids.invading_viscosity"),
+    (Fluids, {**GOOD_FLUIDS, "contact_angle_rad": 2.0}, "Fluids.contact_angle_rad"),
+    (NetworkSpec, {"disorder": 1.0}, "NetworkSpec.disorder"),
+    (NetworkSpec, {"disorder": -0.1}, "NetworkSpec.disorder"),
+    (NetworkSpec, {"n": 1}, "NetworkSpec.n"),
+    (NetworkSpec, {"n": 10.5}, "NetworkSpec.n"),
+    (NetworkSpec, {"n": True}, "NetworkSpec.n"),
+    (NetworkSpec, {"domain": "half"}, "NetworkSpec.domain"),
+    (NetworkSpec, {"domain": "full", "n": 10}, "NetworkSpec.n"),
+    (NetworkSpec, {"seed": -3}, "NetworkSpec.seed"),
+    (RunSettings, {"backend": "abaqus"}, "RunSettings.backend"),
+    (RunSettings, {"flow_mode": "turbulent"}, "RunSettings.flow_mode"),
+    (RunSettings, {"coupling_every": 0}, "RunSettings.coupling_every"),
+    (RunSettings, {"coupling_pressure_tol_Pa": -1.0}, "RunSettings.coupling_pressure_tol_Pa"),
+    (DemSettings, {"timestep_safety": 1.5}, "DemSettings.timestep_safety"),
+    (DemSettings, {"unbalanced_tol": 0.0}, "DemSettings.unbalanced_tol"),
+]
+
+
+@pytest.mark.parametrize(("cls", "kwargs", "needle"), DATACLASS_CASES)
+def test_dataclass_rejects_bad_value_naming_field(cls, kwargs, needle):
+    with pytest.raises(CaseError) as info:
+        cls(**kwargs)
+    msg = str(info.value)
+    assert needle in msg
+    assert "\n" not in msg
+
+
+def test_range_is_stated_in_message():
+    with pytest.raises(CaseError, match=r"allowed range is \[0, 1\)"):
+        NetworkSpec(disorder=1.5)
+    with pytest.raises(CaseError, match=r"allowed range is \(0, 1\] m"):
+        Grains(**{**GOOD_GRAINS, "radius_m": -1.0})
+
+
+def test_keyword_only_and_frozen():
+    with pytest.raises(TypeError):
+        Injection(1e-6)  # type: ignore[misc]
+    inj = Injection(rate_m3_per_s=1e-6)
+    with pytest.raises(AttributeError):
+        inj.rate_m3_per_s = 2.0  # type: ignore[misc]
+
+
+def test_case_replace_validates_and_names_field():
+    case = paper("S17")
+    with pytest.raises(CaseError, match=r"Grains\.effective_modulus_Pa"):
+        case.replace(**{"grains.effective_modulus_Pa": -1.0})
+    with pytest.raises(CaseError, match=r"Grains\.youngs"):
+        case.replace(**{"grains.youngs": 1.0})
+    changed = case.replace(**{"grains.effective_modulus_Pa": 1e6})
+    assert changed.grains.effective_modulus_Pa == 1e6
+    assert case.input_hash() != changed.input_hash()
+
+
+def _write(tmp_path: Path, text: str, name: str = "c.toml") -> Path:
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+GOOD_TOML = case_to_toml(paper("S17"))
+
+
+def test_toml_roundtrip_reproduces_case(tmp_path):
+    case = load_case(_write(tmp_path, GOOD_TOML))
+    assert case == paper("S17")
+
+
+TOML_CASES = [
+    # (edit applied to the good file, text that must appear in the message)
+    (lambda t: t.replace("radius_mm = 1.0", "radius_mm = -1.0"), "radius_mm = -1.0"),
+    (lambda t: t.replace("rate_m3_per_s = 1e-06\n", ""), "missing required key 'rate_m3_per_s'"),
+    (lambda t: t.replace("rate_m3_per_s = 1e-06", 'rate_m3_per_s = "lots"'), "rate_m3_per_s"),
+    (lambda t: t.replace("n = 50", 'n = "fifty"'), "[network] n = 'fifty'"),
+    (lambda t: t.replace("radius_mm = 1.0", "radius_mm = 1.0\nradius_inch = 1.0"), "radius_inch"),
+    (lambda t: t.replace("radius_mm = 1.0", "radius_mm = 1.0\nradius_m = 0.001"), "radius_m"),
+    (lambda t: t.replace("[injection]", "[injektion]"), "injektion"),
+    (lambda t: t.replace('backend = "spring"', 'backend = "fem"'), "backend = 'fem'"),
+    (lambda t: t.replace("[grains]", "grains = 3\n[grainz]"), "grains"),
+    (lambda t: t.replace("disorder = 0.3", "disorder = 1.3"), "disorder = 1.3"),
+    (lambda t: t + "\ncolour = 'red'\n", "colour"),
+    (
+        lambda t: t.replace("effective_modulus_kPa = 500.0", "effective_modulus_kPa = true"),
+        "effective_modulus_kPa",
+    ),
+]
+
+
+@pytest.mark.parametrize(("edit", "needle"), TOML_CASES)
+def test_toml_loader_rejects_bad_file_naming_key(tmp_path, edit, needle):
+    text = edit(GOOD_TOML)
+    assert text != GOOD_TOML
+    with pytest.raises(CaseError) as info:
+        load_case(_write(tmp_path, text))
+    assert needle in str(info.value)
+
+
+def test_toml_missing_section(tmp_path):
+    text = GOOD_TOML.split("[grains]")[0]
+    with pytest.raises(CaseError, match=r"missing required table \[grains\]"):
+        load_case(_write(tmp_path, text))
+
+
+def test_toml_corrupt_file(tmp_path):
+    with pytest.raises(CaseError, match="not valid TOML"):
+        load_case(_write(tmp_path, "[fluids\ninterfacial = "))
+    p = tmp_path / "bin.toml"
+    p.write_bytes(b"\xff\xfe\x00garbage")
+    with pytest.raises(CaseError, match="not a UTF-8"):
+        load_case(p)
+    with pytest.raises(CaseError, match="no such case file"):
+        load_case(tmp_path / "absent.toml")
+
+
+def test_toml_paper_units_convert_to_si(tmp_path):
+    case = load_case(_write(tmp_path, GOOD_TOML))
+    assert case.fluids.interfacial_tension_N_per_m == pytest.approx(0.045, rel=1e-12)
+    assert case.fluids.invading_viscosity_Pa_s == pytest.approx(0.028, rel=1e-12)
+    assert case.grains.effective_modulus_Pa == pytest.approx(5e5, rel=1e-12)
+    assert case.grains.confining_stress_Pa == pytest.approx(2.5e3, rel=1e-12)
+    assert case.grains.radius_m == pytest.approx(1e-3, rel=1e-12)
+
+
+CLI_CASES = [
+    (["dimensionless", "S51"], "S51"),
+    (["dimensionless", "nonexistent.toml"], "nonexistent.toml"),
+    (["regime-map"], "--out"),
+    (["regime-map", "--out", "x.png", "--stiffness", "soft"], "--stiffness"),
+    (["frobnicate"], "frobnicate"),
+    (["dimensionless", "BAD_TOML"], "radius_mm"),
+]
+
+
+@pytest.mark.parametrize(("argv", "needle"), CLI_CASES)
+def test_cli_bad_input_exits_2_with_one_line(tmp_path, cli, argv, needle):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(GOOD_TOML.replace("radius_mm = 1.0", "radius_mm = 0"))
+    argv = [str(bad) if a == "BAD_TOML" else a for a in argv]
+    res = cli(*argv, cwd=tmp_path)
+    assert res.returncode == 2, res.stderr
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1, res.stderr
+    assert needle in lines[0]
+    assert "Traceback" not in res.stderr
+    assert not (tmp_path / "x.png").exists()

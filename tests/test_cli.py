@@ -1,0 +1,58 @@
+"""The command line: cases, dimensionless, regime-map."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+
+def test_cases_lists_all_fifty(cli):
+    res = cli("cases")
+    assert res.returncode == 0, res.stderr
+    ids = [line.split()[0] for line in res.stdout.splitlines()[2:]]
+    assert ids == [f"S{i}" for i in range(1, 51)]
+
+
+def test_dimensionless_prints_and_writes_csv(cli, tmp_path):
+    out = tmp_path / "t.csv"
+    res = cli("dimensionless", "--out", str(out))
+    assert res.returncode == 0, res.stderr
+    assert "largest relative error against the paper" in res.stdout
+    worst = float(res.stdout.split("paper:")[-1].strip().rstrip("%"))
+    assert worst < 1.0
+    table = pd.read_csv(out, index_col=0)
+    assert len(table) == 50
+    assert (table["Pc_over_Pfrac_rel_err"] < 0.01).all()
+
+
+def test_dimensionless_accepts_case_file(cli, tmp_path):
+    from hmpnm.case import case_to_toml
+    from hmpnm.cases import paper
+
+    p = tmp_path / "mine.toml"
+    p.write_text(case_to_toml(paper("S17").replace(case_id="mine")))
+    res = cli("dimensionless", str(p))
+    assert res.returncode == 0, res.stderr
+    assert "mine" in res.stdout
+
+
+def test_regime_map_png_is_sized_and_not_blank(cli, tmp_path):
+    from matplotlib import image
+
+    out = tmp_path / "map.png"
+    res = cli("regime-map", "--out", str(out))
+    assert res.returncode == 0, res.stderr
+    img = image.imread(out)
+    h, w = img.shape[:2]
+    assert w >= 800 and h >= 600
+    rgb = img[..., :3]
+    # Non-blank: many distinct colours, and a real share of non-white pixels.
+    non_white = np.mean(np.any(rgb < 0.95, axis=-1))
+    assert non_white > 0.05
+    assert len(np.unique((rgb * 255).astype(int).reshape(-1, 3), axis=0)) > 50
+
+
+def test_python_m_and_version(cli):
+    res = cli("--version")
+    assert res.returncode == 0
+    assert res.stdout.startswith("hmpnm ")
