@@ -4,21 +4,17 @@ from __future__ import annotations
 
 import re
 from functools import cache
-from importlib import resources
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 from .case import Case, load_case
 from .errors import CaseError
+from .resources import data_path
 
 if TYPE_CHECKING:
     import pandas as pd
 
 _ID = re.compile(r"^S([1-9]|[1-4][0-9]|50)$")
-
-
-def _data_file(name: str) -> Path:
-    return Path(str(resources.files("hmpnm.data").joinpath(name)))
 
 
 def paper_ids() -> list[str]:
@@ -28,7 +24,7 @@ def paper_ids() -> list[str]:
 
 @cache
 def _paper(case_id: str) -> Case:
-    return load_case(_data_file(f"cases/{case_id}.toml"))
+    return load_case(data_path(f"cases/{case_id}.toml"))
 
 
 def paper(case_id: str) -> Case:
@@ -54,11 +50,11 @@ def paper_table() -> pd.DataFrame:
     """Tables 1–2 as printed: inputs (paper units) and the four printed ratios."""
     import pandas as pd
 
-    return pd.read_csv(_data_file("paper_simulation_cases.csv")).set_index("case")
+    return pd.read_csv(data_path("paper_simulation_cases.csv")).set_index("case")
 
 
 def experiments() -> pd.DataFrame:
     """Table 3: the Hele-Shaw experiments E1–E8 with their printed ratios."""
     import pandas as pd
 
-    return pd.read_csv(_data_file("paper_experiment_cases.csv")).set_index("case")
+    return pd.read_csv(data_path("paper_experiment_cases.csv")).set_index("case")
