@@ -1,0 +1,297 @@
+"""Sparse Cholesky factorization with a fixed pattern (numba), after CSparse.
+
+The pressure matrix of a lattice keeps its sparsity pattern for the whole run
+(a shut throat is a stored zero), so the symbolic analysis (ordering,
+elimination tree, pattern of L) is done once and every refactorization is a
+tight numeric loop.  Solves take several right-hand sides at once.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+from numpy.typing import NDArray
+
+
+@njit(cache=True)
+def _etree(ap, ai, n):  # pragma: no cover - compiled
+    """Elimination tree of a symmetric matrix given by its upper triangle (CSC)."""
+    parent = -np.ones(n, dtype=np.int64)
+    ancestor = -np.ones(n, dtype=np.int64)
+    for k in range(n):
+        for p in range(ap[k], ap[k + 1]):
+            i = ai[p]
+            while i != -1 and i < k:
+                inext = ancestor[i]
+                ancestor[i] = k
+                if inext == -1:
+                    parent[i] = k
+                i = inext
+    return parent
+
+
+@njit(cache=True)
+def _ereach(ap, ai, k, parent, stack, mark, stamp):  # pragma: no cover - compiled
+    """Nonzero pattern of row k of L (CSparse cs_ereach); returns top of stack."""
+    n = parent.size
+    top = n
+    mark[k] = stamp
+    for p in range(ap[k], ap[k + 1]):
+        i = ai[p]
+        if i > k:
+            continue
+        length = 0
+        while mark[i] != stamp:
+            stack[length] = i
+            length += 1
+            mark[i] = stamp
+            i = parent[i]
+        while length > 0:
+            length -= 1
+            top -= 1
+            stack[top] = stack[length]
+    return top
+
+
+@njit(cache=True)
+def _symbolic(ap, ai, n):  # pragma: no cover - compiled
+    parent = _etree(ap, ai, n)
+    counts = np.ones(n, dtype=np.int64)  # diagonal
+    stack = np.empty(n, dtype=np.int64)
+    mark = -np.ones(n, dtype=np.int64)
+    for k in range(n):
+        top = _ereach(ap, ai, k, parent, stack, mark, k)
+        for s in range(top, n):
+            counts[stack[s]] += 1
+    lp = np.zeros(n + 1, dtype=np.int64)
+    for j in range(n):
+        lp[j + 1] = lp[j] + counts[j]
+    return parent, lp
+
+
+@njit(cache=True)
+def _numeric(ap, ai, ax, parent, lp, n):  # pragma: no cover - compiled
+    """Up-looking Cholesky (CSparse cs_chol). Returns (li, lx, ok)."""
+    nnz = lp[n]
+    li = np.empty(nnz, dtype=np.int64)
+    lx = np.zeros(nnz)
+    c = lp[:-1].copy()
+    x = np.zeros(n)
+    stack = np.empty(n, dtype=np.int64)
+    mark = -np.ones(n, dtype=np.int64)
+    for k in range(n):
+        top = _ereach(ap, ai, k, parent, stack, mark, k)
+        x[k] = 0.0
+        for p in range(ap[k], ap[k + 1]):
+            if ai[p] <= k:
+                x[ai[p]] = ax[p]
+        d = x[k]
+        x[k] = 0.0
+        for s in range(top, n):
+            i = stack[s]
+            lki = x[i] / lx[lp[i]]
+            x[i] = 0.0
+            for p in range(lp[i] + 1, c[i]):
+                x[li[p]] -= lx[p] * lki
+            d -= lki * lki
+            p = c[i]
+            c[i] += 1
+            li[p] = k
+            lx[p] = lki
+        if d <= 0.0:
+            return li, lx, False
+        p = c[k]
+        c[k] += 1
+        li[p] = k
+        lx[p] = np.sqrt(d)
+    return li, lx, True
+
+
+@njit(cache=True)
+def _solve(lp, li, lx, b):  # pragma: no cover - compiled
+    """Solve L Lᵀ x = b in place for b of shape (n, k)."""
+    n, m = b.shape
+    for j in range(n):  # L y = b
+        d = lx[lp[j]]
+        for r in range(m):
+            b[j, r] /= d
+        for p in range(lp[j] + 1, lp[j + 1]):
+            i = li[p]
+            v = lx[p]
+            for r in range(m):
+                b[i, r] -= v * b[j, r]
+    for j in range(n - 1, -1, -1):  # Lᵀ x = y
+        for p in range(lp[j] + 1, lp[j + 1]):
+            i = li[p]
+            v = lx[p]
+            for r in range(m):
+                b[j, r] -= v * b[i, r]
+        d = lx[lp[j]]
+        for r in range(m):
+            b[j, r] /= d
+    return b
+
+
+@njit(cache=True)
+def _solve1(lp, li, lx, perm, iperm, b):  # pragma: no cover - compiled
+    """x = A⁻¹ b for one right-hand side, permutations included."""
+    n = b.size
+    y = np.empty(n)
+    for k in range(n):
+        y[k] = b[perm[k]]
+    for j in range(n):
+        yj = y[j] / lx[lp[j]]
+        y[j] = yj
+        for p in range(lp[j] + 1, lp[j + 1]):
+            y[li[p]] -= lx[p] * yj
+    for j in range(n - 1, -1, -1):
+        acc = y[j]
+        for p in range(lp[j] + 1, lp[j + 1]):
+            acc -= lx[p] * y[li[p]]
+        y[j] = acc / lx[lp[j]]
+    x = np.empty(n)
+    for k in range(n):
+        x[k] = y[iperm[k]]
+    return x
+
+
+@njit(cache=True)
+def _solve_terms(lp, li, lx, parent, iperm, ia, ja):  # pragma: no cover - compiled
+    """X[:, c] = A⁻¹ (e_ia[c] − e_ja[c]) (an index < 0 drops its term), all columns.
+
+    The forward solve of each column runs only over the elimination-tree paths
+    of its two nonzeros; the backward solve treats all columns together.
+    Returns X in permuted order, shape (n, k).
+    """
+    n = lp.size - 1
+    k = ia.size
+    y = np.zeros((n, k))
+    mark = -np.ones(n, dtype=np.int64)
+    path = np.empty(n, dtype=np.int64)
+    for c in range(k):
+        length = 0
+        for end in range(2):
+            node = ia[c] if end == 0 else ja[c]
+            if node < 0:
+                continue
+            q = iperm[node]
+            y[q, c] += 1.0 if end == 0 else -1.0
+            while q != -1 and mark[q] != c:
+                mark[q] = c
+                path[length] = q
+                length += 1
+                q = parent[q]
+        nodes = np.sort(path[:length])
+        for t in range(length):
+            j = nodes[t]
+            yj = y[j, c] / lx[lp[j]]
+            y[j, c] = yj
+            if yj != 0.0:
+                for p in range(lp[j] + 1, lp[j + 1]):
+                    y[li[p], c] -= lx[p] * yj
+    for j in range(n - 1, -1, -1):
+        for p in range(lp[j] + 1, lp[j + 1]):
+            i = li[p]
+            v = lx[p]
+            for c in range(k):
+                y[j, c] -= v * y[i, c]
+        d = lx[lp[j]]
+        for c in range(k):
+            y[j, c] /= d
+    return y
+
+
+class NotPositiveDefinite(ArithmeticError):
+    """The matrix handed to :class:`LaplacianCholesky` is not positive definite."""
+
+
+class LaplacianCholesky:
+    """L Lᵀ of network pressure matrices: a weighted Laplacian with Dirichlet pores
+    eliminated (identity rows) and a diagonal ground.
+
+    The pattern (every throat between two non-Dirichlet pores) and the
+    fill-reducing ordering ``perm`` are fixed at construction; :meth:`factor`
+    takes the throat conductances and pore grounds directly.
+    """
+
+    def __init__(
+        self,
+        conns: NDArray[np.int64],
+        n_pores: int,
+        dirichlet: NDArray[np.bool_],
+        perm: NDArray[np.int64],
+    ) -> None:
+        self.n = int(n_pores)
+        self.conns = np.asarray(conns, dtype=np.int64)
+        self.dirichlet = np.asarray(dirichlet, dtype=bool)
+        self.perm = np.asarray(perm, dtype=np.int64)
+        self.iperm = np.argsort(self.perm)
+        n = self.n
+        i, j = self.conns[:, 0], self.conns[:, 1]
+        inner = ~self.dirichlet[i] & ~self.dirichlet[j]
+        self._inner = np.flatnonzero(inner)
+        pi, pj = self.iperm[i[inner]], self.iperm[j[inner]]
+        row = np.minimum(pi, pj)
+        col = np.maximum(pi, pj)
+        # Upper triangle in CSC: entries (row, col) with a diagonal in every column.
+        rows = np.r_[row, np.arange(n)]
+        cols = np.r_[col, np.arange(n)]
+        order = np.lexsort((rows, cols))
+        self._ai = rows[order].astype(np.int64)
+        counts = np.bincount(cols, minlength=n)
+        self._ap = np.r_[0, np.cumsum(counts)].astype(np.int64)
+        slot = np.empty(order.size, dtype=np.int64)
+        slot[order] = np.arange(order.size)
+        self._off_slot = slot[: row.size]
+        self._diag_slot = slot[row.size :]  # in permuted order
+        self._parent, self._lp = _symbolic(self._ap, self._ai, n)
+        self._li: NDArray[np.int64] | None = None
+        self._lx: NDArray[np.float64] | None = None
+
+    @property
+    def nnz(self) -> int:
+        return int(self._lp[-1])
+
+    def factor(self, conductance: NDArray[np.float64], ground: NDArray[np.float64]) -> None:
+        """Factorize the matrix of these throat conductances and pore grounds."""
+        g = np.asarray(conductance, dtype=float)
+        i, j = self.conns[:, 0], self.conns[:, 1]
+        diag = np.zeros(self.n)
+        keep_i = ~self.dirichlet[i]
+        keep_j = ~self.dirichlet[j]
+        np.add.at(diag, i[keep_i], g[keep_i])
+        np.add.at(diag, j[keep_j], g[keep_j])
+        diag += np.where(self.dirichlet, 0.0, ground)
+        diag[self.dirichlet] = 1.0
+        ax = np.empty(self._ai.size)
+        ax[self._off_slot] = -g[self._inner]
+        ax[self._diag_slot] = diag[self.perm]
+        li, lx, ok = _numeric(self._ap, self._ai, ax, self._parent, self._lp, self.n)
+        if not ok:
+            raise NotPositiveDefinite("pressure matrix is not positive definite")
+        self._li, self._lx = li, lx
+
+    def solve_terms(self, ia: NDArray[np.int64], ja: NDArray[np.int64]) -> NDArray[np.float64]:
+        """Columns A⁻¹(e_ia − e_ja) for index arrays ia, ja (−1 drops a term), shape (n, k)."""
+        assert self._lx is not None, "factor() first"
+        y = _solve_terms(
+            self._lp,
+            self._li,
+            self._lx,
+            self._parent,
+            self.iperm,
+            np.asarray(ia, dtype=np.int64),
+            np.asarray(ja, dtype=np.int64),
+        )
+        return y[self.iperm]
+
+    def solve(self, b: NDArray[np.float64]) -> NDArray[np.float64]:
+        """A⁻¹ b for b of shape (n,) or (n, k)."""
+        assert self._lx is not None, "factor() first"
+        if b.ndim == 1:
+            return _solve1(self._lp, self._li, self._lx, self.perm, self.iperm, b)
+        vec = False
+        bp = np.array(b[self.perm].reshape(self.n, -1), dtype=float, order="C")
+        _solve(self._lp, self._li, self._lx, bp)
+        x = bp[self.iperm]
+        return x[:, 0] if vec else x

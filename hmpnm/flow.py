@@ -1,0 +1,559 @@
+"""Flow on the pore network (MODEL.md §2–4): single-phase solves, quasi-static
+invasion percolation with trapping, and dynamic two-phase drainage at constant rate.
+
+Pressures are gauge pressures (outlets at 0 Pa); SI units throughout.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse.linalg as spla
+from numpy.typing import NDArray
+
+from . import _kernels as kern
+from .errors import CaseError, FlowDidNotConverge
+from .linsolve import DirectSolver, LowRankSolver, laplacian
+from .network import Network
+from .physics import conductance, entry_pressure
+
+FloatArray = NDArray[np.float64]
+
+
+# ---------------------------------------------------------------------------
+# single-phase flow
+# ---------------------------------------------------------------------------
+@dataclass(frozen=True)
+class SinglePhase:
+    """A single-phase solution: pore pressures (Pa) and throat flows (m³/s, from
+    the throat's first pore to its second)."""
+
+    pressure: FloatArray
+    throat_flow: FloatArray
+    conductance: FloatArray
+
+
+def throat_conductance(network: Network, viscosity: float, radius: FloatArray | None = None):
+    """Conductance of every throat for one fluid, with the mirror-line shares, m³/(s·Pa)."""
+    r = network.throat_radius if radius is None else radius
+    return network.throat_share * conductance(r, network.throat_length, viscosity)
+
+
+def single_phase(
+    network: Network,
+    viscosity: float,
+    rate: float | None = None,
+    inlet_pressure: float | None = None,
+    radius: FloatArray | None = None,
+) -> SinglePhase:
+    """Steady single-phase flow from the inlet pore to the outlets (p = 0).
+
+    Give either the injection ``rate`` (m³/s) or the ``inlet_pressure`` (Pa).
+    """
+    if (rate is None) == (inlet_pressure is None):
+        raise CaseError("single_phase: give exactly one of rate or inlet_pressure")
+    g = throat_conductance(network, viscosity, radius)
+    dirichlet = network.outlets.copy()
+    b = np.zeros(network.n_pores)
+    if rate is not None:
+        b[network.inlet] = rate
+    else:
+        dirichlet[network.inlet] = True
+        b[network.inlet] = inlet_pressure
+        # Move the known inlet pressure to the right-hand side of its neighbours.
+        i, j = network.throat_conns.T
+        for a_, c_ in ((i, j), (j, i)):
+            hit = (a_ == network.inlet) & ~dirichlet[c_]
+            np.add.at(b, c_[hit], g[hit] * inlet_pressure)
+    a = laplacian(network.throat_conns, g, network.n_pores, dirichlet)
+    p = spla.spsolve(a, b)
+    i, j = network.throat_conns.T
+    return SinglePhase(pressure=p, throat_flow=g * (p[i] - p[j]), conductance=g)
+
+
+def permeability(network: Network, radius: FloatArray | None = None) -> float:
+    """Intrinsic permeability k of the lattice, m², from a linear single-phase solve.
+
+    Pressure Δp on the left column of pores, 0 on the right column, no flow
+    through the top and bottom; k = Q μ L / (A Δp) with L the distance between
+    the two columns' centres and A = (n d)·(2a) the cross-section.
+    """
+    n, d, a = network.n, network.spacing, network.grain_radius
+    mu = 1.0
+    r = network.throat_radius if radius is None else radius
+    g = conductance(r, network.throat_length, mu)  # whole throats: a slab, not a quadrant
+    cols = np.arange(network.n_pores) % n
+    dirichlet = (cols == 0) | (cols == n - 1)
+    dp = 1.0
+    b = np.where(cols == 0, dp, 0.0)
+    i, j = network.throat_conns.T
+    for a_, c_ in ((i, j), (j, i)):
+        hit = (cols[a_] == 0) & ~dirichlet[c_]
+        np.add.at(b, c_[hit], g[hit] * dp)
+    p = spla.spsolve(laplacian(network.throat_conns, g, network.n_pores, dirichlet), b)
+    left = cols[i] == 0
+    q = float(np.sum(g[left] * (p[i[left]] - p[j[left]])))
+    length = (n - 1) * d
+    area = n * d * 2.0 * a
+    return q * mu * length / (area * dp)
+
+
+# ---------------------------------------------------------------------------
+# quasi-static invasion percolation
+# ---------------------------------------------------------------------------
+@dataclass(frozen=True)
+class InvasionResult:
+    """Quasi-static drainage from the inlet (invasion percolation)."""
+
+    pore_step: NDArray[np.int64]
+    """Step at which each pore was invaded (inlet 0); −1 for never invaded (trapped)."""
+    trapped: NDArray[np.bool_]
+    """Pores of defending clusters cut off from every outlet."""
+    order: NDArray[np.int64]
+    """Pores in invasion order (trapped ones left out), inlet first."""
+    entry_pressure: FloatArray
+    """Entry pressure overcome at each step of ``order``, Pa (0 for the inlet)."""
+    breakthrough_step: int
+    """Step at which the first outlet pore was invaded."""
+    breakthrough_saturation: float
+    """Invaded pore volume over total pore volume at breakthrough (outlets included)."""
+
+    def pores_until_breakthrough(self) -> NDArray[np.int64]:
+        """Invaded pores in order up to and including the breakthrough step."""
+        return self.order[self.pore_step[self.order] <= self.breakthrough_step]
+
+
+def _adjacency(network: Network):
+    cache = getattr(network, "_adjacency_cache", None)
+    if cache is None:
+        cache = kern.csr_adjacency(network.throat_conns, network.n_pores)
+        object.__setattr__(network, "_adjacency_cache", cache)
+    return cache
+
+
+def invasion_percolation(
+    network: Network,
+    interfacial_tension: float = 0.072,
+    contact_angle: float = 0.0,
+    radius: FloatArray | None = None,
+    entry: FloatArray | None = None,
+    trapping: bool = True,
+) -> InvasionResult:
+    """Invasion percolation with trapping from the inlet pore (MODEL.md §3).
+
+    Each step invades, through the accessible throat of lowest entry pressure
+    2γ cosθ / r (or the given ``entry`` pressures, Pa), the pore behind it.
+    Pores whose defending cluster has no path to an outlet are trapped and
+    never invaded.  Ties go to the lower throat index.
+    """
+    if entry is None:
+        r = network.throat_radius if radius is None else radius
+        entry = entry_pressure(r, interfacial_tension, contact_angle)
+    entry = np.ascontiguousarray(entry, dtype=float)
+    indptr, nbrs, thr = _adjacency(network)
+    pore_step, _, entry_at, order = kern.ip_sequence(
+        entry, network.throat_conns, indptr, thr, network.inlet
+    )
+    if trapping:
+        trapped = kern.trapped_from_sequence(pore_step, indptr, nbrs, network.outlets)
+    else:
+        trapped = np.zeros(network.n_pores, dtype=bool)
+    keep = ~trapped[order]
+    order_kept = order[keep]
+    entry_kept = entry_at[keep]
+    step = -np.ones(network.n_pores, dtype=np.int64)
+    step[order_kept] = np.arange(order_kept.size)
+    out_steps = step[network.outlets & (step >= 0)]
+    bt = int(out_steps.min()) if out_steps.size else -1
+    vol = network.pore_volume
+    sat = float(vol[order_kept[: bt + 1]].sum() / vol.sum()) if bt >= 0 else float("nan")
+    return InvasionResult(
+        pore_step=step,
+        trapped=trapped,
+        order=order_kept,
+        entry_pressure=entry_kept,
+        breakthrough_step=bt,
+        breakthrough_saturation=sat,
+    )
+
+
+# ---------------------------------------------------------------------------
+# dynamic two-phase drainage at constant rate
+# ---------------------------------------------------------------------------
+@dataclass(frozen=True, slots=True)
+class FlowEvent:
+    """One pore-filling event of the dynamic engine."""
+
+    index: int
+    """Events so far (1 for the first filled pore)."""
+    pore: int
+    """The pore that became full of invading fluid."""
+    time: float
+    """Time since injection started, s."""
+    dt: float
+    """Time since the previous event, s."""
+    injected_volume: float
+    """Q·t, m³."""
+    inlet_pressure: float
+    """Pressure of the inlet pore during the interval that ended here, Pa."""
+    saturation: float
+    """Invading-fluid volume over total pore volume (inlet pore included)."""
+    filling: int
+    """Pores that were filling during the interval."""
+    iterations: int
+    """Active-set iterations of the interval's pressure solve."""
+    newly_trapped: int
+    """Pores trapped by this event."""
+    breakthrough: bool
+    """The filled pore is an outlet: the invading fluid has percolated."""
+
+
+class DynamicDrainage:
+    """Piston-like drainage at constant injection rate with capillary thresholds,
+    viscous pressure drops in both fluids, and trapping (MODEL.md §3).
+
+    A stepper: :meth:`step` advances to the next pore-filling event and returns
+    it.  Pressures are constant between events, so each interval is solved
+    exactly: an active-set solve decides which menisci move (those with
+    p_i − p_j > Pc carry q = g (p_i − p_j − Pc)), then time advances until the
+    first filling pore is full.  :meth:`update_radii` changes throat radii
+    (entry pressures and conductances) between steps, as mechanics does.
+
+    The inlet pore is full of invading fluid at t = 0; injected volume Q·t
+    equals the invaded volume minus the inlet pore's volume.  Trapped pores
+    keep the pressure they had when they were cut off.
+    """
+
+    def __init__(
+        self,
+        network: Network,
+        *,
+        interfacial_tension: float,
+        invading_viscosity: float,
+        defending_viscosity: float,
+        rate: float,
+        contact_angle: float = 0.0,
+        radius: FloatArray | None = None,
+        solver: str = "lowrank",
+        max_rank: int = 48,
+        max_iterations: int = 200,
+    ) -> None:
+        if rate <= 0:
+            raise CaseError(f"rate = {rate!r}: allowed range is (0, 1] m3_per_s")
+        self.network = network
+        self.gamma = float(interfacial_tension)
+        self.theta = float(contact_angle)
+        self.mu_in = float(invading_viscosity)
+        self.mu_def = float(defending_viscosity)
+        self.rate = float(rate)
+        self.max_iterations = int(max_iterations)
+        n_p = network.n_pores
+        self.conns = network.throat_conns
+        self._indptr, self._nbrs, self._thr = _adjacency(network)
+        self.volume = network.pore_volume.astype(float)
+        self.total_volume = float(self.volume.sum())
+
+        self.invaded = np.zeros(n_p, dtype=bool)
+        self.trapped = np.zeros(n_p, dtype=bool)
+        self.invader_volume = np.zeros(n_p)
+        self.pressure = np.zeros(n_p)
+        self.time = 0.0
+        self.events = 0
+        self.done = False
+        self.breakthrough = False
+        self.total_iterations = 0
+        self._mark = np.zeros(n_p, dtype=np.int64)
+        self._stamp = 0
+        self._ground_value = np.zeros(n_p)
+        self._frozen = np.zeros(n_p)
+        self._static_version = 0
+        self._static_cache: tuple[int, dict] | None = None
+        self._open_base: set[int] = set()
+        self._base_sign: dict[int, float] = {}
+
+        cls = {"lowrank": LowRankSolver, "direct": DirectSolver}.get(solver)
+        if cls is None:
+            raise CaseError(f"solver = {solver!r}: must be 'lowrank' or 'direct'")
+        self._set_radii(network.throat_radius if radius is None else radius)
+        # The invading cluster is sealed whenever no meniscus is open, which makes
+        # the true matrix singular; the solver's base matrices carry a ground at
+        # the inlet (taken off again by a rank-one term) so they never are.
+        self.solver = cls(
+            self.conns,
+            n_p,
+            network.outlets,
+            max_rank=max_rank,
+            stabilizer={network.inlet: self._ground_scale},
+        )
+        self.open: set[int] = set()
+        self.candidates: set[int] = set()
+        inlet = network.inlet
+        self.invaded[inlet] = True
+        self.invader_volume[inlet] = self.volume[inlet]
+        for t, q in self._neighbours(inlet):
+            if not self.invaded[q]:
+                self.candidates.add(t)
+        self._refactor()
+
+    # -- geometry ------------------------------------------------------------
+    def _set_radii(self, radius: FloatArray) -> None:
+        r = np.asarray(radius, dtype=float)
+        net = self.network
+        self.radius = r.copy()
+        self.entry = entry_pressure(r, self.gamma, self.theta)
+        self.g_in = net.throat_share * conductance(r, net.throat_length, self.mu_in)
+        self.g_def = net.throat_share * conductance(r, net.throat_length, self.mu_def)
+        self._ground_scale = float(np.median(self.g_def))
+
+    def update_radii(self, radius: FloatArray) -> None:
+        """New throat radii (m): entry pressures and conductances follow."""
+        self._set_radii(radius)
+        self._refactor()
+
+    def _neighbours(self, p: int):
+        for k in range(self._indptr[p], self._indptr[p + 1]):
+            yield int(self._thr[k]), int(self._nbrs[k])
+
+    # -- matrix state ----------------------------------------------------------
+    def _g_eff(self) -> FloatArray:
+        """Effective conductance of every throat in the current state."""
+        i, j = self.conns[:, 0], self.conns[:, 1]
+        inv_i, inv_j = self.invaded[i], self.invaded[j]
+        g = np.where(inv_i & inv_j, self.g_in, self.g_def)
+        meniscus = inv_i ^ inv_j
+        g[meniscus] = 0.0
+        if self.open:
+            o = np.fromiter(self.open, dtype=np.int64)
+            g[o] = self.g_in[o]
+        return g
+
+    def _refactor(self) -> None:
+        self._g_now = self._g_eff()
+        self.solver.factor(self._g_now, self._ground_value)
+        self._rebase(self.open)
+
+    def _rebase(self, open_set: set[int]) -> None:
+        self._open_base = set(open_set)
+        self._base_sign = {t: (1.0 if self.invaded[self.conns[t, 0]] else -1.0) for t in open_set}
+        self._static_version += 1
+
+    def _set_g(self, t: int, value: float) -> None:
+        if self._g_now[t] != value:
+            self._g_now[t] = value
+            self.solver.set_throat(t, value)
+
+    def _static_rhs(self) -> tuple[int, dict[tuple[str, int], float]]:
+        """Right-hand-side terms that change rarely: injection, trapped pores, and the
+        menisci open when the base matrix was factorized."""
+        if self._static_cache is not None and self._static_cache[0] == self._static_version:
+            return self._static_cache
+        terms = {("p", self.network.inlet): self.rate}
+        for k in np.flatnonzero(self.trapped):
+            terms[("p", int(k))] = self._ground_value[k] * self._frozen[k]
+        for t in self._open_base:
+            terms[("t", t)] = self._base_sign[t] * self.g_in[t] * self.entry[t]
+        self._static_cache = (self._static_version, terms)
+        return self._static_cache
+
+    def _rhs(self, open_now: set[int]) -> dict[tuple[str, int], float]:
+        """Meniscus terms of the right-hand side beyond the static ones: menisci
+        opened (+) or closed (−) since the base was factorized."""
+        rhs = {}
+        for t in open_now.symmetric_difference(self._open_base):
+            if t in open_now:
+                rhs[("t", t)] = self._meniscus_coef(t)
+            else:
+                rhs[("t", t)] = -self._base_sign[t] * self.g_in[t] * self.entry[t]
+        return rhs
+
+    def _meniscus_coef(self, t: int) -> float:
+        # u_t = e_c0 − e_c1; the meniscus pushes from the invaded end.
+        sign = 1.0 if self.invaded[self.conns[t, 0]] else -1.0
+        return sign * self.g_in[t] * self.entry[t]
+
+    # -- the interval solve ------------------------------------------------------
+    def _solve_interval(self) -> tuple[NDArray[np.int64], FloatArray, FloatArray, int]:
+        """Active-set solve for the current state. Returns (candidate throats,
+        their drive d = p_inv − p_def − Pc, pressures, iterations)."""
+        cand = np.fromiter(sorted(self.candidates), dtype=np.int64, count=len(self.candidates))
+        if cand.size == 0:
+            raise FlowDidNotConverge(
+                "no meniscus can move: the invading cluster is sealed (all its "
+                "neighbours invaded or trapped) before breakthrough"
+            )
+        c0, c1 = self.conns[cand, 0], self.conns[cand, 1]
+        inv_end = np.where(self.invaded[c0], c0, c1)
+        def_end = np.where(self.invaded[c0], c1, c0)
+        pc = self.entry[cand]
+        g = self.g_in[cand]
+        is_open = np.isin(cand, np.fromiter(self.open, dtype=np.int64, count=len(self.open)))
+        if not is_open.any():
+            d_prev = self.pressure[inv_end] - self.pressure[def_end] - pc
+            is_open[int(np.argmax(d_prev))] = True
+        pscale = float(pc.max())
+        tol = 1e-10 * pscale
+        seen: set[bytes] = set()
+        static = self._static_rhs()
+        nc = cand.size
+        rows = np.concatenate([inv_end, def_end, [self.network.inlet]])
+        for it in range(1, self.max_iterations + 1):
+            target = np.where(is_open, g, 0.0)
+            for n_ in np.flatnonzero(target != self._g_now[cand]):
+                self._set_g(int(cand[n_]), float(target[n_]))
+            open_now = set(cand[is_open].tolist())
+            rhs = self._rhs(open_now)
+            nf = self.solver.factorizations
+            xr = self.solver.solve(rhs, static, rows)
+            if self.solver.factorizations != nf:
+                # The solver refactorized: measure later deltas against this open set.
+                self._rebase(open_now)
+                static = self._static_rhs()
+            d = xr[:nc] - xr[nc : 2 * nc] - pc
+            tol_it = tol + 1e-12 * float(np.abs(xr).max())
+            close = is_open & (d < -tol_it)
+            opening = ~is_open & (d > tol_it)
+            if not close.any() and not opening.any():
+                self.open = open_now
+                x = self.solver.solve(self._rhs(open_now), self._static_rhs())
+                return cand, d, x, it
+            key = is_open.tobytes()
+            seen.add(key)
+            new = is_open.copy()
+            new[close] = False
+            new[opening] = True
+            if new.tobytes() in seen or it > 8:
+                # Guard against cycling: change only the most violated meniscus.
+                new = is_open.copy()
+                viol = np.where(close, -d, 0.0) + np.where(opening, d, 0.0)
+                k = int(np.argmax(viol))
+                new[k] = not new[k]
+            if not new.any():
+                new[int(np.argmax(d))] = True
+            is_open = new
+        raise FlowDidNotConverge(
+            f"active-set solve did not converge in {self.max_iterations} iterations "
+            f"(event {self.events + 1}, {cand.size} menisci)"
+        )
+
+    # -- stepping ------------------------------------------------------------------
+    def step(self) -> FlowEvent:
+        """Advance to the next pore-filling event."""
+        if self.done:
+            raise StopIteration("drainage already reached breakthrough")
+        if self.solver.needs_refactor():
+            self._refactor()
+        cand, d, x, iters = self._solve_interval()
+        self.pressure = x
+        self.total_iterations += iters
+        open_mask = np.isin(cand, list(self.open))
+        c0, c1 = self.conns[cand, 0], self.conns[cand, 1]
+        def_end = np.where(self.invaded[c0], c1, c0)
+        q = np.where(open_mask, self.g_in[cand] * np.maximum(d, 0.0), 0.0)
+        inflow = np.zeros(self.network.n_pores)
+        np.add.at(inflow, def_end, q)
+        filling = np.flatnonzero(inflow > 0)
+        if filling.size == 0:
+            raise FlowDidNotConverge("no pore is filling although the solve converged")
+        remaining = self.volume[filling] - self.invader_volume[filling]
+        dts = remaining / inflow[filling]
+        k = int(np.argmin(dts))
+        dt = float(max(dts[k], 0.0))
+        pore = int(filling[k])
+        self.invader_volume[filling] += inflow[filling] * dt
+        self.invader_volume[pore] = self.volume[pore]
+        self.time += dt
+        self.events += 1
+        inlet_p = float(x[self.network.inlet])
+        trapped_now = self._invade(pore)
+        bt = bool(self.network.outlets[pore])
+        if bt:
+            self.breakthrough = True
+            self.done = True
+        return FlowEvent(
+            index=self.events,
+            pore=pore,
+            time=self.time,
+            dt=dt,
+            injected_volume=self.rate * self.time,
+            inlet_pressure=inlet_p,
+            saturation=float(self.invader_volume.sum() / self.total_volume),
+            filling=int(filling.size),
+            iterations=iters,
+            newly_trapped=trapped_now,
+            breakthrough=bt,
+        )
+
+    def _invade(self, pore: int) -> int:
+        """Mark ``pore`` invaded and update menisci, conductances and trapping."""
+        self.invaded[pore] = True
+        free_neighbours = []
+        for t, q in self._neighbours(pore):
+            if self.invaded[q]:
+                # Was a meniscus into ``pore``; now inside the invading cluster.
+                self.candidates.discard(t)
+                self.open.discard(t)
+                self._set_g(t, float(self.g_in[t]))
+            elif not self.trapped[q]:
+                self.candidates.add(t)
+                self._set_g(t, 0.0)
+                free_neighbours.append(q)
+        trapped = 0
+        if len(free_neighbours) >= 2:
+            blocked = self.invaded | self.trapped
+            for q in free_neighbours:
+                if self.trapped[q]:
+                    continue
+                self._stamp += 1
+                reached, visited = kern.search_cluster(
+                    q,
+                    blocked,
+                    self.network.outlets,
+                    self._indptr,
+                    self._nbrs,
+                    self._mark,
+                    self._stamp,
+                )
+                if not reached:
+                    trapped += self._trap(visited)
+        return trapped
+
+    def _trap(self, pores: NDArray[np.int64]) -> int:
+        self.trapped[pores] = True
+        self._frozen[pores] = self.pressure[pores]
+        for k in pores:
+            k = int(k)
+            self._ground_value[k] = self._ground_scale
+            self.solver.set_ground(k, self._ground_scale)
+            for t, q in self._neighbours(k):
+                if self.invaded[q]:
+                    self.candidates.discard(t)
+                    self.open.discard(t)
+                    self._set_g(t, 0.0)
+        self._static_version += 1
+        return int(pores.size)
+
+    def run(self, max_events: int | None = None) -> list[FlowEvent]:
+        """Step until breakthrough (or ``max_events``); return the events."""
+        out = []
+        while not self.done and (max_events is None or len(out) < max_events):
+            out.append(self.step())
+        return out
+
+    # -- views -------------------------------------------------------------------
+    @property
+    def saturation(self) -> FloatArray:
+        """Invading-fluid saturation of each pore."""
+        return self.invader_volume / self.volume
+
+    @property
+    def invaded_volume(self) -> float:
+        return float(self.invader_volume.sum())
+
+    def pore_status(self) -> NDArray[np.int8]:
+        """0 defending, 1 filling, 2 invaded, 3 trapped (defending or partly filled)."""
+        s = np.zeros(self.network.n_pores, dtype=np.int8)
+        s[(self.invader_volume > 0) & ~self.invaded] = 1
+        s[self.invaded] = 2
+        s[self.trapped] = 3
+        return s
