@@ -90,7 +90,7 @@ def bench_dynamic(case_ids: list[str]) -> list[dict]:
                 "events": len(events),
                 "us_per_event": 1e6 * t / len(events),
                 "saturation": events[-1].saturation,
-                "factorizations": eng.solver.factorizations,
+                "factorizations": eng.factorizations,
                 "active_set_iterations": eng.total_iterations,
             }
         )

@@ -209,8 +209,10 @@ class FlowEvent:
     """The filled pore is an outlet: the invading fluid has percolated."""
 
 
-class DynamicDrainage:
-    """Piston-like drainage at constant injection rate with capillary thresholds,
+class ReferenceDrainage:
+    """The slow, obvious implementation of :class:`DynamicDrainage` (the test oracle).
+
+    Piston-like drainage at constant injection rate with capillary thresholds,
     viscous pressure drops in both fluids, and trapping (MODEL.md §3).
 
     A stepper: :meth:`step` advances to the next pore-filling event and returns
@@ -235,7 +237,7 @@ class DynamicDrainage:
         rate: float,
         contact_angle: float = 0.0,
         radius: FloatArray | None = None,
-        solver: str = "lowrank",
+        solver: str = "direct",
         max_rank: int = 48,
         max_iterations: int = 200,
     ) -> None:
@@ -444,7 +446,7 @@ class DynamicDrainage:
         if self.solver.needs_refactor():
             self._refactor()
         cand, d, x, iters = self._solve_interval()
-        self.pressure = x
+        self.pressure = np.where(self.trapped, self._frozen, x)
         self.total_iterations += iters
         open_mask = np.isin(cand, list(self.open))
         c0, c1 = self.conns[cand, 0], self.conns[cand, 1]
@@ -541,6 +543,326 @@ class DynamicDrainage:
         return out
 
     # -- views -------------------------------------------------------------------
+    @property
+    def saturation(self) -> FloatArray:
+        """Invading-fluid saturation of each pore."""
+        return self.invader_volume / self.volume
+
+    @property
+    def invaded_volume(self) -> float:
+        return float(self.invader_volume.sum())
+
+    def pore_status(self) -> NDArray[np.int8]:
+        """0 defending, 1 filling, 2 invaded, 3 trapped (defending or partly filled)."""
+        s = np.zeros(self.network.n_pores, dtype=np.int8)
+        s[(self.invader_volume > 0) & ~self.invaded] = 1
+        s[self.invaded] = 2
+        s[self.trapped] = 3
+        return s
+
+
+class DynamicDrainage:
+    """Piston-like drainage at constant injection rate with capillary thresholds,
+    viscous pressure drops in both fluids, and trapping (MODEL.md §3).
+
+    A stepper: :meth:`step` advances to the next pore-filling event and returns
+    it; :meth:`run` steps to breakthrough.  Pressures are constant between
+    events, so each interval is solved exactly: an active-set solve decides
+    which menisci move (those with p_i − p_j > Pc carry q = g (p_i − p_j − Pc)),
+    then time advances until the first filling pore is full.
+    :meth:`update_radii` changes throat radii (entry pressures, conductances)
+    between steps, as mechanics does.
+
+    The inlet pore is full of invading fluid at t = 0: injected volume Q·t is
+    the invaded volume less the inlet pore's.  Trapped pores keep the pressure
+    they had when they were cut off.  The compiled core (``hmpnm._drainage``)
+    follows :class:`ReferenceDrainage` step for step.
+    """
+
+    def __init__(
+        self,
+        network: Network,
+        *,
+        interfacial_tension: float,
+        invading_viscosity: float,
+        defending_viscosity: float,
+        rate: float,
+        contact_angle: float = 0.0,
+        radius: FloatArray | None = None,
+        max_rank: int = 96,
+        max_iterations: int = 200,
+    ) -> None:
+        from . import _drainage as core
+        from ._cholesky import LaplacianCholesky
+        from .linsolve import fill_reducing_order
+
+        if rate <= 0:
+            raise CaseError(f"rate = {rate!r}: allowed range is (0, 1] m3_per_s")
+        self._core = core
+        self.network = network
+        self.gamma = float(interfacial_tension)
+        self.theta = float(contact_angle)
+        self.mu_in = float(invading_viscosity)
+        self.mu_def = float(defending_viscosity)
+        self.rate = float(rate)
+        n, nt = network.n_pores, network.n_throats
+        conns = np.ascontiguousarray(network.throat_conns, dtype=np.int64)
+        outlets = np.ascontiguousarray(network.outlets, dtype=np.bool_)
+        ends = conns.copy()
+        ends[outlets[ends]] = n
+        indptr, nbrs, thr = _adjacency(network)
+        self.volume = np.ascontiguousarray(network.pore_volume, dtype=float)
+        self.total_volume = float(self.volume.sum())
+        self._net = (conns, ends, indptr, nbrs, thr, outlets, self.volume)
+
+        order = getattr(network, "_order_cache", None)
+        if order is None:
+            order = fill_reducing_order(conns, n, outlets)
+            object.__setattr__(network, "_order_cache", order)
+        chol = LaplacianCholesky(conns, n, outlets, order)
+        nnz = chol.nnz
+        self._fac = (
+            chol._ap,
+            chol._ai,
+            chol._off_slot,
+            chol._diag_slot,
+            chol._inner,
+            chol._parent,
+            chol._lp,
+            np.zeros(nnz, dtype=np.int64),
+            np.zeros(nnz),
+            chol.perm,
+            chol.iperm,
+        )
+        cap = int(max_rank)
+        self._sol = (
+            np.zeros((n + 1, cap)),  # W
+            np.zeros((cap, cap)),  # G
+            np.zeros(cap, dtype=np.int64),  # ia_e
+            np.zeros(cap, dtype=np.int64),  # ja_e
+            np.zeros(cap, dtype=np.int64),  # kind_s
+            np.zeros(cap, dtype=np.int64),  # idx_s
+            np.zeros(cap),  # cdel
+            -np.ones(nt, dtype=np.int64),  # slot_t
+            -np.ones(n, dtype=np.int64),  # slot_p
+            np.zeros(nt),  # g_base
+            np.zeros(n),  # gr_base
+            np.zeros(n + 1),  # ys
+        )
+        self.invaded = np.zeros(n, dtype=np.bool_)
+        self.trapped = np.zeros(n, dtype=np.bool_)
+        self.invader_volume = np.zeros(n)
+        self._frozen = np.zeros(n)
+        self._ground = np.zeros(n)
+        self._g_now = np.zeros(nt)
+        self._is_open = np.zeros(nt, dtype=np.bool_)
+        self._cand = np.zeros(nt, dtype=np.int64)
+        self._cand_pos = -np.ones(nt, dtype=np.int64)
+        self._entry = np.zeros(nt)
+        self._g_in = np.zeros(nt)
+        self._g_def = np.zeros(nt)
+        self._coef = np.zeros(cap)
+        self._st = (
+            self.invaded,
+            self.trapped,
+            self.invader_volume,
+            self._frozen,
+            self._ground,
+            self._g_now,
+            self._is_open,
+            self._cand,
+            self._cand_pos,
+            self._entry,
+            self._g_in,
+            self._g_def,
+            self._coef,
+            np.zeros(n + 1),
+            np.zeros(n + 1),
+            -np.ones(n, dtype=np.int64),
+            np.zeros(n, dtype=np.int64),
+            np.zeros(n + 1),
+            np.zeros(n),
+            np.zeros(n, dtype=np.int64),
+            np.zeros(nt, dtype=np.bool_),
+            np.zeros(nt),
+            np.zeros(nt, dtype=np.int64),
+            np.zeros(n, dtype=np.bool_),
+            np.zeros(n, dtype=np.bool_),
+            np.zeros(n, dtype=np.int64),
+        )
+        self._fs = np.zeros(core.F_LEN)
+        self._fs[core.F_RATE] = self.rate
+        self._meta = np.zeros(core.M_LEN, dtype=np.int64)
+        self._meta[core.M_INLET] = network.inlet
+        self._meta[core.M_MAXIT] = int(max_iterations)
+        self._dvec = np.zeros(nt)
+        self.pressure = np.zeros(n)
+        self._pressure_buf = np.zeros(n)
+        self.done = False
+        self.breakthrough = False
+
+        inlet = network.inlet
+        self.invaded[inlet] = True
+        self.invader_volume[inlet] = self.volume[inlet]
+        for k in range(indptr[inlet], indptr[inlet + 1]):
+            if not self.invaded[nbrs[k]]:
+                core._cand_add(int(thr[k]), self._cand, self._cand_pos, self._meta)
+        self._set_geometry(network.throat_radius if radius is None else radius)
+        self._fs[core.F_STAB] = float(np.median(self._g_def))
+        self._refactor()
+
+    # -- geometry --------------------------------------------------------------------
+    def _set_geometry(self, radius: FloatArray) -> None:
+        net = self.network
+        r = np.asarray(radius, dtype=float)
+        self.radius = r.copy()
+        self._entry[:] = entry_pressure(r, self.gamma, self.theta)
+        self._g_in[:] = net.throat_share * conductance(r, net.throat_length, self.mu_in)
+        self._g_def[:] = net.throat_share * conductance(r, net.throat_length, self.mu_def)
+        i, j = net.throat_conns[:, 0], net.throat_conns[:, 1]
+        inv_i, inv_j = self.invaded[i], self.invaded[j]
+        g = np.where(inv_i & inv_j, self._g_in, self._g_def)
+        men = inv_i ^ inv_j
+        g[men] = np.where(self._is_open[men], self._g_in[men], 0.0)
+        self._g_now[:] = g
+
+    @property
+    def entry(self) -> FloatArray:
+        """Entry pressure of every throat, Pa."""
+        return self._entry
+
+    def update_radii(self, radius: FloatArray) -> None:
+        """New throat radii (m): entry pressures and conductances follow."""
+        self._set_geometry(radius)
+        self._refactor()
+
+    def _refactor(self) -> None:
+        if not self._core.factor(self._net, self._fac, self._sol, self._st, self._fs, self._meta):
+            raise FlowDidNotConverge("pressure matrix is not positive definite")
+
+    # -- stepping ----------------------------------------------------------------------
+    def _fail(self, status: int) -> None:
+        core = self._core
+        msg = {
+            core.NO_MENISCUS: "no meniscus can move: the invading cluster is sealed "
+            "(all its neighbours invaded or trapped) before breakthrough",
+            core.NOT_CONVERGED: "active-set solve did not converge in "
+            f"{self._meta[core.M_MAXIT]} iterations (event {self.events + 1})",
+            core.NOT_SPD: "pressure matrix is not positive definite",
+            core.NO_FILLING: "no pore is filling although the solve converged",
+        }[status]
+        raise FlowDidNotConverge(msg)
+
+    def step(self, want_pressure: bool = True) -> FlowEvent:
+        """Advance to the next pore-filling event.  With ``want_pressure`` (default)
+        :attr:`pressure` is the field of the interval that just ended."""
+        if self.done:
+            raise StopIteration("drainage already reached breakthrough")
+        core = self._core
+        status, pore, dt, p_in, nfill, iters, ntr = core.step(
+            self._net,
+            self._fac,
+            self._sol,
+            self._st,
+            self._fs,
+            self._meta,
+            self._dvec,
+            self._pressure_buf,
+            want_pressure,
+        )
+        if status not in (core.OK, core.BREAKTHROUGH):
+            self._fail(status)
+        if want_pressure:
+            self.pressure = np.where(self.trapped, self._frozen, self._pressure_buf)
+        bt = status == core.BREAKTHROUGH
+        if bt:
+            self.done = self.breakthrough = True
+        return FlowEvent(
+            index=self.events,
+            pore=int(pore),
+            time=self.time,
+            dt=float(dt),
+            injected_volume=self.rate * self.time,
+            inlet_pressure=float(p_in),
+            saturation=float(self.invader_volume.sum() / self.total_volume),
+            filling=int(nfill),
+            iterations=int(iters),
+            newly_trapped=int(ntr),
+            breakthrough=bt,
+        )
+
+    def run(self, max_events: int | None = None) -> list[FlowEvent]:
+        """Step until breakthrough (or ``max_events``); return the events.  Runs in
+        compiled code; :attr:`pressure` is the last interval's field."""
+        core = self._core
+        limit = self.network.n_pores if max_events is None else int(max_events)
+        rec_i = np.zeros((limit, 5), dtype=np.int64)
+        rec_f = np.zeros((limit, 4))
+        k = core.run(
+            self._net,
+            self._fac,
+            self._sol,
+            self._st,
+            self._fs,
+            self._meta,
+            self._dvec,
+            self._pressure_buf,
+            limit,
+            rec_i,
+            rec_f,
+        )
+        first = self.events - k + 1
+        out = []
+        for e in range(k):
+            status = int(rec_i[e, 0])
+            if status not in (core.OK, core.BREAKTHROUGH):
+                self._fail(status)
+            out.append(
+                FlowEvent(
+                    index=first + e,
+                    pore=int(rec_i[e, 1]),
+                    time=float(rec_f[e, 1]),
+                    dt=float(rec_f[e, 0]),
+                    injected_volume=self.rate * float(rec_f[e, 1]),
+                    inlet_pressure=float(rec_f[e, 2]),
+                    saturation=float(rec_f[e, 3] / self.total_volume),
+                    filling=int(rec_i[e, 2]),
+                    iterations=int(rec_i[e, 3]),
+                    newly_trapped=int(rec_i[e, 4]),
+                    breakthrough=status == core.BREAKTHROUGH,
+                )
+            )
+            if status == core.BREAKTHROUGH:
+                self.done = self.breakthrough = True
+        return out
+
+    # -- views -------------------------------------------------------------------------
+    @property
+    def time(self) -> float:
+        return float(self._fs[self._core.F_TIME])
+
+    @property
+    def events(self) -> int:
+        return int(self._meta[self._core.M_EVENTS])
+
+    @property
+    def total_iterations(self) -> int:
+        return int(self._meta[self._core.M_ITERS])
+
+    @property
+    def factorizations(self) -> int:
+        return int(self._meta[self._core.M_FACTORS])
+
+    @property
+    def columns(self) -> int:
+        return int(self._meta[self._core.M_COLUMNS])
+
+    @property
+    def open_menisci(self) -> NDArray[np.int64]:
+        nc = int(self._meta[self._core.M_NCAND])
+        cand = self._cand[:nc]
+        return np.sort(cand[self._is_open[cand]])
+
     @property
     def saturation(self) -> FloatArray:
         """Invading-fluid saturation of each pore."""

@@ -211,19 +211,41 @@ def test_capillary_limit_same_order_as_invasion_percolation(seed):
     assert eng.trapped.sum() > 0  # the test would be empty without trapping
 
 
-def test_lowrank_solver_equals_direct_oracle_1e10():
-    """Woodbury-updated solves give the same events as refactorizing every solve."""
+@pytest.mark.parametrize("max_rank", [8, 96])
+def test_compiled_engine_equals_reference_oracle_1e10(max_rank):
+    """The compiled Woodbury engine gives the events of the slow reference, which
+    refactorizes for every solve (and of its Python low-rank variant)."""
     net = network.lattice(16, seed=7)
     q = _rate_for_ca(1e-2, 0.028)
-    fast = _engine(net, 0.028, 1e-3, q, max_rank=16).run()
-    slow = _engine(net, 0.028, 1e-3, q, solver="direct").run()
-    assert [e.pore for e in fast] == [e.pore for e in slow]
-    t_fast = np.array([e.time for e in fast])
-    t_slow = np.array([e.time for e in slow])
-    assert np.abs(t_fast - t_slow).max() <= 1e-10 * t_slow.max()
-    p_fast = np.array([e.inlet_pressure for e in fast])
-    p_slow = np.array([e.inlet_pressure for e in slow])
-    assert np.abs(p_fast - p_slow).max() <= 1e-10 * np.abs(p_slow).max()
+    fast = _engine(net, 0.028, 1e-3, q, max_rank=max_rank).run()
+    kw = dict(interfacial_tension=GAMMA, invading_viscosity=0.028, defending_viscosity=1e-3, rate=q)
+    slow = flow.ReferenceDrainage(net, solver="direct", **kw).run()
+    mid = flow.ReferenceDrainage(net, solver="lowrank", max_rank=16, **kw).run()
+    for other in (slow, mid):
+        assert [e.pore for e in fast] == [e.pore for e in other]
+        t_fast = np.array([e.time for e in fast])
+        t_other = np.array([e.time for e in other])
+        assert np.abs(t_fast - t_other).max() <= 1e-10 * t_other.max()
+        p_fast = np.array([e.inlet_pressure for e in fast])
+        p_other = np.array([e.inlet_pressure for e in other])
+        assert np.abs(p_fast - p_other).max() <= 1e-10 * np.abs(p_other).max()
+
+
+def test_compiled_engine_pressure_field_equals_reference_1e10():
+    """Event by event, the full pressure field and the trapped set match the oracle."""
+    net = network.lattice(14, seed=9)
+    q = _rate_for_ca(1e-4, 1e-3)
+    kw = dict(interfacial_tension=GAMMA, invading_viscosity=1e-3, defending_viscosity=1e-3, rate=q)
+    fast = flow.DynamicDrainage(net, max_rank=12, **kw)
+    slow = flow.ReferenceDrainage(net, solver="direct", **kw)
+    while not slow.done:
+        a, b = fast.step(), slow.step()
+        assert a.pore == b.pore
+        scale = np.abs(slow.pressure).max()
+        assert np.abs(fast.pressure - slow.pressure).max() <= 1e-10 * scale
+        assert np.array_equal(fast.trapped, slow.trapped)
+    assert fast.done
+    assert slow.trapped.sum() > 0
 
 
 def _mean_saturation(mu_in, mu_def, ca, seeds=range(3), n=24):

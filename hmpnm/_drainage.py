@@ -1,0 +1,804 @@
+"""Compiled core of the dynamic drainage engine (numba).
+
+The state lives in numpy arrays owned by :class:`hmpnm.flow.DynamicDrainage`
+and travels here as four tuples:
+
+- ``net``  = (conns, ends, indptr, nbrs, thr, outlets, volume)
+- ``fac``  = (ap, ai, off_slot, diag_slot, inner, parent, lp, li, lx, perm, iperm)
+- ``sol``  = (W, G, ia_e, ja_e, kind_s, idx_s, cdel, slot_t, slot_p, g_base, gr_base, ys)
+- ``st``   = (invaded, trapped, vol_in, frozen, ground, g_now, is_open, cand, cand_pos,
+              entry, g_in, g_def, coef, yl, work, mark, path, col, inflow, queue,
+              base_open, base_sign, base_list)
+
+with float scalars in ``fs`` (F_* indices) and integers in ``meta`` (M_*).
+The algorithm is that of :class:`hmpnm.flow.ReferenceDrainage` (the slow,
+obvious oracle).  Pressure solves use a Cholesky factorization of a base
+matrix B and Woodbury updates for the terms (throat dipoles u = e_i − e_j,
+pore unit vectors) whose conductance changed since:
+
+    x = y_s + W (r − z),   z = (I + C G_AA)⁻¹ C (U_Aᵀ y_s + G_A: r)
+
+W holds B⁻¹u for every cached term, G = UᵀW, C the changes of the active
+terms A, y_s = B⁻¹(injection + trapped-pore terms + capillary terms of the
+menisci open in the base), r the capillary terms of the menisci opened or
+closed since.  When the column slots run out the current matrix is
+refactorized as the new base.
+
+Only the rows of W of the "front" F (the endpoints of every candidate
+meniscus and cached term, and the inlet) are kept: the backward solves run
+only over the elimination-tree ancestors of F (``in_a``), about a third of
+the factor.  A pore joining F gets its row from one such solve (W[q, s] =
+u_sᵀ B⁻¹ e_q); the full pressure field, when wanted, is y_s + B⁻¹ U coef.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from ._cholesky import _numeric
+
+# meta (int64) indices
+M_SLOTS = 0  # cached columns
+M_STATIC_OK = 1  # y_s is up to date
+M_FACTORS = 2  # factorizations so far
+M_COLUMNS = 3  # columns computed so far
+M_NCAND = 4  # candidate menisci
+M_ITERS = 5  # active-set iterations so far
+M_STAMP = 6  # BFS stamp
+M_INLET = 7  # inlet pore
+M_MAXIT = 8  # active-set iteration limit
+M_EVENTS = 9  # events so far
+M_NBASE = 10  # menisci open in the base matrix
+M_DONE = 11  # slots whose column is computed (the rest wait for flush())
+M_NF = 12  # pores with valid rows of W (the "front")
+M_LEN = 14
+
+# fs (float64) indices
+F_RATE = 0  # Q, m³/s
+F_STAB = 1  # inlet stabilizer / trapped-pore ground, m³/(s·Pa)
+F_TIME = 2  # s
+F_LEN = 4
+
+# step() status codes
+OK = 0
+BREAKTHROUGH = 1
+NO_MENISCUS = 2
+NOT_CONVERGED = 3
+NOT_SPD = 4
+NO_FILLING = 5
+
+
+@njit(cache=True)
+def column(fac, a, b, n, work, path, in_a):  # pragma: no cover - compiled
+    """work (permuted order) = B⁻¹(e_a − e_b) on the nodes of ``in_a`` (an index
+    ≥ n drops its term); a and b must lie in the front.
+
+    The forward solve runs over the elimination-tree paths of a and b, the
+    backward solve over the ancestor closure ``in_a`` only."""
+    lp, li, lx, parent, iperm = fac[6], fac[7], fac[8], fac[5], fac[10]
+    for k in range(n):
+        work[k] = 0.0
+    length = 0
+    for end in range(2):
+        node = a if end == 0 else b
+        if node >= n:
+            continue
+        q = iperm[node]
+        work[q] += 1.0 if end == 0 else -1.0
+        while q != -1:
+            path[length] = q
+            length += 1
+            q = parent[q]
+    nodes = np.unique(path[:length])
+    for t in range(nodes.size):
+        j = nodes[t]
+        yj = work[j] / lx[lp[j]]
+        work[j] = yj
+        if yj != 0.0:
+            for p in range(lp[j] + 1, lp[j + 1]):
+                work[li[p]] -= lx[p] * yj
+    for j in range(n - 1, -1, -1):
+        if not in_a[j]:
+            continue
+        acc = work[j]
+        for p in range(lp[j] + 1, lp[j + 1]):
+            acc -= lx[p] * work[li[p]]
+        work[j] = acc / lx[lp[j]]
+
+
+@njit(cache=True)
+def ensure_front(q, net, fac, sol, st, meta):  # pragma: no cover - compiled
+    """Make pore q (< n) part of the front: mark its ancestors and give it its row
+    of W for every computed column."""
+    in_a, in_f, f_list, work, path = st[20 + 3], st[20 + 4], st[20 + 5], st[14], st[16]
+    n = net[5].size
+    if q >= n or in_f[q]:
+        return
+    parent, iperm = fac[5], fac[10]
+    in_f[q] = True
+    f_list[meta[M_NF]] = q
+    meta[M_NF] += 1
+    j = iperm[q]
+    while j != -1 and not in_a[j]:
+        in_a[j] = True
+        j = parent[j]
+    done = meta[M_DONE]
+    if done == 0:
+        return
+    W, ia_e, ja_e = sol[0], sol[2], sol[3]
+    column(fac, q, n, n, work, path, in_a)
+    meta[M_COLUMNS] += 1
+    for s in range(done):
+        a = ia_e[s]
+        b = ja_e[s]
+        v = work[iperm[a]] if a < n else 0.0
+        if b < n:
+            v -= work[iperm[b]]
+        W[q, s] = v
+
+
+@njit(cache=True)
+def full_solve(fac, b, n, out, work):  # pragma: no cover - compiled
+    """out[:n] = B⁻¹ b in pore order; out[n] = 0."""
+    lp, li, lx, perm, iperm = fac[6], fac[7], fac[8], fac[9], fac[10]
+    for k in range(n):
+        work[k] = b[perm[k]]
+    for j in range(n):
+        yj = work[j] / lx[lp[j]]
+        work[j] = yj
+        for p in range(lp[j] + 1, lp[j + 1]):
+            work[li[p]] -= lx[p] * yj
+    for j in range(n - 1, -1, -1):
+        acc = work[j]
+        for p in range(lp[j] + 1, lp[j + 1]):
+            acc -= lx[p] * work[li[p]]
+        work[j] = acc / lx[lp[j]]
+    for k in range(n):
+        out[k] = work[iperm[k]]
+    out[n] = 0.0
+
+
+@njit(cache=True)
+def add_slot(kind, idx, net, fac, sol, st, meta):  # pragma: no cover - compiled
+    """Give a term (kind 0: throat idx, 1: pore idx) a slot; its column is computed
+    by the next :func:`flush`.  Returns the slot, or −1 when every slot is taken."""
+    ends, outlets = net[1], net[5]
+    W, ia_e, ja_e, kind_s, idx_s = sol[0], sol[2], sol[3], sol[4], sol[5]
+    slot_t, slot_p = sol[7], sol[8]
+    n = outlets.size
+    m = meta[M_SLOTS]
+    if m >= W.shape[1]:
+        return -1
+    if kind == 0:
+        slot_t[idx] = m
+        ia_e[m] = ends[idx, 0]
+        ja_e[m] = ends[idx, 1]
+    else:
+        slot_p[idx] = m
+        ia_e[m] = n if outlets[idx] else idx
+        ja_e[m] = n
+    kind_s[m] = kind
+    idx_s[m] = idx
+    sol[6][m] = 0.0
+    meta[M_SLOTS] = m + 1
+    ensure_front(ia_e[m], net, fac, sol, st, meta)
+    ensure_front(ja_e[m], net, fac, sol, st, meta)
+    return m
+
+
+@njit(cache=True)
+def flush(net, fac, sol, st, meta):  # pragma: no cover - compiled
+    """Compute the front rows of the columns B⁻¹u of every slot added since the last
+    flush, and their rows and columns of G."""
+    W, G, ia_e, ja_e = sol[0], sol[1], sol[2], sol[3]
+    work, path = st[14], st[16]
+    in_a, f_list = st[23], st[25]
+    iperm = fac[10]
+    n = net[5].size
+    m0 = meta[M_DONE]
+    m = meta[M_SLOTS]
+    if m <= m0:
+        return
+    nf = meta[M_NF]
+    for c in range(m0, m):
+        column(fac, ia_e[c], ja_e[c], n, work, path, in_a)
+        for f in range(nf):
+            q = f_list[f]
+            W[q, c] = work[iperm[q]]
+        W[n, c] = 0.0
+    for c in range(m0, m):
+        for s in range(m):
+            v = W[ia_e[s], c] - W[ja_e[s], c]
+            G[s, c] = v
+            G[c, s] = v
+    meta[M_DONE] = m
+    meta[M_COLUMNS] += m - m0
+
+
+@njit(cache=True)
+def factor(net, fac, sol, st, fs, meta):  # pragma: no cover - compiled
+    """Factorize the current matrix as the new base (inlet stabilized); drop the
+    cached columns.  Returns False if the matrix is not positive definite."""
+    conns, outlets = net[0], net[5]
+    ap, ai, off_slot, diag_slot, inner, parent, lp = (
+        fac[0],
+        fac[1],
+        fac[2],
+        fac[3],
+        fac[4],
+        fac[5],
+        fac[6],
+    )
+    li, lx, perm = fac[7], fac[8], fac[9]
+    kind_s, idx_s, cdel, slot_t, slot_p, g_base, gr_base = (
+        sol[4],
+        sol[5],
+        sol[6],
+        sol[7],
+        sol[8],
+        sol[9],
+        sol[10],
+    )
+    ground, g_now = st[4], st[5]
+    n = outlets.size
+    nt = g_now.size
+    inlet = meta[M_INLET]
+    diag = np.zeros(n)
+    for t in range(nt):
+        i = conns[t, 0]
+        j = conns[t, 1]
+        if not outlets[i]:
+            diag[i] += g_now[t]
+        if not outlets[j]:
+            diag[j] += g_now[t]
+    for k in range(n):
+        gr_base[k] = ground[k]
+    gr_base[inlet] += fs[F_STAB]
+    for k in range(n):
+        if outlets[k]:
+            diag[k] = 1.0
+        else:
+            diag[k] += gr_base[k]
+    ax = np.empty(ai.size)
+    for s in range(inner.size):
+        ax[off_slot[s]] = -g_now[inner[s]]
+    for k in range(n):
+        ax[diag_slot[k]] = diag[perm[k]]
+    li_new, lx_new, ok = _numeric(ap, ai, ax, parent, lp, n)
+    if not ok:
+        return False
+    li[:] = li_new
+    lx[:] = lx_new
+    for t in range(nt):
+        g_base[t] = g_now[t]
+    for s in range(meta[M_SLOTS]):
+        if kind_s[s] == 0:
+            slot_t[idx_s[s]] = -1
+        else:
+            slot_p[idx_s[s]] = -1
+        cdel[s] = 0.0
+    meta[M_SLOTS] = 0
+    meta[M_DONE] = 0
+    meta[M_STATIC_OK] = 0
+    meta[M_FACTORS] += 1
+    # A new front: the inlet and the endpoints of every candidate meniscus.
+    in_a, in_f, f_list = st[23], st[24], st[25]
+    for f in range(meta[M_NF]):
+        in_f[f_list[f]] = False
+    for j in range(n):
+        in_a[j] = False
+    meta[M_NF] = 0
+    ensure_front(inlet, net, fac, sol, st, meta)
+    cand_ = st[7]
+    for k in range(meta[M_NCAND]):
+        t = cand_[k]
+        ensure_front(conns[t, 0], net, fac, sol, st, meta)
+        ensure_front(conns[t, 1], net, fac, sol, st, meta)
+    # The menisci open now carry their capillary terms in y_s from here on.
+    invaded, is_open, cand = st[0], st[6], st[7]
+    base_open, base_sign, base_list = st[20], st[21], st[22]
+    for b in range(meta[M_NBASE]):
+        base_open[base_list[b]] = False
+    nb = 0
+    for k in range(meta[M_NCAND]):
+        t = cand[k]
+        if is_open[t]:
+            base_open[t] = True
+            base_sign[t] = 1.0 if invaded[conns[t, 0]] else -1.0
+            base_list[nb] = t
+            nb += 1
+    meta[M_NBASE] = nb
+    s = add_slot(1, inlet, net, fac, sol, st, meta)
+    cdel[s] = ground[inlet] - gr_base[inlet]
+    return True
+
+
+@njit(cache=True)
+def set_term(kind, idx, net, fac, sol, st, fs, meta):  # pragma: no cover - compiled
+    """Record that throat (kind 0) or pore (kind 1) ``idx`` changed in st's g_now /
+    ground.  Refactorizes when out of slots.  Returns False if not SPD."""
+    cdel, slot_t, slot_p, g_base, gr_base = sol[6], sol[7], sol[8], sol[9], sol[10]
+    if kind == 0:
+        delta = st[5][idx] - g_base[idx]
+        s = slot_t[idx]
+    else:
+        delta = st[4][idx] - gr_base[idx]
+        s = slot_p[idx]
+    if s >= 0:
+        cdel[s] = delta
+        return True
+    if delta == 0.0:
+        return True
+    s = add_slot(kind, idx, net, fac, sol, st, meta)
+    if s < 0:
+        return factor(net, fac, sol, st, fs, meta)
+    cdel[s] = delta
+    return True
+
+
+@njit(cache=True)
+def ensure_slot(t, net, fac, sol, st, fs, meta):  # pragma: no cover - compiled
+    """Slot of throat t's column, adding one (refactorizing if full); −1 if not SPD."""
+    s = sol[7][t]
+    if s >= 0:
+        return s
+    s = add_slot(0, t, net, fac, sol, st, meta)
+    if s >= 0:
+        return s
+    if not factor(net, fac, sol, st, fs, meta):
+        return -1
+    return add_slot(0, t, net, fac, sol, st, meta)
+
+
+@njit(cache=True)
+def _add_dipole(b, ends, t, coef, n):  # pragma: no cover - compiled
+    if ends[t, 0] < n:
+        b[ends[t, 0]] += coef
+    if ends[t, 1] < n:
+        b[ends[t, 1]] -= coef
+
+
+@njit(cache=True)
+def static_solve(net, fac, sol, st, fs, meta):  # pragma: no cover - compiled
+    """y_s = B⁻¹(Q e_inlet + Σ_trapped ground·frozen e_k + base-open capillary terms)."""
+    ends, outlets = net[1], net[5]
+    trapped, frozen, ground, work = st[1], st[3], st[4], st[14]
+    entry, g_in, base_sign, base_list = st[9], st[10], st[21], st[22]
+    n = outlets.size
+    b = np.zeros(n)
+    b[meta[M_INLET]] = fs[F_RATE]
+    for k in range(n):
+        if trapped[k] and not outlets[k]:
+            b[k] += ground[k] * frozen[k]
+    for i in range(meta[M_NBASE]):
+        t = base_list[i]
+        _add_dipole(b, ends, t, base_sign[t] * g_in[t] * entry[t], n)
+    full_solve(fac, b, n, sol[11], work)
+    meta[M_STATIC_OK] = 1
+
+
+@njit(cache=True)
+def pressure_at(p, sol, coef, m, ys):  # pragma: no cover - compiled
+    W = sol[0]
+    acc = ys[p]
+    for s in range(m):
+        acc += W[p, s] * coef[s]
+    return acc
+
+
+@njit(cache=True)
+def pressure_all(net, fac, sol, st, coef, m, out, ys):  # pragma: no cover - compiled
+    """out[:n] = ys + B⁻¹ Σ_s coef_s u_s: the whole field of the current solution."""
+    ia_e, ja_e = sol[2], sol[3]
+    n = net[5].size
+    b = np.zeros(n)
+    for s in range(m):
+        if ia_e[s] < n:
+            b[ia_e[s]] += coef[s]
+        if ja_e[s] < n:
+            b[ja_e[s]] -= coef[s]
+    full = np.zeros(n + 1)
+    full_solve(fac, b, n, full, st[14])
+    for p in range(n):
+        out[p] = ys[p] + full[p]
+
+
+@njit(cache=True)
+def _meniscus_sign(t, conns, invaded):  # pragma: no cover - compiled
+    return 1.0 if invaded[conns[t, 0]] else -1.0
+
+
+@njit(cache=True)
+def interval(net, fac, sol, st, fs, meta, dvec):  # pragma: no cover - compiled
+    """Active-set solve of the current interval.
+
+    On success st's is_open holds the open menisci, coef the Woodbury
+    coefficients and yl the base part of the pressure field p = yl + W coef
+    (valid with the current slots), and dvec[k] the drive p_inv − p_def − Pc
+    of candidate k.  Returns a status."""
+    conns = net[0]
+    invaded, g_now, is_open, cand, cand_pos = st[0], st[5], st[6], st[7], st[8]
+    entry, g_in, coef = st[9], st[10], st[12]
+    W, cdel, G, ia_e, ja_e = sol[0], sol[6], sol[1], sol[2], sol[3]
+    nc = meta[M_NCAND]
+    if nc == 0:
+        return NO_MENISCUS
+    any_open = False
+    for k in range(nc):
+        if is_open[cand[k]]:
+            any_open = True
+            break
+    if not any_open:
+        best = 0
+        for k in range(nc):
+            if entry[cand[k]] < entry[cand[best]]:
+                best = k
+        is_open[cand[best]] = True
+    pmax = 0.0
+    for k in range(nc):
+        pmax = max(pmax, entry[cand[k]])
+    tol0 = 1e-10 * pmax
+    maxit = meta[M_MAXIT]
+    ends, outlets = net[1], net[5]
+    n = outlets.size
+    yl, work = st[13], st[14]
+    base_open, base_sign, base_list = st[20], st[21], st[22]
+    loose = np.zeros(n)
+    for it in range(1, maxit + 1):
+        # Conductances of the candidates follow their open state.
+        for k in range(nc):
+            t = cand[k]
+            target = g_in[t] if is_open[t] else 0.0
+            if g_now[t] != target:
+                g_now[t] = target
+                if not set_term(0, t, net, fac, sol, st, fs, meta):
+                    return NOT_SPD
+        if meta[M_STATIC_OK] == 0:
+            static_solve(net, fac, sol, st, fs, meta)
+        # Capillary terms of menisci whose open state differs from the base's:
+        # through their cached column, or (no slot left) one extra solve.
+        r = np.zeros(W.shape[1])
+        n_loose = 0
+        for k in range(nc):
+            t = cand[k]
+            if is_open[t] and not base_open[t]:
+                c = (1.0 if invaded[conns[t, 0]] else -1.0) * g_in[t] * entry[t]
+                s_ = sol[7][t]
+                if s_ < 0:
+                    s_ = add_slot(0, t, net, fac, sol, st, meta)
+                if s_ >= 0:
+                    r[s_] += c
+                else:
+                    _add_dipole(loose, ends, t, c, n)
+                    n_loose += 1
+        for i in range(meta[M_NBASE]):
+            t = base_list[i]
+            if not (is_open[t] and cand_pos[t] >= 0):
+                c = -base_sign[t] * g_in[t] * entry[t]
+                s_ = sol[7][t]
+                if s_ < 0:
+                    s_ = add_slot(0, t, net, fac, sol, st, meta)
+                if s_ >= 0:
+                    r[s_] += c
+                else:
+                    _add_dipole(loose, ends, t, c, n)
+                    n_loose += 1
+        flush(net, fac, sol, st, meta)
+        m = meta[M_SLOTS]
+        ys = sol[11]
+        if n_loose > 0:
+            full_solve(fac, loose, n, yl, work)
+            for p in range(n + 1):
+                yl[p] += ys[p]
+            ys = yl
+            for p in range(n):
+                loose[p] = 0.0
+        na = 0
+        act = np.empty(m, dtype=np.int64)
+        for s in range(m):
+            if cdel[s] != 0.0:
+                act[na] = s
+                na += 1
+        for s in range(m):
+            coef[s] = r[s]
+        if na > 0:
+            mat = np.empty((na, na))
+            rhs = np.empty(na)
+            for a in range(na):
+                sa = act[a]
+                acc = ys[ia_e[sa]] - ys[ja_e[sa]]
+                for s in range(m):
+                    acc += G[sa, s] * r[s]
+                rhs[a] = cdel[sa] * acc
+                for b in range(na):
+                    mat[a, b] = cdel[sa] * G[sa, act[b]]
+                mat[a, a] += 1.0
+            z = np.linalg.solve(mat, rhs)
+            for a in range(na):
+                coef[act[a]] -= z[a]
+        # Drives of every candidate meniscus.
+        xmax = 0.0
+        for k in range(nc):
+            t = cand[k]
+            i = conns[t, 0]
+            j = conns[t, 1]
+            xi = pressure_at(i, sol, coef, m, ys)
+            xj = pressure_at(j, sol, coef, m, ys)
+            if invaded[i]:
+                dvec[k] = xi - xj - entry[t]
+            else:
+                dvec[k] = xj - xi - entry[t]
+            xmax = max(xmax, abs(xi), abs(xj))
+        tol = tol0 + 1e-12 * xmax
+        n_viol = 0
+        worst = -1
+        worst_v = 0.0
+        for k in range(nc):
+            t = cand[k]
+            v = 0.0
+            if is_open[t] and dvec[k] < -tol:
+                v = -dvec[k]
+            elif not is_open[t] and dvec[k] > tol:
+                v = dvec[k]
+            if v > 0.0:
+                n_viol += 1
+                if v > worst_v:
+                    worst_v = v
+                    worst = k
+        meta[M_ITERS] += 1
+        if n_viol == 0:
+            if n_loose == 0:
+                for p in range(n + 1):
+                    yl[p] = ys[p]
+            return OK
+        if it <= 8:
+            for k in range(nc):
+                t = cand[k]
+                if is_open[t] and dvec[k] < -tol:
+                    is_open[t] = False
+                elif not is_open[t] and dvec[k] > tol:
+                    is_open[t] = True
+        else:
+            # Guard against cycling: change only the most violated meniscus.
+            t = cand[worst]
+            is_open[t] = not is_open[t]
+        any_open = False
+        for k in range(nc):
+            if is_open[cand[k]]:
+                any_open = True
+                break
+        if not any_open:
+            best = 0
+            for k in range(nc):
+                if dvec[k] > dvec[best]:
+                    best = k
+            is_open[cand[best]] = True
+    return NOT_CONVERGED
+
+
+@njit(cache=True)
+def _cand_add(t, cand, cand_pos, meta):  # pragma: no cover - compiled
+    if cand_pos[t] >= 0:
+        return
+    k = meta[M_NCAND]
+    cand[k] = t
+    cand_pos[t] = k
+    meta[M_NCAND] = k + 1
+
+
+@njit(cache=True)
+def _cand_remove(t, cand, cand_pos, meta):  # pragma: no cover - compiled
+    k = cand_pos[t]
+    if k < 0:
+        return
+    last = meta[M_NCAND] - 1
+    moved = cand[last]
+    cand[k] = moved
+    cand_pos[moved] = k
+    cand_pos[t] = -1
+    meta[M_NCAND] = last
+
+
+@njit(cache=True)
+def invade(pore, net, fac, sol, st, fs, meta, m_coef):  # pragma: no cover - compiled
+    """Mark ``pore`` invaded; update menisci, conductances and trapping.
+
+    Pressures of newly trapped pores are frozen from the interval's field
+    (coef with m_coef slots, read before any change).  Returns (ok, trapped)."""
+    indptr, nbrs, thr, outlets = net[2], net[3], net[4], net[5]
+    invaded, trapped, frozen, ground, g_now, is_open = st[0], st[1], st[3], st[4], st[5], st[6]
+    cand, cand_pos, g_in, coef, mark, queue = st[7], st[8], st[10], st[12], st[15], st[19]
+    n = outlets.size
+    invaded[pore] = True
+    # Trapping first, while the interval's pressures can still be read.
+    n_trapped = 0
+    free = np.empty(4, dtype=np.int64)
+    nfree = 0
+    for k in range(indptr[pore], indptr[pore + 1]):
+        q = nbrs[k]
+        if not invaded[q] and not trapped[q]:
+            if nfree < 4:
+                free[nfree] = q
+            nfree += 1
+    new_trapped = np.empty(0, dtype=np.int64)
+    if nfree >= 2:
+        found = np.empty(n, dtype=np.int64)
+        nfound = 0
+        for f in range(min(nfree, 4)):
+            q0 = free[f]
+            if trapped[q0]:
+                continue
+            meta[M_STAMP] += 1
+            stamp = meta[M_STAMP]
+            head = 0
+            tail = 0
+            queue[tail] = q0
+            tail += 1
+            mark[q0] = stamp
+            reached = bool(outlets[q0])
+            while head < tail and not reached:
+                p = queue[head]
+                head += 1
+                for kk in range(indptr[p], indptr[p + 1]):
+                    q = nbrs[kk]
+                    if invaded[q] or trapped[q] or mark[q] == stamp:
+                        continue
+                    mark[q] = stamp
+                    queue[tail] = q
+                    tail += 1
+                    if outlets[q]:
+                        reached = True
+                        break
+            if not reached:
+                for h in range(tail):
+                    p = queue[h]
+                    trapped[p] = True
+                    found[nfound] = p
+                    nfound += 1
+        new_trapped = found[:nfound]
+        n_trapped = nfound
+        if nfound > 0:
+            field = np.zeros(n)
+            pressure_all(net, fac, sol, st, coef, m_coef, field, st[13])
+            for h in range(nfound):
+                frozen[found[h]] = field[found[h]]
+    # Guess which new menisci open, from the interval's pressures (saves
+    # active-set iterations; the solve corrects a wrong guess).
+    entry = st[9]
+    # Once full, the pore joins the invading cluster: take the pressure of its
+    # highest invaded neighbour.
+    p_here = -np.inf
+    for k in range(indptr[pore], indptr[pore + 1]):
+        q = nbrs[k]
+        if invaded[q] and q != pore:
+            p_here = max(p_here, pressure_at(q, sol, coef, m_coef, st[13]))
+    guess = np.zeros(4, dtype=np.bool_)
+    g_k = 0
+    for k in range(indptr[pore], indptr[pore + 1]):
+        q = nbrs[k]
+        if not invaded[q] and not trapped[q] and g_k < 4:
+            ensure_front(q, net, fac, sol, st, meta)
+            guess[g_k] = p_here - pressure_at(q, sol, coef, m_coef, st[13]) > entry[thr[k]]
+            g_k += 1
+    g_k = 0
+    for k in range(indptr[pore], indptr[pore + 1]):
+        t = thr[k]
+        q = nbrs[k]
+        if invaded[q]:
+            _cand_remove(t, cand, cand_pos, meta)
+            is_open[t] = False
+            if g_now[t] != g_in[t]:
+                g_now[t] = g_in[t]
+                if not set_term(0, t, net, fac, sol, st, fs, meta):
+                    return False, n_trapped
+        elif not trapped[q]:
+            _cand_add(t, cand, cand_pos, meta)
+            opened = guess[g_k] if g_k < 4 else False
+            g_k += 1
+            is_open[t] = opened
+            target = g_in[t] if opened else 0.0
+            if g_now[t] != target:
+                g_now[t] = target
+                if not set_term(0, t, net, fac, sol, st, fs, meta):
+                    return False, n_trapped
+    for h in range(new_trapped.size):
+        p = new_trapped[h]
+        ground[p] = fs[F_STAB]
+        if not set_term(1, p, net, fac, sol, st, fs, meta):
+            return False, n_trapped
+        for kk in range(indptr[p], indptr[p + 1]):
+            t = thr[kk]
+            if invaded[nbrs[kk]]:
+                _cand_remove(t, cand, cand_pos, meta)
+                is_open[t] = False
+                if g_now[t] != 0.0:
+                    g_now[t] = 0.0
+                    if not set_term(0, t, net, fac, sol, st, fs, meta):
+                        return False, n_trapped
+    if n_trapped > 0:
+        meta[M_STATIC_OK] = 0
+    return True, n_trapped
+
+
+@njit(cache=True)
+def step(net, fac, sol, st, fs, meta, dvec, pressure, want_pressure):  # pragma: no cover
+    """One pore-filling event.  Returns (status, pore, dt, inlet_pressure, filling,
+    iterations, newly_trapped); the interval's full pressure field goes to
+    ``pressure`` when ``want_pressure``."""
+    conns, outlets, volume = net[0], net[5], net[6]
+    invaded, vol_in, is_open, cand = st[0], st[2], st[6], st[7]
+    g_in, coef, inflow = st[10], st[12], st[18]
+    it0 = meta[M_ITERS]
+    status = interval(net, fac, sol, st, fs, meta, dvec)
+    iters = meta[M_ITERS] - it0
+    if status != OK:
+        return status, -1, 0.0, 0.0, 0, iters, 0
+    m = meta[M_SLOTS]
+    nc = meta[M_NCAND]
+    inlet = meta[M_INLET]
+    yl = st[13]
+    p_inlet = pressure_at(inlet, sol, coef, m, yl)
+    if want_pressure:
+        pressure_all(net, fac, sol, st, coef, m, pressure, yl)
+    nfill = 0
+    fill = np.empty(nc, dtype=np.int64)
+    for k in range(nc):
+        t = cand[k]
+        if is_open[t] and dvec[k] > 0.0:
+            i = conns[t, 0]
+            j = conns[t, 1]
+            dst = j if invaded[i] else i
+            if inflow[dst] == 0.0:
+                fill[nfill] = dst
+                nfill += 1
+            inflow[dst] += g_in[t] * dvec[k]
+    if nfill == 0:
+        return NO_FILLING, -1, 0.0, p_inlet, 0, iters, 0
+    best = -1
+    dt = np.inf
+    for f in range(nfill):
+        p = fill[f]
+        dtp = (volume[p] - vol_in[p]) / inflow[p]
+        if dtp < dt:
+            dt = dtp
+            best = p
+    dt = max(dt, 0.0)
+    for f in range(nfill):
+        p = fill[f]
+        vol_in[p] += inflow[p] * dt
+        inflow[p] = 0.0
+    vol_in[best] = volume[best]
+    fs[F_TIME] += dt
+    meta[M_EVENTS] += 1
+    ok, n_trapped = invade(best, net, fac, sol, st, fs, meta, m)
+    if not ok:
+        return NOT_SPD, best, dt, p_inlet, nfill, iters, n_trapped
+    status = BREAKTHROUGH if outlets[best] else OK
+    return status, best, dt, p_inlet, nfill, iters, n_trapped
+
+
+@njit(cache=True)
+def run(net, fac, sol, st, fs, meta, dvec, pressure, max_events, rec_i, rec_f):  # pragma: no cover
+    """Step until breakthrough, a failure or ``max_events``; record each event in
+    rec_i[k] = (status, pore, filling, iterations, trapped) and
+    rec_f[k] = (dt, time, inlet_pressure, invaded_volume).  Returns the count."""
+    vol_in = st[2]
+    k = 0
+    while k < max_events:
+        status, pore, dt, p_in, nfill, iters, ntr = step(
+            net, fac, sol, st, fs, meta, dvec, pressure, False
+        )
+        rec_i[k, 0] = status
+        rec_i[k, 1] = pore
+        rec_i[k, 2] = nfill
+        rec_i[k, 3] = iters
+        rec_i[k, 4] = ntr
+        rec_f[k, 0] = dt
+        rec_f[k, 1] = fs[F_TIME]
+        rec_f[k, 2] = p_in
+        rec_f[k, 3] = vol_in.sum()
+        k += 1
+        if status != OK:
+            break
+    return k
