@@ -81,6 +81,33 @@ def bench_dynamic(case_ids: list[str]) -> list[dict]:
             return eng, events
 
         t, (eng, events) = best_of(run)
+
+        def run_reference(net=net, f=f, case=case):
+            eng = flow.ReferenceDrainage(
+                net,
+                interfacial_tension=f.interfacial_tension_N_per_m,
+                invading_viscosity=f.invading_viscosity_Pa_s,
+                defending_viscosity=f.defending_viscosity_Pa_s,
+                contact_angle=f.contact_angle_rad,
+                rate=case.injection.rate_m3_per_s,
+                solver="direct",
+            )
+            return eng.run()
+
+        # The baseline: the obvious engine, one sparse factorization per solve.
+        t_ref, ref_events = best_of(run_reference, repeat=1, warmup=0)
+        rows.append(
+            {
+                "benchmark": "reference_to_breakthrough(rigid, refactorize every solve)",
+                "case": f"{cid} n={case.network.n}",
+                "pores": net.n_pores,
+                "hmpnm_s": t_ref,
+                "events": len(ref_events),
+                "us_per_event": 1e6 * t_ref / len(ref_events),
+                "saturation": ref_events[-1].saturation,
+                "speedup_compiled": t_ref / t,
+            }
+        )
         rows.append(
             {
                 "benchmark": "dynamic_to_breakthrough(rigid)",
