@@ -23,6 +23,8 @@ _LAZY = {
     "RunSettings": "hmpnm.case",
     "DemSettings": "hmpnm.case",
     "load_case": "hmpnm.case",
+    "run": "hmpnm.api",
+    "RunResult": "hmpnm.api",
     "cases": "hmpnm.cases",
     "dimensionless": "hmpnm.dimensionless",
     "CaseError": "hmpnm.errors",

@@ -108,6 +108,54 @@ def _numeric(ap, ai, ax, parent, lp, n):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
+def _row_patterns(lp, li, n):  # pragma: no cover - compiled
+    """For each row j of L, the columns k < j holding an entry and its position in lx."""
+    counts = np.zeros(n + 1, dtype=np.int64)
+    for k in range(n):
+        for p in range(lp[k] + 1, lp[k + 1]):
+            counts[li[p] + 1] += 1
+    rp = np.cumsum(counts)
+    fill = rp[:-1].copy()
+    rk = np.empty(rp[-1], dtype=np.int64)
+    rpos = np.empty(rp[-1], dtype=np.int64)
+    for k in range(n):
+        for p in range(lp[k] + 1, lp[k + 1]):
+            i = li[p]
+            rk[fill[i]] = k
+            rpos[fill[i]] = p
+            fill[i] += 1
+    return rp, rk, rpos
+
+
+@njit(cache=True)
+def _numeric_left(lo_p, lo_i, lo_x, lp, li, rp, rk, rpos, n, lx, x):  # pragma: no cover
+    """Left-looking numeric Cholesky on the fixed pattern (lp, li) of L.
+
+    lo_p/lo_i/lo_x: the lower triangle of A in CSC (diagonal first or anywhere);
+    rp/rk/rpos: row patterns of L from :func:`_row_patterns`; x: zeroed scratch (n).
+    Writes lx; returns False if a pivot is not positive."""
+    for j in range(n):
+        for p in range(lo_p[j], lo_p[j + 1]):
+            x[lo_i[p]] = lo_x[p]
+        for q in range(rp[j], rp[j + 1]):
+            pk = rpos[q]
+            ljk = lx[pk]
+            for p in range(pk, lp[rk[q] + 1]):
+                x[li[p]] -= lx[p] * ljk
+        d = x[j]
+        if d <= 0.0:
+            return False
+        ljj = np.sqrt(d)
+        lx[lp[j]] = ljj
+        x[j] = 0.0
+        for p in range(lp[j] + 1, lp[j + 1]):
+            i = li[p]
+            lx[p] = x[i] / ljj
+            x[i] = 0.0
+    return True
+
+
+@njit(cache=True)
 def _solve(lp, li, lx, b):  # pragma: no cover - compiled
     """Solve L Lᵀ x = b in place for b of shape (n, k)."""
     n, m = b.shape
@@ -245,8 +293,27 @@ class LaplacianCholesky:
         self._off_slot = slot[: row.size]
         self._diag_slot = slot[row.size :]  # in permuted order
         self._parent, self._lp = _symbolic(self._ap, self._ai, n)
-        self._li: NDArray[np.int64] | None = None
+        # The lower triangle in CSC, for the left-looking numeric factorization.
+        lrows = np.r_[col, np.arange(n)]
+        lcols = np.r_[row, np.arange(n)]
+        lorder = np.lexsort((lrows, lcols))
+        self._lo_i = lrows[lorder].astype(np.int64)
+        self._lo_p = np.r_[0, np.cumsum(np.bincount(lcols, minlength=n))].astype(np.int64)
+        lslot = np.empty(lorder.size, dtype=np.int64)
+        lslot[lorder] = np.arange(lorder.size)
+        self._lo_off_slot = lslot[: row.size]
+        self._lo_diag_slot = lslot[row.size :]
+        # The pattern of L is fixed: get it once from the up-looking factorization
+        # of a matrix with every entry present, then the row patterns from it.
+        ax = np.full(self._ai.size, -1.0)
+        ax[self._diag_slot] = 5.0
+        li, _, ok = _numeric(self._ap, self._ai, ax, self._parent, self._lp, n)
+        if not ok:  # pragma: no cover - a diagonally dominant matrix is SPD
+            raise NotPositiveDefinite("symbolic analysis failed")
+        self._li = li
+        self._rp, self._rk, self._rpos = _row_patterns(self._lp, li, n)
         self._lx: NDArray[np.float64] | None = None
+        self._scratch = np.zeros(n)
 
     @property
     def nnz(self) -> int:
@@ -263,13 +330,27 @@ class LaplacianCholesky:
         np.add.at(diag, j[keep_j], g[keep_j])
         diag += np.where(self.dirichlet, 0.0, ground)
         diag[self.dirichlet] = 1.0
-        ax = np.empty(self._ai.size)
-        ax[self._off_slot] = -g[self._inner]
-        ax[self._diag_slot] = diag[self.perm]
-        li, lx, ok = _numeric(self._ap, self._ai, ax, self._parent, self._lp, self.n)
+        lo_x = np.empty(self._lo_i.size)
+        lo_x[self._lo_off_slot] = -g[self._inner]
+        lo_x[self._lo_diag_slot] = diag[self.perm]
+        lx = np.zeros(self.nnz)
+        ok = _numeric_left(
+            self._lo_p,
+            self._lo_i,
+            lo_x,
+            self._lp,
+            self._li,
+            self._rp,
+            self._rk,
+            self._rpos,
+            self.n,
+            lx,
+            self._scratch,
+        )
         if not ok:
+            self._scratch[:] = 0.0
             raise NotPositiveDefinite("pressure matrix is not positive definite")
-        self._li, self._lx = li, lx
+        self._lx = lx
 
     def solve_terms(self, ia: NDArray[np.int64], ja: NDArray[np.int64]) -> NDArray[np.float64]:
         """Columns A⁻¹(e_ia − e_ja) for index arrays ia, ja (−1 drops a term), shape (n, k)."""

@@ -4,7 +4,8 @@ The state lives in numpy arrays owned by :class:`hmpnm.flow.DynamicDrainage`
 and travels here as four tuples:
 
 - ``net``  = (conns, ends, indptr, nbrs, thr, outlets, volume)
-- ``fac``  = (ap, ai, off_slot, diag_slot, inner, parent, lp, li, lx, perm, iperm)
+- ``fac``  = (lo_p, lo_i, lo_off_slot, lo_diag_slot, inner, parent, lp, li, lx, perm, iperm,
+              rp, rk, rpos, scratch)
 - ``sol``  = (W, G, ia_e, ja_e, kind_s, idx_s, cdel, slot_t, slot_p, g_base, gr_base, ys)
 - ``st``   = (invaded, trapped, vol_in, frozen, ground, g_now, is_open, cand, cand_pos,
               entry, g_in, g_def, coef, yl, work, mark, path, col, inflow, queue,
@@ -36,7 +37,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ._cholesky import _numeric
+from ._cholesky import _numeric_left
 
 # meta (int64) indices
 M_SLOTS = 0  # cached columns
@@ -221,16 +222,9 @@ def factor(net, fac, sol, st, fs, meta):  # pragma: no cover - compiled
     """Factorize the current matrix as the new base (inlet stabilized); drop the
     cached columns.  Returns False if the matrix is not positive definite."""
     conns, outlets = net[0], net[5]
-    ap, ai, off_slot, diag_slot, inner, parent, lp = (
-        fac[0],
-        fac[1],
-        fac[2],
-        fac[3],
-        fac[4],
-        fac[5],
-        fac[6],
-    )
+    lo_p, lo_i, off_slot, diag_slot, inner, lp = fac[0], fac[1], fac[2], fac[3], fac[4], fac[6]
     li, lx, perm = fac[7], fac[8], fac[9]
+    rp, rk, rpos, scratch = fac[11], fac[12], fac[13], fac[14]
     kind_s, idx_s, cdel, slot_t, slot_p, g_base, gr_base = (
         sol[4],
         sol[5],
@@ -260,16 +254,16 @@ def factor(net, fac, sol, st, fs, meta):  # pragma: no cover - compiled
             diag[k] = 1.0
         else:
             diag[k] += gr_base[k]
-    ax = np.empty(ai.size)
+    lo_x = np.empty(lo_i.size)
     for s in range(inner.size):
-        ax[off_slot[s]] = -g_now[inner[s]]
+        lo_x[off_slot[s]] = -g_now[inner[s]]
     for k in range(n):
-        ax[diag_slot[k]] = diag[perm[k]]
-    li_new, lx_new, ok = _numeric(ap, ai, ax, parent, lp, n)
+        lo_x[diag_slot[k]] = diag[perm[k]]
+    ok = _numeric_left(lo_p, lo_i, lo_x, lp, li, rp, rk, rpos, n, lx, scratch)
     if not ok:
+        for k in range(n):
+            scratch[k] = 0.0
         return False
-    li[:] = li_new
-    lx[:] = lx_new
     for t in range(nt):
         g_base[t] = g_now[t]
     for s in range(meta[M_SLOTS]):
@@ -739,8 +733,6 @@ def step(net, fac, sol, st, fs, meta, dvec, pressure, want_pressure):  # pragma:
     inlet = meta[M_INLET]
     yl = st[13]
     p_inlet = pressure_at(inlet, sol, coef, m, yl)
-    if want_pressure:
-        pressure_all(net, fac, sol, st, coef, m, pressure, yl)
     nfill = 0
     fill = np.empty(nc, dtype=np.int64)
     for k in range(nc):
@@ -769,6 +761,8 @@ def step(net, fac, sol, st, fs, meta, dvec, pressure, want_pressure):  # pragma:
         vol_in[p] += inflow[p] * dt
         inflow[p] = 0.0
     vol_in[best] = volume[best]
+    if want_pressure or outlets[best]:
+        pressure_all(net, fac, sol, st, coef, m, pressure, yl)
     fs[F_TIME] += dt
     meta[M_EVENTS] += 1
     ok, n_trapped = invade(best, net, fac, sol, st, fs, meta, m)

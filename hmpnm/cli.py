@@ -94,6 +94,61 @@ def _cmd_regime_map(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _progress_bar(args: argparse.Namespace, case_id: str):
+    """A tqdm bar on stderr (off with --quiet or when stderr is not a terminal)."""
+    from tqdm import tqdm
+
+    disable = bool(args.quiet) or not sys.stderr.isatty()
+    return tqdm(desc=f"{case_id} events", unit="ev", disable=disable, file=sys.stderr, leave=False)
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from .api import resolve_case, run
+
+    case = resolve_case(args.case)
+    bar = _progress_bar(args, case.case_id)
+    every = max(1, case.network.n**2 // 200)
+
+    def progress(row: dict) -> None:
+        if row["event"] % every == 0:
+            bar.update(row["event"] - bar.n)
+            bar.set_postfix(
+                S=f"{row['saturation']:.2f}",
+                p_in=f"{row['inlet_pressure_Pa']:.3g}Pa",
+                u=f"{1e3 * row['max_displacement_m']:.3g}mm",
+                refresh=False,
+            )
+
+    out = args.out or Path("runs") / case.case_id
+    try:
+        result = run(
+            case,
+            backend=args.backend,
+            flow_mode=args.flow_mode,
+            coupling_every=args.coupling_every,
+            coupling_pressure_tol_Pa=args.coupling_pressure_tol,
+            max_events=args.max_events,
+            conductance_tol=args.conductance_tol,
+            progress=progress,
+        )
+        bar.update(len(result.outcome.history) - bar.n)
+    finally:
+        bar.close()
+    paths = result.write(out, figures=not args.no_figures, vtk=not args.no_vtk)
+    s = result.summary
+    print(
+        f"{s['case_id']} on {s['backend']} ({s['flow_mode']}): {s['events']} events, "
+        f"breakthrough saturation {s['saturation_at_breakthrough']:.3f}, "
+        f"P_max {s['P_max_Pa']:.4g} Pa, max |u| {1e3 * s['max_displacement_m']:.4g} mm "
+        f"({'deformed' if s['deformed'] else 'not deformed'}"
+        f"{', fractured' if s['fractured'] else ''}), {s['wall_time_s']['total']:.2f} s"
+    )
+    print(f"outputs: {Path(out).resolve()}")
+    for key, path in paths.items():
+        print(f"  {key:<8} {path}")
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     from . import __version__
 
@@ -130,6 +185,37 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, required=True, help="PNG file to write")
     p.add_argument("--stiffness", choices=["grain", "medium"], default="grain")
     p.set_defaults(func=_cmd_regime_map)
+
+    p = sub.add_parser("run", help="run one case to breakthrough (coupled flow + mechanics)")
+    p.add_argument("case", metavar="CASE", help="a shipped case id (S17) or a TOML case file")
+    p.add_argument("--backend", help="mechanics backend (default: the case's, spring)")
+    p.add_argument("--out", type=Path, help="output folder (default runs/CASE)")
+    p.add_argument("--flow-mode", choices=["dynamic", "quasi-static"])
+    p.add_argument(
+        "--coupling-every",
+        type=int,
+        metavar="K",
+        help="solve the mechanics every K filling events (default 1)",
+    )
+    p.add_argument(
+        "--coupling-pressure-tol",
+        type=float,
+        metavar="PA",
+        help="solve the mechanics when a pore pressure changed by more than PA",
+    )
+    p.add_argument(
+        "--conductance-tol",
+        type=float,
+        default=0.0,
+        metavar="REL",
+        help="keep factorized conductances while every one is within REL of "
+        "its current value (default 0: exact)",
+    )
+    p.add_argument("--max-events", type=int)
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--no-figures", action="store_true")
+    p.add_argument("--no-vtk", action="store_true")
+    p.set_defaults(func=_cmd_run)
 
     return parser
 

@@ -179,3 +179,145 @@ def regime_map(
     ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=2, frameon=False)
     ax.grid(True, which="major", lw=0.3, alpha=0.5)
     return fig
+
+
+def _pore_grid(network, values):
+    import numpy as np
+
+    return np.asarray(values, dtype=float).reshape(network.n, network.n)
+
+
+def invasion_map(result, ax=None, title=None):
+    """Pores coloured by the time they were invaded; trapped pores hatched grey."""
+    plt = _pyplot()
+    import numpy as np
+
+    net = result.network
+    fields = result.fields
+    hist = result.outcome.history
+    times = np.r_[0.0, [r["time_s"] for r in hist]]
+    ev = fields["pore_invasion_event"]
+    t_inv = np.where(ev >= 0, times[np.clip(ev, 0, len(times) - 1)], np.nan)
+    own = ax is None
+    if own:
+        fig, ax = plt.subplots(figsize=(5.6, 4.8))
+    else:
+        fig = ax.figure
+    d = net.spacing * 1e3
+    extent = (0, net.n * d, 0, net.n * d)
+    trapped = _pore_grid(net, fields["pore_trapped"])
+    ax.imshow(
+        np.where(trapped > 0, 1.0, np.nan),
+        origin="lower",
+        extent=extent,
+        cmap="Greys",
+        vmin=0,
+        vmax=2.5,
+        interpolation="nearest",
+    )
+    im = ax.imshow(
+        _pore_grid(net, t_inv),
+        origin="lower",
+        extent=extent,
+        cmap="viridis",
+        interpolation="nearest",
+    )
+    x = fields["grain_positions_m"] * 1e3
+    ax.plot(x[:, 0], x[:, 1], ".", ms=1.0, color="k", alpha=0.6)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (mm)")
+    ax.set_ylabel("y (mm)")
+    s = result.summary
+    ax.set_title(
+        title or f"{s['case_id']}: invasion at breakthrough, S = {s['final_saturation']:.2f}"
+    )
+    cb = fig.colorbar(im, ax=ax, shrink=0.85)
+    cb.set_label("invasion time (s)")
+    return fig
+
+
+def displacement_map(result, ax=None, title=None):
+    """Grain displacement magnitude (colour) and direction (arrows), mm."""
+    plt = _pyplot()
+    import numpy as np
+
+    fields = result.fields
+    own = ax is None
+    if own:
+        fig, ax = plt.subplots(figsize=(5.6, 4.8))
+    else:
+        fig = ax.figure
+    x0 = fields["grain_positions_initial_m"] * 1e3
+    u = fields["grain_displacement_m"] * 1e3
+    mag = np.hypot(u[:, 0], u[:, 1])
+    sc = ax.scatter(x0[:, 0], x0[:, 1], c=mag, s=6, cmap="magma_r", vmin=0)
+    if mag.max() > 0:
+        step = max(1, int(np.sqrt(len(mag)) // 25))
+        m = result.network.n + 1
+        pick = np.arange(len(mag)).reshape(m, m)[::step, ::step].ravel()
+        ax.quiver(
+            x0[pick, 0],
+            x0[pick, 1],
+            u[pick, 0],
+            u[pick, 1],
+            color="tab:blue",
+            angles="xy",
+            scale_units="xy",
+            scale=mag.max() / (1.5 * step * 2.0),
+            width=0.003,
+        )
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (mm)")
+    ax.set_ylabel("y (mm)")
+    s = result.summary
+    ax.set_title(
+        title or f"{s['case_id']}: grain displacement (max {1e3 * s['max_displacement_m']:.3g} mm)"
+    )
+    cb = fig.colorbar(sc, ax=ax, shrink=0.85)
+    cb.set_label("|u| (mm)")
+    return fig
+
+
+def history_plot(result, title=None):
+    """Inlet pressure and largest grain displacement against injected volume."""
+    plt = _pyplot()
+    import numpy as np
+
+    h = result.history
+    s = result.summary
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(6.0, 5.2), sharex=True)
+    v = h["injected_volume_m3"].to_numpy() * 1e6
+    a1.plot(v, h["inlet_pressure_Pa"].to_numpy() / 1e3, lw=1.0, color="tab:red")
+    a1.set_ylabel("inlet pressure (kPa)")
+    a1.grid(True, lw=0.3, alpha=0.5)
+    u = h["max_displacement_m"].to_numpy() * 1e3
+    a2.plot(v, u, lw=1.0, color="tab:blue")
+    a2.axhline(
+        1e3 * s["deformation_threshold_m"],
+        color="k",
+        lw=0.8,
+        ls="--",
+        label="deformation threshold (10 % of d)",
+    )
+    a2.set_ylabel("max |u| (mm)")
+    a2.set_xlabel("injected volume (ml)")
+    a2.grid(True, lw=0.3, alpha=0.5)
+    a2.legend(loc="upper left", frameon=False)
+    if not np.any(u > 0):
+        a2.set_ylim(0, 2e3 * s["deformation_threshold_m"])
+    fig.suptitle(title or f"{s['case_id']} on backend {s['backend']}")
+    return fig
+
+
+def run_figures(result, folder) -> dict:
+    """The three PNG figures of a run in ``folder``."""
+    from pathlib import Path
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    out = {
+        "invasion": save(invasion_map(result), folder / "invasion.png"),
+        "displacement": save(displacement_map(result), folder / "displacement.png"),
+        "history": save(history_plot(result), folder / "history.png"),
+    }
+    return out

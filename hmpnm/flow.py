@@ -591,6 +591,7 @@ class DynamicDrainage:
         radius: FloatArray | None = None,
         max_rank: int = 96,
         max_iterations: int = 200,
+        conductance_tol: float = 0.0,
     ) -> None:
         from . import _drainage as core
         from ._cholesky import LaplacianCholesky
@@ -599,6 +600,8 @@ class DynamicDrainage:
         if rate <= 0:
             raise CaseError(f"rate = {rate!r}: allowed range is (0, 1] m3_per_s")
         self._core = core
+        self.conductance_tol = float(conductance_tol)
+        self.lagged_updates = 0
         self.network = network
         self.gamma = float(interfacial_tension)
         self.theta = float(contact_angle)
@@ -622,18 +625,10 @@ class DynamicDrainage:
         chol = LaplacianCholesky(conns, n, outlets, order)
         nnz = chol.nnz
         self._fac = (
-            chol._ap,
-            chol._ai,
-            chol._off_slot,
-            chol._diag_slot,
-            chol._inner,
-            chol._parent,
-            chol._lp,
-            np.zeros(nnz, dtype=np.int64),
-            np.zeros(nnz),
-            chol.perm,
-            chol.iperm,
-        )
+            chol._lo_p, chol._lo_i, chol._lo_off_slot, chol._lo_diag_slot, chol._inner,
+            chol._parent, chol._lp, chol._li, np.zeros(nnz), chol.perm, chol.iperm,
+            chol._rp, chol._rk, chol._rpos, np.zeros(n),
+        )  # fmt: skip
         cap = int(max_rank)
         self._sol = (
             np.zeros((n + 1, cap)),  # W
@@ -732,11 +727,25 @@ class DynamicDrainage:
         return self._entry
 
     def update_radii(self, radius: FloatArray) -> None:
-        """New throat radii (m): entry pressures and conductances follow."""
-        self._set_geometry(radius)
+        """New throat radii (m): entry pressures follow at once; conductances too,
+        unless every one of them is within ``conductance_tol`` (relative) of the
+        values last factorized, in which case those are kept (exact when 0)."""
+        r = np.asarray(radius, dtype=float)
+        net = self.network
+        if self.conductance_tol > 0.0:
+            g = conductance(r, net.throat_length, 1.0)
+            drift = float(np.max(np.abs(g / self._g_factorized - 1.0)))
+            if drift <= self.conductance_tol:
+                self.radius = r.copy()
+                self._entry[:] = entry_pressure(r, self.gamma, self.theta)
+                self._meta[self._core.M_STATIC_OK] = 0
+                self.lagged_updates += 1
+                return
+        self._set_geometry(r)
         self._refactor()
 
     def _refactor(self) -> None:
+        self._g_factorized = conductance(self.radius, self.network.throat_length, 1.0)
         if not self._core.factor(self._net, self._fac, self._sol, self._st, self._fs, self._meta):
             raise FlowDidNotConverge("pressure matrix is not positive definite")
 
@@ -772,9 +781,9 @@ class DynamicDrainage:
         )
         if status not in (core.OK, core.BREAKTHROUGH):
             self._fail(status)
-        if want_pressure:
-            self.pressure = np.where(self.trapped, self._frozen, self._pressure_buf)
         bt = status == core.BREAKTHROUGH
+        if want_pressure or bt:
+            self.pressure = np.where(self.trapped, self._frozen, self._pressure_buf)
         if bt:
             self.done = self.breakthrough = True
         return FlowEvent(
@@ -834,6 +843,7 @@ class DynamicDrainage:
             )
             if status == core.BREAKTHROUGH:
                 self.done = self.breakthrough = True
+                self.pressure = np.where(self.trapped, self._frozen, self._pressure_buf)
         return out
 
     # -- views -------------------------------------------------------------------------
@@ -876,6 +886,144 @@ class DynamicDrainage:
         """0 defending, 1 filling, 2 invaded, 3 trapped (defending or partly filled)."""
         s = np.zeros(self.network.n_pores, dtype=np.int8)
         s[(self.invader_volume > 0) & ~self.invaded] = 1
+        s[self.invaded] = 2
+        s[self.trapped] = 3
+        return s
+
+
+class QuasiStaticDrainage:
+    """Invasion percolation one pore per step, with trapping, as a stepper for coupled
+    runs: each step invades through the accessible throat of lowest *current* entry
+    pressure, so radii changed by mechanics between steps are honoured.
+
+    The invading cluster is at the entry pressure just overcome, the defending fluid
+    at 0 (connected to the outlets), trapped pores at the pressure they were cut off
+    with.  There is no time in this mode: events carry the time the injected
+    volume would take at ``rate`` (m³/s), for histories.
+    """
+
+    def __init__(
+        self,
+        network: Network,
+        *,
+        interfacial_tension: float,
+        rate: float,
+        contact_angle: float = 0.0,
+        radius: FloatArray | None = None,
+    ) -> None:
+        self.network = network
+        self.gamma = float(interfacial_tension)
+        self.theta = float(contact_angle)
+        self.rate = float(rate)
+        n = network.n_pores
+        self._indptr, self._nbrs, self._thr = _adjacency(network)
+        self.volume = network.pore_volume.astype(float)
+        self.total_volume = float(self.volume.sum())
+        self.invaded = np.zeros(n, dtype=bool)
+        self.trapped = np.zeros(n, dtype=bool)
+        self.invader_volume = np.zeros(n)
+        self.pressure = np.zeros(n)
+        self._cand = np.zeros(network.n_throats, dtype=bool)
+        self._mark = np.zeros(n, dtype=np.int64)
+        self._stamp = 0
+        self.events = 0
+        self.time = 0.0
+        self.total_iterations = 0
+        self.done = False
+        self.breakthrough = False
+        self.update_radii(network.throat_radius if radius is None else radius)
+        self._invade(network.inlet)
+
+    def update_radii(self, radius: FloatArray) -> None:
+        """New throat radii (m): entry pressures follow."""
+        self.radius = np.asarray(radius, dtype=float).copy()
+        self.entry = entry_pressure(self.radius, self.gamma, self.theta)
+
+    def _invade(self, pore: int) -> int:
+        self.invaded[pore] = True
+        self.invader_volume[pore] = self.volume[pore]
+        free = []
+        for k in range(self._indptr[pore], self._indptr[pore + 1]):
+            t, q = int(self._thr[k]), int(self._nbrs[k])
+            if self.invaded[q]:
+                self._cand[t] = False
+            elif not self.trapped[q]:
+                self._cand[t] = True
+                free.append(q)
+        trapped = 0
+        if len(free) >= 2:
+            blocked = self.invaded | self.trapped
+            for q in free:
+                if self.trapped[q]:
+                    continue
+                self._stamp += 1
+                reached, visited = kern.search_cluster(
+                    q,
+                    blocked,
+                    self.network.outlets,
+                    self._indptr,
+                    self._nbrs,
+                    self._mark,
+                    self._stamp,
+                )
+                if not reached:
+                    self.trapped[visited] = True
+                    trapped += visited.size
+                    for p in visited:
+                        for k in range(self._indptr[p], self._indptr[p + 1]):
+                            self._cand[self._thr[k]] = False
+        return trapped
+
+    def step(self, want_pressure: bool = True) -> FlowEvent:
+        """Invade the next pore."""
+        if self.done:
+            raise StopIteration("drainage already reached breakthrough")
+        cand = np.flatnonzero(self._cand)
+        if cand.size == 0:
+            raise FlowDidNotConverge("no accessible throat: the invading cluster is sealed")
+        t = int(cand[np.argmin(self.entry[cand])])
+        a, b = self.network.throat_conns[t]
+        pore = int(b if self.invaded[a] else a)
+        pc = float(self.entry[t])
+        dt = self.volume[pore] / self.rate
+        self.time += dt
+        self.events += 1
+        trapped = self._invade(pore)
+        self.pressure = np.where(self.invaded, pc, np.where(self.trapped, self.pressure, 0.0))
+        bt = bool(self.network.outlets[pore])
+        if bt:
+            self.done = self.breakthrough = True
+        return FlowEvent(
+            index=self.events,
+            pore=pore,
+            time=self.time,
+            dt=dt,
+            injected_volume=self.rate * self.time,
+            inlet_pressure=pc,
+            saturation=float(self.invader_volume.sum() / self.total_volume),
+            filling=0,
+            iterations=0,
+            newly_trapped=trapped,
+            breakthrough=bt,
+        )
+
+    def run(self, max_events: int | None = None) -> list[FlowEvent]:
+        out = []
+        while not self.done and (max_events is None or len(out) < max_events):
+            out.append(self.step())
+        return out
+
+    @property
+    def saturation(self) -> FloatArray:
+        return self.invader_volume / self.volume
+
+    @property
+    def invaded_volume(self) -> float:
+        return float(self.invader_volume.sum())
+
+    def pore_status(self) -> NDArray[np.int8]:
+        """0 defending, 2 invaded, 3 trapped."""
+        s = np.zeros(self.network.n_pores, dtype=np.int8)
         s[self.invaded] = 2
         s[self.trapped] = 3
         return s

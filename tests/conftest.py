@@ -30,3 +30,16 @@ def run_cli(
 @pytest.fixture
 def cli():
     return run_cli
+
+
+def assert_png_not_blank(path: Path, min_w: int = 600, min_h: int = 400) -> None:
+    """The PNG exists, has a real size and real content (many colours, ink)."""
+    import numpy as np
+    from matplotlib import image
+
+    img = image.imread(path)
+    h, w = img.shape[:2]
+    assert w >= min_w and h >= min_h, (path, w, h)
+    rgb = img[..., :3]
+    assert np.mean(np.any(rgb < 0.95, axis=-1)) > 0.03, path
+    assert len(np.unique((rgb * 255).astype(int).reshape(-1, 3), axis=0)) > 30, path

@@ -1,0 +1,243 @@
+"""The library's main calls: ``run`` (one coupled case) and its result.
+
+The CLI is a thin layer over these.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import __version__
+from . import dimensionless as dl
+from .backends import get as get_backend
+from .backends.base import pack_spec
+from .case import Case
+from .coupling import CoupledOutcome, CouplingPolicy, couple
+from .flow import DynamicDrainage, QuasiStaticDrainage, permeability
+from .network import Network, from_case
+
+#: Deformation occurred when the run's largest grain displacement reaches this
+#: fraction of the grain diameter (the paper's 10 %: 0.2 mm for a = 1 mm).
+DEFORMATION_FRACTION = 0.1
+
+
+def resolve_case(case: Case | str | Path) -> Case:
+    """A Case from a Case, a shipped id (``"S17"``) or a TOML path."""
+    if isinstance(case, Case):
+        return case
+    from .cases import resolve
+
+    return resolve(case)
+
+
+def with_overrides(case: Case, **run: Any) -> Case:
+    """``case`` with [run] settings replaced where the value is not None."""
+    changes = {f"run.{k}": v for k, v in run.items() if v is not None}
+    return case.replace(**changes) if changes else case
+
+
+@dataclass
+class RunResult:
+    """Everything one run produced."""
+
+    case: Case
+    network: Network
+    summary: dict[str, Any]
+    outcome: CoupledOutcome
+    fields: dict[str, np.ndarray] = field(default_factory=dict)
+
+    @property
+    def history(self):
+        import pandas as pd
+
+        return pd.DataFrame(self.outcome.history)
+
+    def write(self, out: str | Path, figures: bool = True, vtk: bool = True) -> dict[str, Path]:
+        """Write summary.json, history.csv, fields.npz, vtk/ and figures/ into ``out``."""
+        from .outputs import write_run
+
+        return write_run(self, Path(out), figures=figures, vtk=vtk)
+
+
+def make_engine(case: Case, network: Network, conductance_tol: float = 0.0):
+    """The flow stepper of the case's flow mode."""
+    f = case.fluids
+    if case.run.flow_mode == "quasi-static":
+        return QuasiStaticDrainage(
+            network,
+            interfacial_tension=f.interfacial_tension_N_per_m,
+            contact_angle=f.contact_angle_rad,
+            rate=case.injection.rate_m3_per_s,
+        )
+    return DynamicDrainage(
+        network,
+        interfacial_tension=f.interfacial_tension_N_per_m,
+        invading_viscosity=f.invading_viscosity_Pa_s,
+        defending_viscosity=f.defending_viscosity_Pa_s,
+        contact_angle=f.contact_angle_rad,
+        rate=case.injection.rate_m3_per_s,
+        conductance_tol=conductance_tol,
+    )
+
+
+def run(
+    case: Case | str | Path,
+    backend: str | None = None,
+    *,
+    flow_mode: str | None = None,
+    coupling_every: int | None = None,
+    coupling_pressure_tol_Pa: float | None = None,
+    max_events: int | None = None,
+    progress: Callable[[dict[str, Any]], None] | None = None,
+    save_every: int | None = None,
+    backend_options: dict[str, Any] | None = None,
+    conductance_tol: float = 0.0,
+    out: str | Path | None = None,
+) -> RunResult:
+    """Run one case to breakthrough on a mechanics backend (default: the case's,
+    "spring" unless it says otherwise) and return its :class:`RunResult`.
+
+    Keyword arguments override the case's [run] settings.  With ``out`` the
+    outputs are also written there.
+    """
+    case = with_overrides(
+        resolve_case(case),
+        backend=backend,
+        flow_mode=flow_mode,
+        coupling_every=coupling_every,
+        coupling_pressure_tol_Pa=coupling_pressure_tol_Pa,
+        max_events=max_events,
+    )
+    t_start = time.perf_counter()
+    network = from_case(case)
+    engine = make_engine(case, network, conductance_tol)
+    policy = CouplingPolicy(
+        every=case.run.coupling_every, pressure_tol=case.run.coupling_pressure_tol_Pa
+    )
+    cls = get_backend(case.run.backend)
+    if not cls.available():
+        from .errors import BackendUnavailable
+
+        raise BackendUnavailable(
+            f"backend {case.run.backend!r} is not available here: {cls.unavailable_reason()}"
+        )
+    spec = pack_spec(network, case)
+    with cls(**(backend_options or {})) as be:
+        outcome = couple(
+            network,
+            engine,
+            be,
+            spec,
+            policy=policy,
+            max_events=case.run.max_events,
+            save_every=save_every,
+            progress=progress,
+        )
+    wall = time.perf_counter() - t_start
+    summary = summarize(case, network, engine, outcome, wall)
+    fields = final_fields(network, outcome)
+    result = RunResult(case=case, network=network, summary=summary, outcome=outcome, fields=fields)
+    if out is not None:
+        result.write(out)
+    return result
+
+
+def final_fields(network: Network, outcome: CoupledOutcome) -> dict[str, np.ndarray]:
+    """The arrays of fields.npz (SI units)."""
+    f = outcome.final
+    return {
+        "pore_coords_m": network.pore_coords,
+        "throat_conns": network.throat_conns,
+        "grain_positions_initial_m": outcome.initial_positions,
+        "grain_positions_m": f.positions,
+        "grain_displacement_m": f.positions - outcome.initial_positions,
+        "throat_radius_initial_m": network.throat_radius,
+        "throat_radius_m": f.throat_radius,
+        "pore_pressure_Pa": f.pressure,
+        "pore_saturation": f.saturation,
+        "pore_status": f.status,
+        "pore_trapped": f.status == 3,
+        "pore_invasion_event": outcome.invasion_event,
+        "pore_volume_m3": network.pore_volume,
+    }
+
+
+def summarize(
+    case: Case, network: Network, engine: Any, outcome: CoupledOutcome, wall_s: float
+) -> dict[str, Any]:
+    """summary.json's content: inputs, dimensionless numbers, outcomes, costs."""
+    k = permeability(network)
+    numbers = dl.numbers(case, permeability=k)
+    hist = outcome.history
+    p_max = max((r["inlet_pressure_Pa"] for r in hist), default=0.0)
+    a = case.grains.radius_m
+    threshold = DEFORMATION_FRACTION * 2.0 * a
+    e_grain = dl.stiffness(
+        case.grains.effective_modulus_Pa, a, case.grains.confining_stress_Pa, "grain"
+    )
+    e_medium = dl.stiffness(
+        case.grains.effective_modulus_Pa, a, case.grains.confining_stress_Pa, "medium"
+    )
+    last = hist[-1] if hist else {}
+    return {
+        "hmpnm_version": __version__,
+        "case_id": case.case_id,
+        "description": case.description,
+        "input_hash": case.input_hash(),
+        "inputs": case.to_dict(),
+        "backend": case.run.backend,
+        "flow_mode": case.run.flow_mode,
+        "coupling": {
+            "every_events": case.run.coupling_every,
+            "pressure_tol_Pa": case.run.coupling_pressure_tol_Pa,
+        },
+        "network": {
+            "n": network.n,
+            "domain": network.domain,
+            "pores": network.n_pores,
+            "throats": network.n_throats,
+            "grains": network.n_particles,
+            "spacing_m": network.spacing,
+            "permeability_m2": k,
+        },
+        "dimensionless": numbers,
+        "breakthrough": outcome.breakthrough,
+        "stop_reason": outcome.stop_reason,
+        "events": len(hist),
+        "coupling_steps": outcome.coupling_steps,
+        "saturation_at_breakthrough": last.get("saturation", math.nan)
+        if outcome.breakthrough
+        else math.nan,
+        "final_saturation": last.get("saturation", math.nan),
+        "injected_volume_m3": last.get("injected_volume_m3", 0.0),
+        "time_s": last.get("time_s", 0.0),
+        "P_max_Pa": p_max,
+        "P_max_over_E": p_max / e_grain,
+        "P_max_over_E_medium": p_max / e_medium,
+        "max_displacement_m": outcome.max_displacement,
+        "max_displacement_over_diameter": outcome.max_displacement / (2.0 * a),
+        "deformation_threshold_m": threshold,
+        "deformed": bool(outcome.max_displacement >= threshold),
+        "fractured": bool(outcome.fractured),
+        "rearranged": bool(outcome.rearranged),
+        "rearranged_at": outcome.rearranged_at,
+        "trapped_pores": int(np.count_nonzero(outcome.final.status == 3)),
+        "invaded_pores": int(np.count_nonzero(outcome.final.status == 2)),
+        "solver": {
+            "flow_active_set_iterations": outcome.flow_iterations,
+            "flow_factorizations": int(getattr(engine, "factorizations", 0)),
+            "mechanics_iterations": outcome.mechanics_iterations,
+        },
+        "wall_time_s": {
+            "total": wall_s,
+            "flow": outcome.flow_s,
+            "mechanics": outcome.mechanics_s,
+        },
+    }

@@ -1,0 +1,169 @@
+"""The mechanics backend protocol: what the coupling loop may ask of a grain pack.
+
+A backend is used as a context manager::
+
+    with get("spring")() as pack:
+        pack.build(spec)
+        pack.apply_forces(forces)   # (Nq, 2) N, the fluid forces on the grains
+        info = pack.solve()         # relax to quasi-static equilibrium
+        x = pack.positions()        # (Nq, 2) m, in the network's grain order
+
+Positions come back in the order of the spec's grains; no backend renumbers.
+"""
+
+from __future__ import annotations
+
+import abc
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..errors import BackendError
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
+class PackSpec:
+    """A grain pack on the lattice of MODEL.md §1, §4–5, SI units."""
+
+    n: int
+    """Pores per side; (n+1)² grains, index J·(n+1) + I."""
+    domain: str
+    radius: float
+    """Grain radius a, m."""
+    effective_modulus: float
+    """E*, Pa."""
+    poisson_ratio: float
+    friction_coefficient: float
+    confining_force: float
+    """F0 = 4a²σ', the contact force of the initial state, N."""
+    initial_overlap: float
+    """h0, the Hertz overlap under F0, m."""
+    positions: FloatArray
+    """(Nq, 2) initial grain centres, m."""
+    fixed: NDArray[np.bool_]
+    """(Nq, 2) True where a grain's x / y is held."""
+    contacts: NDArray[np.int64]
+    """(Nc, 2) the lattice's 4-neighbour grain pairs (lower/left grain first)."""
+    contact_axis: NDArray[np.int64]
+    """(Nc,) 0 for a pair along x, 1 along y."""
+    dem: Any = None
+    """DEM numerics (a :class:`hmpnm.case.DemSettings`), for the DEM backends."""
+    seed: int = 0
+
+    @property
+    def n_particles(self) -> int:
+        return self.positions.shape[0]
+
+
+@dataclass(frozen=True, kw_only=True)
+class SolveInfo:
+    """What one relaxation did."""
+
+    converged: bool
+    iterations: int
+    """Newton iterations (spring) or DEM steps."""
+    residual: float
+    """Largest unbalanced force left, N (spring) or unbalanced-force ratio (DEM)."""
+    open_contacts: int
+    """Lattice contacts carrying no force (opened)."""
+    fractured: bool
+    """Some contact has opened: the pack has split there."""
+    rearranged: bool = False
+    """Contacts were lost or gained beyond the lattice, or positions jumped (DEM)."""
+    wall_s: float = 0.0
+    details: dict = field(default_factory=dict)
+
+
+class Backend(abc.ABC):
+    """Base class of the mechanics backends (see the module docstring)."""
+
+    name: ClassVar[str] = "abstract"
+    #: Whether the backend moves grains at all (False for "rigid").
+    deformable: ClassVar[bool] = True
+
+    def __init__(self, **options: Any) -> None:
+        self.options = options
+        self.spec: PackSpec | None = None
+
+    @classmethod
+    def available(cls) -> bool:
+        """True if this backend's engine is installed here."""
+        return True
+
+    @classmethod
+    def unavailable_reason(cls) -> str:
+        return ""
+
+    @abc.abstractmethod
+    def build(self, spec: PackSpec) -> None:
+        """Create the pack in its initial, confined equilibrium."""
+
+    @abc.abstractmethod
+    def apply_forces(self, forces: FloatArray) -> None:
+        """Set the external (fluid) force on every grain, N, shape (Nq, 2)."""
+
+    @abc.abstractmethod
+    def solve(self) -> SolveInfo:
+        """Relax to quasi-static equilibrium under the current forces."""
+
+    @abc.abstractmethod
+    def positions(self) -> FloatArray:
+        """Grain centres, m, shape (Nq, 2), in the spec's order."""
+
+    def close(self) -> None:  # noqa: B027 - a no-op unless the engine holds resources
+        """Free the engine (worker process, library handle)."""
+
+    def __enter__(self) -> Backend:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def _require_spec(self) -> PackSpec:
+        if self.spec is None:
+            raise BackendError(f"{self.name}: build() the pack first")
+        return self.spec
+
+    @staticmethod
+    def _check_forces(forces: FloatArray, spec: PackSpec) -> FloatArray:
+        f = np.asarray(forces, dtype=float)
+        if f.shape != (spec.n_particles, 2):
+            raise BackendError(f"forces: expected shape ({spec.n_particles}, 2), got {f.shape}")
+        if not np.all(np.isfinite(f)):
+            raise BackendError("forces: every force must be finite")
+        return f
+
+
+def pack_spec(network, case) -> PackSpec:
+    """The grain pack of a case on its network (MODEL.md §4–5)."""
+    from ..physics import confining_contact_force, initial_contraction
+
+    g = case.grains
+    m = network.n + 1
+    gidx = np.arange(m * m).reshape(m, m)
+    pairs_x = np.column_stack([gidx[:, :-1].ravel(), gidx[:, 1:].ravel()])
+    pairs_y = np.column_stack([gidx[:-1, :].ravel(), gidx[1:, :].ravel()])
+    contacts = np.vstack([pairs_x, pairs_y]).astype(np.int64)
+    axis = np.r_[np.zeros(len(pairs_x), dtype=np.int64), np.ones(len(pairs_y), dtype=np.int64)]
+    return PackSpec(
+        n=network.n,
+        domain=network.domain,
+        radius=g.radius_m,
+        effective_modulus=g.effective_modulus_Pa,
+        poisson_ratio=g.poisson_ratio,
+        friction_coefficient=g.friction_coefficient,
+        confining_force=confining_contact_force(g.radius_m, g.confining_stress_Pa),
+        initial_overlap=initial_contraction(
+            g.radius_m, g.effective_modulus_Pa, g.confining_stress_Pa
+        ),
+        positions=network.particle_coords.copy(),
+        fixed=network.particle_fixed.copy(),
+        contacts=contacts,
+        contact_axis=axis,
+        dem=case.dem,
+        seed=case.network.seed,
+    )

@@ -1,0 +1,211 @@
+"""The staggered two-way coupling loop (MODEL.md §6).
+
+flow event(s) → pore pressures → fluid forces → backend → grain positions →
+throat radii (entry pressure, conductance) → next event.  The loop knows the
+:class:`~hmpnm.backends.base.Backend` protocol only, never which backend it
+drives.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .backends.base import Backend, PackSpec
+from .errors import CaseError
+from .network import Network
+from .physics import force_matrix, throat_radii
+
+FloatArray = NDArray[np.float64]
+
+#: Floor of the throat radius under compression, as a fraction of the mean radius a/2.
+MIN_RADIUS_FRACTION = 0.01
+
+
+@dataclass(frozen=True, kw_only=True)
+class CouplingPolicy:
+    """When to solve the mechanics.
+
+    every: solve after every ``every``-th filling event; pressure_tol (Pa): if
+    set, solve instead whenever some pore pressure changed by more than this
+    since the last mechanics solve.  The last event is always coupled.
+    """
+
+    every: int = 1
+    pressure_tol: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.every < 1:
+            raise CaseError(f"coupling every = {self.every}: allowed range is [1, 1e9]")
+        if self.pressure_tol is not None and not self.pressure_tol > 0:
+            raise CaseError(
+                f"coupling pressure_tol = {self.pressure_tol}: allowed range is (0, inf) Pa"
+            )
+
+    @property
+    def needs_pressure_every_event(self) -> bool:
+        return self.pressure_tol is not None
+
+
+@dataclass
+class Snapshot:
+    """The state after one event, for the VTK series and figures."""
+
+    event: int
+    time: float
+    pressure: FloatArray
+    saturation: FloatArray
+    status: NDArray[np.int8]
+    positions: FloatArray
+    throat_radius: FloatArray
+
+
+@dataclass
+class CoupledOutcome:
+    """What the loop returns: per-event history rows and the run's totals."""
+
+    history: list[dict[str, Any]]
+    snapshots: list[Snapshot]
+    final: Snapshot
+    initial_positions: FloatArray
+    coupling_steps: int = 0
+    mechanics_iterations: int = 0
+    flow_iterations: int = 0
+    flow_s: float = 0.0
+    mechanics_s: float = 0.0
+    max_displacement: float = 0.0
+    fractured: bool = False
+    rearranged: bool = False
+    rearranged_at: list[dict[str, Any]] = field(default_factory=list)
+    breakthrough: bool = False
+    stop_reason: str = ""
+    invasion_event: NDArray[np.int64] | None = None
+
+
+def couple(
+    network: Network,
+    engine: Any,
+    backend: Backend,
+    spec: PackSpec,
+    *,
+    policy: CouplingPolicy,
+    max_events: int,
+    save_every: int | None = None,
+    progress: Callable[[dict[str, Any]], None] | None = None,
+) -> CoupledOutcome:
+    """Run ``engine`` (a drainage stepper) to breakthrough with ``backend``'s
+    mechanics, coupled by ``policy``.  ``backend`` must be open (context)."""
+    r0 = network.throat_radius.copy()
+    r_min = MIN_RADIUS_FRACTION * 0.5 * network.grain_radius
+    backend.build(spec)
+    x0 = backend.positions()
+    x = x0.copy()
+    radii = r0.copy()
+    fmat = force_matrix(network.pore_particles, network.grain_radius, network.n_particles)
+    deformable = backend.deformable
+    n_pores = network.n_pores
+    save_every = save_every or max(1, n_pores // 40)
+    invasion_event = np.full(n_pores, -1, dtype=np.int64)
+    invasion_event[network.inlet] = 0
+
+    hist: list[dict[str, Any]] = []
+    snaps: list[Snapshot] = []
+    out = CoupledOutcome(history=hist, snapshots=snaps, final=None, initial_positions=x0)  # type: ignore[arg-type]
+    p_last_mech = np.zeros(n_pores)
+    since = 0
+    max_u_now = 0.0
+    open_now = 0
+    mech_its = 0
+
+    def snapshot(event: int, t: float) -> Snapshot:
+        return Snapshot(
+            event=event,
+            time=t,
+            pressure=engine.pressure.copy(),
+            saturation=engine.saturation.copy(),
+            status=engine.pore_status(),
+            positions=x.copy(),
+            throat_radius=radii.copy(),
+        )
+
+    snaps.append(snapshot(0, 0.0))
+    while not engine.done:
+        if engine.events >= max_events:
+            out.stop_reason = f"max_events = {max_events} reached before breakthrough"
+            break
+        t0 = time.perf_counter()
+        want_p = deformable and (policy.needs_pressure_every_event or since + 1 >= policy.every)
+        ev = engine.step(want_pressure=want_p or (engine.events + 1) % save_every == 0)
+        out.flow_s += time.perf_counter() - t0
+        out.flow_iterations += ev.iterations
+        invasion_event[ev.pore] = ev.index
+        since += 1
+        coupled = False
+        if deformable:
+            if policy.pressure_tol is not None:
+                due = float(np.abs(engine.pressure - p_last_mech).max()) > policy.pressure_tol
+            else:
+                due = since >= policy.every
+            if due or engine.done:
+                t1 = time.perf_counter()
+                p = engine.pressure
+                forces = (fmat @ p).reshape(2, -1).T
+                backend.apply_forces(forces)
+                info = backend.solve()
+                x = backend.positions()
+                out.mechanics_s += time.perf_counter() - t1
+                t2 = time.perf_counter()
+                radii = throat_radii(
+                    x, x0, network.throat_particles, network.throat_axis, r0, r_min
+                )
+                engine.update_radii(radii)
+                out.flow_s += time.perf_counter() - t2
+                p_last_mech = p.copy()
+                since = 0
+                coupled = True
+                out.coupling_steps += 1
+                mech_its = info.iterations
+                out.mechanics_iterations += info.iterations
+                u = np.hypot(*(x - x0).T)
+                max_u_now = float(u.max())
+                out.max_displacement = max(out.max_displacement, max_u_now)
+                open_now = info.open_contacts
+                out.fractured |= info.fractured
+                if info.rearranged and not out.rearranged:
+                    out.rearranged_at.append(
+                        {"event": ev.index, "time": ev.time, **info.details.get("rearranged", {})}
+                    )
+                out.rearranged |= info.rearranged
+        row = {
+            "event": ev.index,
+            "time_s": ev.time,
+            "injected_volume_m3": ev.injected_volume,
+            "inlet_pressure_Pa": ev.inlet_pressure,
+            "saturation": ev.saturation,
+            "filled_pore": ev.pore,
+            "filling_pores": ev.filling,
+            "newly_trapped": ev.newly_trapped,
+            "coupled": coupled,
+            "max_displacement_m": max_u_now,
+            "open_contacts": open_now,
+            "flow_iterations": ev.iterations,
+            "mechanics_iterations": mech_its if coupled else 0,
+        }
+        hist.append(row)
+        if progress is not None:
+            progress(row)
+        if engine.events % save_every == 0 and not engine.done:
+            snaps.append(snapshot(ev.index, ev.time))
+    out.breakthrough = engine.breakthrough
+    if engine.breakthrough:
+        out.stop_reason = "breakthrough"
+    last = hist[-1] if hist else {"event": 0, "time_s": 0.0}
+    out.final = snapshot(int(last["event"]), float(last["time_s"]))
+    snaps.append(out.final)
+    out.invasion_event = invasion_event
+    return out

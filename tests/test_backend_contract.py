@@ -1,0 +1,89 @@
+"""The contract every mechanics backend keeps (run on each installed backend)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from hmpnm import cases, network, physics
+from hmpnm.backends import get
+from hmpnm.backends.base import pack_spec
+
+DEFORMABLE = [
+    pytest.param("spring", id="spring"),
+]
+ALL = [pytest.param("rigid", id="rigid"), *DEFORMABLE]
+
+#: how closely each backend keeps symmetry and equilibrium (DEM relaxes to a tolerance)
+RTOL = {"spring": 1e-9, "rigid": 0.0, "yade": 0.03, "liggghts": 0.03}
+
+
+def _scene(n=6, **changes):
+    case = cases.paper("S17").replace(**{"network.n": n, **changes})
+    net = network.from_case(case)
+    return net, pack_spec(net, case)
+
+
+@pytest.mark.parametrize("name", ALL)
+def test_build_returns_initial_positions_in_order(name):
+    net, spec = _scene()
+    with get(name)() as be:
+        be.build(spec)
+        x = be.positions()
+    assert x.shape == (net.n_particles, 2)
+    assert np.allclose(x, spec.positions, rtol=0, atol=1e-9 * spec.radius)
+
+
+@pytest.mark.parametrize("name", ALL)
+def test_uniform_pressure_moves_nothing(name):
+    net, spec = _scene()
+    f = physics.pore_forces(
+        np.full(net.n_pores, 1e3), net.pore_particles, spec.radius, net.n_particles
+    )
+    with get(name)() as be:
+        be.build(spec)
+        be.apply_forces(f)
+        info = be.solve()
+        x = be.positions()
+    assert info.converged
+    assert np.abs(x - spec.positions).max() <= 1e-3 * spec.initial_overlap + 1e-15
+
+
+@pytest.mark.parametrize("name", DEFORMABLE)
+def test_point_load_moves_the_grain_its_way_and_symmetrically(name):
+    """A load on grain (I, J) along −x and the mirrored load on (J, I) along −y give
+    mirrored displacement fields; the loaded grain moves with its load."""
+    net, spec = _scene(n=6)
+    m = net.n + 1
+    load = 0.05 * spec.confining_force
+    gi, gj = 4, 2
+    a_idx, b_idx = gj * m + gi, gi * m + gj
+    fa = np.zeros((net.n_particles, 2))
+    fa[a_idx, 0] = -load
+    fb = np.zeros((net.n_particles, 2))
+    fb[b_idx, 1] = -load
+    with get(name)() as be:
+        be.build(spec)
+        be.apply_forces(fa)
+        be.solve()
+        ua = be.positions() - spec.positions
+        be.apply_forces(fb)
+        be.solve()
+        ub = be.positions() - spec.positions
+    assert ua[a_idx, 0] < 0
+    assert ub[b_idx, 1] < 0
+    # mirror about the diagonal: grain (I, J) ↔ (J, I), x ↔ y
+    ua_grid = ua.reshape(m, m, 2)
+    ub_grid = ub.reshape(m, m, 2)
+    mirrored = np.transpose(ub_grid, (1, 0, 2))[..., ::-1]
+    scale = np.abs(ua).max()
+    assert np.abs(ua_grid - mirrored).max() <= RTOL[name] * scale + 1e-18
+
+
+@pytest.mark.parametrize("name", ALL)
+def test_close_is_idempotent_and_context_manager_closes(name):
+    _net, spec = _scene()
+    be = get(name)()
+    with be:
+        be.build(spec)
+    be.close()  # a second close does no harm
