@@ -1,7 +1,7 @@
 """The ``hmpnm`` command line: argument parsing, progress, exit codes — nothing else.
 
-Exit status: 0 success, 1 some work failed (e.g. cases of a sweep), 2 bad input
-(one line on stderr, no traceback).
+Exit status: 0 success, 1 a run failed, 2 bad input (one line on stderr, no
+traceback), 10 + k a sweep in which k cases failed (k capped at 99).
 """
 
 from __future__ import annotations
@@ -16,6 +16,8 @@ from .errors import CaseError, HmpnmError
 EXIT_OK = 0
 EXIT_FAILED = 1
 EXIT_USAGE = 2
+#: a sweep with k failed cases exits with 10 + k (k capped at 99)
+EXIT_SWEEP_FAILED = 10
 
 
 class _UsageError(Exception):
@@ -149,6 +151,73 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _parse_sets(items: Sequence[str] | None) -> dict:
+    """--set section.key=VALUE pairs; VALUE as TOML (numbers, true, "text") or plain text."""
+    import tomllib
+
+    out = {}
+    for item in items or []:
+        if "=" not in item:
+            raise CaseError(f"--set {item!r}: expected section.key=VALUE")
+        key, raw = item.split("=", 1)
+        try:
+            value = tomllib.loads(f"v = {raw}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = raw
+        out[key.strip()] = value
+    return out
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from .sweep import apply_keys, collect_cases, sweep
+
+    sets = _parse_sets(args.set)
+    pairs = [(apply_keys(c, sets, "--set"), p) for c, p in collect_cases(args.cases)]
+    out = args.out or Path("sweep")
+    bar = tqdm(
+        total=None,
+        desc="cases",
+        unit="case",
+        file=sys.stderr,
+        disable=bool(args.quiet) or not sys.stderr.isatty(),
+    )
+
+    def progress(done: int, total: int, row: dict) -> None:
+        bar.total = total
+        bar.update(done - bar.n)
+        bar.set_postfix(last=row["case_id"], status=row["status"], refresh=False)
+
+    try:
+        result = sweep(
+            pairs,
+            out,
+            workers=args.workers,
+            executor="dask" if args.scheduler else args.executor,
+            scheduler=args.scheduler,
+            retry_failed=args.retry_failed,
+            save_runs=not args.no_save_runs,
+            write_vtk=args.vtk,
+            write_figures=args.figures,
+            progress=progress,
+            backend=args.backend,
+            flow_mode=args.flow_mode,
+            coupling_every=args.coupling_every,
+            conductance_tol=args.conductance_tol,
+        )
+    finally:
+        bar.close()
+    print(
+        f"sweep: {result.ran} run, {result.skipped} already done, {result.failed} failed "
+        f"({result.wall_s:.1f} s)"
+    )
+    for cid, err in result.failures:
+        print(f"  failed {cid}: {err}")
+    print(f"results: {(Path(out) / 'results.csv').resolve()}")
+    return EXIT_OK if result.failed == 0 else EXIT_SWEEP_FAILED + min(result.failed, 99)
+
+
 def build_parser() -> argparse.ArgumentParser:
     from . import __version__
 
@@ -216,6 +285,42 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-figures", action="store_true")
     p.add_argument("--no-vtk", action="store_true")
     p.set_defaults(func=_cmd_run)
+
+    p = sub.add_parser("sweep", help="run many cases in parallel, resumably")
+    p.add_argument(
+        "cases",
+        nargs="*",
+        metavar="CASE",
+        help="case ids, case files or grid specs (TOML with [grid]); default S1–S50",
+    )
+    p.add_argument("--out", type=Path, help="sweep folder (default ./sweep); rerun to resume")
+    p.add_argument("--backend")
+    p.add_argument("--workers", type=int, help="processes (default: one per core)")
+    p.add_argument("--executor", choices=["process", "serial", "dask"], default="process")
+    p.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="run on the dask.distributed scheduler at ADDRESS (tcp://host:port)",
+    )
+    p.add_argument(
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        help="change every case, e.g. --set network.n=20 (repeatable)",
+    )
+    p.add_argument("--flow-mode", choices=["dynamic", "quasi-static"])
+    p.add_argument("--coupling-every", type=int, metavar="K")
+    p.add_argument("--conductance-tol", type=float, default=0.0, metavar="REL")
+    p.add_argument("--retry-failed", action="store_true", help="run failed cases again")
+    p.add_argument(
+        "--no-save-runs",
+        action="store_true",
+        help="keep only the results table, not each case's folder",
+    )
+    p.add_argument("--vtk", action="store_true", help="write each case's VTK series")
+    p.add_argument("--figures", action="store_true", help="write each case's figures")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=_cmd_sweep)
 
     return parser
 

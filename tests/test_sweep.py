@@ -1,0 +1,175 @@
+"""Sweeps: resumable after SIGKILL, dask LocalCluster, failures recorded, grids."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from hmpnm import cases
+from hmpnm.sweep import grid_cases, load_rows, sweep
+
+COMPARE = [
+    "status",
+    "events",
+    "saturation_at_breakthrough",
+    "P_max_Pa",
+    "max_displacement_m",
+    "deformed",
+    "input_hash",
+]
+
+
+def _small(ids=("S1", "S3", "S17"), n=10):
+    return [cases.paper(i).replace(**{"network.n": n}) for i in ids]
+
+
+def _grid_file(tmp_path, n_seeds=10, n=16):
+    p = tmp_path / "grid.toml"
+    seeds = list(range(n_seeds))
+    p.write_text(
+        f'base = "S17"\nid = "kill"\n[set]\n"network.n" = {n}\n[grid]\n"network.seed" = {seeds}\n'
+    )
+    return p
+
+
+def _cmd(grid, out):
+    return [
+        sys.executable,
+        "-m",
+        "hmpnm",
+        "sweep",
+        str(grid),
+        "--out",
+        str(out),
+        "--workers",
+        "1",
+        "--no-save-runs",
+        "--quiet",
+    ]
+
+
+def test_sweep_killed_midway_resumes_without_loss_or_repeat(tmp_path):
+    grid = _grid_file(tmp_path)
+    ids = [c.case_id for c, _ in grid_cases(grid)]
+    ref_out = tmp_path / "ref"
+    ref = subprocess.run(
+        _cmd(grid, ref_out), capture_output=True, text=True, timeout=600, cwd=tmp_path
+    )
+    assert ref.returncode == 0, ref.stderr
+    out = tmp_path / "killed"
+    proc = subprocess.Popen(
+        _cmd(grid, out),
+        cwd=tmp_path,
+        start_new_session=True,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    deadline = time.time() + 300
+    while time.time() < deadline:
+        done = list((out / "rows").glob("*.json")) if (out / "rows").exists() else []
+        if len(done) >= 2:
+            break
+        time.sleep(0.01)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait(timeout=30)
+    n_before = len(load_rows(out))
+    assert 2 <= n_before < len(ids), "the kill must land mid-sweep"
+    again = subprocess.run(
+        _cmd(grid, out), capture_output=True, text=True, timeout=600, cwd=tmp_path
+    )
+    assert again.returncode == 0, again.stderr
+    assert f"{n_before} already done" in again.stdout
+    table = pd.read_csv(out / "results.csv", index_col=0)
+    expect = pd.read_csv(ref_out / "results.csv", index_col=0)
+    assert list(table.index) == ids  # every case exactly once, in order
+    assert len(list((out / "rows").glob("*.json"))) == len(ids)
+    pd.testing.assert_frame_equal(table[COMPARE], expect[COMPARE])
+    assert not list(out.glob(".*tmp*")) and not list((out / "rows").glob(".*"))
+
+
+def test_dask_local_cluster_gives_the_local_table(tmp_path):
+    pytest.importorskip("dask.distributed")
+    local = sweep(_small(), tmp_path / "local", executor="serial", save_runs=False)
+    remote = sweep(_small(), tmp_path / "dask", executor="dask", workers=2, save_runs=False)
+    assert remote.ran == 3 and remote.failed == 0
+    pd.testing.assert_frame_equal(local.table[COMPARE], remote.table[COMPARE])
+
+
+def test_failed_case_is_recorded_and_the_sweep_goes_on(tmp_path):
+    ok = cases.paper("S1").replace(**{"network.n": 8, "run.backend": "rigid", "case_id": "ok"})
+    bad = cases.paper("S17").replace(**{"network.n": 8, "case_id": "bad"})
+    # An impossible mechanics tolerance makes the spring case fail; rigid has none.
+    res = sweep(
+        [ok, bad], tmp_path / "s", executor="serial", save_runs=False, backend_options={"tol": 0.0}
+    )
+    assert res.failed == 1 and res.ran == 2
+    t = res.table
+    assert t.loc["ok", "status"] == "ok"
+    assert t.loc["bad", "status"] == "failed"
+    assert "MechanicsDidNotConverge" in t.loc["bad", "error"]
+    # A restart does not rerun the failure unless asked.
+    again = sweep(
+        [ok, bad], tmp_path / "s", executor="serial", save_runs=False, backend_options={"tol": 0.0}
+    )
+    assert again.ran == 0 and again.skipped == 2
+    retry = sweep([ok, bad], tmp_path / "s", executor="serial", save_runs=False, retry_failed=True)
+    assert retry.ran == 1 and retry.failed == 0
+    assert retry.table.loc["bad", "status"] == "ok"
+
+
+def test_changed_inputs_are_run_again(tmp_path):
+    first = sweep(_small(("S1", "S2")), tmp_path / "s", executor="serial", save_runs=False)
+    assert first.ran == 2
+    changed = [
+        cases.paper("S1").replace(**{"network.n": 10}),
+        cases.paper("S2").replace(**{"network.n": 10, "network.seed": 4}),
+    ]
+    second = sweep(changed, tmp_path / "s", executor="serial", save_runs=False)
+    assert second.ran == 1 and second.skipped == 1
+    assert len(list((tmp_path / "s" / "rows").glob("S2@*.json"))) == 1
+    assert second.table.loc["S2", "input_hash"] == changed[1].input_hash()
+
+
+def test_grid_spec_is_a_cartesian_product_with_units(tmp_path):
+    p = tmp_path / "g.toml"
+    p.write_text(
+        'base = "S17"\n[set]\n"network.n" = 8\n[grid]\n'
+        '"grains.effective_modulus_kPa" = [500, 5000]\n"network.seed" = [0, 1, 2]\n'
+    )
+    pairs = grid_cases(p)
+    assert len(pairs) == 6
+    assert [c.case_id for c, _ in pairs] == [f"S17-g{i:03d}" for i in range(6)]
+    moduli = sorted({c.grains.effective_modulus_Pa for c, _ in pairs})
+    assert moduli == [5e5, 5e6]
+    assert all(c.network.n == 8 for c, _ in pairs)
+    res = sweep(pairs, tmp_path / "out", executor="serial", save_runs=False)
+    assert list(res.table["param:network.seed"]) == [0, 1, 2, 0, 1, 2]
+    assert np.all(res.table["status"] == "ok")
+
+
+def test_cli_sweep_exit_status_and_table(cli, tmp_path):
+    res = cli(
+        "sweep",
+        "S1",
+        "S2",
+        "--set",
+        "network.n=8",
+        "--out",
+        str(tmp_path / "o"),
+        "--quiet",
+        cwd=tmp_path,
+    )
+    assert res.returncode == 0, res.stderr
+    assert "2 run, 0 already done, 0 failed" in res.stdout
+    t = pd.read_csv(tmp_path / "o" / "results.csv", index_col=0)
+    assert list(t.index) == ["S1", "S2"]
+    assert (tmp_path / "o" / "runs" / "S1" / "summary.json").exists()
+    bad = cli("sweep", "S1", "--set", "network.q=8", "--out", str(tmp_path / "o2"), cwd=tmp_path)
+    assert bad.returncode == 2 and "network.q" in bad.stderr
