@@ -226,6 +226,11 @@ def summarize(
         "deformation_threshold_m": threshold,
         "deformed": bool(outcome.max_displacement >= threshold),
         "fractured": bool(outcome.fractured),
+        "max_overlap_m": outcome.max_overlap,
+        "max_overlap_over_radius": outcome.max_overlap / a,
+        # Hertz theory is for small overlaps; past a grain radius the answer is only
+        # the model's, not a grain pack's.
+        "overlap_beyond_radius": bool(outcome.max_overlap > a),
         "rearranged": bool(outcome.rearranged),
         "rearranged_at": outcome.rearranged_at,
         "trapped_pores": int(np.count_nonzero(outcome.final.status == 3)),

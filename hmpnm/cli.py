@@ -218,6 +218,42 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     return EXIT_OK if result.failed == 0 else EXIT_SWEEP_FAILED + min(result.failed, 99)
 
 
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from .reproduce import reproduce
+
+    bar = tqdm(
+        total=50,
+        desc="paper cases",
+        unit="case",
+        file=sys.stderr,
+        disable=bool(args.quiet) or not sys.stderr.isatty(),
+    )
+
+    def progress(done: int, total: int, row: dict) -> None:
+        bar.total = total
+        bar.update(done - bar.n)
+
+    try:
+        info = reproduce(
+            args.out,
+            workers=args.workers,
+            n=args.n,
+            progress=progress,
+            conductance_tol=args.conductance_tol,
+        )
+    finally:
+        bar.close()
+    print(
+        f"reproduce: sweep {info['sweep_s']:.1f} s, total {info['total_s']:.1f} s; "
+        f"{info['agree']} statements agree, {info['disagree']} disagree; "
+        f"max|u| ~ (P_max/E)^{info['exponent']:.2f} (R² {info['r2']:.2f})"
+    )
+    print(f"report: {(Path(args.out) / 'report.md').resolve()}")
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     from . import __version__
 
@@ -321,6 +357,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--figures", action="store_true", help="write each case's figures")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_cmd_sweep)
+
+    p = sub.add_parser("reproduce", help="run the paper's S1–S50 study and write its report")
+    p.add_argument("--out", type=Path, default=Path("reproduction"), help="report folder")
+    p.add_argument("--workers", type=int)
+    p.add_argument("--n", type=int, help="lattice size (default the paper's 50)")
+    p.add_argument("--conductance-tol", type=float, default=0.0, metavar="REL")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=_cmd_reproduce)
 
     return parser
 

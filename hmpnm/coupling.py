@@ -79,6 +79,7 @@ class CoupledOutcome:
     flow_s: float = 0.0
     mechanics_s: float = 0.0
     max_displacement: float = 0.0
+    max_overlap: float = 0.0
     fractured: bool = False
     rearranged: bool = False
     rearranged_at: list[dict[str, Any]] = field(default_factory=list)
@@ -176,6 +177,7 @@ def couple(
                 out.max_displacement = max(out.max_displacement, max_u_now)
                 open_now = info.open_contacts
                 out.fractured |= info.fractured
+                out.max_overlap = max(out.max_overlap, info.details.get("max_overlap_m", 0.0))
                 if info.rearranged and not out.rearranged:
                     out.rearranged_at.append(
                         {"event": ev.index, "time": ev.time, **info.details.get("rearranged", {})}

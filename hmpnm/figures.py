@@ -321,3 +321,68 @@ def run_figures(result, folder) -> dict:
         "history": save(history_plot(result), folder / "history.png"),
     }
     return out
+
+
+def regime_map_displacement(sims: pd.DataFrame, title: str | None = None) -> Figure:
+    """The pressure-ratio map with every case coloured by its max |u| (Fig. 6b style)."""
+    plt = _pyplot()
+    import numpy as np
+    from matplotlib.colors import LogNorm
+
+    fig = regime_map(sims, None, outcomes=None, title=title or "max |u| on the regime map")
+    ax = fig.axes[0]
+    u = np.maximum(sims["max_displacement_m"].to_numpy(dtype=float) * 1e3, 1e-6)
+    sc = ax.scatter(
+        sims["Pc_over_Pfrac"],
+        sims["Pv_over_Pfrac"],
+        c=u,
+        s=34,
+        cmap="plasma",
+        norm=LogNorm(vmin=max(u.min(), 1e-5), vmax=u.max()),
+        edgecolors="k",
+        linewidths=0.4,
+        zorder=5,
+    )
+    cb = fig.colorbar(sc, ax=ax, shrink=0.8)
+    cb.set_label("max |u| (mm)")
+    del plt
+    return fig
+
+
+def field_panels(runs_dir, case_ids, table) -> Figure:
+    """Final invasion pattern (top) and displacement magnitude (bottom) of several runs,
+    read from their fields.npz."""
+    from pathlib import Path
+
+    import numpy as np
+
+    plt = _pyplot()
+    ids = list(case_ids)
+    fig, axes = plt.subplots(2, len(ids), figsize=(2.6 * len(ids), 5.4), squeeze=False)
+    for col, cid in enumerate(ids):
+        f = np.load(Path(runs_dir) / cid / "fields.npz")
+        n = round(np.sqrt(f["pore_status"].size))
+        status = f["pore_status"].reshape(n, n).astype(float)
+        img = np.where(status == 2, 1.0, np.where(status == 1, 0.5, 0.0))
+        img = np.where(status == 3, 0.25, img)
+        ax = axes[0, col]
+        ax.imshow(img, origin="lower", cmap="Blues", vmin=0, vmax=1.2, interpolation="nearest")
+        s = table.loc[cid]
+        ax.set_title(f"{cid}  S = {float(s['saturation_at_breakthrough']):.2f}", fontsize=8)
+        ax.set_xticks([])
+        ax.set_yticks([])
+        ax = axes[1, col]
+        x0 = f["grain_positions_initial_m"] * 1e3
+        u = np.hypot(*f["grain_displacement_m"].T) * 1e3
+        sc = ax.scatter(x0[:, 0], x0[:, 1], c=u, s=1.5, cmap="magma_r", vmin=0)
+        ax.set_aspect("equal")
+        ax.set_xticks([])
+        ax.set_yticks([])
+        ax.set_title(f"max |u| {1e3 * float(s['max_displacement_m']):.3g} mm", fontsize=8)
+        fig.colorbar(sc, ax=ax, shrink=0.7).ax.tick_params(labelsize=6)
+    fig.suptitle(
+        "Invading fluid at breakthrough (dark: invaded, light: trapped) and "
+        "grain displacement (mm)",
+        fontsize=9,
+    )
+    return fig

@@ -39,6 +39,7 @@ ROW_FIELDS = (
     "max_displacement_m",
     "deformed",
     "fractured",
+    "overlap_beyond_radius",
     "rearranged",
 )
 NUMBER_FIELDS = (

@@ -336,7 +336,8 @@ def _relax(
     forces, grains, axis, length, x, radius, modulus, tol, fscale, max_iter, f0_state, h_state
 ):  # pragma: no cover
     """One spring solve of a group of chains: forces (Nq, 2) in, positions x
-    (Nq, 2) updated in place.  Returns (iterations, residual, status, open contacts)."""
+    (Nq, 2) updated in place.  Returns (iterations, residual, status, open contacts,
+    largest overlap)."""
     n_chain, m = grains.shape
     nc = m - 1
     s = np.zeros((n_chain, nc))
@@ -352,6 +353,7 @@ def _relax(
         s, length, radius, modulus, tol, fscale, max_iter, f0_state, h_state, h, fk
     )
     n_open = 0
+    h_max = 0.0
     two_a = 2.0 * radius
     for ch in range(n_chain):
         ax = axis[ch]
@@ -359,11 +361,13 @@ def _relax(
         for k in range(nc - 1):
             if h[ch, k] < 0.0:
                 n_open += 1
+            h_max = max(h_max, h[ch, k])
             pos += two_a - h[ch, k]
             x[grains[ch, k + 1], ax] = pos
         if h[ch, nc - 1] < 0.0:
             n_open += 1
-    return it, res, status, n_open
+        h_max = max(h_max, h[ch, nc - 1])
+    return it, res, status, n_open, h_max
 
 
 class SpringBackend(Backend):
@@ -398,9 +402,9 @@ class SpringBackend(Backend):
     def solve(self) -> SolveInfo:
         spec = self._require_spec()
         t0 = time.perf_counter()
-        iters, resid, n_open = 0, 0.0, 0
+        iters, resid, n_open, h_max = 0, 0.0, 0, 0.0
         for g, f0, h_state in zip(self.groups, self._f0, self._h, strict=True):
-            it, res, status, opened = _relax(
+            it, res, status, opened, hm = _relax(
                 self._forces, g.grains, g.axis, g.length, self._x, spec.radius,
                 spec.effective_modulus, self.tol, spec.confining_force, self.max_iter, f0,
                 h_state,
@@ -413,6 +417,7 @@ class SpringBackend(Backend):
             iters = max(iters, int(it))
             resid = max(resid, float(res))
             n_open += int(opened)
+            h_max = max(h_max, float(hm))
         if n_open:
             self.fractured = True
         if not np.all(np.isfinite(self._x)):
@@ -424,6 +429,7 @@ class SpringBackend(Backend):
             open_contacts=n_open,
             fractured=n_open > 0,
             wall_s=time.perf_counter() - t0,
+            details={"max_overlap_m": h_max},
         )
 
     def positions(self) -> FloatArray:
