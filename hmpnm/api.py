@@ -20,6 +20,7 @@ from .backends import get as get_backend
 from .backends.base import pack_spec
 from .case import Case
 from .coupling import CoupledOutcome, CouplingPolicy, couple
+from .errors import CaseError
 from .flow import DynamicDrainage, QuasiStaticDrainage, permeability
 from .network import Network, from_case
 
@@ -118,10 +119,12 @@ def run(
     t_start = time.perf_counter()
     network = from_case(case)
     engine = make_engine(case, network, conductance_tol)
+    cls = get_backend(case.run.backend)
+    if case.run.coupling_every is None:
+        case = case.replace(**{"run.coupling_every": cls.default_coupling_every})
     policy = CouplingPolicy(
         every=case.run.coupling_every, pressure_tol=case.run.coupling_pressure_tol_Pa
     )
-    cls = get_backend(case.run.backend)
     if not cls.available():
         from .errors import BackendUnavailable
 
@@ -246,3 +249,146 @@ def summarize(
             "mechanics": outcome.mechanics_s,
         },
     }
+
+
+def fluid_forces_at(case: Case, event: int | None = None):
+    """Fluid forces on the grains (N, (Nq, 2)) of ``case`` run on the spring backend
+    to filling event ``event`` (None: to breakthrough), and a note saying so."""
+    from .physics import pore_forces
+
+    result = run(case, backend="spring", max_events=event)
+    net = result.network
+    p = result.outcome.final.pressure
+    forces = pore_forces(p, net.pore_particles, net.grain_radius, net.n_particles)
+    last = result.summary["events"]
+    note = (
+        f"the pore pressures of {case.case_id} at filling event {last}"
+        + (" (breakthrough)" if result.summary["breakthrough"] else "")
+        + ", computed by hmpnm on the spring backend"
+    )
+    return forces, note
+
+
+def render(
+    case: Case | str | Path,
+    backend: str = "yade",
+    out: str | Path = "dem_input",
+    event: int | None = None,
+) -> dict[str, Path]:
+    """Write the standalone DEM input of ``case`` for ``backend`` into ``out``: the
+    script or deck, and the fluid forces it applies (those of the spring run at
+    ``event``, default breakthrough).  Returns the written paths."""
+    from . import templates
+    from .io import write_text
+
+    case = resolve_case(case)
+    renderers = {"yade": ("scene.py", templates.render_yade)}
+    extra = getattr(templates, "STANDALONE_RENDERERS", {})
+    renderers.update(extra)
+    if backend not in renderers:
+        raise CaseError(
+            f"render: backend {backend!r} has no DEM input; known: {', '.join(sorted(renderers))}"
+        )
+    script_name, renderer = renderers[backend]
+    network = from_case(case)
+    spec = pack_spec(network, case)
+    forces, note = fluid_forces_at(case, event)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    forces_path = out / "forces.csv"
+    text = renderer(
+        spec,
+        "standalone",
+        case_id=case.case_id,
+        script_name=script_name,
+        forces_file=forces_path.name,
+        forces_note=note,
+        positions_file="positions.csv",
+        yade_py_dir=_yade_dir(),
+    )
+    import io
+
+    buf = io.StringIO()
+    np.savetxt(buf, forces, header=f"fx_N fy_N per grain (J*(n+1)+I): {note}")
+    write_text(forces_path, buf.getvalue())
+    write_text(out / script_name, text)
+    return {"script": out / script_name, "forces": forces_path}
+
+
+def _yade_dir() -> str:
+    from .backends.yade import yade_py_dir
+
+    return yade_py_dir() or "/usr/lib/x86_64-linux-gnu/yade-double/py"
+
+
+def compare(
+    case: Case | str | Path,
+    backends: list[str],
+    *,
+    out: str | Path | None = None,
+    coupling_every: int | None = None,
+    progress: Callable[[str], None] | None = None,
+    **run_options: Any,
+) -> dict[str, Any]:
+    """Run ``case`` on each backend with the same coupling interval and compare the
+    grains' final displacement fields.  Returns {"table": DataFrame, "results": {...}}.
+
+    The interval is ``coupling_every``, else the case's, else the largest default
+    of the backends compared (so that only the mechanics differs).
+    """
+    import pandas as pd
+
+    case = resolve_case(case)
+    if not backends:
+        raise CaseError("compare: name at least one backend")
+    classes = {b: get_backend(b) for b in backends}
+    every = coupling_every or case.run.coupling_every
+    if every is None:
+        every = max(cls.default_coupling_every for cls in classes.values())
+    results = {}
+    for b in backends:
+        if progress:
+            progress(b)
+        results[b] = run(case, backend=b, coupling_every=every, **run_options)
+    ref = results[backends[0]]
+    u_ref = ref.fields["grain_displacement_m"]
+    umax_ref = float(np.hypot(*u_ref.T).max())
+    rows = []
+    for b, r in results.items():
+        s = r.summary
+        u = r.fields["grain_displacement_m"]
+        rmsd = float(np.sqrt(np.mean(np.sum((u - u_ref) ** 2, axis=1))))
+        rows.append(
+            {
+                "backend": b,
+                "coupling_every": every,
+                "max_displacement_m": s["max_displacement_m"],
+                "final_max_displacement_m": float(np.hypot(*u.T).max()),
+                f"rmsd_vs_{backends[0]}_m": rmsd,
+                f"rmsd_over_max_u_{backends[0]}": rmsd / umax_ref if umax_ref > 0 else np.nan,
+                "saturation": s["saturation_at_breakthrough"],
+                "P_max_Pa": s["P_max_Pa"],
+                "deformed": s["deformed"],
+                "fractured": s["fractured"],
+                "rearranged": s["rearranged"],
+                "events": s["events"],
+                "coupling_steps": s["coupling_steps"],
+                "wall_s": s["wall_time_s"]["total"],
+                "mechanics_s": s["wall_time_s"]["mechanics"],
+            }
+        )
+    table = pd.DataFrame(rows).set_index("backend")
+    info: dict[str, Any] = {"table": table, "results": results}
+    if out is not None:
+        from . import figures
+        from .io import atomic_path
+
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        with atomic_path(out / "compare.csv") as tmp:
+            table.to_csv(tmp)
+        info["figure"] = figures.save(
+            figures.compare_fields(case.case_id, results), out / "compare.png"
+        )
+        info["csv"] = out / "compare.csv"
+    return info

@@ -173,8 +173,11 @@ class RunSettings:
     """Mechanics backend: rigid, spring, yade or liggghts."""
     flow_mode: str = field(default="dynamic", metadata={"choices": FLOW_MODES})
     """'dynamic' (constant-rate two-phase drainage) or 'quasi-static' (invasion percolation)."""
-    coupling_every: int = field(default=1, metadata={**_rng(1, 10**9), "int": True})
-    """Solve the mechanics every this many filling events."""
+    coupling_every: int | None = field(
+        default=None, metadata={**_rng(1, 10**9), "int": True, "optional": True}
+    )
+    """Solve the mechanics every this many filling events (None: the backend's
+    default, 1 for spring, more for the DEM engines)."""
     coupling_pressure_tol_Pa: float | None = field(
         default=None, metadata={**_rng(0, INF, lo_open=True), "optional": True}
     )
@@ -197,12 +200,17 @@ class DemSettings:
     """Time step as a fraction of the critical (P-wave) time step."""
     unbalanced_tol: float = field(default=1e-3, metadata=_rng(0, 1, lo_open=True, hi_open=True))
     """Relax until the unbalanced-force ratio over free DOFs is below this."""
-    damping: float = field(default=0.4, metadata=_rng(0, 1, hi_open=True))
+    damping: float = field(default=0.7, metadata=_rng(0, 1, hi_open=True))
     """Non-viscous (Cundall) damping coefficient."""
     max_steps: int = field(default=2_000_000, metadata={**_rng(1, 10**10), "int": True})
     """Give up a relaxation after this many DEM steps."""
     timeout_s: float = field(default=600.0, metadata=_rng(0, INF, lo_open=True))
     """Wall-time limit of one exchange with a DEM worker, s."""
+    jitter: float = field(default=0.0, metadata=_rng(0, 0.1))
+    """Random offset of the free grains from the lattice at build, as a fraction of a
+    (seeded by the network seed): an imperfection that lets an unstable lattice show it."""
+    settle_steps: int = field(default=0, metadata={**_rng(0, 10**10), "int": True})
+    """Least number of DEM steps of the first relaxation (time for an instability to grow)."""
 
     def __post_init__(self) -> None:
         _validate(self)

@@ -254,6 +254,39 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _cmd_render(args: argparse.Namespace) -> int:
+    from .api import render
+
+    paths = render(args.case, backend=args.backend, out=args.out, event=args.event)
+    print(f"rendered the {args.backend} input of {args.case}:")
+    for key, path in paths.items():
+        print(f"  {key:<7} {Path(path).resolve()}")
+    return EXIT_OK
+
+
+def _cmd_compare(args: argparse.Namespace) -> int:
+    import pandas as pd
+
+    from .api import compare, resolve_case
+
+    case = resolve_case(args.case)
+    if args.n:
+        case = case.replace(**{"network.n": args.n})
+    backends = [b.strip() for b in args.backends.split(",") if b.strip()]
+    info = compare(
+        case,
+        backends,
+        out=args.out,
+        coupling_every=args.coupling_every,
+        progress=(None if args.quiet else lambda b: print(f"running {b} …", file=sys.stderr)),
+    )
+    with pd.option_context("display.width", 200, "display.max_columns", 30):
+        print(info["table"].to_string(float_format=lambda v: f"{v:.4g}"))
+    if args.out:
+        print(f"outputs: {Path(args.out).resolve()} (compare.csv, compare.png)")
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     from . import __version__
 
@@ -357,6 +390,32 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--figures", action="store_true", help="write each case's figures")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_cmd_sweep)
+
+    p = sub.add_parser("render", help="write a case's standalone DEM input (script + forces)")
+    p.add_argument("case", metavar="CASE")
+    p.add_argument("--backend", default="yade", help="DEM engine (yade; liggghts)")
+    p.add_argument("--out", type=Path, default=Path("dem_input"))
+    p.add_argument(
+        "--event",
+        type=int,
+        help="use the fluid forces of this filling event "
+        "(default: breakthrough) of the case run on the spring backend",
+    )
+    p.set_defaults(func=_cmd_render)
+
+    p = sub.add_parser("compare", help="run a case on several backends and compare them")
+    p.add_argument("case", metavar="CASE")
+    p.add_argument("--backends", default="spring,yade", help="comma-separated (first = reference)")
+    p.add_argument("--out", type=Path)
+    p.add_argument("--n", type=int, help="lattice size for this comparison")
+    p.add_argument(
+        "--coupling-every",
+        type=int,
+        metavar="K",
+        help="same interval on every backend (default: the largest backend default)",
+    )
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=_cmd_compare)
 
     p = sub.add_parser("reproduce", help="run the paper's S1–S50 study and write its report")
     p.add_argument("--out", type=Path, default=Path("reproduction"), help="report folder")

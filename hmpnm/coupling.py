@@ -122,6 +122,7 @@ def couple(
     max_u_now = 0.0
     open_now = 0
     mech_its = 0
+    mech_wall = 0.0
 
     def snapshot(event: int, t: float) -> Snapshot:
         return Snapshot(
@@ -159,7 +160,8 @@ def couple(
                 backend.apply_forces(forces)
                 info = backend.solve()
                 x = backend.positions()
-                out.mechanics_s += time.perf_counter() - t1
+                mech_wall = time.perf_counter() - t1
+                out.mechanics_s += mech_wall
                 t2 = time.perf_counter()
                 radii = throat_radii(
                     x, x0, network.throat_particles, network.throat_axis, r0, r_min
@@ -197,6 +199,7 @@ def couple(
             "open_contacts": open_now,
             "flow_iterations": ev.iterations,
             "mechanics_iterations": mech_its if coupled else 0,
+            "mechanics_wall_s": mech_wall if coupled else 0.0,
         }
         hist.append(row)
         if progress is not None:

@@ -386,3 +386,38 @@ def field_panels(runs_dir, case_ids, table) -> Figure:
         fontsize=9,
     )
     return fig
+
+
+def compare_fields(case_id: str, results: dict) -> Figure:
+    """Final displacement magnitude on each backend and its difference from the first."""
+    import numpy as np
+
+    plt = _pyplot()
+    names = list(results)
+    k = len(names)
+    fig, axes = plt.subplots(1, 2 * k - 1, figsize=(3.3 * (2 * k - 1), 3.4), squeeze=False)
+    ref = results[names[0]].fields["grain_displacement_m"]
+    x0 = results[names[0]].fields["grain_positions_initial_m"] * 1e3
+    vmax = max(np.hypot(*r.fields["grain_displacement_m"].T).max() for r in results.values())
+    for col, name in enumerate(names):
+        u = results[name].fields["grain_displacement_m"]
+        ax = axes[0, col]
+        sc = ax.scatter(
+            x0[:, 0], x0[:, 1], c=np.hypot(*u.T) * 1e3, s=4, cmap="magma_r", vmin=0, vmax=vmax * 1e3
+        )
+        ax.set_title(f"{name}: |u| (max {np.hypot(*u.T).max() * 1e3:.3g} mm)", fontsize=8)
+        ax.set_aspect("equal")
+        ax.set_xticks([])
+        ax.set_yticks([])
+        fig.colorbar(sc, ax=ax, shrink=0.75).set_label("mm", fontsize=7)
+    for j, name in enumerate(names[1:], start=k):
+        d = results[name].fields["grain_displacement_m"] - ref
+        ax = axes[0, j]
+        sc = ax.scatter(x0[:, 0], x0[:, 1], c=np.hypot(*d.T) * 1e3, s=4, cmap="viridis")
+        ax.set_title(f"|u_{name} − u_{names[0]}|", fontsize=8)
+        ax.set_aspect("equal")
+        ax.set_xticks([])
+        ax.set_yticks([])
+        fig.colorbar(sc, ax=ax, shrink=0.75).set_label("mm", fontsize=7)
+    fig.suptitle(f"{case_id}: final grain displacements by backend", fontsize=9)
+    return fig

@@ -32,6 +32,30 @@ def cli():
     return run_cli
 
 
+def _engine_missing(marker: str) -> str | None:
+    """Why an engine marker's engine is absent here (None if present)."""
+    from hmpnm.backends import get
+
+    name = {"requires_yade": "yade", "requires_liggghts": "liggghts"}[marker]
+    try:
+        cls = get(name)
+    except Exception as exc:
+        return str(exc)
+    return None if cls.available() else cls.unavailable_reason()
+
+
+def pytest_collection_modifyitems(config, items):
+    """Skip requires_yade / requires_liggghts tests only where the engine is absent."""
+    reasons: dict[str, str | None] = {}
+    for item in items:
+        for marker in ("requires_yade", "requires_liggghts"):
+            if item.get_closest_marker(marker):
+                if marker not in reasons:
+                    reasons[marker] = _engine_missing(marker)
+                if reasons[marker]:
+                    item.add_marker(pytest.mark.skip(reason=f"{marker}: {reasons[marker]}"))
+
+
 def assert_png_not_blank(path: Path, min_w: int = 600, min_h: int = 400) -> None:
     """The PNG exists, has a real size and real content (many colours, ink)."""
     import numpy as np

@@ -11,6 +11,7 @@ from hmpnm.backends.base import pack_spec
 
 DEFORMABLE = [
     pytest.param("spring", id="spring"),
+    pytest.param("yade", id="yade", marks=pytest.mark.requires_yade),
 ]
 ALL = [pytest.param("rigid", id="rigid"), *DEFORMABLE]
 

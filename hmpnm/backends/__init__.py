@@ -16,6 +16,7 @@ from .base import Backend, PackSpec, SolveInfo
 _REGISTRY: dict[str, str] = {
     "rigid": "hmpnm.backends.rigid:RigidBackend",
     "spring": "hmpnm.backends.spring:SpringBackend",
+    "yade": "hmpnm.backends.yade:YadeBackend",
 }
 
 

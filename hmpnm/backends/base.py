@@ -84,6 +84,8 @@ class Backend(abc.ABC):
     name: ClassVar[str] = "abstract"
     #: Whether the backend moves grains at all (False for "rigid").
     deformable: ClassVar[bool] = True
+    #: Filling events between mechanics solves when the case does not say.
+    default_coupling_every: ClassVar[int] = 1
 
     def __init__(self, **options: Any) -> None:
         self.options = options

@@ -1,0 +1,297 @@
+"""hmpnm's YADE worker: one YADE scene, requests on stdin, replies on stdout.
+
+Run by :mod:`hmpnm.backends.yade` with Debian's /usr/bin/python3 (python3-yade
+is built for it); it needs only the standard library, numpy, yade and the
+framing module beside it, never hmpnm itself.  It imports yade as a module:
+the ``yade`` launcher would listen on TCP ports 9000 and 21000, the module
+opens no socket.
+
+Requests (header "cmd"), replies {"ok": true, ...} or {"ok": false, "error"}:
+
+- build {scene: rendered yade_scene.py.j2 text, f0} → {n, dt, dt_pwave, contacts}
+- set_forces {} + array "F" (N, 2), N → {}
+- relax {tol, load_tol, max_steps, check_every} → {steps, ratio, converged, ...}
+  + arrays "pos" (N, 2), "lost_pairs" (k, 2), "gained_pairs" (k, 2)
+- ping, close
+"""
+
+import math
+import os
+import sys
+import time
+import traceback
+import types
+
+# The reply channel is the real stdout; fd 1 then goes to stderr, so anything
+# YADE prints (from Python or C++) cannot corrupt it.
+_REPLY = os.fdopen(os.dup(1), "wb", buffering=0)
+os.dup2(2, 1)
+sys.stdout = sys.stderr
+_REQUESTS = os.fdopen(os.dup(0), "rb", buffering=0)
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, HERE)
+
+import _frames  # noqa: E402
+import numpy as np  # noqa: E402
+
+try:  # end with the hmpnm process that started us
+    import ctypes
+    import signal
+
+    ctypes.CDLL("libc.so.6").prctl(1, signal.SIGKILL)
+except OSError:  # pragma: no cover - not Linux
+    pass
+
+# OpenMP threads are fixed when libgomp loads, i.e. at import.
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+# yade/config.py reads HOME, absent in bare containers.
+if "HOME" not in os.environ and "XDG_CONFIG_HOME" not in os.environ:
+    import tempfile
+
+    os.environ["HOME"] = tempfile.gettempdir()
+# Debian's dist-packages/yade is a dangling link; the module is under yade-double.
+sys.path.insert(0, os.environ.get("HMPNM_YADE_PY_DIR", "/usr/lib/x86_64-linux-gnu/yade-double/py"))
+# yade/runtime.py imports IPython only to read its version.
+sys.modules.setdefault("IPython", types.SimpleNamespace(__version__="8.5.0"))
+
+_t0 = time.time()
+import yade  # noqa: E402
+from yade import O, utils  # noqa: E402
+from yade.minieigenHP import Vector3  # noqa: E402  (not exported by `from yade import *`)
+from yade.wrapper import (  # noqa: E402
+    Bo1_Sphere_Aabb,
+    ForceResetter,
+    FrictMat,
+    Ig2_Sphere_Sphere_ScGeom,
+    InsertionSortCollider,
+    InteractionLoop,
+    Ip2_FrictMat_FrictMat_MindlinPhys,
+    Law2_ScGeom_MindlinPhys_Mindlin,
+    NewtonIntegrator,
+)
+
+IMPORT_S = time.time() - _t0
+SCENE_NAMES = {
+    "O": O,
+    "utils": utils,
+    "Vector3": Vector3,
+    "Bo1_Sphere_Aabb": Bo1_Sphere_Aabb,
+    "ForceResetter": ForceResetter,
+    "FrictMat": FrictMat,
+    "Ig2_Sphere_Sphere_ScGeom": Ig2_Sphere_Sphere_ScGeom,
+    "InsertionSortCollider": InsertionSortCollider,
+    "InteractionLoop": InteractionLoop,
+    "Ip2_FrictMat_FrictMat_MindlinPhys": Ip2_FrictMat_FrictMat_MindlinPhys,
+    "Law2_ScGeom_MindlinPhys_Mindlin": Law2_ScGeom_MindlinPhys_Mindlin,
+    "NewtonIntegrator": NewtonIntegrator,
+}
+
+
+class Scene:
+    """The scene of one pack, built by executing the rendered template."""
+
+    def __init__(self, text, f0, jitter=None):
+        ns = dict(SCENE_NAMES)
+        exec(compile(text, "yade_scene.py", "exec"), ns)  # the rendered hmpnm template
+        self.newton = ns["NEWTON"]
+        self.radius = float(ns["RADIUS"])
+        n_side = int(ns["N_SIDE"])
+        blocked = [
+            ns["BLOCKED"][ns["SUPPORTS"][k // n_side][k % n_side]] for k in range(n_side * n_side)
+        ]
+        self.n = len(O.bodies)
+        self.free_x = np.array(["x" not in b for b in blocked], dtype=float)
+        self.free_y = np.array(["y" not in b for b in blocked], dtype=float)
+        self.free_r = np.array(["Z" not in b for b in blocked], dtype=float)
+        self.any_free = (self.free_x + self.free_y + self.free_r) > 0
+        self.f0 = float(f0)
+        self.dt_pwave = utils.PWaveTimeStep()
+        self.fext_max = 0.0
+        self.total_steps = 0
+        self.evaluate()  # creates the lattice's interactions
+        self.pos0 = self.positions()
+        if jitter is not None:  # an imperfection, after the lattice contacts exist
+            for k in range(self.n):
+                p = O.bodies[k].state.pos
+                O.bodies[k].state.pos = Vector3(
+                    p[0] + jitter[k, 0] * self.free_x[k], p[1] + jitter[k, 1] * self.free_y[k], p[2]
+                )
+        self.prev = self.pos0.copy()
+        self.lattice = set(self.contacts()[0])
+
+    def evaluate(self):
+        """One step with the integrator off: contacts and forces, no motion (needed
+        after build, and after setPermF, which enters O.forces at the next reset)."""
+        self.newton.dead = True
+        try:
+            O.step()
+        finally:
+            self.newton.dead = False
+
+    def positions(self):
+        return np.array([[b.state.pos[0], b.state.pos[1]] for b in O.bodies])
+
+    def contacts(self):
+        pairs, forces = [], []
+        for it in O.interactions:
+            if it.isReal and it.geom.penetrationDepth > 0:
+                a, b = it.id1, it.id2
+                pairs.append((a, b) if a < b else (b, a))
+                forces.append(it.phys.normalForce.norm())
+        return pairs, forces
+
+    def residual(self):
+        """(mean over grains with a free DOF of the free-DOF residual / mean contact
+        force, largest free-DOF residual in N).  YADE's unbalancedForce() counts the
+        support reactions, which never vanish on this scene."""
+        f, t = O.forces.f, O.forces.t
+        ff = np.array([tuple(f(k)) for k in range(self.n)])
+        tz = np.array([t(k)[2] for k in range(self.n)]) / self.radius
+        r = np.sqrt(
+            (ff[:, 0] * self.free_x) ** 2 + (ff[:, 1] * self.free_y) ** 2 + (tz * self.free_r) ** 2
+        )[self.any_free]
+        fn = [it.phys.normalForce.norm() for it in O.interactions if it.isReal]
+        mean_fn = float(np.mean(fn)) if fn else 0.0
+        return float(r.mean() / (mean_fn if mean_fn > 0 else self.f0)), float(r.max())
+
+    def set_forces(self, forces):
+        forces = np.asarray(forces, dtype=float)
+        if forces.shape != (self.n, 2) or not np.all(np.isfinite(forces)):
+            raise ValueError(f"forces must be a finite ({self.n}, 2) array")
+        self.fext_max = float(
+            np.hypot(forces[:, 0] * self.free_x, forces[:, 1] * self.free_y).max()
+        )
+        for k in range(self.n):
+            O.forces.setPermF(k, Vector3(float(forces[k, 0]), float(forces[k, 1]), 0.0))
+
+    def relax(self, tol, load_tol, max_steps, check_every, min_steps=0):
+        """Step until the mean ratio is below tol and the largest free-DOF residual
+        below load_tol·(largest external force); the second test catches loads
+        too local for the mean to see."""
+        t0 = time.time()
+        self.evaluate()
+        ratio, rmax = self.residual()
+        limit = load_tol * self.fext_max if self.fext_max > 0 else math.inf
+        steps = 0
+        step = O.step  # a Python loop of O.step(): O.run(k, True) costs ~40 ms per call
+        blown = False
+        while (ratio >= tol or rmax >= limit or steps < min_steps) and steps < max_steps:
+            for _ in range(min(check_every, max_steps - steps)):
+                step()
+            steps += min(check_every, max_steps - steps)
+            ratio, rmax = self.residual()
+            if not math.isfinite(ratio) or rmax > 1e6 * max(self.f0, self.fext_max):
+                blown = True
+                break
+        self.total_steps += steps
+        pos = self.positions()
+        pairs, _ = self.contacts()
+        now = set(pairs)
+        lost = sorted(self.lattice - now)
+        gained = sorted(now - self.lattice)
+        jump = float(np.linalg.norm(pos - self.prev, axis=1).max())
+        self.prev = pos
+        kinetic = sum(0.5 * b.state.mass * b.state.vel.squaredNorm() for b in O.bodies)
+        header = {
+            "steps": steps,
+            "ratio": ratio,
+            "max_residual_N": rmax,
+            "converged": bool(ratio < tol and rmax < limit),
+            "blown_up": blown or not np.all(np.isfinite(pos)),
+            "kinetic_energy_J": float(kinetic),
+            "wall_s": time.time() - t0,
+            "contacts": len(pairs),
+            "lattice_contacts": len(self.lattice),
+            "lost": len(lost),
+            "gained": len(gained),
+            "max_jump_m": jump,
+            "max_overlap_m": float(
+                max((it.geom.penetrationDepth for it in O.interactions if it.isReal), default=0.0)
+            ),
+            "total_steps": self.total_steps,
+        }
+        arrays = {
+            "pos": pos,
+            "lost_pairs": np.array(lost, dtype=np.int64).reshape(-1, 2),
+            "gained_pairs": np.array(gained, dtype=np.int64).reshape(-1, 2),
+        }
+        return header, arrays
+
+
+def send(header, arrays=None):
+    _REPLY.write(_frames.encode(header, arrays))
+
+
+def main():
+    scene = None
+    send(
+        {
+            "ok": True,
+            "ready": True,
+            "pid": os.getpid(),
+            "import_s": IMPORT_S,
+            "yade_version": str(getattr(yade.config, "version", "?")),
+        }
+    )
+    while True:
+        try:
+            msg = _frames.read_frame_blocking(_REQUESTS)
+        except (EOFError, ValueError) as exc:
+            print(f"hmpnm yade worker: broken request stream: {exc!r}", file=sys.stderr)
+            return 3
+        if msg is None:
+            return 0
+        header, arrays = msg
+        cmd, rid = header.get("cmd"), header.get("id")
+        try:
+            out, out_arrays = {}, None
+            if cmd == "build":
+                t0 = time.time()
+                scene = Scene(header["scene"], header["f0"], (arrays or {}).get("jitter"))
+                out = {
+                    "n": scene.n,
+                    "dt": O.dt,
+                    "dt_pwave": scene.dt_pwave,
+                    "contacts": len(scene.lattice),
+                    "build_s": time.time() - t0,
+                }
+                out_arrays = {"pos0": scene.pos0}
+            elif cmd == "set_forces":
+                if scene is None:
+                    raise RuntimeError("build the scene first")
+                scene.set_forces(arrays["F"])
+            elif cmd == "relax":
+                if scene is None:
+                    raise RuntimeError("build the scene first")
+                out, out_arrays = scene.relax(
+                    header["tol"],
+                    header["load_tol"],
+                    int(header["max_steps"]),
+                    int(header["check_every"]),
+                    int(header.get("min_steps", 0)),
+                )
+            elif cmd == "ping":
+                out = {"pid": os.getpid()}
+            elif cmd == "close":
+                send({"ok": True, "id": rid})
+                return 0
+            else:
+                raise ValueError(f"unknown command {cmd!r}")
+            out.update(ok=True, id=rid)
+            send(out, out_arrays)
+        except Exception as exc:  # reported to the client, which raises
+            send(
+                {
+                    "ok": False,
+                    "id": rid,
+                    "error": f"{type(exc).__name__}: {exc}",
+                    "traceback": traceback.format_exc(),
+                }
+            )
+
+
+if __name__ == "__main__":
+    code = main()
+    sys.stderr.flush()
+    os._exit(code)  # skip YADE's exit handlers (slow, and they print)

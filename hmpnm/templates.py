@@ -1,0 +1,92 @@
+"""DEM inputs rendered from the jinja2 templates in dem_templates/ (StrictUndefined:
+a missing value is an error, never an empty string)."""
+
+from __future__ import annotations
+
+from functools import cache
+from typing import Any
+
+import numpy as np
+
+from . import __version__
+from .backends.base import PackSpec
+from .errors import BackendError
+from .resources import template_dir
+
+#: Grain density used by the DEM engines (quasi-static results do not depend on it;
+#: it sets the time step), kg/m³.
+DENSITY = 2650.0
+
+
+@cache
+def environment():
+    import jinja2
+
+    return jinja2.Environment(
+        loader=jinja2.FileSystemLoader(str(template_dir())),
+        undefined=jinja2.StrictUndefined,
+        keep_trailing_newline=True,
+        autoescape=False,
+    )
+
+
+def render(name: str, **context: Any) -> str:
+    """Render template ``name`` with ``context``; a missing variable raises."""
+    import jinja2
+
+    try:
+        return environment().get_template(name).render(**context)
+    except jinja2.UndefinedError as exc:
+        raise BackendError(f"template {name}: {exc.message}") from None
+
+
+def support_codes(spec: PackSpec) -> list[str]:
+    """One string per grain row: F held, X / Y held in x / y only, . free."""
+    m = spec.n + 1
+    fx, fy = spec.fixed[:, 0], spec.fixed[:, 1]
+    codes = np.where(fx & fy, "F", np.where(fx, "X", np.where(fy, "Y", ".")))
+    return ["".join(codes[j * m : (j + 1) * m]) for j in range(m)]
+
+
+def check_lattice(spec: PackSpec) -> float:
+    """The lattice spacing; the templates rebuild the grains from it."""
+    m = spec.n + 1
+    spacing = float(spec.positions[1, 0] - spec.positions[0, 0])
+    jj, ii = np.divmod(np.arange(m * m), m)
+    expect = np.column_stack([ii * spacing, jj * spacing])
+    if not np.allclose(spec.positions, expect, rtol=0, atol=1e-12 * spacing):
+        raise BackendError("DEM templates need the undeformed square lattice as positions")
+    return spacing
+
+
+def yade_context(spec: PackSpec, mode: str = "worker", **extra: Any) -> dict[str, Any]:
+    """The variables of dem_templates/yade_scene.py.j2 for a pack."""
+    dem = spec.dem
+    nu = spec.poisson_ratio
+    ctx = {
+        "version": __version__,
+        "mode": mode,
+        "case_id": extra.pop("case_id", "custom"),
+        "n": spec.n,
+        "domain": spec.domain,
+        "radius": spec.radius,
+        "spacing": check_lattice(spec),
+        "h0": spec.initial_overlap,
+        "f0": spec.confining_force,
+        "young": 2.0 * (1.0 - nu**2) * spec.effective_modulus,
+        "poisson": nu,
+        "friction": spec.friction_coefficient,
+        "density": DENSITY,
+        "damping": dem.damping,
+        "timestep_safety": dem.timestep_safety,
+        "unbalanced_tol": dem.unbalanced_tol,
+        "max_steps": dem.max_steps,
+        "supports": support_codes(spec),
+    }
+    ctx.update(extra)
+    return ctx
+
+
+def render_yade(spec: PackSpec, mode: str = "worker", **extra: Any) -> str:
+    """The YADE scene script for ``spec`` (mode "worker" or "standalone")."""
+    return render("yade_scene.py.j2", **yade_context(spec, mode, **extra))
