@@ -274,45 +274,50 @@ def render(
     backend: str = "yade",
     out: str | Path = "dem_input",
     event: int | None = None,
+    standalone_steps: int = 20000,
 ) -> dict[str, Path]:
     """Write the standalone DEM input of ``case`` for ``backend`` into ``out``: the
     script or deck, and the fluid forces it applies (those of the spring run at
     ``event``, default breakthrough).  Returns the written paths."""
+    import io
+
     from . import templates
     from .io import write_text
 
     case = resolve_case(case)
-    renderers = {"yade": ("scene.py", templates.render_yade)}
-    extra = getattr(templates, "STANDALONE_RENDERERS", {})
-    renderers.update(extra)
-    if backend not in renderers:
-        raise CaseError(
-            f"render: backend {backend!r} has no DEM input; known: {', '.join(sorted(renderers))}"
-        )
-    script_name, renderer = renderers[backend]
+    if backend not in ("yade", "liggghts"):
+        raise CaseError(f"render: backend {backend!r} has no DEM input; known: liggghts, yade")
     network = from_case(case)
     spec = pack_spec(network, case)
     forces, note = fluid_forces_at(case, event)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    forces_path = out / "forces.csv"
-    text = renderer(
-        spec,
-        "standalone",
-        case_id=case.case_id,
-        script_name=script_name,
-        forces_file=forces_path.name,
-        forces_note=note,
-        positions_file="positions.csv",
-        yade_py_dir=_yade_dir(),
-    )
-    import io
-
-    buf = io.StringIO()
-    np.savetxt(buf, forces, header=f"fx_N fy_N per grain (J*(n+1)+I): {note}")
-    write_text(forces_path, buf.getvalue())
-    write_text(out / script_name, text)
-    return {"script": out / script_name, "forces": forces_path}
+    paths: dict[str, Path] = {}
+    if backend == "yade":
+        text = templates.render_yade(
+            spec, "standalone", case_id=case.case_id, script_name="scene.py",
+            forces_file="forces.csv", forces_note=note, positions_file="positions.csv",
+            yade_py_dir=_yade_dir(),
+        )  # fmt: skip
+        buf = io.StringIO()
+        np.savetxt(buf, forces, header=f"fx_N fy_N per grain (J*(n+1)+I): {note}")
+        paths["forces"] = write_text(out / "forces.csv", buf.getvalue())
+        paths["script"] = write_text(out / "scene.py", text)
+    else:
+        files = templates.render_liggghts(
+            spec, "standalone", case_id=case.case_id, deck_name="deck.in",
+            forces_file="forces.in", forces_note=note, positions_file="positions.dump",
+            standalone_steps=standalone_steps,
+        )  # fmt: skip
+        lines = [f"# fluid forces, N: {note}"]
+        lines += [
+            f"set atom {k + 1} property/atom fluidF {fx!r} {fy!r}"
+            for k, (fx, fy) in enumerate(forces)
+        ]
+        paths["forces"] = write_text(out / "forces.in", "\n".join(lines) + "\n")
+        paths["data"] = write_text(out / "lattice.data", files["data"])
+        paths["deck"] = write_text(out / "deck.in", files["deck"])
+    return paths
 
 
 def _yade_dir() -> str:

@@ -90,3 +90,72 @@ def yade_context(spec: PackSpec, mode: str = "worker", **extra: Any) -> dict[str
 def render_yade(spec: PackSpec, mode: str = "worker", **extra: Any) -> str:
     """The YADE scene script for ``spec`` (mode "worker" or "standalone")."""
     return render("yade_scene.py.j2", **yade_context(spec, mode, **extra))
+
+
+#: LIGGGHTS needs soft_particles below this Young's modulus (SI), Pa.
+LIGGGHTS_SOFT_LIMIT = 5e6
+#: Coefficient of restitution of the LIGGGHTS contacts (damping of collisions).
+RESTITUTION = 0.5
+
+
+def liggghts_atom_types(spec: PackSpec) -> np.ndarray:
+    """1 free, 2 held, 3 held in y only, 4 held in x only."""
+    fx, fy = spec.fixed[:, 0], spec.fixed[:, 1]
+    return np.where(fx & fy, 2, np.where(fy, 3, np.where(fx, 4, 1)))
+
+
+def liggghts_context(spec: PackSpec, mode: str = "worker", **extra: Any) -> dict[str, Any]:
+    """The variables of dem_templates/liggghts_*.j2 for a pack (SI units)."""
+    import math
+
+    dem = spec.dem
+    nu = spec.poisson_ratio
+    a = spec.radius
+    young = 2.0 * (1.0 - nu**2) * spec.effective_modulus
+    spacing = check_lattice(spec)
+    mass = 4.0 / 3.0 * math.pi * a**3 * DENSITY
+    k0 = 2.0 * spec.effective_modulus * math.sqrt(a * spec.initial_overlap / 2.0)
+    # Critical viscous damping of the lowest axial chain mode, ω1 = √(K0/m)·π/n.
+    gamma = 2.0 * mass * math.sqrt(k0 / mass) * math.pi / max(spec.n, 1)
+    types = liggghts_atom_types(spec)
+    atoms = [
+        {"id": k + 1, "type": int(types[k]), "x": float(x), "y": float(y)}
+        for k, (x, y) in enumerate(spec.positions)
+    ]
+    ctx = {
+        "version": __version__,
+        "mode": mode,
+        "case_id": extra.pop("case_id", "custom"),
+        "n": spec.n,
+        "radius": a,
+        "spacing": spacing,
+        "h0": spec.initial_overlap,
+        "f0": spec.confining_force,
+        "young": young,
+        "poisson": nu,
+        "friction": spec.friction_coefficient,
+        "tangential": "history" if spec.friction_coefficient > 0 else "no_history",
+        "restitution": RESTITUTION,
+        "soft_particles": young < LIGGGHTS_SOFT_LIMIT,
+        "skin": 0.2 * a,
+        # the same fraction of the P-wave step as YADE's utils.PWaveTimeStep()
+        "timestep": dem.timestep_safety * a * math.sqrt(DENSITY / young),
+        "mass": mass,
+        "gamma": gamma,
+        "density": DENSITY,
+        "data_file": "lattice.data",
+        "atoms": atoms,
+        "lo": -3.0 * a,
+        "hi": spec.n * spacing + 3.0 * a,
+    }
+    ctx.update(extra)
+    return ctx
+
+
+def render_liggghts(spec: PackSpec, mode: str = "worker", **extra: Any) -> dict[str, str]:
+    """The LIGGGHTS deck and data file of ``spec``: {"deck": text, "data": text}."""
+    ctx = liggghts_context(spec, mode, **extra)
+    return {
+        "deck": render("liggghts_deck.in.j2", **ctx),
+        "data": render("liggghts_lattice.data.j2", **ctx),
+    }

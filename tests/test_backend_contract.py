@@ -12,6 +12,7 @@ from hmpnm.backends.base import pack_spec
 DEFORMABLE = [
     pytest.param("spring", id="spring"),
     pytest.param("yade", id="yade", marks=pytest.mark.requires_yade),
+    pytest.param("liggghts", id="liggghts", marks=pytest.mark.requires_liggghts),
 ]
 ALL = [pytest.param("rigid", id="rigid"), *DEFORMABLE]
 

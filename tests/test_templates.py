@@ -46,6 +46,22 @@ def test_yade_scene_matches_golden_file(mode):
     compile(text, "scene.py", "exec")  # it is valid Python
 
 
+@pytest.mark.parametrize("mode", ["worker", "standalone"])
+def test_liggghts_deck_and_data_match_golden_files(mode):
+    extra = {"case_id": "S17"}
+    if mode == "standalone":
+        extra.update(
+            deck_name="deck.in",
+            forces_file="forces.in",
+            forces_note="golden-file forces",
+            positions_file="positions.dump",
+            standalone_steps=20000,
+        )
+    files = templates.render_liggghts(_spec(), mode, **extra)
+    _check_golden(f"liggghts_deck_S17_n2_{mode}.in.golden", files["deck"])
+    _check_golden("liggghts_lattice_S17_n2.data.golden", files["data"])
+
+
 def test_support_codes_follow_the_quarter_domain():
     codes = templates.support_codes(_spec(3))
     # rows bottom (J=0) to top (J=3): bottom row held, left column held,

@@ -17,6 +17,7 @@ _REGISTRY: dict[str, str] = {
     "rigid": "hmpnm.backends.rigid:RigidBackend",
     "spring": "hmpnm.backends.spring:SpringBackend",
     "yade": "hmpnm.backends.yade:YadeBackend",
+    "liggghts": "hmpnm.backends.liggghts:LiggghtsBackend",
 }
 
 

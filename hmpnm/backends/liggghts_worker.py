@@ -1,0 +1,318 @@
+"""hmpnm's LIGGGHTS worker: LIGGGHTS 3.8 through ctypes, in its own process.
+
+LIGGGHTS (Debian's libliggghts.so.3) is driven in the manner of LAMMPS' own
+Python wrapper: open without MPI, send commands, read and write per-atom
+arrays in place, close.  It runs in a child process of hmpnm because this
+build has no error API (no lammps_has_error): a bad command prints
+``ERROR: …`` to its log and calls exit(1), which would end any process it
+lives in.  The client reads that line back from the log and raises it.
+
+Requests (header "cmd"), replies {"ok": true, ...}:
+
+- build {deck, data, types, f0, radius, hertz_c, gamma, mass} → {n, contacts}, array "pos0"
+- set_forces + array "F" (N, 2) → {}
+- relax {tol, load_tol, max_steps, check_every, min_steps} → {steps, ratio, …}
+  + arrays "pos", "lost_pairs", "gained_pairs"
+- command {text} → {} (one raw LIGGGHTS command)
+- ping, close
+
+Usage: python liggghts_worker.py WORKDIR   (LIGGGHTS writes its log there)
+"""
+
+import ctypes
+import math
+import os
+import sys
+import time
+import traceback
+
+_REPLY = os.fdopen(os.dup(1), "wb", buffering=0)
+os.dup2(2, 1)
+sys.stdout = sys.stderr
+_REQUESTS = os.fdopen(os.dup(0), "rb", buffering=0)
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, HERE)
+
+import _frames  # noqa: E402
+import numpy as np  # noqa: E402
+
+try:  # end with the hmpnm process that started us
+    import signal
+
+    ctypes.CDLL("libc.so.6").prctl(1, signal.SIGKILL)
+except OSError:  # pragma: no cover - not Linux
+    pass
+
+LIB = os.environ.get("HMPNM_LIGGGHTS_LIB", "libliggghts.so.3")
+
+
+class Lammps:
+    """A thin ctypes wrapper of the library's C interface."""
+
+    def __init__(self, log):
+        lib = ctypes.CDLL(LIB, mode=ctypes.RTLD_GLOBAL)
+        vp, cp, ip = ctypes.c_void_p, ctypes.c_char_p, ctypes.c_int
+        lib.lammps_open_no_mpi.argtypes = [ip, ctypes.POINTER(cp), ctypes.POINTER(vp)]
+        lib.lammps_open_no_mpi.restype = None
+        lib.lammps_close.argtypes = [vp]
+        lib.lammps_command.argtypes = [vp, cp]
+        lib.lammps_command.restype = cp
+        lib.lammps_extract_atom.argtypes = [vp, cp]
+        lib.lammps_extract_atom.restype = vp
+        lib.lammps_extract_global.argtypes = [vp, cp]
+        lib.lammps_extract_global.restype = vp
+        lib.lammps_extract_fix.argtypes = [vp, cp, ip, ip, ip, ip]
+        lib.lammps_extract_fix.restype = vp
+        self.lib = lib
+        # argv[0] is required: without it "-log" would be taken as the program name.
+        argv = [b"liggghts", b"-screen", b"none", b"-log", log.encode(), b"-echo", b"log"]
+        self._argv = (cp * len(argv))(*argv)
+        self.h = vp()
+        lib.lammps_open_no_mpi(len(argv), self._argv, ctypes.byref(self.h))
+        if not self.h.value:
+            raise RuntimeError("lammps_open_no_mpi returned NULL")
+
+    def command(self, text):
+        """One command; an invalid one ends this process (the client reports it)."""
+        self.lib.lammps_command(self.h, text.encode())
+
+    def nlocal(self):
+        p = self.lib.lammps_extract_global(self.h, b"nlocal")
+        return ctypes.cast(p, ctypes.POINTER(ctypes.c_int))[0]
+
+    def atom_array(self, name, ncol, nlocal):
+        """Zero-copy (nlocal, ncol) view of a per-atom array (x, v, f, torque)."""
+        p = self.lib.lammps_extract_atom(self.h, name.encode())
+        if not p:
+            raise KeyError(name)
+        rows = ctypes.cast(p, ctypes.POINTER(ctypes.POINTER(ctypes.c_double)))
+        return np.ctypeslib.as_array(rows[0], shape=(nlocal, ncol))
+
+    def tags(self, nlocal):
+        p = self.lib.lammps_extract_atom(self.h, b"id")  # "id", not "tag", in this build
+        return (
+            np.ctypeslib.as_array(
+                ctypes.cast(p, ctypes.POINTER(ctypes.c_int)), shape=(nlocal,)
+            ).astype(np.int64)
+            - 1
+        )
+
+    def fix_array(self, fix_id, ncol, nlocal):
+        p = self.lib.lammps_extract_fix(self.h, fix_id.encode(), 1, 2, 0, 0)
+        if not p:
+            raise KeyError(fix_id)
+        rows = ctypes.cast(p, ctypes.POINTER(ctypes.POINTER(ctypes.c_double)))
+        return np.ctypeslib.as_array(rows[0], shape=(nlocal, ncol))
+
+    def close(self):
+        if self.h.value:
+            self.lib.lammps_close(self.h)
+            self.h = ctypes.c_void_p()
+
+
+class Scene:
+    def __init__(self, workdir, header):
+        with open(os.path.join(workdir, "lattice.data"), "w") as fh:
+            fh.write(header["data"])
+        self.radius = float(header["radius"])
+        self.f0 = float(header["f0"])
+        self.hertz_c = float(header["hertz_c"])
+        self.gamma = float(header["gamma"])
+        self.mass = float(header["mass"])
+        self.lmp = Lammps(os.path.join(workdir, "log.liggghts"))
+        for line in header["deck"].splitlines():
+            line = line.split("#", 1)[0].strip()
+            if line:
+                self.lmp.command(line)
+        types = np.array(header["types"], dtype=np.int64)
+        self.free_x = ((types == 1) | (types == 3)).astype(float)
+        self.free_y = ((types == 1) | (types == 4)).astype(float)
+        self.free_r = (types != 2).astype(float)
+        self.any_free = types != 2
+        self.n = len(types)
+        if self.lmp.nlocal() != self.n:
+            raise RuntimeError(f"{self.lmp.nlocal()} atoms in LIGGGHTS, {self.n} expected")
+        self.fext_max = 0.0
+        self.total_steps = 0
+        pos, _ = self.state()
+        self.pos0 = pos
+        self.lattice = set(self.contacts(pos)[0])
+        jitter = header.get("_jitter")
+        if jitter is not None:  # an imperfection, moved in place
+            nl = self.lmp.nlocal()
+            x = self.lmp.atom_array("x", 3, nl)
+            tag = self.lmp.tags(nl)
+            x[:, 0] += jitter[tag, 0] * self.free_x[tag]
+            x[:, 1] += jitter[tag, 1] * self.free_y[tag]
+        self.prev = pos.copy()
+
+    def state(self):
+        lmp = self.lmp
+        nl = lmp.nlocal()
+        if nl != self.n:
+            raise RuntimeError(f"atoms lost: {nl} of {self.n} left")
+        tag = lmp.tags(nl)
+        x = lmp.atom_array("x", 3, nl)
+        f = lmp.atom_array("f", 3, nl)
+        v = lmp.atom_array("v", 3, nl)
+        tq = lmp.atom_array("torque", 3, nl)
+        pos = np.empty((self.n, 2))
+        pos[tag] = x[:, :2]
+        res = np.empty((self.n, 3))
+        # atom->f is after every fix, fix viscous included: add its −γv back.
+        res[tag, :2] = f[:, :2] + self.gamma * v[:, :2]
+        res[tag, 2] = tq[:, 2] / self.radius
+        return pos, res
+
+    def contacts(self, pos):
+        from scipy.spatial import cKDTree
+
+        pairs = cKDTree(pos).query_pairs(2.0 * self.radius, output_type="ndarray")
+        if len(pairs) == 0:
+            return [], np.zeros(0)
+        pairs = np.sort(pairs, axis=1)
+        d = np.linalg.norm(pos[pairs[:, 1]] - pos[pairs[:, 0]], axis=1)
+        return [tuple(p) for p in pairs.tolist()], 2.0 * self.radius - d
+
+    def residual(self, pos, res):
+        r = np.sqrt(
+            (res[:, 0] * self.free_x) ** 2
+            + (res[:, 1] * self.free_y) ** 2
+            + (res[:, 2] * self.free_r) ** 2
+        )[self.any_free]
+        pairs, h = self.contacts(pos)
+        fn = self.hertz_c * np.maximum(h, 0.0) ** 1.5
+        mean_fn = float(fn.mean()) if len(fn) else self.f0
+        return float(r.mean() / mean_fn), float(r.max()), pairs, h
+
+    def set_forces(self, forces):
+        forces = np.asarray(forces, dtype=float)
+        if forces.shape != (self.n, 2) or not np.all(np.isfinite(forces)):
+            raise ValueError(f"forces must be a finite ({self.n}, 2) array")
+        self.fext_max = float(
+            np.hypot(forces[:, 0] * self.free_x, forces[:, 1] * self.free_y).max()
+        )
+        nl = self.lmp.nlocal()
+        store = self.lmp.fix_array("fluid", 2, nl)  # fix property/atom's own storage
+        store[:, :] = forces[self.lmp.tags(nl)]
+
+    def relax(self, tol, load_tol, max_steps, check_every, min_steps=0):
+        t0 = time.time()
+        self.lmp.command("run 0 post no")  # forces of the current state, new loads included
+        pos, res = self.state()
+        ratio, rmax, pairs, h = self.residual(pos, res)
+        limit = load_tol * self.fext_max if self.fext_max > 0 else math.inf
+        steps = 0
+        first = True
+        blown = False
+        while (ratio >= tol or rmax >= limit or steps < min_steps) and steps < max_steps:
+            k = min(check_every, max_steps - steps)
+            # "pre no": no setup between consecutive chunks
+            self.lmp.command(f"run {k} pre {'yes' if first else 'no'} post no")
+            first = False
+            steps += k
+            pos, res = self.state()
+            ratio, rmax, pairs, h = self.residual(pos, res)
+            if not math.isfinite(ratio) or rmax > 1e6 * max(self.f0, self.fext_max):
+                blown = True
+                break
+        self.total_steps += steps
+        now = set(pairs)
+        lost = sorted(self.lattice - now)
+        gained = sorted(now - self.lattice)
+        jump = float(np.linalg.norm(pos - self.prev, axis=1).max())
+        self.prev = pos
+        nl = self.lmp.nlocal()
+        v = self.lmp.atom_array("v", 3, nl)
+        header = {
+            "steps": steps,
+            "ratio": ratio,
+            "max_residual_N": rmax,
+            "converged": bool(ratio < tol and rmax < limit),
+            "blown_up": blown or not np.all(np.isfinite(pos)),
+            "kinetic_energy_J": float(0.5 * self.mass * np.sum(v[:, :2] ** 2)),
+            "wall_s": time.time() - t0,
+            "contacts": len(pairs),
+            "lattice_contacts": len(self.lattice),
+            "lost": len(lost),
+            "gained": len(gained),
+            "max_jump_m": jump,
+            "max_overlap_m": float(h.max()) if len(h) else 0.0,
+            "total_steps": self.total_steps,
+        }
+        arrays = {
+            "pos": pos,
+            "lost_pairs": np.array(lost, dtype=np.int64).reshape(-1, 2),
+            "gained_pairs": np.array(gained, dtype=np.int64).reshape(-1, 2),
+        }
+        return header, arrays
+
+
+def send(header, arrays=None):
+    _REPLY.write(_frames.encode(header, arrays))
+
+
+def main(workdir):
+    os.chdir(workdir)  # LIGGGHTS writes files into the working directory
+    scene = None
+    send({"ok": True, "ready": True, "pid": os.getpid()})
+    while True:
+        try:
+            msg = _frames.read_frame_blocking(_REQUESTS)
+        except (EOFError, ValueError) as exc:
+            print(f"hmpnm liggghts worker: broken request stream: {exc!r}", file=sys.stderr)
+            return 3
+        if msg is None:
+            return 0
+        header, arrays = msg
+        cmd, rid = header.get("cmd"), header.get("id")
+        try:
+            out, out_arrays = {}, None
+            if cmd == "build":
+                if scene is not None:
+                    raise RuntimeError("one scene per worker")
+                t0 = time.time()
+                if arrays and "jitter" in arrays:
+                    header["_jitter"] = arrays["jitter"]
+                scene = Scene(workdir, header)
+                out = {"n": scene.n, "contacts": len(scene.lattice), "build_s": time.time() - t0}
+                out_arrays = {"pos0": scene.pos0}
+            elif cmd == "set_forces":
+                scene.set_forces(arrays["F"])
+            elif cmd == "relax":
+                out, out_arrays = scene.relax(
+                    header["tol"],
+                    header["load_tol"],
+                    int(header["max_steps"]),
+                    int(header["check_every"]),
+                    int(header.get("min_steps", 0)),
+                )
+            elif cmd == "command":
+                scene.lmp.command(header["text"])
+            elif cmd == "ping":
+                out = {"pid": os.getpid()}
+            elif cmd == "close":
+                if scene is not None:
+                    scene.lmp.close()
+                send({"ok": True, "id": rid})
+                return 0
+            else:
+                raise ValueError(f"unknown command {cmd!r}")
+            out.update(ok=True, id=rid)
+            send(out, out_arrays)
+        except Exception as exc:
+            send(
+                {
+                    "ok": False,
+                    "id": rid,
+                    "error": f"{type(exc).__name__}: {exc}",
+                    "traceback": traceback.format_exc(),
+                }
+            )
+
+
+if __name__ == "__main__":
+    code = main(sys.argv[1])
+    sys.stderr.flush()
+    os._exit(code)

@@ -1,0 +1,151 @@
+"""The LIGGGHTS backend: agreement with spring and YADE, errors, decks, no sockets."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+
+import numpy as np
+import pytest
+
+from hmpnm import api, cases, network, physics
+from hmpnm.backends import get
+from hmpnm.backends.base import pack_spec
+from hmpnm.errors import BackendError
+
+pytestmark = pytest.mark.requires_liggghts
+
+
+def _scene(n, **changes):
+    case = cases.paper("S17").replace(**{"network.n": n, **changes})
+    net = network.from_case(case)
+    return net, pack_spec(net, case)
+
+
+def _inlet_load(net, spec, fraction):
+    d = np.hypot(*(net.pore_coords - net.pore_coords[net.inlet]).T)
+    p = fraction * spec.confining_force / (2 * spec.radius**2) * np.exp(-d / (4 * spec.radius))
+    return physics.pore_forces(p, net.pore_particles, spec.radius, net.n_particles)
+
+
+def _displacements(names, net, spec, forces):
+    out = {}
+    for name in names:
+        with get(name)() as be:
+            be.build(spec)
+            be.apply_forces(forces)
+            info = be.solve()
+            out[name] = be.positions() - spec.positions
+            assert not info.rearranged
+    return out
+
+
+def test_frictionless_n8_small_load_agrees_with_spring_within_5pct():
+    """As for YADE: E* = 50 MPa, where the pre-load's geometric stiffness is negligible
+    (measured: max |u| 0.1 %, RMSD 0.3 % of max |u|)."""
+    net, spec = _scene(
+        8, **{"grains.friction_coefficient": 0.0, "grains.effective_modulus_Pa": 5e7}
+    )
+    u = _displacements(("spring", "liggghts"), net, spec, _inlet_load(net, spec, 0.05))
+    m_s = np.hypot(*u["spring"].T).max()
+    m_l = np.hypot(*u["liggghts"].T).max()
+    rmsd = np.sqrt(np.mean(np.sum((u["liggghts"] - u["spring"]) ** 2, axis=1)))
+    assert abs(m_l / m_s - 1) < 0.05, (m_s, m_l)
+    assert rmsd / m_s < 0.05
+
+
+@pytest.mark.requires_yade
+def test_frictional_n20_agrees_with_yade_within_10pct():
+    """Same Hertz contact law and friction in both engines: max |u| within 10 %."""
+    net, spec = _scene(20)
+    u = _displacements(("yade", "liggghts"), net, spec, _inlet_load(net, spec, 0.1))
+    m_y = np.hypot(*u["yade"].T).max()
+    m_l = np.hypot(*u["liggghts"].T).max()
+    print(f"n=20 mu=0.5: max|u| yade {m_y:.4g} m, liggghts {m_l:.4g} m")
+    assert abs(m_l / m_y - 1) < 0.10, (m_y, m_l)
+
+
+def test_bad_command_is_a_backend_error_with_liggghts_message_and_we_carry_on():
+    net, spec = _scene(4)
+    with get("liggghts")() as be:
+        be.build(spec)
+        with pytest.raises(BackendError, match=r"ERROR.*[Uu]nknown|ERROR"):
+            be.command("fix broken all no_such_style 1.0")
+    # the next case runs normally
+    with get("liggghts")() as be:
+        be.build(spec)
+        be.apply_forces(np.zeros((net.n_particles, 2)))
+        assert be.solve().converged
+
+
+def test_cli_compare_s17_three_backends_n20(cli, tmp_path):
+    if not get("yade").available():
+        pytest.skip("yade not installed")
+    out = tmp_path / "cmp3"
+    res = cli(
+        "compare",
+        "S17",
+        "--backends",
+        "spring,yade,liggghts",
+        "--n",
+        "20",
+        "--out",
+        str(out),
+        "--quiet",
+    )
+    assert res.returncode == 0, res.stderr
+    import pandas as pd
+    from conftest import assert_png_not_blank
+
+    t = pd.read_csv(out / "compare.csv", index_col=0)
+    assert list(t.index) == ["spring", "yade", "liggghts"]
+    assert (t["max_displacement_m"] > 0).all()
+    assert_png_not_blank(out / "compare.png", min_w=500, min_h=200)
+
+
+def test_no_listening_socket_during_a_liggghts_run():
+    psutil = pytest.importorskip("psutil")
+    net, spec = _scene(10)
+    me = psutil.Process(os.getpid())
+    with get("liggghts")() as be:
+        be.build(spec)
+        be.apply_forces(_inlet_load(net, spec, 0.1))
+        be.solve()
+        procs = [me, *me.children(recursive=True)]
+        assert be.worker_pid in [p.pid for p in procs]
+        names = [p.name() for p in procs]
+        assert not any("orted" in n for n in names), names
+        for p in procs:
+            for c in p.net_connections(kind="inet"):
+                assert c.status != psutil.CONN_LISTEN, c
+                assert c.type != 2, c  # no UDP socket either
+
+
+def test_rendered_standalone_deck_runs_in_liggghts(tmp_path):
+    exe = "/usr/bin/liggghts"
+    if not os.path.exists(exe):
+        pytest.skip("no liggghts executable")
+    case = cases.paper("S17").replace(**{"network.n": 6})
+    api.render(case, "liggghts", tmp_path, event=5, standalone_steps=4000)
+    env = dict(
+        os.environ,
+        OMPI_MCA_ess_singleton_isolated="1",
+        OMPI_MCA_btl="self",
+        OMPI_MCA_if="^posix_ipv4",
+        HWLOC_COMPONENTS="-gl",
+    )
+    res = subprocess.run(
+        [exe, "-in", "deck.in", "-log", "none", "-screen", "none"],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
+    rows = (tmp_path / "positions.dump").read_text().splitlines()
+    data = np.array([r.split() for r in rows[rows.index("ITEM: ATOMS id x y ") + 1 :]], float)
+    assert data.shape == (49, 3)
+    net = network.from_case(case)
+    x = data[np.argsort(data[:, 0]), 1:]
+    assert np.abs(x - net.particle_coords).max() > 0  # the forces moved grains
