@@ -100,13 +100,15 @@ def run(
     save_every: int | None = None,
     backend_options: dict[str, Any] | None = None,
     conductance_tol: float = 0.0,
+    fidelity: str | None = None,
     out: str | Path | None = None,
 ) -> RunResult:
     """Run one case to breakthrough on a mechanics backend (default: the case's,
     "spring" unless it says otherwise) and return its :class:`RunResult`.
 
     Keyword arguments override the case's [run] settings.  With ``out`` the
-    outputs are also written there.
+    outputs are also written there.  ``fidelity="auto"`` lets
+    :mod:`hmpnm.fidelity` choose flow mode, backend and coupling.
     """
     case = with_overrides(
         resolve_case(case),
@@ -115,7 +117,17 @@ def run(
         coupling_every=coupling_every,
         coupling_pressure_tol_Pa=coupling_pressure_tol_Pa,
         max_events=max_events,
+        fidelity=fidelity,
     )
+    if case.run.fidelity == "auto":
+        return _run_auto(
+            case,
+            progress=progress,
+            save_every=save_every,
+            backend_options=backend_options,
+            conductance_tol=conductance_tol,
+            out=out,
+        )
     t_start = time.perf_counter()
     network = from_case(case)
     engine = make_engine(case, network, conductance_tol)
@@ -236,6 +248,11 @@ def summarize(
         "overlap_beyond_radius": bool(outcome.max_overlap > a),
         "rearranged": bool(outcome.rearranged),
         "rearranged_at": outcome.rearranged_at,
+        # Coupling steps that changed a throat radius by more than the bound: the
+        # interval was too coarse there (and was halved, down to every event).
+        "coupling_too_coarse": bool(outcome.coarse_steps and case.run.coupling_every > 1),
+        "coupling_refinements": [c for c in outcome.coarse_steps if c["every"] > 1][:50],
+        "coupling_every_final": outcome.final_every,
         "trapped_pores": int(np.count_nonzero(outcome.final.status == 3)),
         "invaded_pores": int(np.count_nonzero(outcome.final.status == 2)),
         "solver": {
@@ -397,3 +414,62 @@ def compare(
         )
         info["csv"] = out / "compare.csv"
     return info
+
+
+def _run_auto(case: Case, **kw: Any) -> RunResult:
+    """fidelity "auto": run the least model, check a rigid choice, escalate if needed."""
+    from .fidelity import DEFAULT, choose
+    from .physics import force_matrix
+
+    out = kw.pop("out")
+    t0 = time.perf_counter()
+    chosen, record, tol = choose(case)
+    tol = max(tol, kw.pop("conductance_tol"))
+    result = run(chosen, conductance_tol=tol, **kw)
+    if record["backend"] == "rigid":
+        # One-way check: the spring pack under each saved pressure field of the run.
+        from .backends.spring import SpringBackend
+
+        net = result.network
+        spec = pack_spec(net, chosen)
+        fmat = force_matrix(net.pore_particles, net.grain_radius, net.n_particles)
+        u_est = 0.0
+        with SpringBackend() as be:
+            be.build(spec)
+            for snap in result.outcome.snapshots:
+                be.apply_forces((fmat @ snap.pressure).reshape(2, -1).T)
+                be.solve()
+                u_est = max(u_est, float(np.hypot(*(be.positions() - spec.positions).T).max()))
+        threshold = result.summary["deformation_threshold_m"]
+        record["rigid_check_max_displacement_m"] = u_est
+        if u_est > DEFAULT.rigid_check_fraction * threshold:
+            record["escalated"] = (
+                f"one-way spring estimate {u_est:.3g} m > {DEFAULT.rigid_check_fraction:g} × "
+                f"the deformation threshold: rerun on spring"
+            )
+            ptol = (
+                DEFAULT.pressure_tol_factor
+                * 4
+                * case.fluids.interfacial_tension_N_per_m
+                / (case.grains.radius_m)
+            )
+            chosen = chosen.replace(
+                **{
+                    "run.backend": "spring",
+                    "run.coupling_every": 1,
+                    "run.coupling_pressure_tol_Pa": ptol,
+                }
+            )
+            record.update(
+                backend="spring",
+                coupling_every=1,
+                coupling_pressure_tol_Pa=ptol,
+                conductance_tol=max(tol, DEFAULT.conductance_tol),
+            )
+            result = run(chosen, conductance_tol=record["conductance_tol"], **kw)
+    record["wall_s"] = time.perf_counter() - t0
+    result.summary["fidelity"] = record
+    result.summary["wall_time_s"]["total"] = record["wall_s"]
+    if out is not None:
+        result.write(out)
+    return result

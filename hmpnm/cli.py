@@ -131,6 +131,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
             coupling_pressure_tol_Pa=args.coupling_pressure_tol,
             max_events=args.max_events,
             conductance_tol=args.conductance_tol,
+            fidelity=args.fidelity,
             progress=progress,
         )
         bar.update(len(result.outcome.history) - bar.n)
@@ -205,6 +206,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
             flow_mode=args.flow_mode,
             coupling_every=args.coupling_every,
             conductance_tol=args.conductance_tol,
+            fidelity=args.fidelity,
         )
     finally:
         bar.close()
@@ -350,6 +352,11 @@ def build_parser() -> argparse.ArgumentParser:
         "its current value (default 0: exact)",
     )
     p.add_argument("--max-events", type=int)
+    p.add_argument(
+        "--fidelity",
+        choices=["fixed", "auto"],
+        help="auto: choose the least model (flow mode, backend, coupling) for the case",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--no-figures", action="store_true")
     p.add_argument("--no-vtk", action="store_true")
@@ -380,6 +387,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--flow-mode", choices=["dynamic", "quasi-static"])
     p.add_argument("--coupling-every", type=int, metavar="K")
     p.add_argument("--conductance-tol", type=float, default=0.0, metavar="REL")
+    p.add_argument(
+        "--fidelity",
+        choices=["fixed", "auto"],
+        help="auto: each case runs the least model that answers it",
+    )
     p.add_argument("--retry-failed", action="store_true", help="run failed cases again")
     p.add_argument(
         "--no-save-runs",

@@ -34,10 +34,17 @@ class CouplingPolicy:
     every: solve after every ``every``-th filling event; pressure_tol (Pa): if
     set, solve instead whenever some pore pressure changed by more than this
     since the last mechanics solve.  The last event is always coupled.
+
+    max_radius_step: a coupling step that changes some throat radius by more
+    than this fraction of the mean radius a/2 is too coarse (the flow saw
+    stale radii for the whole interval): it is reported, and with ``refine``
+    the interval is halved from then on (down to every event).
     """
 
     every: int = 1
     pressure_tol: float | None = None
+    max_radius_step: float = 0.05
+    refine: bool = True
 
     def __post_init__(self) -> None:
         if self.every < 1:
@@ -83,6 +90,8 @@ class CoupledOutcome:
     fractured: bool = False
     rearranged: bool = False
     rearranged_at: list[dict[str, Any]] = field(default_factory=list)
+    coarse_steps: list[dict[str, Any]] = field(default_factory=list)
+    final_every: int = 1
     breakthrough: bool = False
     stop_reason: str = ""
     invasion_event: NDArray[np.int64] | None = None
@@ -119,6 +128,8 @@ def couple(
     out = CoupledOutcome(history=hist, snapshots=snaps, final=None, initial_positions=x0)  # type: ignore[arg-type]
     p_last_mech = np.zeros(n_pores)
     since = 0
+    every = policy.every
+    r_step_bound = policy.max_radius_step * 0.5 * network.grain_radius
     max_u_now = 0.0
     open_now = 0
     mech_its = 0
@@ -141,7 +152,7 @@ def couple(
             out.stop_reason = f"max_events = {max_events} reached before breakthrough"
             break
         t0 = time.perf_counter()
-        want_p = deformable and (policy.needs_pressure_every_event or since + 1 >= policy.every)
+        want_p = deformable and (policy.needs_pressure_every_event or since + 1 >= every)
         ev = engine.step(want_pressure=want_p or (engine.events + 1) % save_every == 0)
         out.flow_s += time.perf_counter() - t0
         out.flow_iterations += ev.iterations
@@ -152,7 +163,7 @@ def couple(
             if policy.pressure_tol is not None:
                 due = float(np.abs(engine.pressure - p_last_mech).max()) > policy.pressure_tol
             else:
-                due = since >= policy.every
+                due = since >= every
             if due or engine.done:
                 t1 = time.perf_counter()
                 p = engine.pressure
@@ -163,9 +174,23 @@ def couple(
                 mech_wall = time.perf_counter() - t1
                 out.mechanics_s += mech_wall
                 t2 = time.perf_counter()
-                radii = throat_radii(
+                new_radii = throat_radii(
                     x, x0, network.throat_particles, network.throat_axis, r0, r_min
                 )
+                dr = float(np.abs(new_radii - radii).max())
+                if dr > r_step_bound and policy.pressure_tol is None:
+                    refined = max(1, every // 2) if policy.refine else every
+                    out.coarse_steps.append(
+                        {
+                            "event": ev.index,
+                            "every": every,
+                            "max_radius_change_m": dr,
+                            "bound_m": r_step_bound,
+                            "refined_to": refined,
+                        }
+                    )
+                    every = refined
+                radii = new_radii
                 engine.update_radii(radii)
                 out.flow_s += time.perf_counter() - t2
                 p_last_mech = p.copy()
@@ -213,4 +238,5 @@ def couple(
     out.final = snapshot(int(last["event"]), float(last["time_s"]))
     snaps.append(out.final)
     out.invasion_event = invasion_event
+    out.final_every = every
     return out

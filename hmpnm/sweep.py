@@ -205,6 +205,10 @@ def run_case_row(
         for key in NUMBER_FIELDS:
             row[key] = s["dimensionless"][key]
         row["wall_s"] = s["wall_time_s"]["total"]
+        if "fidelity" in s:
+            row["fidelity_backend"] = s["fidelity"]["backend"]
+            row["fidelity_flow_mode"] = s["fidelity"]["flow_mode"]
+            row["fidelity_reason"] = s["fidelity"]["reason"]
     except Exception as exc:
         row["status"] = "failed"
         row["error"] = f"{type(exc).__name__}: {exc}".replace("\n", " ")[:500]
@@ -316,6 +320,7 @@ def sweep(
             coupling_every=run_options.get("coupling_every"),
             coupling_pressure_tol_Pa=run_options.get("coupling_pressure_tol_Pa"),
             max_events=run_options.get("max_events"),
+            fidelity=run_options.get("fidelity"),
         )
         row = done.get(case.case_id)
         if row is not None and row.get("input_hash") == effective.input_hash():
