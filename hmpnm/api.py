@@ -101,6 +101,7 @@ def run(
     backend_options: dict[str, Any] | None = None,
     conductance_tol: float = 0.0,
     fidelity: str | None = None,
+    refine_coupling: bool = True,
     out: str | Path | None = None,
 ) -> RunResult:
     """Run one case to breakthrough on a mechanics backend (default: the case's,
@@ -108,7 +109,8 @@ def run(
 
     Keyword arguments override the case's [run] settings.  With ``out`` the
     outputs are also written there.  ``fidelity="auto"`` lets
-    :mod:`hmpnm.fidelity` choose flow mode, backend and coupling.
+    :mod:`hmpnm.fidelity` choose flow mode, backend and coupling.  With
+    ``refine_coupling`` a too-coarse coupling interval is halved as the run goes.
     """
     case = with_overrides(
         resolve_case(case),
@@ -135,7 +137,9 @@ def run(
     if case.run.coupling_every is None:
         case = case.replace(**{"run.coupling_every": cls.default_coupling_every})
     policy = CouplingPolicy(
-        every=case.run.coupling_every, pressure_tol=case.run.coupling_pressure_tol_Pa
+        every=case.run.coupling_every,
+        pressure_tol=case.run.coupling_pressure_tol_Pa,
+        refine=refine_coupling,
     )
     if not cls.available():
         from .errors import BackendUnavailable

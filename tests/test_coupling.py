@@ -78,7 +78,7 @@ def test_coupling_every_k_converges_to_every_event():
     ref = _run(case).summary
     errors = []
     for k in (40, 10, 3, 1):
-        s = _run(case, coupling_every=k).summary
+        s = _run(case, coupling_every=k, refine_coupling=False).summary
         errors.append(
             abs(s["max_displacement_m"] - ref["max_displacement_m"]) / ref["max_displacement_m"]
         )
