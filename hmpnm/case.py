@@ -196,8 +196,9 @@ class RunSettings:
 class DemSettings:
     """Numerics of the DEM backends (YADE, LIGGGHTS)."""
 
-    timestep_safety: float = field(default=0.5, metadata=_rng(0, 1.0, lo_open=True))
-    """Time step as a fraction of the critical (P-wave) time step."""
+    timestep_safety: float = field(default=0.5, metadata=_rng(0, 10.0, lo_open=True))
+    """Time step as a fraction of the critical (P-wave) time step; above 1 the
+    integration is unstable, which the DEM backends detect and report."""
     unbalanced_tol: float = field(default=1e-3, metadata=_rng(0, 1, lo_open=True, hi_open=True))
     """Relax until the unbalanced-force ratio over free DOFs is below this."""
     damping: float = field(default=0.7, metadata=_rng(0, 1, hi_open=True))

@@ -289,6 +289,20 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _cmd_chart(args: argparse.Namespace) -> int:
+    from .speed_accuracy import best_per_regime, study
+
+    table = study(
+        args.out,
+        n_spring=args.n_spring,
+        n_dem=args.n_dem,
+        progress=None if args.quiet else (lambda s: print(s, file=sys.stderr, flush=True)),
+    )
+    print(best_per_regime(table).to_string(index=False))
+    print(f"outputs: {Path(args.out).resolve()} (speed_accuracy.csv, speed_accuracy.png)")
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     from . import __version__
 
@@ -428,6 +442,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_cmd_compare)
+
+    p = sub.add_parser("chart", help="studies drawn as charts: speed-accuracy")
+    p.add_argument("which", choices=["speed-accuracy"])
+    p.add_argument("--out", type=Path, default=Path("speed_accuracy"))
+    p.add_argument("--n-spring", type=int, default=50)
+    p.add_argument("--n-dem", type=int, default=20)
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=_cmd_chart)
 
     p = sub.add_parser("reproduce", help="run the paper's S1–S50 study and write its report")
     p.add_argument("--out", type=Path, default=Path("reproduction"), help="report folder")

@@ -421,3 +421,56 @@ def compare_fields(case_id: str, results: dict) -> Figure:
         fig.colorbar(sc, ax=ax, shrink=0.75).set_label("mm", fontsize=7)
     fig.suptitle(f"{case_id}: final grain displacements by backend", fontsize=9)
     return fig
+
+
+def speed_accuracy_chart(table) -> Figure:
+    """Log wall time against log error, a marker per method, a panel per case and
+    family, each panel's Pareto front drawn."""
+    import numpy as np
+
+    from .speed_accuracy import ERROR_FLOOR
+
+    plt = _pyplot()
+    t = table[table["failed"] == ""]
+    panels = list(t.groupby(["family", "case"], sort=False))
+    ncol = min(4, len(panels))
+    nrow = int(np.ceil(len(panels) / ncol))
+    fig, axes = plt.subplots(nrow, ncol, figsize=(3.6 * ncol, 3.3 * nrow + 1.2), squeeze=False)
+    methods = list(dict.fromkeys(t["method"]))
+    markers = "osD^vP*Xph<>8H"
+    cmap = plt.get_cmap("tab20")
+    style = {m: (markers[i % len(markers)], cmap(i % 20)) for i, m in enumerate(methods)}
+    for ax, ((family, case), grp) in zip(axes.ravel(), panels, strict=False):
+        err = np.maximum(grp["error"].to_numpy(dtype=float), ERROR_FLOOR)
+        wall = grp["wall_s"].to_numpy(dtype=float)
+        for m, w, e in zip(grp["method"], wall, err, strict=True):
+            mk, col = style[m]
+            ax.scatter(w, e, marker=mk, color=col, s=40, edgecolors="k", linewidths=0.4, zorder=3)
+        front = grp["pareto"].to_numpy(dtype=bool)
+        order = np.argsort(wall[front])
+        ax.plot(wall[front][order], err[front][order], "k--", lw=0.8, zorder=2)
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        regime = grp["regime"].iloc[0]
+        ax.set_title(f"{case} ({regime}), {family} family, n = {grp['n'].iloc[0]}", fontsize=8)
+        ax.set_xlabel("wall time (s)")
+        ax.set_ylabel("error vs reference")
+        ax.axhline(0.05, color="grey", lw=0.5, ls=":")
+        ax.grid(True, which="major", lw=0.3, alpha=0.5)
+    for ax in axes.ravel()[len(panels) :]:
+        ax.axis("off")
+    handles = [
+        plt.Line2D(
+            [], [], marker=style[m][0], color=style[m][1], ls="", markeredgecolor="k", label=m
+        )
+        for m in methods
+    ]
+    handles.append(plt.Line2D([], [], color="k", ls="--", label="Pareto front"))
+    fig.legend(handles=handles, loc="lower center", ncol=4, fontsize=7, frameon=False)
+    fig.suptitle(
+        "Speed against accuracy (error: worst of max |u|, RMSD, saturation, "
+        "P_max, invaded set; floor 1e-7)",
+        fontsize=9,
+    )
+    fig.tight_layout(rect=(0, 0.12, 1, 0.96))
+    return fig

@@ -20,6 +20,10 @@ from .physics import conductance, entry_pressure
 
 FloatArray = NDArray[np.float64]
 
+#: The dynamic engine resolves viscous pressure drops down to this fraction of the
+#: capillary entry pressures (double precision, with the solves' conditioning).
+RESOLVABLE_DROP = 1e-12
+
 
 # ---------------------------------------------------------------------------
 # single-phase flow
@@ -704,6 +708,16 @@ class DynamicDrainage:
                 core._cand_add(int(thr[k]), self._cand, self._cand_pos, self._meta)
         self._set_geometry(network.throat_radius if radius is None else radius)
         self._fs[core.F_STAB] = float(np.median(self._g_def))
+        # Below this the viscous pressure drops are lost in the round-off of the
+        # capillary pressures; the limit the engine tends to is invasion percolation.
+        drop = self.rate / float(np.median(self._g_in))
+        pc = float(np.median(self._entry))
+        if drop < RESOLVABLE_DROP * pc:
+            raise CaseError(
+                f"rate = {rate:g} m3/s: viscous pressure drops (~{drop:.2g} Pa) are below the "
+                f"round-off of the capillary ones (~{pc:.3g} Pa); use flow_mode = "
+                "'quasi-static' (invasion percolation, the limit this rate tends to)"
+            )
         self._refactor()
 
     # -- geometry --------------------------------------------------------------------

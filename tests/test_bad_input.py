@@ -50,7 +50,7 @@ DATACLASS_CASES = [
     (RunSettings, {"flow_mode": "turbulent"}, "RunSettings.flow_mode"),
     (RunSettings, {"coupling_every": 0}, "RunSettings.coupling_every"),
     (RunSettings, {"coupling_pressure_tol_Pa": -1.0}, "RunSettings.coupling_pressure_tol_Pa"),
-    (DemSettings, {"timestep_safety": 1.5}, "DemSettings.timestep_safety"),
+    (DemSettings, {"timestep_safety": 15.0}, "DemSettings.timestep_safety"),
     (DemSettings, {"unbalanced_tol": 0.0}, "DemSettings.unbalanced_tol"),
 ]
 

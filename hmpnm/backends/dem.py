@@ -87,16 +87,24 @@ class DemBackend(Backend):
         )
         self._first = False
         if r["blown_up"]:
+            lost = f", {r['atoms_lost']} grains thrown out" if r.get("atoms_lost") else ""
             raise MechanicsDidNotConverge(
                 f"{self.name}: the relaxation blew up (kinetic energy "
-                f"{r['kinetic_energy_J']:.3g} J, unbalanced ratio {r['ratio']:.3g}) with time "
-                f"step {dem.timestep_safety:g} x the P-wave critical step; keep [dem] "
-                "timestep_safety below 1 (0.5 is the default)"
+                f"{r['kinetic_energy_J']:.3g} J{lost}) with a time step of "
+                f"{dem.timestep_safety:g} x the P-wave critical step; the stable limit is 1 x "
+                "the critical step: keep [dem] timestep_safety below 1 (default 0.5)"
             )
         if not r["converged"]:
+            why = "it stopped falling" if r.get("stalled") else "[dem] max_steps reached"
+            hint = ""
+            if dem.timestep_safety > 1.0:
+                hint = (
+                    f"; the time step is {dem.timestep_safety:g} x the P-wave critical step, "
+                    "above the stable limit (1 x the critical step): lower [dem] timestep_safety"
+                )
             raise MechanicsDidNotConverge(
                 f"{self.name}: unbalanced-force ratio {r['ratio']:.3g} still above "
-                f"{dem.unbalanced_tol:g} after {r['steps']} steps ([dem] max_steps)"
+                f"{dem.unbalanced_tol:g} after {r['steps']} steps ({why}){hint}"
             )
         self._x = r["pos"]
         jump = r["max_jump_m"] > JUMP_RADII * spec.radius

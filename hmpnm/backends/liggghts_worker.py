@@ -205,19 +205,39 @@ class Scene:
         limit = load_tol * self.fext_max if self.fext_max > 0 else math.inf
         steps = 0
         first = True
-        blown = False
+        blown = stalled = False
+        history = []
         while (ratio >= tol or rmax >= limit or steps < min_steps) and steps < max_steps:
             k = min(check_every, max_steps - steps)
             # "pre no": no setup between consecutive chunks
             self.lmp.command(f"run {k} pre {'yes' if first else 'no'} post no")
             first = False
             steps += k
+            if self.lmp.nlocal() != self.n:  # grains flew out of the box: a blow-up
+                blown = True
+                break
             pos, res = self.state()
             ratio, rmax, pairs, h = self.residual(pos, res)
             if not math.isfinite(ratio) or rmax > 1e6 * max(self.f0, self.fext_max):
                 blown = True
                 break
+            history.append(ratio)
+            if stalls(history, tol) and steps >= min_steps:
+                stalled = True
+                break
         self.total_steps += steps
+        if blown and self.lmp.nlocal() != self.n:
+            return {
+                "steps": steps,
+                "ratio": math.inf,
+                "max_residual_N": math.inf,
+                "converged": False,
+                "blown_up": True,
+                "stalled": False,
+                "kinetic_energy_J": math.inf,
+                "wall_s": time.time() - t0,
+                "atoms_lost": self.n - self.lmp.nlocal(),
+            }, None
         now = set(pairs)
         lost = sorted(self.lattice - now)
         gained = sorted(now - self.lattice)
@@ -231,6 +251,7 @@ class Scene:
             "max_residual_N": rmax,
             "converged": bool(ratio < tol and rmax < limit),
             "blown_up": blown or not np.all(np.isfinite(pos)),
+            "stalled": stalled,
             "kinetic_energy_J": float(0.5 * self.mass * np.sum(v[:, :2] ** 2)),
             "wall_s": time.time() - t0,
             "contacts": len(pairs),
@@ -247,6 +268,15 @@ class Scene:
             "gained_pairs": np.array(gained, dtype=np.int64).reshape(-1, 2),
         }
         return header, arrays
+
+
+def stalls(history, tol, window=25):
+    """The unbalanced ratio has stopped falling: over the last ``window`` checks it
+    is still far above ``tol`` and its best value improved by less than 10 %
+    (an integration that oscillates instead of relaxing)."""
+    if len(history) < 2 * window or history[-1] < 10 * tol:
+        return False
+    return min(history[-window:]) > 0.9 * min(history[-2 * window : -window])
 
 
 def send(header, arrays=None):

@@ -175,7 +175,8 @@ class Scene:
         limit = load_tol * self.fext_max if self.fext_max > 0 else math.inf
         steps = 0
         step = O.step  # a Python loop of O.step(): O.run(k, True) costs ~40 ms per call
-        blown = False
+        blown = stalled = False
+        history = []
         while (ratio >= tol or rmax >= limit or steps < min_steps) and steps < max_steps:
             for _ in range(min(check_every, max_steps - steps)):
                 step()
@@ -183,6 +184,10 @@ class Scene:
             ratio, rmax = self.residual()
             if not math.isfinite(ratio) or rmax > 1e6 * max(self.f0, self.fext_max):
                 blown = True
+                break
+            history.append(ratio)
+            if stalls(history, tol) and steps >= min_steps:
+                stalled = True
                 break
         self.total_steps += steps
         pos = self.positions()
@@ -199,6 +204,7 @@ class Scene:
             "max_residual_N": rmax,
             "converged": bool(ratio < tol and rmax < limit),
             "blown_up": blown or not np.all(np.isfinite(pos)),
+            "stalled": stalled,
             "kinetic_energy_J": float(kinetic),
             "wall_s": time.time() - t0,
             "contacts": len(pairs),
@@ -217,6 +223,15 @@ class Scene:
             "gained_pairs": np.array(gained, dtype=np.int64).reshape(-1, 2),
         }
         return header, arrays
+
+
+def stalls(history, tol, window=25):
+    """The unbalanced ratio has stopped falling: over the last ``window`` checks it
+    is still far above ``tol`` and its best value improved by less than 10 %
+    (an integration that oscillates instead of relaxing)."""
+    if len(history) < 2 * window or history[-1] < 10 * tol:
+        return False
+    return min(history[-window:]) > 0.9 * min(history[-2 * window : -window])
 
 
 def send(header, arrays=None):
