@@ -14,7 +14,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "benchmarks"))
 
 
 def test_choice_rules_and_reasons():
-    low_ca, rec, _ = choose(cases.paper("S13"))  # Q = 1e-12
+    _, rec, _ = choose(cases.paper("S13"))  # Q = 1e-12
     assert rec["flow_mode"] == "quasi-static" and "Ca" in rec["reason"]
     _, rec, _ = choose(cases.paper("S1"))  # both ratios far below the bounds
     assert rec["backend"] == "rigid"
