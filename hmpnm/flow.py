@@ -213,7 +213,36 @@ class FlowEvent:
     """The filled pore is an outlet: the invading fluid has percolated."""
 
 
-class ReferenceDrainage:
+class _Views:
+    """Views shared by the drainage steppers (they keep invader_volume, volume,
+    invaded, trapped and network)."""
+
+    def run(self, max_events: int | None = None) -> list[FlowEvent]:
+        """Step until breakthrough (or ``max_events``); return the events."""
+        out = []
+        while not self.done and (max_events is None or len(out) < max_events):
+            out.append(self.step())
+        return out
+
+    @property
+    def saturation(self) -> FloatArray:
+        """Invading-fluid saturation of each pore."""
+        return self.invader_volume / self.volume
+
+    @property
+    def invaded_volume(self) -> float:
+        return float(self.invader_volume.sum())
+
+    def pore_status(self) -> NDArray[np.int8]:
+        """0 defending, 1 filling, 2 invaded, 3 trapped (defending or partly filled)."""
+        s = np.zeros(self.network.n_pores, dtype=np.int8)
+        s[(self.invader_volume > 0) & ~self.invaded] = 1
+        s[self.invaded] = 2
+        s[self.trapped] = 3
+        return s
+
+
+class ReferenceDrainage(_Views):
     """The slow, obvious implementation of :class:`DynamicDrainage` (the test oracle).
 
     Piston-like drainage at constant injection rate with capillary thresholds,
@@ -539,33 +568,8 @@ class ReferenceDrainage:
         self._static_version += 1
         return int(pores.size)
 
-    def run(self, max_events: int | None = None) -> list[FlowEvent]:
-        """Step until breakthrough (or ``max_events``); return the events."""
-        out = []
-        while not self.done and (max_events is None or len(out) < max_events):
-            out.append(self.step())
-        return out
 
-    # -- views -------------------------------------------------------------------
-    @property
-    def saturation(self) -> FloatArray:
-        """Invading-fluid saturation of each pore."""
-        return self.invader_volume / self.volume
-
-    @property
-    def invaded_volume(self) -> float:
-        return float(self.invader_volume.sum())
-
-    def pore_status(self) -> NDArray[np.int8]:
-        """0 defending, 1 filling, 2 invaded, 3 trapped (defending or partly filled)."""
-        s = np.zeros(self.network.n_pores, dtype=np.int8)
-        s[(self.invader_volume > 0) & ~self.invaded] = 1
-        s[self.invaded] = 2
-        s[self.trapped] = 3
-        return s
-
-
-class DynamicDrainage:
+class DynamicDrainage(_Views):
     """Piston-like drainage at constant injection rate with capillary thresholds,
     viscous pressure drops in both fluids, and trapping (MODEL.md §3).
 
@@ -887,25 +891,8 @@ class DynamicDrainage:
         cand = self._cand[:nc]
         return np.sort(cand[self._is_open[cand]])
 
-    @property
-    def saturation(self) -> FloatArray:
-        """Invading-fluid saturation of each pore."""
-        return self.invader_volume / self.volume
 
-    @property
-    def invaded_volume(self) -> float:
-        return float(self.invader_volume.sum())
-
-    def pore_status(self) -> NDArray[np.int8]:
-        """0 defending, 1 filling, 2 invaded, 3 trapped (defending or partly filled)."""
-        s = np.zeros(self.network.n_pores, dtype=np.int8)
-        s[(self.invader_volume > 0) & ~self.invaded] = 1
-        s[self.invaded] = 2
-        s[self.trapped] = 3
-        return s
-
-
-class QuasiStaticDrainage:
+class QuasiStaticDrainage(_Views):
     """Invasion percolation one pore per step, with trapping, as a stepper for coupled
     runs: each step invades through the accessible throat of lowest *current* entry
     pressure, so radii changed by mechanics between steps are honoured.
@@ -1020,24 +1007,3 @@ class QuasiStaticDrainage:
             newly_trapped=trapped,
             breakthrough=bt,
         )
-
-    def run(self, max_events: int | None = None) -> list[FlowEvent]:
-        out = []
-        while not self.done and (max_events is None or len(out) < max_events):
-            out.append(self.step())
-        return out
-
-    @property
-    def saturation(self) -> FloatArray:
-        return self.invader_volume / self.volume
-
-    @property
-    def invaded_volume(self) -> float:
-        return float(self.invader_volume.sum())
-
-    def pore_status(self) -> NDArray[np.int8]:
-        """0 defending, 2 invaded, 3 trapped."""
-        s = np.zeros(self.network.n_pores, dtype=np.int8)
-        s[self.invaded] = 2
-        s[self.trapped] = 3
-        return s

@@ -24,25 +24,16 @@ import math
 import os
 import sys
 import time
-import traceback
-
-_REPLY = os.fdopen(os.dup(1), "wb", buffering=0)
-os.dup2(2, 1)
-sys.stdout = sys.stderr
-_REQUESTS = os.fdopen(os.dup(0), "rb", buffering=0)
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 
-import _frames  # noqa: E402
+import _worker_io  # noqa: E402
+
+_REPLY, _REQUESTS = _worker_io.take_stdout()
+_worker_io.die_with_parent()
+
 import numpy as np  # noqa: E402
-
-try:  # end with the hmpnm process that started us
-    import signal
-
-    ctypes.CDLL("libc.so.6").prctl(1, signal.SIGKILL)
-except OSError:  # pragma: no cover - not Linux
-    pass
 
 LIB = os.environ.get("HMPNM_LIGGGHTS_LIB", "libliggghts.so.3")
 
@@ -147,6 +138,9 @@ class Scene:
             x[:, 1] += jitter[tag, 1] * self.free_y[tag]
         self.prev = pos.copy()
 
+    def close(self):
+        self.lmp.close()
+
     def state(self):
         lmp = self.lmp
         nl = lmp.nlocal()
@@ -222,7 +216,7 @@ class Scene:
                 blown = True
                 break
             history.append(ratio)
-            if stalls(history, tol) and steps >= min_steps:
+            if _worker_io.stalls(history, tol) and steps >= min_steps:
                 stalled = True
                 break
         self.total_steps += steps
@@ -270,76 +264,19 @@ class Scene:
         return header, arrays
 
 
-def stalls(history, tol, window=25):
-    """The unbalanced ratio has stopped falling: over the last ``window`` checks it
-    is still far above ``tol`` and its best value improved by less than 10 %
-    (an integration that oscillates instead of relaxing)."""
-    if len(history) < 2 * window or history[-1] < 10 * tol:
-        return False
-    return min(history[-window:]) > 0.9 * min(history[-2 * window : -window])
-
-
-def send(header, arrays=None):
-    _REPLY.write(_frames.encode(header, arrays))
-
-
 def main(workdir):
     os.chdir(workdir)  # LIGGGHTS writes files into the working directory
-    scene = None
-    send({"ok": True, "ready": True, "pid": os.getpid()})
-    while True:
-        try:
-            msg = _frames.read_frame_blocking(_REQUESTS)
-        except (EOFError, ValueError) as exc:
-            print(f"hmpnm liggghts worker: broken request stream: {exc!r}", file=sys.stderr)
-            return 3
-        if msg is None:
-            return 0
-        header, arrays = msg
-        cmd, rid = header.get("cmd"), header.get("id")
-        try:
-            out, out_arrays = {}, None
-            if cmd == "build":
-                if scene is not None:
-                    raise RuntimeError("one scene per worker")
-                t0 = time.time()
-                if arrays and "jitter" in arrays:
-                    header["_jitter"] = arrays["jitter"]
-                scene = Scene(workdir, header)
-                out = {"n": scene.n, "contacts": len(scene.lattice), "build_s": time.time() - t0}
-                out_arrays = {"pos0": scene.pos0}
-            elif cmd == "set_forces":
-                scene.set_forces(arrays["F"])
-            elif cmd == "relax":
-                out, out_arrays = scene.relax(
-                    header["tol"],
-                    header["load_tol"],
-                    int(header["max_steps"]),
-                    int(header["check_every"]),
-                    int(header.get("min_steps", 0)),
-                )
-            elif cmd == "command":
-                scene.lmp.command(header["text"])
-            elif cmd == "ping":
-                out = {"pid": os.getpid()}
-            elif cmd == "close":
-                if scene is not None:
-                    scene.lmp.close()
-                send({"ok": True, "id": rid})
-                return 0
-            else:
-                raise ValueError(f"unknown command {cmd!r}")
-            out.update(ok=True, id=rid)
-            send(out, out_arrays)
-        except Exception as exc:
-            send(
-                {
-                    "ok": False,
-                    "id": rid,
-                    "error": f"{type(exc).__name__}: {exc}",
-                    "traceback": traceback.format_exc(),
-                }
-            )
+
+    def build(header, arrays):
+        if arrays and "jitter" in arrays:
+            header["_jitter"] = arrays["jitter"]
+        t0 = time.time()
+        scene = Scene(workdir, header)
+        fields = {"n": scene.n, "contacts": len(scene.lattice), "build_s": time.time() - t0}
+        return scene, fields, {"pos0": scene.pos0}
+
+    extra = {"command": lambda scene, header: scene.lmp.command(header["text"])}
+    return _worker_io.serve("liggghts", _REPLY, _REQUESTS, build, {}, extra)
 
 
 if __name__ == "__main__":

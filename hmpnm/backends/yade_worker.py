@@ -19,29 +19,18 @@ import math
 import os
 import sys
 import time
-import traceback
 import types
-
-# The reply channel is the real stdout; fd 1 then goes to stderr, so anything
-# YADE prints (from Python or C++) cannot corrupt it.
-_REPLY = os.fdopen(os.dup(1), "wb", buffering=0)
-os.dup2(2, 1)
-sys.stdout = sys.stderr
-_REQUESTS = os.fdopen(os.dup(0), "rb", buffering=0)
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 
-import _frames  # noqa: E402
+import _worker_io  # noqa: E402
+
+# Before yade is imported: it prints to stdout.
+_REPLY, _REQUESTS = _worker_io.take_stdout()
+_worker_io.die_with_parent()
+
 import numpy as np  # noqa: E402
-
-try:  # end with the hmpnm process that started us
-    import ctypes
-    import signal
-
-    ctypes.CDLL("libc.so.6").prctl(1, signal.SIGKILL)
-except OSError:  # pragma: no cover - not Linux
-    pass
 
 # OpenMP threads are fixed when libgomp loads, i.e. at import.
 os.environ.setdefault("OMP_NUM_THREADS", "1")
@@ -132,6 +121,9 @@ class Scene:
     def positions(self):
         return np.array([[b.state.pos[0], b.state.pos[1]] for b in O.bodies])
 
+    def close(self):
+        O.reset()
+
     def contacts(self):
         pairs, forces = [], []
         for it in O.interactions:
@@ -186,7 +178,7 @@ class Scene:
                 blown = True
                 break
             history.append(ratio)
-            if stalls(history, tol) and steps >= min_steps:
+            if _worker_io.stalls(history, tol) and steps >= min_steps:
                 stalled = True
                 break
         self.total_steps += steps
@@ -225,85 +217,21 @@ class Scene:
         return header, arrays
 
 
-def stalls(history, tol, window=25):
-    """The unbalanced ratio has stopped falling: over the last ``window`` checks it
-    is still far above ``tol`` and its best value improved by less than 10 %
-    (an integration that oscillates instead of relaxing)."""
-    if len(history) < 2 * window or history[-1] < 10 * tol:
-        return False
-    return min(history[-window:]) > 0.9 * min(history[-2 * window : -window])
-
-
-def send(header, arrays=None):
-    _REPLY.write(_frames.encode(header, arrays))
-
-
 def main():
-    scene = None
-    send(
-        {
-            "ok": True,
-            "ready": True,
-            "pid": os.getpid(),
-            "import_s": IMPORT_S,
-            "yade_version": str(getattr(yade.config, "version", "?")),
+    def build(header, arrays):
+        t0 = time.time()
+        scene = Scene(header["scene"], header["f0"], (arrays or {}).get("jitter"))
+        fields = {
+            "n": scene.n,
+            "dt": O.dt,
+            "dt_pwave": scene.dt_pwave,
+            "contacts": len(scene.lattice),
+            "build_s": time.time() - t0,
         }
-    )
-    while True:
-        try:
-            msg = _frames.read_frame_blocking(_REQUESTS)
-        except (EOFError, ValueError) as exc:
-            print(f"hmpnm yade worker: broken request stream: {exc!r}", file=sys.stderr)
-            return 3
-        if msg is None:
-            return 0
-        header, arrays = msg
-        cmd, rid = header.get("cmd"), header.get("id")
-        try:
-            out, out_arrays = {}, None
-            if cmd == "build":
-                t0 = time.time()
-                scene = Scene(header["scene"], header["f0"], (arrays or {}).get("jitter"))
-                out = {
-                    "n": scene.n,
-                    "dt": O.dt,
-                    "dt_pwave": scene.dt_pwave,
-                    "contacts": len(scene.lattice),
-                    "build_s": time.time() - t0,
-                }
-                out_arrays = {"pos0": scene.pos0}
-            elif cmd == "set_forces":
-                if scene is None:
-                    raise RuntimeError("build the scene first")
-                scene.set_forces(arrays["F"])
-            elif cmd == "relax":
-                if scene is None:
-                    raise RuntimeError("build the scene first")
-                out, out_arrays = scene.relax(
-                    header["tol"],
-                    header["load_tol"],
-                    int(header["max_steps"]),
-                    int(header["check_every"]),
-                    int(header.get("min_steps", 0)),
-                )
-            elif cmd == "ping":
-                out = {"pid": os.getpid()}
-            elif cmd == "close":
-                send({"ok": True, "id": rid})
-                return 0
-            else:
-                raise ValueError(f"unknown command {cmd!r}")
-            out.update(ok=True, id=rid)
-            send(out, out_arrays)
-        except Exception as exc:  # reported to the client, which raises
-            send(
-                {
-                    "ok": False,
-                    "id": rid,
-                    "error": f"{type(exc).__name__}: {exc}",
-                    "traceback": traceback.format_exc(),
-                }
-            )
+        return scene, fields, {"pos0": scene.pos0}
+
+    ready = {"import_s": IMPORT_S, "yade_version": str(getattr(yade.config, "version", "?"))}
+    return _worker_io.serve("yade", _REPLY, _REQUESTS, build, ready)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,117 @@
+"""What the DEM workers share: their pipes, their lifetime, their request loop.
+
+Imported by the worker scripts (yade_worker.py under Debian's python3,
+liggghts_worker.py under hmpnm's), which put this folder on sys.path: it
+needs only the standard library and the framing module beside it.
+"""
+
+import os
+import sys
+import traceback
+
+import _frames
+
+
+def take_stdout():
+    """The reply channel is the real stdout; fd 1 then goes to stderr, so nothing
+    the engine prints (from Python or C/C++) can corrupt it.  Returns
+    (reply, requests) binary files."""
+    reply = os.fdopen(os.dup(1), "wb", buffering=0)
+    os.dup2(2, 1)
+    sys.stdout = sys.stderr
+    requests = os.fdopen(os.dup(0), "rb", buffering=0)
+    return reply, requests
+
+
+def die_with_parent():
+    """End this process when the hmpnm process that started it ends (Linux)."""
+    try:
+        import ctypes
+        import signal
+
+        ctypes.CDLL("libc.so.6").prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except OSError:  # pragma: no cover - not Linux
+        pass
+
+
+def stalls(history, tol, window=25):
+    """The unbalanced ratio has stopped falling: over the last ``window`` checks it
+    is still far above ``tol`` and its best value improved by less than 10 %
+    (an integration that oscillates instead of relaxing)."""
+    if len(history) < 2 * window or history[-1] < 10 * tol:
+        return False
+    return min(history[-window:]) > 0.9 * min(history[-2 * window : -window])
+
+
+def serve(name, reply, requests, build, ready, extra=None):
+    """Answer requests until the client closes its end or sends "close".
+
+    ``build(header, arrays)`` makes the scene and returns (scene, fields, arrays)
+    for the reply; the scene then answers "set_forces" (``set_forces(F)``) and
+    "relax" (``relax(tol, load_tol, max_steps, check_every, min_steps)`` →
+    (fields, arrays)), and "close" calls its ``close()``.  ``extra`` maps more
+    command names to ``f(scene, header)``.  An exception goes back to the client
+    and the loop goes on.  Returns the process exit code.
+    """
+    extra = extra or {}
+    scene = None
+
+    def send(header, arrays=None):
+        reply.write(_frames.encode(header, arrays))
+
+    def handle(cmd, header, arrays):
+        nonlocal scene
+        if cmd == "ping":
+            return {"pid": os.getpid()}, None
+        if cmd == "build":
+            if scene is not None:
+                raise RuntimeError("one scene per worker")
+            scene, fields, out_arrays = build(header, arrays)
+            return fields, out_arrays
+        if cmd == "close":
+            if scene is not None:
+                scene.close()
+            return {}, None
+        if scene is None:
+            raise RuntimeError("build the scene first")
+        if cmd == "set_forces":
+            scene.set_forces(arrays["F"])
+            return {}, None
+        if cmd == "relax":
+            return scene.relax(
+                header["tol"],
+                header["load_tol"],
+                int(header["max_steps"]),
+                int(header["check_every"]),
+                int(header.get("min_steps", 0)),
+            )
+        if cmd in extra:
+            extra[cmd](scene, header)
+            return {}, None
+        raise ValueError(f"unknown command {cmd!r}")
+
+    send({"ok": True, "ready": True, "pid": os.getpid(), **ready})
+    while True:
+        try:
+            msg = _frames.read_frame_blocking(requests)
+        except (EOFError, ValueError) as exc:
+            print(f"hmpnm {name} worker: broken request stream: {exc!r}", file=sys.stderr)
+            return 3
+        if msg is None:
+            return 0
+        header, arrays = msg
+        cmd, rid = header.get("cmd"), header.get("id")
+        try:
+            out, out_arrays = handle(cmd, header, arrays)
+            send(dict(out, ok=True, id=rid), out_arrays)
+            if cmd == "close":
+                return 0
+        except Exception as exc:  # reported to the client, which raises
+            send(
+                {
+                    "ok": False,
+                    "id": rid,
+                    "error": f"{type(exc).__name__}: {exc}",
+                    "traceback": traceback.format_exc(),
+                }
+            )
