@@ -50,6 +50,8 @@ def main(argv: list[str] | None = None) -> int:
                 s = r.summary
                 h = r.history
                 walls = h.loc[h["coupled"], "mechanics_wall_s"].to_numpy()
+                steps = h.loc[h["coupled"], "mechanics_iterations"].to_numpy()
+                n_grains = r.network.n_particles
                 rows.append(
                     {
                         "backend": name,
@@ -65,6 +67,8 @@ def main(argv: list[str] | None = None) -> int:
                         if len(walls) > 1
                         else float("nan"),
                         "run_wall_s": s["wall_time_s"]["total"],
+                        "dem_steps": int(steps.sum()),
+                        "particle_steps_per_s": float(steps.sum() * n_grains / walls.sum()),
                         "max_displacement_m": s["max_displacement_m"],
                         "spring_every_event_max_displacement_m": ref["max_displacement_m"],
                         "max_u_rel_diff_vs_spring": s["max_displacement_m"]
