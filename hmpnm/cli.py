@@ -349,7 +349,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--coupling-every",
         type=int,
         metavar="K",
-        help="solve the mechanics every K filling events (default 1)",
+        help="solve the mechanics every K filling events "
+        "(default: the backend's, 1 for spring, 25 for yade and liggghts)",
     )
     p.add_argument(
         "--coupling-pressure-tol",
@@ -399,7 +400,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="change every case, e.g. --set network.n=20 (repeatable)",
     )
     p.add_argument("--flow-mode", choices=["dynamic", "quasi-static"])
-    p.add_argument("--coupling-every", type=int, metavar="K")
+    p.add_argument(
+        "--coupling-every",
+        type=int,
+        metavar="K",
+        help="mechanics every K events (default: the backend's)",
+    )
     p.add_argument("--conductance-tol", type=float, default=0.0, metavar="REL")
     p.add_argument(
         "--fidelity",
