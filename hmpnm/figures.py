@@ -43,6 +43,15 @@ def save(fig: Figure, path: str | Path) -> Path:
     return Path(path)
 
 
+def _scatter_yes_no(ax, x, y, mask, what: str, yes: dict, no: dict, **common) -> None:
+    """Two marker styles for the points where ``mask`` holds ("deformed") or not."""
+    import numpy as np
+
+    mask = np.asarray(mask, dtype=bool)
+    ax.scatter(x[mask], y[mask], label=f"{what}: deformed", **yes, **common)
+    ax.scatter(x[~mask], y[~mask], label=f"{what}: not deformed", **no, **common)
+
+
 def regime_map(
     simulations: pd.DataFrame,
     experiments: pd.DataFrame | None = None,
@@ -100,28 +109,11 @@ def regime_map(
         deformed = np.array(
             [bool(outcomes.get(c, {}).get("deformed", False)) for c in simulations.index]
         )
-        ax.scatter(
-            x[deformed],
-            y[deformed],
-            s=28,
-            marker="o",
-            c="tab:red",
-            edgecolors="k",
-            linewidths=0.5,
-            label="simulation: deformed",
-            zorder=3,
-        )
-        ax.scatter(
-            x[~deformed],
-            y[~deformed],
-            s=28,
-            marker="o",
-            c="white",
-            edgecolors="k",
-            linewidths=0.7,
-            label="simulation: not deformed",
-            zorder=3,
-        )
+        _scatter_yes_no(
+            ax, x, y, deformed, "simulation", s=28, marker="o", zorder=3,
+            yes={"c": "tab:red", "edgecolors": "k", "linewidths": 0.5},
+            no={"c": "white", "edgecolors": "k", "linewidths": 0.7},
+        )  # fmt: skip
     else:
         ax.scatter(
             x,
@@ -141,28 +133,11 @@ def regime_map(
         xe = experiments["Pc_over_Pfrac"].to_numpy(dtype=float)
         ye = experiments["Pv_over_Pfrac"].to_numpy(dtype=float)
         seen = experiments["deformation_observed"].astype(str).str.lower().eq("yes").to_numpy()
-        ax.scatter(
-            xe[seen],
-            ye[seen],
-            s=44,
-            marker="s",
-            c="tab:purple",
-            edgecolors="k",
-            linewidths=0.5,
-            label="experiment: deformed",
-            zorder=4,
-        )
-        ax.scatter(
-            xe[~seen],
-            ye[~seen],
-            s=44,
-            marker="s",
-            c="white",
-            edgecolors="tab:purple",
-            linewidths=1.0,
-            label="experiment: not deformed",
-            zorder=4,
-        )
+        _scatter_yes_no(
+            ax, xe, ye, seen, "experiment", s=44, marker="s", zorder=4,
+            yes={"c": "tab:purple", "edgecolors": "k", "linewidths": 0.5},
+            no={"c": "white", "edgecolors": "tab:purple", "linewidths": 1.0},
+        )  # fmt: skip
         for cid, xi, yi in zip(experiments.index, xe, ye, strict=True):
             ax.annotate(
                 str(cid),

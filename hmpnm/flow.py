@@ -215,7 +215,8 @@ class FlowEvent:
 
 class _Views:
     """Views shared by the drainage steppers (they keep invader_volume, volume,
-    invaded, trapped and network)."""
+    invaded, trapped and network; the Python ones also the adjacency _indptr,
+    _nbrs, _mark, _stamp and a ``_trap(pores)`` method)."""
 
     def run(self, max_events: int | None = None) -> list[FlowEvent]:
         """Step until breakthrough (or ``max_events``); return the events."""
@@ -232,6 +233,25 @@ class _Views:
     @property
     def invaded_volume(self) -> float:
         return float(self.invader_volume.sum())
+
+    def _trap_cut_off(self, free: list[int]) -> int:
+        """Trap (``self._trap``) every defending cluster next to the just-invaded pore
+        (``free``: its defending neighbours) that no longer reaches an outlet;
+        returns the number of pores trapped.  One neighbour alone cannot be cut off."""
+        trapped = 0
+        if len(free) < 2:
+            return trapped
+        blocked = self.invaded | self.trapped
+        for q in free:
+            if self.trapped[q]:  # trapped with an earlier neighbour's cluster
+                continue
+            self._stamp += 1
+            reached, visited = kern.search_cluster(
+                q, blocked, self.network.outlets, self._indptr, self._nbrs, self._mark, self._stamp
+            )
+            if not reached:
+                trapped += self._trap(visited)
+        return trapped
 
     def pore_status(self) -> NDArray[np.int8]:
         """0 defending, 1 filling, 2 invaded, 3 trapped (defending or partly filled)."""
@@ -533,25 +553,7 @@ class ReferenceDrainage(_Views):
                 self.candidates.add(t)
                 self._set_g(t, 0.0)
                 free_neighbours.append(q)
-        trapped = 0
-        if len(free_neighbours) >= 2:
-            blocked = self.invaded | self.trapped
-            for q in free_neighbours:
-                if self.trapped[q]:
-                    continue
-                self._stamp += 1
-                reached, visited = kern.search_cluster(
-                    q,
-                    blocked,
-                    self.network.outlets,
-                    self._indptr,
-                    self._nbrs,
-                    self._mark,
-                    self._stamp,
-                )
-                if not reached:
-                    trapped += self._trap(visited)
-        return trapped
+        return self._trap_cut_off(free_neighbours)
 
     def _trap(self, pores: NDArray[np.int64]) -> int:
         self.trapped[pores] = True
@@ -951,29 +953,14 @@ class QuasiStaticDrainage(_Views):
             elif not self.trapped[q]:
                 self._cand[t] = True
                 free.append(q)
-        trapped = 0
-        if len(free) >= 2:
-            blocked = self.invaded | self.trapped
-            for q in free:
-                if self.trapped[q]:
-                    continue
-                self._stamp += 1
-                reached, visited = kern.search_cluster(
-                    q,
-                    blocked,
-                    self.network.outlets,
-                    self._indptr,
-                    self._nbrs,
-                    self._mark,
-                    self._stamp,
-                )
-                if not reached:
-                    self.trapped[visited] = True
-                    trapped += visited.size
-                    for p in visited:
-                        for k in range(self._indptr[p], self._indptr[p + 1]):
-                            self._cand[self._thr[k]] = False
-        return trapped
+        return self._trap_cut_off(free)
+
+    def _trap(self, pores: NDArray[np.int64]) -> int:
+        self.trapped[pores] = True
+        for p in pores:
+            for k in range(self._indptr[p], self._indptr[p + 1]):
+                self._cand[self._thr[k]] = False
+        return int(pores.size)
 
     def step(self, want_pressure: bool = True) -> FlowEvent:
         """Invade the next pore."""

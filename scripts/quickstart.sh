@@ -5,6 +5,9 @@ cd "$(dirname "$0")/.."
 . scripts/pyenv.sh
 case_id=${1:-S17}
 out=${2:-runs/$case_id}
-"$PY" -m pip install -q .
-# -P: import the installed package, not the source tree in the current folder.
+# Editable, as command 2 installs it: numba caches its compiled kernels beside
+# the package's sources, and a regular install's cache left in site-packages
+# after switching to an editable one would shadow it as a namespace package.
+"$PY" -m pip install -q -e .
+# -P: find hmpnm through its installation, as a user's own scripts would.
 "$PY" -P -m hmpnm run "$case_id" --backend spring --out "$out"
