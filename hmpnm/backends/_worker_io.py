@@ -2,14 +2,17 @@
 
 Imported by the worker scripts (yade_worker.py under Debian's python3,
 liggghts_worker.py under hmpnm's), which put this folder on sys.path: it
-needs only the standard library and the framing module beside it.
+needs only the standard library, numpy and the framing module beside it.
 """
 
+import math
 import os
 import sys
+import time
 import traceback
 
 import _frames
+import numpy as np
 
 
 def take_stdout():
@@ -41,6 +44,78 @@ def stalls(history, tol, window=25):
     if len(history) < 2 * window or history[-1] < 10 * tol:
         return False
     return min(history[-window:]) > 0.9 * min(history[-2 * window : -window])
+
+
+def relax_loop(advance, measure, tol, limit, max_steps, check_every, min_steps, blow_force):
+    """Advance a scene in chunks of ``check_every`` steps until the mean unbalanced
+    ratio is below ``tol`` and the largest free-DOF residual below ``limit`` (N),
+    at least ``min_steps`` and at most ``max_steps`` steps.
+
+    ``advance(k)`` runs k steps and returns False if the scene broke (grains
+    lost); ``measure()`` returns (ratio, max residual N, ...) of the current
+    state.  A non-finite ratio or a residual above ``blow_force`` is a blow-up;
+    a ratio that stops falling (:func:`stalls`) ends the loop too.
+    Returns {"steps", "blown", "stalled", "converged", "last"} with the last
+    measurement under "last"."""
+    last = measure()
+    steps = 0
+    blown = stalled = False
+    history = []
+    while (last[0] >= tol or last[1] >= limit or steps < min_steps) and steps < max_steps:
+        k = min(check_every, max_steps - steps)
+        intact = advance(k)
+        steps += k
+        if not intact:
+            blown = True
+            break
+        last = measure()
+        if not math.isfinite(last[0]) or last[1] > blow_force:
+            blown = True
+            break
+        history.append(last[0])
+        if stalls(history, tol) and steps >= min_steps:
+            stalled = True
+            break
+    converged = bool(last[0] < tol and last[1] < limit)
+    return {
+        "steps": steps,
+        "blown": blown,
+        "stalled": stalled,
+        "converged": converged,
+        "last": last,
+    }
+
+
+def relax_reply(run, t0, pos, prev, pairs, lattice, kinetic, max_overlap, total_steps):
+    """The "relax" reply (header, arrays) of a finished :func:`relax_loop` ``run``:
+    convergence, energy, and the contacts lost and gained against the lattice
+    (``pairs`` now, ``lattice`` at build; both sets of sorted index pairs)."""
+    now = set(pairs)
+    lost = sorted(lattice - now)
+    gained = sorted(now - lattice)
+    header = {
+        "steps": run["steps"],
+        "ratio": run["last"][0],
+        "max_residual_N": run["last"][1],
+        "converged": run["converged"],
+        "blown_up": run["blown"] or not np.all(np.isfinite(pos)),
+        "stalled": run["stalled"],
+        "kinetic_energy_J": float(kinetic),
+        "wall_s": time.time() - t0,
+        "contacts": len(pairs),
+        "lattice_contacts": len(lattice),
+        "lost": len(lost),
+        "gained": len(gained),
+        "max_jump_m": float(np.linalg.norm(pos - prev, axis=1).max()),
+        "max_overlap_m": float(max_overlap),
+        "total_steps": total_steps,
+    }
+    arrays = {
+        "pos": pos,
+        "lost_pairs": np.array(lost, dtype=np.int64).reshape(-1, 2),
+        "gained_pairs": np.array(gained, dtype=np.int64).reshape(-1, 2),
+    }
+    return header, arrays
 
 
 def serve(name, reply, requests, build, ready, extra=None):

@@ -194,35 +194,28 @@ class Scene:
     def relax(self, tol, load_tol, max_steps, check_every, min_steps=0):
         t0 = time.time()
         self.lmp.command("run 0 post no")  # forces of the current state, new loads included
-        pos, res = self.state()
-        ratio, rmax, pairs, h = self.residual(pos, res)
         limit = load_tol * self.fext_max if self.fext_max > 0 else math.inf
-        steps = 0
         first = True
-        blown = stalled = False
-        history = []
-        while (ratio >= tol or rmax >= limit or steps < min_steps) and steps < max_steps:
-            k = min(check_every, max_steps - steps)
+
+        def advance(k):
+            nonlocal first
             # "pre no": no setup between consecutive chunks
             self.lmp.command(f"run {k} pre {'yes' if first else 'no'} post no")
             first = False
-            steps += k
-            if self.lmp.nlocal() != self.n:  # grains flew out of the box: a blow-up
-                blown = True
-                break
+            return self.lmp.nlocal() == self.n  # grains flew out of the box: a blow-up
+
+        def measure():
             pos, res = self.state()
-            ratio, rmax, pairs, h = self.residual(pos, res)
-            if not math.isfinite(ratio) or rmax > 1e6 * max(self.f0, self.fext_max):
-                blown = True
-                break
-            history.append(ratio)
-            if _worker_io.stalls(history, tol) and steps >= min_steps:
-                stalled = True
-                break
-        self.total_steps += steps
-        if blown and self.lmp.nlocal() != self.n:
+            return (*self.residual(pos, res), pos)
+
+        run = _worker_io.relax_loop(
+            advance, measure, tol, limit, max_steps, check_every, min_steps,
+            blow_force=1e6 * max(self.f0, self.fext_max),
+        )  # fmt: skip
+        self.total_steps += run["steps"]
+        if run["blown"] and self.lmp.nlocal() != self.n:
             return {
-                "steps": steps,
+                "steps": run["steps"],
                 "ratio": math.inf,
                 "max_residual_N": math.inf,
                 "converged": False,
@@ -232,36 +225,14 @@ class Scene:
                 "wall_s": time.time() - t0,
                 "atoms_lost": self.n - self.lmp.nlocal(),
             }, None
-        now = set(pairs)
-        lost = sorted(self.lattice - now)
-        gained = sorted(now - self.lattice)
-        jump = float(np.linalg.norm(pos - self.prev, axis=1).max())
-        self.prev = pos
-        nl = self.lmp.nlocal()
-        v = self.lmp.atom_array("v", 3, nl)
-        header = {
-            "steps": steps,
-            "ratio": ratio,
-            "max_residual_N": rmax,
-            "converged": bool(ratio < tol and rmax < limit),
-            "blown_up": blown or not np.all(np.isfinite(pos)),
-            "stalled": stalled,
-            "kinetic_energy_J": float(0.5 * self.mass * np.sum(v[:, :2] ** 2)),
-            "wall_s": time.time() - t0,
-            "contacts": len(pairs),
-            "lattice_contacts": len(self.lattice),
-            "lost": len(lost),
-            "gained": len(gained),
-            "max_jump_m": jump,
-            "max_overlap_m": float(h.max()) if len(h) else 0.0,
-            "total_steps": self.total_steps,
-        }
-        arrays = {
-            "pos": pos,
-            "lost_pairs": np.array(lost, dtype=np.int64).reshape(-1, 2),
-            "gained_pairs": np.array(gained, dtype=np.int64).reshape(-1, 2),
-        }
-        return header, arrays
+        _, _, pairs, h, pos = run["last"]
+        prev, self.prev = self.prev, pos
+        v = self.lmp.atom_array("v", 3, self.lmp.nlocal())
+        kinetic = 0.5 * self.mass * np.sum(v[:, :2] ** 2)
+        overlap = h.max() if len(h) else 0.0
+        return _worker_io.relax_reply(
+            run, t0, pos, prev, pairs, self.lattice, kinetic, overlap, self.total_steps
+        )
 
 
 def main(workdir):

@@ -163,58 +163,27 @@ class Scene:
         too local for the mean to see."""
         t0 = time.time()
         self.evaluate()
-        ratio, rmax = self.residual()
         limit = load_tol * self.fext_max if self.fext_max > 0 else math.inf
-        steps = 0
         step = O.step  # a Python loop of O.step(): O.run(k, True) costs ~40 ms per call
-        blown = stalled = False
-        history = []
-        while (ratio >= tol or rmax >= limit or steps < min_steps) and steps < max_steps:
-            for _ in range(min(check_every, max_steps - steps)):
+
+        def advance(k):
+            for _ in range(k):
                 step()
-            steps += min(check_every, max_steps - steps)
-            ratio, rmax = self.residual()
-            if not math.isfinite(ratio) or rmax > 1e6 * max(self.f0, self.fext_max):
-                blown = True
-                break
-            history.append(ratio)
-            if _worker_io.stalls(history, tol) and steps >= min_steps:
-                stalled = True
-                break
-        self.total_steps += steps
+            return True
+
+        run = _worker_io.relax_loop(
+            advance, self.residual, tol, limit, max_steps, check_every, min_steps,
+            blow_force=1e6 * max(self.f0, self.fext_max),
+        )  # fmt: skip
+        self.total_steps += run["steps"]
         pos = self.positions()
         pairs, _ = self.contacts()
-        now = set(pairs)
-        lost = sorted(self.lattice - now)
-        gained = sorted(now - self.lattice)
-        jump = float(np.linalg.norm(pos - self.prev, axis=1).max())
-        self.prev = pos
+        prev, self.prev = self.prev, pos
         kinetic = sum(0.5 * b.state.mass * b.state.vel.squaredNorm() for b in O.bodies)
-        header = {
-            "steps": steps,
-            "ratio": ratio,
-            "max_residual_N": rmax,
-            "converged": bool(ratio < tol and rmax < limit),
-            "blown_up": blown or not np.all(np.isfinite(pos)),
-            "stalled": stalled,
-            "kinetic_energy_J": float(kinetic),
-            "wall_s": time.time() - t0,
-            "contacts": len(pairs),
-            "lattice_contacts": len(self.lattice),
-            "lost": len(lost),
-            "gained": len(gained),
-            "max_jump_m": jump,
-            "max_overlap_m": float(
-                max((it.geom.penetrationDepth for it in O.interactions if it.isReal), default=0.0)
-            ),
-            "total_steps": self.total_steps,
-        }
-        arrays = {
-            "pos": pos,
-            "lost_pairs": np.array(lost, dtype=np.int64).reshape(-1, 2),
-            "gained_pairs": np.array(gained, dtype=np.int64).reshape(-1, 2),
-        }
-        return header, arrays
+        overlap = max((it.geom.penetrationDepth for it in O.interactions if it.isReal), default=0.0)
+        return _worker_io.relax_reply(
+            run, t0, pos, prev, pairs, self.lattice, kinetic, overlap, self.total_steps
+        )
 
 
 def main():
