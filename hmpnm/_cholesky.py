@@ -181,25 +181,31 @@ def _solve(lp, li, lx, b):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
+def solve_into(lp, li, lx, perm, iperm, b, work, out):  # pragma: no cover - compiled
+    """out[:n] = A⁻¹ b[:n] for one right-hand side, permutations included;
+    ``work`` is scratch of size n."""
+    n = lp.size - 1
+    for k in range(n):
+        work[k] = b[perm[k]]
+    for j in range(n):
+        yj = work[j] / lx[lp[j]]
+        work[j] = yj
+        for p in range(lp[j] + 1, lp[j + 1]):
+            work[li[p]] -= lx[p] * yj
+    for j in range(n - 1, -1, -1):
+        acc = work[j]
+        for p in range(lp[j] + 1, lp[j + 1]):
+            acc -= lx[p] * work[li[p]]
+        work[j] = acc / lx[lp[j]]
+    for k in range(n):
+        out[k] = work[iperm[k]]
+
+
+@njit(cache=True)
 def _solve1(lp, li, lx, perm, iperm, b):  # pragma: no cover - compiled
     """x = A⁻¹ b for one right-hand side, permutations included."""
-    n = b.size
-    y = np.empty(n)
-    for k in range(n):
-        y[k] = b[perm[k]]
-    for j in range(n):
-        yj = y[j] / lx[lp[j]]
-        y[j] = yj
-        for p in range(lp[j] + 1, lp[j + 1]):
-            y[li[p]] -= lx[p] * yj
-    for j in range(n - 1, -1, -1):
-        acc = y[j]
-        for p in range(lp[j] + 1, lp[j + 1]):
-            acc -= lx[p] * y[li[p]]
-        y[j] = acc / lx[lp[j]]
-    x = np.empty(n)
-    for k in range(n):
-        x[k] = y[iperm[k]]
+    x = np.empty(b.size)
+    solve_into(lp, li, lx, perm, iperm, b, np.empty(b.size), x)
     return x
 
 

@@ -37,7 +37,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ._cholesky import _numeric_left
+from ._cholesky import _numeric_left, solve_into
 
 # meta (int64) indices
 M_SLOTS = 0  # cached columns
@@ -142,21 +142,7 @@ def ensure_front(q, net, fac, sol, st, meta):  # pragma: no cover - compiled
 @njit(cache=True)
 def full_solve(fac, b, n, out, work):  # pragma: no cover - compiled
     """out[:n] = B⁻¹ b in pore order; out[n] = 0."""
-    lp, li, lx, perm, iperm = fac[6], fac[7], fac[8], fac[9], fac[10]
-    for k in range(n):
-        work[k] = b[perm[k]]
-    for j in range(n):
-        yj = work[j] / lx[lp[j]]
-        work[j] = yj
-        for p in range(lp[j] + 1, lp[j + 1]):
-            work[li[p]] -= lx[p] * yj
-    for j in range(n - 1, -1, -1):
-        acc = work[j]
-        for p in range(lp[j] + 1, lp[j + 1]):
-            acc -= lx[p] * work[li[p]]
-        work[j] = acc / lx[lp[j]]
-    for k in range(n):
-        out[k] = work[iperm[k]]
+    solve_into(fac[6], fac[7], fac[8], fac[9], fac[10], b, work, out)
     out[n] = 0.0
 
 
