@@ -390,6 +390,14 @@ def _meniscus_sign(t, conns, invaded):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
+def _any_open(is_open, cand, nc):  # pragma: no cover - compiled
+    for k in range(nc):
+        if is_open[cand[k]]:
+            return True
+    return False
+
+
+@njit(cache=True)
 def interval(net, fac, sol, st, fs, meta, dvec):  # pragma: no cover - compiled
     """Active-set solve of the current interval.
 
@@ -404,12 +412,7 @@ def interval(net, fac, sol, st, fs, meta, dvec):  # pragma: no cover - compiled
     nc = meta[M_NCAND]
     if nc == 0:
         return NO_MENISCUS
-    any_open = False
-    for k in range(nc):
-        if is_open[cand[k]]:
-            any_open = True
-            break
-    if not any_open:
+    if not _any_open(is_open, cand, nc):
         best = 0
         for k in range(nc):
             if entry[cand[k]] < entry[cand[best]]:
@@ -543,12 +546,7 @@ def interval(net, fac, sol, st, fs, meta, dvec):  # pragma: no cover - compiled
             # Guard against cycling: change only the most violated meniscus.
             t = cand[worst]
             is_open[t] = not is_open[t]
-        any_open = False
-        for k in range(nc):
-            if is_open[cand[k]]:
-                any_open = True
-                break
-        if not any_open:
+        if not _any_open(is_open, cand, nc):
             best = 0
             for k in range(nc):
                 if dvec[k] > dvec[best]:
