@@ -162,6 +162,23 @@ def _pore_grid(network, values):
     return np.asarray(values, dtype=float).reshape(network.n, network.n)
 
 
+def _field_axes(plt, ax):
+    """(figure, axes) for a field map: a new figure unless ``ax`` is given."""
+    if ax is None:
+        return plt.subplots(figsize=(5.6, 4.8))
+    return ax.figure, ax
+
+
+def _finish_field(fig, ax, mappable, title: str, label: str):
+    """Equal-aspect mm axes, the title and a colour bar labelled ``label``."""
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (mm)")
+    ax.set_ylabel("y (mm)")
+    ax.set_title(title)
+    fig.colorbar(mappable, ax=ax, shrink=0.85).set_label(label)
+    return fig
+
+
 def invasion_map(result, ax=None, title=None):
     """Pores coloured by the time they were invaded; trapped pores hatched grey."""
     plt = _pyplot()
@@ -173,11 +190,7 @@ def invasion_map(result, ax=None, title=None):
     times = np.r_[0.0, [r["time_s"] for r in hist]]
     ev = fields["pore_invasion_event"]
     t_inv = np.where(ev >= 0, times[np.clip(ev, 0, len(times) - 1)], np.nan)
-    own = ax is None
-    if own:
-        fig, ax = plt.subplots(figsize=(5.6, 4.8))
-    else:
-        fig = ax.figure
+    fig, ax = _field_axes(plt, ax)
     d = net.spacing * 1e3
     extent = (0, net.n * d, 0, net.n * d)
     trapped = _pore_grid(net, fields["pore_trapped"])
@@ -199,16 +212,9 @@ def invasion_map(result, ax=None, title=None):
     )
     x = fields["grain_positions_m"] * 1e3
     ax.plot(x[:, 0], x[:, 1], ".", ms=1.0, color="k", alpha=0.6)
-    ax.set_aspect("equal")
-    ax.set_xlabel("x (mm)")
-    ax.set_ylabel("y (mm)")
     s = result.summary
-    ax.set_title(
-        title or f"{s['case_id']}: invasion at breakthrough, S = {s['final_saturation']:.2f}"
-    )
-    cb = fig.colorbar(im, ax=ax, shrink=0.85)
-    cb.set_label("invasion time (s)")
-    return fig
+    title = title or f"{s['case_id']}: invasion at breakthrough, S = {s['final_saturation']:.2f}"
+    return _finish_field(fig, ax, im, title, "invasion time (s)")
 
 
 def displacement_map(result, ax=None, title=None):
@@ -217,11 +223,7 @@ def displacement_map(result, ax=None, title=None):
     import numpy as np
 
     fields = result.fields
-    own = ax is None
-    if own:
-        fig, ax = plt.subplots(figsize=(5.6, 4.8))
-    else:
-        fig = ax.figure
+    fig, ax = _field_axes(plt, ax)
     x0 = fields["grain_positions_initial_m"] * 1e3
     u = fields["grain_displacement_m"] * 1e3
     mag = np.hypot(u[:, 0], u[:, 1])
@@ -241,16 +243,11 @@ def displacement_map(result, ax=None, title=None):
             scale=mag.max() / (1.5 * step * 2.0),
             width=0.003,
         )
-    ax.set_aspect("equal")
-    ax.set_xlabel("x (mm)")
-    ax.set_ylabel("y (mm)")
     s = result.summary
-    ax.set_title(
+    title = (
         title or f"{s['case_id']}: grain displacement (max {1e3 * s['max_displacement_m']:.3g} mm)"
     )
-    cb = fig.colorbar(sc, ax=ax, shrink=0.85)
-    cb.set_label("|u| (mm)")
-    return fig
+    return _finish_field(fig, ax, sc, title, "|u| (mm)")
 
 
 def history_plot(result, title=None):
