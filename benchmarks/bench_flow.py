@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from hmpnm import cases, flow, network
+from hmpnm.api import drainage_inputs
 from hmpnm.benchmarking import best_of, openpnm_invasion, openpnm_network
 
 GAMMA = 0.045
@@ -66,32 +67,16 @@ def bench_dynamic(case_ids: list[str]) -> list[dict]:
     for cid in case_ids:
         case = cases.paper(cid)
         net = network.from_case(case)
-        f = case.fluids
 
-        def run(net=net, f=f, case=case):
-            eng = flow.DynamicDrainage(
-                net,
-                interfacial_tension=f.interfacial_tension_N_per_m,
-                invading_viscosity=f.invading_viscosity_Pa_s,
-                defending_viscosity=f.defending_viscosity_Pa_s,
-                contact_angle=f.contact_angle_rad,
-                rate=case.injection.rate_m3_per_s,
-            )
+        def run(net=net, case=case):
+            eng = flow.DynamicDrainage(net, **drainage_inputs(case))
             events = eng.run()
             return eng, events
 
         t, (eng, events) = best_of(run)
 
-        def run_reference(net=net, f=f, case=case):
-            eng = flow.ReferenceDrainage(
-                net,
-                interfacial_tension=f.interfacial_tension_N_per_m,
-                invading_viscosity=f.invading_viscosity_Pa_s,
-                defending_viscosity=f.defending_viscosity_Pa_s,
-                contact_angle=f.contact_angle_rad,
-                rate=case.injection.rate_m3_per_s,
-                solver="direct",
-            )
+        def run_reference(net=net, case=case):
+            eng = flow.ReferenceDrainage(net, **drainage_inputs(case), solver="direct")
             return eng.run()
 
         # The baseline: the obvious engine, one sparse factorization per solve.

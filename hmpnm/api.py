@@ -67,25 +67,25 @@ class RunResult:
         return write_run(self, Path(out), figures=figures, vtk=vtk)
 
 
+def drainage_inputs(case: Case) -> dict[str, float]:
+    """The case's fluid and injection inputs as the drainage engines' keywords (SI)."""
+    f = case.fluids
+    return {
+        "interfacial_tension": f.interfacial_tension_N_per_m,
+        "invading_viscosity": f.invading_viscosity_Pa_s,
+        "defending_viscosity": f.defending_viscosity_Pa_s,
+        "contact_angle": f.contact_angle_rad,
+        "rate": case.injection.rate_m3_per_s,
+    }
+
+
 def make_engine(case: Case, network: Network, conductance_tol: float = 0.0):
     """The flow stepper of the case's flow mode."""
-    f = case.fluids
+    inputs = drainage_inputs(case)
     if case.run.flow_mode == "quasi-static":
-        return QuasiStaticDrainage(
-            network,
-            interfacial_tension=f.interfacial_tension_N_per_m,
-            contact_angle=f.contact_angle_rad,
-            rate=case.injection.rate_m3_per_s,
-        )
-    return DynamicDrainage(
-        network,
-        interfacial_tension=f.interfacial_tension_N_per_m,
-        invading_viscosity=f.invading_viscosity_Pa_s,
-        defending_viscosity=f.defending_viscosity_Pa_s,
-        contact_angle=f.contact_angle_rad,
-        rate=case.injection.rate_m3_per_s,
-        conductance_tol=conductance_tol,
-    )
+        del inputs["invading_viscosity"], inputs["defending_viscosity"]  # capillary only
+        return QuasiStaticDrainage(network, **inputs)
+    return DynamicDrainage(network, **inputs, conductance_tol=conductance_tol)
 
 
 def run(
