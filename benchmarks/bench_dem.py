@@ -12,7 +12,6 @@ table and writes benchmarks/results/bench_dem.csv.
 from __future__ import annotations
 
 import argparse
-import csv
 import sys
 from pathlib import Path
 
@@ -20,6 +19,7 @@ import numpy as np
 
 from hmpnm import api, cases
 from hmpnm.backends import get
+from hmpnm.benchmarking import write_rows
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -83,11 +83,7 @@ def main(argv: list[str] | None = None) -> int:
     if not rows:
         print("no DEM backend available", file=sys.stderr)
         return 1
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    with open(args.out, "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
+    write_rows(rows, args.out)
     print(
         f"{'backend':<9}{'n':>4}{'K':>4}{'steps':>6}{'first s':>9}{'warm s':>8}{'run s':>8}"
         f"{'max|u| mm':>10}{'spring mm':>10}"

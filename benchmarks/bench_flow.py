@@ -10,7 +10,6 @@ warm in this process (one untimed call first), best of 3.  OpenPNM is the
 from __future__ import annotations
 
 import argparse
-import csv
 import sys
 import time
 from pathlib import Path
@@ -19,7 +18,7 @@ import numpy as np
 
 from hmpnm import cases, flow, network
 from hmpnm.api import drainage_inputs
-from hmpnm.benchmarking import best_of, openpnm_invasion, openpnm_network
+from hmpnm.benchmarking import best_of, openpnm_invasion, openpnm_network, write_rows
 
 GAMMA = 0.045
 
@@ -119,18 +118,10 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     t0 = time.perf_counter()
     rows = bench_ip(args.sizes) + bench_dynamic(args.cases)
-    keys: list[str] = []
-    for r in rows:
-        keys += [k for k in r if k not in keys]
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    with open(args.out, "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=keys)
-        w.writeheader()
-        w.writerows(rows)
+    write_rows(rows, args.out)
     for r in rows:
         cells = []
-        for k in keys:
-            v = r.get(k, "")
+        for k, v in r.items():
             if isinstance(v, float):
                 v = f"{v:.4g}"
             if v != "":

@@ -11,12 +11,11 @@ untimed run first), best of 3.
 from __future__ import annotations
 
 import argparse
-import csv
 import sys
 from pathlib import Path
 
 from hmpnm import api, cases
-from hmpnm.benchmarking import best_of
+from hmpnm.benchmarking import best_of, write_rows
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -58,11 +57,7 @@ def main(argv: list[str] | None = None) -> int:
                     "deformed": s["deformed"],
                 }
             )
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    with open(args.out, "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
+    write_rows(rows, args.out)
     print(
         f"{'case':<5} {'tol':>6} {'events':>6} {'wall s':>7} {'flow us/ev':>10} "
         f"{'mech us/ev':>10} {'max|u| mm':>9}"
