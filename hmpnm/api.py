@@ -23,6 +23,7 @@ from .coupling import CoupledOutcome, CouplingPolicy, couple
 from .errors import CaseError
 from .flow import DynamicDrainage, QuasiStaticDrainage, permeability
 from .network import Network, from_case
+from .physics import displacement_rmsd
 
 #: Deformation occurred when the run's largest grain displacement reaches this
 #: fraction of the grain diameter (the paper's 10 %: 0.2 mm for a = 1 mm).
@@ -383,7 +384,7 @@ def compare(
     for b, r in results.items():
         s = r.summary
         u = r.fields["grain_displacement_m"]
-        rmsd = float(np.sqrt(np.mean(np.sum((u - u_ref) ** 2, axis=1))))
+        rmsd = displacement_rmsd(u, u_ref)
         rows.append(
             {
                 "backend": b,
@@ -422,7 +423,7 @@ def compare(
 
 def _run_auto(case: Case, **kw: Any) -> RunResult:
     """fidelity "auto": run the least model, check a rigid choice, escalate if needed."""
-    from .fidelity import DEFAULT, choose
+    from .fidelity import DEFAULT, choose, spring_changes
     from .physics import force_matrix
 
     out = kw.pop("out")
@@ -451,23 +452,12 @@ def _run_auto(case: Case, **kw: Any) -> RunResult:
                 f"one-way spring estimate {u_est:.3g} m > {DEFAULT.rigid_check_fraction:g} × "
                 f"the deformation threshold: rerun on spring"
             )
-            ptol = (
-                DEFAULT.pressure_tol_factor
-                * 4
-                * case.fluids.interfacial_tension_N_per_m
-                / (case.grains.radius_m)
-            )
-            chosen = chosen.replace(
-                **{
-                    "run.backend": "spring",
-                    "run.coupling_every": 1,
-                    "run.coupling_pressure_tol_Pa": ptol,
-                }
-            )
+            changes = spring_changes(case)
+            chosen = chosen.replace(**changes)
             record.update(
                 backend="spring",
-                coupling_every=1,
-                coupling_pressure_tol_Pa=ptol,
+                coupling_every=changes["run.coupling_every"],
+                coupling_pressure_tol_Pa=changes["run.coupling_pressure_tol_Pa"],
                 conductance_tol=max(tol, DEFAULT.conductance_tol),
             )
             result = run(chosen, conductance_tol=record["conductance_tol"], **kw)

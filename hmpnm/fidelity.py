@@ -47,6 +47,17 @@ class AutoThresholds:
 DEFAULT = AutoThresholds()
 
 
+def spring_changes(case: Case, t: AutoThresholds = DEFAULT) -> dict[str, Any]:
+    """The run settings of the spring choice: mechanics solved whenever some pore
+    pressure moved by more than ``pressure_tol_factor`` × Pc (4γ/a, Pa)."""
+    pc = dl.capillary_pressure(case.fluids.interfacial_tension_N_per_m, case.grains.radius_m)
+    return {
+        "run.backend": "spring",
+        "run.coupling_every": 1,
+        "run.coupling_pressure_tol_Pa": t.pressure_tol_factor * pc,
+    }
+
+
 def choose(case: Case, t: AutoThresholds = DEFAULT) -> tuple[Case, dict[str, Any], float]:
     """The case to run under fidelity "auto", the record of the choice, and the
     conductance tolerance to run it with."""
@@ -74,9 +85,8 @@ def choose(case: Case, t: AutoThresholds = DEFAULT) -> tuple[Case, dict[str, Any
         tol = 0.0
     else:
         backend = "spring"
-        ptol = t.pressure_tol_factor * n["Pc_Pa"]
-        changes["run.coupling_every"] = 1
-        changes["run.coupling_pressure_tol_Pa"] = ptol
+        changes.update(spring_changes(case, t))
+        ptol = changes["run.coupling_pressure_tol_Pa"]
         reasons.append(
             f"Pc/Pfrac = {pc:.3g}, Pv/Pfrac = {pv:.3g}: spring backend, mechanics solved when a "
             f"pore pressure moved by > {ptol:.3g} Pa ({t.pressure_tol_factor:g} × 4γ/a), "

@@ -122,3 +122,8 @@ def force_matrix(pore_particles: NDArray[np.int64], radius: float, n_particles: 
         [np.tile(CORNER_SIGNS[:, 0], n_pores), np.tile(CORNER_SIGNS[:, 1], n_pores)]
     )
     return sp.csr_matrix((vals, (rows, cols)), shape=(2 * n_particles, n_pores))
+
+
+def displacement_rmsd(u: FloatArray, v: FloatArray) -> float:
+    """Root-mean-square distance between two displacement fields (N, 2), m."""
+    return float(np.sqrt(np.mean(np.sum((u - v) ** 2, axis=1))))

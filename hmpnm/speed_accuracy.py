@@ -17,14 +17,16 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
+from . import dimensionless as dl
 from .backends import get as get_backend
+from .physics import displacement_rmsd
 
 #: Contrasting paper cases: (id, regime label) — by their pressure ratios.
 CASES = (
@@ -50,7 +52,6 @@ class Method:
     conductance_tol: float = 0.0
     fidelity: str = "fixed"
     family: str = "spring"
-    options: dict = field(default_factory=dict)
 
     def run_kwargs(self, case) -> dict[str, Any]:
         kw: dict[str, Any] = {
@@ -62,7 +63,9 @@ class Method:
             "fidelity": self.fidelity,
         }
         if self.pressure_tol_pc is not None:
-            pc = 4 * case.fluids.interfacial_tension_N_per_m / case.grains.radius_m
+            pc = dl.capillary_pressure(
+                case.fluids.interfacial_tension_N_per_m, case.grains.radius_m
+            )
             kw["coupling_pressure_tol_Pa"] = self.pressure_tol_pc * pc
         return kw
 
@@ -105,7 +108,7 @@ def _metrics(res, ref) -> dict[str, float]:
     jac = np.count_nonzero(inv & inv_r) / max(np.count_nonzero(inv | inv_r), 1)
     e = {
         "err_max_u": abs(s["max_displacement_m"] - r["max_displacement_m"]) / umax_ref,
-        "err_rmsd": float(np.sqrt(np.mean(np.sum((u - ur) ** 2, axis=1)))) / umax_ref,
+        "err_rmsd": displacement_rmsd(u, ur) / umax_ref,
         "err_saturation": abs(s["saturation_at_breakthrough"] - r["saturation_at_breakthrough"]),
         "err_p_max": abs(s["P_max_Pa"] - r["P_max_Pa"]) / max(r["P_max_Pa"], 1e-30),
         "err_invasion": 1.0 - jac,
