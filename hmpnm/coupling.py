@@ -236,7 +236,10 @@ def couple(
         out.stop_reason = "breakthrough"
     last = hist[-1] if hist else {"event": 0, "time_s": 0.0}
     out.final = snapshot(int(last["event"]), float(last["time_s"]))
-    snaps.append(out.final)
+    if snaps[-1].event == out.final.event:  # stopped (max_events) right after a saved step
+        snaps[-1] = out.final
+    else:
+        snaps.append(out.final)
     out.invasion_event = invasion_event
     out.final_every = every
     return out

@@ -111,11 +111,7 @@ def write_vtk_series(
     """One .vtp per snapshot and a run.pvd collection (time in seconds) for ParaView."""
     folder.mkdir(parents=True, exist_ok=True)
     entries = []
-    seen = set()
     for k, snap in enumerate(snapshots):
-        if snap.event in seen:
-            continue
-        seen.add(snap.event)
         name = f"step_{k:04d}_event_{snap.event:06d}.vtp"
         snapshot_polydata(network, snap, initial_positions).save(folder / name)
         entries.append((snap.time, name))
