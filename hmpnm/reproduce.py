@@ -20,6 +20,7 @@ import numpy as np
 import pandas as pd
 
 from . import dimensionless as dl
+from .api import DEFORMATION_FRACTION
 from .cases import experiments, paper, paper_ids, paper_table
 from .io import write_text
 
@@ -291,6 +292,12 @@ def power_law_fit(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float]:
     return 10**b, float(k), 1.0 - ss_res / ss_tot if ss_tot > 0 else math.nan
 
 
+def _mm_range(values: pd.Series) -> str:
+    """A length column (m) as "x" or "x–y" in mm."""
+    lo, hi = 1e3 * float(values.min()), 1e3 * float(values.max())
+    return f"{lo:.3g}" if math.isclose(lo, hi) else f"{lo:.3g}–{hi:.3g}"
+
+
 def _md_table(df: pd.DataFrame, floatfmt: str = "{:.3g}") -> str:
     cols = [df.index.name or "", *map(str, df.columns)]
     lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
@@ -395,8 +402,8 @@ def write_report(
     written["saturation_vs_ca"] = figs.save(fig, fdir / "saturation_vs_ca.png")
 
     # 4. max |u| against P_max/E with a power-law fit (Fig. 7a style).
-    pu = t[["P_max_over_E", "max_displacement_m", "deformed", "overlap_beyond_radius"]].copy()
-    pu["max_displacement_over_diameter"] = pu["max_displacement_m"] / 2e-3
+    cols = ["P_max_over_E", "max_displacement_m", "max_displacement_over_diameter"]
+    pu = t[[*cols, "deformed", "overlap_beyond_radius"]].copy()
     valid = (pu["max_displacement_m"] > 0) & ~pu["overlap_beyond_radius"].astype(bool)
     c, k, r2 = power_law_fit(
         pu.loc[valid, "P_max_over_E"].to_numpy(),
@@ -435,7 +442,7 @@ def write_report(
     ax.plot(
         xs, c * xs**k, "k--", lw=1, label=f"fit: |u|/d = {c:.3g}·(P_max/E)^{k:.2f}, R² = {r2:.2f}"
     )
-    ax.axhline(0.1, color="tab:red", lw=0.6, ls=":")
+    ax.axhline(DEFORMATION_FRACTION, color="tab:red", lw=0.6, ls=":")
     for cid, r in pu.iterrows():
         ax.annotate(
             cid,
@@ -520,7 +527,8 @@ def write_report(
         f"S1–S50 at n = {n} on the spring backend, every-event coupling; sweep wall time "
         f"{sweep_s:.1f} s. {len(t)} cases ran"
         + (f"; failed: {failed}" if failed else "")
-        + f". {n_def} deformed (max |u| ≥ 0.2 mm). How to read this: docs/report.md.",
+        + f". {n_def} deformed (max |u| ≥ {_mm_range(t['deformation_threshold_m'])} mm). "
+        "How to read this: docs/report.md.",
         "",
         "## 1. Dimensionless numbers (Tables 1–2)",
         "",

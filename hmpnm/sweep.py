@@ -37,6 +37,8 @@ ROW_FIELDS = (
     "P_max_Pa",
     "P_max_over_E",
     "max_displacement_m",
+    "max_displacement_over_diameter",
+    "deformation_threshold_m",
     "deformed",
     "fractured",
     "overlap_beyond_radius",
