@@ -3,7 +3,7 @@
 The pressure matrix of a lattice keeps its sparsity pattern for the whole run
 (a shut throat is a stored zero), so the symbolic analysis (ordering,
 elimination tree, pattern of L) is done once and every refactorization is a
-tight numeric loop.  Solves take several right-hand sides at once.
+tight numeric loop.
 """
 
 from __future__ import annotations
@@ -153,31 +153,6 @@ def _numeric_left(lo_p, lo_i, lo_x, lp, li, rp, rk, rpos, n, lx, x):  # pragma: 
             lx[p] = x[i] / ljj
             x[i] = 0.0
     return True
-
-
-@njit(cache=True)
-def _solve(lp, li, lx, b):  # pragma: no cover - compiled
-    """Solve L Lᵀ x = b in place for b of shape (n, k)."""
-    n, m = b.shape
-    for j in range(n):  # L y = b
-        d = lx[lp[j]]
-        for r in range(m):
-            b[j, r] /= d
-        for p in range(lp[j] + 1, lp[j + 1]):
-            i = li[p]
-            v = lx[p]
-            for r in range(m):
-                b[i, r] -= v * b[j, r]
-    for j in range(n - 1, -1, -1):  # Lᵀ x = y
-        for p in range(lp[j] + 1, lp[j + 1]):
-            i = li[p]
-            v = lx[p]
-            for r in range(m):
-                b[j, r] -= v * b[i, r]
-        d = lx[lp[j]]
-        for r in range(m):
-            b[j, r] /= d
-    return b
 
 
 @njit(cache=True)
@@ -373,12 +348,6 @@ class LaplacianCholesky:
         return y[self.iperm]
 
     def solve(self, b: NDArray[np.float64]) -> NDArray[np.float64]:
-        """A⁻¹ b for b of shape (n,) or (n, k)."""
+        """A⁻¹ b for b of shape (n,)."""
         assert self._lx is not None, "factor() first"
-        if b.ndim == 1:
-            return _solve1(self._lp, self._li, self._lx, self.perm, self.iperm, b)
-        vec = False
-        bp = np.array(b[self.perm].reshape(self.n, -1), dtype=float, order="C")
-        _solve(self._lp, self._li, self._lx, bp)
-        x = bp[self.iperm]
-        return x[:, 0] if vec else x
+        return _solve1(self._lp, self._li, self._lx, self.perm, self.iperm, b)

@@ -285,7 +285,7 @@ def factor(net, fac, sol, st, fs, meta):  # pragma: no cover - compiled
         t = cand[k]
         if is_open[t]:
             base_open[t] = True
-            base_sign[t] = 1.0 if invaded[conns[t, 0]] else -1.0
+            base_sign[t] = _meniscus_sign(t, conns, invaded)
             base_list[nb] = t
             nb += 1
     meta[M_NBASE] = nb
@@ -446,7 +446,7 @@ def interval(net, fac, sol, st, fs, meta, dvec):  # pragma: no cover - compiled
         for k in range(nc):
             t = cand[k]
             if is_open[t] and not base_open[t]:
-                c = (1.0 if invaded[conns[t, 0]] else -1.0) * g_in[t] * entry[t]
+                c = _meniscus_sign(t, conns, invaded) * g_in[t] * entry[t]
                 s_ = sol[7][t]
                 if s_ < 0:
                     s_ = add_slot(0, t, net, fac, sol, st, meta)

@@ -17,17 +17,14 @@ def ip_sequence(entry, conns, indptr, throats_of, inlet):  # pragma: no cover - 
     """Invasion percolation from one inlet pore, to completion.
 
     entry: (Nt,) entry pressure per throat; conns: (Nt, 2); indptr/throats_of:
-    CSR map pore → incident throats.  Returns (pore_step, throat_step,
-    entry_at_step, order): pore_step[p] is the step at which p was invaded
-    (inlet 0, unreachable −1); throat_step[t] the step of the throat that
-    invaded a pore (−1 otherwise); entry_at_step[k] the entry pressure
+    CSR map pore → incident throats.  Returns (pore_step, entry_at_step,
+    order): pore_step[p] is the step at which p was invaded (inlet 0,
+    unreachable −1); entry_at_step[k] the entry pressure
     overcome at step k; order[k] the pore invaded at step k.  Ties in entry
     pressure go to the lower throat index.
     """
     n_pores = indptr.size - 1
-    n_throats = conns.shape[0]
     pore_step = -np.ones(n_pores, dtype=np.int64)
-    throat_step = -np.ones(n_throats, dtype=np.int64)
     entry_at_step = np.zeros(n_pores, dtype=np.float64)
     order = -np.ones(n_pores, dtype=np.int64)
     pore_step[inlet] = 0
@@ -47,7 +44,6 @@ def ip_sequence(entry, conns, indptr, throats_of, inlet):  # pragma: no cover - 
         new = b if pore_step[a] >= 0 else a
         step += 1
         pore_step[new] = step
-        throat_step[t] = step
         entry_at_step[step] = pc
         order[step] = new
         for k in range(indptr[new], indptr[new + 1]):
@@ -55,7 +51,7 @@ def ip_sequence(entry, conns, indptr, throats_of, inlet):  # pragma: no cover - 
             other = conns[t2, 0] if conns[t2, 1] == new else conns[t2, 1]
             if pore_step[other] < 0:
                 heapq.heappush(heap, (entry[t2], np.int64(t2)))
-    return pore_step, throat_step, entry_at_step[: step + 1], order[: step + 1]
+    return pore_step, entry_at_step[: step + 1], order[: step + 1]
 
 
 @njit(cache=True)
@@ -135,20 +131,3 @@ def search_cluster(start, blocked, outlets, indptr, neighbours, mark, stamp):  #
             if outlets[q]:
                 return True, queue[:tail]
     return False, queue[:tail]
-
-
-def csr_adjacency(conns: np.ndarray, n_pores: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """CSR maps pore → neighbour pores and pore → incident throats (same order).
-
-    Returns (indptr, neighbours, throats).
-    """
-    nt = conns.shape[0]
-    src = np.r_[conns[:, 0], conns[:, 1]]
-    dst = np.r_[conns[:, 1], conns[:, 0]]
-    thr = np.r_[np.arange(nt), np.arange(nt)]
-    order = np.lexsort((dst, src))
-    src, dst, thr = src[order], dst[order], thr[order]
-    indptr = np.zeros(n_pores + 1, dtype=np.int64)
-    np.add.at(indptr, src + 1, 1)
-    indptr = np.cumsum(indptr)
-    return indptr, dst.astype(np.int64), thr.astype(np.int64)

@@ -128,14 +128,6 @@ class InvasionResult:
         return self.order[self.pore_step[self.order] <= self.breakthrough_step]
 
 
-def _adjacency(network: Network):
-    cache = getattr(network, "_adjacency_cache", None)
-    if cache is None:
-        cache = kern.csr_adjacency(network.throat_conns, network.n_pores)
-        object.__setattr__(network, "_adjacency_cache", cache)
-    return cache
-
-
 def invasion_percolation(
     network: Network,
     interfacial_tension: float = 0.072,
@@ -155,8 +147,8 @@ def invasion_percolation(
         r = network.throat_radius if radius is None else radius
         entry = entry_pressure(r, interfacial_tension, contact_angle)
     entry = np.ascontiguousarray(entry, dtype=float)
-    indptr, nbrs, thr = _adjacency(network)
-    pore_step, _, entry_at, order = kern.ip_sequence(
+    indptr, nbrs, thr = network.adjacency
+    pore_step, entry_at, order = kern.ip_sequence(
         entry, network.throat_conns, indptr, thr, network.inlet
     )
     if trapping:
@@ -305,7 +297,7 @@ class ReferenceDrainage(_Views):
         self.max_iterations = int(max_iterations)
         n_p = network.n_pores
         self.conns = network.throat_conns
-        self._indptr, self._nbrs, self._thr = _adjacency(network)
+        self._indptr, self._nbrs, self._thr = network.adjacency
         self.volume = network.pore_volume.astype(float)
         self.total_volume = float(self.volume.sum())
 
@@ -605,7 +597,6 @@ class DynamicDrainage(_Views):
     ) -> None:
         from . import _drainage as core
         from ._cholesky import LaplacianCholesky
-        from .linsolve import fill_reducing_order
 
         if rate <= 0:
             raise CaseError(f"rate = {rate!r}: allowed range is (0, 1] m3_per_s")
@@ -623,16 +614,12 @@ class DynamicDrainage(_Views):
         outlets = np.ascontiguousarray(network.outlets, dtype=np.bool_)
         ends = conns.copy()
         ends[outlets[ends]] = n
-        indptr, nbrs, thr = _adjacency(network)
+        indptr, nbrs, thr = network.adjacency
         self.volume = np.ascontiguousarray(network.pore_volume, dtype=float)
         self.total_volume = float(self.volume.sum())
         self._net = (conns, ends, indptr, nbrs, thr, outlets, self.volume)
 
-        order = getattr(network, "_order_cache", None)
-        if order is None:
-            order = fill_reducing_order(conns, n, outlets)
-            object.__setattr__(network, "_order_cache", order)
-        chol = LaplacianCholesky(conns, n, outlets, order)
+        chol = LaplacianCholesky(conns, n, outlets, network.pressure_order)
         nnz = chol.nnz
         self._fac = (
             chol._lo_p, chol._lo_i, chol._lo_off_slot, chol._lo_diag_slot, chol._inner,
@@ -727,13 +714,18 @@ class DynamicDrainage(_Views):
         self._refactor()
 
     # -- geometry --------------------------------------------------------------------
-    def _set_geometry(self, radius: FloatArray) -> None:
+    def _set_geometry(self, radius: FloatArray, g_unit: FloatArray | None = None) -> None:
+        """Radii, entry pressures and conductances; ``g_unit`` (the conductance at
+        unit viscosity, kept to measure later drift) if the caller has it."""
         net = self.network
         r = np.asarray(radius, dtype=float)
         self.radius = r.copy()
         self._entry[:] = entry_pressure(r, self.gamma, self.theta)
+        # Each fluid's own conductance(r, L, μ), not g_unit/μ: the low-Ca volume
+        # balance (test_volume_conserved_1e9) is that sensitive to rounding.
         self._g_in[:] = net.throat_share * conductance(r, net.throat_length, self.mu_in)
         self._g_def[:] = net.throat_share * conductance(r, net.throat_length, self.mu_def)
+        self._g_unit = conductance(r, net.throat_length, 1.0) if g_unit is None else g_unit
         i, j = net.throat_conns[:, 0], net.throat_conns[:, 1]
         inv_i, inv_j = self.invaded[i], self.invaded[j]
         g = np.where(inv_i & inv_j, self._g_in, self._g_def)
@@ -751,9 +743,8 @@ class DynamicDrainage(_Views):
         unless every one of them is within ``conductance_tol`` (relative) of the
         values last factorized, in which case those are kept (exact when 0)."""
         r = np.asarray(radius, dtype=float)
-        net = self.network
+        g = conductance(r, self.network.throat_length, 1.0)
         if self.conductance_tol > 0.0:
-            g = conductance(r, net.throat_length, 1.0)
             drift = float(np.max(np.abs(g / self._g_factorized - 1.0)))
             if drift <= self.conductance_tol:
                 self.radius = r.copy()
@@ -761,11 +752,11 @@ class DynamicDrainage(_Views):
                 self._meta[self._core.M_STATIC_OK] = 0
                 self.lagged_updates += 1
                 return
-        self._set_geometry(r)
+        self._set_geometry(r, g)
         self._refactor()
 
     def _refactor(self) -> None:
-        self._g_factorized = conductance(self.radius, self.network.throat_length, 1.0)
+        self._g_factorized = self._g_unit
         if not self._core.factor(self._net, self._fac, self._sol, self._st, self._fs, self._meta):
             raise FlowDidNotConverge("pressure matrix is not positive definite")
 
@@ -919,7 +910,7 @@ class QuasiStaticDrainage(_Views):
         self.theta = float(contact_angle)
         self.rate = float(rate)
         n = network.n_pores
-        self._indptr, self._nbrs, self._thr = _adjacency(network)
+        self._indptr, self._nbrs, self._thr = network.adjacency
         self.volume = network.pore_volume.astype(float)
         self.total_volume = float(self.volume.sum())
         self.invaded = np.zeros(n, dtype=bool)

@@ -141,8 +141,8 @@ class LowRankSolver:
         self.factor(*self.current())
 
     def base_solve(self, b: FloatArray) -> FloatArray:
-        """B⁻¹ b for one (N,) or several (N, k) right-hand sides."""
-        self.triangular_solves += 1 if b.ndim == 1 else b.shape[1]
+        """B⁻¹ b for one (N,) right-hand side."""
+        self.triangular_solves += 1
         return self.chol.solve(b)
 
     # -- modifications ---------------------------------------------------------
@@ -164,10 +164,6 @@ class LowRankSolver:
                 self._pending[key] = delta
             return
         self._c[slot] = delta
-
-    @property
-    def rank(self) -> int:
-        return int(np.count_nonzero(self._c[: self._m])) + len(self._pending)
 
     def needs_refactor(self, spare: int = 8) -> bool:
         """True when fewer than ``spare`` column slots are left."""
@@ -223,10 +219,6 @@ class LowRankSolver:
         y = np.zeros(self.n + 1)
         y[: self.n] = self.base_solve(b)
         return y
-
-    def ensure_columns(self, keys) -> None:
-        """Compute and cache B⁻¹u for the keys that lack one, in one batched solve."""
-        self._add_many(list(keys))
 
     def solve(
         self,
@@ -288,7 +280,6 @@ class DirectSolver:
         self.ground = np.zeros(self.n)
         self.factorizations = 0
         self.triangular_solves = 0
-        self.rank = 0
 
     def factor(self, conductance: FloatArray, ground: FloatArray) -> None:
         self.g = np.array(conductance, dtype=float)

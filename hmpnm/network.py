@@ -24,6 +24,7 @@ pore (odd n), outlets on all four edges.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import NDArray
@@ -85,24 +86,26 @@ class Network:
     def n_particles(self) -> int:
         return self.particle_coords.shape[0]
 
-    @property
-    def total_pore_volume(self) -> float:
-        return float(self.pore_volume.sum())
+    @cached_property
+    def adjacency(self) -> tuple[IntArray, IntArray, IntArray]:
+        """CSR maps pore → neighbour pores and pore → incident throats (same
+        order): (indptr, neighbours, throats)."""
+        conns, nt = self.throat_conns, self.n_throats
+        src = np.r_[conns[:, 0], conns[:, 1]]
+        dst = np.r_[conns[:, 1], conns[:, 0]]
+        thr = np.r_[np.arange(nt), np.arange(nt)]
+        order = np.lexsort((dst, src))
+        src, dst, thr = src[order], dst[order], thr[order]
+        indptr = np.zeros(self.n_pores + 1, dtype=np.int64)
+        np.add.at(indptr, src + 1, 1)
+        return np.cumsum(indptr), dst.astype(np.int64), thr.astype(np.int64)
 
-    def pore_ij(self, index: int) -> tuple[int, int]:
-        """Column and row of a pore."""
-        return index % self.n, index // self.n
+    @cached_property
+    def pressure_order(self) -> IntArray:
+        """Fill-reducing ordering of the pressure matrix (outlets held), for solvers."""
+        from .linsolve import fill_reducing_order
 
-    def with_radii(self, throat_radius: FloatArray) -> Network:
-        """The same lattice with other initial throat radii (m)."""
-        r = np.asarray(throat_radius, dtype=float)
-        if r.shape != (self.n_throats,):
-            raise CaseError(f"throat_radius: expected shape ({self.n_throats},), got {r.shape}")
-        if not np.all(np.isfinite(r)) or np.any(r <= 0):
-            raise CaseError("throat_radius: every radius must be finite and > 0 m")
-        import dataclasses
-
-        return dataclasses.replace(self, throat_radius=r.copy())
+        return fill_reducing_order(self.throat_conns, self.n_pores, self.outlets)
 
 
 def draw_radii(n_throats: int, grain_radius: float, disorder: float, seed: int) -> FloatArray:
