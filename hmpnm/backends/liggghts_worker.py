@@ -102,6 +102,11 @@ class Lammps:
             self.h = ctypes.c_void_p()
 
 
+def _pair_set(pairs):
+    """An (m, 2) array of index pairs as a set of tuples."""
+    return {tuple(p) for p in pairs.tolist()}
+
+
 class Scene:
     def __init__(self, workdir, header):
         with open(os.path.join(workdir, "lattice.data"), "w") as fh:
@@ -128,7 +133,7 @@ class Scene:
         self.total_steps = 0
         pos, _ = self.state()
         self.pos0 = pos
-        self.lattice = set(self.contacts(pos)[0])
+        self.lattice = _pair_set(self.contacts(pos)[0])
         jitter = header.get("_jitter")
         if jitter is not None:  # an imperfection, moved in place
             nl = self.lmp.nlocal()
@@ -163,11 +168,9 @@ class Scene:
         from scipy.spatial import cKDTree
 
         pairs = cKDTree(pos).query_pairs(2.0 * self.radius, output_type="ndarray")
-        if len(pairs) == 0:
-            return [], np.zeros(0)
-        pairs = np.sort(pairs, axis=1)
+        pairs = np.sort(pairs.reshape(-1, 2), axis=1)
         d = np.linalg.norm(pos[pairs[:, 1]] - pos[pairs[:, 0]], axis=1)
-        return [tuple(p) for p in pairs.tolist()], 2.0 * self.radius - d
+        return pairs, 2.0 * self.radius - d
 
     def residual(self, pos, res):
         r = np.sqrt(
@@ -231,7 +234,7 @@ class Scene:
         kinetic = 0.5 * self.mass * np.sum(v[:, :2] ** 2)
         overlap = h.max() if len(h) else 0.0
         return _worker_io.relax_reply(
-            run, t0, pos, prev, pairs, self.lattice, kinetic, overlap, self.total_steps
+            run, t0, pos, prev, _pair_set(pairs), self.lattice, kinetic, overlap, self.total_steps
         )
 
 

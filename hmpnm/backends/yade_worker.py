@@ -125,13 +125,14 @@ class Scene:
         O.reset()
 
     def contacts(self):
-        pairs, forces = [], []
+        """The overlapping pairs (i < j) and their overlaps, m."""
+        pairs, depths = [], []
         for it in O.interactions:
             if it.isReal and it.geom.penetrationDepth > 0:
                 a, b = it.id1, it.id2
                 pairs.append((a, b) if a < b else (b, a))
-                forces.append(it.phys.normalForce.norm())
-        return pairs, forces
+                depths.append(it.geom.penetrationDepth)
+        return pairs, depths
 
     def residual(self):
         """(mean over grains with a free DOF of the free-DOF residual / mean contact
@@ -177,10 +178,10 @@ class Scene:
         )  # fmt: skip
         self.total_steps += run["steps"]
         pos = self.positions()
-        pairs, _ = self.contacts()
+        pairs, depths = self.contacts()
         prev, self.prev = self.prev, pos
         kinetic = sum(0.5 * b.state.mass * b.state.vel.squaredNorm() for b in O.bodies)
-        overlap = max((it.geom.penetrationDepth for it in O.interactions if it.isReal), default=0.0)
+        overlap = max(depths, default=0.0)
         return _worker_io.relax_reply(
             run, t0, pos, prev, pairs, self.lattice, kinetic, overlap, self.total_steps
         )
