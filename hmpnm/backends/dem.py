@@ -20,7 +20,6 @@ JUMP_RADII = 0.5
 class DemBackend(Backend):
     """Base of the DEM backends: subclasses start the worker and say how to build."""
 
-    engine: ClassVar[str] = "dem"
     default_coupling_every: ClassVar[int] = 25
 
     def _start_worker(self, spec: PackSpec) -> PipeWorker:
@@ -66,7 +65,6 @@ class DemBackend(Backend):
             self.close()
             raise BackendError(f"{self.name}: the scene's grains are not the pack's lattice")
         self._x = x0.copy()
-        self.rearranged = False
         self._first = True
 
     def apply_forces(self, forces: FloatArray) -> None:
@@ -124,7 +122,6 @@ class DemBackend(Backend):
                 "first_gained_pairs": r["gained_pairs"][:10].tolist(),
                 "max_jump_m": float(r["max_jump_m"]),
             }
-        self.rearranged |= rearranged
         return SolveInfo(
             converged=True,
             iterations=int(r["steps"]),

@@ -394,7 +394,6 @@ class SpringBackend(Backend):
         self._h = [
             np.full((len(g.axis), g.grains.shape[1] - 1), spec.initial_overlap) for g in self.groups
         ]
-        self.fractured = False
 
     def apply_forces(self, forces: FloatArray) -> None:
         self._forces = self._check_forces(forces, self._require_spec())
@@ -418,8 +417,6 @@ class SpringBackend(Backend):
             resid = max(resid, float(res))
             n_open += int(opened)
             h_max = max(h_max, float(hm))
-        if n_open:
-            self.fractured = True
         if not np.all(np.isfinite(self._x)):
             raise MechanicsDidNotConverge("spring: non-finite grain positions")
         return SolveInfo(
