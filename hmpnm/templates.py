@@ -59,16 +59,15 @@ def check_lattice(spec: PackSpec) -> float:
     return spacing
 
 
-def yade_context(spec: PackSpec, mode: str = "worker", **extra: Any) -> dict[str, Any]:
-    """The variables of dem_templates/yade_scene.py.j2 for a pack."""
-    dem = spec.dem
+def _common_context(spec: PackSpec, mode: str, extra: dict[str, Any]) -> dict[str, Any]:
+    """The variables every DEM template shares (SI units): the lattice, the
+    contact material (Young's modulus 2(1 − ν²)E* of the engines' Hertz laws)."""
     nu = spec.poisson_ratio
-    ctx = {
+    return {
         "version": __version__,
         "mode": mode,
         "case_id": extra.pop("case_id", "custom"),
         "n": spec.n,
-        "domain": spec.domain,
         "radius": spec.radius,
         "spacing": check_lattice(spec),
         "h0": spec.initial_overlap,
@@ -77,12 +76,21 @@ def yade_context(spec: PackSpec, mode: str = "worker", **extra: Any) -> dict[str
         "poisson": nu,
         "friction": spec.friction_coefficient,
         "density": DENSITY,
-        "damping": dem.damping,
-        "timestep_safety": dem.timestep_safety,
-        "unbalanced_tol": dem.unbalanced_tol,
-        "max_steps": dem.max_steps,
-        "supports": support_codes(spec),
     }
+
+
+def yade_context(spec: PackSpec, mode: str = "worker", **extra: Any) -> dict[str, Any]:
+    """The variables of dem_templates/yade_scene.py.j2 for a pack."""
+    dem = spec.dem
+    ctx = _common_context(spec, mode, extra)
+    ctx.update(
+        domain=spec.domain,
+        damping=dem.damping,
+        timestep_safety=dem.timestep_safety,
+        unbalanced_tol=dem.unbalanced_tol,
+        max_steps=dem.max_steps,
+        supports=support_codes(spec),
+    )
     ctx.update(extra)
     return ctx
 
@@ -108,54 +116,42 @@ def liggghts_context(spec: PackSpec, mode: str = "worker", **extra: Any) -> dict
     """The variables of dem_templates/liggghts_*.j2 for a pack (SI units)."""
     import math
 
-    dem = spec.dem
-    nu = spec.poisson_ratio
     a = spec.radius
-    young = 2.0 * (1.0 - nu**2) * spec.effective_modulus
-    spacing = check_lattice(spec)
+    ctx = _common_context(spec, mode, extra)
+    young = ctx["young"]
     mass = 4.0 / 3.0 * math.pi * a**3 * DENSITY
     k0 = 2.0 * spec.effective_modulus * math.sqrt(a * spec.initial_overlap / 2.0)
-    # Critical viscous damping of the lowest axial chain mode, ω1 = √(K0/m)·π/n.
-    gamma = 2.0 * mass * math.sqrt(k0 / mass) * math.pi / max(spec.n, 1)
     types = liggghts_atom_types(spec)
-    atoms = [
-        {"id": k + 1, "type": int(types[k]), "x": float(x), "y": float(y)}
-        for k, (x, y) in enumerate(spec.positions)
-    ]
-    ctx = {
-        "version": __version__,
-        "mode": mode,
-        "case_id": extra.pop("case_id", "custom"),
-        "n": spec.n,
-        "radius": a,
-        "spacing": spacing,
-        "h0": spec.initial_overlap,
-        "f0": spec.confining_force,
-        "young": young,
-        "poisson": nu,
-        "friction": spec.friction_coefficient,
-        "tangential": "history" if spec.friction_coefficient > 0 else "no_history",
-        "restitution": RESTITUTION,
-        "soft_particles": young < LIGGGHTS_SOFT_LIMIT,
-        "skin": 0.2 * a,
+    ctx.update(
+        tangential="history" if spec.friction_coefficient > 0 else "no_history",
+        restitution=RESTITUTION,
+        soft_particles=young < LIGGGHTS_SOFT_LIMIT,
+        skin=0.2 * a,
         # the same fraction of the P-wave step as YADE's utils.PWaveTimeStep()
-        "timestep": dem.timestep_safety * a * math.sqrt(DENSITY / young),
-        "mass": mass,
-        "gamma": gamma,
-        "density": DENSITY,
-        "data_file": "lattice.data",
-        "atoms": atoms,
-        "lo": -3.0 * a,
-        "hi": spec.n * spacing + 3.0 * a,
-    }
+        timestep=spec.dem.timestep_safety * a * math.sqrt(DENSITY / young),
+        mass=mass,
+        # Critical viscous damping of the lowest axial chain mode, ω1 = √(K0/m)·π/n.
+        gamma=2.0 * mass * math.sqrt(k0 / mass) * math.pi / max(spec.n, 1),
+        data_file="lattice.data",
+        atoms=[
+            {"id": k + 1, "type": int(types[k]), "x": float(x), "y": float(y)}
+            for k, (x, y) in enumerate(spec.positions)
+        ],
+        lo=-3.0 * a,
+        hi=spec.n * ctx["spacing"] + 3.0 * a,
+    )
     ctx.update(extra)
     return ctx
 
 
-def render_liggghts(spec: PackSpec, mode: str = "worker", **extra: Any) -> dict[str, str]:
-    """The LIGGGHTS deck and data file of ``spec``: {"deck": text, "data": text}."""
-    ctx = liggghts_context(spec, mode, **extra)
+def liggghts_files(ctx: dict[str, Any]) -> dict[str, str]:
+    """The LIGGGHTS deck and data file of a :func:`liggghts_context`: {"deck", "data"}."""
     return {
         "deck": render("liggghts_deck.in.j2", **ctx),
         "data": render("liggghts_lattice.data.j2", **ctx),
     }
+
+
+def render_liggghts(spec: PackSpec, mode: str = "worker", **extra: Any) -> dict[str, str]:
+    """The LIGGGHTS deck and data file of ``spec``: {"deck": text, "data": text}."""
+    return liggghts_files(liggghts_context(spec, mode, **extra))

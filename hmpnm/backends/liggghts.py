@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import ctypes.util
 import glob
-import math
 import os
 import shutil
 import sys
@@ -97,18 +96,18 @@ class LiggghtsBackend(DemBackend):
         return LiggghtsWorker(start_timeout=float(self.options.get("start_timeout", 60.0)))
 
     def _build_request(self, spec: PackSpec) -> tuple[dict[str, Any], dict | None]:
-        from ..templates import liggghts_atom_types, liggghts_context, render_liggghts
+        from ..physics import hertz_force
+        from ..templates import liggghts_context, liggghts_files
 
-        text = render_liggghts(spec, "worker")
         ctx = liggghts_context(spec, "worker")
-        c = 4.0 * spec.effective_modulus * math.sqrt(spec.radius / 2.0) / 3.0
+        text = liggghts_files(ctx)
         fields = {
             "deck": text["deck"],
             "data": text["data"],
-            "types": liggghts_atom_types(spec).tolist(),
+            "types": [atom["type"] for atom in ctx["atoms"]],
             "f0": spec.confining_force,
             "radius": spec.radius,
-            "hertz_c": c,
+            "hertz_c": float(hertz_force(1.0, spec.effective_modulus, spec.radius)),
             "gamma": ctx["gamma"],
             "mass": ctx["mass"],
         }
