@@ -43,12 +43,13 @@ def _cmd_cases(args: argparse.Namespace) -> int:
     from . import dimensionless as dl
     from .cases import paper_table
 
-    table = paper_table()[
+    paper = paper_table()
+    table = paper[
         ["gamma_mN_per_m", "mu_in_mPa_s", "Q_m3_per_s", "Estar_kPa", "sigma_eff_kPa"]
     ].copy()
     table["regime"] = [
         dl.classify_regime(a, b)
-        for a, b in zip(paper_table()["Pc_over_Pfrac"], paper_table()["Pv_over_Pfrac"], strict=True)
+        for a, b in zip(paper["Pc_over_Pfrac"], paper["Pv_over_Pfrac"], strict=True)
     ]
     print(table.to_string())
     return EXIT_OK
@@ -96,19 +97,21 @@ def _cmd_regime_map(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def _progress_bar(args: argparse.Namespace, case_id: str):
+def _progress_bar(
+    args: argparse.Namespace, desc: str, unit: str, total: int | None = None, leave: bool = True
+):
     """A tqdm bar on stderr (off with --quiet or when stderr is not a terminal)."""
     from tqdm import tqdm
 
     disable = bool(args.quiet) or not sys.stderr.isatty()
-    return tqdm(desc=f"{case_id} events", unit="ev", disable=disable, file=sys.stderr, leave=False)
+    return tqdm(total=total, desc=desc, unit=unit, disable=disable, file=sys.stderr, leave=leave)
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
     from .api import resolve_case, run
 
     case = resolve_case(args.case)
-    bar = _progress_bar(args, case.case_id)
+    bar = _progress_bar(args, f"{case.case_id} events", "ev", leave=False)
     every = max(1, case.network.n**2 // 200)
 
     def progress(row: dict) -> None:
@@ -170,20 +173,12 @@ def _parse_sets(items: Sequence[str] | None) -> dict:
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
-
     from .sweep import apply_keys, collect_cases, sweep
 
     sets = _parse_sets(args.set)
     pairs = [(apply_keys(c, sets, "--set"), p) for c, p in collect_cases(args.cases)]
     out = args.out or Path("sweep")
-    bar = tqdm(
-        total=None,
-        desc="cases",
-        unit="case",
-        file=sys.stderr,
-        disable=bool(args.quiet) or not sys.stderr.isatty(),
-    )
+    bar = _progress_bar(args, "cases", "case")
 
     def progress(done: int, total: int, row: dict) -> None:
         bar.total = total
@@ -221,17 +216,9 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
-
     from .reproduce import reproduce
 
-    bar = tqdm(
-        total=50,
-        desc="paper cases",
-        unit="case",
-        file=sys.stderr,
-        disable=bool(args.quiet) or not sys.stderr.isatty(),
-    )
+    bar = _progress_bar(args, "paper cases", "case", total=50)
 
     def progress(done: int, total: int, row: dict) -> None:
         bar.total = total
