@@ -39,6 +39,17 @@ def resolve_case(case: Case | str | Path) -> Case:
     return resolve(case)
 
 
+#: The [run] settings that :func:`run` and :func:`hmpnm.sweep.sweep` take as keywords.
+RUN_OVERRIDES = (
+    "backend",
+    "flow_mode",
+    "coupling_every",
+    "coupling_pressure_tol_Pa",
+    "max_events",
+    "fidelity",
+)
+
+
 def with_overrides(case: Case, **run: Any) -> Case:
     """``case`` with [run] settings replaced where the value is not None."""
     changes = {f"run.{k}": v for k, v in run.items() if v is not None}

@@ -380,25 +380,36 @@ def _accepted_keys(fields: dict[str, Any]) -> list[str]:
     return keys
 
 
-def load_case(path: str | Path) -> Case:
-    """Read a TOML case file (units as stated in its keys) into an SI Case."""
+def read_toml(path: str | Path, what: str = "case file") -> dict[str, Any]:
+    """The parsed TOML file at ``path``; a missing, unreadable or malformed file is a
+    one-line CaseError naming it (``what`` says what it should have been)."""
     path = Path(path)
     try:
         text = path.read_bytes()
     except FileNotFoundError:
-        raise CaseError(f"{path}: no such case file") from None
+        raise CaseError(f"{path}: no such {what}") from None
     except OSError as exc:
-        raise CaseError(f"{path}: cannot read case file ({exc.strerror})") from None
+        raise CaseError(f"{path}: cannot read {what} ({exc.strerror})") from None
     try:
-        data = tomllib.loads(text.decode("utf-8"))
+        return tomllib.loads(text.decode("utf-8"))
     except UnicodeDecodeError:
         raise CaseError(f"{path}: not a UTF-8 text file") from None
     except tomllib.TOMLDecodeError as exc:
         raise CaseError(f"{path}: not valid TOML ({exc})") from None
+
+
+def case_from_file_data(data: dict[str, Any], path: str | Path) -> Case:
+    """The Case of a parsed case file; without an id it takes the file's name."""
+    path = Path(path)
     case = case_from_dict(data, source=str(path))
     if case.case_id == "custom":
         case = case.replace(case_id=path.stem)
     return case
+
+
+def load_case(path: str | Path) -> Case:
+    """Read a TOML case file (units as stated in its keys) into an SI Case."""
+    return case_from_file_data(read_toml(path), path)
 
 
 _PAPER_UNITS = {

@@ -15,14 +15,13 @@ import json
 import os
 import signal
 import time
-import tomllib
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from itertools import product
 from pathlib import Path
 from typing import Any
 
-from .case import _SECTIONS, Case, _match_field, case_from_dict, load_case
+from .case import _SECTIONS, Case, _match_field, case_from_file_data, load_case, read_toml
 from .errors import CaseError, HmpnmError
 from .io import write_json, write_text
 
@@ -75,16 +74,14 @@ def grid_cases(spec: str | Path | dict) -> list[tuple[Case, dict[str, Any]]]:
     Returns (case, {key: value}) pairs; ids are ``<prefix>-g<NNN>``.
     """
     if isinstance(spec, dict):
-        data, where, root = spec, "grid", Path.cwd()
-    else:
-        path = Path(spec)
-        try:
-            data = tomllib.loads(path.read_text())
-        except FileNotFoundError:
-            raise CaseError(f"{path}: no such grid file") from None
-        except tomllib.TOMLDecodeError as exc:
-            raise CaseError(f"{path}: not valid TOML ({exc})") from None
-        where, root = str(path), path.parent
+        return _grid_from_data(spec, "grid", Path.cwd())
+    path = Path(spec)
+    return _grid_from_data(read_toml(path, "grid file"), str(path), path.parent)
+
+
+def _grid_from_data(
+    data: dict[str, Any], where: str, root: Path
+) -> list[tuple[Case, dict[str, Any]]]:
     unknown = set(data) - {"base", "id", "set", "grid", "description"}
     if unknown:
         raise CaseError(f"{where}: unknown key(s) {sorted(unknown)} (known: base, id, set, grid)")
@@ -117,7 +114,7 @@ def apply_keys(case: Case, changes: dict[str, Any], where: str = "changes") -> C
     """``case`` with "section.key" changes, keys in any unit a case file accepts."""
     import dataclasses
 
-    by_section: dict[str, dict[str, Any]] = {}
+    replaced: dict[str, Any] = {}
     for key, value in changes.items():
         if "." not in key:
             raise CaseError(f"{where}: key {key!r} must be 'section.key'")
@@ -132,8 +129,8 @@ def apply_keys(case: Case, changes: dict[str, Any], where: str = "changes") -> C
             if isinstance(value, bool) or not isinstance(value, int | float):
                 raise CaseError(f"{where}: {key} = {value!r}: must be a number")
             value = value * factor
-        by_section.setdefault(section, {})[target] = value
-    return case.replace(**{f"{s}.{k}": v for s, kv in by_section.items() for k, v in kv.items()})
+        replaced[f"{section}.{target}"] = value
+    return case.replace(**replaced)
 
 
 def collect_cases(specs: Sequence[str]) -> list[tuple[Case, dict[str, Any]]]:
@@ -147,16 +144,11 @@ def collect_cases(specs: Sequence[str]) -> list[tuple[Case, dict[str, Any]]]:
     for spec in specs:
         path = Path(spec)
         if path.suffix == ".toml" and path.exists():
-            try:
-                data = tomllib.loads(path.read_text())
-            except tomllib.TOMLDecodeError as exc:
-                raise CaseError(f"{path}: not valid TOML ({exc})") from None
+            data = read_toml(path)
             if "grid" in data:
-                out.extend(grid_cases(path))
-                continue
-            out.append((case_from_dict(data, str(path)) if data else load_case(path), {}))
-            if out[-1][0].case_id == "custom":
-                out[-1] = (out[-1][0].replace(case_id=path.stem), {})
+                out.extend(_grid_from_data(data, str(path), path.parent))
+            else:
+                out.append((case_from_file_data(data, path), {}))
         else:
             out.append((resolve(spec), {}))
     ids = [c.case_id for c, _ in out]
@@ -181,7 +173,7 @@ def _die_with_parent() -> None:
 
 
 def run_case_row(
-    case_dict: dict[str, Any],
+    case: Case,
     params: dict[str, Any],
     run_dir: str | None,
     run_options: dict[str, Any],
@@ -191,7 +183,6 @@ def run_case_row(
     """Run one case and return its results row (a failure becomes a row too)."""
     from .api import run
 
-    case = _case_from_plain(case_dict)
     t0 = time.perf_counter()
     row: dict[str, Any] = {"case_id": case.case_id, "input_hash": case.input_hash()}
     row.update({f"param:{k}": v for k, v in params.items()})
@@ -216,19 +207,6 @@ def run_case_row(
         row["error"] = f"{type(exc).__name__}: {exc}".replace("\n", " ")[:500]
         row["wall_s"] = time.perf_counter() - t0
     return row
-
-
-def _case_plain(case: Case) -> dict[str, Any]:
-    return case.to_dict()
-
-
-def _case_from_plain(data: dict[str, Any]) -> Case:
-    from .case import Case
-
-    kwargs: dict[str, Any] = {"case_id": data["case_id"], "description": data["description"]}
-    for name, cls in _SECTIONS.items():
-        kwargs[name] = cls(**data[name])
-    return Case(**kwargs)
 
 
 # ---------------------------------------------------------------------------------
@@ -269,11 +247,14 @@ def load_rows(out: Path) -> dict[str, dict[str, Any]]:
     return {cid: r for cid, (_, r) in rows.items()}
 
 
-def write_table(out: Path, order: Iterable[str] | None = None):
-    """Fold the rows into results.csv (atomically); return the table."""
+def write_table(
+    out: Path, order: Iterable[str] | None = None, rows: dict[str, dict[str, Any]] | None = None
+):
+    """Fold the rows (default: those in ``out``/rows) into results.csv (atomically);
+    return the table."""
     import pandas as pd
 
-    rows = load_rows(out)
+    rows = load_rows(out) if rows is None else rows
     ids = list(order) if order is not None else sorted(rows)
     table = pd.DataFrame([rows[i] for i in ids if i in rows])
     if len(table):
@@ -312,18 +293,11 @@ def sweep(
     done = load_rows(out)
     todo = []
     skipped = 0
-    for case, params in pairs:
-        from .api import with_overrides
+    from .api import RUN_OVERRIDES, with_overrides
 
-        effective = with_overrides(
-            case,
-            backend=run_options.get("backend"),
-            flow_mode=run_options.get("flow_mode"),
-            coupling_every=run_options.get("coupling_every"),
-            coupling_pressure_tol_Pa=run_options.get("coupling_pressure_tol_Pa"),
-            max_events=run_options.get("max_events"),
-            fidelity=run_options.get("fidelity"),
-        )
+    overrides = {k: run_options.get(k) for k in RUN_OVERRIDES}
+    for case, params in pairs:
+        effective = with_overrides(case, **overrides)
         row = done.get(case.case_id)
         if row is not None and row.get("input_hash") == effective.input_hash():
             if row.get("status") == "ok" or not retry_failed:
@@ -334,12 +308,13 @@ def sweep(
     total = len(todo)
 
     def finish(row: dict[str, Any]) -> None:
-        old = [p for p in (out / "rows").glob(f"{row['case_id']}@*.json")]
-        write_json(_row_path(out, row["case_id"], row["input_hash"]), row)
-        for p in old:
-            if p.name != _row_path(out, row["case_id"], row["input_hash"]).name:
-                p.unlink(missing_ok=True)
-        write_table(out, order)
+        path = _row_path(out, row["case_id"], row["input_hash"])
+        stale = [p for p in (out / "rows").glob(f"{row['case_id']}@*.json") if p != path]
+        write_json(path, row)
+        for p in stale:
+            p.unlink(missing_ok=True)
+        done[row["case_id"]] = row
+        result.table = write_table(out, order, done)
         result.ran += 1
         if row["status"] != "ok":
             result.failed += 1
@@ -349,7 +324,7 @@ def sweep(
 
     def job(case: Case, params: dict[str, Any]) -> tuple:
         run_dir = str(out / "runs" / case.case_id) if save_runs else None
-        return (_case_plain(case), params, run_dir, run_options, write_vtk, write_figures)
+        return (case, params, run_dir, run_options, write_vtk, write_figures)
 
     if total:
         if executor == "serial":
@@ -367,7 +342,8 @@ def sweep(
             _run_dask(todo, job, finish, scheduler, workers)
         else:
             raise CaseError(f"executor = {executor!r}: must be 'process', 'serial' or 'dask'")
-    result.table = write_table(out, order)
+    if result.table is None:  # nothing ran: the table of what was already there
+        result.table = write_table(out, order, done)
     result.wall_s = time.perf_counter() - t0
     return result
 
