@@ -283,8 +283,6 @@ def history_plot(result, title=None):
 
 def run_figures(result, folder) -> dict:
     """The three PNG figures of a run in ``folder``."""
-    from pathlib import Path
-
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     out = {
@@ -297,7 +295,6 @@ def run_figures(result, folder) -> dict:
 
 def regime_map_displacement(sims: pd.DataFrame, title: str | None = None) -> Figure:
     """The pressure-ratio map with every case coloured by its max |u| (Fig. 6b style)."""
-    plt = _pyplot()
     import numpy as np
     from matplotlib.colors import LogNorm
 
@@ -317,15 +314,23 @@ def regime_map_displacement(sims: pd.DataFrame, title: str | None = None) -> Fig
     )
     cb = fig.colorbar(sc, ax=ax, shrink=0.8)
     cb.set_label("max |u| (mm)")
-    del plt
     return fig
+
+
+def _grain_panel(fig, ax, x0, values, title: str, shrink: float = 0.75, **scatter):
+    """Grains at their initial places (mm) coloured by ``values``, axes bare; returns
+    the colour bar."""
+    sc = ax.scatter(x0[:, 0], x0[:, 1], c=values, **scatter)
+    ax.set_title(title, fontsize=8)
+    ax.set_aspect("equal")
+    ax.set_xticks([])
+    ax.set_yticks([])
+    return fig.colorbar(sc, ax=ax, shrink=shrink)
 
 
 def field_panels(runs_dir, case_ids, table) -> Figure:
     """Final invasion pattern (top) and displacement magnitude (bottom) of several runs,
     read from their fields.npz."""
-    from pathlib import Path
-
     import numpy as np
 
     plt = _pyplot()
@@ -346,12 +351,9 @@ def field_panels(runs_dir, case_ids, table) -> Figure:
         ax = axes[1, col]
         x0 = f["grain_positions_initial_m"] * 1e3
         u = np.hypot(*f["grain_displacement_m"].T) * 1e3
-        sc = ax.scatter(x0[:, 0], x0[:, 1], c=u, s=1.5, cmap="magma_r", vmin=0)
-        ax.set_aspect("equal")
-        ax.set_xticks([])
-        ax.set_yticks([])
-        ax.set_title(f"max |u| {1e3 * float(s['max_displacement_m']):.3g} mm", fontsize=8)
-        fig.colorbar(sc, ax=ax, shrink=0.7).ax.tick_params(labelsize=6)
+        title = f"max |u| {1e3 * float(s['max_displacement_m']):.3g} mm"
+        cb = _grain_panel(fig, ax, x0, u, title, s=1.5, cmap="magma_r", vmin=0, shrink=0.7)
+        cb.ax.tick_params(labelsize=6)
     fig.suptitle(
         "Invading fluid at breakthrough (dark: invaded, light: trapped) and "
         "grain displacement (mm)",
@@ -373,24 +375,16 @@ def compare_fields(case_id: str, results: dict) -> Figure:
     vmax = max(np.hypot(*r.fields["grain_displacement_m"].T).max() for r in results.values())
     for col, name in enumerate(names):
         u = results[name].fields["grain_displacement_m"]
-        ax = axes[0, col]
-        sc = ax.scatter(
-            x0[:, 0], x0[:, 1], c=np.hypot(*u.T) * 1e3, s=4, cmap="magma_r", vmin=0, vmax=vmax * 1e3
+        mag = np.hypot(*u.T) * 1e3
+        title = f"{name}: |u| (max {mag.max():.3g} mm)"
+        cb = _grain_panel(
+            fig, axes[0, col], x0, mag, title, s=4, cmap="magma_r", vmin=0, vmax=vmax * 1e3
         )
-        ax.set_title(f"{name}: |u| (max {np.hypot(*u.T).max() * 1e3:.3g} mm)", fontsize=8)
-        ax.set_aspect("equal")
-        ax.set_xticks([])
-        ax.set_yticks([])
-        fig.colorbar(sc, ax=ax, shrink=0.75).set_label("mm", fontsize=7)
+        cb.set_label("mm", fontsize=7)
     for j, name in enumerate(names[1:], start=k):
-        d = results[name].fields["grain_displacement_m"] - ref
-        ax = axes[0, j]
-        sc = ax.scatter(x0[:, 0], x0[:, 1], c=np.hypot(*d.T) * 1e3, s=4, cmap="viridis")
-        ax.set_title(f"|u_{name} − u_{names[0]}|", fontsize=8)
-        ax.set_aspect("equal")
-        ax.set_xticks([])
-        ax.set_yticks([])
-        fig.colorbar(sc, ax=ax, shrink=0.75).set_label("mm", fontsize=7)
+        d = np.hypot(*(results[name].fields["grain_displacement_m"] - ref).T) * 1e3
+        title = f"|u_{name} − u_{names[0]}|"
+        _grain_panel(fig, axes[0, j], x0, d, title, s=4, cmap="viridis").set_label("mm", fontsize=7)
     fig.suptitle(f"{case_id}: final grain displacements by backend", fontsize=9)
     return fig
 
