@@ -143,9 +143,13 @@ def run(
             out=out,
         )
     t_start = time.perf_counter()
-    network = from_case(case)
-    engine = make_engine(case, network, conductance_tol)
     cls = get_backend(case.run.backend)
+    if not cls.available():  # before any numerics (the first flow engine compiles kernels)
+        from .errors import BackendUnavailable
+
+        raise BackendUnavailable(
+            f"backend {case.run.backend!r} is not available here: {cls.unavailable_reason()}"
+        )
     if case.run.coupling_every is None:
         case = case.replace(**{"run.coupling_every": cls.default_coupling_every})
     policy = CouplingPolicy(
@@ -153,12 +157,8 @@ def run(
         pressure_tol=case.run.coupling_pressure_tol_Pa,
         refine=refine_coupling,
     )
-    if not cls.available():
-        from .errors import BackendUnavailable
-
-        raise BackendUnavailable(
-            f"backend {case.run.backend!r} is not available here: {cls.unavailable_reason()}"
-        )
+    network = from_case(case)
+    engine = make_engine(case, network, conductance_tol)
     spec = pack_spec(network, case)
     with cls(**(backend_options or {})) as be:
         outcome = couple(
