@@ -12,6 +12,48 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 
 
+def scene_of(case):
+    """(network, pack spec) of a case."""
+    from hmpnm import network
+    from hmpnm.backends.base import pack_spec
+
+    net = network.from_case(case)
+    return net, pack_spec(net, case)
+
+
+def scene(n: int, **changes):
+    """(network, pack spec) of paper case S17 at lattice size n, with [section.key] changes."""
+    from hmpnm import cases
+
+    return scene_of(cases.paper("S17").replace(**{"network.n": n, **changes}))
+
+
+def inlet_load(net, spec, fraction: float):
+    """Grain forces (N) of pore pressures decaying from the inlet, scaled so the
+    largest pore push is ``fraction``·F0."""
+    import numpy as np
+
+    from hmpnm import physics
+
+    d = np.hypot(*(net.pore_coords - net.pore_coords[net.inlet]).T)
+    p = fraction * spec.confining_force / (2 * spec.radius**2) * np.exp(-d / (4 * spec.radius))
+    return physics.pore_forces(p, net.pore_particles, spec.radius, net.n_particles)
+
+
+def relaxed(names, spec, forces) -> dict:
+    """{backend: (displacements (Nq, 2) m, SolveInfo)} of one solve under ``forces``."""
+    from hmpnm.backends import get
+
+    out = {}
+    for name in names:
+        with get(name)() as be:
+            be.build(spec)
+            be.apply_forces(forces)
+            info = be.solve()
+            out[name] = (be.positions() - spec.positions, info)
+    return out
+
+
 def run_cli(
     *args: str, cwd: Path | None = None, timeout: float = 600
 ) -> subprocess.CompletedProcess:
@@ -56,8 +98,11 @@ def pytest_collection_modifyitems(config, items):
                     item.add_marker(pytest.mark.skip(reason=f"{marker}: {reasons[marker]}"))
 
 
-def assert_png_not_blank(path: Path, min_w: int = 600, min_h: int = 400) -> None:
-    """The PNG exists, has a real size and real content (many colours, ink)."""
+def assert_png_not_blank(
+    path: Path, min_w: int = 600, min_h: int = 400, min_ink: float = 0.03, min_colours: int = 30
+) -> None:
+    """The PNG exists, has a real size and real content: more than ``min_colours``
+    distinct colours and a share above ``min_ink`` of non-white pixels."""
     import numpy as np
     from matplotlib import image
 
@@ -65,5 +110,5 @@ def assert_png_not_blank(path: Path, min_w: int = 600, min_h: int = 400) -> None
     h, w = img.shape[:2]
     assert w >= min_w and h >= min_h, (path, w, h)
     rgb = img[..., :3]
-    assert np.mean(np.any(rgb < 0.95, axis=-1)) > 0.03, path
-    assert len(np.unique((rgb * 255).astype(int).reshape(-1, 3), axis=0)) > 30, path
+    assert np.mean(np.any(rgb < 0.95, axis=-1)) > min_ink, path
+    assert len(np.unique((rgb * 255).astype(int).reshape(-1, 3), axis=0)) > min_colours, path

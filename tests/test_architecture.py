@@ -6,8 +6,9 @@ import ast
 from pathlib import Path
 
 import pytest
+from conftest import ROOT
 
-PKG = Path(__file__).resolve().parents[1] / "hmpnm"
+PKG = ROOT / "hmpnm"
 
 LOW = [
     "physics",

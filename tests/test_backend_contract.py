@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import scene
 
-from hmpnm import cases, network, physics
+from hmpnm import physics
 from hmpnm.backends import get
-from hmpnm.backends.base import pack_spec
 
 DEFORMABLE = [
     pytest.param("spring", id="spring"),
@@ -17,18 +17,12 @@ DEFORMABLE = [
 ALL = [pytest.param("rigid", id="rigid"), *DEFORMABLE]
 
 #: how closely each backend keeps symmetry and equilibrium (DEM relaxes to a tolerance)
-RTOL = {"spring": 1e-9, "rigid": 0.0, "yade": 0.03, "liggghts": 0.03}
-
-
-def _scene(n=6, **changes):
-    case = cases.paper("S17").replace(**{"network.n": n, **changes})
-    net = network.from_case(case)
-    return net, pack_spec(net, case)
+RTOL = {"spring": 1e-9, "yade": 0.03, "liggghts": 0.03}
 
 
 @pytest.mark.parametrize("name", ALL)
 def test_build_returns_initial_positions_in_order(name):
-    net, spec = _scene()
+    net, spec = scene(6)
     with get(name)() as be:
         be.build(spec)
         x = be.positions()
@@ -38,7 +32,7 @@ def test_build_returns_initial_positions_in_order(name):
 
 @pytest.mark.parametrize("name", ALL)
 def test_uniform_pressure_moves_nothing(name):
-    net, spec = _scene()
+    net, spec = scene(6)
     f = physics.pore_forces(
         np.full(net.n_pores, 1e3), net.pore_particles, spec.radius, net.n_particles
     )
@@ -55,7 +49,7 @@ def test_uniform_pressure_moves_nothing(name):
 def test_point_load_moves_the_grain_its_way_and_symmetrically(name):
     """A load on grain (I, J) along −x and the mirrored load on (J, I) along −y give
     mirrored displacement fields; the loaded grain moves with its load."""
-    net, spec = _scene(n=6)
+    net, spec = scene(6)
     m = net.n + 1
     load = 0.05 * spec.confining_force
     gi, gj = 4, 2
@@ -82,10 +76,35 @@ def test_point_load_moves_the_grain_its_way_and_symmetrically(name):
     assert np.abs(ua_grid - mirrored).max() <= RTOL[name] * scale + 1e-18
 
 
+def _alive(pid: int) -> bool:
+    import psutil
+
+    try:
+        return psutil.Process(pid).status() != psutil.STATUS_ZOMBIE
+    except psutil.NoSuchProcess:
+        return False
+
+
 @pytest.mark.parametrize("name", ALL)
 def test_close_is_idempotent_and_context_manager_closes(name):
-    _net, spec = _scene()
+    """Leaving the context frees the engine: a DEM backend's worker process is gone
+    (and LIGGGHTS' scratch folder); a second close() is harmless."""
+    from pathlib import Path
+
+    _net, spec = scene(6)
     be = get(name)()
     with be:
         be.build(spec)
+        pid = getattr(be, "worker_pid", None)
+        workdir = getattr(getattr(be, "worker", None), "workdir", None)
+    if name in ("yade", "liggghts"):
+        assert pid is not None
+        assert be.worker_pid is None
+        assert not _alive(pid)
+    else:
+        assert pid is None  # in-process: nothing to free
+    if workdir is not None:
+        assert not Path(workdir).exists()
     be.close()  # a second close does no harm
+    if pid is not None:
+        assert not _alive(pid)

@@ -90,8 +90,8 @@ def test_case_replace_validates_and_names_field():
     assert case.input_hash() != changed.input_hash()
 
 
-def _write(tmp_path: Path, text: str, name: str = "c.toml") -> Path:
-    p = tmp_path / name
+def _write(tmp_path: Path, text: str) -> Path:
+    p = tmp_path / "c.toml"
     p.write_text(text)
     return p
 

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-import numpy as np
 import pandas as pd
+from conftest import assert_png_not_blank
 
 
 def test_cases_lists_all_fifty(cli):
@@ -37,19 +37,10 @@ def test_dimensionless_accepts_case_file(cli, tmp_path):
 
 
 def test_regime_map_png_is_sized_and_not_blank(cli, tmp_path):
-    from matplotlib import image
-
     out = tmp_path / "map.png"
     res = cli("regime-map", "--out", str(out))
     assert res.returncode == 0, res.stderr
-    img = image.imread(out)
-    h, w = img.shape[:2]
-    assert w >= 800 and h >= 600
-    rgb = img[..., :3]
-    # Non-blank: many distinct colours, and a real share of non-white pixels.
-    non_white = np.mean(np.any(rgb < 0.95, axis=-1))
-    assert non_white > 0.05
-    assert len(np.unique((rgb * 255).astype(int).reshape(-1, 3), axis=0)) > 50
+    assert_png_not_blank(out, min_w=800, min_h=600, min_ink=0.05, min_colours=50)
 
 
 def test_python_m_and_version(cli):

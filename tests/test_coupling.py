@@ -18,19 +18,15 @@ def _case(**changes):
     return cases.paper("S17").replace(**{"network.n": N, **changes})
 
 
-def _run(case, **kw):
-    return api.run(case, **kw)
-
-
 def _max_u(**changes) -> float:
-    return _run(_case(**changes)).summary["max_displacement_m"]
+    return api.run(_case(**changes)).summary["max_displacement_m"]
 
 
 def test_rigid_limit_huge_modulus_gives_flow_only_result_1e6():
     """E* → very large: same invasion order as the rigid backend, saturation within 1e-6."""
     stiff = _case(**{"grains.effective_modulus_Pa": 1e13})
-    a = _run(stiff, backend="spring")
-    b = _run(stiff, backend="rigid")
+    a = api.run(stiff, backend="spring")
+    b = api.run(stiff, backend="rigid")
     order_a = [r["filled_pore"] for r in a.outcome.history]
     order_b = [r["filled_pore"] for r in b.outcome.history]
     assert order_a == order_b
@@ -75,10 +71,10 @@ def test_coupling_every_k_converges_to_every_event():
     """Error in max |u| and breakthrough saturation against every-event coupling
     shrinks as k → 1 (reported in the assertion message)."""
     case = _case()
-    ref = _run(case).summary
+    ref = api.run(case).summary
     errors = []
     for k in (40, 10, 3, 1):
-        s = _run(case, coupling_every=k, refine_coupling=False).summary
+        s = api.run(case, coupling_every=k, refine_coupling=False).summary
         errors.append(
             abs(s["max_displacement_m"] - ref["max_displacement_m"]) / ref["max_displacement_m"]
         )
@@ -89,10 +85,10 @@ def test_coupling_every_k_converges_to_every_event():
 
 def test_pressure_tolerance_converges_to_every_event():
     case = _case()
-    ref = _run(case).summary
+    ref = api.run(case).summary
     errs = {}
     for tol in (300.0, 30.0, 3.0):
-        s = _run(case, coupling_pressure_tol_Pa=tol).summary
+        s = api.run(case, coupling_pressure_tol_Pa=tol).summary
         errs[tol] = abs(s["max_displacement_m"] / ref["max_displacement_m"] - 1)
         assert s["coupling_steps"] <= ref["coupling_steps"]
     assert errs[3.0] < errs[300.0], errs
@@ -105,10 +101,10 @@ def test_same_seed_same_summary_numbers():
         s.pop("wall_time_s")
         return s
 
-    a = _run(_case()).summary
-    b = _run(_case()).summary
+    a = api.run(_case()).summary
+    b = api.run(_case()).summary
     assert strip(a) == strip(b)
-    c = _run(_case(**{"network.seed": 1})).summary
+    c = api.run(_case(**{"network.seed": 1})).summary
     assert c["max_displacement_m"] != a["max_displacement_m"]
 
 
@@ -116,13 +112,13 @@ def test_quasi_static_mode_runs_coupled_and_matches_ip_when_rigid():
     from hmpnm import flow, network
 
     case = _case(**{"run.flow_mode": "quasi-static"})
-    r = _run(case, backend="rigid")
+    r = api.run(case, backend="rigid")
     net = network.from_case(case)
     ip = flow.invasion_percolation(net, case.fluids.interfacial_tension_N_per_m)
     assert [h["filled_pore"] for h in r.outcome.history] == ip.pores_until_breakthrough()[
         1:
     ].tolist()
-    s = _run(case, backend="spring").summary
+    s = api.run(case, backend="spring").summary
     assert s["breakthrough"] and s["max_displacement_m"] > 0
 
 
@@ -135,8 +131,8 @@ def test_coupling_policy_validation():
 
 def test_conductance_tolerance_is_exact_at_zero_and_close_above():
     case = _case()
-    exact = _run(case).summary
-    lag = _run(case, conductance_tol=1e-2).summary
+    exact = api.run(case).summary
+    lag = api.run(case, conductance_tol=1e-2).summary
     assert math.isclose(lag["max_displacement_m"], exact["max_displacement_m"], rel_tol=1e-3), (
         lag["max_displacement_m"],
         exact["max_displacement_m"],

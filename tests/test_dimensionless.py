@@ -63,7 +63,9 @@ def test_skeletal_force_equals_hertz_force_at_h0():
         n = dl.numbers(paper(cid))
         g = paper(cid).grains
         f = hertz_force(n["h0_m"], g.effective_modulus_Pa, g.radius_m)
-        assert float(f) == pytest.approx(n["Fsk_N"], rel=1e-12)
+        fsk = 4 * g.radius_m**2 * g.confining_stress_Pa  # from the inputs alone
+        assert n["Fsk_N"] == pytest.approx(fsk, rel=1e-12)
+        assert float(f) == pytest.approx(fsk, rel=1e-12)
 
 
 def test_tau1_needs_permeability():
@@ -71,7 +73,9 @@ def test_tau1_needs_permeability():
     assert math.isnan(dl.numbers(case)["tau1"])
     k = 1e-8
     n = dl.numbers(case, permeability=k)
-    assert n["tau1"] == pytest.approx(0.028 * 2e-3 * n["V_m_per_s"] / (1e6 * k), rel=1e-12)
+    v = 1e-6 / (math.pi * 1e-3**2)  # Q / (π a²) of S17, m/s
+    assert n["V_m_per_s"] == pytest.approx(v, rel=1e-12)
+    assert n["tau1"] == pytest.approx(0.028 * 2e-3 * v / (1e6 * k), rel=1e-12)
 
 
 def test_modified_capillary_number_and_nf_formulas():

@@ -7,46 +7,22 @@ import subprocess
 
 import numpy as np
 import pytest
+from conftest import inlet_load, relaxed, scene
 
-from hmpnm import api, cases, network, physics
+from hmpnm import api, cases, network
 from hmpnm.backends import get
-from hmpnm.backends.base import pack_spec
 from hmpnm.errors import BackendError
 
 pytestmark = pytest.mark.requires_liggghts
 
 
-def _scene(n, **changes):
-    case = cases.paper("S17").replace(**{"network.n": n, **changes})
-    net = network.from_case(case)
-    return net, pack_spec(net, case)
-
-
-def _inlet_load(net, spec, fraction):
-    d = np.hypot(*(net.pore_coords - net.pore_coords[net.inlet]).T)
-    p = fraction * spec.confining_force / (2 * spec.radius**2) * np.exp(-d / (4 * spec.radius))
-    return physics.pore_forces(p, net.pore_particles, spec.radius, net.n_particles)
-
-
-def _displacements(names, net, spec, forces):
-    out = {}
-    for name in names:
-        with get(name)() as be:
-            be.build(spec)
-            be.apply_forces(forces)
-            info = be.solve()
-            out[name] = be.positions() - spec.positions
-            assert not info.rearranged
-    return out
-
-
 def test_frictionless_n8_small_load_agrees_with_spring_within_5pct():
     """As for YADE: E* = 50 MPa, where the pre-load's geometric stiffness is negligible
     (measured: max |u| 0.1 %, RMSD 0.3 % of max |u|)."""
-    net, spec = _scene(
-        8, **{"grains.friction_coefficient": 0.0, "grains.effective_modulus_Pa": 5e7}
-    )
-    u = _displacements(("spring", "liggghts"), net, spec, _inlet_load(net, spec, 0.05))
+    net, spec = scene(8, **{"grains.friction_coefficient": 0.0, "grains.effective_modulus_Pa": 5e7})
+    r = relaxed(("spring", "liggghts"), spec, inlet_load(net, spec, 0.05))
+    assert not any(info.rearranged for _, info in r.values())
+    u = {name: disp for name, (disp, _) in r.items()}
     m_s = np.hypot(*u["spring"].T).max()
     m_l = np.hypot(*u["liggghts"].T).max()
     rmsd = np.sqrt(np.mean(np.sum((u["liggghts"] - u["spring"]) ** 2, axis=1)))
@@ -57,8 +33,10 @@ def test_frictionless_n8_small_load_agrees_with_spring_within_5pct():
 @pytest.mark.requires_yade
 def test_frictional_n20_agrees_with_yade_within_10pct():
     """Same Hertz contact law and friction in both engines: max |u| within 10 %."""
-    net, spec = _scene(20)
-    u = _displacements(("yade", "liggghts"), net, spec, _inlet_load(net, spec, 0.1))
+    net, spec = scene(20)
+    r = relaxed(("yade", "liggghts"), spec, inlet_load(net, spec, 0.1))
+    assert not any(info.rearranged for _, info in r.values())
+    u = {name: disp for name, (disp, _) in r.items()}
     m_y = np.hypot(*u["yade"].T).max()
     m_l = np.hypot(*u["liggghts"].T).max()
     print(f"n=20 mu=0.5: max|u| yade {m_y:.4g} m, liggghts {m_l:.4g} m")
@@ -66,7 +44,7 @@ def test_frictional_n20_agrees_with_yade_within_10pct():
 
 
 def test_bad_command_is_a_backend_error_with_liggghts_message_and_we_carry_on():
-    net, spec = _scene(4)
+    net, spec = scene(4)
     with get("liggghts")() as be:
         be.build(spec)
         with pytest.raises(BackendError, match=r"ERROR.*[Uu]nknown|ERROR"):
@@ -78,9 +56,8 @@ def test_bad_command_is_a_backend_error_with_liggghts_message_and_we_carry_on():
         assert be.solve().converged
 
 
+@pytest.mark.requires_yade
 def test_cli_compare_s17_three_backends_n20(cli, tmp_path):
-    if not get("yade").available():
-        pytest.skip("yade not installed")
     out = tmp_path / "cmp3"
     res = cli(
         "compare",
@@ -105,11 +82,11 @@ def test_cli_compare_s17_three_backends_n20(cli, tmp_path):
 
 def test_no_listening_socket_during_a_liggghts_run():
     psutil = pytest.importorskip("psutil")
-    net, spec = _scene(10)
+    net, spec = scene(10)
     me = psutil.Process(os.getpid())
     with get("liggghts")() as be:
         be.build(spec)
-        be.apply_forces(_inlet_load(net, spec, 0.1))
+        be.apply_forces(inlet_load(net, spec, 0.1))
         be.solve()
         procs = [me, *me.children(recursive=True)]
         assert be.worker_pid in [p.pid for p in procs]

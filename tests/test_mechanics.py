@@ -7,20 +7,14 @@ import warnings
 
 import numpy as np
 import pytest
+from conftest import scene
 
-from hmpnm import cases, network, physics
+from hmpnm import network, physics
 from hmpnm.backends import get, names
-from hmpnm.backends.base import pack_spec
 from hmpnm.backends.spring import SpringBackend, solve_chains_reference
 from hmpnm.errors import BackendError, MechanicsDidNotConverge
 
 A, ESTAR, SIGMA = 1e-3, 5e5, 2.5e3
-
-
-def _spec(n=12, **changes):
-    case = cases.paper("S17").replace(**{"network.n": n, **changes})
-    net = network.from_case(case)
-    return net, pack_spec(net, case)
 
 
 def _overlaps(spec, x):
@@ -32,7 +26,7 @@ def _overlaps(spec, x):
 
 
 def test_hertz_uniform_confinement_gives_h0_on_every_contact_1e10():
-    net, spec = _spec()
+    net, spec = scene(12)
     h0 = (3 * 4 * A * A * SIGMA / (4 * ESTAR * math.sqrt(A / 2))) ** (2 / 3)
     assert spec.initial_overlap == pytest.approx(h0, rel=1e-12)
     with SpringBackend() as be:
@@ -47,7 +41,7 @@ def test_hertz_uniform_confinement_gives_h0_on_every_contact_1e10():
 
 
 def test_uniform_pore_pressure_moves_no_grain_1e15():
-    net, spec = _spec()
+    net, spec = scene(12)
     forces = physics.pore_forces(np.full(net.n_pores, 5e3), net.pore_particles, A, net.n_particles)
     with SpringBackend() as be:
         be.build(spec)
@@ -93,7 +87,7 @@ def test_tangent_stiffness_equals_eq1_1e6():
 def test_small_point_load_matches_series_springs_1e4():
     """A small force δf on grain k of a confined chain of n contacts moves it by
     δf / (K0 (1/k + 1/(n−k))), K0 the tangent stiffness at h0 (to 1e-4)."""
-    net, spec = _spec(n=10)
+    net, spec = scene(10)
     k0 = float(physics.hertz_stiffness(spec.initial_overlap, ESTAR, A))
     m = net.n + 1
     row, k = 5, 3
@@ -113,7 +107,7 @@ def test_small_point_load_matches_series_springs_1e4():
 @pytest.mark.parametrize("scale", [0.1, 1.0, 5.0])
 def test_compiled_chains_equal_reference_oracle_1e12(scale):
     """The compiled chain solve equals the obvious vectorized one, opening contacts too."""
-    net, spec = _spec(n=14)
+    net, spec = scene(14)
     rng = np.random.default_rng(3)
     p = (
         scale
@@ -138,7 +132,7 @@ def test_compiled_chains_equal_reference_oracle_1e12(scale):
 
 
 def test_contact_opening_gives_finite_positions_and_fracture_flag():
-    net, spec = _spec(n=12)
+    net, spec = scene(12)
     p = 2e5 * np.exp(-np.hypot(*(net.pore_coords - net.pore_coords[net.inlet]).T) / 0.005)
     forces = physics.pore_forces(p, net.pore_particles, A, net.n_particles)
     with SpringBackend() as be, warnings.catch_warnings():
@@ -151,12 +145,25 @@ def test_contact_opening_gives_finite_positions_and_fracture_flag():
     assert np.all(np.isfinite(x))
     h = _overlaps(spec, x)
     assert np.any(h < 0)  # gaps opened
-    # Closed contacts carry Hertz forces, open ones none; held grains never move.
+    # Force balance along every chain, tolerance 1e-8·F0: closed contacts carry their
+    # Hertz force (from the returned positions), open ones none.
+    with SpringBackend() as be:
+        be.build(spec)
+        groups = be.groups
+    worst = 0.0
+    for g in groups:
+        xa = x[g.grains, g.axis[:, None]]  # (chains, m) positions along each chain
+        f_contact = physics.hertz_force(2 * A - np.diff(xa, axis=1), ESTAR, A)
+        f_ext = forces[g.grains[:, 1:-1], g.axis[:, None]]
+        residual = f_contact[:, :-1] - f_contact[:, 1:] + f_ext
+        worst = max(worst, float(np.abs(residual).max()))
+    assert worst <= 1e-8 * spec.confining_force
+    # Held grains never move.
     assert np.array_equal(x[spec.fixed], spec.positions[spec.fixed])
 
 
 def test_impossible_tolerance_raises_mechanics_did_not_converge():
-    net, spec = _spec(n=8)
+    net, spec = scene(8)
     p = 3e3 * np.exp(-np.hypot(*(net.pore_coords - net.pore_coords[net.inlet]).T) / 0.01)
     forces = physics.pore_forces(p, net.pore_particles, A, net.n_particles)
     with SpringBackend(tol=0.0, max_iter=20) as be:
@@ -175,7 +182,7 @@ def test_registry_unknown_name_lists_known_ones():
 
 
 def test_bad_forces_are_refused():
-    net, spec = _spec(n=6)
+    net, spec = scene(6)
     with SpringBackend() as be:
         be.build(spec)
         with pytest.raises(BackendError, match="shape"):

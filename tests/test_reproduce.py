@@ -7,21 +7,13 @@ import re
 import numpy as np
 import pandas as pd
 import pytest
-from conftest import assert_png_not_blank
+from conftest import assert_png_not_blank, run_cli
 
 
 @pytest.fixture(scope="module")
 def report(tmp_path_factory):
-    import subprocess
-    import sys
-
     out = tmp_path_factory.mktemp("repro") / "r"
-    res = subprocess.run(
-        [sys.executable, "-m", "hmpnm", "reproduce", "--out", str(out), "--n", "12", "--quiet"],
-        capture_output=True,
-        text=True,
-        timeout=900,
-    )
+    res = run_cli("reproduce", "--out", str(out), "--n", "12", "--quiet", timeout=900)
     assert res.returncode == 0, res.stderr
     return out, res.stdout
 

@@ -12,10 +12,10 @@ import time
 
 import numpy as np
 import pytest
+from conftest import inlet_load, scene_of
 
-from hmpnm import api, cases, flow, network, physics
+from hmpnm import api, cases, flow, network
 from hmpnm.backends import get
-from hmpnm.backends.base import pack_spec
 from hmpnm.errors import CaseError, MechanicsDidNotConverge
 
 DEM = [
@@ -26,12 +26,6 @@ DEM = [
 
 def _case(n=10, **changes):
     return cases.paper("S17").replace(**{"network.n": n, **changes})
-
-
-def _inlet_load(net, spec, fraction):
-    d = np.hypot(*(net.pore_coords - net.pore_coords[net.inlet]).T)
-    p = fraction * spec.confining_force / (2 * spec.radius**2) * np.exp(-d / (4 * spec.radius))
-    return physics.pore_forces(p, net.pore_particles, spec.radius, net.n_particles)
 
 
 # -- fracture ------------------------------------------------------------------------
@@ -60,11 +54,10 @@ def test_fracture_past_pc_over_pfrac_1_spring_reports_it_with_finite_positions()
 @pytest.mark.parametrize("name", DEM)
 def test_fracture_dem_backends_report_lost_contacts(name):
     case = _case(8)
-    net = network.from_case(case)
-    spec = pack_spec(net, case)
+    net, spec = scene_of(case)
     with get(name)() as be:
         be.build(spec)
-        be.apply_forces(_inlet_load(net, spec, 3.0))
+        be.apply_forces(inlet_load(net, spec, 3.0))
         info = be.solve()
     assert info.fractured and info.open_contacts > 0
     assert np.all(np.isfinite(be.positions()))
@@ -79,8 +72,7 @@ def test_buckling_frictionless_dem_lattice_rearranges_spring_carries_on(name):
     case = _case(
         12, **{"grains.friction_coefficient": 0.0, "dem.jitter": 1e-4, "dem.settle_steps": 30000}
     )
-    net = network.from_case(case)
-    spec = pack_spec(net, case)
+    net, spec = scene_of(case)
     zero = np.zeros((net.n_particles, 2))
     with get(name)() as be:
         be.build(spec)
@@ -113,11 +105,10 @@ def test_coarse_coupling_is_detected_and_refined():
 @pytest.mark.parametrize("name", DEM)
 def test_dem_time_step_above_the_stable_limit_is_a_named_error(name):
     case = _case(6, **{"dem.timestep_safety": 3.0, "dem.max_steps": 20000})
-    net = network.from_case(case)
-    spec = pack_spec(net, case)
+    net, spec = scene_of(case)
     with get(name)() as be:
         be.build(spec)
-        be.apply_forces(_inlet_load(net, spec, 0.1))
+        be.apply_forces(inlet_load(net, spec, 0.1))
         with pytest.raises(MechanicsDidNotConverge, match="critical step"):
             be.solve()
 
@@ -183,11 +174,10 @@ def test_modulus_too_small_for_the_confinement_is_refused():
 @pytest.mark.requires_liggghts
 def test_soft_particles_in_liggghts_build_and_relax():
     case = _case(6, **{"grains.effective_modulus_Pa": 5e4})
-    net = network.from_case(case)
-    spec = pack_spec(net, case)
+    net, spec = scene_of(case)
     with get("liggghts")() as be:
         be.build(spec)
-        be.apply_forces(_inlet_load(net, spec, 0.1))
+        be.apply_forces(inlet_load(net, spec, 0.1))
         info = be.solve()
     assert info.converged and np.all(np.isfinite(be.positions()))
 

@@ -6,18 +6,16 @@ import os
 from pathlib import Path
 
 import pytest
+from conftest import scene
 
-from hmpnm import cases, network, templates
-from hmpnm.backends.base import pack_spec
+from hmpnm import cases, templates
 from hmpnm.errors import BackendError
 
 GOLDEN = Path(__file__).parent / "golden"
 
 
 def _spec(n=2):
-    case = cases.paper("S17").replace(**{"network.n": n})
-    net = network.from_case(case)
-    return pack_spec(net, case)
+    return scene(n)[1]
 
 
 STANDALONE = {

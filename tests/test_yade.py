@@ -9,38 +9,12 @@ import time
 
 import numpy as np
 import pytest
+from conftest import inlet_load, relaxed, scene
 
-from hmpnm import cases, network, physics
 from hmpnm.backends import get
-from hmpnm.backends.base import pack_spec
 from hmpnm.errors import BackendError
 
 pytestmark = pytest.mark.requires_yade
-
-
-def _scene(n, **changes):
-    case = cases.paper("S17").replace(**{"network.n": n, **changes})
-    net = network.from_case(case)
-    return net, pack_spec(net, case)
-
-
-def _inlet_load(net, spec, fraction):
-    """Pore pressures decaying from the inlet, scaled so the largest pore push is
-    ``fraction``·F0."""
-    d = np.hypot(*(net.pore_coords - net.pore_coords[net.inlet]).T)
-    p = fraction * spec.confining_force / (2 * spec.radius**2) * np.exp(-d / (4 * spec.radius))
-    return physics.pore_forces(p, net.pore_particles, spec.radius, net.n_particles)
-
-
-def _both(net, spec, forces):
-    out = {}
-    for name in ("spring", "yade"):
-        with get(name)() as be:
-            be.build(spec)
-            be.apply_forces(forces)
-            info = be.solve()
-            out[name] = (be.positions() - spec.positions, info)
-    return out
 
 
 def test_frictionless_n8_small_load_agrees_with_spring_within_5pct():
@@ -48,10 +22,8 @@ def test_frictionless_n8_small_load_agrees_with_spring_within_5pct():
     (F0/spacing against the axial K0) is negligible — E* = 50 MPa, h0/a = 3.6e-3 —
     DEM and the exact Hertz chains agree: max |u| within 5 %, RMSD of the difference
     below 5 % of max |u| (measured: 0.6 % and 0.4 %)."""
-    net, spec = _scene(
-        8, **{"grains.friction_coefficient": 0.0, "grains.effective_modulus_Pa": 5e7}
-    )
-    r = _both(net, spec, _inlet_load(net, spec, 0.05))
+    net, spec = scene(8, **{"grains.friction_coefficient": 0.0, "grains.effective_modulus_Pa": 5e7})
+    r = relaxed(("spring", "yade"), spec, inlet_load(net, spec, 0.05))
     us, uy = r["spring"][0], r["yade"][0]
     m_s, m_y = np.hypot(*us.T).max(), np.hypot(*uy.T).max()
     rmsd = np.sqrt(np.mean(np.sum((uy - us) ** 2, axis=1)))
@@ -64,8 +36,8 @@ def test_frictionless_n8_default_modulus_differs_by_geometric_stiffness():
     """At E* = 500 kPa (h0/a = 0.077) the DEM pack is softer than the chains: the
     pre-compressed contacts tilt and F0 turns with them, a transverse stiffness
     −F0/s the axial model leaves out.  The difference is real and bounded."""
-    net, spec = _scene(8, **{"grains.friction_coefficient": 0.0})
-    r = _both(net, spec, _inlet_load(net, spec, 0.05))
+    net, spec = scene(8, **{"grains.friction_coefficient": 0.0})
+    r = relaxed(("spring", "yade"), spec, inlet_load(net, spec, 0.05))
     m_s = np.hypot(*r["spring"][0].T).max()
     m_y = np.hypot(*r["yade"][0].T).max()
     assert 1.02 < m_y / m_s < 1.5, (m_s, m_y)
@@ -75,8 +47,8 @@ def test_frictional_n20_moderate_load_reports_both():
     """With friction the DEM pack is stiffer than the chains: Mindlin tangential
     stiffness couples neighbouring rows and columns, which the axial block-spring
     model leaves uncoupled (measured: yade's max |u| about half of spring's)."""
-    net, spec = _scene(20)
-    r = _both(net, spec, _inlet_load(net, spec, 0.1))
+    net, spec = scene(20)
+    r = relaxed(("spring", "yade"), spec, inlet_load(net, spec, 0.1))
     us, uy = r["spring"][0], r["yade"][0]
     m_s, m_y = np.hypot(*us.T).max(), np.hypot(*uy.T).max()
     rmsd = np.sqrt(np.mean(np.sum((uy - us) ** 2, axis=1)))
@@ -91,7 +63,7 @@ def test_frictionless_n12_rearranges_without_load_frictional_does_not(friction, 
     """MODEL.md §7: a pre-compressed frictionless square lattice above n ≈ 10 buckles
     into a denser packing with no load at all; friction 0.5 holds it.  A 1e-4·a
     imperfection and 30 000 settling steps give the instability room to show."""
-    net, spec = _scene(
+    net, spec = scene(
         12,
         **{"grains.friction_coefficient": friction, "dem.jitter": 1e-4, "dem.settle_steps": 30000},
     )
@@ -139,7 +111,7 @@ def _listening(pids):
 
 def test_no_listening_socket_during_a_yade_run():
     psutil = pytest.importorskip("psutil")
-    net, spec = _scene(12)
+    net, spec = scene(12)
     me = os.getpid()
     seen = []
     stop = threading.Event()
@@ -157,7 +129,7 @@ def test_no_listening_socket_during_a_yade_run():
         with get("yade")() as be:
             be.build(spec)
             assert be.worker_pid in [c.pid for c in psutil.Process(me).children(recursive=True)]
-            be.apply_forces(_inlet_load(net, spec, 0.1))
+            be.apply_forces(inlet_load(net, spec, 0.1))
             be.solve()
     finally:
         stop.set()
@@ -166,12 +138,12 @@ def test_no_listening_socket_during_a_yade_run():
 
 
 def test_killed_worker_is_a_clear_backend_error_within_the_timeout():
-    net, spec = _scene(
+    net, spec = scene(
         30, **{"dem.max_steps": 10**9, "dem.unbalanced_tol": 1e-12, "dem.timeout_s": 60.0}
     )
     with get("yade")() as be:
         be.build(spec)
-        be.apply_forces(_inlet_load(net, spec, 0.1))
+        be.apply_forces(inlet_load(net, spec, 0.1))
         pid = be.worker_pid
         threading.Timer(0.5, lambda: os.kill(pid, signal.SIGKILL)).start()
         t0 = time.time()
@@ -181,12 +153,12 @@ def test_killed_worker_is_a_clear_backend_error_within_the_timeout():
 
 
 def test_hung_worker_times_out():
-    net, spec = _scene(
+    net, spec = scene(
         30, **{"dem.max_steps": 10**9, "dem.unbalanced_tol": 1e-12, "dem.timeout_s": 2.0}
     )
     with get("yade")() as be:
         be.build(spec)
-        be.apply_forces(_inlet_load(net, spec, 0.1))
+        be.apply_forces(inlet_load(net, spec, 0.1))
         t0 = time.time()
         with pytest.raises(BackendError, match="timeout"):
             be.solve()
