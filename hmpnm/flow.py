@@ -44,6 +44,20 @@ def throat_conductance(network: Network, viscosity: float, radius: FloatArray | 
     return network.throat_share * conductance(r, network.throat_length, viscosity)
 
 
+def _solve_held(
+    conns: NDArray[np.int64], g: FloatArray, held: NDArray[np.bool_], b: FloatArray
+) -> FloatArray:
+    """Pore pressures of the Laplacian with conductances g: b holds the injected flow
+    (m³/s) at free pores and the pressure (Pa) at ``held`` ones."""
+    b = b.copy()
+    i, j = conns.T
+    # Move the held pressures to the right-hand side of their free neighbours.
+    for a_, c_ in ((i, j), (j, i)):
+        hit = held[a_] & ~held[c_]
+        np.add.at(b, c_[hit], g[hit] * b[a_[hit]])
+    return spla.spsolve(laplacian(conns, g, len(held), held), b)
+
+
 def single_phase(
     network: Network,
     viscosity: float,
@@ -65,13 +79,7 @@ def single_phase(
     else:
         dirichlet[network.inlet] = True
         b[network.inlet] = inlet_pressure
-        # Move the known inlet pressure to the right-hand side of its neighbours.
-        i, j = network.throat_conns.T
-        for a_, c_ in ((i, j), (j, i)):
-            hit = (a_ == network.inlet) & ~dirichlet[c_]
-            np.add.at(b, c_[hit], g[hit] * inlet_pressure)
-    a = laplacian(network.throat_conns, g, network.n_pores, dirichlet)
-    p = spla.spsolve(a, b)
+    p = _solve_held(network.throat_conns, g, dirichlet, b)
     i, j = network.throat_conns.T
     return SinglePhase(pressure=p, throat_flow=g * (p[i] - p[j]), conductance=g)
 
@@ -91,11 +99,8 @@ def permeability(network: Network, radius: FloatArray | None = None) -> float:
     dirichlet = (cols == 0) | (cols == n - 1)
     dp = 1.0
     b = np.where(cols == 0, dp, 0.0)
+    p = _solve_held(network.throat_conns, g, dirichlet, b)
     i, j = network.throat_conns.T
-    for a_, c_ in ((i, j), (j, i)):
-        hit = (cols[a_] == 0) & ~dirichlet[c_]
-        np.add.at(b, c_[hit], g[hit] * dp)
-    p = spla.spsolve(laplacian(network.throat_conns, g, network.n_pores, dirichlet), b)
     left = cols[i] == 0
     q = float(np.sum(g[left] * (p[i[left]] - p[j[left]])))
     length = (n - 1) * d
