@@ -16,10 +16,11 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from _common import write_rows
 
-from hmpnm import api, cases
+import hmpnm
 from hmpnm.backends import get
-from hmpnm.benchmarking import write_rows
+from hmpnm.case import paper
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -34,8 +35,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     rows = []
     for n in args.sizes:
-        case = cases.paper(args.case).replace(**{"network.n": n})
-        ref = api.run(case, backend="spring", coupling_every=1).summary
+        case = paper(args.case).replace(**{"network.n": n})
+        ref = hmpnm.run(case, backend="spring", coupling_every=1).summary
         for name in args.backends:
             try:
                 cls = get(name)
@@ -46,7 +47,7 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"skip {name}: {cls.unavailable_reason()}", file=sys.stderr)
                 continue
             for every in args.every:
-                r = api.run(case, backend=name, coupling_every=every)
+                r = hmpnm.run(case, backend=name, coupling_every=every)
                 s = r.summary
                 h = r.history
                 walls = h.loc[h["coupled"], "mechanics_wall_s"].to_numpy()

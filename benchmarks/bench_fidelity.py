@@ -17,8 +17,8 @@ from pathlib import Path
 
 import pandas as pd
 
-from hmpnm.cases import paper, paper_ids
-from hmpnm.sweep import sweep
+from hmpnm.case import paper, paper_ids
+from hmpnm.jobs.sweep import sweep
 
 
 def compare(ref: pd.DataFrame, auto: pd.DataFrame) -> pd.DataFrame:

@@ -15,10 +15,13 @@ import time
 from pathlib import Path
 
 import numpy as np
+from _common import best_of, write_rows
 
-from hmpnm import cases, flow, network
-from hmpnm.api import drainage_inputs
-from hmpnm.benchmarking import best_of, openpnm_invasion, openpnm_network, write_rows
+from hmpnm import flow, network
+from hmpnm.case import paper
+from hmpnm.jobs.run import drainage_inputs
+from hmpnm.testing import ReferenceDrainage
+from hmpnm.testing.openpnm import openpnm_invasion, openpnm_network
 
 GAMMA = 0.045
 
@@ -64,7 +67,7 @@ def bench_ip(sizes: list[int]) -> list[dict]:
 def bench_dynamic(case_ids: list[str]) -> list[dict]:
     rows = []
     for cid in case_ids:
-        case = cases.paper(cid)
+        case = paper(cid)
         net = network.from_case(case)
 
         def run(net=net, case=case):
@@ -75,7 +78,7 @@ def bench_dynamic(case_ids: list[str]) -> list[dict]:
         t, (eng, events) = best_of(run)
 
         def run_reference(net=net, case=case):
-            eng = flow.ReferenceDrainage(net, **drainage_inputs(case), solver="direct")
+            eng = ReferenceDrainage(net, **drainage_inputs(case), solver="direct")
             return eng.run()
 
         # The baseline: the obvious engine, one sparse factorization per solve.

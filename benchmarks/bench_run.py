@@ -14,8 +14,10 @@ import argparse
 import sys
 from pathlib import Path
 
-from hmpnm import api, cases
-from hmpnm.benchmarking import best_of, write_rows
+from _common import best_of, write_rows
+
+import hmpnm
+from hmpnm.case import paper
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -30,10 +32,10 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     rows = []
     for cid in args.cases:
-        case = cases.paper(cid).replace(**{"network.n": args.n})
+        case = paper(cid).replace(**{"network.n": args.n})
         for tol in args.tols:
             t, result = best_of(
-                lambda case=case, tol=tol: api.run(case, conductance_tol=tol), repeat=args.repeat
+                lambda case=case, tol=tol: hmpnm.run(case, conductance_tol=tol), repeat=args.repeat
             )
             s = result.summary
             ev = s["events"]

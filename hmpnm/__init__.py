@@ -11,38 +11,46 @@ from __future__ import annotations
 from importlib import import_module
 from typing import Any
 
-__version__ = "0.1.0"
+from ._version import __version__
 
 # Public name -> module that defines it (loaded on first access).
 _LAZY = {
-    "Case": "hmpnm.case",
-    "Fluids": "hmpnm.case",
-    "Injection": "hmpnm.case",
-    "Grains": "hmpnm.case",
-    "NetworkSpec": "hmpnm.case",
-    "RunSettings": "hmpnm.case",
-    "DemSettings": "hmpnm.case",
+    **dict.fromkeys(
+        ["Case", "Fluids", "Injection", "Grains", "NetworkSpec", "RunSettings", "DemSettings"],
+        "hmpnm.case",
+    ),
     "load_case": "hmpnm.case",
-    "run": "hmpnm.api",
-    "RunResult": "hmpnm.api",
-    "cases": "hmpnm.cases",
-    "dimensionless": "hmpnm.dimensionless",
-    "CaseError": "hmpnm.errors",
-    "HmpnmError": "hmpnm.errors",
-    "FlowDidNotConverge": "hmpnm.errors",
-    "MechanicsDidNotConverge": "hmpnm.errors",
-    "BackendError": "hmpnm.errors",
+    "paper": "hmpnm.case",
+    "run": "hmpnm.jobs.run",
+    "RunResult": "hmpnm.jobs.run",
+    "compare": "hmpnm.jobs.compare",
+    "render": "hmpnm.jobs.render",
+    "sweep": "hmpnm.jobs.sweep",
+    **dict.fromkeys(
+        [
+            "HmpnmError",
+            "CaseError",
+            "FlowDidNotConverge",
+            "MechanicsDidNotConverge",
+            "BackendError",
+            "BackendUnavailable",
+        ],
+        "hmpnm.errors",
+    ),
 }
+#: Public submodules reachable as attributes.
+_MODULES = {"dimensionless": "hmpnm.physics.dimensionless"}
 
-__all__ = ["__version__", *_LAZY]
+__all__ = ["__version__", *_LAZY, *_MODULES]
 
 
 def __getattr__(name: str) -> Any:
-    module = _LAZY.get(name)
-    if module is None:
+    if name in _MODULES:
+        value = import_module(_MODULES[name])
+    elif name in _LAZY:
+        value = getattr(import_module(_LAZY[name]), name)
+    else:
         raise AttributeError(f"module 'hmpnm' has no attribute {name!r}")
-    mod = import_module(module)
-    value = mod if module.endswith("." + name) else getattr(mod, name)
     globals()[name] = value
     return value
 

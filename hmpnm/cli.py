@@ -32,7 +32,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _case_list(specs: Sequence[str]) -> list:
-    from .cases import paper, paper_ids, resolve
+    from .case import paper, paper_ids, resolve
 
     if not specs:
         return [paper(i) for i in paper_ids()]
@@ -40,8 +40,8 @@ def _case_list(specs: Sequence[str]) -> list:
 
 
 def _cmd_cases(args: argparse.Namespace) -> int:
-    from . import dimensionless as dl
-    from .cases import paper_table
+    from .case import paper_table
+    from .physics import dimensionless as dl
 
     paper = paper_table()
     table = paper[
@@ -56,9 +56,9 @@ def _cmd_cases(args: argparse.Namespace) -> int:
 
 
 def _cmd_dimensionless(args: argparse.Namespace) -> int:
-    from . import dimensionless as dl
-    from .cases import paper_table
-    from .io import atomic_path
+    from .case import paper_table
+    from .io.atomic import atomic_path
+    from .physics import dimensionless as dl
 
     cases = _case_list(args.cases)
     ours = dl.table(cases, stiffness_convention=args.stiffness)
@@ -85,9 +85,9 @@ def _cmd_dimensionless(args: argparse.Namespace) -> int:
 
 
 def _cmd_regime_map(args: argparse.Namespace) -> int:
-    from . import dimensionless as dl
-    from . import figures
-    from .cases import experiments
+    from .case import experiments
+    from .io import figures
+    from .physics import dimensionless as dl
 
     cases = _case_list(args.cases)
     sims = dl.table(cases, stiffness_convention=args.stiffness)
@@ -108,9 +108,10 @@ def _progress_bar(
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from .api import resolve_case, run
+    from .case import resolve
+    from .jobs.run import run
 
-    case = resolve_case(args.case)
+    case = resolve(args.case)
     bar = _progress_bar(args, f"{case.case_id} events", "ev", leave=False)
     every = max(1, case.network.n**2 // 200)
 
@@ -173,7 +174,8 @@ def _parse_sets(items: Sequence[str] | None) -> dict:
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
-    from .sweep import apply_keys, collect_cases, sweep
+    from .case import apply_keys, collect_cases
+    from .jobs.sweep import sweep
 
     sets = _parse_sets(args.set)
     pairs = [(apply_keys(c, sets, "--set"), p) for c, p in collect_cases(args.cases)]
@@ -216,7 +218,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
-    from .reproduce import reproduce
+    from .studies.reproduce import reproduce
 
     bar = _progress_bar(args, "paper cases", "case", total=50)
 
@@ -244,7 +246,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def _cmd_render(args: argparse.Namespace) -> int:
-    from .api import render
+    from .jobs.render import render
 
     paths = render(args.case, backend=args.backend, out=args.out, event=args.event)
     print(f"rendered the {args.backend} input of {args.case}:")
@@ -256,9 +258,10 @@ def _cmd_render(args: argparse.Namespace) -> int:
 def _cmd_compare(args: argparse.Namespace) -> int:
     import pandas as pd
 
-    from .api import compare, resolve_case
+    from .case import resolve
+    from .jobs.compare import compare
 
-    case = resolve_case(args.case)
+    case = resolve(args.case)
     if args.n:
         case = case.replace(**{"network.n": args.n})
     backends = [b.strip() for b in args.backends.split(",") if b.strip()]
@@ -277,7 +280,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 
 
 def _cmd_chart(args: argparse.Namespace) -> int:
-    from .speed_accuracy import best_per_regime, study
+    from .studies.speed_accuracy import best_per_regime, study
 
     table = study(
         args.out,
@@ -291,7 +294,7 @@ def _cmd_chart(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from . import __version__
+    from ._version import __version__
 
     parser = _Parser(
         prog="hmpnm",

@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 from .backends.base import Backend, PackSpec
 from .errors import CaseError
 from .network import Network
-from .physics import force_matrix, throat_radii
+from .physics.forces import force_matrix, throat_radii
 
 FloatArray = NDArray[np.float64]
 

@@ -25,12 +25,17 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from functools import cached_property
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
 from .errors import CaseError
-from .physics import initial_contraction, pore_volume
+from .physics.contact import initial_contraction
+from .physics.pore import pore_volume
+
+if TYPE_CHECKING:
+    import scipy.sparse as sp
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -103,8 +108,6 @@ class Network:
     @cached_property
     def pressure_order(self) -> IntArray:
         """Fill-reducing ordering of the pressure matrix (outlets held), for solvers."""
-        from .linsolve import fill_reducing_order
-
         return fill_reducing_order(self.throat_conns, self.n_pores, self.outlets)
 
 
@@ -254,3 +257,42 @@ def from_case(case) -> Network:
         domain=net.domain,
         spacing=2.0 * g.radius_m - h0,
     )
+
+
+def laplacian(
+    conns: NDArray[np.int64],
+    conductance: FloatArray,
+    n_pores: int,
+    dirichlet: NDArray[np.bool_],
+    ground: FloatArray | None = None,
+) -> sp.csc_matrix:
+    """Symmetric pressure matrix: Laplacian of ``conductance`` with identity rows
+    (and zero columns) at Dirichlet pores, plus ``ground`` on the diagonal."""
+    import scipy.sparse as sp
+
+    i, j = conns[:, 0], conns[:, 1]
+    g = np.asarray(conductance, dtype=float)
+    keep_i = ~dirichlet[i]
+    keep_j = ~dirichlet[j]
+    both = keep_i & keep_j
+    diag = np.zeros(n_pores)
+    np.add.at(diag, i[keep_i], g[keep_i])
+    np.add.at(diag, j[keep_j], g[keep_j])
+    if ground is not None:
+        diag += np.where(dirichlet, 0.0, ground)
+    diag[dirichlet] = 1.0
+    rows = np.r_[i[both], j[both], np.arange(n_pores)]
+    cols = np.r_[j[both], i[both], np.arange(n_pores)]
+    vals = np.r_[-g[both], -g[both], diag]
+    return sp.csc_matrix((vals, (rows, cols)), shape=(n_pores, n_pores))
+
+
+def fill_reducing_order(
+    conns: NDArray[np.int64], n_pores: int, dirichlet: NDArray[np.bool_]
+) -> NDArray[np.int64]:
+    """A minimum-degree ordering of the lattice's pressure matrix (SuperLU's MMD)."""
+    import scipy.sparse.linalg as spla
+
+    full = laplacian(conns, np.ones(len(conns)), n_pores, dirichlet)
+    lu = spla.splu(full, permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True})
+    return np.argsort(np.asarray(lu.perm_c, dtype=np.int64))

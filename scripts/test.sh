@@ -8,4 +8,6 @@ apt_install python3-yade liggghts libliggghts3
 "$PY" -m pip install -q -e ".[test,dask,bench]"
 "$PY" -m ruff check .
 "$PY" -m ruff format --check .
+# lint-imports (import-linter's command) through $PY, whichever environment that is.
+"$PY" -c 'import sys; from importlinter.cli import lint_imports_command as c; sys.argv[0] = "lint-imports"; c()'
 "$PY" -m pytest "$@"

@@ -23,9 +23,9 @@ def scene_of(case):
 
 def scene(n: int, **changes):
     """(network, pack spec) of paper case S17 at lattice size n, with [section.key] changes."""
-    from hmpnm import cases
+    from hmpnm.case import paper
 
-    return scene_of(cases.paper("S17").replace(**{"network.n": n, **changes}))
+    return scene_of(paper("S17").replace(**{"network.n": n, **changes}))
 
 
 def inlet_load(net, spec, fraction: float):

@@ -16,8 +16,8 @@ from hmpnm.case import (
     RunSettings,
     case_to_toml,
     load_case,
+    paper,
 )
-from hmpnm.cases import paper
 from hmpnm.errors import CaseError
 
 GOOD_FLUIDS = {"interfacial_tension_N_per_m": 0.045, "invading_viscosity_Pa_s": 0.028}

@@ -26,8 +26,7 @@ def test_dimensionless_prints_and_writes_csv(cli, tmp_path):
 
 
 def test_dimensionless_accepts_case_file(cli, tmp_path):
-    from hmpnm.case import case_to_toml
-    from hmpnm.cases import paper
+    from hmpnm.case import case_to_toml, paper
 
     p = tmp_path / "mine.toml"
     p.write_text(case_to_toml(paper("S17").replace(case_id="mine")))

@@ -7,7 +7,8 @@ import math
 
 import pytest
 
-from hmpnm import api, cases
+import hmpnm
+from hmpnm.case import paper
 from hmpnm.coupling import CouplingPolicy
 from hmpnm.errors import CaseError
 
@@ -15,18 +16,18 @@ N = 20
 
 
 def _case(**changes):
-    return cases.paper("S17").replace(**{"network.n": N, **changes})
+    return paper("S17").replace(**{"network.n": N, **changes})
 
 
 def _max_u(**changes) -> float:
-    return api.run(_case(**changes)).summary["max_displacement_m"]
+    return hmpnm.run(_case(**changes)).summary["max_displacement_m"]
 
 
 def test_rigid_limit_huge_modulus_gives_flow_only_result_1e6():
     """E* → very large: same invasion order as the rigid backend, saturation within 1e-6."""
     stiff = _case(**{"grains.effective_modulus_Pa": 1e13})
-    a = api.run(stiff, backend="spring")
-    b = api.run(stiff, backend="rigid")
+    a = hmpnm.run(stiff, backend="spring")
+    b = hmpnm.run(stiff, backend="rigid")
     order_a = [r["filled_pore"] for r in a.outcome.history]
     order_b = [r["filled_pore"] for r in b.outcome.history]
     assert order_a == order_b
@@ -71,10 +72,10 @@ def test_coupling_every_k_converges_to_every_event():
     """Error in max |u| and breakthrough saturation against every-event coupling
     shrinks as k → 1 (reported in the assertion message)."""
     case = _case()
-    ref = api.run(case).summary
+    ref = hmpnm.run(case).summary
     errors = []
     for k in (40, 10, 3, 1):
-        s = api.run(case, coupling_every=k, refine_coupling=False).summary
+        s = hmpnm.run(case, coupling_every=k, refine_coupling=False).summary
         errors.append(
             abs(s["max_displacement_m"] - ref["max_displacement_m"]) / ref["max_displacement_m"]
         )
@@ -85,10 +86,10 @@ def test_coupling_every_k_converges_to_every_event():
 
 def test_pressure_tolerance_converges_to_every_event():
     case = _case()
-    ref = api.run(case).summary
+    ref = hmpnm.run(case).summary
     errs = {}
     for tol in (300.0, 30.0, 3.0):
-        s = api.run(case, coupling_pressure_tol_Pa=tol).summary
+        s = hmpnm.run(case, coupling_pressure_tol_Pa=tol).summary
         errs[tol] = abs(s["max_displacement_m"] / ref["max_displacement_m"] - 1)
         assert s["coupling_steps"] <= ref["coupling_steps"]
     assert errs[3.0] < errs[300.0], errs
@@ -101,10 +102,10 @@ def test_same_seed_same_summary_numbers():
         s.pop("wall_time_s")
         return s
 
-    a = api.run(_case()).summary
-    b = api.run(_case()).summary
+    a = hmpnm.run(_case()).summary
+    b = hmpnm.run(_case()).summary
     assert strip(a) == strip(b)
-    c = api.run(_case(**{"network.seed": 1})).summary
+    c = hmpnm.run(_case(**{"network.seed": 1})).summary
     assert c["max_displacement_m"] != a["max_displacement_m"]
 
 
@@ -112,13 +113,13 @@ def test_quasi_static_mode_runs_coupled_and_matches_ip_when_rigid():
     from hmpnm import flow, network
 
     case = _case(**{"run.flow_mode": "quasi-static"})
-    r = api.run(case, backend="rigid")
+    r = hmpnm.run(case, backend="rigid")
     net = network.from_case(case)
     ip = flow.invasion_percolation(net, case.fluids.interfacial_tension_N_per_m)
     assert [h["filled_pore"] for h in r.outcome.history] == ip.pores_until_breakthrough()[
         1:
     ].tolist()
-    s = api.run(case, backend="spring").summary
+    s = hmpnm.run(case, backend="spring").summary
     assert s["breakthrough"] and s["max_displacement_m"] > 0
 
 
@@ -131,8 +132,8 @@ def test_coupling_policy_validation():
 
 def test_conductance_tolerance_is_exact_at_zero_and_close_above():
     case = _case()
-    exact = api.run(case).summary
-    lag = api.run(case, conductance_tol=1e-2).summary
+    exact = hmpnm.run(case).summary
+    lag = hmpnm.run(case, conductance_tol=1e-2).summary
     assert math.isclose(lag["max_displacement_m"], exact["max_displacement_m"], rel_tol=1e-3), (
         lag["max_displacement_m"],
         exact["max_displacement_m"],

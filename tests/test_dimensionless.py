@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from hmpnm import dimensionless as dl
-from hmpnm.cases import paper, paper_ids, paper_table
+from hmpnm.case import paper, paper_ids, paper_table
+from hmpnm.physics import dimensionless as dl
 
 
 @pytest.fixture(scope="module")

@@ -10,6 +10,7 @@ import pytest
 
 from hmpnm import flow, network
 from hmpnm.physics import conductance
+from hmpnm.testing import ReferenceDrainage
 
 GAMMA = 0.045
 
@@ -219,8 +220,8 @@ def test_compiled_engine_equals_reference_oracle_1e10(max_rank):
     q = _rate_for_ca(1e-2, 0.028)
     fast = _engine(net, 0.028, 1e-3, q, max_rank=max_rank).run()
     kw = dict(interfacial_tension=GAMMA, invading_viscosity=0.028, defending_viscosity=1e-3, rate=q)
-    slow = flow.ReferenceDrainage(net, solver="direct", **kw).run()
-    mid = flow.ReferenceDrainage(net, solver="lowrank", max_rank=16, **kw).run()
+    slow = ReferenceDrainage(net, solver="direct", **kw).run()
+    mid = ReferenceDrainage(net, solver="lowrank", max_rank=16, **kw).run()
     for other in (slow, mid):
         assert [e.pore for e in fast] == [e.pore for e in other]
         t_fast = np.array([e.time for e in fast])
@@ -237,7 +238,7 @@ def test_compiled_engine_pressure_field_equals_reference_1e10():
     q = _rate_for_ca(1e-4, 1e-3)
     kw = dict(interfacial_tension=GAMMA, invading_viscosity=1e-3, defending_viscosity=1e-3, rate=q)
     fast = flow.DynamicDrainage(net, max_rank=12, **kw)
-    slow = flow.ReferenceDrainage(net, solver="direct", **kw)
+    slow = ReferenceDrainage(net, solver="direct", **kw)
     while not slow.done:
         a, b = fast.step(), slow.step()
         assert a.pore == b.pore
@@ -286,7 +287,7 @@ def test_pressures_are_finite_and_events_ordered():
 def test_invasion_order_equals_openpnm():
     """Our IP with trapping gives OpenPNM 3.6's pore order and trapped set on the same radii."""
     op = pytest.importorskip("openpnm")
-    from hmpnm.benchmarking import openpnm_invasion
+    from hmpnm.testing.openpnm import openpnm_invasion
 
     net = network.lattice(30, seed=11)
     ours = flow.invasion_percolation(net, GAMMA)

@@ -9,8 +9,10 @@ import numpy as np
 import pytest
 from conftest import inlet_load, relaxed, scene
 
-from hmpnm import api, cases, network
+import hmpnm
+from hmpnm import network
 from hmpnm.backends import get
+from hmpnm.case import paper
 from hmpnm.errors import BackendError
 
 pytestmark = pytest.mark.requires_liggghts
@@ -102,8 +104,8 @@ def test_rendered_standalone_deck_runs_in_liggghts(tmp_path):
     exe = "/usr/bin/liggghts"
     if not os.path.exists(exe):
         pytest.skip("no liggghts executable")
-    case = cases.paper("S17").replace(**{"network.n": 6})
-    api.render(case, "liggghts", tmp_path, event=5, standalone_steps=4000)
+    case = paper("S17").replace(**{"network.n": 6})
+    hmpnm.render(case, "liggghts", tmp_path, event=5, standalone_steps=4000)
     env = dict(
         os.environ,
         OMPI_MCA_ess_singleton_isolated="1",

@@ -11,8 +11,9 @@ from conftest import scene
 
 from hmpnm import network, physics
 from hmpnm.backends import get, names
-from hmpnm.backends.spring import SpringBackend, solve_chains_reference
+from hmpnm.backends.spring import SpringBackend
 from hmpnm.errors import BackendError, MechanicsDidNotConverge
+from hmpnm.testing import solve_chains_reference
 
 A, ESTAR, SIGMA = 1e-3, 5e5, 2.5e3
 

@@ -9,14 +9,15 @@ import pandas as pd
 import pytest
 from conftest import assert_png_not_blank
 
-from hmpnm import api, cases
+import hmpnm
+from hmpnm.case import paper
 
 
 @pytest.fixture(scope="module")
 def small_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("run") / "S17n16"
-    case = cases.paper("S17").replace(**{"network.n": 16, "case_id": "S17n16"})
-    result = api.run(case, out=out, save_every=20)
+    case = paper("S17").replace(**{"network.n": 16, "case_id": "S17n16"})
+    result = hmpnm.run(case, out=out, save_every=20)
     return result, out
 
 
@@ -113,10 +114,10 @@ def test_figures_are_not_blank(small_run):
 
 
 def test_failed_write_leaves_no_half_output(tmp_path, monkeypatch):
-    from hmpnm import figures
+    from hmpnm.io import figures
 
-    case = cases.paper("S17").replace(**{"network.n": 6})
-    result = api.run(case)
+    case = paper("S17").replace(**{"network.n": 6})
+    result = hmpnm.run(case)
 
     def boom(*a, **k):
         raise RuntimeError("disk full")
@@ -129,7 +130,7 @@ def test_failed_write_leaves_no_half_output(tmp_path, monkeypatch):
 
 def test_cli_run_bad_case_file_exits_2(cli, tmp_path):
     bad = tmp_path / "bad.toml"
-    bad.write_text(cases.paper("S17").replace(case_id="x").to_dict().__repr__())
+    bad.write_text(paper("S17").replace(case_id="x").to_dict().__repr__())
     res = cli("run", str(bad), "--out", str(tmp_path / "o"))
     assert res.returncode == 2
     assert len(res.stderr.strip().splitlines()) == 1

@@ -14,8 +14,10 @@ import numpy as np
 import pytest
 from conftest import inlet_load, scene_of
 
-from hmpnm import api, cases, flow, network
+import hmpnm
+from hmpnm import flow, network
 from hmpnm.backends import get
+from hmpnm.case import paper
 from hmpnm.errors import CaseError, MechanicsDidNotConverge
 
 DEM = [
@@ -25,13 +27,13 @@ DEM = [
 
 
 def _case(n=10, **changes):
-    return cases.paper("S17").replace(**{"network.n": n, **changes})
+    return paper("S17").replace(**{"network.n": n, **changes})
 
 
 # -- fracture ------------------------------------------------------------------------
 def test_fracture_past_pc_over_pfrac_1_spring_reports_it_with_finite_positions():
     """γ = 10 N/m on soft, barely confined grains: Pc/Pfrac ≈ 1.03."""
-    from hmpnm import dimensionless as dl
+    from hmpnm.physics import dimensionless as dl
 
     case = _case(
         10,
@@ -44,7 +46,7 @@ def test_fracture_past_pc_over_pfrac_1_spring_reports_it_with_finite_positions()
         },
     )
     assert dl.numbers(case)["Pc_over_Pfrac"] > 1.0
-    r = api.run(case)
+    r = hmpnm.run(case)
     s = r.summary
     assert s["fractured"] is True
     assert np.all(np.isfinite(r.fields["grain_positions_m"]))
@@ -91,13 +93,13 @@ def test_buckling_frictionless_dem_lattice_rearranges_spring_carries_on(name):
 def test_coarse_coupling_is_detected_and_refined():
     """Every 100 events, S17's first mechanics solve moves throats by far more than
     the bound (5 % of a/2): reported, and the interval is halved as the run goes."""
-    coarse = api.run(_case(20), coupling_every=100).summary
+    coarse = hmpnm.run(_case(20), coupling_every=100).summary
     assert coarse["coupling_too_coarse"] is True
     assert coarse["coupling_refinements"][0]["every"] == 100
     assert coarse["coupling_every_final"] < 100
-    fine = api.run(_case(20), coupling_every=1).summary
+    fine = hmpnm.run(_case(20), coupling_every=1).summary
     assert fine["coupling_too_coarse"] is False
-    kept = api.run(_case(20), coupling_every=100, refine_coupling=False).summary
+    kept = hmpnm.run(_case(20), coupling_every=100, refine_coupling=False).summary
     assert kept["coupling_too_coarse"] is True and kept["coupling_every_final"] == 100
 
 
@@ -147,21 +149,21 @@ def test_rate_below_resolution_says_to_use_invasion_percolation():
 
 
 def test_fidelity_auto_takes_invasion_percolation_at_tiny_ca():
-    s = api.run(_case(12, **{"injection.rate_m3_per_s": 1e-12}), fidelity="auto").summary
+    s = hmpnm.run(_case(12, **{"injection.rate_m3_per_s": 1e-12}), fidelity="auto").summary
     assert s["fidelity"]["flow_mode"] == "quasi-static"
     assert "Ca" in s["fidelity"]["reason"]
 
 
 # -- extreme moduli ---------------------------------------------------------------------
 def test_enormous_modulus_is_the_rigid_limit_and_stays_finite():
-    s = api.run(_case(10, **{"grains.effective_modulus_Pa": 1e13})).summary
-    r = api.run(_case(10, **{"grains.effective_modulus_Pa": 1e13}), backend="rigid").summary
+    s = hmpnm.run(_case(10, **{"grains.effective_modulus_Pa": 1e13})).summary
+    r = hmpnm.run(_case(10, **{"grains.effective_modulus_Pa": 1e13}), backend="rigid").summary
     assert math.isfinite(s["max_displacement_m"]) and s["max_displacement_m"] < 1e-8
     assert abs(s["saturation_at_breakthrough"] - r["saturation_at_breakthrough"]) < 1e-6
 
 
 def test_tiny_modulus_stays_finite_and_flags_overlaps_beyond_the_radius():
-    s = api.run(_case(10, **{"grains.effective_modulus_Pa": 5e3})).summary
+    s = hmpnm.run(_case(10, **{"grains.effective_modulus_Pa": 5e3})).summary
     assert math.isfinite(s["max_displacement_m"])
     assert s["overlap_beyond_radius"] is True  # Hertz is out of its range: said so
 
@@ -185,7 +187,7 @@ def test_soft_particles_in_liggghts_build_and_relax():
 # -- degenerate networks -------------------------------------------------------------------
 def test_smallest_network_n2_runs_every_flow_mode():
     for mode in ("dynamic", "quasi-static"):
-        s = api.run(_case(2, **{"run.flow_mode": mode})).summary
+        s = hmpnm.run(_case(2, **{"run.flow_mode": mode})).summary
         assert s["breakthrough"] and s["events"] >= 1
 
 
@@ -193,8 +195,8 @@ def test_equal_radii_ties_are_broken_deterministically():
     """λ = 0: every entry pressure ties.  IP breaks ties by the lower throat index (the
     documented rule); the dynamic engine gives identical runs every time."""
     case = _case(10, **{"network.disorder": 0.0})
-    a = [r["filled_pore"] for r in api.run(case).outcome.history]
-    b = [r["filled_pore"] for r in api.run(case).outcome.history]
+    a = [r["filled_pore"] for r in hmpnm.run(case).outcome.history]
+    b = [r["filled_pore"] for r in hmpnm.run(case).outcome.history]
     assert a == b
     net = network.from_case(case)
     ip = flow.invasion_percolation(net, 0.045)

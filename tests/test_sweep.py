@@ -12,8 +12,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from hmpnm import cases
-from hmpnm.sweep import grid_cases, load_rows, sweep
+from hmpnm.case import grid_cases, paper
+from hmpnm.jobs.sweep import load_rows, sweep
 
 COMPARE = [
     "status",
@@ -27,7 +27,7 @@ COMPARE = [
 
 
 def _small(ids=("S1", "S3", "S17"), n=10):
-    return [cases.paper(i).replace(**{"network.n": n}) for i in ids]
+    return [paper(i).replace(**{"network.n": n}) for i in ids]
 
 
 def _grid_file(tmp_path, n_seeds=10, n=16):
@@ -103,8 +103,8 @@ def test_dask_local_cluster_gives_the_local_table(tmp_path):
 
 
 def test_failed_case_is_recorded_and_the_sweep_goes_on(tmp_path):
-    ok = cases.paper("S1").replace(**{"network.n": 8, "run.backend": "rigid", "case_id": "ok"})
-    bad = cases.paper("S17").replace(**{"network.n": 8, "case_id": "bad"})
+    ok = paper("S1").replace(**{"network.n": 8, "run.backend": "rigid", "case_id": "ok"})
+    bad = paper("S17").replace(**{"network.n": 8, "case_id": "bad"})
     # An impossible mechanics tolerance makes the spring case fail; rigid has none.
     res = sweep(
         [ok, bad], tmp_path / "s", executor="serial", save_runs=False, backend_options={"tol": 0.0}
@@ -128,8 +128,8 @@ def test_changed_inputs_are_run_again(tmp_path):
     first = sweep(_small(("S1", "S2")), tmp_path / "s", executor="serial", save_runs=False)
     assert first.ran == 2
     changed = [
-        cases.paper("S1").replace(**{"network.n": 10}),
-        cases.paper("S2").replace(**{"network.n": 10, "network.seed": 4}),
+        paper("S1").replace(**{"network.n": 10}),
+        paper("S2").replace(**{"network.n": 10, "network.seed": 4}),
     ]
     second = sweep(changed, tmp_path / "s", executor="serial", save_runs=False)
     assert second.ran == 1 and second.skipped == 1

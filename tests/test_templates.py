@@ -8,7 +8,8 @@ from pathlib import Path
 import pytest
 from conftest import scene
 
-from hmpnm import cases, templates
+from hmpnm.backends.dem import templates
+from hmpnm.case import paper
 from hmpnm.errors import BackendError
 
 GOLDEN = Path(__file__).parent / "golden"
@@ -94,9 +95,9 @@ def test_rendered_standalone_scene_runs_under_debian_python(tmp_path):
 
     import numpy as np
 
-    from hmpnm import api
+    import hmpnm
 
-    paths = api.render(cases.paper("S17").replace(**{"network.n": 6}), "yade", tmp_path, event=5)
+    paths = hmpnm.render(paper("S17").replace(**{"network.n": 6}), "yade", tmp_path, event=5)
     res = subprocess.run(
         ["/usr/bin/python3", str(paths["script"])],
         capture_output=True,

@@ -14,7 +14,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from hmpnm.reproduce import reproduce
+from hmpnm.studies.reproduce import reproduce
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -13,7 +13,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from hmpnm.speed_accuracy import best_per_regime, study
+from hmpnm.studies.speed_accuracy import best_per_regime, study
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,46 +1,20 @@
-"""Mechanics backends, found by name.
+"""Mechanics backends, found by name through :mod:`hmpnm.registry`.
 
 >>> from hmpnm.backends import get, names
->>> names()
+>>> names()[:4]
 ['rigid', 'spring', 'yade', 'liggghts']
 """
 
 from __future__ import annotations
 
-from importlib import import_module
-
-from ..errors import BackendError
+from ..registry import ENTRY_POINT_GROUP, load_backend, register
+from ..registry import backend_names as names
 from .base import Backend, PackSpec, SolveInfo
-
-# name -> "module:Class"; modules load on first use (the DEM ones are heavy).
-_REGISTRY: dict[str, str] = {
-    "rigid": "hmpnm.backends.rigid:RigidBackend",
-    "spring": "hmpnm.backends.spring:SpringBackend",
-    "yade": "hmpnm.backends.yade:YadeBackend",
-    "liggghts": "hmpnm.backends.liggghts:LiggghtsBackend",
-}
-
-
-def register(name: str, target: str | type[Backend]) -> None:
-    """Add a backend: a class, or "module:Class" to import on first use."""
-    if isinstance(target, type):
-        target = f"{target.__module__}:{target.__qualname__}"
-    _REGISTRY[name] = target
-
-
-def names() -> list[str]:
-    """Every registered backend name."""
-    return list(_REGISTRY)
 
 
 def get(name: str) -> type[Backend]:
     """The backend class registered as ``name``."""
-    target = _REGISTRY.get(name)
-    if target is None:
-        known = ", ".join(names())
-        raise BackendError(f"unknown backend {name!r}; known backends: {known}")
-    module, cls = target.split(":")
-    return getattr(import_module(module), cls)
+    return load_backend(name)
 
 
 def available() -> list[str]:
@@ -48,4 +22,13 @@ def available() -> list[str]:
     return [n for n in names() if get(n).available()]
 
 
-__all__ = ["Backend", "PackSpec", "SolveInfo", "available", "get", "names", "register"]
+__all__ = [
+    "ENTRY_POINT_GROUP",
+    "Backend",
+    "PackSpec",
+    "SolveInfo",
+    "available",
+    "get",
+    "names",
+    "register",
+]

@@ -78,6 +78,16 @@ class SolveInfo:
     details: dict = field(default_factory=dict)
 
 
+@dataclass(frozen=True, kw_only=True)
+class InputFile:
+    """One file of a standalone engine input: its role ("script", "deck", "data",
+    "forces"), file name and text."""
+
+    role: str
+    name: str
+    text: str
+
+
 class Backend(abc.ABC):
     """Base class of the mechanics backends (see the module docstring)."""
 
@@ -116,6 +126,21 @@ class Backend(abc.ABC):
     def positions(self) -> FloatArray:
         """Grain centres, m, shape (Nq, 2), in the spec's order."""
 
+    @classmethod
+    def standalone_files(
+        cls,
+        spec: PackSpec,
+        *,
+        case_id: str,
+        forces: FloatArray,
+        forces_note: str,
+        steps: int,
+    ) -> list[InputFile]:
+        """The files of a standalone input for this backend's engine that relaxes
+        ``spec`` under ``forces`` (N, (Nq, 2)) for ``steps`` steps; engines that have
+        none (rigid, spring) raise BackendError."""
+        raise BackendError(f"backend {cls.name!r} has no standalone input")
+
     def close(self) -> None:  # noqa: B027 - a no-op unless the engine holds resources
         """Free the engine (worker process, library handle)."""
 
@@ -142,7 +167,7 @@ class Backend(abc.ABC):
 
 def pack_spec(network, case) -> PackSpec:
     """The grain pack of a case on its network (MODEL.md §4–5)."""
-    from ..physics import confining_contact_force, initial_contraction
+    from ..physics.contact import confining_contact_force, initial_contraction
 
     g = case.grains
     m = network.n + 1

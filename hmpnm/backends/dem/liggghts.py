@@ -1,0 +1,156 @@
+"""Backend "liggghts": the grain pack in LIGGGHTS 3.8 (Debian's libliggghts.so.3).
+
+The library is driven through ctypes, in the manner of LAMMPS' own Python
+wrapper (:mod:`hmpnm.backends.dem.liggghts_worker`), in a worker process of this
+same Python: the library has no error API and calls exit(1) on a bad
+command, which would end hmpnm with it.  The client reads LIGGGHTS' own
+``ERROR:`` line from its log and raises it as a
+:class:`~hmpnm.errors.BackendError`; hmpnm carries on with the next case.
+OpenMPI (initialized by the library) is told to stay on this process: no
+orted daemon, no TCP transport, no interface probing, no X11 lookups — so no
+socket is opened.  The deck comes from dem_templates/liggghts_deck.in.j2.
+"""
+
+from __future__ import annotations
+
+import ctypes.util
+import glob
+import os
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+from typing import Any
+
+from ...errors import BackendError
+from ..base import FloatArray, InputFile, PackSpec
+from ._pipe import PipeWorker
+from .client import DemBackend
+
+WORKER = Path(__file__).with_name("liggghts_worker.py")
+
+#: Read by MPI_Init inside the library: keep OpenMPI to this one process.
+MPI_ENV = {
+    "OMPI_MCA_ess_singleton_isolated": "1",
+    "OMPI_MCA_btl": "self",
+    "OMPI_MCA_if": "^posix_ipv4",
+    "OMPI_MCA_plm": "isolated",
+    "HWLOC_COMPONENTS": "-gl",
+}
+
+
+def liggghts_library() -> str | None:
+    env = os.environ.get("HMPNM_LIGGGHTS_LIB")
+    if env:
+        return env if os.path.exists(env) else None
+    hits = sorted(glob.glob("/usr/lib/*/libliggghts.so.3"))
+    return hits[0] if hits else ctypes.util.find_library("liggghts")
+
+
+class LiggghtsWorker(PipeWorker):
+    """A LIGGGHTS worker in its own temporary folder (where it writes its log)."""
+
+    def __init__(self, start_timeout: float = 60.0) -> None:
+        self.workdir = tempfile.mkdtemp(prefix="hmpnm-liggghts-")
+        env = dict(
+            os.environ,
+            **MPI_ENV,
+            OMP_NUM_THREADS="1",
+            HMPNM_LIGGGHTS_LIB=liggghts_library() or "libliggghts.so.3",
+        )
+        super().__init__(
+            [sys.executable, "-u", str(WORKER), self.workdir],
+            env=env,
+            start_timeout=start_timeout,
+            cwd=self.workdir,
+        )
+
+    def log_errors(self, lines: int = 3) -> str:
+        """The last ERROR lines of log.liggghts (where LIGGGHTS reports before exit)."""
+        try:
+            text = (Path(self.workdir) / "log.liggghts").read_text(errors="replace")
+        except OSError:
+            return ""
+        hits = [ln for ln in text.splitlines() if ln.startswith("ERROR")]
+        return "\n".join(hits[-lines:])
+
+    def close(self, timeout: float = 10.0) -> None:
+        super().close(timeout)
+        shutil.rmtree(self.workdir, ignore_errors=True)
+
+
+class LiggghtsBackend(DemBackend):
+    """DEM grain pack in LIGGGHTS: Hertz contacts with history (friction), 2-D."""
+
+    name = "liggghts"
+
+    @classmethod
+    def available(cls) -> bool:
+        return liggghts_library() is not None
+
+    @classmethod
+    def unavailable_reason(cls) -> str:
+        return "Debian's libliggghts3 is not installed (apt-get install liggghts)"
+
+    def _start_worker(self, spec: PackSpec) -> PipeWorker:
+        return LiggghtsWorker(start_timeout=float(self.options.get("start_timeout", 60.0)))
+
+    def _build_request(self, spec: PackSpec) -> tuple[dict[str, Any], dict | None]:
+        from ...physics import hertz_force
+        from .templates import liggghts_context, liggghts_files
+
+        ctx = liggghts_context(spec, "worker")
+        text = liggghts_files(ctx)
+        fields = {
+            "deck": text["deck"],
+            "data": text["data"],
+            "types": [atom["type"] for atom in ctx["atoms"]],
+            "f0": spec.confining_force,
+            "radius": spec.radius,
+            "hertz_c": float(hertz_force(1.0, spec.effective_modulus, spec.radius)),
+            "gamma": ctx["gamma"],
+            "mass": ctx["mass"],
+        }
+        return fields, None
+
+    @classmethod
+    def standalone_files(
+        cls,
+        spec: PackSpec,
+        *,
+        case_id: str,
+        forces: FloatArray,
+        forces_note: str,
+        steps: int,
+    ) -> list[InputFile]:
+        """deck.in (run it with ``liggghts -in deck.in``), its lattice.data and the
+        forces.in it includes; the deck runs ``steps`` DEM steps."""
+        from .templates import render_liggghts
+
+        files = render_liggghts(
+            spec, "standalone", case_id=case_id, deck_name="deck.in",
+            forces_file="forces.in", forces_note=forces_note, positions_file="positions.dump",
+            standalone_steps=steps,
+        )  # fmt: skip
+        lines = [f"# fluid forces, N: {forces_note}"]
+        lines += [
+            f"set atom {k + 1} property/atom fluidF {fx!r} {fy!r}"
+            for k, (fx, fy) in enumerate(forces)
+        ]
+        return [
+            InputFile(role="forces", name="forces.in", text="\n".join(lines) + "\n"),
+            InputFile(role="data", name="lattice.data", text=files["data"]),
+            InputFile(role="deck", name="deck.in", text=files["deck"]),
+        ]
+
+    def _explain(self, exc: BackendError) -> BackendError:
+        w = getattr(self, "worker", None)
+        if w is not None and not w.alive():
+            log = w.log_errors()
+            if log:
+                return BackendError(f"liggghts: {log}\n({exc})")
+        return exc
+
+    def command(self, text: str) -> None:
+        """Send one raw LIGGGHTS command (a bad one ends the worker: BackendError)."""
+        self._request("command", text=text)

@@ -1,0 +1,285 @@
+"""A case: every input of one run, as frozen keyword-only dataclasses in SI units.
+
+Field names end in their SI unit (``radius_m``, ``confining_stress_Pa``);
+dimensionless fields carry no suffix.  Every value is checked when the
+object is built: a bad one raises :class:`~hmpnm.errors.CaseError` naming
+the field, the value and the allowed range.
+
+Case files are read by :mod:`hmpnm.case.files`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+from ..errors import CaseError
+from ..registry import backend_names
+from .units import si_suffix
+
+INF = math.inf
+
+FLOW_MODES = ("dynamic", "quasi-static")
+DOMAINS = ("quarter", "full")
+FIDELITIES = ("fixed", "auto")
+
+
+def _rng(lo: float, hi: float, lo_open: bool = False, hi_open: bool = False) -> dict:
+    return {"range": (lo, hi, lo_open, hi_open)}
+
+
+def _describe_range(lo: float, hi: float, lo_open: bool, hi_open: bool) -> str:
+    left = "(" if lo_open else "["
+    right = ")" if hi_open else "]"
+    fmt = "{:g}".format
+    return f"{left}{fmt(lo)}, {fmt(hi)}{right}"
+
+
+def _check_number(owner: str, name: str, value: Any, spec: tuple, integer: bool) -> None:
+    where = f"{owner}.{name}"
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        kind = "an integer" if integer else "a number"
+        raise CaseError(f"{where} = {value!r}: must be {kind}")
+    if integer and not isinstance(value, int):
+        raise CaseError(f"{where} = {value!r}: must be an integer")
+    lo, hi, lo_open, hi_open = spec
+    rng = _describe_range(lo, hi, lo_open, hi_open)
+    unit = si_suffix(name)
+    unit_txt = f" {unit}" if unit else ""
+    if isinstance(value, float) and math.isnan(value):
+        raise CaseError(f"{where} = nan: must be a number in {rng}{unit_txt}")
+    below = value <= lo if lo_open else value < lo
+    above = value >= hi if hi_open else value > hi
+    if below or above:
+        raise CaseError(f"{where} = {value!r}: allowed range is {rng}{unit_txt}")
+
+
+def _check_choice(owner: str, name: str, value: Any, choices: Any) -> None:
+    if callable(choices):  # a live list, e.g. the backend registry's names
+        choices = tuple(choices())
+    if value not in choices:
+        raise CaseError(
+            f"{owner}.{name} = {value!r}: must be one of {', '.join(map(repr, choices))}"
+        )
+
+
+def _validate(obj: Any) -> None:
+    """Check every field of a dataclass against the range in its metadata."""
+    owner = type(obj).__name__
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        if "range" in f.metadata:
+            if value is None and f.metadata.get("optional"):
+                continue
+            _check_number(owner, f.name, value, f.metadata["range"], f.metadata.get("int", False))
+        elif "choices" in f.metadata:
+            _check_choice(owner, f.name, value, f.metadata["choices"])
+        elif f.metadata.get("str"):
+            if not isinstance(value, str):
+                raise CaseError(f"{owner}.{f.name} = {value!r}: must be a string")
+    # Floats given as ints are fine; store them as float so hashes are stable.
+    for f in dataclasses.fields(obj):
+        if "range" in f.metadata and not f.metadata.get("int", False):
+            value = getattr(obj, f.name)
+            if isinstance(value, int):
+                object.__setattr__(obj, f.name, float(value))
+
+
+@dataclass(frozen=True, kw_only=True)
+class Fluids:
+    """The two fluids. The defending fluid initially saturates the medium."""
+
+    interfacial_tension_N_per_m: float = field(metadata=_rng(0, 10, lo_open=True))
+    """γ, N/m."""
+    invading_viscosity_Pa_s: float = field(metadata=_rng(0, 1e3, lo_open=True))
+    """μ_in, Pa·s."""
+    defending_viscosity_Pa_s: float = field(default=1e-3, metadata=_rng(0, 1e3, lo_open=True))
+    """μ_def, Pa·s (water by default)."""
+    contact_angle_rad: float = field(default=0.0, metadata=_rng(0, math.pi / 2, hi_open=True))
+    """θ measured through the defending (wetting) fluid, rad; drainage needs θ < π/2."""
+
+    def __post_init__(self) -> None:
+        _validate(self)
+
+    @property
+    def mobility_ratio(self) -> float:
+        """M = μ_in / μ_def."""
+        return self.invading_viscosity_Pa_s / self.defending_viscosity_Pa_s
+
+
+@dataclass(frozen=True, kw_only=True)
+class Injection:
+    """Constant-rate injection into the simulated injection pore."""
+
+    rate_m3_per_s: float = field(metadata=_rng(0, 1.0, lo_open=True))
+    """Q, m³/s."""
+
+    def __post_init__(self) -> None:
+        _validate(self)
+
+
+@dataclass(frozen=True, kw_only=True)
+class Grains:
+    """The grains and their confinement."""
+
+    radius_m: float = field(default=1e-3, metadata=_rng(0, 1.0, lo_open=True))
+    """a, m."""
+    effective_modulus_Pa: float = field(metadata=_rng(0, 1e13, lo_open=True))
+    """E*, the effective contact modulus of two grains, Pa (E_grain = 2(1−ν²)E*)."""
+    confining_stress_Pa: float = field(metadata=_rng(0, 1e10, lo_open=True))
+    """σ', effective confining stress, Pa."""
+    poisson_ratio: float = field(default=0.3, metadata=_rng(0, 0.5, hi_open=True))
+    """ν; enters only the DEM backends' tangential stiffness and their Young's modulus."""
+    friction_coefficient: float = field(default=0.5, metadata=_rng(0, 10))
+    """Inter-grain Coulomb friction, used by the DEM backends (the spring model has none)."""
+
+    def __post_init__(self) -> None:
+        _validate(self)
+
+
+@dataclass(frozen=True, kw_only=True)
+class NetworkSpec:
+    """The seeded square lattice (MODEL.md §1)."""
+
+    n: int = field(default=50, metadata={**_rng(2, 2000), "int": True})
+    """Pores per side (n × n pores, (n+1) × (n+1) grains)."""
+    disorder: float = field(default=0.3, metadata=_rng(0, 1, hi_open=True))
+    """λ: throat radii are Uniform[(1−λ)a/2, (1+λ)a/2]."""
+    seed: int = field(default=0, metadata={**_rng(0, 2**63 - 1), "int": True})
+    """Seed of the numpy Generator that draws the radii."""
+    domain: str = field(default="quarter", metadata={"choices": DOMAINS})
+    """'quarter' (inlet at the top-right corner) or 'full' (inlet at the centre, n odd)."""
+
+    def __post_init__(self) -> None:
+        _validate(self)
+        if self.domain == "full" and self.n % 2 == 0:
+            raise CaseError(
+                f"NetworkSpec.n = {self.n}: the full domain needs an odd n (centre pore)"
+            )
+
+
+@dataclass(frozen=True, kw_only=True)
+class RunSettings:
+    """How to run: backend, flow mode, coupling, limits."""
+
+    backend: str = field(default="spring", metadata={"choices": backend_names})
+    """Mechanics backend: a name in the backend registry (rigid, spring, yade,
+    liggghts, or one a package adds)."""
+    flow_mode: str = field(default="dynamic", metadata={"choices": FLOW_MODES})
+    """'dynamic' (constant-rate two-phase drainage) or 'quasi-static' (invasion percolation)."""
+    coupling_every: int | None = field(
+        default=None, metadata={**_rng(1, 10**9), "int": True, "optional": True}
+    )
+    """Solve the mechanics every this many filling events (None: the backend's
+    default, 1 for spring, more for the DEM engines)."""
+    coupling_pressure_tol_Pa: float | None = field(
+        default=None, metadata={**_rng(0, INF, lo_open=True), "optional": True}
+    )
+    """If set, solve the mechanics only when some pore pressure changed by more than
+    this since the last mechanics solve (checked every event), Pa."""
+    max_events: int = field(default=10**7, metadata={**_rng(1, 10**12), "int": True})
+    """Stop (and report) after this many filling events even without breakthrough."""
+    fidelity: str = field(default="fixed", metadata={"choices": FIDELITIES})
+    """'fixed': run exactly this backend and flow mode; 'auto': choose the least model."""
+
+    def __post_init__(self) -> None:
+        _validate(self)
+
+
+@dataclass(frozen=True, kw_only=True)
+class DemSettings:
+    """Numerics of the DEM backends (YADE, LIGGGHTS)."""
+
+    timestep_safety: float = field(default=0.5, metadata=_rng(0, 10.0, lo_open=True))
+    """Time step as a fraction of the critical (P-wave) time step; above 1 the
+    integration is unstable, which the DEM backends detect and report."""
+    unbalanced_tol: float = field(default=1e-3, metadata=_rng(0, 1, lo_open=True, hi_open=True))
+    """Relax until the unbalanced-force ratio over free DOFs is below this."""
+    damping: float = field(default=0.7, metadata=_rng(0, 1, hi_open=True))
+    """Non-viscous (Cundall) damping coefficient."""
+    max_steps: int = field(default=2_000_000, metadata={**_rng(1, 10**10), "int": True})
+    """Give up a relaxation after this many DEM steps."""
+    timeout_s: float = field(default=600.0, metadata=_rng(0, INF, lo_open=True))
+    """Wall-time limit of one exchange with a DEM worker, s."""
+    jitter: float = field(default=0.0, metadata=_rng(0, 0.1))
+    """Random offset of the free grains from the lattice at build, as a fraction of a
+    (seeded by the network seed): an imperfection that lets an unstable lattice show it."""
+    settle_steps: int = field(default=0, metadata={**_rng(0, 10**10), "int": True})
+    """Least number of DEM steps of the first relaxation (time for an instability to grow)."""
+
+    def __post_init__(self) -> None:
+        _validate(self)
+
+
+@dataclass(frozen=True, kw_only=True)
+class Case:
+    """Everything one run needs."""
+
+    case_id: str = field(default="custom", metadata={"str": True})
+    description: str = field(default="", metadata={"str": True})
+    fluids: Fluids
+    injection: Injection
+    grains: Grains
+    network: NetworkSpec = field(default_factory=NetworkSpec)
+    run: RunSettings = field(default_factory=RunSettings)
+    dem: DemSettings = field(default_factory=DemSettings)
+
+    def __post_init__(self) -> None:
+        _validate(self)
+        for name, cls in SECTIONS.items():
+            if not isinstance(getattr(self, name), cls):
+                raise CaseError(f"Case.{name}: must be a {cls.__name__}")
+
+    def replace(self, **changes: Any) -> Case:
+        """A copy with fields changed; dotted names reach into sections:
+        ``case.replace(**{"grains.effective_modulus_Pa": 1e6, "case_id": "x"})``."""
+        top: dict[str, Any] = {}
+        nested: dict[str, dict[str, Any]] = {}
+        for key, value in changes.items():
+            if "." in key:
+                section, name = key.split(".", 1)
+                if section not in SECTIONS:
+                    raise CaseError(f"{key}: unknown section {section!r}")
+                nested.setdefault(section, {})[name] = value
+            else:
+                top[key] = value
+        for section, values in nested.items():
+            top[section] = _replace_checked(getattr(self, section), values)
+        return _replace_checked(self, top)
+
+    def to_dict(self) -> dict[str, Any]:
+        """A plain, JSON-able dict of every SI field."""
+        return dataclasses.asdict(self)
+
+    def input_hash(self) -> str:
+        """A short hash of every physical and numerical input (not the id or
+        description): two cases with the same hash give the same result."""
+        data = self.to_dict()
+        data.pop("case_id")
+        data.pop("description")
+        text = json.dumps(data, sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+SECTIONS: dict[str, type] = {
+    "fluids": Fluids,
+    "injection": Injection,
+    "grains": Grains,
+    "network": NetworkSpec,
+    "run": RunSettings,
+    "dem": DemSettings,
+}
+
+
+def _replace_checked(obj: Any, values: dict[str, Any]) -> Any:
+    names = {f.name for f in dataclasses.fields(obj)}
+    for key in values:
+        if key not in names:
+            raise CaseError(
+                f"{type(obj).__name__}.{key}: unknown field (known: {', '.join(sorted(names))})"
+            )
+    return dataclasses.replace(obj, **values)

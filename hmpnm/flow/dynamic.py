@@ -1,0 +1,339 @@
+"""Dynamic two-phase drainage at constant rate (MODEL.md §3–4): the stepper
+over the compiled core (:mod:`hmpnm.flow._core`).
+
+Pressures are gauge pressures (outlets at 0 Pa); SI units throughout.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..errors import CaseError, FlowDidNotConverge
+from ..network import Network
+from ..physics.pore import conductance, entry_pressure
+from .stepper import FlowEvent, Stepper
+
+FloatArray = NDArray[np.float64]
+
+#: The dynamic engine resolves viscous pressure drops down to this fraction of the
+#: capillary entry pressures (double precision, with the solves' conditioning).
+RESOLVABLE_DROP = 1e-12
+
+
+class DynamicDrainage(Stepper):
+    """Piston-like drainage at constant injection rate with capillary thresholds,
+    viscous pressure drops in both fluids, and trapping (MODEL.md §3).
+
+    A stepper: :meth:`step` advances to the next pore-filling event and returns
+    it; :meth:`run` steps to breakthrough.  Pressures are constant between
+    events, so each interval is solved exactly: an active-set solve decides
+    which menisci move (those with p_i − p_j > Pc carry q = g (p_i − p_j − Pc)),
+    then time advances until the first filling pore is full.
+    :meth:`update_radii` changes throat radii (entry pressures, conductances)
+    between steps, as mechanics does.
+
+    The inlet pore is full of invading fluid at t = 0: injected volume Q·t is
+    the invaded volume less the inlet pore's.  Trapped pores keep the pressure
+    they had when they were cut off.  The compiled core (``hmpnm.flow._core``)
+    follows :class:`hmpnm.testing.ReferenceDrainage` step for step.
+    """
+
+    def __init__(
+        self,
+        network: Network,
+        *,
+        interfacial_tension: float,
+        invading_viscosity: float,
+        defending_viscosity: float,
+        rate: float,
+        contact_angle: float = 0.0,
+        radius: FloatArray | None = None,
+        max_rank: int = 96,
+        max_iterations: int = 200,
+        conductance_tol: float = 0.0,
+    ) -> None:
+        from . import _core as core
+        from ._cholesky import LaplacianCholesky
+
+        if rate <= 0:
+            raise CaseError(f"rate = {rate!r}: allowed range is (0, 1] m3_per_s")
+        self._core = core
+        self.conductance_tol = float(conductance_tol)
+        self.lagged_updates = 0
+        self.network = network
+        self.gamma = float(interfacial_tension)
+        self.theta = float(contact_angle)
+        self.mu_in = float(invading_viscosity)
+        self.mu_def = float(defending_viscosity)
+        self.rate = float(rate)
+        n, nt = network.n_pores, network.n_throats
+        conns = np.ascontiguousarray(network.throat_conns, dtype=np.int64)
+        outlets = np.ascontiguousarray(network.outlets, dtype=np.bool_)
+        ends = conns.copy()
+        ends[outlets[ends]] = n
+        indptr, nbrs, thr = network.adjacency
+        self.volume = np.ascontiguousarray(network.pore_volume, dtype=float)
+        self.total_volume = float(self.volume.sum())
+        self._net = core.Net(
+            conns=conns, ends=ends, indptr=indptr, nbrs=nbrs, thr=thr, outlets=outlets,
+            volume=self.volume,
+        )  # fmt: skip
+
+        chol = LaplacianCholesky(conns, n, outlets, network.pressure_order)
+        self._fac = core.Fac(
+            lo_p=chol._lo_p, lo_i=chol._lo_i, off_slot=chol._lo_off_slot,
+            diag_slot=chol._lo_diag_slot, inner=chol._inner, parent=chol._parent,
+            lp=chol._lp, li=chol._li, lx=np.zeros(chol.nnz), perm=chol.perm,
+            iperm=chol.iperm, rp=chol._rp, rk=chol._rk, rpos=chol._rpos, scratch=np.zeros(n),
+        )  # fmt: skip
+        cap = int(max_rank)
+        self._sol = core.Sol(
+            W=np.zeros((n + 1, cap)),
+            G=np.zeros((cap, cap)),
+            ia_e=np.zeros(cap, dtype=np.int64),
+            ja_e=np.zeros(cap, dtype=np.int64),
+            kind_s=np.zeros(cap, dtype=np.int64),
+            idx_s=np.zeros(cap, dtype=np.int64),
+            cdel=np.zeros(cap),
+            slot_t=-np.ones(nt, dtype=np.int64),
+            slot_p=-np.ones(n, dtype=np.int64),
+            g_base=np.zeros(nt),
+            gr_base=np.zeros(n),
+            ys=np.zeros(n + 1),
+        )
+        self._st = core.St(
+            invaded=np.zeros(n, dtype=np.bool_),
+            trapped=np.zeros(n, dtype=np.bool_),
+            vol_in=np.zeros(n),
+            frozen=np.zeros(n),
+            ground=np.zeros(n),
+            g_now=np.zeros(nt),
+            is_open=np.zeros(nt, dtype=np.bool_),
+            cand=np.zeros(nt, dtype=np.int64),
+            cand_pos=-np.ones(nt, dtype=np.int64),
+            entry=np.zeros(nt),
+            g_in=np.zeros(nt),
+            g_def=np.zeros(nt),
+            coef=np.zeros(cap),
+            yl=np.zeros(n + 1),
+            work=np.zeros(n + 1),
+            mark=-np.ones(n, dtype=np.int64),
+            path=np.zeros(n, dtype=np.int64),
+            col=np.zeros(n + 1),
+            inflow=np.zeros(n),
+            queue=np.zeros(n, dtype=np.int64),
+            base_open=np.zeros(nt, dtype=np.bool_),
+            base_sign=np.zeros(nt),
+            base_list=np.zeros(nt, dtype=np.int64),
+            in_a=np.zeros(n, dtype=np.bool_),
+            in_f=np.zeros(n, dtype=np.bool_),
+            f_list=np.zeros(n, dtype=np.int64),
+        )
+        st = self._st
+        # The Python side's views of the state (the same arrays the core updates).
+        self.invaded, self.trapped, self.invader_volume = st.invaded, st.trapped, st.vol_in
+        self._frozen, self._ground, self._g_now = st.frozen, st.ground, st.g_now
+        self._is_open, self._cand, self._cand_pos = st.is_open, st.cand, st.cand_pos
+        self._entry, self._g_in, self._g_def, self._coef = st.entry, st.g_in, st.g_def, st.coef
+        self._fs = np.zeros(core.F_LEN)
+        self._fs[core.F_RATE] = self.rate
+        self._meta = np.zeros(core.M_LEN, dtype=np.int64)
+        self._meta[core.M_INLET] = network.inlet
+        self._meta[core.M_MAXIT] = int(max_iterations)
+        self._dvec = np.zeros(nt)
+        self.pressure = np.zeros(n)
+        self._pressure_buf = np.zeros(n)
+        self.done = False
+        self.breakthrough = False
+
+        inlet = network.inlet
+        self.invaded[inlet] = True
+        self.invader_volume[inlet] = self.volume[inlet]
+        for k in range(indptr[inlet], indptr[inlet + 1]):
+            if not self.invaded[nbrs[k]]:
+                core._cand_add(int(thr[k]), self._cand, self._cand_pos, self._meta)
+        self._set_geometry(network.throat_radius if radius is None else radius)
+        self._fs[core.F_STAB] = float(np.median(self._g_def))
+        # Below this the viscous pressure drops are lost in the round-off of the
+        # capillary pressures; the limit the engine tends to is invasion percolation.
+        drop = self.rate / float(np.median(self._g_in))
+        pc = float(np.median(self._entry))
+        if drop < RESOLVABLE_DROP * pc:
+            raise CaseError(
+                f"rate = {rate:g} m3/s: viscous pressure drops (~{drop:.2g} Pa) are below the "
+                f"round-off of the capillary ones (~{pc:.3g} Pa); use flow_mode = "
+                "'quasi-static' (invasion percolation, the limit this rate tends to)"
+            )
+        self._refactor()
+
+    # -- geometry --------------------------------------------------------------------
+    def _set_geometry(self, radius: FloatArray, g_unit: FloatArray | None = None) -> None:
+        """Radii, entry pressures and conductances; ``g_unit`` (the conductance at
+        unit viscosity, kept to measure later drift) if the caller has it."""
+        net = self.network
+        r = np.asarray(radius, dtype=float)
+        self.radius = r.copy()
+        self._entry[:] = entry_pressure(r, self.gamma, self.theta)
+        # Each fluid's own conductance(r, L, μ), not g_unit/μ: the low-Ca volume
+        # balance (test_volume_conserved_1e9) is that sensitive to rounding.
+        self._g_in[:] = net.throat_share * conductance(r, net.throat_length, self.mu_in)
+        self._g_def[:] = net.throat_share * conductance(r, net.throat_length, self.mu_def)
+        self._g_unit = conductance(r, net.throat_length, 1.0) if g_unit is None else g_unit
+        i, j = net.throat_conns[:, 0], net.throat_conns[:, 1]
+        inv_i, inv_j = self.invaded[i], self.invaded[j]
+        g = np.where(inv_i & inv_j, self._g_in, self._g_def)
+        men = inv_i ^ inv_j
+        g[men] = np.where(self._is_open[men], self._g_in[men], 0.0)
+        self._g_now[:] = g
+
+    @property
+    def entry(self) -> FloatArray:
+        """Entry pressure of every throat, Pa."""
+        return self._entry
+
+    def update_radii(self, radius: FloatArray) -> None:
+        """New throat radii (m): entry pressures follow at once; conductances too,
+        unless every one of them is within ``conductance_tol`` (relative) of the
+        values last factorized, in which case those are kept (exact when 0)."""
+        r = np.asarray(radius, dtype=float)
+        g = conductance(r, self.network.throat_length, 1.0)
+        if self.conductance_tol > 0.0:
+            drift = float(np.max(np.abs(g / self._g_factorized - 1.0)))
+            if drift <= self.conductance_tol:
+                self.radius = r.copy()
+                self._entry[:] = entry_pressure(r, self.gamma, self.theta)
+                self._meta[self._core.M_STATIC_OK] = 0
+                self.lagged_updates += 1
+                return
+        self._set_geometry(r, g)
+        self._refactor()
+
+    def _refactor(self) -> None:
+        self._g_factorized = self._g_unit
+        if not self._core.factor(self._net, self._fac, self._sol, self._st, self._fs, self._meta):
+            raise FlowDidNotConverge("pressure matrix is not positive definite")
+
+    # -- stepping ----------------------------------------------------------------------
+    def _fail(self, status: int) -> None:
+        core = self._core
+        msg = {
+            core.NO_MENISCUS: "no meniscus can move: the invading cluster is sealed "
+            "(all its neighbours invaded or trapped) before breakthrough",
+            core.NOT_CONVERGED: "active-set solve did not converge in "
+            f"{self._meta[core.M_MAXIT]} iterations (event {self.events + 1})",
+            core.NOT_SPD: "pressure matrix is not positive definite",
+            core.NO_FILLING: "no pore is filling although the solve converged",
+        }[status]
+        raise FlowDidNotConverge(msg)
+
+    def step(self, want_pressure: bool = True) -> FlowEvent:
+        """Advance to the next pore-filling event.  With ``want_pressure`` (default)
+        :attr:`pressure` is the field of the interval that just ended."""
+        if self.done:
+            raise StopIteration("drainage already reached breakthrough")
+        core = self._core
+        status, pore, dt, p_in, nfill, iters, ntr = core.step(
+            self._net,
+            self._fac,
+            self._sol,
+            self._st,
+            self._fs,
+            self._meta,
+            self._dvec,
+            self._pressure_buf,
+            want_pressure,
+        )
+        if status not in (core.OK, core.BREAKTHROUGH):
+            self._fail(status)
+        bt = status == core.BREAKTHROUGH
+        if want_pressure or bt:
+            self.pressure = np.where(self.trapped, self._frozen, self._pressure_buf)
+        if bt:
+            self.done = self.breakthrough = True
+        return FlowEvent(
+            index=self.events,
+            pore=int(pore),
+            time=self.time,
+            dt=float(dt),
+            injected_volume=self.rate * self.time,
+            inlet_pressure=float(p_in),
+            saturation=float(self.invader_volume.sum() / self.total_volume),
+            filling=int(nfill),
+            iterations=int(iters),
+            newly_trapped=int(ntr),
+            breakthrough=bt,
+        )
+
+    def run(self, max_events: int | None = None) -> list[FlowEvent]:
+        """Step until breakthrough (or ``max_events``); return the events.  Runs in
+        compiled code; :attr:`pressure` is the last interval's field."""
+        core = self._core
+        limit = self.network.n_pores if max_events is None else int(max_events)
+        rec_i = np.zeros((limit, 5), dtype=np.int64)
+        rec_f = np.zeros((limit, 4))
+        k = core.run(
+            self._net,
+            self._fac,
+            self._sol,
+            self._st,
+            self._fs,
+            self._meta,
+            self._dvec,
+            self._pressure_buf,
+            limit,
+            rec_i,
+            rec_f,
+        )
+        first = self.events - k + 1
+        out = []
+        for e in range(k):
+            status = int(rec_i[e, 0])
+            if status not in (core.OK, core.BREAKTHROUGH):
+                self._fail(status)
+            out.append(
+                FlowEvent(
+                    index=first + e,
+                    pore=int(rec_i[e, 1]),
+                    time=float(rec_f[e, 1]),
+                    dt=float(rec_f[e, 0]),
+                    injected_volume=self.rate * float(rec_f[e, 1]),
+                    inlet_pressure=float(rec_f[e, 2]),
+                    saturation=float(rec_f[e, 3] / self.total_volume),
+                    filling=int(rec_i[e, 2]),
+                    iterations=int(rec_i[e, 3]),
+                    newly_trapped=int(rec_i[e, 4]),
+                    breakthrough=status == core.BREAKTHROUGH,
+                )
+            )
+            if status == core.BREAKTHROUGH:
+                self.done = self.breakthrough = True
+                self.pressure = np.where(self.trapped, self._frozen, self._pressure_buf)
+        return out
+
+    # -- views -------------------------------------------------------------------------
+    @property
+    def time(self) -> float:
+        return float(self._fs[self._core.F_TIME])
+
+    @property
+    def events(self) -> int:
+        return int(self._meta[self._core.M_EVENTS])
+
+    @property
+    def total_iterations(self) -> int:
+        return int(self._meta[self._core.M_ITERS])
+
+    @property
+    def factorizations(self) -> int:
+        return int(self._meta[self._core.M_FACTORS])
+
+    @property
+    def columns(self) -> int:
+        return int(self._meta[self._core.M_COLUMNS])
+
+    @property
+    def open_menisci(self) -> NDArray[np.int64]:
+        nc = int(self._meta[self._core.M_NCAND])
+        cand = self._cand[:nc]
+        return np.sort(cand[self._is_open[cand]])

@@ -1,0 +1,82 @@
+"""Quasi-static invasion percolation with trapping (MODEL.md §3), in one call."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..network import Network
+from ..physics.pore import entry_pressure
+from . import _kernels as kern
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class InvasionResult:
+    """Quasi-static drainage from the inlet (invasion percolation)."""
+
+    pore_step: NDArray[np.int64]
+    """Step at which each pore was invaded (inlet 0); −1 for never invaded (trapped)."""
+    trapped: NDArray[np.bool_]
+    """Pores of defending clusters cut off from every outlet."""
+    order: NDArray[np.int64]
+    """Pores in invasion order (trapped ones left out), inlet first."""
+    entry_pressure: FloatArray
+    """Entry pressure overcome at each step of ``order``, Pa (0 for the inlet)."""
+    breakthrough_step: int
+    """Step at which the first outlet pore was invaded."""
+    breakthrough_saturation: float
+    """Invaded pore volume over total pore volume at breakthrough (outlets included)."""
+
+    def pores_until_breakthrough(self) -> NDArray[np.int64]:
+        """Invaded pores in order up to and including the breakthrough step."""
+        return self.order[self.pore_step[self.order] <= self.breakthrough_step]
+
+
+def invasion_percolation(
+    network: Network,
+    interfacial_tension: float = 0.072,
+    contact_angle: float = 0.0,
+    radius: FloatArray | None = None,
+    entry: FloatArray | None = None,
+    trapping: bool = True,
+) -> InvasionResult:
+    """Invasion percolation with trapping from the inlet pore (MODEL.md §3).
+
+    Each step invades, through the accessible throat of lowest entry pressure
+    2γ cosθ / r (or the given ``entry`` pressures, Pa), the pore behind it.
+    Pores whose defending cluster has no path to an outlet are trapped and
+    never invaded.  Ties go to the lower throat index.
+    """
+    if entry is None:
+        r = network.throat_radius if radius is None else radius
+        entry = entry_pressure(r, interfacial_tension, contact_angle)
+    entry = np.ascontiguousarray(entry, dtype=float)
+    indptr, nbrs, thr = network.adjacency
+    pore_step, entry_at, order = kern.ip_sequence(
+        entry, network.throat_conns, indptr, thr, network.inlet
+    )
+    if trapping:
+        trapped = kern.trapped_from_sequence(pore_step, indptr, nbrs, network.outlets)
+    else:
+        trapped = np.zeros(network.n_pores, dtype=bool)
+    keep = ~trapped[order]
+    order_kept = order[keep]
+    entry_kept = entry_at[keep]
+    step = -np.ones(network.n_pores, dtype=np.int64)
+    step[order_kept] = np.arange(order_kept.size)
+    out_steps = step[network.outlets & (step >= 0)]
+    bt = int(out_steps.min()) if out_steps.size else -1
+    vol = network.pore_volume
+    sat = float(vol[order_kept[: bt + 1]].sum() / vol.sum()) if bt >= 0 else float("nan")
+    return InvasionResult(
+        pore_step=step,
+        trapped=trapped,
+        order=order_kept,
+        entry_pressure=entry_kept,
+        breakthrough_step=bt,
+        breakthrough_saturation=sat,
+    )

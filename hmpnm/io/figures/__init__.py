@@ -1,0 +1,39 @@
+"""Paper-ready figures (matplotlib, Agg: no display needed), by what they show."""
+
+from __future__ import annotations
+
+from .fields import (
+    compare_fields,
+    displacement_map,
+    field_panels,
+    history_plot,
+    invasion_map,
+    run_figures,
+)
+from .regime import regime_map, regime_map_displacement
+from .studies import (
+    ERROR_FLOOR,
+    displacement_vs_pressure,
+    histories,
+    saturation_vs_ca,
+    speed_accuracy_chart,
+)
+from .style import pyplot, save
+
+__all__ = [
+    "ERROR_FLOOR",
+    "compare_fields",
+    "displacement_map",
+    "displacement_vs_pressure",
+    "field_panels",
+    "histories",
+    "history_plot",
+    "invasion_map",
+    "pyplot",
+    "regime_map",
+    "regime_map_displacement",
+    "run_figures",
+    "saturation_vs_ca",
+    "save",
+    "speed_accuracy_chart",
+]

@@ -1,0 +1,176 @@
+"""Figures of the studies: the speed–accuracy chart and the reproduction report's plots."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from .style import pyplot
+
+if TYPE_CHECKING:
+    import pandas as pd
+    from matplotlib.figure import Figure
+
+#: Errors below this are drawn at it (a log axis has no zero).
+ERROR_FLOOR = 1e-7
+
+
+def speed_accuracy_chart(table) -> Figure:
+    """Log wall time against log error, a marker per method, a panel per case and
+    family, each panel's Pareto front drawn."""
+    import numpy as np
+
+    plt = pyplot()
+    t = table[table["failed"] == ""]
+    panels = list(t.groupby(["family", "case"], sort=False))
+    ncol = min(4, len(panels))
+    nrow = int(np.ceil(len(panels) / ncol))
+    fig, axes = plt.subplots(nrow, ncol, figsize=(3.6 * ncol, 3.3 * nrow + 1.2), squeeze=False)
+    methods = list(dict.fromkeys(t["method"]))
+    markers = "osD^vP*Xph<>8H"
+    cmap = plt.get_cmap("tab20")
+    style = {m: (markers[i % len(markers)], cmap(i % 20)) for i, m in enumerate(methods)}
+    for ax, ((family, case), grp) in zip(axes.ravel(), panels, strict=False):
+        err = np.maximum(grp["error"].to_numpy(dtype=float), ERROR_FLOOR)
+        wall = grp["wall_s"].to_numpy(dtype=float)
+        for m, w, e in zip(grp["method"], wall, err, strict=True):
+            mk, col = style[m]
+            ax.scatter(w, e, marker=mk, color=col, s=40, edgecolors="k", linewidths=0.4, zorder=3)
+        front = grp["pareto"].to_numpy(dtype=bool)
+        order = np.argsort(wall[front])
+        ax.plot(wall[front][order], err[front][order], "k--", lw=0.8, zorder=2)
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        regime = grp["regime"].iloc[0]
+        ax.set_title(f"{case} ({regime}), {family} family, n = {grp['n'].iloc[0]}", fontsize=8)
+        ax.set_xlabel("wall time (s)")
+        ax.set_ylabel("error vs reference")
+        ax.axhline(0.05, color="grey", lw=0.5, ls=":")
+        ax.grid(True, which="major", lw=0.3, alpha=0.5)
+    for ax in axes.ravel()[len(panels) :]:
+        ax.axis("off")
+    handles = [
+        plt.Line2D(
+            [], [], marker=style[m][0], color=style[m][1], ls="", markeredgecolor="k", label=m
+        )
+        for m in methods
+    ]
+    handles.append(plt.Line2D([], [], color="k", ls="--", label="Pareto front"))
+    fig.legend(handles=handles, loc="lower center", ncol=4, fontsize=7, frameon=False)
+    fig.suptitle(
+        "Speed against accuracy (error: worst of max |u|, RMSD, saturation, "
+        "P_max, invaded set; floor 1e-7)",
+        fontsize=9,
+    )
+    fig.tight_layout(rect=(0, 0.12, 1, 0.96))
+    return fig
+
+
+def saturation_vs_ca(table: pd.DataFrame) -> Figure:
+    """Breakthrough saturation against Ca, a line per viscosity ratio M, deformed
+    cases ringed (Fig. 5 style).  Columns: Ca, M, saturation_at_breakthrough, deformed."""
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(6.0, 4.4))
+    for m, grp in table.groupby("M"):
+        ax.plot(
+            grp["Ca"], grp["saturation_at_breakthrough"], "o-", ms=4, lw=0.8, label=f"M = {m:g}"
+        )
+        ax.scatter(
+            grp.loc[grp.deformed, "Ca"],
+            grp.loc[grp.deformed, "saturation_at_breakthrough"],
+            s=60,
+            facecolors="none",
+            edgecolors="k",
+            lw=0.8,
+        )
+    ax.scatter([], [], s=60, facecolors="none", edgecolors="k", label="deformed")
+    ax.set_xscale("log")
+    ax.set_xlabel("capillary number Ca")
+    ax.set_ylabel("saturation at breakthrough")
+    ax.set_ylim(0, 1)
+    ax.grid(True, lw=0.3, alpha=0.5)
+    ax.legend(frameon=False, fontsize=8)
+    ax.set_title("Breakthrough saturation against Ca")
+    return fig
+
+
+def displacement_vs_pressure(
+    table: pd.DataFrame, fit: tuple[float, float, float], deformation_fraction: float
+) -> Figure:
+    """max |u| / d against P_max/E with the power-law ``fit`` (c, k, R²) drawn
+    (Fig. 7a style).  Columns: P_max_over_E, max_displacement_over_diameter,
+    deformed, in_fit (the cases the fit used)."""
+    import numpy as np
+
+    plt = pyplot()
+    c, k, r2 = fit
+    pu = table
+    valid = pu["in_fit"].astype(bool)
+    fig, ax = plt.subplots(figsize=(6.0, 4.4))
+    ax.scatter(
+        pu.loc[valid & ~pu.deformed, "P_max_over_E"],
+        pu.loc[valid & ~pu.deformed, "max_displacement_over_diameter"],
+        s=22,
+        facecolors="white",
+        edgecolors="k",
+        label="not deformed",
+    )
+    ax.scatter(
+        pu.loc[valid & pu.deformed, "P_max_over_E"],
+        pu.loc[valid & pu.deformed, "max_displacement_over_diameter"],
+        s=22,
+        color="tab:red",
+        edgecolors="k",
+        lw=0.5,
+        label="deformed",
+    )
+    if (~valid).any():
+        ax.scatter(
+            pu.loc[~valid, "P_max_over_E"],
+            pu.loc[~valid, "max_displacement_over_diameter"],
+            marker="x",
+            color="grey",
+            label="overlap > a (left out of the fit)",
+        )
+    xs = np.logspace(np.log10(pu["P_max_over_E"].min()), np.log10(pu["P_max_over_E"].max()), 50)
+    ax.plot(
+        xs, c * xs**k, "k--", lw=1, label=f"fit: |u|/d = {c:.3g}·(P_max/E)^{k:.2f}, R² = {r2:.2f}"
+    )
+    ax.axhline(deformation_fraction, color="tab:red", lw=0.6, ls=":")
+    for cid, r in pu.iterrows():
+        ax.annotate(
+            cid,
+            (r.P_max_over_E, r.max_displacement_over_diameter),
+            fontsize=5,
+            xytext=(2, 2),
+            textcoords="offset points",
+        )
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel(r"$P_\mathrm{max}/E$ (E = 2E*)")
+    ax.set_ylabel("max |u| / grain diameter")
+    ax.legend(frameon=False, fontsize=7, loc="upper left")
+    ax.grid(True, which="major", lw=0.3, alpha=0.5)
+    ax.set_title("Largest displacement against injection pressure / stiffness")
+    return fig
+
+
+def histories(runs: dict[str, pd.DataFrame], threshold_m: float) -> Figure:
+    """Inlet pressure and max |u| against injected volume, a line per case (Figs. 2–4
+    style); ``runs`` maps case id to its history.csv, ``threshold_m`` is drawn."""
+    plt = pyplot()
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(10.0, 4.0))
+    for cid, h in runs.items():
+        a1.plot(h["injected_volume_m3"] * 1e6, h["inlet_pressure_Pa"] / 1e3, lw=1, label=cid)
+        a2.plot(h["injected_volume_m3"] * 1e6, h["max_displacement_m"] * 1e3, lw=1, label=cid)
+    a1.set_xlabel("injected volume (ml)")
+    a1.set_ylabel("inlet pressure (kPa)")
+    a1.set_yscale("log")
+    a2.set_xlabel("injected volume (ml)")
+    a2.set_ylabel("max |u| (mm)")
+    a2.set_yscale("log")
+    a2.axhline(threshold_m * 1e3, color="k", ls="--", lw=0.7)
+    for a in (a1, a2):
+        a.grid(True, lw=0.3, alpha=0.5)
+        a.legend(frameon=False, fontsize=8)
+    fig.suptitle("Inlet pressure and largest displacement during injection")
+    return fig

@@ -1,0 +1,141 @@
+"""A run's files: summary.json, history.csv, fields.npz, a VTK series, PNG figures.
+
+Everything is written into a temporary folder beside the target and moved into
+place at the end, so an interrupted write leaves no half-written output.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Protocol
+from xml.sax.saxutils import quoteattr
+
+import numpy as np
+
+from .atomic import write_json
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+    from ..coupling import CoupledOutcome, Snapshot
+    from ..network import Network
+
+
+class RunOutputs(Protocol):
+    """What a run's files are written from (a :class:`hmpnm.RunResult`)."""
+
+    network: Network
+    summary: dict[str, Any]
+    outcome: CoupledOutcome
+    fields: dict[str, np.ndarray]
+
+    @property
+    def history(self) -> pd.DataFrame: ...
+
+
+def _replace_dir(tmp: Path, out: Path) -> None:
+    """Move the finished folder ``tmp`` to ``out``, replacing an old one."""
+    if out.exists():
+        old = out.with_name(f".{out.name}.old-{os.getpid()}")
+        os.replace(out, old)
+        os.replace(tmp, out)
+        shutil.rmtree(old, ignore_errors=True)
+    else:
+        os.replace(tmp, out)
+
+
+def write_run(result: RunOutputs, out: Path, figures: bool = True, vtk: bool = True) -> dict:
+    """Write every output of ``result`` into the folder ``out``; return their paths."""
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
+    try:
+        write_json(tmp / "summary.json", result.summary)
+        result.history.to_csv(tmp / "history.csv", index=False)
+        np.savez_compressed(tmp / "fields.npz", **result.fields)
+        if vtk:
+            write_vtk_series(
+                tmp / "vtk",
+                result.network,
+                result.outcome.snapshots,
+                result.outcome.initial_positions,
+            )
+        if figures:
+            from . import figures as figs
+
+            figs.run_figures(result, tmp / "figures")
+        _replace_dir(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    paths = {
+        "summary": out / "summary.json",
+        "history": out / "history.csv",
+        "fields": out / "fields.npz",
+    }
+    if vtk:
+        paths["vtk"] = out / "vtk" / "run.pvd"
+    if figures:
+        paths["figures"] = out / "figures"
+    return paths
+
+
+def snapshot_polydata(network: Network, snap: Snapshot, initial_positions: np.ndarray):
+    """One step as a pyvista PolyData: pores and grains as points (vertex cells),
+    throats as lines, with their fields (SI units).  ``kind`` is 0 for a pore,
+    1 for a grain; pore fields are NaN on grains and vice versa."""
+    import pyvista as pv
+
+    n_p, n_q = network.n_pores, network.n_particles
+    pts = np.zeros((n_p + n_q, 3))
+    pts[:n_p, :2] = network.pore_coords
+    pts[n_p:, :2] = snap.positions
+    verts = np.column_stack([np.ones(n_p + n_q, dtype=np.int64), np.arange(n_p + n_q)]).ravel()
+    lines = np.column_stack(
+        [np.full(network.n_throats, 2, dtype=np.int64), network.throat_conns]
+    ).ravel()
+    mesh = pv.PolyData(pts, verts=verts, lines=lines)
+    nan_q = np.full(n_q, np.nan)
+    nan_p = np.full(n_p, np.nan)
+    mesh.point_data["kind"] = np.r_[np.zeros(n_p, dtype=np.int8), np.ones(n_q, dtype=np.int8)]
+    mesh.point_data["pressure_Pa"] = np.r_[snap.pressure, nan_q]
+    mesh.point_data["saturation"] = np.r_[snap.saturation, nan_q]
+    mesh.point_data["status"] = np.r_[snap.status.astype(np.int8), -np.ones(n_q, dtype=np.int8)]
+    disp = np.zeros((n_p + n_q, 3))
+    disp[n_p:, :2] = snap.positions - initial_positions
+    mesh.point_data["displacement_m"] = disp
+    mesh.point_data["displacement_magnitude_m"] = np.r_[nan_p, np.hypot(*disp[n_p:, :2].T)]
+    n_cells = n_p + n_q + network.n_throats  # vertex cells first, then lines
+    radius = np.full(n_cells, np.nan)
+    radius[n_p + n_q :] = snap.throat_radius
+    mesh.cell_data["throat_radius_m"] = radius
+    r0 = np.full(n_cells, np.nan)
+    r0[n_p + n_q :] = network.throat_radius
+    mesh.cell_data["throat_radius_initial_m"] = r0
+    return mesh
+
+
+def write_vtk_series(
+    folder: Path, network: Network, snapshots: list[Snapshot], initial_positions: np.ndarray
+) -> Path:
+    """One .vtp per snapshot and a run.pvd collection (time in seconds) for ParaView."""
+    folder.mkdir(parents=True, exist_ok=True)
+    entries = []
+    for k, snap in enumerate(snapshots):
+        name = f"step_{k:04d}_event_{snap.event:06d}.vtp"
+        snapshot_polydata(network, snap, initial_positions).save(folder / name)
+        entries.append((snap.time, name))
+    lines = [
+        '<?xml version="1.0"?>',
+        '<VTKFile type="Collection" version="0.1" byte_order="LittleEndian">',
+        "  <Collection>",
+    ]
+    for t, name in entries:
+        lines.append(f'    <DataSet timestep="{t:.9g}" group="" part="0" file={quoteattr(name)}/>')
+    lines += ["  </Collection>", "</VTKFile>", ""]
+    pvd = folder / "run.pvd"
+    pvd.write_text("\n".join(lines))
+    return pvd

@@ -1,0 +1,88 @@
+"""``compare``: one case on several backends, their displacement fields side by side."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..backends import get as get_backend
+from ..case import Case, resolve
+from ..errors import CaseError
+from ..physics import displacement_rmsd
+from .run import run
+
+
+def compare(
+    case: Case | str | Path,
+    backends: list[str],
+    *,
+    out: str | Path | None = None,
+    coupling_every: int | None = None,
+    progress: Callable[[str], None] | None = None,
+    **run_options: Any,
+) -> dict[str, Any]:
+    """Run ``case`` on each backend with the same coupling interval and compare the
+    grains' final displacement fields.  Returns {"table": DataFrame, "results": {...}}.
+
+    The interval is ``coupling_every``, else the case's, else the largest default
+    of the backends compared (so that only the mechanics differs).
+    """
+    import pandas as pd
+
+    case = resolve(case)
+    if not backends:
+        raise CaseError("compare: name at least one backend")
+    classes = {b: get_backend(b) for b in backends}
+    every = coupling_every or case.run.coupling_every
+    if every is None:
+        every = max(cls.default_coupling_every for cls in classes.values())
+    results = {}
+    for b in backends:
+        if progress:
+            progress(b)
+        results[b] = run(case, backend=b, coupling_every=every, **run_options)
+    ref = results[backends[0]]
+    u_ref = ref.fields["grain_displacement_m"]
+    umax_ref = float(np.hypot(*u_ref.T).max())
+    rows = []
+    for b, r in results.items():
+        s = r.summary
+        u = r.fields["grain_displacement_m"]
+        rmsd = displacement_rmsd(u, u_ref)
+        rows.append(
+            {
+                "backend": b,
+                "coupling_every": every,
+                "max_displacement_m": s["max_displacement_m"],
+                "final_max_displacement_m": float(np.hypot(*u.T).max()),
+                f"rmsd_vs_{backends[0]}_m": rmsd,
+                f"rmsd_over_max_u_{backends[0]}": rmsd / umax_ref if umax_ref > 0 else np.nan,
+                "saturation": s["saturation_at_breakthrough"],
+                "P_max_Pa": s["P_max_Pa"],
+                "deformed": s["deformed"],
+                "fractured": s["fractured"],
+                "rearranged": s["rearranged"],
+                "events": s["events"],
+                "coupling_steps": s["coupling_steps"],
+                "wall_s": s["wall_time_s"]["total"],
+                "mechanics_s": s["wall_time_s"]["mechanics"],
+            }
+        )
+    table = pd.DataFrame(rows).set_index("backend")
+    info: dict[str, Any] = {"table": table, "results": results}
+    if out is not None:
+        from ..io import figures
+        from ..io.atomic import atomic_path
+
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        with atomic_path(out / "compare.csv") as tmp:
+            table.to_csv(tmp)
+        info["figure"] = figures.save(
+            figures.compare_fields(case.case_id, results), out / "compare.png"
+        )
+        info["csv"] = out / "compare.csv"
+    return info

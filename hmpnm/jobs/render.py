@@ -1,0 +1,69 @@
+"""``render``: a case's standalone DEM input (script or deck and the fluid forces it
+applies), written by the DEM backend that owns the template."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..backends import get as get_backend
+from ..backends import names as backend_names
+from ..backends.base import Backend, pack_spec
+from ..case import Case, resolve
+from ..errors import CaseError
+from ..io.atomic import write_text
+from ..network import from_case
+from ..physics import pore_forces
+from .run import run
+
+
+def fluid_forces_at(case: Case, event: int | None = None) -> tuple[np.ndarray, str]:
+    """Fluid forces on the grains (N, (Nq, 2)) of ``case`` run on the spring backend
+    to filling event ``event`` (None: to breakthrough), and a note saying so."""
+    result = run(case, backend="spring", max_events=event)
+    net = result.network
+    p = result.outcome.final.pressure
+    forces = pore_forces(p, net.pore_particles, net.grain_radius, net.n_particles)
+    last = result.summary["events"]
+    note = (
+        f"the pore pressures of {case.case_id} at filling event {last}"
+        + (" (breakthrough)" if result.summary["breakthrough"] else "")
+        + ", computed by hmpnm on the spring backend"
+    )
+    return forces, note
+
+
+def renderable_backends() -> list[str]:
+    """The registered backends that write a standalone input."""
+    return sorted(n for n in backend_names() if _has_standalone(get_backend(n)))
+
+
+def _has_standalone(cls: type[Backend]) -> bool:
+    return cls.standalone_files.__func__ is not Backend.standalone_files.__func__
+
+
+def render(
+    case: Case | str | Path,
+    backend: str = "yade",
+    out: str | Path = "dem_input",
+    event: int | None = None,
+    standalone_steps: int = 20000,
+) -> dict[str, Path]:
+    """Write the standalone DEM input of ``case`` for ``backend`` into ``out``: the
+    script or deck, and the fluid forces it applies (those of the spring run at
+    ``event``, default breakthrough).  Returns the written paths by role."""
+    case = resolve(case)
+    cls = get_backend(backend) if backend in backend_names() else None
+    if cls is None or not _has_standalone(cls):
+        known = ", ".join(renderable_backends())
+        raise CaseError(f"render: backend {backend!r} has no DEM input; known: {known}")
+    network = from_case(case)
+    spec = pack_spec(network, case)
+    forces, note = fluid_forces_at(case, event)
+    files = cls.standalone_files(
+        spec, case_id=case.case_id, forces=forces, forces_note=note, steps=standalone_steps
+    )
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    return {f.role: write_text(out / f.name, f.text) for f in files}

@@ -1,0 +1,301 @@
+"""``run``: one coupled case to breakthrough, its :class:`RunResult` and summary."""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .._version import __version__
+from ..backends import get as get_backend
+from ..backends.base import pack_spec
+from ..case import Case, resolve
+from ..coupling import CoupledOutcome, CouplingPolicy, couple
+from ..errors import BackendUnavailable
+from ..flow import DynamicDrainage, QuasiStaticDrainage, permeability
+from ..network import Network, from_case
+from ..physics import deformation_threshold
+from ..physics import dimensionless as dl
+from . import fidelity
+
+#: The [run] settings that :func:`run` and :func:`hmpnm.jobs.sweep.sweep` take as keywords.
+RUN_OVERRIDES = (
+    "backend",
+    "flow_mode",
+    "coupling_every",
+    "coupling_pressure_tol_Pa",
+    "max_events",
+    "fidelity",
+)
+
+
+def with_overrides(case: Case, **run: Any) -> Case:
+    """``case`` with [run] settings replaced where the value is not None."""
+    changes = {f"run.{k}": v for k, v in run.items() if v is not None}
+    return case.replace(**changes) if changes else case
+
+
+@dataclass
+class RunResult:
+    """Everything one run produced."""
+
+    case: Case
+    network: Network
+    summary: dict[str, Any]
+    outcome: CoupledOutcome
+    fields: dict[str, np.ndarray] = field(default_factory=dict)
+
+    @property
+    def history(self):
+        import pandas as pd
+
+        return pd.DataFrame(self.outcome.history)
+
+    def write(self, out: str | Path, figures: bool = True, vtk: bool = True) -> dict[str, Path]:
+        """Write summary.json, history.csv, fields.npz, vtk/ and figures/ into ``out``."""
+        from ..io.outputs import write_run
+
+        return write_run(self, Path(out), figures=figures, vtk=vtk)
+
+
+def drainage_inputs(case: Case) -> dict[str, float]:
+    """The case's fluid and injection inputs as the drainage engines' keywords (SI)."""
+    f = case.fluids
+    return {
+        "interfacial_tension": f.interfacial_tension_N_per_m,
+        "invading_viscosity": f.invading_viscosity_Pa_s,
+        "defending_viscosity": f.defending_viscosity_Pa_s,
+        "contact_angle": f.contact_angle_rad,
+        "rate": case.injection.rate_m3_per_s,
+    }
+
+
+def make_engine(case: Case, network: Network, conductance_tol: float = 0.0):
+    """The flow stepper of the case's flow mode."""
+    inputs = drainage_inputs(case)
+    if case.run.flow_mode == "quasi-static":
+        del inputs["invading_viscosity"], inputs["defending_viscosity"]  # capillary only
+        return QuasiStaticDrainage(network, **inputs)
+    return DynamicDrainage(network, **inputs, conductance_tol=conductance_tol)
+
+
+def run(
+    case: Case | str | Path,
+    backend: str | None = None,
+    *,
+    flow_mode: str | None = None,
+    coupling_every: int | None = None,
+    coupling_pressure_tol_Pa: float | None = None,
+    max_events: int | None = None,
+    progress: Callable[[dict[str, Any]], None] | None = None,
+    save_every: int | None = None,
+    backend_options: dict[str, Any] | None = None,
+    conductance_tol: float = 0.0,
+    fidelity: str | None = None,
+    refine_coupling: bool = True,
+    out: str | Path | None = None,
+) -> RunResult:
+    """Run one case to breakthrough on a mechanics backend (default: the case's,
+    "spring" unless it says otherwise) and return its :class:`RunResult`.
+
+    Keyword arguments override the case's [run] settings.  With ``out`` the
+    outputs are also written there.  ``fidelity="auto"`` lets
+    :mod:`hmpnm.jobs.fidelity` choose flow mode, backend and coupling.  With
+    ``refine_coupling`` a too-coarse coupling interval is halved as the run goes.
+    """
+    case = with_overrides(
+        resolve(case),
+        backend=backend,
+        flow_mode=flow_mode,
+        coupling_every=coupling_every,
+        coupling_pressure_tol_Pa=coupling_pressure_tol_Pa,
+        max_events=max_events,
+        fidelity=fidelity,
+    )
+    if case.run.fidelity == "auto":
+        return _run_auto(
+            case,
+            progress=progress,
+            save_every=save_every,
+            backend_options=backend_options,
+            conductance_tol=conductance_tol,
+            out=out,
+        )
+    t_start = time.perf_counter()
+    cls = get_backend(case.run.backend)
+    if not cls.available():  # before any numerics (the first flow engine compiles kernels)
+        raise BackendUnavailable(
+            f"backend {case.run.backend!r} is not available here: {cls.unavailable_reason()}"
+        )
+    if case.run.coupling_every is None:
+        case = case.replace(**{"run.coupling_every": cls.default_coupling_every})
+    policy = CouplingPolicy(
+        every=case.run.coupling_every,
+        pressure_tol=case.run.coupling_pressure_tol_Pa,
+        refine=refine_coupling,
+    )
+    network = from_case(case)
+    engine = make_engine(case, network, conductance_tol)
+    spec = pack_spec(network, case)
+    with cls(**(backend_options or {})) as be:
+        outcome = couple(
+            network,
+            engine,
+            be,
+            spec,
+            policy=policy,
+            max_events=case.run.max_events,
+            save_every=save_every,
+            progress=progress,
+        )
+    wall = time.perf_counter() - t_start
+    summary = summarize(case, network, engine, outcome, wall)
+    fields = final_fields(network, outcome)
+    result = RunResult(case=case, network=network, summary=summary, outcome=outcome, fields=fields)
+    if out is not None:
+        result.write(out)
+    return result
+
+
+def final_fields(network: Network, outcome: CoupledOutcome) -> dict[str, np.ndarray]:
+    """The arrays of fields.npz (SI units)."""
+    f = outcome.final
+    return {
+        "pore_coords_m": network.pore_coords,
+        "throat_conns": network.throat_conns,
+        "grain_positions_initial_m": outcome.initial_positions,
+        "grain_positions_m": f.positions,
+        "grain_displacement_m": f.positions - outcome.initial_positions,
+        "throat_radius_initial_m": network.throat_radius,
+        "throat_radius_m": f.throat_radius,
+        "pore_pressure_Pa": f.pressure,
+        "pore_saturation": f.saturation,
+        "pore_status": f.status,
+        "pore_trapped": f.status == 3,
+        "pore_invasion_event": outcome.invasion_event,
+        "pore_volume_m3": network.pore_volume,
+    }
+
+
+def summarize(
+    case: Case, network: Network, engine: Any, outcome: CoupledOutcome, wall_s: float
+) -> dict[str, Any]:
+    """summary.json's content: inputs, dimensionless numbers, outcomes, costs."""
+    k = permeability(network)
+    numbers = dl.numbers(case, permeability=k)
+    hist = outcome.history
+    p_max = max((r["inlet_pressure_Pa"] for r in hist), default=0.0)
+    a = case.grains.radius_m
+    threshold = deformation_threshold(a)
+    e_grain = dl.stiffness(
+        case.grains.effective_modulus_Pa, a, case.grains.confining_stress_Pa, "grain"
+    )
+    e_medium = dl.stiffness(
+        case.grains.effective_modulus_Pa, a, case.grains.confining_stress_Pa, "medium"
+    )
+    last = hist[-1] if hist else {}
+    return {
+        "hmpnm_version": __version__,
+        "case_id": case.case_id,
+        "description": case.description,
+        "input_hash": case.input_hash(),
+        "inputs": case.to_dict(),
+        "backend": case.run.backend,
+        "flow_mode": case.run.flow_mode,
+        "coupling": {
+            "every_events": case.run.coupling_every,
+            "pressure_tol_Pa": case.run.coupling_pressure_tol_Pa,
+        },
+        "network": {
+            "n": network.n,
+            "domain": network.domain,
+            "pores": network.n_pores,
+            "throats": network.n_throats,
+            "grains": network.n_particles,
+            "spacing_m": network.spacing,
+            "permeability_m2": k,
+        },
+        "dimensionless": numbers,
+        "breakthrough": outcome.breakthrough,
+        "stop_reason": outcome.stop_reason,
+        "events": len(hist),
+        "coupling_steps": outcome.coupling_steps,
+        "saturation_at_breakthrough": last.get("saturation", math.nan)
+        if outcome.breakthrough
+        else math.nan,
+        "final_saturation": last.get("saturation", math.nan),
+        "injected_volume_m3": last.get("injected_volume_m3", 0.0),
+        "time_s": last.get("time_s", 0.0),
+        "P_max_Pa": p_max,
+        "P_max_over_E": p_max / e_grain,
+        "P_max_over_E_medium": p_max / e_medium,
+        "max_displacement_m": outcome.max_displacement,
+        "max_displacement_over_diameter": outcome.max_displacement / (2.0 * a),
+        "deformation_threshold_m": threshold,
+        "deformed": bool(outcome.max_displacement >= threshold),
+        "fractured": bool(outcome.fractured),
+        "max_overlap_m": outcome.max_overlap,
+        "max_overlap_over_radius": outcome.max_overlap / a,
+        # Hertz theory is for small overlaps; past a grain radius the answer is only
+        # the model's, not a grain pack's.
+        "overlap_beyond_radius": bool(outcome.max_overlap > a),
+        "rearranged": bool(outcome.rearranged),
+        "rearranged_at": outcome.rearranged_at,
+        # Coupling steps that changed a throat radius by more than the bound: the
+        # interval was too coarse there (and was halved, down to every event).
+        "coupling_too_coarse": bool(outcome.coarse_steps and case.run.coupling_every > 1),
+        "coupling_refinements": [c for c in outcome.coarse_steps if c["every"] > 1][:50],
+        "coupling_every_final": outcome.final_every,
+        "trapped_pores": int(np.count_nonzero(outcome.final.status == 3)),
+        "invaded_pores": int(np.count_nonzero(outcome.final.status == 2)),
+        "solver": {
+            "flow_active_set_iterations": outcome.flow_iterations,
+            "flow_factorizations": int(getattr(engine, "factorizations", 0)),
+            "mechanics_iterations": outcome.mechanics_iterations,
+        },
+        "wall_time_s": {
+            "total": wall_s,
+            "flow": outcome.flow_s,
+            "mechanics": outcome.mechanics_s,
+        },
+    }
+
+
+def _run_auto(case: Case, **kw: Any) -> RunResult:
+    """fidelity "auto": run the least model, check a rigid choice, escalate if needed."""
+    out = kw.pop("out")
+    t0 = time.perf_counter()
+    chosen, record, tol = fidelity.choose(case)
+    tol = max(tol, kw.pop("conductance_tol"))
+    result = run(chosen, conductance_tol=tol, **kw)
+    if record["backend"] == "rigid":
+        pressures = [snap.pressure for snap in result.outcome.snapshots]
+        u_est = fidelity.rigid_check(result.network, chosen, pressures)
+        threshold = result.summary["deformation_threshold_m"]
+        record["rigid_check_max_displacement_m"] = u_est
+        limit = fidelity.DEFAULT.rigid_check_fraction
+        if u_est > limit * threshold:
+            record["escalated"] = (
+                f"one-way spring estimate {u_est:.3g} m > {limit:g} × "
+                f"the deformation threshold: rerun on spring"
+            )
+            changes = fidelity.spring_changes(case)
+            chosen = chosen.replace(**changes)
+            record.update(
+                backend="spring",
+                coupling_every=changes["run.coupling_every"],
+                coupling_pressure_tol_Pa=changes["run.coupling_pressure_tol_Pa"],
+                conductance_tol=max(tol, fidelity.DEFAULT.conductance_tol),
+            )
+            result = run(chosen, conductance_tol=record["conductance_tol"], **kw)
+    record["wall_s"] = time.perf_counter() - t0
+    result.summary["fidelity"] = record
+    result.summary["wall_time_s"]["total"] = record["wall_s"]
+    if out is not None:
+        result.write(out)
+    return result

@@ -1,0 +1,273 @@
+"""Sweeps: many cases, in parallel, resumable, on this machine or a dask cluster.
+
+Every finished case — run or failed — is one JSON row written atomically under
+``OUT/rows/`` (named by case id and input hash) and then folded into
+``OUT/results.csv``.  A sweep started again over the same folder skips the
+cases it finds rows for (same id and same input hash), reruns a case whose
+inputs changed, and never leaves a half row: a killed sweep loses at most the
+cases that were still running.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import json
+import os
+import signal
+import time
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from ..case import Case
+from ..errors import CaseError, HmpnmError
+from ..io.atomic import write_json, write_text
+from .run import RUN_OVERRIDES, run, with_overrides
+
+#: Summary fields copied into each row of results.csv.
+ROW_FIELDS = (
+    "backend",
+    "flow_mode",
+    "breakthrough",
+    "events",
+    "coupling_steps",
+    "saturation_at_breakthrough",
+    "P_max_Pa",
+    "P_max_over_E",
+    "max_displacement_m",
+    "max_displacement_over_diameter",
+    "deformation_threshold_m",
+    "deformed",
+    "fractured",
+    "overlap_beyond_radius",
+    "rearranged",
+)
+NUMBER_FIELDS = (
+    "Fv_over_Fsk",
+    "Fc_over_Fsk",
+    "Pc_over_Pfrac",
+    "Pv_over_Pfrac",
+    "Ca",
+    "M",
+    "tau1",
+    "regime",
+)
+
+
+# ---------------------------------------------------------------------------------
+# running one case (in a worker)
+# ---------------------------------------------------------------------------------
+def _die_with_parent() -> None:
+    """Worker initializer: end this process when the sweep that started it dies."""
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except OSError:  # pragma: no cover - not Linux
+        pass
+
+
+def run_case_row(
+    case: Case,
+    params: dict[str, Any],
+    run_dir: str | None,
+    run_options: dict[str, Any],
+    write_vtk: bool,
+    write_figures: bool,
+) -> dict[str, Any]:
+    """Run one case and return its results row (a failure becomes a row too)."""
+    t0 = time.perf_counter()
+    row: dict[str, Any] = {"case_id": case.case_id, "input_hash": case.input_hash()}
+    row.update({f"param:{k}": v for k, v in params.items()})
+    try:
+        result = run(case, **run_options)
+        if run_dir is not None:
+            result.write(run_dir, figures=write_figures, vtk=write_vtk)
+        s = result.summary
+        row["status"] = "ok"
+        row["error"] = ""
+        for key in ROW_FIELDS:
+            row[key] = s[key]
+        for key in NUMBER_FIELDS:
+            row[key] = s["dimensionless"][key]
+        row["wall_s"] = s["wall_time_s"]["total"]
+        if "fidelity" in s:
+            row["fidelity_backend"] = s["fidelity"]["backend"]
+            row["fidelity_flow_mode"] = s["fidelity"]["flow_mode"]
+            row["fidelity_reason"] = s["fidelity"]["reason"]
+    except Exception as exc:
+        row["status"] = "failed"
+        row["error"] = f"{type(exc).__name__}: {exc}".replace("\n", " ")[:500]
+        row["wall_s"] = time.perf_counter() - t0
+    return row
+
+
+# ---------------------------------------------------------------------------------
+# the sweep
+# ---------------------------------------------------------------------------------
+@dataclass
+class SweepResult:
+    """What a sweep did: the results table and counts."""
+
+    out: Path
+    table: Any  # pandas.DataFrame
+    ran: int = 0
+    skipped: int = 0
+    failed: int = 0
+    wall_s: float = 0.0
+    failures: list[tuple[str, str]] = field(default_factory=list)
+
+
+def _row_path(out: Path, case_id: str, digest: str) -> Path:
+    return out / "rows" / f"{case_id}@{digest}.json"
+
+
+def load_rows(out: Path) -> dict[str, dict[str, Any]]:
+    """Finished rows in a sweep folder, by case id (the newest one per id)."""
+    rows: dict[str, tuple[float, dict[str, Any]]] = {}
+    folder = out / "rows"
+    if not folder.is_dir():
+        return {}
+    for path in folder.glob("*.json"):
+        try:
+            row = json.loads(path.read_text())
+        except (OSError, json.JSONDecodeError):  # pragma: no cover - never half-written
+            continue
+        mtime = path.stat().st_mtime
+        cid = row.get("case_id")
+        if cid is not None and (cid not in rows or rows[cid][0] < mtime):
+            rows[cid] = (mtime, row)
+    return {cid: r for cid, (_, r) in rows.items()}
+
+
+def write_table(
+    out: Path, order: Iterable[str] | None = None, rows: dict[str, dict[str, Any]] | None = None
+):
+    """Fold the rows (default: those in ``out``/rows) into results.csv (atomically);
+    return the table."""
+    import pandas as pd
+
+    rows = load_rows(out) if rows is None else rows
+    ids = list(order) if order is not None else sorted(rows)
+    table = pd.DataFrame([rows[i] for i in ids if i in rows])
+    if len(table):
+        table = table.set_index("case_id")
+    tmp_text = table.to_csv()
+    write_text(out / "results.csv", tmp_text)
+    return table
+
+
+def sweep(
+    cases: Sequence[tuple[Case, dict[str, Any]]] | Sequence[Case],
+    out: str | Path,
+    *,
+    workers: int | None = None,
+    executor: str = "process",
+    scheduler: str | None = None,
+    retry_failed: bool = False,
+    save_runs: bool = True,
+    write_vtk: bool = False,
+    write_figures: bool = False,
+    progress: Callable[[int, int, dict[str, Any]], None] | None = None,
+    **run_options: Any,
+) -> SweepResult:
+    """Run every case not yet done in ``out``; return the results table.
+
+    executor: "process" (``workers`` processes on this machine, default one per
+    core), "serial", or "dask" (a dask.distributed cluster at ``scheduler``, or
+    a local one on the loopback interface).  run_options go to :func:`hmpnm.run`
+    (backend, flow_mode, coupling_every, conductance_tol, …).
+    """
+    out = Path(out)
+    (out / "rows").mkdir(parents=True, exist_ok=True)
+    pairs = [(c, {}) if isinstance(c, Case) else c for c in cases]
+    order = [c.case_id for c, _ in pairs]
+    t0 = time.perf_counter()
+    done = load_rows(out)
+    todo = []
+    skipped = 0
+    overrides = {k: run_options.get(k) for k in RUN_OVERRIDES}
+    for case, params in pairs:
+        effective = with_overrides(case, **overrides)
+        row = done.get(case.case_id)
+        if row is not None and row.get("input_hash") == effective.input_hash():
+            if row.get("status") == "ok" or not retry_failed:
+                skipped += 1
+                continue
+        todo.append((effective, params))
+    result = SweepResult(out=out, table=None, skipped=skipped)
+    total = len(todo)
+
+    def finish(row: dict[str, Any]) -> None:
+        path = _row_path(out, row["case_id"], row["input_hash"])
+        stale = [p for p in (out / "rows").glob(f"{row['case_id']}@*.json") if p != path]
+        write_json(path, row)
+        for p in stale:
+            p.unlink(missing_ok=True)
+        done[row["case_id"]] = row
+        result.table = write_table(out, order, done)
+        result.ran += 1
+        if row["status"] != "ok":
+            result.failed += 1
+            result.failures.append((row["case_id"], row["error"]))
+        if progress is not None:
+            progress(result.ran, total, row)
+
+    def job(case: Case, params: dict[str, Any]) -> tuple:
+        run_dir = str(out / "runs" / case.case_id) if save_runs else None
+        return (case, params, run_dir, run_options, write_vtk, write_figures)
+
+    if total:
+        if executor == "serial":
+            for case, params in todo:
+                finish(run_case_row(*job(case, params)))
+        elif executor == "process":
+            n = workers or os.cpu_count() or 1
+            with cf.ProcessPoolExecutor(
+                max_workers=min(n, total), initializer=_die_with_parent
+            ) as pool:
+                futures = [pool.submit(run_case_row, *job(c, p)) for c, p in todo]
+                for fut in cf.as_completed(futures):
+                    finish(fut.result())
+        elif executor == "dask":
+            _run_dask(todo, job, finish, scheduler, workers)
+        else:
+            raise CaseError(f"executor = {executor!r}: must be 'process', 'serial' or 'dask'")
+    if result.table is None:  # nothing ran: the table of what was already there
+        result.table = write_table(out, order, done)
+    result.wall_s = time.perf_counter() - t0
+    return result
+
+
+def _run_dask(todo, job, finish, scheduler: str | None, workers: int | None) -> None:
+    try:
+        from dask.distributed import Client, LocalCluster, as_completed
+    except ImportError:
+        raise HmpnmError(
+            "the dask executor needs dask.distributed: pip install 'hmpnm[dask]'"
+        ) from None
+    cluster = None
+    if scheduler is None:
+        cluster = LocalCluster(
+            n_workers=workers or os.cpu_count() or 1,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address=None,
+        )
+        client = Client(cluster)
+    else:
+        client = Client(scheduler)
+    try:
+        futures = [client.submit(run_case_row, *job(c, p), pure=False) for c, p in todo]
+        for fut in as_completed(futures):
+            finish(fut.result())
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+__all__ = ["SweepResult", "load_rows", "sweep"]

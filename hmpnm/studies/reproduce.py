@@ -1,0 +1,255 @@
+"""The paper's study, end to end: sweep S1–S50 and write a report with figures.
+
+``reproduce(out)`` runs the sweep (resumable, in ``out/sweep``), then writes
+``out/report.md`` with PNG figures in ``out/figures`` and, beside each figure,
+the CSV of the numbers it shows.  Every number in the report comes from the
+run; the paper's own values come from its tables (data/).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from ..case import experiments, paper, paper_ids, paper_table
+from ..io import figures as figs
+from ..io.atomic import write_text
+from ..jobs.sweep import sweep
+from ..physics import DEFORMATION_FRACTION
+from ..physics import dimensionless as dl
+from .statements import statements
+
+#: Cases shown in the history and field figures (the paper's Fig. 2 groups draw from these).
+CONTRASTING = ("S1", "S3", "S10", "S16", "S17", "S48")
+
+
+def power_law_fit(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float]:
+    """Least-squares fit of log y = log c + k log x; returns (c, k, R²)."""
+    lx, ly = np.log10(x), np.log10(y)
+    k, b = np.polyfit(lx, ly, 1)
+    pred = k * lx + b
+    ss_res = float(np.sum((ly - pred) ** 2))
+    ss_tot = float(np.sum((ly - ly.mean()) ** 2))
+    return 10**b, float(k), 1.0 - ss_res / ss_tot if ss_tot > 0 else math.nan
+
+
+def _mm_range(values: pd.Series) -> str:
+    """A length column (m) as "x" or "x–y" in mm."""
+    lo, hi = 1e3 * float(values.min()), 1e3 * float(values.max())
+    return f"{lo:.3g}" if math.isclose(lo, hi) else f"{lo:.3g}–{hi:.3g}"
+
+
+def _md_table(df: pd.DataFrame, floatfmt: str = "{:.3g}") -> str:
+    cols = [df.index.name or "", *map(str, df.columns)]
+    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    for idx, row in df.iterrows():
+        cells = [str(idx)]
+        for v in row:
+            if isinstance(v, float | np.floating):
+                cells.append("" if v != v else floatfmt.format(v))
+            else:
+                cells.append(str(v))
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def reproduce(
+    out: str | Path,
+    *,
+    workers: int | None = None,
+    n: int | None = None,
+    progress: Callable[[int, int, dict[str, Any]], None] | None = None,
+    **run_options: Any,
+) -> dict[str, Any]:
+    """Run S1–S50 (spring backend, the paper's n = 50 unless ``n``) and write the report."""
+    out = Path(out)
+    t0 = time.perf_counter()
+    case_list = [paper(i) for i in paper_ids()]
+    if n is not None:
+        case_list = [c.replace(**{"network.n": n}) for c in case_list]
+    run_options.setdefault("backend", "spring")
+    res = sweep(case_list, out / "sweep", workers=workers, progress=progress, **run_options)
+    sweep_s = time.perf_counter() - t0
+    table = res.table
+    if res.failed:
+        failed = ", ".join(c for c, _ in res.failures)
+        table = table[table["status"] == "ok"]
+    else:
+        failed = ""
+    info = write_report(out, table, sweep_s=sweep_s, failed=failed, n=n or 50)
+    info["sweep_s"] = sweep_s
+    info["total_s"] = time.perf_counter() - t0
+    return info
+
+
+def write_report(
+    out: Path, table: pd.DataFrame, *, sweep_s: float, failed: str = "", n: int = 50
+) -> dict[str, Any]:
+    """Figures, their CSVs and report.md from a sweep's results table."""
+    fdir = out / "figures"
+    fdir.mkdir(parents=True, exist_ok=True)
+    t = table.copy()
+    t["deformed"] = t["deformed"].astype(bool)
+    written: dict[str, Path] = {}
+
+    # 1. Dimensionless numbers beside the paper's Tables 1–2.
+    ours = dl.table([paper(i) for i in t.index])
+    cmp = dl.compare_with_reference(ours, paper_table())
+    cmp.to_csv(out / "dimensionless_vs_paper.csv")
+    worst = float(cmp[[f"{k}_rel_err" for k in dl.PRINTED_RATIOS]].max().max())
+    written["dimensionless"] = out / "dimensionless_vs_paper.csv"
+
+    # 2. Regime map, Fig. 6 style: (a) deformed or not, (b) max |u|.
+    exp = experiments()
+    rm = t[["Pc_over_Pfrac", "Pv_over_Pfrac", "regime", "deformed", "max_displacement_m"]]
+    rm.to_csv(fdir / "regime_map.csv")
+    outcomes = {c: {"deformed": bool(r.deformed)} for c, r in rm.iterrows()}
+    fig = figs.regime_map(
+        rm, exp, outcomes=outcomes, title="Regime map with hmpnm's outcomes (spring backend)"
+    )
+    written["regime_map"] = figs.save(fig, fdir / "regime_map.png")
+    fig = figs.regime_map_displacement(rm)
+    written["regime_map_displacement"] = figs.save(fig, fdir / "regime_map_displacement.png")
+
+    # 3. Breakthrough saturation against Ca by viscosity ratio (Fig. 5 style).
+    sc = t[["Ca", "M", "saturation_at_breakthrough", "deformed"]].sort_values(["M", "Ca"])
+    sc.to_csv(fdir / "saturation_vs_ca.csv")
+    fig = figs.saturation_vs_ca(sc)
+    written["saturation_vs_ca"] = figs.save(fig, fdir / "saturation_vs_ca.png")
+
+    # 4. max |u| against P_max/E with a power-law fit (Fig. 7a style).
+    cols = ["P_max_over_E", "max_displacement_m", "max_displacement_over_diameter"]
+    pu = t[[*cols, "deformed", "overlap_beyond_radius"]].copy()
+    valid = (pu["max_displacement_m"] > 0) & ~pu["overlap_beyond_radius"].astype(bool)
+    c, k, r2 = power_law_fit(
+        pu.loc[valid, "P_max_over_E"].to_numpy(),
+        pu.loc[valid, "max_displacement_over_diameter"].to_numpy(),
+    )
+    pu["fit"] = c * pu["P_max_over_E"] ** k
+    pu["in_fit"] = valid
+    pu.to_csv(fdir / "displacement_vs_pmax_over_e.csv")
+    fig = figs.displacement_vs_pressure(pu, (c, k, r2), DEFORMATION_FRACTION)
+    written["displacement_vs_pmax"] = figs.save(fig, fdir / "displacement_vs_pmax_over_e.png")
+
+    # 5. Histories and fields of contrasting cases (Fig. 2–4 style).
+    shown = [cid for cid in CONTRASTING if cid in t.index]
+    hist = {cid: pd.read_csv(out / "sweep" / "runs" / cid / "history.csv") for cid in shown}
+    if hist:
+        cols = ["event", "injected_volume_m3", "inlet_pressure_Pa", "max_displacement_m"]
+        frames = [h[[*cols, "saturation"]].assign(case=cid) for cid, h in hist.items()]
+        pd.concat(frames)[["case", *cols, "saturation"]].to_csv(fdir / "histories.csv", index=False)
+    fig = figs.histories(hist, float(t["deformation_threshold_m"].median()))
+    written["histories"] = figs.save(fig, fdir / "histories.png")
+    written["fields"] = figs.save(
+        figs.field_panels(out / "sweep" / "runs", shown, t), fdir / "fields.png"
+    )
+
+    # 6. The paper's statements against ours.
+    rows = []
+    for st in statements():
+        try:
+            ok, ours_txt = st.check(t)
+        except KeyError as exc:  # a case failed
+            ok, ours_txt = False, f"case {exc} did not run"
+        rows.append(
+            {
+                "statement": st.paper,
+                "where": st.where,
+                "hmpnm": ours_txt,
+                "agrees": "agree" if ok else "disagree",
+                "explanation": "" if ok else st.explain(t),
+            }
+        )
+    agree = pd.DataFrame(rows)
+    agree.to_csv(out / "agreement.csv", index=False)
+    written["agreement"] = out / "agreement.csv"
+
+    # The report.
+    n_def = int(t["deformed"].sum())
+    md = [
+        "# Reproduction of the paper's parametric study with hmpnm",
+        "",
+        f"S1–S50 at n = {n} on the spring backend, every-event coupling; sweep wall time "
+        f"{sweep_s:.1f} s. {len(t)} cases ran"
+        + (f"; failed: {failed}" if failed else "")
+        + f". {n_def} deformed (max |u| ≥ {_mm_range(t['deformation_threshold_m'])} mm). "
+        "How to read this: docs/report.md.",
+        "",
+        "## 1. Dimensionless numbers (Tables 1–2)",
+        "",
+        f"All four printed ratios of every case within {100 * worst:.2f} % of the paper's "
+        "(`dimensionless_vs_paper.csv`).",
+        "",
+        "## 2. Regime map (Fig. 6)",
+        "",
+        "![regime map](figures/regime_map.png)",
+        "",
+        "![regime map, max |u|](figures/regime_map_displacement.png)",
+        "",
+        "## 3. Breakthrough saturation against Ca (Fig. 5 style)",
+        "",
+        "![saturation](figures/saturation_vs_ca.png)",
+        "",
+        "## 4. Largest displacement against P_max/E (Fig. 7a)",
+        "",
+        f"Power law fitted to the {int(valid.sum())} cases whose overlaps stay below a grain "
+        f"radius: max |u|/d = {c:.3g} (P_max/E)^{k:.3f}, R² = {r2:.3f}.",
+        "",
+        "![displacement](figures/displacement_vs_pmax_over_e.png)",
+        "",
+        "## 5. Histories and fields of contrasting cases (Figs. 2–4)",
+        "",
+        "![histories](figures/histories.png)",
+        "",
+        "![fields](figures/fields.png)",
+        "",
+        "## 6. The paper's statements and ours",
+        "",
+        _md_table(agree.set_index("where")[["statement", "hmpnm", "agrees"]]),
+        "",
+        "### Disagreements",
+        "",
+    ]
+    dis = agree[agree["agrees"] == "disagree"]
+    if len(dis) == 0:
+        md.append("None.")
+    for _, r in dis.iterrows():
+        md += [
+            f"- **{r['where']}: {r['statement']}** — hmpnm: {r['hmpnm']}. {r['explanation']}",
+            "",
+        ]
+    md += [
+        "",
+        "## Results table",
+        "",
+        _md_table(
+            t[
+                [
+                    "events",
+                    "saturation_at_breakthrough",
+                    "P_max_Pa",
+                    "max_displacement_m",
+                    "deformed",
+                    "fractured",
+                    "regime",
+                ]
+            ]
+        ),
+        "",
+    ]
+    write_text(out / "report.md", "\n".join(md))
+    written["report"] = out / "report.md"
+    return {
+        "written": written,
+        "exponent": k,
+        "r2": r2,
+        "agree": int((agree["agrees"] == "agree").sum()),
+        "disagree": len(dis),
+        "worst_ratio_error": worst,
+    }
