@@ -67,8 +67,10 @@ def test_dataclass_rejects_bad_value_naming_field(cls, kwargs, needle):
 def test_range_is_stated_in_message():
     with pytest.raises(CaseError, match=r"allowed range is \[0, 1\)"):
         NetworkSpec(disorder=1.5)
-    with pytest.raises(CaseError, match=r"allowed range is \(0, 1\] m"):
+    with pytest.raises(CaseError, match=r"allowed range is \[1e-06, 1\] m"):
         Grains(**{**GOOD_GRAINS, "radius_m": -1.0})
+    with pytest.raises(CaseError, match=r"Grains.radius_m = 1e-100"):  # once a ZeroDivisionError
+        Grains(**{**GOOD_GRAINS, "radius_m": 1e-100})
 
 
 def test_keyword_only_and_frozen():

@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import CaseError
-from .schema import SECTIONS, Case
+from .schema import CASE_ID, CASE_ID_RULE, SECTIONS, Case
 from .units import UNIT_ALTERNATIVES, si_suffix, split_key
 
 _REQUIRED_SECTIONS = ("fluids", "injection", "grains")
@@ -79,8 +79,24 @@ def _section_from_dict(cls: type, raw: dict[str, Any], where: str) -> Any:
             if msg.startswith(owner_prefix + name + " "):
                 shown = raw[key]
                 rest = msg.split(": ", 1)[1] if ": " in msg else msg
+                if "range" in fields[name].metadata and key != name:
+                    rest = _range_in_unit(fields[name], key, rest)
                 raise CaseError(f"{where} {key} = {shown!r}: {rest}") from None
         raise CaseError(f"{where} {msg}") from None
+
+
+def _range_in_unit(f: dataclasses.Field, key: str, rest: str) -> str:
+    """The allowed range of SI field ``f`` in the unit the file's ``key`` gave it in."""
+    _, factor = _match_field(key, {f.name: f})
+    si = si_suffix(f.name)
+    unit = key[len(f.name) - len(si or "") :] if si else ""
+    lo, hi, lo_open, hi_open = f.metadata["range"]
+
+    def show(v: float) -> str:
+        return f"{round(v / factor, 10):g}"
+
+    rng = f"{'(' if lo_open else '['}{show(lo)}, {show(hi)}{')' if hi_open else ']'}"
+    return f"allowed range is {rng} {unit}" if "allowed range" in rest else rest
 
 
 def _match_field(key: str, fields: dict[str, Any]) -> tuple[str | None, float]:
@@ -132,6 +148,11 @@ def case_from_file_data(data: dict[str, Any], path: str | Path) -> Case:
     path = Path(path)
     case = case_from_dict(data, source=str(path))
     if case.case_id == "custom":
+        if not CASE_ID.fullmatch(path.stem):
+            raise CaseError(
+                f"{path}: the file gives no id and its name is not one ({CASE_ID_RULE}); "
+                'add id = "..."'
+            )
         case = case.replace(case_id=path.stem)
     return case
 
@@ -154,7 +175,10 @@ _PAPER_UNITS = {
 
 def case_to_toml(case: Case) -> str:
     """A TOML case file for ``case``, in the paper's units where it has them."""
-    lines = ["# hmpnm case file: each key's suffix states its unit.", f'id = "{case.case_id}"']
+    lines = [
+        "# hmpnm case file: each key's suffix states its unit.",
+        f"id = {_toml_value(case.case_id)}",
+    ]
     if case.description:
         lines.append(f"description = {_toml_value(case.description)}")
     for section in SECTIONS:

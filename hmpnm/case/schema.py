@@ -14,6 +14,7 @@ import dataclasses
 import hashlib
 import json
 import math
+import re
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -24,6 +25,10 @@ from .units import si_suffix
 INF = math.inf
 
 FLOW_MODES = ("dynamic", "quasi-static")
+#: A case id: letters, digits, "_", "." and "-", not starting with a dot; it names
+#: output folders and rows, so nothing else (no "/", no "..", no whitespace).
+CASE_ID = re.compile(r"[A-Za-z0-9_-][A-Za-z0-9_.-]{0,127}")
+CASE_ID_RULE = "letters, digits, '_', '.', '-' (1-128, not starting with '.')"
 DOMAINS = ("quarter", "full")
 FIDELITIES = ("fixed", "auto")
 
@@ -81,6 +86,8 @@ def _validate(obj: Any) -> None:
         elif f.metadata.get("str"):
             if not isinstance(value, str):
                 raise CaseError(f"{owner}.{f.name} = {value!r}: must be a string")
+            if "pattern" in f.metadata and not f.metadata["pattern"].fullmatch(value):
+                raise CaseError(f"{owner}.{f.name} = {value!r}: must be {CASE_ID_RULE}")
     # Floats given as ints are fine; store them as float so hashes are stable.
     for f in dataclasses.fields(obj):
         if "range" in f.metadata and not f.metadata.get("int", False):
@@ -126,8 +133,9 @@ class Injection:
 class Grains:
     """The grains and their confinement."""
 
-    radius_m: float = field(default=1e-3, metadata=_rng(0, 1.0, lo_open=True))
-    """a, m."""
+    radius_m: float = field(default=1e-3, metadata=_rng(1e-6, 1.0))
+    """a, m (a micrometre to a metre: below, Poiseuille throats and Hertz grains lose
+    their meaning and the solves their precision)."""
     effective_modulus_Pa: float = field(metadata=_rng(0, 1e13, lo_open=True))
     """E*, the effective contact modulus of two grains, Pa (E_grain = 2(1−ν²)E*)."""
     confining_stress_Pa: float = field(metadata=_rng(0, 1e10, lo_open=True))
@@ -177,7 +185,7 @@ class RunSettings:
     """Solve the mechanics every this many filling events (None: the backend's
     default, 1 for spring, more for the DEM engines)."""
     coupling_pressure_tol_Pa: float | None = field(
-        default=None, metadata={**_rng(0, INF, lo_open=True), "optional": True}
+        default=None, metadata={**_rng(0, INF, lo_open=True, hi_open=True), "optional": True}
     )
     """If set, solve the mechanics only when some pore pressure changed by more than
     this since the last mechanics solve (checked every event), Pa."""
@@ -219,7 +227,7 @@ class DemSettings:
 class Case:
     """Everything one run needs."""
 
-    case_id: str = field(default="custom", metadata={"str": True})
+    case_id: str = field(default="custom", metadata={"str": True, "pattern": CASE_ID})
     description: str = field(default="", metadata={"str": True})
     fluids: Fluids
     injection: Injection
