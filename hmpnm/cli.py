@@ -1,14 +1,18 @@
 """The ``hmpnm`` command line: argument parsing, progress, exit codes — nothing else.
 
 Exit status: 0 success, 1 a run failed, 2 bad input (one line on stderr, no
-traceback), 10 + k a sweep in which k cases failed (k capped at 99).
+traceback, nothing written), 3 a result outside the model's validity (outputs
+kept, the reasons on stderr and in summary.json), 10 + k a sweep in which k
+cases failed (k capped at 99), 130 / 143 interrupted, 141 output pipe closed.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
+import os
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from .errors import CaseError, HmpnmError
@@ -16,6 +20,9 @@ from .errors import CaseError, HmpnmError
 EXIT_OK = 0
 EXIT_FAILED = 1
 EXIT_USAGE = 2
+#: a run whose result is outside the model's validity (its outputs are kept)
+EXIT_INVALID = 3
+EXIT_BROKEN_PIPE = 141
 #: a sweep with k failed cases exits with 10 + k (k capped at 99)
 EXIT_SWEEP_FAILED = 10
 
@@ -29,6 +36,63 @@ class _Parser(argparse.ArgumentParser):
 
     def error(self, message: str) -> None:  # type: ignore[override]
         raise _UsageError(f"{self.prog}: {message}")
+
+
+def _number(
+    kind: type, lo: float, hi: float, lo_open: bool = False, hi_open: bool = False
+) -> Callable[[str], float]:
+    """An argparse type: a finite ``kind`` (int or float) in the given range; its
+    error reads like a case field's ("-1: allowed range is [0, 0.5]")."""
+    rng = f"{'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}"
+
+    def parse(text: str) -> float:
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"{text!r}: must be {'an integer' if kind is int else 'a number'} in {rng}"
+            ) from None
+        below = value <= lo if lo_open else value < lo
+        above = value >= hi if hi_open else value > hi
+        if not math.isfinite(value) or below or above:
+            raise argparse.ArgumentTypeError(f"{text}: allowed range is {rng}")
+        return value
+
+    return parse
+
+
+#: The option ranges, the same as the case fields they override.
+COUPLING_EVERY = _number(int, 1, 10**9)
+PRESSURE_TOL = _number(float, 0, math.inf, lo_open=True, hi_open=True)
+CONDUCTANCE_TOL = _number(float, 0, 0.5)
+MAX_EVENTS = _number(int, 1, 10**12)
+LATTICE_N = _number(int, 2, 2000)
+EVENT = _number(int, 1, 10**12)
+WORKERS = _number(int, 1, 1024)
+
+
+def _file_target(path: Path, overwrite: bool) -> Path:
+    """Refuse a file output path that cannot be written or would replace a file
+    without ``--overwrite`` (one line, exit 2, nothing touched)."""
+    if path.is_dir():
+        raise CaseError(f"--out {path}: is a folder; name a file")
+    if path.exists() and not overwrite:
+        raise CaseError(f"--out {path}: exists; add --overwrite to replace it")
+    parent = path.parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        raise CaseError(f"--out {path}: {parent} is not a folder")
+    from .io.outdir import probe
+
+    probe(parent, f"--out {path}")
+    return path
+
+
+def _folder_target(path: Path, command: str, overwrite: bool = False, resume: bool = False):
+    from .io.outdir import check_target
+
+    return check_target(path, command, overwrite=overwrite, resume=resume)
 
 
 def _case_list(specs: Sequence[str]) -> list:
@@ -60,6 +124,8 @@ def _cmd_dimensionless(args: argparse.Namespace) -> int:
     from .io.atomic import atomic_path
     from .physics import dimensionless as dl
 
+    if args.out:
+        _file_target(args.out, args.overwrite)
     cases = _case_list(args.cases)
     ours = dl.table(cases, stiffness_convention=args.stiffness)
     cmp = dl.compare_with_reference(ours, paper_table())
@@ -89,6 +155,7 @@ def _cmd_regime_map(args: argparse.Namespace) -> int:
     from .io import figures
     from .physics import dimensionless as dl
 
+    _file_target(args.out, args.overwrite)
     cases = _case_list(args.cases)
     sims = dl.table(cases, stiffness_convention=args.stiffness)
     fig = figures.regime_map(sims, experiments())
@@ -126,6 +193,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
             )
 
     out = args.out or Path("runs") / case.case_id
+    _folder_target(out, "run", overwrite=args.overwrite)
     try:
         result = run(
             case,
@@ -141,7 +209,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
         bar.update(len(result.outcome.history) - bar.n)
     finally:
         bar.close()
-    paths = result.write(out, figures=not args.no_figures, vtk=not args.no_vtk)
+    paths = result.write(
+        out, figures=not args.no_figures, vtk=not args.no_vtk, overwrite=args.overwrite
+    )
     s = result.summary
     print(
         f"{s['case_id']} on {s['backend']} ({s['flow_mode']}): {s['events']} events, "
@@ -153,7 +223,17 @@ def _cmd_run(args: argparse.Namespace) -> int:
     print(f"outputs: {Path(out).resolve()}")
     for key, path in paths.items():
         print(f"  {key:<8} {path}")
-    return EXIT_OK
+    return _validity_status(s)
+
+
+def _validity_status(summary: dict) -> int:
+    """EXIT_INVALID with the reasons on stderr when a result is outside the model's
+    validity (its outputs are kept and say so), else EXIT_OK."""
+    if summary.get("valid", True):
+        return EXIT_OK
+    reasons = "; ".join(summary.get("validity_reasons", [])) or "see summary.json"
+    print(f"outside the model's validity: {reasons}", file=sys.stderr)
+    return EXIT_INVALID
 
 
 def _parse_sets(items: Sequence[str] | None) -> dict:
@@ -248,6 +328,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 def _cmd_render(args: argparse.Namespace) -> int:
     from .jobs.render import render
 
+    _folder_target(args.out, "render", overwrite=args.overwrite)
     paths = render(args.case, backend=args.backend, out=args.out, event=args.event)
     print(f"rendered the {args.backend} input of {args.case}:")
     for key, path in paths.items():
@@ -265,10 +346,13 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     if args.n:
         case = case.replace(**{"network.n": args.n})
     backends = [b.strip() for b in args.backends.split(",") if b.strip()]
+    if args.out:
+        _folder_target(args.out, "compare", overwrite=args.overwrite)
     info = compare(
         case,
         backends,
         out=args.out,
+        overwrite=args.overwrite,
         coupling_every=args.coupling_every,
         progress=(None if args.quiet else lambda b: print(f"running {b} …", file=sys.stderr)),
     )
@@ -276,16 +360,22 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         print(info["table"].to_string(float_format=lambda v: f"{v:.4g}"))
     if args.out:
         print(f"outputs: {Path(args.out).resolve()} (compare.csv, compare.png)")
-    return EXIT_OK
+    invalid = [b for b, r in info["results"].items() if not r.summary.get("valid", True)]
+    for b in invalid:
+        reasons = "; ".join(info["results"][b].summary["validity_reasons"])
+        print(f"outside the model's validity ({b}): {reasons}", file=sys.stderr)
+    return EXIT_INVALID if invalid else EXIT_OK
 
 
 def _cmd_chart(args: argparse.Namespace) -> int:
     from .studies.speed_accuracy import best_per_regime, study
 
+    _folder_target(args.out, "chart", overwrite=args.overwrite)
     table = study(
         args.out,
         n_spring=args.n_spring,
         n_dem=args.n_dem,
+        overwrite=args.overwrite,
         progress=None if args.quiet else (lambda s: print(s, file=sys.stderr, flush=True)),
     )
     print(best_per_regime(table).to_string(index=False))
@@ -314,6 +404,7 @@ def build_parser() -> argparse.ArgumentParser:
         "cases", nargs="*", metavar="CASE", help="case ids (S17) or TOML files; default all S1–S50"
     )
     p.add_argument("--out", type=Path, help="also write the full table as CSV here")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
     p.add_argument(
         "--stiffness",
         choices=["grain", "medium"],
@@ -327,6 +418,7 @@ def build_parser() -> argparse.ArgumentParser:
         "cases", nargs="*", metavar="CASE", help="case ids or TOML files; default all S1–S50"
     )
     p.add_argument("--out", type=Path, required=True, help="PNG file to write")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
     p.add_argument("--stiffness", choices=["grain", "medium"], default="grain")
     p.set_defaults(func=_cmd_regime_map)
 
@@ -334,29 +426,32 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("case", metavar="CASE", help="a shipped case id (S17) or a TOML case file")
     p.add_argument("--backend", help="mechanics backend (default: the case's, spring)")
     p.add_argument("--out", type=Path, help="output folder (default runs/CASE)")
+    p.add_argument(
+        "--overwrite", action="store_true", help="replace an earlier run output in --out"
+    )
     p.add_argument("--flow-mode", choices=["dynamic", "quasi-static"])
     p.add_argument(
         "--coupling-every",
-        type=int,
+        type=COUPLING_EVERY,
         metavar="K",
         help="solve the mechanics every K filling events "
         "(default: the backend's, 1 for spring, 25 for yade and liggghts)",
     )
     p.add_argument(
         "--coupling-pressure-tol",
-        type=float,
+        type=PRESSURE_TOL,
         metavar="PA",
         help="solve the mechanics when a pore pressure changed by more than PA",
     )
     p.add_argument(
         "--conductance-tol",
-        type=float,
+        type=CONDUCTANCE_TOL,
         default=0.0,
         metavar="REL",
-        help="keep factorized conductances while every one is within REL of "
-        "its current value (default 0: exact)",
+        help="keep factorized conductances while every one is within REL (at most 0.5) "
+        "of its current value (default 0: exact)",
     )
-    p.add_argument("--max-events", type=int)
+    p.add_argument("--max-events", type=MAX_EVENTS)
     p.add_argument(
         "--fidelity",
         choices=["fixed", "auto"],
@@ -418,8 +513,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--backend", default="yade", help="DEM engine (yade; liggghts)")
     p.add_argument("--out", type=Path, default=Path("dem_input"))
     p.add_argument(
+        "--overwrite", action="store_true", help="replace an earlier render output in --out"
+    )
+    p.add_argument(
         "--event",
-        type=int,
+        type=EVENT,
         help="use the fluid forces of this filling event "
         "(default: breakthrough) of the case run on the spring backend",
     )
@@ -429,12 +527,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("case", metavar="CASE")
     p.add_argument("--backends", default="spring,yade", help="comma-separated (first = reference)")
     p.add_argument("--out", type=Path)
-    p.add_argument("--n", type=int, help="lattice size for this comparison")
+    p.add_argument(
+        "--overwrite", action="store_true", help="replace an earlier compare output in --out"
+    )
+    p.add_argument("--n", type=LATTICE_N, help="lattice size for this comparison")
     p.add_argument(
         "--coupling-every",
-        type=int,
+        type=COUPLING_EVERY,
         metavar="K",
-        help="same interval on every backend (default: the largest backend default)",
+        help="exactly this interval on every backend, never refined "
+        "(default: the largest backend default)",
     )
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_cmd_compare)
@@ -442,8 +544,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("chart", help="studies drawn as charts: speed-accuracy")
     p.add_argument("which", choices=["speed-accuracy"])
     p.add_argument("--out", type=Path, default=Path("speed_accuracy"))
-    p.add_argument("--n-spring", type=int, default=50)
-    p.add_argument("--n-dem", type=int, default=20)
+    p.add_argument(
+        "--overwrite", action="store_true", help="replace an earlier chart output in --out"
+    )
+    p.add_argument("--n-spring", type=LATTICE_N, default=50)
+    p.add_argument("--n-dem", type=LATTICE_N, default=20)
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_cmd_chart)
 
@@ -476,6 +581,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("hmpnm: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # The reader of our output went away (``| head``): stop quietly.
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return EXIT_BROKEN_PIPE
 
 
 if __name__ == "__main__":  # pragma: no cover

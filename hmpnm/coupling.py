@@ -39,12 +39,16 @@ class CouplingPolicy:
     than this fraction of the mean radius a/2 is too coarse (the flow saw
     stale radii for the whole interval): it is reported, and with ``refine``
     the interval is halved from then on (down to every event).
+
+    track_peak_pressure: keep every pore's largest pressure over all events (the
+    flow engine then computes the full field at every event).
     """
 
     every: int = 1
     pressure_tol: float | None = None
     max_radius_step: float = 0.05
     refine: bool = True
+    track_peak_pressure: bool = False
 
     def __post_init__(self) -> None:
         if self.every < 1:
@@ -56,7 +60,7 @@ class CouplingPolicy:
 
     @property
     def needs_pressure_every_event(self) -> bool:
-        return self.pressure_tol is not None
+        return self.pressure_tol is not None or self.track_peak_pressure
 
 
 @dataclass
@@ -95,6 +99,8 @@ class CoupledOutcome:
     breakthrough: bool = False
     stop_reason: str = ""
     invasion_event: NDArray[np.int64] | None = None
+    peak_pressure: FloatArray | None = None
+    """Every pore's largest pressure over all events, Pa (with track_peak_pressure)."""
 
 
 def couple(
@@ -152,11 +158,16 @@ def couple(
             out.stop_reason = f"max_events = {max_events} reached before breakthrough"
             break
         t0 = time.perf_counter()
-        want_p = deformable and (policy.needs_pressure_every_event or since + 1 >= every)
+        want_p = policy.track_peak_pressure or (
+            deformable and (policy.needs_pressure_every_event or since + 1 >= every)
+        )
         ev = engine.step(want_pressure=want_p or (engine.events + 1) % save_every == 0)
         out.flow_s += time.perf_counter() - t0
         out.flow_iterations += ev.iterations
         invasion_event[ev.pore] = ev.index
+        if policy.track_peak_pressure:
+            peak = engine.pressure if out.peak_pressure is None else out.peak_pressure
+            out.peak_pressure = np.maximum(peak, engine.pressure)
         since += 1
         coupled = False
         if deformable:

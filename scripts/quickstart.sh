@@ -10,4 +10,5 @@ out=${2:-runs/$case_id}
 # after switching to an editable one would shadow it as a namespace package.
 "$PY" -m pip install -q -e .
 # -P: find hmpnm through its installation, as a user's own scripts would.
-"$PY" -P -m hmpnm run "$case_id" --backend spring --out "$out"
+# --overwrite: running this again replaces its own earlier output (never other files).
+"$PY" -P -m hmpnm run "$case_id" --backend spring --out "$out" --overwrite

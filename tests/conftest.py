@@ -57,8 +57,9 @@ def relaxed(names, spec, forces) -> dict:
 def run_cli(
     *args: str, cwd: Path | None = None, timeout: float = 600
 ) -> subprocess.CompletedProcess:
-    """Run ``python -m hmpnm ARGS`` in a fresh process, capturing its output."""
-    env = dict(os.environ, PYTHONWARNINGS="ignore")
+    """Run ``python -m hmpnm ARGS`` in a fresh process, capturing its output (warnings
+    are not silenced: a warning on stderr is part of what a user sees)."""
+    env = dict(os.environ)
     return subprocess.run(
         [sys.executable, "-m", "hmpnm", *args],
         capture_output=True,
@@ -75,14 +76,12 @@ def cli():
 
 
 def _engine_missing(marker: str) -> str | None:
-    """Why an engine marker's engine is absent here (None if present)."""
+    """Why an engine marker's engine is absent here (None if present).  Only an engine
+    that is not installed skips; a backend that fails to import is a failure."""
     from hmpnm.backends import get
 
     name = {"requires_yade": "yade", "requires_liggghts": "liggghts"}[marker]
-    try:
-        cls = get(name)
-    except Exception as exc:
-        return str(exc)
+    cls = get(name)
     return None if cls.available() else cls.unavailable_reason()
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import functools
 import json
 import os
 import tempfile
@@ -11,6 +12,22 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+
+@functools.cache
+def _umask() -> int:
+    # The only portable way to read the umask is to set it; done once, at first use.
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def apply_umask(path: str | Path) -> None:
+    """Give ``path`` the mode a plain ``open``/``mkdir`` would have (0644 / 0755 under
+    umask 022): mkstemp and mkdtemp make private 0600 / 0700 ones."""
+    p = Path(path)
+    base = 0o777 if p.is_dir() else 0o666
+    os.chmod(p, base & ~_umask())
 
 
 @contextlib.contextmanager
@@ -23,6 +40,7 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     tmp_path = Path(tmp)
     try:
         yield tmp_path
+        apply_umask(tmp_path)
         os.replace(tmp_path, path)
     finally:
         if tmp_path.exists():

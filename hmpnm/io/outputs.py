@@ -6,9 +6,6 @@ place at the end, so an interrupted write leaves no half-written output.
 
 from __future__ import annotations
 
-import os
-import shutil
-import tempfile
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
 from xml.sax.saxutils import quoteattr
@@ -16,6 +13,7 @@ from xml.sax.saxutils import quoteattr
 import numpy as np
 
 from .atomic import write_json
+from .outdir import check_target, replacing
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -36,23 +34,19 @@ class RunOutputs(Protocol):
     def history(self) -> pd.DataFrame: ...
 
 
-def _replace_dir(tmp: Path, out: Path) -> None:
-    """Move the finished folder ``tmp`` to ``out``, replacing an old one."""
-    if out.exists():
-        old = out.with_name(f".{out.name}.old-{os.getpid()}")
-        os.replace(out, old)
-        os.replace(tmp, out)
-        shutil.rmtree(old, ignore_errors=True)
-    else:
-        os.replace(tmp, out)
-
-
-def write_run(result: RunOutputs, out: Path, figures: bool = True, vtk: bool = True) -> dict:
-    """Write every output of ``result`` into the folder ``out``; return their paths."""
+def write_run(
+    result: RunOutputs,
+    out: Path,
+    figures: bool = True,
+    vtk: bool = True,
+    overwrite: bool = False,
+) -> dict:
+    """Write every output of ``result`` into the folder ``out``, whole or not at all;
+    return their paths.  ``out`` must be new, empty, or (with ``overwrite``) an
+    earlier run output (:func:`hmpnm.io.outdir.check_target`)."""
     out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
-    try:
+    check_target(out, "run", overwrite=overwrite)
+    with replacing(out, "run") as tmp:
         write_json(tmp / "summary.json", result.summary)
         result.history.to_csv(tmp / "history.csv", index=False)
         np.savez_compressed(tmp / "fields.npz", **result.fields)
@@ -67,10 +61,6 @@ def write_run(result: RunOutputs, out: Path, figures: bool = True, vtk: bool = T
             from . import figures as figs
 
             figs.run_figures(result, tmp / "figures")
-        _replace_dir(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     paths = {
         "summary": out / "summary.json",
         "history": out / "history.csv",
@@ -118,6 +108,21 @@ def snapshot_polydata(network: Network, snap: Snapshot, initial_positions: np.nd
     return mesh
 
 
+def _write_vtp(mesh, path: Path) -> None:
+    """A PolyData as a .vtp file: VTK writes into memory and Python writes the bytes,
+    so a full disk is an OSError here, never a native abort inside VTK."""
+    from vtkmodules.vtkIOXML import vtkXMLPolyDataWriter
+
+    writer = vtkXMLPolyDataWriter()
+    writer.SetInputData(mesh)
+    writer.SetDataModeToBinary()
+    writer.SetWriteToOutputString(True)
+    if not writer.Write():
+        raise OSError(f"VTK could not serialize {path.name}")
+    with open(path, "wb") as fh:
+        fh.write(writer.GetOutputString().encode("ascii"))
+
+
 def write_vtk_series(
     folder: Path, network: Network, snapshots: list[Snapshot], initial_positions: np.ndarray
 ) -> Path:
@@ -126,7 +131,7 @@ def write_vtk_series(
     entries = []
     for k, snap in enumerate(snapshots):
         name = f"step_{k:04d}_event_{snap.event:06d}.vtp"
-        snapshot_polydata(network, snap, initial_positions).save(folder / name)
+        _write_vtp(snapshot_polydata(network, snap, initial_positions), folder / name)
         entries.append((snap.time, name))
     lines = [
         '<?xml version="1.0"?>',

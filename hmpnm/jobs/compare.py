@@ -9,8 +9,10 @@ from typing import Any
 import numpy as np
 
 from ..backends import get as get_backend
+from ..backends import names as backend_names
 from ..case import Case, resolve
 from ..errors import CaseError
+from ..io.outdir import check_target, replacing
 from ..physics import displacement_rmsd
 from .run import run
 
@@ -20,12 +22,15 @@ def compare(
     backends: list[str],
     *,
     out: str | Path | None = None,
+    overwrite: bool = False,
     coupling_every: int | None = None,
     progress: Callable[[str], None] | None = None,
     **run_options: Any,
 ) -> dict[str, Any]:
-    """Run ``case`` on each backend with the same coupling interval and compare the
-    grains' final displacement fields.  Returns {"table": DataFrame, "results": {...}}.
+    """Run ``case`` on each backend at exactly the same coupling interval (never
+    refined) and compare the grains' final displacement fields.  Returns
+    {"table": DataFrame, "results": {...}}; with ``out``, compare.csv and
+    compare.png are written there, whole or not at all.
 
     The interval is ``coupling_every``, else the case's, else the largest default
     of the backends compared (so that only the mechanics differs).
@@ -35,6 +40,13 @@ def compare(
     case = resolve(case)
     if not backends:
         raise CaseError("compare: name at least one backend")
+    unknown = [b for b in backends if b not in backend_names()]
+    if unknown:
+        raise CaseError(
+            f"compare: unknown backend {unknown[0]!r}; known: {', '.join(backend_names())}"
+        )
+    if out is not None:
+        check_target(out, "compare", overwrite=overwrite)
     classes = {b: get_backend(b) for b in backends}
     every = coupling_every or case.run.coupling_every
     if every is None:
@@ -43,7 +55,10 @@ def compare(
     for b in backends:
         if progress:
             progress(b)
-        results[b] = run(case, backend=b, coupling_every=every, **run_options)
+        # refine_coupling=False: every backend runs exactly this interval.
+        results[b] = run(
+            case, backend=b, coupling_every=every, refine_coupling=False, **run_options
+        )
     ref = results[backends[0]]
     u_ref = ref.fields["grain_displacement_m"]
     umax_ref = float(np.hypot(*u_ref.T).max())
@@ -55,7 +70,8 @@ def compare(
         rows.append(
             {
                 "backend": b,
-                "coupling_every": every,
+                "coupling_every": s["coupling_every_final"],
+                "valid": s["valid"],
                 "max_displacement_m": s["max_displacement_m"],
                 "final_max_displacement_m": float(np.hypot(*u.T).max()),
                 f"rmsd_vs_{backends[0]}_m": rmsd,
@@ -75,14 +91,11 @@ def compare(
     info: dict[str, Any] = {"table": table, "results": results}
     if out is not None:
         from ..io import figures
-        from ..io.atomic import atomic_path
 
         out = Path(out)
-        out.mkdir(parents=True, exist_ok=True)
-        with atomic_path(out / "compare.csv") as tmp:
-            table.to_csv(tmp)
-        info["figure"] = figures.save(
-            figures.compare_fields(case.case_id, results), out / "compare.png"
-        )
+        with replacing(out, "compare") as tmp:
+            table.to_csv(tmp / "compare.csv")
+            figures.save(figures.compare_fields(case.case_id, results), tmp / "compare.png")
+        info["figure"] = out / "compare.png"
         info["csv"] = out / "compare.csv"
     return info

@@ -7,7 +7,8 @@ From a case's dimensionless numbers (MODEL.md §8) and the regime map:
   dynamic engine would only reproduce IP's order, event for event;
 - rigid grains when both Pc/Pfrac and Pv/Pfrac are far below the deformation
   bounds (by ``rigid_margin``) — and the run is then checked: one spring solve
-  under the run's largest pressure field must move no grain more than
+  under every pore's largest pressure over the run (a running maximum kept at
+  every event) must move no grain more than
   ``rigid_check_fraction`` of the deformation threshold, else the case is run
   again on the spring backend;
 - the spring backend otherwise, its mechanics solved whenever some pore pressure

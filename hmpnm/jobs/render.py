@@ -13,6 +13,7 @@ from ..backends.base import Backend, pack_spec
 from ..case import Case, resolve
 from ..errors import CaseError
 from ..io.atomic import write_text
+from ..io.outdir import check_target, replacing
 from ..network import from_case
 from ..physics import pore_forces
 from .run import run
@@ -49,15 +50,19 @@ def render(
     out: str | Path = "dem_input",
     event: int | None = None,
     standalone_steps: int = 20000,
+    overwrite: bool = False,
 ) -> dict[str, Path]:
     """Write the standalone DEM input of ``case`` for ``backend`` into ``out``: the
     script or deck, and the fluid forces it applies (those of the spring run at
-    ``event``, default breakthrough).  Returns the written paths by role."""
+    ``event``, default breakthrough).  ``out`` must be new, empty, or an earlier
+    render output (replaced only with ``overwrite``); the files appear together.
+    Returns the written paths by role."""
     case = resolve(case)
     cls = get_backend(backend) if backend in backend_names() else None
     if cls is None or not _has_standalone(cls):
         known = ", ".join(renderable_backends())
         raise CaseError(f"render: backend {backend!r} has no DEM input; known: {known}")
+    check_target(out, "render", overwrite=overwrite)
     network = from_case(case)
     spec = pack_spec(network, case)
     forces, note = fluid_forces_at(case, event)
@@ -65,5 +70,7 @@ def render(
         spec, case_id=case.case_id, forces=forces, forces_note=note, steps=standalone_steps
     )
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    return {f.role: write_text(out / f.name, f.text) for f in files}
+    with replacing(out, "render") as tmp:
+        for f in files:
+            write_text(tmp / f.name, f.text)
+    return {f.role: out / f.name for f in files}

@@ -18,9 +18,11 @@ from ..case import Case, resolve
 from ..coupling import CoupledOutcome, CouplingPolicy, couple
 from ..errors import BackendUnavailable
 from ..flow import DynamicDrainage, QuasiStaticDrainage, permeability
+from ..io.outdir import check_target
 from ..network import Network, from_case
-from ..physics import deformation_threshold
+from ..physics import deformation_threshold, initial_contraction
 from ..physics import dimensionless as dl
+from ..physics.validity import validity_reasons
 from . import fidelity
 
 #: The [run] settings that :func:`run` and :func:`hmpnm.jobs.sweep.sweep` take as keywords.
@@ -56,11 +58,15 @@ class RunResult:
 
         return pd.DataFrame(self.outcome.history)
 
-    def write(self, out: str | Path, figures: bool = True, vtk: bool = True) -> dict[str, Path]:
-        """Write summary.json, history.csv, fields.npz, vtk/ and figures/ into ``out``."""
+    def write(
+        self, out: str | Path, figures: bool = True, vtk: bool = True, overwrite: bool = False
+    ) -> dict[str, Path]:
+        """Write summary.json, history.csv, fields.npz, vtk/ and figures/ into the folder
+        ``out``, whole or not at all.  ``out`` must be new or empty, or an earlier run
+        output, replaced only with ``overwrite``; a folder of anything else is refused."""
         from ..io.outputs import write_run
 
-        return write_run(self, Path(out), figures=figures, vtk=vtk)
+        return write_run(self, Path(out), figures=figures, vtk=vtk, overwrite=overwrite)
 
 
 def drainage_inputs(case: Case) -> dict[str, float]:
@@ -99,14 +105,19 @@ def run(
     fidelity: str | None = None,
     refine_coupling: bool = True,
     out: str | Path | None = None,
+    overwrite: bool = False,
+    track_peak_pressure: bool = False,
 ) -> RunResult:
     """Run one case to breakthrough on a mechanics backend (default: the case's,
     "spring" unless it says otherwise) and return its :class:`RunResult`.
 
     Keyword arguments override the case's [run] settings.  With ``out`` the
-    outputs are also written there.  ``fidelity="auto"`` lets
+    outputs are also written there (checked before the run: a new or empty folder,
+    or an earlier run output with ``overwrite``).  ``fidelity="auto"`` lets
     :mod:`hmpnm.jobs.fidelity` choose flow mode, backend and coupling.  With
     ``refine_coupling`` a too-coarse coupling interval is halved as the run goes.
+    ``track_peak_pressure`` keeps every pore's largest pressure over the run
+    (``result.outcome.peak_pressure``).
     """
     case = with_overrides(
         resolve(case),
@@ -117,6 +128,8 @@ def run(
         max_events=max_events,
         fidelity=fidelity,
     )
+    if out is not None:
+        check_target(out, "run", overwrite=overwrite)
     if case.run.fidelity == "auto":
         return _run_auto(
             case,
@@ -125,6 +138,7 @@ def run(
             backend_options=backend_options,
             conductance_tol=conductance_tol,
             out=out,
+            overwrite=overwrite,
         )
     t_start = time.perf_counter()
     cls = get_backend(case.run.backend)
@@ -138,6 +152,7 @@ def run(
         every=case.run.coupling_every,
         pressure_tol=case.run.coupling_pressure_tol_Pa,
         refine=refine_coupling,
+        track_peak_pressure=track_peak_pressure,
     )
     network = from_case(case)
     engine = make_engine(case, network, conductance_tol)
@@ -158,7 +173,7 @@ def run(
     fields = final_fields(network, outcome)
     result = RunResult(case=case, network=network, summary=summary, outcome=outcome, fields=fields)
     if out is not None:
-        result.write(out)
+        result.write(out, overwrite=overwrite)
     return result
 
 
@@ -199,6 +214,25 @@ def summarize(
         case.grains.effective_modulus_Pa, a, case.grains.confining_stress_Pa, "medium"
     )
     last = hist[-1] if hist else {}
+    h0 = initial_contraction(a, case.grains.effective_modulus_Pa, case.grains.confining_stress_Pa)
+    max_overlap = max(outcome.max_overlap, h0)
+    f = outcome.final
+    reasons = validity_reasons(
+        radius=a,
+        domain_size=network.n * network.spacing,
+        max_overlap=max_overlap,
+        max_displacement=outcome.max_displacement,
+        fractured=outcome.fractured,
+        inlet_pressure=[r["inlet_pressure_Pa"] for r in hist],
+        arrays={
+            "pore pressures": f.pressure,
+            "saturation": f.saturation,
+            "grain positions": f.positions,
+            "throat radii": f.throat_radius,
+            "inlet pressure history": [r["inlet_pressure_Pa"] for r in hist],
+            "max |u| history": [r["max_displacement_m"] for r in hist],
+        },
+    )
     return {
         "hmpnm_version": __version__,
         "case_id": case.case_id,
@@ -239,11 +273,13 @@ def summarize(
         "deformation_threshold_m": threshold,
         "deformed": bool(outcome.max_displacement >= threshold),
         "fractured": bool(outcome.fractured),
-        "max_overlap_m": outcome.max_overlap,
-        "max_overlap_over_radius": outcome.max_overlap / a,
+        "max_overlap_m": max_overlap,
+        "max_overlap_over_radius": max_overlap / a,
         # Hertz theory is for small overlaps; past a grain radius the answer is only
         # the model's, not a grain pack's.
-        "overlap_beyond_radius": bool(outcome.max_overlap > a),
+        "overlap_beyond_radius": bool(max_overlap > a),
+        "valid": not reasons,
+        "validity_reasons": reasons,
         "rearranged": bool(outcome.rearranged),
         "rearranged_at": outcome.rearranged_at,
         # Coupling steps that changed a throat radius by more than the bound: the
@@ -268,14 +304,16 @@ def summarize(
 
 def _run_auto(case: Case, **kw: Any) -> RunResult:
     """fidelity "auto": run the least model, check a rigid choice, escalate if needed."""
-    out = kw.pop("out")
+    out, overwrite = kw.pop("out"), kw.pop("overwrite")
     t0 = time.perf_counter()
     chosen, record, tol = fidelity.choose(case)
     tol = max(tol, kw.pop("conductance_tol"))
-    result = run(chosen, conductance_tol=tol, **kw)
-    if record["backend"] == "rigid":
-        pressures = [snap.pressure for snap in result.outcome.snapshots]
-        u_est = fidelity.rigid_check(result.network, chosen, pressures)
+    rigid = record["backend"] == "rigid"
+    result = run(chosen, conductance_tol=tol, track_peak_pressure=rigid, **kw)
+    if rigid:
+        # The one-way check loads the pack with every pore's largest pressure of the
+        # run (a running maximum over all events, not the saved snapshots).
+        u_est = fidelity.rigid_check(result.network, chosen, [result.outcome.peak_pressure])
         threshold = result.summary["deformation_threshold_m"]
         record["rigid_check_max_displacement_m"] = u_est
         limit = fidelity.DEFAULT.rigid_check_fraction
@@ -297,5 +335,5 @@ def _run_auto(case: Case, **kw: Any) -> RunResult:
     result.summary["fidelity"] = record
     result.summary["wall_time_s"]["total"] = record["wall_s"]
     if out is not None:
-        result.write(out)
+        result.write(out, overwrite=overwrite)
     return result

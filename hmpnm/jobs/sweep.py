@@ -84,7 +84,8 @@ def run_case_row(
     try:
         result = run(case, **run_options)
         if run_dir is not None:
-            result.write(run_dir, figures=write_figures, vtk=write_vtk)
+            # The sweep owns runs/: a changed case replaces its earlier run folder.
+            result.write(run_dir, figures=write_figures, vtk=write_vtk, overwrite=True)
         s = result.summary
         row["status"] = "ok"
         row["error"] = ""

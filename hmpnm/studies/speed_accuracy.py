@@ -28,6 +28,7 @@ from ..backends import get as get_backend
 from ..case import paper
 from ..io import figures
 from ..io.figures import ERROR_FLOOR
+from ..io.outdir import check_target, replacing
 from ..jobs.run import run
 from ..physics import dimensionless as dl
 from ..physics import displacement_rmsd
@@ -141,10 +142,14 @@ def study(
     spring: list[Method] | None = None,
     dem: list[Method] | None = None,
     progress: Callable[[str], None] | None = None,
+    overwrite: bool = False,
 ) -> pd.DataFrame:
-    """Run every method on every case; write speed_accuracy.csv and .png into ``out``."""
+    """Run every method on every case; write speed_accuracy.csv and .png into ``out``
+    (new, empty, or an earlier chart output replaced with ``overwrite``), together.
+    A run outside the model's validity is kept in the table with ``valid`` False and
+    its reasons, drawn apart and never on a Pareto front or chosen as best."""
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    check_target(out, "chart", overwrite=overwrite)
     families = [("spring", n_spring, spring if spring is not None else spring_methods())]
     dem_list = dem if dem is not None else dem_methods()
     dem_list = [m for m in dem_list if get_backend(m.backend).available()]
@@ -190,21 +195,28 @@ def study(
                         coupling_steps=s["coupling_steps"],
                         deformed=s["deformed"],
                         rearranged=s["rearranged"],
+                        valid=s["valid"],
+                        validity_reasons="; ".join(s["validity_reasons"]),
                     )
                 rows.append(row)
     table = pd.DataFrame(rows)
+    if "valid" not in table:
+        table["valid"] = False
+    table["valid"] = table["valid"].fillna(False).astype(bool)
     table["pareto"] = False
-    for _, grp in table[table["failed"] == ""].groupby(["case", "family"]):
+    for _, grp in table[(table["failed"] == "") & table["valid"]].groupby(["case", "family"]):
         pts = np.column_stack([grp["wall_s"], np.maximum(grp["error"], ERROR_FLOOR)])
         table.loc[grp.index[pareto(pts)], "pareto"] = True
-    table.to_csv(out / "speed_accuracy.csv", index=False)
-    figures.save(figures.speed_accuracy_chart(table), out / "speed_accuracy.png")
+    with replacing(out, "chart") as tmp:
+        table.to_csv(tmp / "speed_accuracy.csv", index=False)
+        figures.save(figures.speed_accuracy_chart(table), tmp / "speed_accuracy.png")
     return table
 
 
 def best_per_regime(table: pd.DataFrame, tolerance: float = 0.05) -> pd.DataFrame:
     """The fastest method within ``tolerance`` error of its reference, per case and family."""
-    ok = table[(table["failed"] == "") & (table["error"] <= tolerance)]
+    valid = table["valid"] if "valid" in table else True
+    ok = table[(table["failed"] == "") & valid & (table["error"] <= tolerance)]
     idx = ok.groupby(["case", "family"])["wall_s"].idxmin()
     cols = ["case", "regime", "family", "method", "wall_s", "error", "err_max_u"]
     return ok.loc[idx, cols].reset_index(drop=True)

@@ -32,9 +32,15 @@ def speed_accuracy_chart(table) -> Figure:
     for ax, ((family, case), grp) in zip(axes.ravel(), panels, strict=False):
         err = np.maximum(grp["error"].to_numpy(dtype=float), ERROR_FLOOR)
         wall = grp["wall_s"].to_numpy(dtype=float)
-        for m, w, e in zip(grp["method"], wall, err, strict=True):
+        valid = grp["valid"].to_numpy(dtype=bool) if "valid" in grp else np.ones(len(grp), bool)
+        for m, w, e, ok in zip(grp["method"], wall, err, valid, strict=True):
             mk, col = style[m]
-            ax.scatter(w, e, marker=mk, color=col, s=40, edgecolors="k", linewidths=0.4, zorder=3)
+            if ok:
+                ax.scatter(
+                    w, e, marker=mk, color=col, s=40, edgecolors="k", linewidths=0.4, zorder=3
+                )
+            else:  # outside the model's validity: drawn apart, never on the front
+                ax.scatter(w, e, marker="x", color="grey", s=40, zorder=3)
         front = grp["pareto"].to_numpy(dtype=bool)
         order = np.argsort(wall[front])
         ax.plot(wall[front][order], err[front][order], "k--", lw=0.8, zorder=2)
@@ -55,6 +61,10 @@ def speed_accuracy_chart(table) -> Figure:
         for m in methods
     ]
     handles.append(plt.Line2D([], [], color="k", ls="--", label="Pareto front"))
+    if "valid" in t and not t["valid"].all():
+        handles.append(
+            plt.Line2D([], [], marker="x", color="grey", ls="", label="outside model validity")
+        )
     fig.legend(handles=handles, loc="lower center", ncol=4, fontsize=7, frameon=False)
     fig.suptitle(
         "Speed against accuracy (error: worst of max |u|, RMSD, saturation, "

@@ -1,0 +1,109 @@
+"""When a run's answer is outside what the model can mean.
+
+A result is kept but flagged (``"valid": false`` and the reasons in
+summary.json, exit 3 from the CLI, counted apart by sweeps, the report and the
+chart) when any of these holds:
+
+- a value is NaN or infinite (pressures, positions, radii, saturation, history);
+- a contact overlap exceeds the range of Hertz's law: more than
+  ``overlap_over_radius`` grain radii (past it two grain centres are closer than
+  1.5 radii — nothing of a small-strain contact law is left);
+- the largest grain displacement exceeds ``displacement_over_domain`` of the
+  domain's side: the lattice model is a small-strain model of a confined pack;
+- a fractured pack (a contact opened) moved a grain by more than
+  ``displacement_over_diameter_open`` grain diameters: the grain has left its
+  lattice neighbours, so the throats it was supposed to flank no longer exist;
+- the inlet pressure see-saws: ``oscillation_events`` or more consecutive
+  event pairs jump by more than a factor ``oscillation_factor`` up then down
+  (or down then up) — the coupled problem has no steady answer at that
+  interval, only the staggered scheme's oscillation.
+
+The limits are parameters; their defaults and the measurements behind them are
+in docs/stability.md.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+
+@dataclass(frozen=True, kw_only=True)
+class ValidityLimits:
+    """Where the model's answer stops meaning anything (see the module docstring)."""
+
+    overlap_over_radius: float = 0.5
+    displacement_over_domain: float = 0.25
+    displacement_over_diameter_open: float = 1.0
+    oscillation_factor: float = 3.0
+    oscillation_events: int = 5
+
+
+DEFAULT_LIMITS = ValidityLimits()
+
+
+def oscillations(inlet_pressure: ArrayLike, factor: float) -> int:
+    """Longest run of consecutive see-saw steps of the inlet pressure: steps that change
+    it by more than ``factor`` (up or down), each reversing the previous one."""
+    p = np.asarray(inlet_pressure, dtype=float)
+    p = p[np.isfinite(p) & (p > 0)]
+    if p.size < 3:
+        return 0
+    lr = np.diff(np.log(p))
+    big = np.abs(lr) > np.log(factor)
+    flip = big[1:] & big[:-1] & (np.sign(lr[1:]) != np.sign(lr[:-1]))
+    longest = run = 0
+    for f in flip:
+        run = run + 1 if f else 0
+        longest = max(longest, run)
+    return longest
+
+
+def validity_reasons(
+    *,
+    radius: float,
+    domain_size: float,
+    max_overlap: float,
+    max_displacement: float,
+    fractured: bool,
+    inlet_pressure: ArrayLike,
+    arrays: Mapping[str, ArrayLike],
+    limits: ValidityLimits = DEFAULT_LIMITS,
+) -> list[str]:
+    """Why a run's result is outside the model's validity (empty: it is within).
+
+    radius: grain radius a, m; domain_size: the lattice's side, m; max_overlap and
+    max_displacement: the run's largest contact overlap and grain displacement, m;
+    inlet_pressure: per event, Pa; arrays: every field to check for NaN / inf."""
+    reasons = []
+    bad = [name for name, a in arrays.items() if not np.all(np.isfinite(np.asarray(a)))]
+    scalars = {"max_overlap": max_overlap, "max_displacement": max_displacement}
+    bad += [name for name, v in scalars.items() if not np.isfinite(v)]
+    if bad:
+        reasons.append(f"non-finite values in {', '.join(bad)}")
+    if max_overlap > limits.overlap_over_radius * radius:
+        reasons.append(
+            f"contact overlap {max_overlap / radius:.3g} grain radii exceeds Hertz's range "
+            f"(≤ {limits.overlap_over_radius:g} radii)"
+        )
+    if max_displacement > limits.displacement_over_domain * domain_size:
+        reasons.append(
+            f"max |u| {max_displacement * 1e3:.4g} mm is {max_displacement / domain_size:.3g} "
+            f"of the domain (≤ {limits.displacement_over_domain:g} for a small-strain pack)"
+        )
+    d = 2.0 * radius
+    if fractured and max_displacement > limits.displacement_over_diameter_open * d:
+        reasons.append(
+            f"a fractured pack moved a grain {max_displacement / d:.3g} grain diameters "
+            f"(≤ {limits.displacement_over_diameter_open:g} once contacts open)"
+        )
+    swings = oscillations(inlet_pressure, limits.oscillation_factor)
+    if swings >= limits.oscillation_events:
+        reasons.append(
+            f"inlet pressure oscillates: {swings} consecutive swings by more than a factor "
+            f"{limits.oscillation_factor:g}"
+        )
+    return reasons
