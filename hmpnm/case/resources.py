@@ -15,13 +15,12 @@ from pathlib import Path
 
 @cache
 def _root(package: str, folder: str) -> Path:
-    try:
-        return Path(str(resources.files(package)))
-    except ModuleNotFoundError:
-        source = Path(__file__).resolve().parents[2] / folder
-        if source.is_dir():
-            return source
-        raise
+    # A source checkout first: an editable install elsewhere maps the package to
+    # *its* tree, which would pair this checkout's code with another's templates.
+    top = Path(__file__).resolve().parents[2]
+    if (top / "pyproject.toml").is_file() and (top / folder / "__init__.py").is_file():
+        return top / folder
+    return Path(str(resources.files(package)))
 
 
 def data_path(name: str) -> Path:
