@@ -125,17 +125,18 @@ class LiggghtsBackend(DemBackend):
     ) -> list[InputFile]:
         """deck.in (run it with ``liggghts -in deck.in``), its lattice.data and the
         forces.in it includes; the deck runs ``steps`` DEM steps."""
-        from .templates import render_liggghts
+        from .templates import comment_text, lmp_value, render_liggghts
 
         files = render_liggghts(
             spec, "standalone", case_id=case_id, deck_name="deck.in",
             forces_file="forces.in", forces_note=forces_note, positions_file="positions.dump",
             standalone_steps=steps,
         )  # fmt: skip
-        lines = [f"# fluid forces, N: {forces_note}"]
+        f = cls._check_forces(forces, spec)
+        lines = [f"# fluid forces, N: {comment_text(forces_note, 'lmp', 'forces_note')}"]
         lines += [
-            f"set atom {k + 1} property/atom fluidF {fx!r} {fy!r}"
-            for k, (fx, fy) in enumerate(forces)
+            f"set atom {k + 1} property/atom fluidF {lmp_value(fx)} {lmp_value(fy)}"
+            for k, (fx, fy) in enumerate(f.tolist())
         ]
         return [
             InputFile(role="forces", name="forces.in", text="\n".join(lines) + "\n"),

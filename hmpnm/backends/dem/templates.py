@@ -1,8 +1,29 @@
 """DEM inputs rendered from the jinja2 templates in dem_templates/ (StrictUndefined:
-a missing value is an error, never an empty string)."""
+a missing value is an error, never an empty string).
+
+Every value reaches a template through a filter of its target, and nothing else can
+reach the output (a template that prints an unfiltered value fails to render):
+
+- YADE (``yade_*.j2``, Python): ``py`` writes a Python literal (str, int, float,
+  bool, None or a list of them; strings as escaped ASCII literals);
+- LIGGGHTS (``liggghts_*.j2``): ``lmp`` writes a number, or a token that matches
+  :data:`LMP_TOKEN` (file names, style keywords);
+- both: ``comment`` makes free text safe inside a ``#`` comment (no line breaks or
+  other control characters; for LIGGGHTS also none of ``$ & " '``, which its
+  parser reads; for Python no source-encoding declaration).
+
+Before rendering, :func:`render` checks the whole context: every value but the
+free-text fields (:data:`TEXT_FIELDS`) must be rendered as it is, so a file name
+or token the target cannot hold is refused (a :class:`BackendError` naming the
+field), never silently altered.
+"""
 
 from __future__ import annotations
 
+import math
+import numbers
+import re
+import unicodedata
 from functools import cache
 from typing import Any
 
@@ -17,27 +38,181 @@ from ..base import PackSpec
 #: it sets the time step), kg/m³.
 DENSITY = 2650.0
 
+#: What a string rendered into a LIGGGHTS command may be: no space, quote, ``#``,
+#: ``$`` or ``&`` (comment, variable, continuation), nothing its parser reads.
+LMP_TOKEN = re.compile(r"[A-Za-z0-9_.+-]+")
+#: Context fields that are free text, shown inside comments only (made safe there).
+TEXT_FIELDS = frozenset({"case_id", "forces_note"})
+#: Characters the LIGGGHTS parser interprets even inside a comment line.
+_LMP_SPECIAL = frozenset("$&\"'")
+#: A Python source-encoding declaration (honoured in a comment on line 1 or 2).
+_PY_CODING = re.compile(r"coding([:=])")
+#: Each template family's target language.
+_TARGETS = {"yade": "py", "liggghts": "lmp"}
 
-@cache
-def environment():
+
+class _Rendered(str):
+    """Text a filter made for its target: the only kind of value a template prints."""
+
+
+def _defined(value: Any, what: str) -> Any:
+    """``value``, or jinja2's own UndefinedError naming a missing variable."""
     import jinja2
 
-    return jinja2.Environment(
+    if isinstance(value, jinja2.Undefined):
+        str(value)  # StrictUndefined raises here
+        raise BackendError(f"{what}: undefined")
+    return value
+
+
+def _scalar(value: Any, what: str) -> Any:
+    """``value`` as a plain Python str, int, float, bool or None (numpy scalars
+    converted); a non-finite number or another type is refused."""
+    value = _defined(value, what)
+    if value is None or isinstance(value, (str, bool)):
+        return value
+    if isinstance(value, np.bool_):
+        return bool(value)
+    if isinstance(value, numbers.Integral):
+        return int(value)
+    if isinstance(value, numbers.Real):
+        x = float(value)
+        if not math.isfinite(x):
+            raise BackendError(f"{what}: {x!r} is not a finite number")
+        return x
+    raise BackendError(f"{what}: a {type(value).__name__} cannot be rendered into a DEM input")
+
+
+def _py_str(text: str) -> str:
+    """A double-quoted, ASCII-only Python literal of ``text`` (``ascii()``'s escapes)."""
+    lit = ascii(text)
+    if lit[0] == "'":  # ascii() chose single quotes: re-quote with double quotes
+        lit = '"' + lit[1:-1].replace("\\'", "'").replace('"', '\\"') + '"'
+    return lit
+
+
+def py_literal(value: Any, what: str = "value") -> str:
+    """Filter ``py``: ``value`` as a Python literal (str, int, float, bool, None or
+    a list / tuple of them, rendered as a list)."""
+    if isinstance(_defined(value, what), (list, tuple)):
+        items = [py_literal(v, f"{what}[{i}]") for i, v in enumerate(value)]
+        return _Rendered("[" + ", ".join(items) + "]")
+    v = _scalar(value, what)
+    return _Rendered(_py_str(v) if isinstance(v, str) else repr(v))
+
+
+def lmp_value(value: Any, what: str = "value") -> str:
+    """Filter ``lmp``: a number (its repr), a bool (yes / no) or a token matching
+    :data:`LMP_TOKEN`; anything else is refused."""
+    v = _scalar(value, what)
+    if isinstance(v, bool):
+        return _Rendered("yes" if v else "no")
+    if isinstance(v, (int, float)):
+        return _Rendered(repr(v))
+    if isinstance(v, str) and LMP_TOKEN.fullmatch(v):
+        return _Rendered(v)
+    raise BackendError(
+        f"{what}: {v!r} is not a LIGGGHTS number or token (letters, digits, _ . + -)"
+    )
+
+
+def comment_text(value: Any, target: str, what: str = "value") -> str:
+    """Filter ``comment``: free text made safe inside a ``#`` comment of ``target``
+    ("py" or "lmp"): line breaks and other whitespace controls become spaces, other
+    control, format, surrogate and unassigned characters (and for LIGGGHTS
+    ``$ & " '``) become ``?``; in Python, ``coding:`` loses its meaning."""
+    value = _defined(value, what)
+    if isinstance(value, bool) or not isinstance(value, (str, int, float)):
+        raise BackendError(f"{what}: a {type(value).__name__} is not text for a comment")
+    if not isinstance(value, str):
+        return _Rendered(lmp_value(value, what) if target == "lmp" else py_literal(value, what))
+    out = []
+    for ch in value:
+        cat = unicodedata.category(ch)
+        if cat[0] == "C" or cat in ("Zl", "Zp") or (target == "lmp" and ch in _LMP_SPECIAL):
+            out.append(" " if ch.isspace() else "?")
+        else:
+            out.append(ch)
+    text = "".join(out)
+    if target == "py":
+        text = _PY_CODING.sub(r"coding \1", text)
+    return _Rendered(text)
+
+
+def _finalize(value: Any) -> Any:
+    if type(value) is not _Rendered:
+        raise BackendError(f"the template prints {value!r} without a py / lmp / comment filter")
+    return value
+
+
+@cache
+def environment(target: str = "py"):
+    """The jinja2 environment of a target ("py" or "lmp"), holding its filters only."""
+    import jinja2
+
+    env = jinja2.Environment(
         loader=jinja2.FileSystemLoader(str(template_dir())),
         undefined=jinja2.StrictUndefined,
         keep_trailing_newline=True,
         autoescape=False,
+        finalize=_finalize,
     )
+    if target == "py":
+        env.filters["py"] = py_literal
+    else:
+        env.filters["lmp"] = lmp_value
+    env.filters["comment"] = lambda v: comment_text(v, target)
+    return env
+
+
+def _target(name: str) -> str:
+    target = _TARGETS.get(name.split("_", 1)[0])
+    if target is None:
+        raise BackendError(f"template {name}: unknown target (expected yade_* or liggghts_*)")
+    return target
+
+
+def _check_value(value: Any, what: str, target: str) -> None:
+    if isinstance(value, dict):
+        for key, v in value.items():
+            _check_value(v, f"{what}.{key}", target)
+    elif isinstance(value, (list, tuple)):
+        for i, v in enumerate(value):
+            _check_value(v, f"{what}[{i}]", target)
+    elif target == "lmp":
+        lmp_value(value, what)
+    else:
+        v = _scalar(value, what)
+        if isinstance(v, str) and comment_text(v, "py", what) != v:
+            raise BackendError(
+                f"{what}: {v!r} holds a character a Python comment cannot show as it is"
+            )
+
+
+def check_context(context: dict[str, Any], target: str) -> None:
+    """Refuse (BackendError naming the field) a value the target cannot render as it
+    is; the :data:`TEXT_FIELDS` need only be text (comments make them safe)."""
+    for key, value in context.items():
+        if key in TEXT_FIELDS:
+            if not isinstance(value, str):
+                raise BackendError(f"{key}: must be text, not {type(value).__name__}")
+        else:
+            _check_value(value, key, target)
 
 
 def render(name: str, **context: Any) -> str:
-    """Render template ``name`` with ``context``; a missing variable raises."""
+    """Render template ``name`` with ``context``; a missing variable raises, and so
+    does a value its target cannot hold (:func:`check_context`)."""
     import jinja2
 
+    target = _target(name)
     try:
-        return environment().get_template(name).render(**context)
+        check_context(context, target)
+        return environment(target).get_template(name).render(**context)
     except jinja2.UndefinedError as exc:
         raise BackendError(f"template {name}: {exc.message}") from None
+    except BackendError as exc:
+        raise BackendError(f"template {name}: {exc}") from None
 
 
 def support_codes(spec: PackSpec) -> list[str]:

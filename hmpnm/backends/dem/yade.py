@@ -88,15 +88,18 @@ class YadeBackend(DemBackend):
     ) -> list[InputFile]:
         """scene.py (run it with Debian's python3) and the forces.csv it reads; YADE
         relaxes to the case's unbalanced-force tolerance, so ``steps`` is unused."""
-        from .templates import render_yade
+        from .templates import comment_text, render_yade
 
         text = render_yade(
             spec, "standalone", case_id=case_id, script_name="scene.py",
             forces_file="forces.csv", forces_note=forces_note, positions_file="positions.csv",
             yade_py_dir=yade_py_dir() or "/usr/lib/x86_64-linux-gnu/yade-double/py",
         )  # fmt: skip
+        note = comment_text(forces_note, "py", "forces_note")
         buf = io.StringIO()
-        np.savetxt(buf, forces, header=f"fx_N fy_N per grain (J*(n+1)+I): {forces_note}")
+        np.savetxt(
+            buf, cls._check_forces(forces, spec), header=f"fx_N fy_N per grain (J*(n+1)+I): {note}"
+        )
         return [
             InputFile(role="forces", name="forces.csv", text=buf.getvalue()),
             InputFile(role="script", name="scene.py", text=text),
