@@ -128,3 +128,22 @@ def test_rendered_standalone_deck_runs_in_liggghts(tmp_path):
     net = network.from_case(case)
     x = data[np.argsort(data[:, 0]), 1:]
     assert np.abs(x - net.particle_coords).max() > 0  # the forces moved grains
+
+
+def test_paper_case_s48_stiff_grains_run_to_breakthrough():
+    """E* = 1 GPa (Young's modulus 1.8 GPa, above LIGGGHTS' 1e9 sanity limit): the
+    coupled run completes.  S48 is frictional (μ = 0.5), where docs/backends.md states
+    no tolerance, only a sign: DEM is stiffer than the axial spring chains (MODEL.md
+    §11 measures 2.2–2.8× on S17 at n ≥ 25; here, n = 10, measured 8 %).  The paper
+    reports S48 undeformed: max |u| stays below the deformation threshold (10 % of the
+    grain diameter)."""
+    from hmpnm.physics.outcomes import deformation_threshold
+
+    case = paper("S48").replace(**{"network.n": 10})
+    lig = hmpnm.run(case, backend="liggghts", coupling_every=25).summary
+    spring = hmpnm.run(case, backend="spring", coupling_every=25).summary
+    assert lig["breakthrough"] and spring["breakthrough"]
+    u_l, u_s = lig["max_displacement_m"], spring["max_displacement_m"]
+    print(f"S48 n=10: max|u| liggghts {u_l:.4g} m, spring {u_s:.4g} m")
+    assert np.isfinite(u_l) and 0 < u_l < u_s
+    assert u_l < deformation_threshold(case.grains.radius_m) and not lig["deformed"]

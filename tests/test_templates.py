@@ -61,6 +61,22 @@ def test_liggghts_deck_and_data_match_golden_files(mode):
     _check_golden("liggghts_lattice_S17_n2.data.golden", files["data"])
 
 
+def test_liggghts_deck_lifts_the_young_modulus_checks_only_where_needed():
+    """LIGGGHTS 3.8 stops on Young's modulus < 5e6 or > 1e9 Pa (SI) unless told
+    soft_particles / hard_particles yes; S17 (E* = 500 kPa) needs the first, S48
+    (1 GPa) the second, E* = 50 MPa neither."""
+    from conftest import scene_of
+
+    for cid, changes, soft, hard in [
+        ("S17", {}, True, False),
+        ("S17", {"grains.effective_modulus_Pa": 5e7}, False, False),
+        ("S48", {}, False, True),
+    ]:
+        spec = scene_of(paper(cid).replace(**{"network.n": 2, **changes}))[1]
+        lines = templates.render_liggghts(spec)["deck"].splitlines()
+        assert ("soft_particles yes" in lines, "hard_particles yes" in lines) == (soft, hard)
+
+
 def test_support_codes_follow_the_quarter_domain():
     codes = templates.support_codes(_spec(3))
     # rows bottom (J=0) to top (J=3): bottom row held, left column held,

@@ -277,6 +277,10 @@ def render_yade(spec: PackSpec, mode: str = "worker", **extra: Any) -> str:
 
 #: LIGGGHTS needs soft_particles below this Young's modulus (SI), Pa.
 LIGGGHTS_SOFT_LIMIT = 5e6
+#: ... and hard_particles above this one (SI), Pa: LIGGGHTS 3.8's sanity check in
+#: createYoungsModulus (src/global_properties.cpp) stops on Y > 1e9 unless the input
+#: said "hard_particles yes"; like soft_particles it only lifts that check.
+LIGGGHTS_HARD_LIMIT = 1e9
 #: Coefficient of restitution of the LIGGGHTS contacts (damping of collisions).
 RESTITUTION = 0.5
 
@@ -301,6 +305,7 @@ def liggghts_context(spec: PackSpec, mode: str = "worker", **extra: Any) -> dict
         tangential="history" if spec.friction_coefficient > 0 else "no_history",
         restitution=RESTITUTION,
         soft_particles=young < LIGGGHTS_SOFT_LIMIT,
+        hard_particles=young > LIGGGHTS_HARD_LIMIT,
         skin=0.2 * a,
         # the same fraction of the P-wave step as YADE's utils.PWaveTimeStep()
         timestep=spec.dem.timestep_safety * a * math.sqrt(DENSITY / young),
