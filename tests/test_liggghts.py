@@ -147,3 +147,122 @@ def test_paper_case_s48_stiff_grains_run_to_breakthrough():
     print(f"S48 n=10: max|u| liggghts {u_l:.4g} m, spring {u_s:.4g} m")
     assert np.isfinite(u_l) and 0 < u_l < u_s
     assert u_l < deformation_threshold(case.grains.radius_m) and not lig["deformed"]
+
+
+_HOLD_A_WORKER = """
+import sys, time
+sys.path.insert(0, sys.argv[1])
+from conftest import scene
+from hmpnm.backends import get
+be = get("liggghts")()
+be.build(scene(2)[1])
+print(be.worker.workdir, be.worker_pid, flush=True)
+time.sleep(300)
+"""
+
+
+def _tree(root, but=None):
+    """{relative path: file bytes, or "dir" / "link -> target"} of everything in root,
+    folder ``but`` (and OpenMPI's session folder) aside."""
+    from pathlib import Path
+
+    out = {}
+    for p in sorted(Path(root).rglob("*")):
+        if but is not None and (p == but or but in p.parents):
+            continue
+        rel = str(p.relative_to(root))
+        if rel.startswith("tmp/ompi."):  # OpenMPI's session folder, its own business
+            continue
+        if p.is_symlink():
+            out[rel] = f"link -> {os.readlink(p)}"
+        elif p.is_dir():
+            out[rel] = "dir"
+        else:
+            out[rel] = p.read_bytes()
+    return out
+
+
+def _dead(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().rsplit(")", 1)[1].split()[0] in "ZX"
+    except OSError:
+        return True
+
+
+@pytest.mark.parametrize("worker_first", [False, True], ids=["sigkill", "worker-too"])
+def test_scratch_folder_of_a_killed_hmpnm_is_removed_by_the_next_start(
+    tmp_path, monkeypatch, worker_first
+):
+    """SIGKILL of hmpnm: its worker dies with it (PR_SET_PDEATHSIG), having perhaps
+    removed its folder on the end of its input first (a race).  "worker-too" kills
+    the worker first, so the folder is surely left.  Either way the next LIGGGHTS
+    start leaves no stale folder, and touches nothing else: not a look-alike without
+    the owner file or naming another pid, nor one whose owner runs, nor a link or a
+    file, nor other names."""
+    import signal
+    import sys
+    import tempfile
+    import time
+    from pathlib import Path
+
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    dead = subprocess.Popen(["true"])  # a pid that no longer runs
+    dead.wait()
+    outside = tmp_path / "outside"  # a link's target, with an owner file of a dead pid
+    outside.mkdir()
+    (outside / "hmpnm-owner").write_text(f"{dead.pid}\n")
+    decoys = {
+        f"hmpnm-liggghts-{dead.pid}-nomarker": None,  # no owner file
+        f"hmpnm-liggghts-{os.getpid()}-alive": f"{os.getpid()}\n",  # owner runs
+        f"hmpnm-liggghts-{dead.pid}-otherpid": f"{dead.pid + 1}x\n",  # names another pid
+        f"hmpnm-liggghtsX{dead.pid}-name": f"{dead.pid}\n",  # not the name pattern
+        f"other-{dead.pid}": f"{dead.pid}\n",
+    }
+    for name, owner in decoys.items():
+        (tmp / name).mkdir()
+        (tmp / name / "log.liggghts").write_text("keep me\n")
+        if owner is not None:
+            (tmp / name / "hmpnm-owner").write_text(owner)
+    (tmp / f"hmpnm-liggghts-{dead.pid}-link").symlink_to(outside)
+    (tmp / f"hmpnm-liggghts-{dead.pid}-file").write_text(f"{dead.pid}\n")
+
+    tests = str(Path(__file__).parent)
+    env = dict(os.environ, TMPDIR=str(tmp))
+    proc = subprocess.Popen(
+        [sys.executable, "-c", _HOLD_A_WORKER, tests], stdout=subprocess.PIPE, env=env, text=True
+    )
+    try:
+        line = proc.stdout.readline().split()
+        if worker_first and len(line) == 2:
+            os.kill(int(line[1]), signal.SIGKILL)
+            for _ in range(200):
+                if _dead(int(line[1])):
+                    break
+                time.sleep(0.05)
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(30)
+    assert len(line) == 2, line
+    stale, worker_pid = Path(line[0]), int(line[1])
+    assert stale.parent == tmp
+    for _ in range(100):  # the worker dies with its parent
+        if _dead(worker_pid):
+            break
+        time.sleep(0.1)
+    assert _dead(worker_pid)
+    if worker_first:
+        assert stale.is_dir()  # nobody could clean up
+    before = _tree(tmp_path, but=stale)
+    names = [*decoys, f"hmpnm-liggghts-{dead.pid}-link", f"hmpnm-liggghts-{dead.pid}-file"]
+    assert {f"tmp/{n}" for n in names} | {"outside/hmpnm-owner"} <= before.keys()
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp))
+    with get("liggghts")() as be:
+        be.build(scene(2)[1])
+        mine = Path(be.worker.workdir)
+        assert mine.parent == tmp and mine.is_dir()
+        assert not stale.exists()
+        assert _tree(tmp_path, but=mine) == before
+    assert not mine.exists()

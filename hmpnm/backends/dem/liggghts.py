@@ -16,7 +16,9 @@ from __future__ import annotations
 import ctypes.util
 import glob
 import os
+import re
 import shutil
+import stat
 import sys
 import tempfile
 from pathlib import Path
@@ -47,23 +49,104 @@ def liggghts_library() -> str | None:
     return hits[0] if hits else ctypes.util.find_library("liggghts")
 
 
+#: A LIGGGHTS worker's scratch folder: hmpnm-liggghts-<owner pid>-<random>, holding
+#: :data:`OWNER_FILE` ("<pid> <start time>" of the hmpnm process that made it).
+WORKDIR_PREFIX = "hmpnm-liggghts-"
+WORKDIR_NAME = re.compile(r"hmpnm-liggghts-([0-9]+)-[A-Za-z0-9_]+")
+OWNER_FILE = "hmpnm-owner"
+
+
+def _start_time(pid: int) -> str | None:
+    """The start time of process ``pid`` (clock ticks after boot, /proc/PID/stat
+    field 22), or None where it cannot be read."""
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as fh:
+            fields = fh.read().rsplit(b")", 1)[1].split()
+        return fields[19].decode()
+    except (OSError, IndexError):
+        return None
+
+
+def _alive(pid: int, started: str | None) -> bool:
+    """Process ``pid`` runs and, where both are known, started at ``started`` (a
+    reused pid is another process)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    now = _start_time(pid)
+    return started is None or now is None or now == started
+
+
+def remove_stale_workdirs(tmp: str | None = None) -> list[str]:
+    """Remove the scratch folders of LIGGGHTS workers whose hmpnm process is gone
+    (killed: neither it nor its worker, which dies with it, could clean up).
+
+    A folder qualifies only if all of these hold: its name is
+    hmpnm-liggghts-<pid>-<suffix>; it is a real directory (not a link) of this
+    user; it holds a regular :data:`OWNER_FILE` naming that same pid; and that
+    process no longer runs.  Returns the removed paths."""
+    tmp = tmp or tempfile.gettempdir()
+    removed = []
+    try:
+        entries = list(os.scandir(tmp))
+    except OSError:
+        return removed
+    for entry in entries:
+        m = WORKDIR_NAME.fullmatch(entry.name)
+        if m is None:
+            continue
+        try:
+            st = os.lstat(entry.path)
+            owner = os.lstat(os.path.join(entry.path, OWNER_FILE))
+            if not (stat.S_ISDIR(st.st_mode) and stat.S_ISREG(owner.st_mode)):
+                continue
+            if st.st_uid != os.getuid() or owner.st_uid != os.getuid():
+                continue
+            with open(os.path.join(entry.path, OWNER_FILE)) as fh:
+                words = fh.read(200).split()
+        except OSError:
+            continue
+        if not words or words[0] != m.group(1):
+            continue
+        if _alive(int(words[0]), words[1] if len(words) > 1 else None):
+            continue
+        shutil.rmtree(entry.path, ignore_errors=True)
+        removed.append(entry.path)
+    return removed
+
+
 class LiggghtsWorker(PipeWorker):
-    """A LIGGGHTS worker in its own temporary folder (where it writes its log)."""
+    """A LIGGGHTS worker in its own temporary folder (where it writes its log).
+
+    The folder is removed by :meth:`close`, by the worker when its request loop
+    ends, and otherwise (hmpnm killed) by the next LIGGGHTS worker's start
+    (:func:`remove_stale_workdirs`)."""
 
     def __init__(self, start_timeout: float = 60.0) -> None:
-        self.workdir = tempfile.mkdtemp(prefix="hmpnm-liggghts-")
-        env = dict(
-            os.environ,
-            **MPI_ENV,
-            OMP_NUM_THREADS="1",
-            HMPNM_LIGGGHTS_LIB=liggghts_library() or "libliggghts.so.3",
-        )
-        super().__init__(
-            [sys.executable, "-u", str(WORKER), self.workdir],
-            env=env,
-            start_timeout=start_timeout,
-            cwd=self.workdir,
-        )
+        remove_stale_workdirs()
+        pid = os.getpid()
+        self.workdir = tempfile.mkdtemp(prefix=f"{WORKDIR_PREFIX}{pid}-")
+        try:
+            with open(os.path.join(self.workdir, OWNER_FILE), "x") as fh:
+                fh.write(f"{pid} {_start_time(pid) or ''}\n")
+            env = dict(
+                os.environ,
+                **MPI_ENV,
+                OMP_NUM_THREADS="1",
+                HMPNM_LIGGGHTS_LIB=liggghts_library() or "libliggghts.so.3",
+            )
+            super().__init__(
+                [sys.executable, "-u", str(WORKER), self.workdir],
+                env=env,
+                start_timeout=start_timeout,
+                cwd=self.workdir,
+            )
+        except BaseException:
+            shutil.rmtree(self.workdir, ignore_errors=True)
+            raise
 
     def log_errors(self, lines: int = 3) -> str:
         """The last ERROR lines of log.liggghts (where LIGGGHTS reports before exit)."""

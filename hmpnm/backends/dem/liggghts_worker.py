@@ -16,7 +16,8 @@ Requests (header "cmd"), replies {"ok": true, ...}:
 - command {text} → {} (one raw LIGGGHTS command)
 - ping, close
 
-Usage: python liggghts_worker.py WORKDIR   (LIGGGHTS writes its log there)
+Usage: python liggghts_worker.py WORKDIR   (LIGGGHTS writes its log there; the
+worker removes it when its request loop ends)
 """
 
 import ctypes
@@ -250,7 +251,23 @@ def main(workdir):
         return scene, fields, {"pos0": scene.pos0}
 
     extra = {"command": lambda scene, header: scene.lmp.command(header["text"])}
-    return _worker_io.serve("liggghts", _REPLY, _REQUESTS, build, {}, extra)
+    try:
+        return _worker_io.serve("liggghts", _REPLY, _REQUESTS, build, {}, extra)
+    finally:
+        remove_workdir(workdir)
+
+
+def remove_workdir(workdir):
+    """Remove the scratch folder hmpnm made for this worker (named hmpnm-liggghts-*
+    and holding its owner file; never any other folder).  A LIGGGHTS error ends
+    the process inside the library, before this: the client then reads the log
+    and removes the folder itself."""
+    name = os.path.basename(os.path.normpath(workdir))
+    marker = os.path.join(workdir, "hmpnm-owner")
+    if name.startswith("hmpnm-liggghts-") and os.path.isfile(marker):
+        import shutil
+
+        shutil.rmtree(workdir, ignore_errors=True)
 
 
 if __name__ == "__main__":
