@@ -173,3 +173,21 @@ def test_cli_sweep_exit_status_and_table(cli, tmp_path):
     assert (tmp_path / "o" / "runs" / "S1" / "summary.json").exists()
     bad = cli("sweep", "S1", "--set", "network.q=8", "--out", str(tmp_path / "o2"), cwd=tmp_path)
     assert bad.returncode == 2 and "network.q" in bad.stderr
+
+
+def test_results_csv_is_the_fold_of_every_row(tmp_path):
+    out = tmp_path / "d"
+    sweep(_small(("S17", "S18"), n=6), out, executor="serial", save_runs=False)
+    res = sweep(_small(("S19",), n=6), out, executor="serial", save_runs=False)
+    table = pd.read_csv(out / "results.csv", index_col=0)
+    assert list(table.index) == ["S19", "S17", "S18"]  # this sweep's first, then the rest sorted
+    assert list(res.table.index) == ["S19", "S17", "S18"]
+    # a row whose file name does not carry its input hash is not a row of this folder
+    good = next((out / "rows").glob("S17@*.json"))
+    (out / "rows" / "S17@0123456789abcdef.json").write_text(good.read_text())
+    assert set(load_rows(out)) == {"S17", "S18", "S19"}
+    assert load_rows(out)["S17"]["input_hash"] == good.stem.split("@")[1]
+    sweep(_small(("S18",), n=6), out, executor="serial", save_runs=False)
+    table = pd.read_csv(out / "results.csv", index_col=0)
+    assert list(table.index) == ["S18", "S17", "S19"]
+    assert list(table["input_hash"]) == [load_rows(out)[i]["input_hash"] for i in table.index]

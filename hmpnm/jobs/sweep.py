@@ -125,37 +125,56 @@ def _row_path(out: Path, case_id: str, digest: str) -> Path:
 
 
 def load_rows(out: Path) -> dict[str, dict[str, Any]]:
-    """Finished rows in a sweep folder, by case id (the newest one per id)."""
+    """Finished rows in a sweep folder, by case id (the newest one per id).
+
+    A file counts only when its name is ``<case_id>@<input_hash>.json`` of the row it
+    holds: a copied or renamed file, or a temporary file of an atomic write, is not a
+    row of this folder.  Rows written before the validity fields existed load as valid.
+    """
     rows: dict[str, tuple[float, dict[str, Any]]] = {}
     folder = out / "rows"
     if not folder.is_dir():
         return {}
-    for path in folder.glob("*.json"):
+    for path in folder.glob("*@*.json"):
         try:
             row = json.loads(path.read_text())
+            mtime = path.stat().st_mtime
         except (OSError, json.JSONDecodeError):  # pragma: no cover - never half-written
             continue
-        mtime = path.stat().st_mtime
+        if not isinstance(row, dict):
+            continue
         cid = row.get("case_id")
-        if cid is not None and (cid not in rows or rows[cid][0] < mtime):
+        if cid is None or path.name != f"{cid}@{row.get('input_hash')}.json":
+            continue
+        if cid not in rows or rows[cid][0] < mtime:
             rows[cid] = (mtime, row)
     return {cid: r for cid, (_, r) in rows.items()}
 
 
+def table_order(rows: Iterable[str], first: Iterable[str] = ()) -> list[str]:
+    """Case ids of a results table: ``first`` (this sweep's cases, in its order) that
+    have a row, then every other row's id, sorted."""
+    present = set(rows)
+    head = [i for i in dict.fromkeys(first) if i in present]
+    return head + sorted(present - set(head))
+
+
 def write_table(
-    out: Path, order: Iterable[str] | None = None, rows: dict[str, dict[str, Any]] | None = None
+    out: Path, order: Iterable[str] = (), rows: dict[str, dict[str, Any]] | None = None
 ):
-    """Fold the rows (default: those in ``out``/rows) into results.csv (atomically);
-    return the table."""
+    """Fold every row of the folder into results.csv (atomically); return the table.
+
+    The table holds every row in ``out``/rows — this sweep's cases first, in
+    ``order``, then the rest sorted by id.  ``rows`` saves reading the folder again
+    and must be its rows (the sweep keeps such a mirror while it holds the folder).
+    """
     import pandas as pd
 
     rows = load_rows(out) if rows is None else rows
-    ids = list(order) if order is not None else sorted(rows)
-    table = pd.DataFrame([rows[i] for i in ids if i in rows])
+    table = pd.DataFrame([rows[i] for i in table_order(rows, order)])
     if len(table):
         table = table.set_index("case_id")
-    tmp_text = table.to_csv()
-    write_text(out / "results.csv", tmp_text)
+    write_text(out / "results.csv", table.to_csv())
     return table
 
 
@@ -235,8 +254,7 @@ def sweep(
             _run_dask(todo, job, finish, scheduler, workers)
         else:
             raise CaseError(f"executor = {executor!r}: must be 'process', 'serial' or 'dask'")
-    if result.table is None:  # nothing ran: the table of what was already there
-        result.table = write_table(out, order, done)
+    result.table = write_table(out, order)  # every row in the folder
     result.wall_s = time.perf_counter() - t0
     return result
 
