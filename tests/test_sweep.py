@@ -13,7 +13,7 @@ import pandas as pd
 import pytest
 
 from hmpnm.case import grid_cases, paper
-from hmpnm.jobs.sweep import load_rows, sweep
+from hmpnm.jobs.sweep import load_rows, row_hash, sweep
 
 COMPARE = [
     "status",
@@ -119,9 +119,19 @@ def test_failed_case_is_recorded_and_the_sweep_goes_on(tmp_path):
         [ok, bad], tmp_path / "s", executor="serial", save_runs=False, backend_options={"tol": 0.0}
     )
     assert again.ran == 0 and again.skipped == 2
-    retry = sweep([ok, bad], tmp_path / "s", executor="serial", save_runs=False, retry_failed=True)
-    assert retry.ran == 1 and retry.failed == 0
-    assert retry.table.loc["bad", "status"] == "ok"
+    retry = sweep(
+        [ok, bad],
+        tmp_path / "s",
+        executor="serial",
+        save_runs=False,
+        retry_failed=True,
+        backend_options={"tol": 0.0},
+    )
+    assert retry.ran == 1 and retry.failed == 1  # only the failure runs again
+    # other backend options are other inputs: both run again, and now converge
+    fixed = sweep([ok, bad], tmp_path / "s", executor="serial", save_runs=False)
+    assert fixed.ran == 2 and fixed.failed == 0
+    assert fixed.table.loc["bad", "status"] == "ok"
 
 
 def test_changed_inputs_are_run_again(tmp_path):
@@ -134,7 +144,8 @@ def test_changed_inputs_are_run_again(tmp_path):
     second = sweep(changed, tmp_path / "s", executor="serial", save_runs=False)
     assert second.ran == 1 and second.skipped == 1
     assert len(list((tmp_path / "s" / "rows").glob("S2@*.json"))) == 1
-    assert second.table.loc["S2", "input_hash"] == changed[1].input_hash()
+    assert second.table.loc["S2", "case_hash"] == changed[1].input_hash()
+    assert second.table.loc["S2", "input_hash"] == row_hash(changed[1], {})
 
 
 def test_grid_spec_is_a_cartesian_product_with_units(tmp_path):
@@ -191,3 +202,42 @@ def test_results_csv_is_the_fold_of_every_row(tmp_path):
     table = pd.read_csv(out / "results.csv", index_col=0)
     assert list(table.index) == ["S18", "S17", "S19"]
     assert list(table["input_hash"]) == [load_rows(out)[i]["input_hash"] for i in table.index]
+
+
+#: run() keywords that change a result and are passed beside the case, with a changed value.
+OPTION_CHANGES = {
+    "conductance_tol": 1e-3,
+    "refine_coupling": False,
+    "backend_options": {"tol": 1e-8},
+    "save_every": 3,
+}
+
+
+@pytest.mark.parametrize(("option", "value"), list(OPTION_CHANGES.items()))
+def test_resume_reruns_a_case_whose_options_changed(tmp_path, option, value):
+    case = paper("S17").replace(**{"network.n": 6})
+    out = tmp_path / "s"
+    kw = {"executor": "serial", "save_runs": False}
+    assert sweep([case], out, **kw).ran == 1
+    # the defaults, spelt out, are the defaults
+    same = sweep([case], out, **kw, conductance_tol=0, backend_options={})
+    assert same.ran == 0 and same.skipped == 1
+    changed = sweep([case], out, **kw, **{option: value})
+    assert changed.ran == 1 and changed.skipped == 0
+    again = sweep([case], out, **kw, **{option: value})
+    assert again.ran == 0 and again.skipped == 1
+    assert len(list((out / "rows").glob("S17@*.json"))) == 1
+
+
+def test_every_run_keyword_is_in_the_row_hash_or_excluded_with_a_reason():
+    import inspect
+
+    from hmpnm.jobs import sweep as sw
+    from hmpnm.jobs.run import RUN_OVERRIDES, run
+
+    keywords = set(inspect.signature(run).parameters) - {"case"}
+    hashed = set(RUN_OVERRIDES) | set(sw.RESULT_OPTIONS)
+    assert set(OPTION_CHANGES) == set(sw.RESULT_OPTIONS)
+    assert keywords == hashed | set(sw.EXCLUDED_OPTIONS)
+    assert not hashed & set(sw.EXCLUDED_OPTIONS)
+    assert all(len(why) > 10 for why in sw.EXCLUDED_OPTIONS.values())

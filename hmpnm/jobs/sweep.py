@@ -6,16 +6,28 @@ Every finished case — run or failed — is one JSON row written atomically und
 cases it finds rows for (same id and same input hash), reruns a case whose
 inputs changed, and never leaves a half row: a killed sweep loses at most the
 cases that were still running.
+
+A row's ``input_hash`` is :func:`row_hash`: the case's own hash
+(:meth:`Case.input_hash`, kept in the row as ``case_hash`` and in the run's
+summary.json as ``input_hash``) and the run options that change a result but are
+passed beside the case (:data:`RESULT_OPTIONS`).  Options that cannot change a
+result are left out (:data:`EXCLUDED_OPTIONS`, and the sweep's own keywords:
+where and how it runs — ``workers``, ``executor``, ``scheduler`` — which outputs it
+keeps — ``save_runs``, ``write_vtk``, ``write_figures`` — ``retry_failed`` and
+``progress``).
 """
 
 from __future__ import annotations
 
 import concurrent.futures as cf
+import hashlib
+import inspect
 import json
+import numbers
 import os
 import signal
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -55,6 +67,62 @@ NUMBER_FIELDS = (
 )
 
 
+#: run() keywords that change a result and are passed beside the case; a row's hash
+#: covers them.  (The [run] settings of RUN_OVERRIDES are written into the case, so
+#: its own input hash covers them.)  save_every chooses the steps kept as snapshots:
+#: the fields and VTK series, and fidelity "auto"'s rigid check, are read from them.
+RESULT_OPTIONS = ("conductance_tol", "refine_coupling", "backend_options", "save_every")
+#: run() keywords left out of a row's hash, and why.
+EXCLUDED_OPTIONS = {
+    "progress": "a callback that only watches the run (the sweep reports its own progress)",
+    "out": "where a run writes its files, not what it computes (the sweep sets run folders)",
+}
+
+
+def _canonical(value: Any) -> Any:
+    """``value`` as plain JSON, equal for equal options (1 and 1.0, None and {} alike)."""
+    if isinstance(value, Mapping):
+        return {str(k): _canonical(v) for k, v in sorted(value.items(), key=lambda kv: str(kv[0]))}
+    if isinstance(value, list | tuple):
+        return [_canonical(v) for v in value]
+    if value is None or isinstance(value, str | bool):
+        return value
+    if type(value).__name__ == "bool_":  # numpy's bool
+        return bool(value)
+    if isinstance(value, numbers.Real):
+        return float(value)
+    if isinstance(value, os.PathLike):
+        return os.fspath(value)
+    return repr(value)
+
+
+def result_options(run_options: Mapping[str, Any]) -> dict[str, Any]:
+    """The result-changing options of ``run_options`` (:data:`RESULT_OPTIONS`), each
+    given or at :func:`hmpnm.run`'s default, in canonical form."""
+    params = inspect.signature(run).parameters
+    opts = {k: run_options.get(k, params[k].default) for k in RESULT_OPTIONS}
+    if opts["backend_options"] is None:
+        opts["backend_options"] = {}
+    return _canonical(opts)
+
+
+def row_hash(case: Case, run_options: Mapping[str, Any]) -> str:
+    """The input hash of a sweep row: ``case`` (with its [run] overrides applied) and
+    the options beside it that change a result.  Equal hashes, equal results."""
+    data = {"case": case.input_hash(), "options": result_options(run_options)}
+    text = json.dumps(data, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _check_run_options(run_options: Mapping[str, Any]) -> None:
+    known = (*RUN_OVERRIDES, *RESULT_OPTIONS)
+    unknown = sorted(set(run_options) - set(known))
+    if unknown:
+        raise CaseError(
+            f"sweep: unknown run option(s) {', '.join(unknown)} (known: {', '.join(known)})"
+        )
+
+
 # ---------------------------------------------------------------------------------
 # running one case (in a worker)
 # ---------------------------------------------------------------------------------
@@ -79,7 +147,11 @@ def run_case_row(
 ) -> dict[str, Any]:
     """Run one case and return its results row (a failure becomes a row too)."""
     t0 = time.perf_counter()
-    row: dict[str, Any] = {"case_id": case.case_id, "input_hash": case.input_hash()}
+    row: dict[str, Any] = {
+        "case_id": case.case_id,
+        "input_hash": row_hash(case, run_options),
+        "case_hash": case.input_hash(),
+    }
     row.update({f"param:{k}": v for k, v in params.items()})
     try:
         result = run(case, **run_options)
@@ -199,6 +271,7 @@ def sweep(
     a local one on the loopback interface).  run_options go to :func:`hmpnm.run`
     (backend, flow_mode, coupling_every, conductance_tol, …).
     """
+    _check_run_options(run_options)
     out = Path(out)
     (out / "rows").mkdir(parents=True, exist_ok=True)
     pairs = [(c, {}) if isinstance(c, Case) else c for c in cases]
@@ -211,7 +284,7 @@ def sweep(
     for case, params in pairs:
         effective = with_overrides(case, **overrides)
         row = done.get(case.case_id)
-        if row is not None and row.get("input_hash") == effective.input_hash():
+        if row is not None and row.get("input_hash") == row_hash(effective, run_options):
             if row.get("status") == "ok" or not retry_failed:
                 skipped += 1
                 continue
@@ -288,4 +361,4 @@ def _run_dask(todo, job, finish, scheduler: str | None, workers: int | None) -> 
             cluster.close()
 
 
-__all__ = ["SweepResult", "load_rows", "sweep"]
+__all__ = ["SweepResult", "load_rows", "row_hash", "sweep"]
