@@ -175,7 +175,7 @@ def _parse_sets(items: Sequence[str] | None) -> dict:
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
     from .case import apply_keys, collect_cases
-    from .jobs.sweep import sweep
+    from .jobs.sweep import SweepInterrupted, sweep
 
     sets = _parse_sets(args.set)
     pairs = [(apply_keys(c, sets, "--set"), p) for c, p in collect_cases(args.cases)]
@@ -205,6 +205,9 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
             conductance_tol=args.conductance_tol,
             fidelity=args.fidelity,
         )
+    except SweepInterrupted as stop:
+        print(f"hmpnm: {stop.describe()}", file=sys.stderr)
+        return 128 + stop.signum
     finally:
         bar.close()
     print(
@@ -218,6 +221,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from .jobs.sweep import SweepInterrupted
     from .studies.reproduce import reproduce
 
     bar = _progress_bar(args, "paper cases", "case", total=50)
@@ -234,6 +238,9 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
             progress=progress,
             conductance_tol=args.conductance_tol,
         )
+    except SweepInterrupted as stop:
+        print(f"hmpnm: {stop.describe()}", file=sys.stderr)
+        return 128 + stop.signum
     finally:
         bar.close()
     print(

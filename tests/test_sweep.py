@@ -241,3 +241,97 @@ def test_every_run_keyword_is_in_the_row_hash_or_excluded_with_a_reason():
     assert keywords == hashed | set(sw.EXCLUDED_OPTIONS)
     assert not hashed & set(sw.EXCLUDED_OPTIONS)
     assert all(len(why) > 10 for why in sw.EXCLUDED_OPTIONS.values())
+
+
+# ---------------------------------------------------------------------------------
+# issue 12: safe, honest outputs
+# ---------------------------------------------------------------------------------
+def _write_grid(path, values, key="network.n", base="S17", prefix="g"):
+    path.write_text(f'base = "{base}"\nid = "{prefix}"\n[grid]\n"{key}" = {list(values)}\n')
+    return path
+
+
+def _popen(args, cwd):
+    return subprocess.Popen(
+        [sys.executable, "-m", "hmpnm", *args],
+        cwd=cwd,
+        start_new_session=True,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=dict(os.environ, PYTHONWARNINGS="ignore"),
+    )
+
+
+def _wait_for(predicate, proc, timeout=120):
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        if predicate():
+            return True
+        if proc.poll() is not None:
+            return False
+        time.sleep(0.005)
+    return False
+
+
+def _leftovers(out):
+    return [p for p in out.rglob("*") if "tmp" in p.name or ".old-" in p.name]
+
+
+@pytest.mark.parametrize(
+    ("sig", "group", "code"),
+    [(signal.SIGINT, False, 130), (signal.SIGTERM, False, 143), (signal.SIGINT, True, 130)],
+    ids=["sigint", "sigterm", "ctrl-c-to-group"],
+)
+def test_a_signal_stops_the_sweep_keeps_rows_and_leaves_no_temp(tmp_path, sig, group, code):
+    # one small case finishes first; five slow ones are running or queued when the signal lands
+    grid = _write_grid(tmp_path / "g.toml", [6, 30, 30, 30, 30, 30])
+    out = tmp_path / "o"
+    proc = _popen(["sweep", str(grid), "--out", str(out), "--workers", "2", "--quiet"], tmp_path)
+    rows = out / "rows"
+    assert _wait_for(lambda: rows.is_dir() and any(rows.glob("*@*.json")), proc), proc.stderr
+    t_signal = time.monotonic()
+    if group:
+        os.killpg(proc.pid, sig)
+    else:
+        proc.send_signal(sig)
+    _, stderr = proc.communicate(timeout=60)
+    elapsed = time.monotonic() - t_signal
+    assert proc.returncode == code, stderr
+    assert elapsed < 2.0, f"{elapsed:.2f} s from the signal to the exit"
+    kept = load_rows(out)
+    assert 1 <= len(kept) < 6
+    lines = [line for line in stderr.splitlines() if "interrupted" in line]
+    assert len(lines) == 1 and f"{len(kept)} of 6 cases finished" in lines[0], stderr
+    table = pd.read_csv(out / "results.csv", index_col=0)
+    ids = [f"g-g{i:03d}" for i in range(6)]
+    assert list(table.index) == [i for i in ids if i in kept]
+    assert (table["status"] == "ok").all()
+    # a run folder exists exactly for each kept row, and nothing half-written remains
+    assert {p.name for p in (out / "runs").iterdir()} == set(kept)
+    assert all((out / "runs" / i / "summary.json").is_file() for i in kept)
+    assert _leftovers(out) == []
+
+
+def test_a_busy_folder_keeps_a_second_sweep_out_and_a_crash_leaves_no_lock(tmp_path, cli):
+    grid = _write_grid(tmp_path / "slow.toml", [30, 30, 30, 30])
+    out = tmp_path / "r" / "sweep"
+    first = _popen(["sweep", str(grid), "--out", str(out), "--workers", "1", "--quiet"], tmp_path)
+    try:
+        # rows/ is made once the sweep holds the folder
+        assert _wait_for(lambda: (out / "rows").is_dir(), first), first.stderr
+        second = cli("sweep", "S17", "--set", "network.n=6", "--out", str(out), timeout=120)
+        assert second.returncode == 2, second.stdout + second.stderr
+        assert len(second.stderr.strip().splitlines()) == 1
+        assert f"pid {first.pid}" in second.stderr
+        third = cli("reproduce", "--out", str(tmp_path / "r"), "--n", "6", "--quiet", timeout=120)
+        assert third.returncode == 2, third.stdout + third.stderr
+        assert f"pid {first.pid}" in third.stderr and len(third.stderr.strip().splitlines()) == 1
+        assert first.poll() is None, "the first sweep must still be running"
+    finally:
+        first.kill()  # a crash: SIGKILL, no cleanup of its own
+        first.communicate(timeout=30)
+    after = cli("sweep", "S17", "--set", "network.n=6", "--out", str(out), "--quiet", timeout=120)
+    assert after.returncode == 0, after.stderr
+    assert "1 run" in after.stdout
+    assert _leftovers(out) == []

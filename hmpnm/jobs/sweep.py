@@ -7,6 +7,14 @@ cases it finds rows for (same id and same input hash), reruns a case whose
 inputs changed, and never leaves a half row: a killed sweep loses at most the
 cases that were still running.
 
+A sweep holds its folder while it runs (an OS lock, :func:`folder_lock`): a
+second sweep on the same folder is refused, and a crashed one leaves no lock.
+SIGINT or SIGTERM stops a sweep at once: queued cases are cancelled, running
+workers terminated, every finished row kept and folded into results.csv, and
+:class:`SweepInterrupted` raised.  Run folders are written beside their final
+place and moved there together with their row, so ``runs/`` holds a folder
+for a case only once its row is written.
+
 A row's ``input_hash`` is :func:`row_hash`: the case's own hash
 (:meth:`Case.input_hash`, kept in the row as ``case_hash`` and in the run's
 summary.json as ``input_hash``) and the run options that change a result but are
@@ -20,14 +28,18 @@ keeps — ``save_runs``, ``write_vtk``, ``write_figures`` — ``retry_failed`` a
 from __future__ import annotations
 
 import concurrent.futures as cf
+import contextlib
+import fcntl
 import hashlib
 import inspect
 import json
 import numbers
 import os
+import shutil
 import signal
+import threading
 import time
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -127,7 +139,7 @@ def _check_run_options(run_options: Mapping[str, Any]) -> None:
 # running one case (in a worker)
 # ---------------------------------------------------------------------------------
 def _die_with_parent() -> None:
-    """Worker initializer: end this process when the sweep that started it dies."""
+    """End this process when the sweep that started it dies."""
     try:
         import ctypes
 
@@ -135,6 +147,20 @@ def _die_with_parent() -> None:
         libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
     except OSError:  # pragma: no cover - not Linux
         pass
+
+
+def _worker_init() -> None:
+    """Worker initializer: die with the sweep; leave SIGINT to it (a terminal's Ctrl-C
+    reaches the whole process group, and the sweep stops its workers); take SIGTERM's
+    default (the sweep's handler was forked along); close the forked copies of the
+    sweep's folder locks, so that only the sweep itself holds them."""
+    _die_with_parent()
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    for fd in list(_HELD):
+        with contextlib.suppress(OSError):
+            os.close(fd)
+    _HELD.clear()
 
 
 def run_case_row(
@@ -190,6 +216,193 @@ class SweepResult:
     failed: int = 0
     wall_s: float = 0.0
     failures: list[tuple[str, str]] = field(default_factory=list)
+
+
+class SweepInterrupted(KeyboardInterrupt):
+    """A sweep stopped by SIGINT or SIGTERM (``signum``).  Every row finished before
+    the stop is kept and folded into results.csv and no temporary file is left;
+    ``result`` is what the sweep did up to the stop, ``total`` its number of cases.
+    (A KeyboardInterrupt, so that code catching Ctrl-C still does.)"""
+
+    def __init__(self, signum: int, result: SweepResult, total: int):
+        self.signum = signum
+        self.result = result
+        self.total = total
+        super().__init__(
+            f"sweep interrupted by {self.signal_name}: {self.finished} of {total} cases finished"
+        )
+
+    @property
+    def signal_name(self) -> str:
+        return signal.Signals(self.signum).name
+
+    @property
+    def finished(self) -> int:
+        """This sweep's cases with a row: run now (ok or failed) or already done."""
+        return self.result.ran + self.result.skipped
+
+    def describe(self) -> str:
+        """One line: the signal, how many cases finished, where their rows are."""
+        r = self.result
+        return (
+            f"sweep interrupted by {self.signal_name}: {self.finished} of {self.total} cases "
+            f"finished ({r.ran} run now, {r.skipped} already done); their rows are kept "
+            f"and folded into {(r.out / 'results.csv').resolve()}"
+        )
+
+
+# ---------------------------------------------------------------------------------
+# holding a folder: the lock, what interrupted writes leave, signals
+# ---------------------------------------------------------------------------------
+#: The lock file of a sweep (or reproduction) folder: flock'ed by the process using
+#: the folder and holding its pid.  The OS drops a flock when its process ends, however
+#: it ends, so a crashed sweep leaves no lock that blocks.
+LOCK_NAME = ".hmpnm.lock"
+#: Lock files this process holds (their descriptors; a forked worker closes them).
+_HELD: set[int] = set()
+
+
+class FolderBusy(CaseError):
+    """Another live hmpnm process is using the folder."""
+
+
+def _holder(fd: int) -> str:
+    """Who holds the lock of ``fd``: "sweep (pid N)" from the lock file."""
+    for _ in range(50):  # the holder writes its pid just after taking the lock
+        words = os.pread(fd, 200, 0).decode(errors="replace").split()
+        if words:
+            what = words[1] if len(words) > 1 else "process"
+            return f"{what} (pid {words[0]})"
+        time.sleep(0.01)
+    return "process (pid unknown)"  # pragma: no cover
+
+
+@contextlib.contextmanager
+def folder_lock(folder: str | Path, what: str = "sweep") -> Iterator[Path]:
+    """Hold ``folder`` for this process while the block runs (an exclusive flock on
+    its lock file, which then holds this pid); raise :class:`FolderBusy` naming the
+    holder's pid when another process holds it."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / LOCK_NAME
+    fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise FolderBusy(
+                f"{folder} is in use by another hmpnm {_holder(fd)}; "
+                "wait for it to end or choose another --out"
+            ) from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()} {what}\n".encode(), 0)
+        _HELD.add(fd)
+        yield path
+    finally:
+        _HELD.discard(fd)
+        os.close(fd)
+
+
+def _staged_dir(out: Path, case_id: str, digest: str) -> Path:
+    """Where a worker writes a case's run folder; :func:`_move_into_place` moves it to
+    ``runs/<case_id>`` when its row is recorded."""
+    return out / "runs" / f".{case_id}.tmp-run-{digest}"
+
+
+def _move_into_place(staged: Path, target: Path) -> None:
+    if target.exists():
+        old = target.with_name(f".{target.name}.old-{os.getpid()}")
+        if old.exists():
+            shutil.rmtree(old)
+        os.replace(target, old)
+        os.replace(staged, target)
+        shutil.rmtree(old, ignore_errors=True)
+    else:
+        os.replace(staged, target)
+
+
+def remove_leftovers(out: Path) -> None:
+    """Delete what interrupted writes leave in a sweep folder: run folders being
+    written or staged (``runs/.ID.tmp-*``), temporary files of atomic writes
+    (``rows/.*``, ``.results.csv.*``).  A run folder caught mid-replacement
+    (``runs/.ID.old-PID`` without ``runs/ID``) is put back.  Only for the holder of
+    the folder's lock: another process's writes in progress look the same."""
+    runs = out / "runs"
+    for p in runs.iterdir() if runs.is_dir() else ():
+        if not p.name.startswith("."):
+            continue
+        if ".old-" in p.name:
+            target = runs / p.name[1:].rsplit(".old-", 1)[0]
+            if not target.exists():
+                os.replace(p, target)
+                continue
+        elif ".tmp-" not in p.name:
+            continue
+        if p.is_dir() and not p.is_symlink():
+            shutil.rmtree(p, ignore_errors=True)
+        else:
+            p.unlink(missing_ok=True)
+    rows = out / "rows"
+    for p in rows.glob(".*") if rows.is_dir() else ():
+        if p.is_file():
+            p.unlink(missing_ok=True)
+    for p in out.glob(".results.csv.*"):
+        p.unlink(missing_ok=True)
+
+
+class _Stop(BaseException):
+    """Raised by the signal handler in the main thread: unwinds a sweep to its cleanup."""
+
+
+class _Signals:
+    """SIGINT and SIGTERM while a sweep runs.  The first one raises :class:`_Stop` in
+    the main thread — while ``armed`` (running cases), at once; inside ``critical``
+    (recording a row), when it ends — and otherwise, like every later one, is only
+    noted in ``signum``.  Installed only from the main thread."""
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self._armed = False
+        self._raised = False
+        self._old: dict[int, Any] = {}
+
+    def __enter__(self) -> _Signals:
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._old[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for sig, old in self._old.items():
+            signal.signal(sig, signal.SIG_DFL if old is None else old)
+
+    def _handle(self, signum: int, frame: object) -> None:
+        if self.signum is None:
+            self.signum = signum
+        self._stop_if_asked()
+
+    def _stop_if_asked(self) -> None:
+        if self._armed and self.signum is not None and not self._raised:
+            self._raised = True
+            raise _Stop
+
+    @contextlib.contextmanager
+    def armed(self) -> Iterator[None]:
+        self._armed = True
+        try:
+            self._stop_if_asked()  # a signal before the cases started
+            yield
+        finally:
+            self._armed = False
+
+    @contextlib.contextmanager
+    def critical(self) -> Iterator[None]:
+        armed, self._armed = self._armed, False
+        try:
+            yield
+        finally:
+            self._armed = armed
+        self._stop_if_asked()
 
 
 def _row_path(out: Path, case_id: str, digest: str) -> Path:
@@ -270,69 +483,134 @@ def sweep(
     core), "serial", or "dask" (a dask.distributed cluster at ``scheduler``, or
     a local one on the loopback interface).  run_options go to :func:`hmpnm.run`
     (backend, flow_mode, coupling_every, conductance_tol, …).
+
+    Raises :class:`FolderBusy` when another process holds ``out``, and
+    :class:`SweepInterrupted` after SIGINT or SIGTERM (rows kept, table folded).
     """
     _check_run_options(run_options)
+    if executor not in ("process", "serial", "dask"):
+        raise CaseError(f"executor = {executor!r}: must be 'process', 'serial' or 'dask'")
     out = Path(out)
-    (out / "rows").mkdir(parents=True, exist_ok=True)
     pairs = [(c, {}) if isinstance(c, Case) else c for c in cases]
     order = [c.case_id for c, _ in pairs]
     t0 = time.perf_counter()
-    done = load_rows(out)
-    todo = []
-    skipped = 0
-    overrides = {k: run_options.get(k) for k in RUN_OVERRIDES}
-    for case, params in pairs:
-        effective = with_overrides(case, **overrides)
-        row = done.get(case.case_id)
-        if row is not None and row.get("input_hash") == row_hash(effective, run_options):
-            if row.get("status") == "ok" or not retry_failed:
-                skipped += 1
-                continue
-        todo.append((effective, params))
-    result = SweepResult(out=out, table=None, skipped=skipped)
-    total = len(todo)
-
-    def finish(row: dict[str, Any]) -> None:
-        path = _row_path(out, row["case_id"], row["input_hash"])
-        stale = [p for p in (out / "rows").glob(f"{row['case_id']}@*.json") if p != path]
-        write_json(path, row)
-        for p in stale:
-            p.unlink(missing_ok=True)
-        done[row["case_id"]] = row
+    with folder_lock(out, "sweep"), _Signals() as signals:
+        (out / "rows").mkdir(parents=True, exist_ok=True)  # once held: rows/ means "in use"
+        remove_leftovers(out)  # of a sweep killed here before
+        done = load_rows(out)  # mirrors rows/ while this sweep holds the folder
+        todo = []
+        skipped = 0
+        overrides = {k: run_options.get(k) for k in RUN_OVERRIDES}
+        for case, params in pairs:
+            effective = with_overrides(case, **overrides)
+            row = done.get(case.case_id)
+            if row is not None and row.get("input_hash") == row_hash(effective, run_options):
+                if row.get("status") == "ok" or not retry_failed:
+                    skipped += 1
+                    continue
+            todo.append((effective, params))
+        result = SweepResult(out=out, table=None, skipped=skipped)
+        total = len(todo)
+        # fold what is there: results.csv is the folder's rows from the start (and
+        # pandas is imported before a signal might need a quick fold)
         result.table = write_table(out, order, done)
-        result.ran += 1
-        if row["status"] != "ok":
-            result.failed += 1
-            result.failures.append((row["case_id"], row["error"]))
-        if progress is not None:
-            progress(result.ran, total, row)
 
-    def job(case: Case, params: dict[str, Any]) -> tuple:
-        run_dir = str(out / "runs" / case.case_id) if save_runs else None
-        return (case, params, run_dir, run_options, write_vtk, write_figures)
+        def finish(row: dict[str, Any]) -> None:
+            cid, digest = row["case_id"], row["input_hash"]
+            staged = _staged_dir(out, cid, digest)
+            if staged.is_dir():  # the run folder appears with its row
+                _move_into_place(staged, out / "runs" / cid)
+            path = _row_path(out, cid, digest)
+            stale = [p for p in (out / "rows").glob(f"{cid}@*.json") if p != path]
+            write_json(path, row)
+            for p in stale:
+                p.unlink(missing_ok=True)
+            done[cid] = row
+            result.table = write_table(out, order, done)
+            result.ran += 1
+            if row["status"] != "ok":
+                result.failed += 1
+                result.failures.append((cid, row["error"]))
+            if progress is not None:
+                progress(result.ran, total, row)
 
-    if total:
-        if executor == "serial":
-            for case, params in todo:
-                finish(run_case_row(*job(case, params)))
-        elif executor == "process":
-            n = workers or os.cpu_count() or 1
-            with cf.ProcessPoolExecutor(
-                max_workers=min(n, total), initializer=_die_with_parent
-            ) as pool:
-                futures = [pool.submit(run_case_row, *job(c, p)) for c, p in todo]
-                for fut in cf.as_completed(futures):
-                    finish(fut.result())
-        elif executor == "dask":
-            _run_dask(todo, job, finish, scheduler, workers)
-        else:
-            raise CaseError(f"executor = {executor!r}: must be 'process', 'serial' or 'dask'")
-    result.table = write_table(out, order)  # every row in the folder
-    result.wall_s = time.perf_counter() - t0
+        def job(case: Case, params: dict[str, Any]) -> tuple:
+            digest = row_hash(case, run_options)
+            run_dir = str(_staged_dir(out, case.case_id, digest)) if save_runs else None
+            return (case, params, run_dir, run_options, write_vtk, write_figures)
+
+        try:
+            try:
+                with signals.armed():
+                    if total and executor == "serial":
+                        for case, params in todo:
+                            row = run_case_row(*job(case, params))
+                            with signals.critical():
+                                finish(row)
+                    elif total and executor == "process":
+                        n = min(workers or os.cpu_count() or 1, total)
+                        _run_pool(todo, job, finish, n, signals)
+                    elif total:
+                        _run_dask(todo, job, finish, scheduler, workers, signals)
+            except _Stop:
+                pass
+        finally:  # signals are only noted from here on
+            result.table = write_table(out, order)  # every row in the folder
+            remove_leftovers(out)
+            result.wall_s = time.perf_counter() - t0
+    if signals.signum is not None:
+        raise SweepInterrupted(signals.signum, result, len(order))
     return result
 
 
-def _run_dask(todo, job, finish, scheduler: str | None, workers: int | None) -> None:
+def _stop_pool(pool: cf.ProcessPoolExecutor) -> None:
+    """Stop ``pool`` now: its own thread cancels the queued cases; the workers are
+    terminated (SIGTERM, SIGKILL after 1 s); that thread then marks the running cases
+    broken and ends.  (Cancelling futures here instead races with it.)"""
+    procs = list((getattr(pool, "_processes", None) or {}).values())
+    manager = getattr(pool, "_executor_manager_thread", None)
+    pool.shutdown(wait=False, cancel_futures=True)  # forgets the processes and thread
+    for p in procs:
+        with contextlib.suppress(Exception):
+            p.terminate()
+    deadline = time.monotonic() + 1.0
+    for p in procs:
+        with contextlib.suppress(Exception):
+            p.join(max(0.0, deadline - time.monotonic()))
+            if p.is_alive():
+                p.kill()
+                p.join(0.5)
+    if manager is not None:
+        manager.join(max(0.1, deadline - time.monotonic()))
+
+
+def _run_pool(todo, job, finish, n: int, signals: _Signals) -> None:
+    """The cases on ``n`` worker processes.  On a stop (or a broken pool): cancel the
+    queued cases, terminate the running ones, record the rows that had finished."""
+    pool = cf.ProcessPoolExecutor(max_workers=n, initializer=_worker_init)
+    futures: list[cf.Future] = []
+    recorded: set[cf.Future] = set()
+    try:
+        futures = [pool.submit(run_case_row, *job(c, p)) for c, p in todo]
+        for fut in cf.as_completed(futures):
+            row = fut.result()
+            with signals.critical():
+                finish(row)
+                recorded.add(fut)
+    except BaseException:
+        with signals.critical():
+            _stop_pool(pool)
+            for fut in futures:
+                if fut in recorded or not fut.done() or fut.cancelled():
+                    continue
+                if fut.exception() is None:
+                    finish(fut.result())
+        raise
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _run_dask(todo, job, finish, scheduler: str | None, workers: int | None, signals) -> None:
     try:
         from dask.distributed import Client, LocalCluster, as_completed
     except ImportError:
@@ -351,14 +629,30 @@ def _run_dask(todo, job, finish, scheduler: str | None, workers: int | None) -> 
         client = Client(cluster)
     else:
         client = Client(scheduler)
+    futures = []
     try:
         futures = [client.submit(run_case_row, *job(c, p), pure=False) for c, p in todo]
         for fut in as_completed(futures):
-            finish(fut.result())
+            row = fut.result()
+            with signals.critical():
+                finish(row)
+    except BaseException:
+        with signals.critical(), contextlib.suppress(Exception):
+            client.cancel(futures)
+        raise
     finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
+        with signals.critical():
+            client.close()
+            if cluster is not None:
+                cluster.close()
 
 
-__all__ = ["SweepResult", "load_rows", "row_hash", "sweep"]
+__all__ = [
+    "FolderBusy",
+    "SweepInterrupted",
+    "SweepResult",
+    "folder_lock",
+    "load_rows",
+    "row_hash",
+    "sweep",
+]

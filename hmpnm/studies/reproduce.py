@@ -20,7 +20,7 @@ import pandas as pd
 from ..case import experiments, paper, paper_ids, paper_table
 from ..io import figures as figs
 from ..io.atomic import write_text
-from ..jobs.sweep import sweep
+from ..jobs.sweep import folder_lock, sweep
 from ..physics import DEFORMATION_FRACTION
 from ..physics import dimensionless as dl
 from .statements import statements
@@ -69,22 +69,23 @@ def reproduce(
 ) -> dict[str, Any]:
     """Run S1–S50 (spring backend, the paper's n = 50 unless ``n``) and write the report."""
     out = Path(out)
-    t0 = time.perf_counter()
-    case_list = [paper(i) for i in paper_ids()]
-    if n is not None:
-        case_list = [c.replace(**{"network.n": n}) for c in case_list]
-    run_options.setdefault("backend", "spring")
-    res = sweep(case_list, out / "sweep", workers=workers, progress=progress, **run_options)
-    sweep_s = time.perf_counter() - t0
-    table = res.table
-    if res.failed:
-        failed = ", ".join(c for c, _ in res.failures)
-        table = table[table["status"] == "ok"]
-    else:
-        failed = ""
-    info = write_report(out, table, sweep_s=sweep_s, failed=failed, n=n or 50)
-    info["sweep_s"] = sweep_s
-    info["total_s"] = time.perf_counter() - t0
+    with folder_lock(out, "reproduce"):  # and the sweep holds out/sweep
+        t0 = time.perf_counter()
+        case_list = [paper(i) for i in paper_ids()]
+        if n is not None:
+            case_list = [c.replace(**{"network.n": n}) for c in case_list]
+        run_options.setdefault("backend", "spring")
+        res = sweep(case_list, out / "sweep", workers=workers, progress=progress, **run_options)
+        sweep_s = time.perf_counter() - t0
+        table = res.table
+        if res.failed:
+            failed = ", ".join(c for c, _ in res.failures)
+            table = table[table["status"] == "ok"]
+        else:
+            failed = ""
+        info = write_report(out, table, sweep_s=sweep_s, failed=failed, n=n or 50)
+        info["sweep_s"] = sweep_s
+        info["total_s"] = time.perf_counter() - t0
     return info
 
 
