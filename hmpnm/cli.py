@@ -211,11 +211,13 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     finally:
         bar.close()
     print(
-        f"sweep: {result.ran} run, {result.skipped} already done, {result.failed} failed "
-        f"({result.wall_s:.1f} s)"
+        f"sweep: {result.ran} run, {result.skipped} already done, {result.failed} failed, "
+        f"{result.invalid} outside the model's validity ({result.wall_s:.1f} s)"
     )
     for cid, err in result.failures:
         print(f"  failed {cid}: {err}")
+    for cid, why in result.outside_validity:
+        print(f"  outside the model's validity {cid}: {why}")
     print(f"results: {(Path(out) / 'results.csv').resolve()}")
     return EXIT_OK if result.failed == 0 else EXIT_SWEEP_FAILED + min(result.failed, 99)
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -335,3 +336,46 @@ def test_a_busy_folder_keeps_a_second_sweep_out_and_a_crash_leaves_no_lock(tmp_p
     assert after.returncode == 0, after.stderr
     assert "1 run" in after.stdout
     assert _leftovers(out) == []
+
+
+def _mark_invalid(monkeypatch, ids, reasons=("overlap beyond a grain radius", "Ca too high")):
+    from hmpnm.jobs import sweep as sw
+
+    real = sw.run
+
+    def run(case, **kw):
+        result = real(case, **kw)
+        if case.case_id in ids:
+            result.summary["valid"] = False
+            result.summary["validity_reasons"] = list(reasons)
+        else:
+            result.summary["valid"] = True
+            result.summary["validity_reasons"] = []
+        return result
+
+    monkeypatch.setattr(sw, "run", run)
+
+
+def test_rows_outside_the_model_validity_are_counted_apart(tmp_path, monkeypatch, capsys):
+    from hmpnm.cli import main
+
+    _mark_invalid(monkeypatch, {"S18"})
+    res = sweep(_small(("S17", "S18"), n=6), tmp_path / "s", executor="serial", save_runs=False)
+    assert res.invalid == 1 and res.failed == 0
+    rows = load_rows(tmp_path / "s")
+    assert rows["S18"]["valid"] is False and rows["S17"]["valid"] is True
+    assert rows["S18"]["validity_reasons"] == "overlap beyond a grain radius; Ca too high"
+    table = pd.read_csv(tmp_path / "s" / "results.csv", index_col=0)
+    assert list(table["valid"]) == [True, False]
+    # an old row without the fields is a valid one
+    old = tmp_path / "old"
+    (old / "rows").mkdir(parents=True)
+    row = dict(rows["S17"])
+    del row["valid"], row["validity_reasons"]
+    (old / "rows" / f"S17@{row['input_hash']}.json").write_text(json.dumps(row))
+    assert load_rows(old)["S17"]["valid"] is True
+    # the CLI's summary line
+    args = ["sweep", "S18", "--set", "network.n=6", "--out", str(tmp_path / "c")]
+    code = main([*args, "--executor", "serial", "--quiet", "--no-save-runs"])
+    assert code == 0
+    assert "1 outside the model's validity" in capsys.readouterr().out

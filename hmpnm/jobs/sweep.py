@@ -91,6 +91,9 @@ EXCLUDED_OPTIONS = {
 }
 
 
+_RUN_PARAMS = inspect.signature(run).parameters
+
+
 def _canonical(value: Any) -> Any:
     """``value`` as plain JSON, equal for equal options (1 and 1.0, None and {} alike)."""
     if isinstance(value, Mapping):
@@ -111,8 +114,7 @@ def _canonical(value: Any) -> Any:
 def result_options(run_options: Mapping[str, Any]) -> dict[str, Any]:
     """The result-changing options of ``run_options`` (:data:`RESULT_OPTIONS`), each
     given or at :func:`hmpnm.run`'s default, in canonical form."""
-    params = inspect.signature(run).parameters
-    opts = {k: run_options.get(k, params[k].default) for k in RESULT_OPTIONS}
+    opts = {k: run_options.get(k, _RUN_PARAMS[k].default) for k in RESULT_OPTIONS}
     if opts["backend_options"] is None:
         opts["backend_options"] = {}
     return _canonical(opts)
@@ -177,6 +179,8 @@ def run_case_row(
         "case_id": case.case_id,
         "input_hash": row_hash(case, run_options),
         "case_hash": case.input_hash(),
+        "valid": True,
+        "validity_reasons": "",
     }
     row.update({f"param:{k}": v for k, v in params.items()})
     try:
@@ -191,6 +195,9 @@ def run_case_row(
         for key in NUMBER_FIELDS:
             row[key] = s["dimensionless"][key]
         row["wall_s"] = s["wall_time_s"]["total"]
+        # a result outside the model's validity (absent from older summaries: valid)
+        row["valid"] = bool(s.get("valid", True))
+        row["validity_reasons"] = "; ".join(map(str, s.get("validity_reasons") or ()))
         if "fidelity" in s:
             row["fidelity_backend"] = s["fidelity"]["backend"]
             row["fidelity_flow_mode"] = s["fidelity"]["flow_mode"]
@@ -216,6 +223,10 @@ class SweepResult:
     failed: int = 0
     wall_s: float = 0.0
     failures: list[tuple[str, str]] = field(default_factory=list)
+    #: this sweep's cases (run now or already done) whose result is outside the
+    #: model's validity (row ``valid`` false), and their reasons
+    invalid: int = 0
+    outside_validity: list[tuple[str, str]] = field(default_factory=list)
 
 
 class SweepInterrupted(KeyboardInterrupt):
@@ -431,6 +442,8 @@ def load_rows(out: Path) -> dict[str, dict[str, Any]]:
         cid = row.get("case_id")
         if cid is None or path.name != f"{cid}@{row.get('input_hash')}.json":
             continue
+        row.setdefault("valid", True)
+        row.setdefault("validity_reasons", "")
         if cid not in rows or rows[cid][0] < mtime:
             rows[cid] = (mtime, row)
     return {cid: r for cid, (_, r) in rows.items()}
@@ -499,16 +512,17 @@ def sweep(
         remove_leftovers(out)  # of a sweep killed here before
         done = load_rows(out)  # mirrors rows/ while this sweep holds the folder
         todo = []
-        skipped = 0
+        mine: dict[str, dict[str, Any]] = {}  # this sweep's rows: already done or run now
         overrides = {k: run_options.get(k) for k in RUN_OVERRIDES}
         for case, params in pairs:
             effective = with_overrides(case, **overrides)
             row = done.get(case.case_id)
             if row is not None and row.get("input_hash") == row_hash(effective, run_options):
                 if row.get("status") == "ok" or not retry_failed:
-                    skipped += 1
+                    mine[case.case_id] = row
                     continue
             todo.append((effective, params))
+        skipped = len(mine)
         result = SweepResult(out=out, table=None, skipped=skipped)
         total = len(todo)
         # fold what is there: results.csv is the folder's rows from the start (and
@@ -525,7 +539,7 @@ def sweep(
             write_json(path, row)
             for p in stale:
                 p.unlink(missing_ok=True)
-            done[cid] = row
+            done[cid] = mine[cid] = row
             result.table = write_table(out, order, done)
             result.ran += 1
             if row["status"] != "ok":
@@ -557,6 +571,12 @@ def sweep(
         finally:  # signals are only noted from here on
             result.table = write_table(out, order)  # every row in the folder
             remove_leftovers(out)
+            result.outside_validity = [
+                (cid, str(r.get("validity_reasons", "")))
+                for cid, r in mine.items()
+                if r.get("status") == "ok" and not r.get("valid", True)
+            ]
+            result.invalid = len(result.outside_validity)
             result.wall_s = time.perf_counter() - t0
     if signals.signum is not None:
         raise SweepInterrupted(signals.signum, result, len(order))
