@@ -1,5 +1,9 @@
 """The paper's qualitative statements, each with a check against a sweep's results
-table (indexed by case id) and, where ours differs, an explanation."""
+table (indexed by case id) and, where ours differs, an explanation.
+
+An explanation states as fact only what the table measured (and quotes its
+numbers); a cause nobody measured here is worded as a hypothesis, after
+:data:`HYPOTHESIS`."""
 
 from __future__ import annotations
 
@@ -8,6 +12,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import pandas as pd
+
+#: How an explanation marks a cause the run did not measure.
+HYPOTHESIS = "Hypothesis, not measured here:"
 
 
 @dataclass
@@ -21,12 +28,13 @@ class Statement:
     explanation: str | Callable[[pd.DataFrame], str] = ""
 
     def explain(self, t: pd.DataFrame) -> str:
-        """Why our result differs, worded from the numbers of ``t``."""
+        """Why our result may differ: what ``t`` measured, with its numbers, then any
+        cause not measured here as a hypothesis (after :data:`HYPOTHESIS`)."""
         text = self.explanation(t) if callable(self.explanation) else self.explanation
         return text or (
-            "Our run does not bear this out (values above). Each case is one network "
-            "(seed 0); on a small lattice that randomness weighs more, and the spring "
-            "model's pressure-only, shear-free mechanics differ from the paper's HM-PNM."
+            f"{HYPOTHESIS} each case is one network (seed 0), a randomness that weighs "
+            "more on a small lattice; and the spring model's pressure-only, shear-free "
+            "mechanics differ from the paper's HM-PNM."
         )
 
 
@@ -105,19 +113,27 @@ def _explain_q_saturation(t: pd.DataFrame) -> str:
     parts = []
     if not (s7 > s22 > s3):
         parts.append(
-            f"Ours rises from S7 ({100 * s7:.0f} %) through S22 ({100 * s22:.0f} %) to S3 "
-            f"({100 * s3:.0f} %): a faster stable front sweeps more, as on the classical Ca–M "
-            "diagram; the paper attributes its opposite trend to grains pushed towards the "
-            "boundaries widening the central throats, a widening our spring pack keeps small "
-            "at these rates."
+            f"Ours does not fall from S7 through S22 to S3: S7 {100 * s7:.0f} %, "
+            f"S22 {100 * s22:.0f} %, S3 {100 * s3:.0f} %."
         )
     if bool(t.loc["S8", "overlap_beyond_radius"]):
         parts.append(
-            f"At S8 the inlet pressure reaches {t.loc['S8', 'P_max_Pa']:.3g} Pa, the Hertz "
-            "overlaps pass a grain radius (outside the contact law's validity) and the pack "
-            f"opens a channel the fluid follows: {100 * s8:.0f} % against the paper's ~30 %."
+            f"At S8 the inlet pressure reaches {t.loc['S8', 'P_max_Pa']:.3g} Pa and the Hertz "
+            "overlaps pass a grain radius (outside the contact law's validity); S8's "
+            f"saturation at breakthrough is {100 * s8:.0f} % against the paper's ~30 %."
         )
-    return " ".join(parts)
+    if not parts:
+        return ""
+    causes = []
+    if not (s7 > s22 > s3):
+        causes.append(
+            "a faster stable front sweeps more, as on the classical Ca–M diagram, while the "
+            "paper's opposite trend comes from grains pushed towards the boundaries widening "
+            "the central throats, a widening our spring pack keeps small at these rates"
+        )
+    if bool(t.loc["S8", "overlap_beyond_radius"]):
+        causes.append("at S8 the overlapping pack opens a channel the fluid follows")
+    return " ".join(parts) + f" {HYPOTHESIS} " + "; ".join(causes) + "."
 
 
 def _explain_sigma_saturation(t: pd.DataFrame) -> str:
@@ -125,23 +141,24 @@ def _explain_sigma_saturation(t: pd.DataFrame) -> str:
     if s16 < s11:
         return (
             f"The direction agrees (S16 {100 * s16:.1f} % below S11 {100 * s11:.1f} %); the drop "
-            f"is {100 * (s11 - s16):.1f} points against the paper's 21.3: the throats our "
-            "spring pack widens at σ' = 0.25 kPa divert less of the front into channels."
+            f"is {100 * (s11 - s16):.1f} points against the paper's 21.3. {HYPOTHESIS} the "
+            "throats our spring pack widens at σ' = 0.25 kPa divert less of the front into "
+            "channels."
         )
     return (
-        f"Ours does not fall: S16 {100 * s16:.1f} % against S11 {100 * s11:.1f} %; the spring "
-        "pack's widened throats do not channel the front here."
+        f"Ours does not fall: S16 {100 * s16:.1f} % against S11 {100 * s11:.1f} %. "
+        f"{HYPOTHESIS} the spring pack's widened throats do not channel the front here."
     )
 
 
 def _explain_s46(t: pd.DataFrame) -> str:
     return (
-        "S46 injects at Q = 1e-11 m³/s: its invasion is capillary and quasi-static, and its "
-        f"largest inlet pressure is {t.loc['S46', 'P_max_Pa']:.3g} Pa against σ' = 25 kPa. "
-        "In hmpnm the fluid acts on the grains only through pore pressures, which then move "
-        f"no grain more than {1e3 * _u(t, 'S46'):.3g} mm; the paper's deformation there needs "
-        "forces our pressure-only coupling does not have (interfacial forces on the grains, "
-        "for instance)."
+        f"S46's capillary number is {float(t.loc['S46', 'Ca']):.2g} and its largest inlet "
+        f"pressure {t.loc['S46', 'P_max_Pa']:.3g} Pa against σ' = 25 kPa; it moves no grain "
+        f"more than {1e3 * _u(t, 'S46'):.3g} mm. {HYPOTHESIS} the paper's deformation there "
+        "needs forces our coupling does not have — in hmpnm the fluid acts on the grains "
+        "only through pore pressures, not, for instance, through interfacial forces on the "
+        "grains."
     )
 
 
