@@ -247,11 +247,16 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         bar.close()
     print(
         f"reproduce: sweep {info['sweep_s']:.1f} s, total {info['total_s']:.1f} s; "
-        f"{info['agree']} statements agree, {info['disagree']} disagree; "
+        f"{info['agree']} statements agree, {info['disagree']} disagree, "
+        f"{info['not_checked']} not checked; {info['failed']} cases failed, "
+        f"{info['invalid']} outside the model's validity; "
         f"max|u| ~ (P_max/E)^{info['exponent']:.2f} (R² {info['r2']:.2f})"
     )
+    for cid, err in info["failures"]:
+        print(f"  failed {cid}: {err}")
     print(f"report: {(Path(args.out) / 'report.md').resolve()}")
-    return EXIT_OK
+    failed = info["failed"]
+    return EXIT_OK if failed == 0 else EXIT_SWEEP_FAILED + min(failed, 99)
 
 
 def _cmd_render(args: argparse.Namespace) -> int:

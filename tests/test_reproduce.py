@@ -46,7 +46,7 @@ def test_agreement_table_covers_the_statements(report):
     out, stdout = report
     a = pd.read_csv(out / "agreement.csv")
     assert len(a) >= 12
-    assert set(a["agrees"]) <= {"agree", "disagree"}
+    assert set(a["agrees"]) <= {"agree", "disagree", "not checked"}
     dis = a[a["agrees"] == "disagree"]
     assert dis["explanation"].fillna("").str.len().min() > 20 if len(dis) else True
     n_agree = int((a["agrees"] == "agree").sum())
@@ -71,3 +71,125 @@ def test_report_numbers_come_from_the_run(report):
     rm = pd.read_csv(out / "figures" / "regime_map.csv", index_col=0)
     assert np.allclose(rm["max_displacement_m"], table.loc[rm.index, "max_displacement_m"])
     assert f"{int(table['deformed'].sum())} deformed" in md
+
+
+# ---------------------------------------------------------------------------------
+# issue 12: failures, the backend and coupling that ran, cases outside the model's
+# validity, and explanations that do not claim unmeasured causes
+# ---------------------------------------------------------------------------------
+FAILS, INVALID = "S35", "S3"
+
+
+@pytest.fixture(scope="module")
+def patched_report(tmp_path_factory):
+    """`hmpnm reproduce --n 6` in this process, with S35 failing fast, S3 outside the
+    model's validity and every case coupled every 2 events (the workers are forked,
+    so they run the patched function)."""
+    from hmpnm.cli import main
+    from hmpnm.jobs import sweep as sw
+
+    real = sw.run
+
+    def run(case, **kw):
+        if case.case_id == FAILS:
+            raise RuntimeError("forced failure")
+        result = real(case, **{**kw, "coupling_every": 2})
+        bad = case.case_id == INVALID
+        result.summary["valid"] = not bad
+        result.summary["validity_reasons"] = ["overlap beyond a grain radius"] if bad else []
+        return result
+
+    out = tmp_path_factory.mktemp("patched") / "r"
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(sw, "run", run)
+        code = main(["reproduce", "--out", str(out), "--n", "6", "--quiet", "--workers", "2"])
+    return out, code
+
+
+def test_reproduce_exits_with_the_failed_cases(patched_report):
+    out, code = patched_report
+    assert code == 10 + 1
+    md = (out / "report.md").read_text()
+    assert f"failed: {FAILS}" in md
+
+
+def test_report_states_the_backend_and_coupling_that_ran(patched_report):
+    out, _ = patched_report
+    intro = (out / "report.md").read_text().split("## 1.")[0]
+    assert "spring backend" in intro
+    assert "every 2 filling events" in intro
+    assert "every-event" not in intro and "every filling event" not in intro
+    table = pd.read_csv(out / "sweep" / "results.csv", index_col=0)
+    ok = table[table["status"] == "ok"]
+    assert set(ok["backend"]) == {"spring"} and set(ok["coupling_every"]) == {2}
+
+
+def test_cases_outside_the_validity_are_left_out_of_every_statement(patched_report):
+    out, _ = patched_report
+    md = (out / "report.md").read_text()
+    section = md.split("Outside the model's validity")[1].split("\n## ")[0]
+    assert f"{INVALID}: overlap beyond a grain radius" in section
+    a = pd.read_csv(out / "agreement.csv").set_index("key")
+    assert a.loc["mu_saturation", "agrees"] == "not checked"  # S1, S2, S3
+    assert INVALID in a.loc["mu_saturation", "hmpnm"]
+    assert a.loc["s46_s35", "agrees"] == "not checked"  # S35 failed
+    assert FAILS in a.loc["s46_s35", "hmpnm"]
+    checked = a[a["agrees"] != "not checked"]
+    assert not checked["hmpnm"].str.contains(rf"\b{INVALID}\b").any()
+    # the statements over all cases count the valid ones only
+    table = pd.read_csv(out / "sweep" / "results.csv", index_col=0)
+    valid = table[(table["status"] == "ok") & table["valid"]]
+    inside = int((valid["regime"] != "none").sum())
+    assert f"of {inside} cases beyond a regime bound" in a.loc["regime_bounds", "hmpnm"]
+
+
+MARKER = "Hypothesis, not measured here:"
+
+
+def _synthetic_table(seed: int, scale: float = 1.0) -> pd.DataFrame:
+    from hmpnm.case import paper_ids
+
+    rng = np.random.default_rng(seed)
+    ids = paper_ids()
+    n = len(ids)
+    return pd.DataFrame(
+        {
+            "saturation_at_breakthrough": scale * rng.uniform(0.2, 0.7, n),
+            "max_displacement_m": scale * rng.uniform(1e-5, 1e-3, n),
+            "P_max_Pa": scale * rng.uniform(10, 1e5, n),
+            "Ca": scale * rng.uniform(1e-8, 1e-2, n),
+            "M": rng.choice([0.1, 10.0], n),
+            "deformed": rng.random(n) < 0.5,
+            "fractured": False,
+            "overlap_beyond_radius": rng.random(n) < 0.5,
+            "regime": rng.choice(["none", "capillary", "viscous"], n),
+            "deformation_threshold_m": 2e-4,
+        },
+        index=pd.Index(ids, name="case_id"),
+    )
+
+
+def _clauses(text: str) -> list[str]:
+    return [c for c in re.split(r"(?<=[.;])\s+", text.strip()) if c]
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_explanations_quote_the_table_or_say_they_are_hypotheses(seed):
+    """Every clause an explanation states before its hypothesis quotes a number of the
+    table (it changes when the table's numbers do); a cause nobody measured comes after
+    the marker."""
+    from hmpnm.studies.statements import statements
+
+    t, t2 = _synthetic_table(seed), _synthetic_table(seed, scale=1.3)
+    for st in statements():
+        text = st.explain(t)
+        assert len(text) > 20, st.key
+        measured, _, hypothesis = text.partition(MARKER)
+        other = st.explain(t2).partition(MARKER)[0]
+        if not measured.strip():
+            assert text.startswith(MARKER) and hypothesis.strip(), st.key
+            continue
+        mine, theirs = _clauses(measured), _clauses(other)
+        assert len(mine) == len(theirs), (st.key, mine, theirs)
+        for a, b in zip(mine, theirs, strict=True):
+            assert a != b, f"{st.key}: '{a}' quotes no number of the table"

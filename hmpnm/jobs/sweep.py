@@ -194,6 +194,8 @@ def run_case_row(
             row[key] = s[key]
         for key in NUMBER_FIELDS:
             row[key] = s["dimensionless"][key]
+        row["coupling_every"] = s["coupling"]["every_events"]
+        row["coupling_every_final"] = s.get("coupling_every_final")
         row["wall_s"] = s["wall_time_s"]["total"]
         # a result outside the model's validity (absent from older summaries: valid)
         row["valid"] = bool(s.get("valid", True))

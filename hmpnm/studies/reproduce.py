@@ -77,16 +77,55 @@ def reproduce(
         run_options.setdefault("backend", "spring")
         res = sweep(case_list, out / "sweep", workers=workers, progress=progress, **run_options)
         sweep_s = time.perf_counter() - t0
-        table = res.table
-        if res.failed:
-            failed = ", ".join(c for c, _ in res.failures)
-            table = table[table["status"] == "ok"]
-        else:
-            failed = ""
-        info = write_report(out, table, sweep_s=sweep_s, failed=failed, n=n or 50)
+        ids = [c.case_id for c in case_list]
+        table = res.table.loc[[i for i in ids if i in res.table.index]]  # the paper's cases
+        bad = table[table["status"] != "ok"]
+        failures = [(str(cid), str(err)) for cid, err in bad["error"].items()]
+        info = write_report(
+            out,
+            table[table["status"] == "ok"],
+            sweep_s=sweep_s,
+            failed=", ".join(c for c, _ in failures),
+            n=n or 50,
+        )
+        info["failed"] = len(failures)  # now or in an earlier run over this folder
+        info["failures"] = failures
         info["sweep_s"] = sweep_s
         info["total_s"] = time.perf_counter() - t0
     return info
+
+
+def _phrase_every(k: int) -> str:
+    return "every filling event" if k == 1 else f"every {k} filling events"
+
+
+def what_ran(t: pd.DataFrame) -> tuple[str, str]:
+    """(backend, coupling) as the rows of ``t`` record them: "the spring backend",
+    "mechanics solved every 2 filling events"; mixed values are listed with counts."""
+    names = t["backend"].value_counts() if "backend" in t else pd.Series(dtype=int)
+    if len(names) == 1:
+        backend = f"the {names.index[0]} backend"
+    elif len(names):
+        backend = "the backends " + ", ".join(f"{b} ({k} cases)" for b, k in names.items())
+    else:
+        backend = "a backend the rows do not record"
+    every = t["coupling_every"] if "coupling_every" in t else pd.Series(dtype=float)
+    if len(every) and every.notna().all():
+        counts = every.astype(int).value_counts().sort_index()
+        if len(counts) == 1:
+            coupling = f"mechanics solved {_phrase_every(int(counts.index[0]))}"
+        else:
+            coupling = "mechanics solved " + ", ".join(
+                f"{_phrase_every(int(k))} ({n} cases)" for k, n in counts.items()
+            )
+        if "coupling_every_final" in t:
+            final = pd.to_numeric(t["coupling_every_final"], errors="coerce")
+            refined = int((final < every).sum())
+            if refined:
+                coupling += f" (the interval was halved where too coarse in {refined} runs)"
+    else:
+        coupling = "a coupling interval the rows do not record"
+    return backend, coupling
 
 
 def write_report(
@@ -97,6 +136,17 @@ def write_report(
     fdir.mkdir(parents=True, exist_ok=True)
     t = table.copy()
     t["deformed"] = t["deformed"].astype(bool)
+    if "valid" not in t:  # rows from before the validity fields
+        t["valid"] = True
+    t["valid"] = t["valid"].fillna(True).astype(bool)
+    if "validity_reasons" not in t:
+        t["validity_reasons"] = ""
+    t["validity_reasons"] = t["validity_reasons"].fillna("").astype(str)
+    # cases whose result is outside the model's validity: in no statement check and
+    # not in the power-law fit, listed apart
+    outside = t[~t["valid"]]
+    tv = t[t["valid"]]
+    backend, coupling = what_ran(t)
     written: dict[str, Path] = {}
 
     # 1. Dimensionless numbers beside the paper's Tables 1–2.
@@ -112,7 +162,10 @@ def write_report(
     rm.to_csv(fdir / "regime_map.csv")
     outcomes = {c: {"deformed": bool(r.deformed)} for c, r in rm.iterrows()}
     fig = figs.regime_map(
-        rm, exp, outcomes=outcomes, title="Regime map with hmpnm's outcomes (spring backend)"
+        rm,
+        exp,
+        outcomes=outcomes,
+        title=f"Regime map with hmpnm's outcomes ({backend.removeprefix('the ')})",
     )
     written["regime_map"] = figs.save(fig, fdir / "regime_map.png")
     fig = figs.regime_map_displacement(rm)
@@ -126,8 +179,8 @@ def write_report(
 
     # 4. max |u| against P_max/E with a power-law fit (Fig. 7a style).
     cols = ["P_max_over_E", "max_displacement_m", "max_displacement_over_diameter"]
-    pu = t[[*cols, "deformed", "overlap_beyond_radius"]].copy()
-    valid = (pu["max_displacement_m"] > 0) & ~pu["overlap_beyond_radius"].astype(bool)
+    pu = t[[*cols, "deformed", "overlap_beyond_radius", "valid"]].copy()
+    valid = (pu["max_displacement_m"] > 0) & ~pu["overlap_beyond_radius"].astype(bool) & pu["valid"]
     c, k, r2 = power_law_fit(
         pu.loc[valid, "P_max_over_E"].to_numpy(),
         pu.loc[valid, "max_displacement_over_diameter"].to_numpy(),
@@ -152,19 +205,34 @@ def write_report(
     )
 
     # 6. The paper's statements against ours.
+    # Checked on the valid cases only; a statement that needs a case outside the
+    # model's validity, or one that failed, is "not checked" (never "agree").
     rows = []
     for st in statements():
+        explanation = ""
         try:
-            ok, ours_txt = st.check(t)
-        except KeyError as exc:  # a case failed
-            ok, ours_txt = False, f"case {exc} did not run"
+            ok, ours_txt = st.check(tv)
+            verdict = "agree" if ok else "disagree"
+            if not ok:
+                explanation = st.explain(tv)
+        except KeyError as exc:
+            cid = exc.args[0] if exc.args else None
+            if cid in outside.index:
+                why = outside.loc[cid, "validity_reasons"] or "no reason given"
+                ours_txt = f"{cid} is outside the model's validity ({why})"
+            elif isinstance(cid, str) and cid in paper_ids():
+                ours_txt = f"{cid} failed or did not run"
+            else:
+                raise
+            verdict = "not checked"
         rows.append(
             {
+                "key": st.key,
                 "statement": st.paper,
                 "where": st.where,
                 "hmpnm": ours_txt,
-                "agrees": "agree" if ok else "disagree",
-                "explanation": "" if ok else st.explain(t),
+                "agrees": verdict,
+                "explanation": explanation,
             }
         )
     agree = pd.DataFrame(rows)
@@ -176,9 +244,10 @@ def write_report(
     md = [
         "# Reproduction of the paper's parametric study with hmpnm",
         "",
-        f"S1–S50 at n = {n} on the spring backend, every-event coupling; sweep wall time "
+        f"S1–S50 at n = {n} on {backend}, {coupling}; sweep wall time "
         f"{sweep_s:.1f} s. {len(t)} cases ran"
         + (f"; failed: {failed}" if failed else "")
+        + (f"; {len(outside)} outside the model's validity (listed below)" if len(outside) else "")
         + f". {n_def} deformed (max |u| ≥ {_mm_range(t['deformation_threshold_m'])} mm). "
         "How to read this: docs/report.md.",
         "",
@@ -200,7 +269,8 @@ def write_report(
         "## 4. Largest displacement against P_max/E (Fig. 7a)",
         "",
         f"Power law fitted to the {int(valid.sum())} cases whose overlaps stay below a grain "
-        f"radius: max |u|/d = {c:.3g} (P_max/E)^{k:.3f}, R² = {r2:.3f}.",
+        f"radius and whose results are within the model's validity: "
+        f"max |u|/d = {c:.3g} (P_max/E)^{k:.3f}, R² = {r2:.3f}.",
         "",
         "![displacement](figures/displacement_vs_pmax_over_e.png)",
         "",
@@ -225,6 +295,31 @@ def write_report(
             f"- **{r['where']}: {r['statement']}** — hmpnm: {r['hmpnm']}. {r['explanation']}",
             "",
         ]
+    unchecked = agree[agree["agrees"] == "not checked"]
+    if len(unchecked):
+        md += ["### Not checked", ""]
+        for _, r in unchecked.iterrows():
+            md += [f"- **{r['where']}: {r['statement']}** — {r['hmpnm']}.", ""]
+    md += [
+        "",
+        "## 7. Outside the model's validity",
+        "",
+    ]
+    if len(outside) == 0:
+        md.append("None: every case that ran is within the model's validity.")
+    else:
+        md += [
+            (
+                "This case ran, but its result is"
+                if len(outside) == 1
+                else f"These {len(outside)} cases ran, but their results are"
+            )
+            + " outside the model's validity: left out of every statement check (§6) and "
+            "of the power-law fit (§4), never counted as agreeing with the paper.",
+            "",
+        ]
+        for cid, r in outside.iterrows():
+            md.append(f"- {cid}: {r['validity_reasons'] or 'no reason given'}")
     md += [
         "",
         "## Results table",
@@ -239,6 +334,7 @@ def write_report(
                     "deformed",
                     "fractured",
                     "regime",
+                    "valid",
                 ]
             ]
         ),
@@ -252,5 +348,7 @@ def write_report(
         "r2": r2,
         "agree": int((agree["agrees"] == "agree").sum()),
         "disagree": len(dis),
+        "not_checked": len(unchecked),
+        "invalid": len(outside),
         "worst_ratio_error": worst,
     }
