@@ -255,7 +255,7 @@ def _parse_sets(items: Sequence[str] | None) -> dict:
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
     from .case import apply_keys, collect_cases
-    from .jobs.sweep import sweep
+    from .jobs.sweep import SweepInterrupted, sweep
 
     sets = _parse_sets(args.set)
     pairs = [(apply_keys(c, sets, "--set"), p) for c, p in collect_cases(args.cases)]
@@ -285,19 +285,25 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
             conductance_tol=args.conductance_tol,
             fidelity=args.fidelity,
         )
+    except SweepInterrupted as stop:
+        print(f"hmpnm: {stop.describe()}", file=sys.stderr)
+        return 128 + stop.signum
     finally:
         bar.close()
     print(
-        f"sweep: {result.ran} run, {result.skipped} already done, {result.failed} failed "
-        f"({result.wall_s:.1f} s)"
+        f"sweep: {result.ran} run, {result.skipped} already done, {result.failed} failed, "
+        f"{result.invalid} outside the model's validity ({result.wall_s:.1f} s)"
     )
     for cid, err in result.failures:
         print(f"  failed {cid}: {err}")
+    for cid, why in result.outside_validity:
+        print(f"  outside the model's validity {cid}: {why}")
     print(f"results: {(Path(out) / 'results.csv').resolve()}")
     return EXIT_OK if result.failed == 0 else EXIT_SWEEP_FAILED + min(result.failed, 99)
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from .jobs.sweep import SweepInterrupted
     from .studies.reproduce import reproduce
 
     bar = _progress_bar(args, "paper cases", "case", total=50)
@@ -314,15 +320,23 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
             progress=progress,
             conductance_tol=args.conductance_tol,
         )
+    except SweepInterrupted as stop:
+        print(f"hmpnm: {stop.describe()}", file=sys.stderr)
+        return 128 + stop.signum
     finally:
         bar.close()
     print(
         f"reproduce: sweep {info['sweep_s']:.1f} s, total {info['total_s']:.1f} s; "
-        f"{info['agree']} statements agree, {info['disagree']} disagree; "
+        f"{info['agree']} statements agree, {info['disagree']} disagree, "
+        f"{info['not_checked']} not checked; {info['failed']} cases failed, "
+        f"{info['invalid']} outside the model's validity; "
         f"max|u| ~ (P_max/E)^{info['exponent']:.2f} (R² {info['r2']:.2f})"
     )
+    for cid, err in info["failures"]:
+        print(f"  failed {cid}: {err}")
     print(f"report: {(Path(args.out) / 'report.md').resolve()}")
-    return EXIT_OK
+    failed = info["failed"]
+    return EXIT_OK if failed == 0 else EXIT_SWEEP_FAILED + min(failed, 99)
 
 
 def _cmd_render(args: argparse.Namespace) -> int:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -13,7 +14,7 @@ import pandas as pd
 import pytest
 
 from hmpnm.case import grid_cases, paper
-from hmpnm.jobs.sweep import load_rows, sweep
+from hmpnm.jobs.sweep import load_rows, row_hash, sweep
 
 COMPARE = [
     "status",
@@ -119,9 +120,19 @@ def test_failed_case_is_recorded_and_the_sweep_goes_on(tmp_path):
         [ok, bad], tmp_path / "s", executor="serial", save_runs=False, backend_options={"tol": 0.0}
     )
     assert again.ran == 0 and again.skipped == 2
-    retry = sweep([ok, bad], tmp_path / "s", executor="serial", save_runs=False, retry_failed=True)
-    assert retry.ran == 1 and retry.failed == 0
-    assert retry.table.loc["bad", "status"] == "ok"
+    retry = sweep(
+        [ok, bad],
+        tmp_path / "s",
+        executor="serial",
+        save_runs=False,
+        retry_failed=True,
+        backend_options={"tol": 0.0},
+    )
+    assert retry.ran == 1 and retry.failed == 1  # only the failure runs again
+    # other backend options are other inputs: both run again, and now converge
+    fixed = sweep([ok, bad], tmp_path / "s", executor="serial", save_runs=False)
+    assert fixed.ran == 2 and fixed.failed == 0
+    assert fixed.table.loc["bad", "status"] == "ok"
 
 
 def test_changed_inputs_are_run_again(tmp_path):
@@ -134,7 +145,8 @@ def test_changed_inputs_are_run_again(tmp_path):
     second = sweep(changed, tmp_path / "s", executor="serial", save_runs=False)
     assert second.ran == 1 and second.skipped == 1
     assert len(list((tmp_path / "s" / "rows").glob("S2@*.json"))) == 1
-    assert second.table.loc["S2", "input_hash"] == changed[1].input_hash()
+    assert second.table.loc["S2", "case_hash"] == changed[1].input_hash()
+    assert second.table.loc["S2", "input_hash"] == row_hash(changed[1], {})
 
 
 def test_grid_spec_is_a_cartesian_product_with_units(tmp_path):
@@ -173,3 +185,197 @@ def test_cli_sweep_exit_status_and_table(cli, tmp_path):
     assert (tmp_path / "o" / "runs" / "S1" / "summary.json").exists()
     bad = cli("sweep", "S1", "--set", "network.q=8", "--out", str(tmp_path / "o2"), cwd=tmp_path)
     assert bad.returncode == 2 and "network.q" in bad.stderr
+
+
+def test_results_csv_is_the_fold_of_every_row(tmp_path):
+    out = tmp_path / "d"
+    sweep(_small(("S17", "S18"), n=6), out, executor="serial", save_runs=False)
+    res = sweep(_small(("S19",), n=6), out, executor="serial", save_runs=False)
+    table = pd.read_csv(out / "results.csv", index_col=0)
+    assert list(table.index) == ["S19", "S17", "S18"]  # this sweep's first, then the rest sorted
+    assert list(res.table.index) == ["S19", "S17", "S18"]
+    # a row whose file name does not carry its input hash is not a row of this folder
+    good = next((out / "rows").glob("S17@*.json"))
+    (out / "rows" / "S17@0123456789abcdef.json").write_text(good.read_text())
+    assert set(load_rows(out)) == {"S17", "S18", "S19"}
+    assert load_rows(out)["S17"]["input_hash"] == good.stem.split("@")[1]
+    sweep(_small(("S18",), n=6), out, executor="serial", save_runs=False)
+    table = pd.read_csv(out / "results.csv", index_col=0)
+    assert list(table.index) == ["S18", "S17", "S19"]
+    assert list(table["input_hash"]) == [load_rows(out)[i]["input_hash"] for i in table.index]
+
+
+#: run() keywords that change a result and are passed beside the case, with a changed value.
+OPTION_CHANGES = {
+    "conductance_tol": 1e-3,
+    "refine_coupling": False,
+    "backend_options": {"tol": 1e-8},
+    "save_every": 3,
+}
+
+
+@pytest.mark.parametrize(("option", "value"), list(OPTION_CHANGES.items()))
+def test_resume_reruns_a_case_whose_options_changed(tmp_path, option, value):
+    case = paper("S17").replace(**{"network.n": 6})
+    out = tmp_path / "s"
+    kw = {"executor": "serial", "save_runs": False}
+    assert sweep([case], out, **kw).ran == 1
+    # the defaults, spelt out, are the defaults
+    same = sweep([case], out, **kw, conductance_tol=0, backend_options={})
+    assert same.ran == 0 and same.skipped == 1
+    changed = sweep([case], out, **kw, **{option: value})
+    assert changed.ran == 1 and changed.skipped == 0
+    again = sweep([case], out, **kw, **{option: value})
+    assert again.ran == 0 and again.skipped == 1
+    assert len(list((out / "rows").glob("S17@*.json"))) == 1
+
+
+def test_every_run_keyword_is_in_the_row_hash_or_excluded_with_a_reason():
+    import inspect
+
+    from hmpnm.jobs import sweep as sw
+    from hmpnm.jobs.run import RUN_OVERRIDES, run
+
+    keywords = set(inspect.signature(run).parameters) - {"case"}
+    hashed = set(RUN_OVERRIDES) | set(sw.RESULT_OPTIONS)
+    assert set(OPTION_CHANGES) == set(sw.RESULT_OPTIONS)
+    assert keywords == hashed | set(sw.EXCLUDED_OPTIONS)
+    assert not hashed & set(sw.EXCLUDED_OPTIONS)
+    assert all(len(why) > 10 for why in sw.EXCLUDED_OPTIONS.values())
+
+
+# ---------------------------------------------------------------------------------
+# issue 12: safe, honest outputs
+# ---------------------------------------------------------------------------------
+def _write_grid(path, values, key="network.n", base="S17", prefix="g"):
+    path.write_text(f'base = "{base}"\nid = "{prefix}"\n[grid]\n"{key}" = {list(values)}\n')
+    return path
+
+
+def _popen(args, cwd):
+    return subprocess.Popen(
+        [sys.executable, "-m", "hmpnm", *args],
+        cwd=cwd,
+        start_new_session=True,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=dict(os.environ, PYTHONWARNINGS="ignore"),
+    )
+
+
+def _wait_for(predicate, proc, timeout=120):
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        if predicate():
+            return True
+        if proc.poll() is not None:
+            return False
+        time.sleep(0.005)
+    return False
+
+
+def _leftovers(out):
+    return [p for p in out.rglob("*") if "tmp" in p.name or ".old-" in p.name]
+
+
+@pytest.mark.parametrize(
+    ("sig", "group", "code"),
+    [(signal.SIGINT, False, 130), (signal.SIGTERM, False, 143), (signal.SIGINT, True, 130)],
+    ids=["sigint", "sigterm", "ctrl-c-to-group"],
+)
+def test_a_signal_stops_the_sweep_keeps_rows_and_leaves_no_temp(tmp_path, sig, group, code):
+    # one small case finishes first; five slow ones are running or queued when the signal lands
+    grid = _write_grid(tmp_path / "g.toml", [6, 30, 30, 30, 30, 30])
+    out = tmp_path / "o"
+    proc = _popen(["sweep", str(grid), "--out", str(out), "--workers", "2", "--quiet"], tmp_path)
+    rows = out / "rows"
+    assert _wait_for(lambda: rows.is_dir() and any(rows.glob("*@*.json")), proc), proc.stderr
+    t_signal = time.monotonic()
+    if group:
+        os.killpg(proc.pid, sig)
+    else:
+        proc.send_signal(sig)
+    _, stderr = proc.communicate(timeout=60)
+    elapsed = time.monotonic() - t_signal
+    assert proc.returncode == code, stderr
+    assert elapsed < 2.0, f"{elapsed:.2f} s from the signal to the exit"
+    kept = load_rows(out)
+    assert 1 <= len(kept) < 6
+    lines = [line for line in stderr.splitlines() if "interrupted" in line]
+    assert len(lines) == 1 and f"{len(kept)} of 6 cases finished" in lines[0], stderr
+    table = pd.read_csv(out / "results.csv", index_col=0)
+    ids = [f"g-g{i:03d}" for i in range(6)]
+    assert list(table.index) == [i for i in ids if i in kept]
+    assert (table["status"] == "ok").all()
+    # a run folder exists exactly for each kept row, and nothing half-written remains
+    assert {p.name for p in (out / "runs").iterdir()} == set(kept)
+    assert all((out / "runs" / i / "summary.json").is_file() for i in kept)
+    assert _leftovers(out) == []
+
+
+def test_a_busy_folder_keeps_a_second_sweep_out_and_a_crash_leaves_no_lock(tmp_path, cli):
+    grid = _write_grid(tmp_path / "slow.toml", [30, 30, 30, 30])
+    out = tmp_path / "r" / "sweep"
+    first = _popen(["sweep", str(grid), "--out", str(out), "--workers", "1", "--quiet"], tmp_path)
+    try:
+        # rows/ is made once the sweep holds the folder
+        assert _wait_for(lambda: (out / "rows").is_dir(), first), first.stderr
+        second = cli("sweep", "S17", "--set", "network.n=6", "--out", str(out), timeout=120)
+        assert second.returncode == 2, second.stdout + second.stderr
+        assert len(second.stderr.strip().splitlines()) == 1
+        assert f"pid {first.pid}" in second.stderr
+        third = cli("reproduce", "--out", str(tmp_path / "r"), "--n", "6", "--quiet", timeout=120)
+        assert third.returncode == 2, third.stdout + third.stderr
+        assert f"pid {first.pid}" in third.stderr and len(third.stderr.strip().splitlines()) == 1
+        assert first.poll() is None, "the first sweep must still be running"
+    finally:
+        first.kill()  # a crash: SIGKILL, no cleanup of its own
+        first.communicate(timeout=30)
+    after = cli("sweep", "S17", "--set", "network.n=6", "--out", str(out), "--quiet", timeout=120)
+    assert after.returncode == 0, after.stderr
+    assert "1 run" in after.stdout
+    assert _leftovers(out) == []
+
+
+def _mark_invalid(monkeypatch, ids, reasons=("overlap beyond a grain radius", "Ca too high")):
+    from hmpnm.jobs import sweep as sw
+
+    real = sw.run
+
+    def run(case, **kw):
+        result = real(case, **kw)
+        if case.case_id in ids:
+            result.summary["valid"] = False
+            result.summary["validity_reasons"] = list(reasons)
+        else:
+            result.summary["valid"] = True
+            result.summary["validity_reasons"] = []
+        return result
+
+    monkeypatch.setattr(sw, "run", run)
+
+
+def test_rows_outside_the_model_validity_are_counted_apart(tmp_path, monkeypatch, capsys):
+    from hmpnm.cli import main
+
+    _mark_invalid(monkeypatch, {"S18"})
+    res = sweep(_small(("S17", "S18"), n=6), tmp_path / "s", executor="serial", save_runs=False)
+    assert res.invalid == 1 and res.failed == 0
+    rows = load_rows(tmp_path / "s")
+    assert rows["S18"]["valid"] is False and rows["S17"]["valid"] is True
+    assert rows["S18"]["validity_reasons"] == "overlap beyond a grain radius; Ca too high"
+    table = pd.read_csv(tmp_path / "s" / "results.csv", index_col=0)
+    assert list(table["valid"]) == [True, False]
+    # an old row without the fields is a valid one
+    old = tmp_path / "old"
+    (old / "rows").mkdir(parents=True)
+    row = dict(rows["S17"])
+    del row["valid"], row["validity_reasons"]
+    (old / "rows" / f"S17@{row['input_hash']}.json").write_text(json.dumps(row))
+    assert load_rows(old)["S17"]["valid"] is True
+    # the CLI's summary line
+    args = ["sweep", "S18", "--set", "network.n=6", "--out", str(tmp_path / "c")]
+    code = main([*args, "--executor", "serial", "--quiet", "--no-save-runs"])
+    assert code == 0
+    assert "1 outside the model's validity" in capsys.readouterr().out
