@@ -86,7 +86,7 @@ def patched_report(tmp_path_factory):
     model's validity and every case coupled every 2 events (the workers are forked,
     so they run the patched function)."""
     from hmpnm.cli import main
-    from hmpnm.jobs import sweep as sw
+    from hmpnm.jobs import rows as sw
 
     real = sw.run
 

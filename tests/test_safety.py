@@ -383,3 +383,16 @@ def test_output_into_a_closed_pipe_is_no_traceback():
     )
     assert res.stdout.count("\n") == 1
     assert "Traceback" not in res.stderr and "BrokenPipe" not in res.stderr
+
+
+@pytest.mark.parametrize("command", ["sweep", "reproduce"])
+def test_sweep_and_reproduce_refuse_a_folder_of_user_files(tmp_path, cli, command):
+    d = tmp_path / "d"
+    d.mkdir()
+    (d / "thesis.txt").write_text("x")
+    before = _tree(tmp_path)
+    argv = ["sweep", "S17", "--set", "network.n=4"] if command == "sweep" else ["reproduce"]
+    res = cli(*argv, "--out", str(d), "--quiet")
+    assert res.returncode == 2
+    assert str(d) in _one_line(res)
+    assert _tree(tmp_path) == before

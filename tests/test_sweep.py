@@ -233,7 +233,7 @@ def test_resume_reruns_a_case_whose_options_changed(tmp_path, option, value):
 def test_every_run_keyword_is_in_the_row_hash_or_excluded_with_a_reason():
     import inspect
 
-    from hmpnm.jobs import sweep as sw
+    from hmpnm.jobs import rows as sw
     from hmpnm.jobs.run import RUN_OVERRIDES, run
 
     keywords = set(inspect.signature(run).parameters) - {"case"}
@@ -325,9 +325,15 @@ def test_a_busy_folder_keeps_a_second_sweep_out_and_a_crash_leaves_no_lock(tmp_p
         assert second.returncode == 2, second.stdout + second.stderr
         assert len(second.stderr.strip().splitlines()) == 1
         assert f"pid {first.pid}" in second.stderr
+        # r holds a sweep's folder, not a report: reproduce refuses it before any lock.
         third = cli("reproduce", "--out", str(tmp_path / "r"), "--n", "6", "--quiet", timeout=120)
         assert third.returncode == 2, third.stdout + third.stderr
-        assert f"pid {first.pid}" in third.stderr and len(third.stderr.strip().splitlines()) == 1
+        assert "holds no earlier `hmpnm reproduce` output" in third.stderr
+        assert len(third.stderr.strip().splitlines()) == 1
+        # a reproduction over the busy sweep folder itself is kept out by the lock
+        fourth = cli("reproduce", "--out", str(out), "--n", "6", "--quiet", timeout=120)
+        assert fourth.returncode == 2, fourth.stdout + fourth.stderr
+        assert len(fourth.stderr.strip().splitlines()) == 1
         assert first.poll() is None, "the first sweep must still be running"
     finally:
         first.kill()  # a crash: SIGKILL, no cleanup of its own
@@ -339,7 +345,7 @@ def test_a_busy_folder_keeps_a_second_sweep_out_and_a_crash_leaves_no_lock(tmp_p
 
 
 def _mark_invalid(monkeypatch, ids, reasons=("overlap beyond a grain radius", "Ca too high")):
-    from hmpnm.jobs import sweep as sw
+    from hmpnm.jobs import rows as sw
 
     real = sw.run
 

@@ -20,6 +20,7 @@ import pandas as pd
 from ..case import experiments, paper, paper_ids, paper_table
 from ..io import figures as figs
 from ..io.atomic import write_text
+from ..io.outdir import check_target, claim
 from ..jobs.sweep import folder_lock, sweep
 from ..physics import DEFORMATION_FRACTION
 from ..physics import dimensionless as dl
@@ -69,7 +70,9 @@ def reproduce(
 ) -> dict[str, Any]:
     """Run S1–S50 (spring backend, the paper's n = 50 unless ``n``) and write the report."""
     out = Path(out)
+    check_target(out, "reproduce", resume=True)  # new, empty, or an earlier report's
     with folder_lock(out, "reproduce"):  # and the sweep holds out/sweep
+        claim(out, "reproduce")
         t0 = time.perf_counter()
         case_list = [paper(i) for i in paper_ids()]
         if n is not None:

@@ -1,0 +1,45 @@
+"""The ``hmpnm`` command line: argument parsing, progress, exit codes — nothing else.
+
+Exit status: 0 success, 1 a run failed, 2 bad input (one line on stderr, no
+traceback, nothing written), 3 a result outside the model's validity (outputs
+kept, the reasons on stderr and in summary.json), 10 + k a sweep in which k
+cases failed (k capped at 99), 130 / 143 interrupted, 141 output pipe closed.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from collections.abc import Sequence
+
+from ..errors import CaseError, HmpnmError
+from .options import EXIT_BROKEN_PIPE, EXIT_FAILED, EXIT_USAGE, UsageError
+from .parser import build_parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``hmpnm`` command; returns the exit status."""
+    try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        return int(args.func(args))
+    except UsageError as exc:
+        print(f"{exc} (see 'hmpnm --help')", file=sys.stderr)
+        return EXIT_USAGE
+    except CaseError as exc:
+        print(f"hmpnm: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except HmpnmError as exc:
+        print(f"hmpnm: error: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return EXIT_FAILED
+    except KeyboardInterrupt:
+        print("hmpnm: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        # The reader of our output went away (``| head``): stop quietly.
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return EXIT_BROKEN_PIPE
+
+
+__all__ = ["build_parser", "main"]

@@ -1,0 +1,276 @@
+"""The sub-commands: each parses nothing, calls the library, prints, returns a status."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from .options import (
+    EXIT_INVALID,
+    EXIT_OK,
+    EXIT_SWEEP_FAILED,
+    case_list,
+    file_target,
+    folder_target,
+    parse_sets,
+    progress_bar,
+    validity_status,
+)
+
+
+def cmd_cases(args: argparse.Namespace) -> int:
+    from ..case import paper_table
+    from ..physics import dimensionless as dl
+
+    paper = paper_table()
+    table = paper[
+        ["gamma_mN_per_m", "mu_in_mPa_s", "Q_m3_per_s", "Estar_kPa", "sigma_eff_kPa"]
+    ].copy()
+    table["regime"] = [
+        dl.classify_regime(a, b)
+        for a, b in zip(paper["Pc_over_Pfrac"], paper["Pv_over_Pfrac"], strict=True)
+    ]
+    print(table.to_string())
+    return EXIT_OK
+
+
+def cmd_dimensionless(args: argparse.Namespace) -> int:
+    from ..case import paper_table
+    from ..io.atomic import atomic_path
+    from ..physics import dimensionless as dl
+
+    if args.out:
+        file_target(args.out, args.overwrite)
+    cases = case_list(args.cases)
+    ours = dl.table(cases, stiffness_convention=args.stiffness)
+    cmp = dl.compare_with_reference(ours, paper_table())
+    full = ours.join(cmp.drop(columns=[*dl.PRINTED_RATIOS, "regime"]))
+    if args.out:
+        with atomic_path(args.out) as tmp:
+            full.to_csv(tmp)
+    shown = cmp.copy()
+    for name in dl.PRINTED_RATIOS:
+        shown[f"{name}_rel_err"] = shown[f"{name}_rel_err"].map(
+            lambda e: "" if e != e else f"{100 * e:.2f}%"
+        )
+    import pandas as pd
+
+    with pd.option_context("display.width", 250, "display.max_columns", 50):
+        print(shown.to_string(float_format=lambda v: f"{v:.3g}"))
+    worst = cmp[[f"{n}_rel_err" for n in dl.PRINTED_RATIOS]].max().max()
+    if worst == worst:
+        print(f"largest relative error against the paper: {100 * worst:.3f}%")
+    if args.out:
+        print(f"wrote {args.out}", file=sys.stderr)
+    return EXIT_OK
+
+
+def cmd_regime_map(args: argparse.Namespace) -> int:
+    from ..case import experiments
+    from ..io import figures
+    from ..physics import dimensionless as dl
+
+    file_target(args.out, args.overwrite)
+    cases = case_list(args.cases)
+    sims = dl.table(cases, stiffness_convention=args.stiffness)
+    fig = figures.regime_map(sims, experiments())
+    figures.save(fig, args.out)
+    print(f"wrote {args.out}", file=sys.stderr)
+    return EXIT_OK
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from ..case import resolve
+    from ..jobs.run import run
+
+    case = resolve(args.case)
+    bar = progress_bar(args, f"{case.case_id} events", "ev", leave=False)
+    every = max(1, case.network.n**2 // 200)
+
+    def progress(row: dict) -> None:
+        if row["event"] % every == 0:
+            bar.update(row["event"] - bar.n)
+            bar.set_postfix(
+                S=f"{row['saturation']:.2f}",
+                p_in=f"{row['inlet_pressure_Pa']:.3g}Pa",
+                u=f"{1e3 * row['max_displacement_m']:.3g}mm",
+                refresh=False,
+            )
+
+    out = args.out or Path("runs") / case.case_id
+    folder_target(out, "run", overwrite=args.overwrite)
+    try:
+        result = run(
+            case,
+            backend=args.backend,
+            flow_mode=args.flow_mode,
+            coupling_every=args.coupling_every,
+            coupling_pressure_tol_Pa=args.coupling_pressure_tol,
+            max_events=args.max_events,
+            conductance_tol=args.conductance_tol,
+            fidelity=args.fidelity,
+            progress=progress,
+        )
+        bar.update(len(result.outcome.history) - bar.n)
+    finally:
+        bar.close()
+    paths = result.write(
+        out, figures=not args.no_figures, vtk=not args.no_vtk, overwrite=args.overwrite
+    )
+    s = result.summary
+    print(
+        f"{s['case_id']} on {s['backend']} ({s['flow_mode']}): {s['events']} events, "
+        f"breakthrough saturation {s['saturation_at_breakthrough']:.3f}, "
+        f"P_max {s['P_max_Pa']:.4g} Pa, max |u| {1e3 * s['max_displacement_m']:.4g} mm "
+        f"({'deformed' if s['deformed'] else 'not deformed'}"
+        f"{', fractured' if s['fractured'] else ''}), {s['wall_time_s']['total']:.2f} s"
+    )
+    print(f"outputs: {Path(out).resolve()}")
+    for key, path in paths.items():
+        print(f"  {key:<8} {path}")
+    return validity_status(s)
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from ..case import apply_keys, collect_cases
+    from ..jobs.sweep import SweepInterrupted, sweep
+
+    sets = parse_sets(args.set)
+    pairs = [(apply_keys(c, sets, "--set"), p) for c, p in collect_cases(args.cases)]
+    out = args.out or Path("sweep")
+    bar = progress_bar(args, "cases", "case")
+
+    def progress(done: int, total: int, row: dict) -> None:
+        bar.total = total
+        bar.update(done - bar.n)
+        bar.set_postfix(last=row["case_id"], status=row["status"], refresh=False)
+
+    try:
+        result = sweep(
+            pairs,
+            out,
+            workers=args.workers,
+            executor="dask" if args.scheduler else args.executor,
+            scheduler=args.scheduler,
+            retry_failed=args.retry_failed,
+            save_runs=not args.no_save_runs,
+            write_vtk=args.vtk,
+            write_figures=args.figures,
+            progress=progress,
+            backend=args.backend,
+            flow_mode=args.flow_mode,
+            coupling_every=args.coupling_every,
+            conductance_tol=args.conductance_tol,
+            fidelity=args.fidelity,
+        )
+    except SweepInterrupted as stop:
+        print(f"hmpnm: {stop.describe()}", file=sys.stderr)
+        return 128 + stop.signum
+    finally:
+        bar.close()
+    print(
+        f"sweep: {result.ran} run, {result.skipped} already done, {result.failed} failed, "
+        f"{result.invalid} outside the model's validity ({result.wall_s:.1f} s)"
+    )
+    for cid, err in result.failures:
+        print(f"  failed {cid}: {err}")
+    for cid, why in result.outside_validity:
+        print(f"  outside the model's validity {cid}: {why}")
+    print(f"results: {(Path(out) / 'results.csv').resolve()}")
+    return EXIT_OK if result.failed == 0 else EXIT_SWEEP_FAILED + min(result.failed, 99)
+
+
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    from ..jobs.sweep import SweepInterrupted
+    from ..studies.reproduce import reproduce
+
+    bar = progress_bar(args, "paper cases", "case", total=50)
+
+    def progress(done: int, total: int, row: dict) -> None:
+        bar.total = total
+        bar.update(done - bar.n)
+
+    try:
+        info = reproduce(
+            args.out,
+            workers=args.workers,
+            n=args.n,
+            progress=progress,
+            conductance_tol=args.conductance_tol,
+        )
+    except SweepInterrupted as stop:
+        print(f"hmpnm: {stop.describe()}", file=sys.stderr)
+        return 128 + stop.signum
+    finally:
+        bar.close()
+    print(
+        f"reproduce: sweep {info['sweep_s']:.1f} s, total {info['total_s']:.1f} s; "
+        f"{info['agree']} statements agree, {info['disagree']} disagree, "
+        f"{info['not_checked']} not checked; {info['failed']} cases failed, "
+        f"{info['invalid']} outside the model's validity; "
+        f"max|u| ~ (P_max/E)^{info['exponent']:.2f} (R² {info['r2']:.2f})"
+    )
+    for cid, err in info["failures"]:
+        print(f"  failed {cid}: {err}")
+    print(f"report: {(Path(args.out) / 'report.md').resolve()}")
+    failed = info["failed"]
+    return EXIT_OK if failed == 0 else EXIT_SWEEP_FAILED + min(failed, 99)
+
+
+def cmd_render(args: argparse.Namespace) -> int:
+    from ..jobs.render import render
+
+    folder_target(args.out, "render", overwrite=args.overwrite)
+    paths = render(args.case, backend=args.backend, out=args.out, event=args.event)
+    print(f"rendered the {args.backend} input of {args.case}:")
+    for key, path in paths.items():
+        print(f"  {key:<7} {Path(path).resolve()}")
+    return EXIT_OK
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    import pandas as pd
+
+    from ..case import resolve
+    from ..jobs.compare import compare
+
+    case = resolve(args.case)
+    if args.n:
+        case = case.replace(**{"network.n": args.n})
+    backends = [b.strip() for b in args.backends.split(",") if b.strip()]
+    if args.out:
+        folder_target(args.out, "compare", overwrite=args.overwrite)
+    info = compare(
+        case,
+        backends,
+        out=args.out,
+        overwrite=args.overwrite,
+        coupling_every=args.coupling_every,
+        progress=(None if args.quiet else lambda b: print(f"running {b} …", file=sys.stderr)),
+    )
+    with pd.option_context("display.width", 200, "display.max_columns", 30):
+        print(info["table"].to_string(float_format=lambda v: f"{v:.4g}"))
+    if args.out:
+        print(f"outputs: {Path(args.out).resolve()} (compare.csv, compare.png)")
+    invalid = [b for b, r in info["results"].items() if not r.summary.get("valid", True)]
+    for b in invalid:
+        reasons = "; ".join(info["results"][b].summary["validity_reasons"])
+        print(f"outside the model's validity ({b}): {reasons}", file=sys.stderr)
+    return EXIT_INVALID if invalid else EXIT_OK
+
+
+def cmd_chart(args: argparse.Namespace) -> int:
+    from ..studies.speed_accuracy import best_per_regime, study
+
+    folder_target(args.out, "chart", overwrite=args.overwrite)
+    table = study(
+        args.out,
+        n_spring=args.n_spring,
+        n_dem=args.n_dem,
+        overwrite=args.overwrite,
+        progress=None if args.quiet else (lambda s: print(s, file=sys.stderr, flush=True)),
+    )
+    print(best_per_regime(table).to_string(index=False))
+    print(f"outputs: {Path(args.out).resolve()} (speed_accuracy.csv, speed_accuracy.png)")
+    return EXIT_OK

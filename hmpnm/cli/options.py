@@ -1,0 +1,134 @@
+"""What the sub-commands share: exit codes, option types with the case fields'
+ranges, output-target checks, progress bars."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from ..errors import CaseError
+
+EXIT_OK = 0
+EXIT_FAILED = 1
+EXIT_USAGE = 2
+#: a run whose result is outside the model's validity (its outputs are kept)
+EXIT_INVALID = 3
+EXIT_BROKEN_PIPE = 141
+#: a sweep with k failed cases exits with 10 + k (k capped at 99)
+EXIT_SWEEP_FAILED = 10
+
+
+class UsageError(Exception):
+    pass
+
+
+class Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors are one line and an exit status of 2."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        raise UsageError(f"{self.prog}: {message}")
+
+
+def number(
+    kind: type, lo: float, hi: float, lo_open: bool = False, hi_open: bool = False
+) -> Callable[[str], float]:
+    """An argparse type: a finite ``kind`` (int or float) in the given range; its
+    error reads like a case field's ("-1: allowed range is [0, 0.5]")."""
+    rng = f"{'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}"
+
+    def parse(text: str) -> float:
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"{text!r}: must be {'an integer' if kind is int else 'a number'} in {rng}"
+            ) from None
+        below = value <= lo if lo_open else value < lo
+        above = value >= hi if hi_open else value > hi
+        if not math.isfinite(value) or below or above:
+            raise argparse.ArgumentTypeError(f"{text}: allowed range is {rng}")
+        return value
+
+    return parse
+
+
+#: The option ranges, the same as the case fields they override.
+COUPLING_EVERY = number(int, 1, 10**9)
+PRESSURE_TOL = number(float, 0, math.inf, lo_open=True, hi_open=True)
+CONDUCTANCE_TOL = number(float, 0, 0.5)
+MAX_EVENTS = number(int, 1, 10**12)
+LATTICE_N = number(int, 2, 2000)
+EVENT = number(int, 1, 10**12)
+WORKERS = number(int, 1, 1024)
+
+
+def file_target(path: Path, overwrite: bool) -> Path:
+    """Refuse a file output path that cannot be written or would replace a file
+    without ``--overwrite`` (one line, exit 2, nothing touched)."""
+    if path.is_dir():
+        raise CaseError(f"--out {path}: is a folder; name a file")
+    if path.exists() and not overwrite:
+        raise CaseError(f"--out {path}: exists; add --overwrite to replace it")
+    parent = path.parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        raise CaseError(f"--out {path}: {parent} is not a folder")
+    from ..io.outdir import probe
+
+    probe(parent, f"--out {path}")
+    return path
+
+
+def folder_target(path: Path, command: str, overwrite: bool = False, resume: bool = False):
+    from ..io.outdir import check_target
+
+    return check_target(path, command, overwrite=overwrite, resume=resume)
+
+
+def case_list(specs: Sequence[str]) -> list:
+    from ..case import paper, paper_ids, resolve
+
+    if not specs:
+        return [paper(i) for i in paper_ids()]
+    return [resolve(s) for s in specs]
+
+
+def progress_bar(
+    args: argparse.Namespace, desc: str, unit: str, total: int | None = None, leave: bool = True
+):
+    """A tqdm bar on stderr (off with --quiet or when stderr is not a terminal)."""
+    from tqdm import tqdm
+
+    disable = bool(args.quiet) or not sys.stderr.isatty()
+    return tqdm(total=total, desc=desc, unit=unit, disable=disable, file=sys.stderr, leave=leave)
+
+
+def validity_status(summary: dict) -> int:
+    """EXIT_INVALID with the reasons on stderr when a result is outside the model's
+    validity (its outputs are kept and say so), else EXIT_OK."""
+    if summary.get("valid", True):
+        return EXIT_OK
+    reasons = "; ".join(summary.get("validity_reasons", [])) or "see summary.json"
+    print(f"outside the model's validity: {reasons}", file=sys.stderr)
+    return EXIT_INVALID
+
+
+def parse_sets(items: Sequence[str] | None) -> dict:
+    """--set section.key=VALUE pairs; VALUE as TOML (numbers, true, "text") or plain text."""
+    import tomllib
+
+    out = {}
+    for item in items or []:
+        if "=" not in item:
+            raise CaseError(f"--set {item!r}: expected section.key=VALUE")
+        key, raw = item.split("=", 1)
+        try:
+            value = tomllib.loads(f"v = {raw}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = raw
+        out[key.strip()] = value
+    return out

@@ -1,0 +1,198 @@
+"""The argument parser of the ``hmpnm`` command."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from . import commands as c
+from .options import (
+    CONDUCTANCE_TOL,
+    COUPLING_EVERY,
+    EVENT,
+    LATTICE_N,
+    MAX_EVENTS,
+    PRESSURE_TOL,
+    WORKERS,
+    Parser,
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from .._version import __version__
+
+    parser = Parser(
+        prog="hmpnm",
+        description="Flow-driven deformation of granular porous media (HM-PNM).",
+    )
+    parser.add_argument("--version", action="version", version=f"hmpnm {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
+    sub.required = True
+
+    p = sub.add_parser("cases", help="list the shipped paper cases S1–S50")
+    p.set_defaults(func=c.cmd_cases)
+
+    p = sub.add_parser(
+        "dimensionless", help="dimensionless numbers of cases beside the paper's printed ones"
+    )
+    p.add_argument(
+        "cases", nargs="*", metavar="CASE", help="case ids (S17) or TOML files; default all S1–S50"
+    )
+    p.add_argument("--out", type=Path, help="also write the full table as CSV here")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
+    p.add_argument(
+        "--stiffness",
+        choices=["grain", "medium"],
+        default="grain",
+        help="modulus convention of Pfrac (default grain: E = 2E*, as in the paper's tables)",
+    )
+    p.set_defaults(func=c.cmd_dimensionless)
+
+    p = sub.add_parser("regime-map", help="draw the Pc/Pfrac–Pv/Pfrac regime map as PNG")
+    p.add_argument(
+        "cases", nargs="*", metavar="CASE", help="case ids or TOML files; default all S1–S50"
+    )
+    p.add_argument("--out", type=Path, required=True, help="PNG file to write")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
+    p.add_argument("--stiffness", choices=["grain", "medium"], default="grain")
+    p.set_defaults(func=c.cmd_regime_map)
+
+    p = sub.add_parser("run", help="run one case to breakthrough (coupled flow + mechanics)")
+    p.add_argument("case", metavar="CASE", help="a shipped case id (S17) or a TOML case file")
+    p.add_argument("--backend", help="mechanics backend (default: the case's, spring)")
+    p.add_argument("--out", type=Path, help="output folder (default runs/CASE)")
+    p.add_argument(
+        "--overwrite", action="store_true", help="replace an earlier run output in --out"
+    )
+    p.add_argument("--flow-mode", choices=["dynamic", "quasi-static"])
+    p.add_argument(
+        "--coupling-every",
+        type=COUPLING_EVERY,
+        metavar="K",
+        help="solve the mechanics every K filling events "
+        "(default: the backend's, 1 for spring, 25 for yade and liggghts)",
+    )
+    p.add_argument(
+        "--coupling-pressure-tol",
+        type=PRESSURE_TOL,
+        metavar="PA",
+        help="solve the mechanics when a pore pressure changed by more than PA",
+    )
+    p.add_argument(
+        "--conductance-tol",
+        type=CONDUCTANCE_TOL,
+        default=0.0,
+        metavar="REL",
+        help="keep factorized conductances while every one is within REL (at most 0.5) "
+        "of its current value (default 0: exact)",
+    )
+    p.add_argument("--max-events", type=MAX_EVENTS)
+    p.add_argument(
+        "--fidelity",
+        choices=["fixed", "auto"],
+        help="auto: choose the least model (flow mode, backend, coupling) for the case",
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--no-figures", action="store_true")
+    p.add_argument("--no-vtk", action="store_true")
+    p.set_defaults(func=c.cmd_run)
+
+    p = sub.add_parser("sweep", help="run many cases in parallel, resumably")
+    p.add_argument(
+        "cases",
+        nargs="*",
+        metavar="CASE",
+        help="case ids, case files or grid specs (TOML with [grid]); default S1–S50",
+    )
+    p.add_argument("--out", type=Path, help="sweep folder (default ./sweep); rerun to resume")
+    p.add_argument("--backend")
+    p.add_argument("--workers", type=WORKERS, help="processes (default: one per core)")
+    p.add_argument("--executor", choices=["process", "serial", "dask"], default="process")
+    p.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="run on the dask.distributed scheduler at ADDRESS (tcp://host:port)",
+    )
+    p.add_argument(
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        help="change every case, e.g. --set network.n=20 (repeatable)",
+    )
+    p.add_argument("--flow-mode", choices=["dynamic", "quasi-static"])
+    p.add_argument(
+        "--coupling-every",
+        type=COUPLING_EVERY,
+        metavar="K",
+        help="mechanics every K events (default: the backend's)",
+    )
+    p.add_argument("--conductance-tol", type=CONDUCTANCE_TOL, default=0.0, metavar="REL")
+    p.add_argument(
+        "--fidelity",
+        choices=["fixed", "auto"],
+        help="auto: each case runs the least model that answers it",
+    )
+    p.add_argument("--retry-failed", action="store_true", help="run failed cases again")
+    p.add_argument(
+        "--no-save-runs",
+        action="store_true",
+        help="keep only the results table, not each case's folder",
+    )
+    p.add_argument("--vtk", action="store_true", help="write each case's VTK series")
+    p.add_argument("--figures", action="store_true", help="write each case's figures")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=c.cmd_sweep)
+
+    p = sub.add_parser("render", help="write a case's standalone DEM input (script + forces)")
+    p.add_argument("case", metavar="CASE")
+    p.add_argument("--backend", default="yade", help="DEM engine (yade; liggghts)")
+    p.add_argument("--out", type=Path, default=Path("dem_input"))
+    p.add_argument(
+        "--overwrite", action="store_true", help="replace an earlier render output in --out"
+    )
+    p.add_argument(
+        "--event",
+        type=EVENT,
+        help="use the fluid forces of this filling event "
+        "(default: breakthrough) of the case run on the spring backend",
+    )
+    p.set_defaults(func=c.cmd_render)
+
+    p = sub.add_parser("compare", help="run a case on several backends and compare them")
+    p.add_argument("case", metavar="CASE")
+    p.add_argument("--backends", default="spring,yade", help="comma-separated (first = reference)")
+    p.add_argument("--out", type=Path)
+    p.add_argument(
+        "--overwrite", action="store_true", help="replace an earlier compare output in --out"
+    )
+    p.add_argument("--n", type=LATTICE_N, help="lattice size for this comparison")
+    p.add_argument(
+        "--coupling-every",
+        type=COUPLING_EVERY,
+        metavar="K",
+        help="exactly this interval on every backend, never refined "
+        "(default: the largest backend default)",
+    )
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=c.cmd_compare)
+
+    p = sub.add_parser("chart", help="studies drawn as charts: speed-accuracy")
+    p.add_argument("which", choices=["speed-accuracy"])
+    p.add_argument("--out", type=Path, default=Path("speed_accuracy"))
+    p.add_argument(
+        "--overwrite", action="store_true", help="replace an earlier chart output in --out"
+    )
+    p.add_argument("--n-spring", type=LATTICE_N, default=50)
+    p.add_argument("--n-dem", type=LATTICE_N, default=20)
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=c.cmd_chart)
+
+    p = sub.add_parser("reproduce", help="run the paper's S1–S50 study and write its report")
+    p.add_argument("--out", type=Path, default=Path("reproduction"), help="report folder")
+    p.add_argument("--workers", type=WORKERS)
+    p.add_argument("--n", type=LATTICE_N, help="lattice size (default the paper's 50)")
+    p.add_argument("--conductance-tol", type=CONDUCTANCE_TOL, default=0.0, metavar="REL")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=c.cmd_reproduce)
+
+    return parser

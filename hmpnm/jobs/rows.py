@@ -1,0 +1,216 @@
+"""A sweep's rows: running one case into a row, the row's input hash (the case and
+every run option that changes a result), reading rows back and folding them into
+results.csv."""
+
+from __future__ import annotations
+
+import hashlib
+import inspect
+import json
+import numbers
+import os
+import time
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+from ..case import Case
+from ..errors import CaseError
+from ..io.atomic import write_text
+from .run import RUN_OVERRIDES, run
+
+#: Summary fields copied into each row of results.csv.
+ROW_FIELDS = (
+    "backend",
+    "flow_mode",
+    "breakthrough",
+    "events",
+    "coupling_steps",
+    "saturation_at_breakthrough",
+    "P_max_Pa",
+    "P_max_over_E",
+    "max_displacement_m",
+    "max_displacement_over_diameter",
+    "deformation_threshold_m",
+    "deformed",
+    "fractured",
+    "overlap_beyond_radius",
+    "rearranged",
+)
+NUMBER_FIELDS = (
+    "Fv_over_Fsk",
+    "Fc_over_Fsk",
+    "Pc_over_Pfrac",
+    "Pv_over_Pfrac",
+    "Ca",
+    "M",
+    "tau1",
+    "regime",
+)
+
+
+#: run() keywords that change a result and are passed beside the case; a row's hash
+#: covers them.  (The [run] settings of RUN_OVERRIDES are written into the case, so
+#: its own input hash covers them.)  save_every chooses the steps kept as snapshots:
+#: the fields and VTK series, and fidelity "auto"'s rigid check, are read from them.
+RESULT_OPTIONS = ("conductance_tol", "refine_coupling", "backend_options", "save_every")
+#: run() keywords left out of a row's hash, and why.
+EXCLUDED_OPTIONS = {
+    "progress": "a callback that only watches the run (the sweep reports its own progress)",
+    "out": "where a run writes its files, not what it computes (the sweep sets run folders)",
+    "overwrite": "whether a run may replace an earlier output folder, not what it computes",
+    "track_peak_pressure": "keeps every pore's peak pressure beside the result, changes none",
+}
+
+
+_RUN_PARAMS = inspect.signature(run).parameters
+
+
+def _canonical(value: Any) -> Any:
+    """``value`` as plain JSON, equal for equal options (1 and 1.0, None and {} alike)."""
+    if isinstance(value, Mapping):
+        return {str(k): _canonical(v) for k, v in sorted(value.items(), key=lambda kv: str(kv[0]))}
+    if isinstance(value, list | tuple):
+        return [_canonical(v) for v in value]
+    if value is None or isinstance(value, str | bool):
+        return value
+    if type(value).__name__ == "bool_":  # numpy's bool
+        return bool(value)
+    if isinstance(value, numbers.Real):
+        return float(value)
+    if isinstance(value, os.PathLike):
+        return os.fspath(value)
+    return repr(value)
+
+
+def result_options(run_options: Mapping[str, Any]) -> dict[str, Any]:
+    """The result-changing options of ``run_options`` (:data:`RESULT_OPTIONS`), each
+    given or at :func:`hmpnm.run`'s default, in canonical form."""
+    opts = {k: run_options.get(k, _RUN_PARAMS[k].default) for k in RESULT_OPTIONS}
+    if opts["backend_options"] is None:
+        opts["backend_options"] = {}
+    return _canonical(opts)
+
+
+def row_hash(case: Case, run_options: Mapping[str, Any]) -> str:
+    """The input hash of a sweep row: ``case`` (with its [run] overrides applied) and
+    the options beside it that change a result.  Equal hashes, equal results."""
+    data = {"case": case.input_hash(), "options": result_options(run_options)}
+    text = json.dumps(data, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def check_run_options(run_options: Mapping[str, Any]) -> None:
+    known = (*RUN_OVERRIDES, *RESULT_OPTIONS)
+    unknown = sorted(set(run_options) - set(known))
+    if unknown:
+        raise CaseError(
+            f"sweep: unknown run option(s) {', '.join(unknown)} (known: {', '.join(known)})"
+        )
+
+
+def run_case_row(
+    case: Case,
+    params: dict[str, Any],
+    run_dir: str | None,
+    run_options: dict[str, Any],
+    write_vtk: bool,
+    write_figures: bool,
+) -> dict[str, Any]:
+    """Run one case and return its results row (a failure becomes a row too)."""
+    t0 = time.perf_counter()
+    row: dict[str, Any] = {
+        "case_id": case.case_id,
+        "input_hash": row_hash(case, run_options),
+        "case_hash": case.input_hash(),
+        "valid": True,
+        "validity_reasons": "",
+    }
+    row.update({f"param:{k}": v for k, v in params.items()})
+    try:
+        result = run(case, **run_options)
+        if run_dir is not None:
+            # The sweep owns runs/: a changed case replaces its earlier run folder.
+            result.write(run_dir, figures=write_figures, vtk=write_vtk, overwrite=True)
+        s = result.summary
+        row["status"] = "ok"
+        row["error"] = ""
+        for key in ROW_FIELDS:
+            row[key] = s[key]
+        for key in NUMBER_FIELDS:
+            row[key] = s["dimensionless"][key]
+        row["coupling_every"] = s["coupling"]["every_events"]
+        row["coupling_every_final"] = s.get("coupling_every_final")
+        row["wall_s"] = s["wall_time_s"]["total"]
+        # a result outside the model's validity (absent from older summaries: valid)
+        row["valid"] = bool(s.get("valid", True))
+        row["validity_reasons"] = "; ".join(map(str, s.get("validity_reasons") or ()))
+        if "fidelity" in s:
+            row["fidelity_backend"] = s["fidelity"]["backend"]
+            row["fidelity_flow_mode"] = s["fidelity"]["flow_mode"]
+            row["fidelity_reason"] = s["fidelity"]["reason"]
+    except Exception as exc:
+        row["status"] = "failed"
+        row["error"] = f"{type(exc).__name__}: {exc}".replace("\n", " ")[:500]
+        row["wall_s"] = time.perf_counter() - t0
+    return row
+
+
+def row_path(out: Path, case_id: str, digest: str) -> Path:
+    return out / "rows" / f"{case_id}@{digest}.json"
+
+
+def load_rows(out: Path) -> dict[str, dict[str, Any]]:
+    """Finished rows in a sweep folder, by case id (the newest one per id).
+
+    A file counts only when its name is ``<case_id>@<input_hash>.json`` of the row it
+    holds: a copied or renamed file, or a temporary file of an atomic write, is not a
+    row of this folder.  Rows written before the validity fields existed load as valid.
+    """
+    rows: dict[str, tuple[float, dict[str, Any]]] = {}
+    folder = out / "rows"
+    if not folder.is_dir():
+        return {}
+    for path in folder.glob("*@*.json"):
+        try:
+            row = json.loads(path.read_text())
+            mtime = path.stat().st_mtime
+        except (OSError, json.JSONDecodeError):  # pragma: no cover - never half-written
+            continue
+        if not isinstance(row, dict):
+            continue
+        cid = row.get("case_id")
+        if cid is None or path.name != f"{cid}@{row.get('input_hash')}.json":
+            continue
+        row.setdefault("valid", True)
+        row.setdefault("validity_reasons", "")
+        if cid not in rows or rows[cid][0] < mtime:
+            rows[cid] = (mtime, row)
+    return {cid: r for cid, (_, r) in rows.items()}
+
+
+def table_order(rows: Iterable[str], first: Iterable[str] = ()) -> list[str]:
+    """Case ids of a results table: ``first`` (this sweep's cases, in its order) that
+    have a row, then every other row's id, sorted."""
+    present = set(rows)
+    head = [i for i in dict.fromkeys(first) if i in present]
+    return head + sorted(present - set(head))
+
+
+def write_table(
+    out: Path, order: Iterable[str] = (), rows: dict[str, dict[str, Any]] | None = None
+):
+    """Fold every row of the folder into results.csv (atomically); return the table.
+
+    The table holds every row in ``out``/rows — this sweep's cases first, in
+    ``order``, then the rest sorted by id.  ``rows`` saves reading the folder again
+    and must be its rows (the sweep keeps such a mirror while it holds the folder).
+    """
+    import pandas as pd
+
+    rows = load_rows(out) if rows is None else rows
+    table = pd.DataFrame([rows[i] for i in table_order(rows, order)])
+    if len(table):
+        table = table.set_index("case_id")
+    write_text(out / "results.csv", table.to_csv())
+    return table
