@@ -104,6 +104,7 @@ def test_library_write_refuses_a_foreign_folder(tmp_path):
         (["dimensionless", "S1", "--out", "/proc/x.csv"], "/proc"),
         (["regime-map", "--out", "DIR"], "is a folder"),
         (["regime-map", "--out", "FILE"], "--overwrite"),
+        (["sweep", "CASE", "--out", "FILE"], "not a folder"),
     ],
 )
 def test_out_path_problems_are_one_line_exit_2(tmp_path, cli, argv, needle):
@@ -349,6 +350,9 @@ def test_compare_runs_every_backend_at_exactly_the_requested_interval():
         (["compare", "CASE", "--backends", "spring,foo"], "foo"),
         (["render", "CASE", "--event", "0"], "--event"),
         (["chart", "speed-accuracy", "--n-dem", "1"], "--n-dem"),
+        (["sweep", "CASE", "--workers", "-1"], "--workers"),
+        (["sweep", "CASE", "--workers", "0"], "--workers"),
+        (["reproduce", "--n", "1"], "--n"),
     ],
 )
 def test_cli_option_out_of_range_is_one_line_exit_2(tmp_path, cli, argv, needle):

@@ -198,6 +198,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
             n=args.n,
             progress=progress,
             conductance_tol=args.conductance_tol,
+            **({"backend": args.backend} if args.backend else {}),
         )
     except SweepInterrupted as stop:
         print(f"hmpnm: {stop.describe()}", file=sys.stderr)

@@ -191,6 +191,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=Path("reproduction"), help="report folder")
     p.add_argument("--workers", type=WORKERS)
     p.add_argument("--n", type=LATTICE_N, help="lattice size (default the paper's 50)")
+    p.add_argument("--backend", help="mechanics backend of the study (default spring)")
     p.add_argument("--conductance-tol", type=CONDUCTANCE_TOL, default=0.0, metavar="REL")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=c.cmd_reproduce)
