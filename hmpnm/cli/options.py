@@ -66,21 +66,11 @@ WORKERS = number(int, 1, 1024)
 
 
 def file_target(path: Path, overwrite: bool) -> Path:
-    """Refuse a file output path that cannot be written or would replace a file
-    without ``--overwrite`` (one line, exit 2, nothing touched)."""
-    if path.is_dir():
-        raise CaseError(f"--out {path}: is a folder; name a file")
-    if path.exists() and not overwrite:
-        raise CaseError(f"--out {path}: exists; add --overwrite to replace it")
-    parent = path.parent
-    while not parent.exists():
-        parent = parent.parent
-    if not parent.is_dir():
-        raise CaseError(f"--out {path}: {parent} is not a folder")
-    from ..io.outdir import probe
+    """Refuse a file output that cannot be written, or would replace a file without
+    ``--overwrite`` (one line, exit 2, nothing touched)."""
+    from ..io.outdir import check_file_target
 
-    probe(parent, f"--out {path}")
-    return path
+    return check_file_target(path, overwrite=overwrite)
 
 
 def folder_target(path: Path, command: str, overwrite: bool = False, resume: bool = False):

@@ -91,6 +91,29 @@ def probe(folder: Path, what: str) -> None:
         raise CaseError(f"{what}: cannot write in {folder} ({_describe(exc)})") from None
 
 
+def _check_parent(path: Path, what: str) -> None:
+    """The nearest existing folder above ``path`` must take new files."""
+    parent = path.parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        raise CaseError(f"{what}: {parent} is not a folder")
+    probe(parent, what)
+
+
+def check_file_target(path: str | Path, *, overwrite: bool = False) -> Path:
+    """Refuse ``path`` as a file output unless it can be written, and replace an
+    existing file only with ``overwrite`` (CaseError, one line, nothing touched)."""
+    path = Path(path)
+    what = f"--out {path}"
+    if path.is_dir():
+        raise CaseError(f"{what}: is a folder; name a file")
+    if path.exists() and not overwrite:
+        raise CaseError(f"{what}: exists; add --overwrite to replace it")
+    _check_parent(path, what)
+    return path
+
+
 def check_target(
     path: str | Path, command: str, *, overwrite: bool = False, resume: bool = False
 ) -> Path:
@@ -101,12 +124,7 @@ def check_target(
     what = f"--out {path}"
     if path.is_symlink() and not path.exists():
         raise CaseError(f"{what}: is a dangling link")
-    parent = path.parent
-    while not parent.exists():
-        parent = parent.parent
-    if not parent.is_dir():
-        raise CaseError(f"{what}: {parent} is not a folder")
-    probe(parent, what)
+    _check_parent(path, what)
     if not path.exists():
         return path
     if not path.is_dir():
