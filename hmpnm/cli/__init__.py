@@ -13,7 +13,14 @@ import sys
 from collections.abc import Sequence
 
 from ..errors import CaseError, HmpnmError
-from .options import EXIT_BROKEN_PIPE, EXIT_FAILED, EXIT_USAGE, UsageError
+from .options import (
+    EXIT_BROKEN_PIPE,
+    EXIT_FAILED,
+    EXIT_INTERRUPTED,
+    EXIT_TERMINATED,
+    EXIT_USAGE,
+    UsageError,
+)
 from .parser import build_parser
 
 
@@ -34,7 +41,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_FAILED
     except KeyboardInterrupt:
         print("hmpnm: interrupted", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
     except BrokenPipeError:
         # The reader of our output went away (``| head``): stop quietly.
         devnull = os.open(os.devnull, os.O_WRONLY)
@@ -42,4 +49,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_BROKEN_PIPE
 
 
-__all__ = ["build_parser", "main"]
+def entry() -> None:
+    """The ``hmpnm`` executable: :func:`main`, then exit.  After an interruption
+    (130 / 143) every row and file is already written and the workers are gone, so
+    the process ends at once instead of spending up to a second tearing down the
+    interpreter (numba, pandas, matplotlib): a stopped sweep is gone within 2 s."""
+    code = main()
+    if code in (EXIT_INTERRUPTED, EXIT_TERMINATED):
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    sys.exit(code)
+
+
+__all__ = ["build_parser", "entry", "main"]

@@ -17,6 +17,8 @@ EXIT_USAGE = 2
 #: a run whose result is outside the model's validity (its outputs are kept)
 EXIT_INVALID = 3
 EXIT_BROKEN_PIPE = 141
+EXIT_INTERRUPTED = 130  # SIGINT (Ctrl-C)
+EXIT_TERMINATED = 143  # SIGTERM
 #: a sweep with k failed cases exits with 10 + k (k capped at 99)
 EXIT_SWEEP_FAILED = 10
 
