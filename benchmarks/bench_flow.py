@@ -20,8 +20,8 @@ from _common import best_of, write_rows
 from hmpnm import flow, network
 from hmpnm.case import paper
 from hmpnm.jobs.run import drainage_inputs
+from hmpnm.studies.openpnm import openpnm_invasion, openpnm_network
 from hmpnm.testing import ReferenceDrainage
-from hmpnm.testing.openpnm import openpnm_invasion, openpnm_network
 
 GAMMA = 0.045
 

@@ -287,7 +287,7 @@ def test_pressures_are_finite_and_events_ordered():
 def test_invasion_order_equals_openpnm():
     """Our IP with trapping gives OpenPNM 3.6's pore order and trapped set on the same radii."""
     op = pytest.importorskip("openpnm")
-    from hmpnm.testing.openpnm import openpnm_invasion
+    from hmpnm.studies.openpnm import openpnm_invasion
 
     net = network.lattice(30, seed=11)
     ours = flow.invasion_percolation(net, GAMMA)

@@ -275,3 +275,31 @@ def cmd_chart(args: argparse.Namespace) -> int:
     print(best_per_regime(table).to_string(index=False))
     print(f"outputs: {Path(args.out).resolve()} (speed_accuracy.csv, speed_accuracy.png)")
     return EXIT_OK
+
+
+def cmd_validate(args: argparse.Namespace) -> int:
+    from ..studies.validate import QUICK, validate
+
+    folder_target(args.out, "validate", overwrite=args.overwrite)
+    bar = progress_bar(args, "validation rows", "row", total=11)
+
+    def progress(label: str) -> None:
+        bar.set_postfix_str(label, refresh=False)
+        bar.update(1)
+
+    try:
+        table = validate(
+            args.out, sizes=QUICK if args.quick else None, overwrite=args.overwrite,
+            progress=progress,
+        )  # fmt: skip
+    finally:
+        bar.close()
+    counts = table["status"].value_counts()
+    print(
+        f"validate: {counts.get('pass', 0)} pass, {counts.get('fail', 0)} fail, "
+        f"{counts.get('not run', 0)} not run"
+    )
+    for r in table.itertuples():
+        print(f"  {r.status:<7} {r.check}: {r.measured}")
+    print(f"report: {(Path(args.out) / 'report.md').resolve()}")
+    return EXIT_OK

@@ -196,4 +196,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=c.cmd_reproduce)
 
+    p = sub.add_parser("validate", help="hmpnm against outside references: report + CSV")
+    p.add_argument("--out", type=Path, default=Path("validation"), help="report folder")
+    p.add_argument(
+        "--overwrite", action="store_true", help="replace an earlier validate output in --out"
+    )
+    p.add_argument("--quick", action="store_true", help="small sizes (seconds, not minutes)")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=c.cmd_validate)
+
     return parser

@@ -3,7 +3,6 @@ versions of hmpnm's fast paths.  Nothing in hmpnm's production code imports this
 
 - :class:`ReferenceDrainage`: the dynamic drainage engine with SciPy solves.
 - :func:`solve_chains_reference`: the spring backend's Hertz chains, vectorized.
-- :mod:`hmpnm.testing.openpnm`: OpenPNM's invasion percolation on hmpnm's network.
 """
 
 from __future__ import annotations

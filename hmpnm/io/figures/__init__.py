@@ -14,7 +14,9 @@ from .regime import regime_map, regime_map_displacement
 from .studies import (
     ERROR_FLOOR,
     displacement_vs_pressure,
+    fractal_dimension_plot,
     histories,
+    lenormand_diagram,
     saturation_vs_ca,
     speed_accuracy_chart,
 )
@@ -26,9 +28,11 @@ __all__ = [
     "displacement_map",
     "displacement_vs_pressure",
     "field_panels",
+    "fractal_dimension_plot",
     "histories",
     "history_plot",
     "invasion_map",
+    "lenormand_diagram",
     "pyplot",
     "regime_map",
     "regime_map_displacement",

@@ -184,3 +184,64 @@ def histories(runs: dict[str, pd.DataFrame], threshold_m: float) -> Figure:
         a.legend(frameon=False, fontsize=8)
     fig.suptitle("Inlet pressure and largest displacement during injection")
     return fig
+
+
+def lenormand_diagram(table: pd.DataFrame) -> Figure:
+    """Breakthrough saturation over log Ca × log M (Lenormand's phase diagram).
+    Columns: Ca, M, saturation."""
+    import numpy as np
+
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(5.6, 4.4))
+    sc = ax.scatter(
+        np.log10(table["Ca"]),
+        np.log10(table["M"]),
+        c=table["saturation"],
+        s=260,
+        marker="s",
+        cmap="viridis",
+        vmin=0,
+        vmax=1,
+        edgecolors="k",
+        linewidths=0.4,
+    )
+    for x, y, v in zip(
+        np.log10(table["Ca"]), np.log10(table["M"]), table["saturation"], strict=True
+    ):
+        ax.annotate(f"{v:.2f}", (x, y), ha="center", va="center", fontsize=6, color="w")
+    fig.colorbar(sc, ax=ax).set_label("saturation at breakthrough")
+    ax.set_xlabel("log10 Ca")
+    ax.set_ylabel("log10 M")
+    lo_x, hi_x = np.log10(table["Ca"]).min() - 0.7, np.log10(table["Ca"]).max() + 0.7
+    lo_y, hi_y = np.log10(table["M"]).min() - 0.9, np.log10(table["M"]).max() + 0.9
+    ax.set_xlim(lo_x, hi_x)
+    ax.set_ylim(lo_y, hi_y)
+    ax.text(hi_x - 0.2, hi_y - 0.4, "stable displacement", fontsize=7, ha="right")
+    ax.text(hi_x - 0.2, lo_y + 0.2, "viscous fingering", fontsize=7, ha="right")
+    ax.text(lo_x + 0.2, lo_y + 0.2, "capillary fingering", fontsize=7)
+    ax.set_title("Drainage regimes (Lenormand et al. 1988): hmpnm's saturations")
+    return fig
+
+
+def fractal_dimension_plot(with_trapping: dict, without_trapping: dict) -> Figure:
+    """IP cluster mass dimension against 1/n with the D(n) = D∞ + c/n fits and the
+    literature values.  Each dict: n, mean, sd, d_inf."""
+    import numpy as np
+
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(5.6, 4.0))
+    for data, ref, label, colour in (
+        (with_trapping, 1.82, "with trapping (ref. 1.82)", "tab:blue"),
+        (without_trapping, 91 / 48, "without trapping (ref. 91/48)", "tab:orange"),
+    ):
+        x = 1.0 / np.asarray(data["n"], dtype=float)
+        ax.errorbar(x, data["mean"], yerr=data["sd"], fmt="o", color=colour, label=label)
+        k, b = np.polyfit(x, data["mean"], 1)
+        xs = np.linspace(0, x.max(), 20)
+        ax.plot(xs, k * xs + b, "--", color=colour, lw=0.8)
+        ax.axhline(ref, color=colour, lw=0.6, ls=":")
+    ax.set_xlabel("1 / n")
+    ax.set_ylabel("mass dimension D")
+    ax.legend(frameon=False, fontsize=7)
+    ax.set_title("Invasion-percolation cluster at breakthrough (full domain)")
+    return fig

@@ -1,4 +1,5 @@
-"""OpenPNM as an oracle: its invasion percolation on hmpnm's network (same indices).
+"""OpenPNM as an outside reference (hmpnm validate, tests, benchmarks): its invasion
+percolation on hmpnm's network (same indices).
 
 Needs OpenPNM (the ``bench`` extra); pass the imported module as ``op``.
 """

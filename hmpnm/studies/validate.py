@@ -1,0 +1,480 @@
+"""``hmpnm validate``: hmpnm against references nobody here wrote.
+
+Each row is measured here and compared with an outside reference (a law, a
+published value, another code) at a stated tolerance; a row passes or fails
+as measured — no row is tuned to pass, and a row that cannot run here (an
+engine or OpenPNM missing) says so.  Writes ``validate.csv``, ``report.md``
+and figures into the output folder.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from .. import network as nw
+from ..backends import get as get_backend
+from ..backends.base import pack_spec
+from ..case import experiments, paper
+from ..flow import DynamicDrainage, invasion_percolation, permeability
+from ..io import figures as figs
+from ..io.outdir import check_target, replacing
+from ..jobs.run import drainage_inputs, run
+from ..physics import dimensionless as dl
+from ..physics import displacement_rmsd, hertz_overlap
+
+
+@dataclass(frozen=True, kw_only=True)
+class Row:
+    """One validation row: what was measured, against what, and the verdict."""
+
+    check: str
+    measured: str
+    reference: str
+    source: str
+    tolerance: str
+    status: str  # "pass", "fail" or "not run"
+    note: str = ""
+
+
+@dataclass(frozen=True, kw_only=True)
+class Sizes:
+    """How big the measurements are (``quick`` for tests, the default for the report)."""
+
+    fractal_n: tuple[int, ...] = (101, 201, 401)
+    fractal_seeds: int = 10
+    fingering_n: int = 51
+    fingering_seeds: int = 5
+    lenormand_n: int = 31
+    openpnm_n: int = 50
+    dem_n: int = 10
+    convergence_n: tuple[int, ...] = (25, 50, 100)
+
+
+QUICK = Sizes(
+    fractal_n=(41, 61),
+    fractal_seeds=3,
+    fingering_n=21,
+    fingering_seeds=2,
+    lenormand_n=11,
+    openpnm_n=12,
+    dem_n=6,
+    convergence_n=(10, 14),
+)
+
+
+def _verdict(ok: bool) -> str:
+    return "pass" if ok else "fail"
+
+
+# ---------------------------------------------------------------------------------
+# laws with closed forms
+# ---------------------------------------------------------------------------------
+def poiseuille_permeability() -> Row:
+    """A uniform lattice (λ = 0) of Poiseuille throats has k = π r⁴ / (16 a d)."""
+    net = nw.lattice(n=20, disorder=0.0)
+    a, d = net.grain_radius, net.spacing
+    r = float(net.throat_radius[0])
+    expected = math.pi * r**4 / (16 * a * d)
+    k = permeability(net)
+    err = abs(k / expected - 1)
+    return Row(
+        check="uniform-lattice permeability (Hagen–Poiseuille throats)",
+        measured=f"{k:.6e} m² (rel. error {err:.1e})",
+        reference=f"π r⁴/(16 a d) = {expected:.6e} m²",
+        source="Hagen–Poiseuille law in series and parallel",
+        tolerance="1e-9 relative",
+        status=_verdict(err <= 1e-9),
+    )
+
+
+def hertz_two_contacts() -> Row:
+    """One free grain between two held ones, pushed by f: F_l − F_r = f and
+    h(F_l) + h(F_r) = 2 h0, solved here by bisection, against the spring backend."""
+    case = paper("S17").replace(**{"network.n": 2})
+    net = nw.from_case(case)
+    spec = pack_spec(net, case)
+    free = np.flatnonzero(~spec.fixed[:, 0])
+    f = 0.3 * spec.confining_force
+    forces = np.zeros_like(spec.positions)
+    forces[free, 0] = f
+    with get_backend("spring")() as be:
+        be.build(spec)
+        be.apply_forces(forces)
+        be.solve()
+        u = be.positions()[free, 0] - spec.positions[free, 0]
+    h0, e, a = spec.initial_overlap, spec.effective_modulus, spec.radius
+    lo, hi = 0.0, f + 2 * spec.confining_force  # F_r in [0, ...]: the left contact pushes
+    for _ in range(200):
+        fr = 0.5 * (lo + hi)
+        gap = float(hertz_overlap(fr + f, e, a) + hertz_overlap(fr, e, a)) - 2 * h0
+        lo, hi = (lo, fr) if gap > 0 else (fr, hi)
+    expected = float(hertz_overlap(fr + f, e, a)) - h0  # the grain moves by the left's extra
+    err = float(np.max(np.abs(u / expected - 1)))
+    return Row(
+        check="Hertz contacts in series (one free grain, spring backend)",
+        measured=f"u = {u[0] * 1e6:.6f} µm (rel. error {err:.1e})",
+        reference=f"{expected * 1e6:.6f} µm",
+        source="Hertz (1882) F = (4/3) E* √(a/2) h^{3/2}, equilibrium solved by bisection",
+        tolerance="1e-8 relative",
+        status=_verdict(err <= 1e-8),
+    )
+
+
+def mass_balance() -> Row:
+    """Injected volume Q·t against the invaded pore volume at breakthrough."""
+    case = paper("S17").replace(**{"network.n": 20})
+    net = nw.from_case(case)
+    eng = DynamicDrainage(net, **drainage_inputs(case))
+    eng.run()
+    injected = eng.rate * eng.time
+    invaded = eng.invaded_volume - float(net.pore_volume[net.inlet])
+    err = abs(invaded / injected - 1)
+    return Row(
+        check="mass balance of the dynamic engine (S17, n = 20, to breakthrough)",
+        measured=f"invaded − inlet = {invaded:.9e} m³ vs Q·t = {injected:.9e} m³ ({err:.1e})",
+        reference="equal (incompressible fluids)",
+        source="conservation of volume",
+        tolerance="1e-9 relative",
+        status=_verdict(err <= 1e-9),
+    )
+
+
+# ---------------------------------------------------------------------------------
+# invasion percolation
+# ---------------------------------------------------------------------------------
+def openpnm_order(n: int) -> Row:
+    try:
+        import openpnm as op
+    except ImportError:
+        return Row(
+            check="IP order and trapped set identical to OpenPNM's",
+            measured="—",
+            reference="OpenPNM InvasionPercolation + trapping",
+            source="OpenPNM (Gostick et al. 2016)",
+            tolerance="identical",
+            status="not run",
+            note="OpenPNM is not installed (pip install 'hmpnm[bench]')",
+        )
+    from .openpnm import openpnm_invasion
+
+    same = 0
+    seeds = (0, 1, 2)
+    for seed in seeds:
+        net = nw.lattice(n=n, seed=seed)
+        ours = invasion_percolation(net, interfacial_tension=0.072)
+        seq, trapped = openpnm_invasion(op, net, 2 * 0.072 / net.throat_radius)
+        theirs = np.argsort(seq, kind="stable")
+        theirs = theirs[~trapped[theirs]]
+        same += int(
+            theirs.tolist() == ours.order.tolist() and np.array_equal(ours.trapped, trapped)
+        )
+    return Row(
+        check=f"IP order and trapped set identical to OpenPNM's (n = {n}, seeds 0–2)",
+        measured=f"{same} of {len(seeds)} identical",
+        reference="OpenPNM InvasionPercolation + apply_trapping",
+        source="OpenPNM (Gostick et al. 2016)",
+        tolerance="identical",
+        status=_verdict(same == len(seeds)),
+    )
+
+
+def mass_dimension(coords: np.ndarray, centre: np.ndarray, spacing: float, side: int) -> float:
+    """Mass fractal dimension of a cluster: slope of log M(r) against log r for r from
+    3 spacings to a quarter of the side (M(r): cluster sites within r of ``centre``)."""
+    r = np.hypot(*(coords - centre).T) / spacing
+    radii = np.logspace(math.log10(3.0), math.log10(side / 4.0), 12)
+    m = np.array([(r <= x).sum() for x in radii], dtype=float)
+    return float(np.polyfit(np.log(radii), np.log(m), 1)[0])
+
+
+def fractal_dimension(ns: tuple[int, ...], seeds: int, trapping: bool) -> tuple[Row, dict]:
+    """IP cluster at breakthrough, full domain; D∞ from D(n) = D∞ + c/n."""
+    means, sds = [], []
+    for n in ns:
+        ds = []
+        for seed in range(seeds):
+            net = nw.lattice(n=n, domain="full", seed=seed)
+            ip = invasion_percolation(net, trapping=trapping)
+            cl = net.pore_coords[ip.pores_until_breakthrough()]
+            ds.append(mass_dimension(cl, net.pore_coords[net.inlet], net.spacing, n))
+        means.append(float(np.mean(ds)))
+        sds.append(float(np.std(ds)))
+    _, d_inf = np.polyfit(1.0 / np.asarray(ns, float), means, 1)
+    ref, src = (
+        (1.82, "Wilkinson & Willemsen 1983 (IP with trapping)")
+        if trapping
+        else (91 / 48, "91/48, percolation cluster (IP without trapping)")
+    )
+    per_n = ", ".join(
+        f"{m:.3f} ± {s:.3f} (n = {n})" for n, m, s in zip(ns, means, sds, strict=True)
+    )
+    row = Row(
+        check=f"IP cluster mass dimension, {'with' if trapping else 'without'} trapping",
+        measured=f"D∞ = {d_inf:.3f}; {per_n}",
+        reference=f"{ref:.3f}",
+        source=src,
+        tolerance="± 0.05",
+        status=_verdict(abs(d_inf - ref) <= 0.05),
+        note=f"{seeds} seeds per n, full domain; D∞ from a fit D(n) = D∞ + c/n",
+    )
+    return row, {"n": list(ns), "mean": means, "sd": sds, "d_inf": float(d_inf)}
+
+
+# ---------------------------------------------------------------------------------
+# dynamic drainage: Lenormand's regimes, viscous fingering
+# ---------------------------------------------------------------------------------
+def _dynamic_case(n: int, ca: float, m: float, seed: int = 0, domain: str = "quarter"):
+    """A case with capillary number ``ca`` and viscosity ratio ``m`` (S17's fluids
+    and grains otherwise), rigid grains."""
+    base = paper("S17")
+    mu_def = base.fluids.defending_viscosity_Pa_s
+    mu_in = m * mu_def
+    gamma = base.fluids.interfacial_tension_N_per_m
+    a = base.grains.radius_m
+    rate = ca * gamma / mu_in * math.pi * a**2  # Ca = μ_in V / γ with V = Q / (π a²)
+    return base.replace(
+        **{
+            "network.n": n,
+            "network.seed": seed,
+            "network.domain": domain,
+            "fluids.invading_viscosity_Pa_s": mu_in,
+            "injection.rate_m3_per_s": rate,
+            "run.backend": "rigid",
+        }
+    )
+
+
+def lenormand(n: int) -> tuple[list[Row], pd.DataFrame]:
+    """Breakthrough saturation over log Ca × log M, and the three regimes' trends.
+    Ca = μ_in V / γ; the defending fluid's own capillary number is Ca / M, so the
+    capillary limit needs both small: Ca · max(1, 1/M) ≤ 1e-5."""
+    grid = []
+    for m in (1e-3, 1e-1, 1e1, 1e3):
+        for ca in (1e-8, 1e-6, 1e-4, 1e-2, 1e-1):
+            s = run(_dynamic_case(n, ca, m)).summary
+            grid.append({"M": m, "Ca": ca, "saturation": s["saturation_at_breakthrough"]})
+    table = pd.DataFrame(grid)
+    sat = table.set_index(["M", "Ca"])["saturation"]
+    net = nw.lattice(n=n)
+    gamma = paper("S17").fluids.interfacial_tension_N_per_m
+    s_ip = invasion_percolation(net, interfacial_tension=gamma).breakthrough_saturation
+    capillary = table[table["Ca"] * np.maximum(1.0, 1.0 / table["M"]) <= 1e-5]
+    cap = float(np.max(np.abs(capillary["saturation"] / s_ip - 1)))
+    rows = [
+        Row(
+            check="Lenormand: capillary fingering where Ca·max(1, 1/M) ≤ 1e-5",
+            measured=f"saturation {capillary['saturation'].min():.3f}–"
+            f"{capillary['saturation'].max():.3f} ({len(capillary)} points), IP {s_ip:.3f}",
+            reference="invasion percolation's saturation",
+            source="Lenormand, Touboul & Zarcone 1988",
+            tolerance="within 5 % of IP",
+            status=_verdict(cap <= 0.05),
+        ),
+        Row(
+            check="Lenormand: stable displacement (M = 1e3) fills more as Ca grows",
+            measured=f"{sat[1e3, 1e-6]:.3f} → {sat[1e3, 1e-1]:.3f} (Ca 1e-6 → 1e-1)",
+            reference="rising",
+            source="Lenormand, Touboul & Zarcone 1988",
+            tolerance="strictly higher at Ca = 1e-1",
+            status=_verdict(sat[1e3, 1e-1] > sat[1e3, 1e-6]),
+        ),
+        Row(
+            check="Lenormand: viscous fingering (M = 1e-3) fills less as Ca grows",
+            measured=f"{sat[1e-3, 1e-8]:.3f} → {sat[1e-3, 1e-1]:.3f} (Ca 1e-8 → 1e-1)",
+            reference="falling",
+            source="Lenormand, Touboul & Zarcone 1988",
+            tolerance="strictly lower at Ca = 1e-1",
+            status=_verdict(sat[1e-3, 1e-1] < sat[1e-3, 1e-8]),
+        ),
+    ]
+    return rows, table
+
+
+def viscous_fingering(n: int, seeds: int) -> Row:
+    """Mass dimension of the invading cluster at M = 1e-3, Ca = 0.1 (full domain)."""
+    ds = []
+    for seed in range(seeds):
+        res = run(_dynamic_case(n, 0.1, 1e-3, seed=seed, domain="full"))
+        net = res.network
+        invaded = res.fields["pore_status"] == 2
+        ds.append(
+            mass_dimension(net.pore_coords[invaded], net.pore_coords[net.inlet], net.spacing, net.n)
+        )
+    d, sd = float(np.mean(ds)), float(np.std(ds))
+    return Row(
+        check=f"viscous-fingering mass dimension (M = 1e-3, Ca = 0.1, n = {n})",
+        measured=f"{d:.3f} ± {sd:.3f} over {seeds} seeds",
+        reference="1.62 ± 0.04",
+        source="Måløy, Feder & Jøssang 1985",
+        tolerance="± 0.1 (reference ± 0.04 and our seed spread)",
+        status=_verdict(abs(d - 1.62) <= 0.1),
+    )
+
+
+# ---------------------------------------------------------------------------------
+# mechanics and the paper's experiments
+# ---------------------------------------------------------------------------------
+def dem_cross_engine(n: int) -> Row:
+    names = [b for b in ("yade", "liggghts") if get_backend(b).available()]
+    if len(names) < 2:
+        return Row(
+            check="DEM cross-engine agreement (YADE vs LIGGGHTS)",
+            measured="—",
+            reference="each other",
+            source="YADE (Šmilauer et al.), LIGGGHTS (Kloss et al. 2012)",
+            tolerance="max |u| within 1 %",
+            status="not run",
+            note=f"installed here: {', '.join(names) or 'none'}",
+        )
+    case = paper("S17").replace(**{"network.n": n})
+    res = {b: run(case, backend=b, coupling_every=25, refine_coupling=False) for b in names}
+    uy, ul = (res[b].summary["max_displacement_m"] for b in names)
+    err = abs(ul / uy - 1)
+    rmsd = displacement_rmsd(*(res[b].fields["grain_displacement_m"] for b in names))
+    return Row(
+        check=f"DEM cross-engine agreement on S17 (n = {n}, coupled every 25 events)",
+        measured=f"max |u| YADE {uy * 1e3:.4f} mm, LIGGGHTS {ul * 1e3:.4f} mm ({err:.2%}); "
+        f"RMSD {rmsd / uy:.2%} of YADE's max |u|",
+        reference="each other",
+        source="YADE (Šmilauer et al.), LIGGGHTS (Kloss et al. 2012)",
+        tolerance="max |u| within 1 %",
+        status=_verdict(err <= 0.01),
+    )
+
+
+def experiments_classification() -> Row:
+    e = experiments()
+    predicted = [
+        dl.classify_regime(pc, pv) != "none"
+        for pc, pv in zip(e["Pc_over_Pfrac"], e["Pv_over_Pfrac"], strict=True)
+    ]
+    observed = list(e["deformation_observed"] == "yes")
+    agree = sum(p == o for p, o in zip(predicted, observed, strict=True))
+    return Row(
+        check="E1–E8: deformation predicted by the regime bounds vs observed",
+        measured=f"{agree} of {len(e)} agree",
+        reference="deformation observed in the Hele-Shaw experiments",
+        source="Zadeh et al. 2023 (the paper's Table 3)",
+        tolerance="8 of 8",
+        status=_verdict(agree == len(e)),
+        note="E8's printed Pv/Pfrac equals E7's although its rate is ten times larger: "
+        "a misprint in the paper, used as printed",
+    )
+
+
+def lattice_convergence(backend: str, ns: tuple[int, ...]) -> Row:
+    u = [
+        run(paper("S17").replace(**{"network.n": n}), backend=backend).summary["max_displacement_m"]
+        for n in ns
+    ]
+    change = abs(u[-1] / u[-2] - 1)
+    return Row(
+        check=f"lattice-size convergence of S17's max |u| on {backend}",
+        measured=", ".join(f"{x * 1e3:.3f} mm (n = {n})" for n, x in zip(ns, u, strict=True)),
+        reference="a continuum answer independent of the lattice size",
+        source="mesh convergence",
+        tolerance=f"≤ 10 % change from n = {ns[-2]} to {ns[-1]}",
+        status=_verdict(change <= 0.10),
+        note=f"change {change:.1%}",
+    )
+
+
+# ---------------------------------------------------------------------------------
+# the study
+# ---------------------------------------------------------------------------------
+def validate(
+    out: str | Path,
+    *,
+    sizes: Sizes | None = None,
+    overwrite: bool = False,
+    progress: Callable[[str], None] | None = None,
+) -> pd.DataFrame:
+    """Run every validation row and write validate.csv, report.md and figures into
+    ``out`` (new, empty, or an earlier validate output replaced with ``overwrite``)."""
+    sizes = sizes or Sizes()
+    out = Path(out)
+    check_target(out, "validate", overwrite=overwrite)
+    rows: list[Row] = []
+    extra: dict[str, Any] = {}
+    t0 = time.perf_counter()
+
+    def step(label: str, fn: Callable[[], Any]) -> Any:
+        if progress:
+            progress(label)
+        return fn()
+
+    rows.append(step("Poiseuille permeability", poiseuille_permeability))
+    rows.append(step("Hertz contacts", hertz_two_contacts))
+    rows.append(step("mass balance", mass_balance))
+    rows.append(step("OpenPNM order", lambda: openpnm_order(sizes.openpnm_n)))
+    for trapping in (True, False):
+        row, extra[f"fractal_{trapping}"] = step(
+            f"IP fractal dimension (trapping={trapping})",
+            lambda t=trapping: fractal_dimension(sizes.fractal_n, sizes.fractal_seeds, t),
+        )
+        rows.append(row)
+    len_rows, phase = step("Lenormand phase diagram", lambda: lenormand(sizes.lenormand_n))
+    rows += len_rows
+    rows.append(
+        step(
+            "viscous fingering",
+            lambda: viscous_fingering(sizes.fingering_n, sizes.fingering_seeds),
+        )
+    )
+    rows.append(step("DEM cross-engine", lambda: dem_cross_engine(sizes.dem_n)))
+    rows.append(step("E1–E8", experiments_classification))
+    for backend in ("spring",):
+        rows.append(
+            step(
+                f"convergence ({backend})",
+                lambda b=backend: lattice_convergence(b, sizes.convergence_n),
+            )
+        )
+    table = pd.DataFrame([asdict(r) for r in rows])
+    wall = time.perf_counter() - t0
+    with replacing(out, "validate") as tmp:
+        table.to_csv(tmp / "validate.csv", index=False)
+        phase.to_csv(tmp / "lenormand.csv", index=False)
+        (tmp / "figures").mkdir()
+        figs.save(figs.lenormand_diagram(phase), tmp / "figures" / "lenormand.png")
+        figs.save(
+            figs.fractal_dimension_plot(extra["fractal_True"], extra["fractal_False"]),
+            tmp / "figures" / "fractal_dimension.png",
+        )
+        (tmp / "report.md").write_text(_report(table, wall))
+    return table
+
+
+def _report(table: pd.DataFrame, wall: float) -> str:
+    counts = table["status"].value_counts()
+    lines = [
+        "# hmpnm against outside references",
+        "",
+        f"{counts.get('pass', 0)} pass, {counts.get('fail', 0)} fail, "
+        f"{counts.get('not run', 0)} not run ({wall:.0f} s). Every row is measured here; "
+        "a failing row is a finding, not tuned away.",
+        "",
+        "| check | measured | reference | source | tolerance | result |",
+        "|---|---|---|---|---|---|",
+    ]
+    for r in table.itertuples():
+        result = r.status.upper() + (f" — {r.note}" if r.note else "")
+        lines.append(
+            f"| {r.check} | {r.measured} | {r.reference} | {r.source} | {r.tolerance} | {result} |"
+        )
+    lines += [
+        "",
+        "![Lenormand phase diagram](figures/lenormand.png)",
+        "",
+        "![IP fractal dimension against lattice size](figures/fractal_dimension.png)",
+        "",
+    ]
+    return "\n".join(lines)
