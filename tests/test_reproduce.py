@@ -193,3 +193,27 @@ def test_explanations_quote_the_table_or_say_they_are_hypotheses(seed):
         assert len(mine) == len(theirs), (st.key, mine, theirs)
         for a, b in zip(mine, theirs, strict=True):
             assert a != b, f"{st.key}: '{a}' quotes no number of the table"
+
+
+def test_seed_ensemble_gives_verdicts_as_k_of_n_seeds(tmp_path):
+    from hmpnm.jobs.rows import load_rows
+    from hmpnm.studies.reproduce import reproduce
+
+    out = tmp_path / "rep"
+    info = reproduce(out, n=6, seeds=[0, 1], workers=2)
+    assert info["failed"] == 0
+    rows = pd.DataFrame(load_rows(out / "sweep")).T
+    assert len(rows) == 100  # 50 cases × 2 seeds
+    u = rows.set_index(rows.index)["max_displacement_m"].astype(float)
+    report = (out / "report.md").read_text()
+    assert "each on seeds 0, 1" in report and "k of 2 seeds" in report
+    table = pd.read_csv(out / "figures" / "regime_map.csv", index_col=0)
+    for cid in ("S3", "S17"):
+        pair = u[[f"{cid}-s0", f"{cid}-s1"]]
+        assert table.loc[cid, "max_displacement_m"] == pytest.approx(pair.mean(), rel=1e-12)
+    # the counts come from the seeds' own verdicts
+    deformed = rows["deformed"].astype(bool)
+    k = int(deformed[["S17-s0", "S17-s1"]].sum())
+    assert "| S17 |" in report
+    line = next(x for x in report.splitlines() if x.startswith("| S17 |"))
+    assert line.rstrip(" |").split("|")[-2].strip() == str(k)

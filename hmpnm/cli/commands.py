@@ -185,7 +185,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     from ..jobs.sweep import SweepInterrupted
     from ..studies.reproduce import reproduce
 
-    bar = progress_bar(args, "paper cases", "case", total=50)
+    bar = progress_bar(args, "paper cases", "case", total=50 * len(args.seeds or [0]))
 
     def progress(done: int, total: int, row: dict) -> None:
         bar.total = total
@@ -198,6 +198,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
             n=args.n,
             progress=progress,
             conductance_tol=args.conductance_tol,
+            seeds=args.seeds,
             **({"backend": args.backend} if args.backend else {}),
         )
     except SweepInterrupted as stop:

@@ -67,6 +67,21 @@ EVENT = number(int, 1, 10**12)
 WORKERS = number(int, 1, 1024)
 
 
+def seed_list(text: str) -> list[int]:
+    """An argparse type: seeds as "0-4" (a range, both ends included) or "0,3,7"."""
+    try:
+        if "-" in text.strip("-"):
+            lo, hi = (int(x) for x in text.split("-", 1))
+            seeds = list(range(lo, hi + 1))
+        else:
+            seeds = [int(x) for x in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: seeds as A-B or A,B,C") from None
+    if not seeds or len(seeds) > 100 or min(seeds) < 0 or len(set(seeds)) != len(seeds):
+        raise argparse.ArgumentTypeError(f"{text}: 1 to 100 distinct seeds, each ≥ 0 (e.g. 0-4)")
+    return seeds
+
+
 def file_target(path: Path, overwrite: bool) -> Path:
     """Refuse a file output that cannot be written, or would replace a file without
     ``--overwrite`` (one line, exit 2, nothing touched)."""

@@ -15,6 +15,7 @@ from .options import (
     PRESSURE_TOL,
     WORKERS,
     Parser,
+    seed_list,
 )
 
 
@@ -192,6 +193,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=WORKERS)
     p.add_argument("--n", type=LATTICE_N, help="lattice size (default the paper's 50)")
     p.add_argument("--backend", help="mechanics backend of the study (default spring)")
+    p.add_argument(
+        "--seeds",
+        type=seed_list,
+        metavar="A-B",
+        help="run every case on these network seeds; verdicts as k of N seeds",
+    )
     p.add_argument("--conductance-tol", type=CONDUCTANCE_TOL, default=0.0, metavar="REL")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=c.cmd_reproduce)

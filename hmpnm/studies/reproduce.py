@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -65,10 +65,15 @@ def reproduce(
     *,
     workers: int | None = None,
     n: int | None = None,
+    seeds: Sequence[int] | None = None,
     progress: Callable[[int, int, dict[str, Any]], None] | None = None,
     **run_options: Any,
 ) -> dict[str, Any]:
-    """Run S1–S50 (spring backend, the paper's n = 50 unless ``n``) and write the report."""
+    """Run S1–S50 (spring backend, the paper's n = 50 unless ``n``) and write the report.
+
+    With ``seeds`` every case runs once per network seed (ids ``S17-s0`` …) and the
+    report gives each verdict as "k of N seeds" with the mean ± sd of max |u|; the
+    paper's statements are checked on the seed means and majority verdicts."""
     out = Path(out)
     check_target(out, "reproduce", resume=True)  # new, empty, or an earlier report's
     with folder_lock(out, "reproduce"):  # and the sweep holds out/sweep
@@ -77,11 +82,23 @@ def reproduce(
         case_list = [paper(i) for i in paper_ids()]
         if n is not None:
             case_list = [c.replace(**{"network.n": n}) for c in case_list]
+        ids = [c.case_id for c in case_list]
+        seeds = list(seeds) if seeds else []
+        if seeds:
+            case_list = [
+                c.replace(**{"network.seed": k, "case_id": f"{c.case_id}-s{k}"})
+                for c in case_list
+                for k in seeds
+            ]
         run_options.setdefault("backend", "spring")
         res = sweep(case_list, out / "sweep", workers=workers, progress=progress, **run_options)
         sweep_s = time.perf_counter() - t0
-        ids = [c.case_id for c in case_list]
-        table = res.table.loc[[i for i in ids if i in res.table.index]]  # the paper's cases
+        if seeds:
+            table = aggregate_seeds(res.table, ids, seeds)
+            run_ids = {cid: f"{cid}-s{seeds[0]}" for cid in ids}
+        else:
+            table = res.table.loc[[i for i in ids if i in res.table.index]]  # the paper's
+            run_ids = None
         bad = table[table["status"] != "ok"]
         failures = [(str(cid), str(err)) for cid, err in bad["error"].items()]
         info = write_report(
@@ -90,12 +107,53 @@ def reproduce(
             sweep_s=sweep_s,
             failed=", ".join(c for c, _ in failures),
             n=n or 50,
+            run_ids=run_ids,
+            seeds=seeds,
         )
         info["failed"] = len(failures)  # now or in an earlier run over this folder
         info["failures"] = failures
         info["sweep_s"] = sweep_s
         info["total_s"] = time.perf_counter() - t0
     return info
+
+
+def aggregate_seeds(table: pd.DataFrame, ids: Sequence[str], seeds: Sequence[int]) -> pd.DataFrame:
+    """One row per paper case from its runs ``ID-sK``: numbers as the mean over the
+    seeds (``max_displacement_sd_m`` the sample sd), ``deformed_seeds`` /
+    ``fractured_seeds`` the counts and ``deformed`` / ``fractured`` the majority;
+    valid only if every seed is; a case with a failed seed is failed."""
+    rows = {}
+    for cid in ids:
+        runs = table.loc[[f"{cid}-s{k}" for k in seeds if f"{cid}-s{k}" in table.index]]
+        row: dict[str, Any] = runs.iloc[0].to_dict() if len(runs) else {"status": "failed"}
+        if len(runs) < len(seeds) or (runs["status"] != "ok").any():
+            row["status"] = "failed"
+            errs = runs.loc[runs["status"] != "ok", "error"] if len(runs) else pd.Series()
+            row["error"] = "; ".join(f"{i}: {e}" for i, e in errs.items()) or "a seed is missing"
+            rows[cid] = row
+            continue
+        for col in runs.columns:
+            if col in ("deformed", "fractured", "valid", "overlap_beyond_radius", "rearranged"):
+                continue
+            values = pd.to_numeric(runs[col], errors="coerce")
+            if values.notna().all() and runs[col].dtype != bool:
+                row[col] = float(values.mean())
+        for flag in ("deformed", "fractured"):
+            k = int(runs[flag].astype(bool).sum())
+            row[f"{flag}_seeds"] = k
+            row[flag] = 2 * k > len(runs)
+        row["max_displacement_sd_m"] = float(runs["max_displacement_m"].std(ddof=1))
+        valid = runs["valid"].astype(bool)
+        row["valid"] = bool(valid.all())
+        row["validity_reasons"] = "; ".join(
+            f"{i}: {r}" for i, r in runs.loc[~valid, "validity_reasons"].items()
+        )
+        row["overlap_beyond_radius"] = bool(runs["overlap_beyond_radius"].astype(bool).any())
+        row["seeds"] = len(runs)
+        rows[cid] = row
+    out = pd.DataFrame.from_dict(rows, orient="index")
+    out.index.name = table.index.name
+    return out
 
 
 def _phrase_every(k: int) -> str:
@@ -132,9 +190,19 @@ def what_ran(t: pd.DataFrame) -> tuple[str, str]:
 
 
 def write_report(
-    out: Path, table: pd.DataFrame, *, sweep_s: float, failed: str = "", n: int = 50
+    out: Path,
+    table: pd.DataFrame,
+    *,
+    sweep_s: float,
+    failed: str = "",
+    n: int = 50,
+    run_ids: dict[str, str] | None = None,
+    seeds: Sequence[int] = (),
 ) -> dict[str, Any]:
-    """Figures, their CSVs and report.md from a sweep's results table."""
+    """Figures, their CSVs and report.md from a sweep's results table (one row per
+    paper case; ``run_ids`` names the run folder drawn for each, ``seeds`` the
+    seeds a seed-ensemble table was aggregated over)."""
+    run_ids = run_ids or {}
     fdir = out / "figures"
     fdir.mkdir(parents=True, exist_ok=True)
     t = table.copy()
@@ -196,7 +264,8 @@ def write_report(
 
     # 5. Histories and fields of contrasting cases (Fig. 2–4 style).
     shown = [cid for cid in CONTRASTING if cid in t.index]
-    hist = {cid: pd.read_csv(out / "sweep" / "runs" / cid / "history.csv") for cid in shown}
+    runs = out / "sweep" / "runs"
+    hist = {cid: pd.read_csv(runs / run_ids.get(cid, cid) / "history.csv") for cid in shown}
     if hist:
         cols = ["event", "injected_volume_m3", "inlet_pressure_Pa", "max_displacement_m"]
         frames = [h[[*cols, "saturation"]].assign(case=cid) for cid, h in hist.items()]
@@ -204,7 +273,7 @@ def write_report(
     fig = figs.histories(hist, float(t["deformation_threshold_m"].median()))
     written["histories"] = figs.save(fig, fdir / "histories.png")
     written["fields"] = figs.save(
-        figs.field_panels(out / "sweep" / "runs", shown, t), fdir / "fields.png"
+        figs.field_panels(runs, shown, t, folders=run_ids), fdir / "fields.png"
     )
 
     # 6. The paper's statements against ours.
@@ -247,7 +316,16 @@ def write_report(
     md = [
         "# Reproduction of the paper's parametric study with hmpnm",
         "",
-        f"S1–S50 at n = {n} on {backend}, {coupling}; sweep wall time "
+        f"S1–S50 at n = {n} on {backend}, {coupling}"
+        + (
+            f", each on seeds {', '.join(map(str, seeds))} (verdicts as k of {len(seeds)} "
+            "seeds, max |u| as mean ± sd; the statements below are checked on the seed "
+            "means and the majority verdicts; figures 5 show seed "
+            f"{seeds[0]})"
+            if seeds
+            else ""
+        )
+        + "; sweep wall time "
         f"{sweep_s:.1f} s. {len(t)} cases ran"
         + (f"; failed: {failed}" if failed else "")
         + (f"; {len(outside)} outside the model's validity (listed below)" if len(outside) else "")
@@ -338,6 +416,7 @@ def write_report(
                     "fractured",
                     "regime",
                     "valid",
+                    *(["deformed_seeds", "max_displacement_sd_m"] if seeds else []),
                 ]
             ]
         ),

@@ -159,16 +159,16 @@ def _grain_panel(fig, ax, x0, values, title: str, shrink: float = 0.75, **scatte
     return fig.colorbar(sc, ax=ax, shrink=shrink)
 
 
-def field_panels(runs_dir, case_ids, table) -> Figure:
+def field_panels(runs_dir, case_ids, table, folders: dict | None = None) -> Figure:
     """Final invasion pattern (top) and displacement magnitude (bottom) of several runs,
-    read from their fields.npz."""
+    read from their fields.npz (``folders`` maps a case id to its run folder's name)."""
     import numpy as np
 
     plt = pyplot()
     ids = list(case_ids)
     fig, axes = plt.subplots(2, len(ids), figsize=(2.6 * len(ids), 5.4), squeeze=False)
     for col, cid in enumerate(ids):
-        f = np.load(Path(runs_dir) / cid / "fields.npz")
+        f = np.load(Path(runs_dir) / (folders or {}).get(cid, cid) / "fields.npz")
         n = round(np.sqrt(f["pore_status"].size))
         status = f["pore_status"].reshape(n, n).astype(float)
         img = np.where(status == 2, 1.0, np.where(status == 1, 0.5, 0.0))
