@@ -215,11 +215,14 @@ def replacing(target: str | Path, command: str) -> Iterator[Path]:
             if p.is_file() and p.name != MARKER
         )
         _write_marker(tmp, command, files)
-        if target.exists():
+        if target.exists() or target.is_symlink():
             old = target.with_name(f".{target.name}.old-{os.getpid()}")
             os.replace(target, old)
             os.replace(tmp, target)
-            shutil.rmtree(old, ignore_errors=True)
+            if old.is_symlink():  # --out named a link to a folder: drop the link only
+                old.unlink()
+            else:
+                shutil.rmtree(old, ignore_errors=True)
         else:
             os.replace(tmp, target)
         tmp = None
