@@ -28,10 +28,11 @@ u_sᵀ B⁻¹ e_q); the full pressure field, when wanted, is y_s + B⁻¹ U coef
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
-from numba import njit
+from numba import njit, types
+from numba.experimental import structref
 
 from ._cholesky import _numeric_left, solve_into
 
@@ -118,6 +119,91 @@ class St(NamedTuple):
     f_list: Array  # the front's pores, first meta[M_NF] entries
 
 
+# -- the named tuples as compiled structs -----------------------------------------------
+# Passed as named tuples, the 60 arrays travel as ~400 scalar arguments into every
+# kernel, and each kernel's compilation grew with them (~0.9 s per kernel, most of the
+# 50 s first run).  A StructRef travels as one pointer: the kernels take these structs,
+# built once per engine from the named tuples (the same arrays, shared).
+
+_I1, _I2 = types.int64[::1], types.int64[:, ::1]
+_F1, _F2 = types.float64[::1], types.float64[:, ::1]
+_B1 = types.bool_[::1]
+
+#: numba type of every field (the named tuples' arrays are coerced to these).
+FIELD_TYPES: dict[type, dict[str, Any]] = {
+    Net: dict(conns=_I2, ends=_I2, indptr=_I1, nbrs=_I1, thr=_I1, outlets=_B1, volume=_F1),
+    Fac: dict(
+        lo_p=_I1, lo_i=_I1, off_slot=_I1, diag_slot=_I1, inner=_I1, parent=_I1, lp=_I1,
+        li=_I1, lx=_F1, perm=_I1, iperm=_I1, rp=_I1, rk=_I1, rpos=_I1, scratch=_F1,
+    ),
+    Sol: dict(
+        W=_F2, G=_F2, ia_e=_I1, ja_e=_I1, kind_s=_I1, idx_s=_I1, cdel=_F1, slot_t=_I1,
+        slot_p=_I1, g_base=_F1, gr_base=_F1, ys=_F1,
+    ),
+    St: dict(
+        invaded=_B1, trapped=_B1, vol_in=_F1, frozen=_F1, ground=_F1, g_now=_F1,
+        is_open=_B1, cand=_I1, cand_pos=_I1, entry=_F1, g_in=_F1, g_def=_F1, coef=_F1,
+        yl=_F1, work=_F1, mark=_I1, path=_I1, col=_F1, inflow=_F1, queue=_I1,
+        base_open=_B1, base_sign=_F1, base_list=_I1, in_a=_B1, in_f=_B1, f_list=_I1,
+    ),
+}  # fmt: skip
+
+
+@structref.register
+class StructType(types.StructRef):
+    """numba type of one of the structs (Net, Fac, Sol, St)."""
+
+    def preprocess_fields(self, fields):
+        return tuple((name, types.unliteral(t)) for name, t in fields)
+
+
+class Struct(structref.StructRefProxy):
+    """Python handle of a compiled struct: opaque (read the arrays from the named tuple)."""
+
+
+structref.define_boxing(StructType, Struct)
+
+_STRUCT_TYPES = {}
+for _cls, _fields in FIELD_TYPES.items():
+    assert tuple(_fields) == _cls._fields, _cls
+    _STRUCT_TYPES[_cls] = StructType(list(_fields.items()))
+    globals()[f"_{_cls.__name__}_T"] = _STRUCT_TYPES[_cls]
+    # A cached constructor per struct, from its field list (compiled once, like a kernel).
+    _src = (
+        f"def _make_{_cls.__name__}({', '.join(_fields)}):  # pragma: no cover - compiled\n"
+        f"    s = structref.new(_{_cls.__name__}_T)\n"
+        + "".join(f"    s.{f} = {f}\n" for f in _fields)
+        + "    return s\n"
+    )
+    exec(compile(_src, __file__, "exec"), globals())
+    globals()[f"_make_{_cls.__name__}"] = njit(cache=True)(globals()[f"_make_{_cls.__name__}"])
+
+
+def _dtype(t) -> tuple[np.dtype, int]:
+    return np.dtype(str(t.dtype)), t.ndim
+
+
+#: The fields the kernels write: the Python side reads them, so they must be shared.
+WRITTEN = {Net: (), Fac: ("lx", "scratch"), Sol: Sol._fields, St: St._fields}
+
+
+def struct(tup: NamedTuple) -> Struct:
+    """The compiled struct of a Net, Fac, Sol or St named tuple, sharing its arrays.
+
+    An array the kernels only read is copied when of another dtype or layout, or
+    read only; one they write (:data:`WRITTEN`) must already be of its field type."""
+    cls = type(tup)
+    args = []
+    for name, t in FIELD_TYPES[cls].items():
+        dtype, ndim = _dtype(t)
+        given = getattr(tup, name)
+        a = np.require(given, dtype=dtype, requirements=["C", "W"])
+        if a.ndim != ndim or (a is not given and name in WRITTEN[cls]):
+            raise ValueError(f"{cls.__name__}.{name}: not a writeable C-contiguous {t}")
+        args.append(a)
+    return globals()[f"_make_{cls.__name__}"](*args)
+
+
 # meta (int64) indices
 M_SLOTS = 0  # cached columns
 M_STATIC_OK = 1  # y_s is up to date
@@ -140,6 +226,11 @@ F_STAB = 1  # inlet stabilizer / trapped-pore ground, m³/(s·Pa)
 F_TIME = 2  # s
 F_LEN = 4
 
+# Term kinds.  Typed int64 values, not the literals 0 and 1: a literal argument makes
+# numba compile a callee once more for each literal value.
+THROAT = np.int64(0)
+PORE = np.int64(1)
+
 # step() status codes
 OK = 0
 BREAKTHROUGH = 1
@@ -147,6 +238,65 @@ NO_MENISCUS = 2
 NOT_CONVERGED = 3
 NOT_SPD = 4
 NO_FILLING = 5
+
+
+@njit(cache=True, inline="always")
+def _merge_paths(path, length):  # pragma: no cover - compiled
+    """The sorted union of the two rising runs in path[:length] (a's path, then b's)."""
+    na = 1
+    while na < length and path[na] > path[na - 1]:
+        na += 1
+    out = np.empty(length, dtype=np.int64)
+    i, j, k = 0, na, 0
+    while i < na or j < length:
+        if j >= length or (i < na and path[i] < path[j]):
+            v = path[i]
+            i += 1
+        elif i >= na or path[j] < path[i]:
+            v = path[j]
+            j += 1
+        else:
+            v = path[i]
+            i += 1
+            j += 1
+        if k == 0 or out[k - 1] != v:
+            out[k] = v
+            k += 1
+    return out[:k]
+
+
+@njit(cache=True)
+def _dense_solve(a, b):  # pragma: no cover - compiled
+    """x = a⁻¹ b by Gaussian elimination with partial pivoting (a, b overwritten).
+
+    Used instead of np.linalg.solve, whose compiled error paths alone take
+    seconds to compile."""
+    n = b.size
+    for k in range(n):
+        piv = k
+        big = abs(a[k, k])
+        for i in range(k + 1, n):
+            if abs(a[i, k]) > big:
+                big = abs(a[i, k])
+                piv = i
+        if piv != k:
+            for j in range(n):
+                a[k, j], a[piv, j] = a[piv, j], a[k, j]
+            b[k], b[piv] = b[piv], b[k]
+        d = a[k, k]
+        for i in range(k + 1, n):
+            f = a[i, k] / d
+            if f != 0.0:
+                a[i, k] = f
+                for j in range(k + 1, n):
+                    a[i, j] -= f * a[k, j]
+                b[i] -= f * b[k]
+    for k in range(n - 1, -1, -1):
+        acc = b[k]
+        for j in range(k + 1, n):
+            acc -= a[k, j] * b[j]
+        b[k] = acc / a[k, k]
+    return b
 
 
 @njit(cache=True)
@@ -170,7 +320,9 @@ def column(fac, a, b, n, work, path, in_a):  # pragma: no cover - compiled
             path[length] = q
             length += 1
             q = parent[q]
-    nodes = np.unique(path[:length])
+    # Both paths rise (a parent's index exceeds its child's) and share their top
+    # from the common ancestor on: merge them into one rising list.
+    nodes = _merge_paths(path, length)
     for t in range(nodes.size):
         j = nodes[t]
         yj = work[j] / lx[lp[j]]
@@ -375,7 +527,7 @@ def factor(net, fac, sol, st, fs, meta):  # pragma: no cover - compiled
             base_list[nb] = t
             nb += 1
     meta[M_NBASE] = nb
-    s = add_slot(1, inlet, net, fac, sol, st, meta)
+    s = add_slot(PORE, inlet, net, fac, sol, st, meta)
     cdel[s] = ground[inlet] - gr_base[inlet]
     return True
 
@@ -415,12 +567,12 @@ def ensure_slot(t, net, fac, sol, st, fs, meta):  # pragma: no cover - compiled
     s = sol.slot_t[t]
     if s >= 0:
         return s
-    s = add_slot(0, t, net, fac, sol, st, meta)
+    s = add_slot(THROAT, t, net, fac, sol, st, meta)
     if s >= 0:
         return s
     if not factor(net, fac, sol, st, fs, meta):
         return -1
-    return add_slot(0, t, net, fac, sol, st, meta)
+    return add_slot(THROAT, t, net, fac, sol, st, meta)
 
 
 @njit(cache=True)
@@ -527,7 +679,7 @@ def interval(net, fac, sol, st, fs, meta, dvec):  # pragma: no cover - compiled
             target = g_in[t] if is_open[t] else 0.0
             if g_now[t] != target:
                 g_now[t] = target
-                if not set_term(0, t, net, fac, sol, st, fs, meta):
+                if not set_term(THROAT, t, net, fac, sol, st, fs, meta):
                     return NOT_SPD
         if meta[M_STATIC_OK] == 0:
             static_solve(net, fac, sol, st, fs, meta)
@@ -541,7 +693,7 @@ def interval(net, fac, sol, st, fs, meta, dvec):  # pragma: no cover - compiled
                 c = _meniscus_sign(t, conns, invaded) * g_in[t] * entry[t]
                 s_ = sol.slot_t[t]
                 if s_ < 0:
-                    s_ = add_slot(0, t, net, fac, sol, st, meta)
+                    s_ = add_slot(THROAT, t, net, fac, sol, st, meta)
                 if s_ >= 0:
                     r[s_] += c
                 else:
@@ -553,7 +705,7 @@ def interval(net, fac, sol, st, fs, meta, dvec):  # pragma: no cover - compiled
                 c = -base_sign[t] * g_in[t] * entry[t]
                 s_ = sol.slot_t[t]
                 if s_ < 0:
-                    s_ = add_slot(0, t, net, fac, sol, st, meta)
+                    s_ = add_slot(THROAT, t, net, fac, sol, st, meta)
                 if s_ >= 0:
                     r[s_] += c
                 else:
@@ -589,7 +741,7 @@ def interval(net, fac, sol, st, fs, meta, dvec):  # pragma: no cover - compiled
                 for b in range(na):
                     mat[a, b] = cdel[sa] * G[sa, act[b]]
                 mat[a, a] += 1.0
-            z = np.linalg.solve(mat, rhs)
+            z = _dense_solve(mat, rhs)
             for a in range(na):
                 coef[act[a]] -= z[a]
         # Drives of every candidate meniscus.
@@ -774,7 +926,7 @@ def invade(pore, net, fac, sol, st, fs, meta, m_coef):  # pragma: no cover - com
             is_open[t] = False
             if g_now[t] != g_in[t]:
                 g_now[t] = g_in[t]
-                if not set_term(0, t, net, fac, sol, st, fs, meta):
+                if not set_term(THROAT, t, net, fac, sol, st, fs, meta):
                     return False, n_trapped
         elif not trapped[q]:
             _cand_add(t, cand, cand_pos, meta)
@@ -784,12 +936,12 @@ def invade(pore, net, fac, sol, st, fs, meta, m_coef):  # pragma: no cover - com
             target = g_in[t] if opened else 0.0
             if g_now[t] != target:
                 g_now[t] = target
-                if not set_term(0, t, net, fac, sol, st, fs, meta):
+                if not set_term(THROAT, t, net, fac, sol, st, fs, meta):
                     return False, n_trapped
     for h in range(new_trapped.size):
         p = new_trapped[h]
         ground[p] = fs[F_STAB]
-        if not set_term(1, p, net, fac, sol, st, fs, meta):
+        if not set_term(PORE, p, net, fac, sol, st, fs, meta):
             return False, n_trapped
         for kk in range(indptr[p], indptr[p + 1]):
             t = thr[kk]
@@ -798,7 +950,7 @@ def invade(pore, net, fac, sol, st, fs, meta, m_coef):  # pragma: no cover - com
                 is_open[t] = False
                 if g_now[t] != 0.0:
                     g_now[t] = 0.0
-                    if not set_term(0, t, net, fac, sol, st, fs, meta):
+                    if not set_term(THROAT, t, net, fac, sol, st, fs, meta):
                         return False, n_trapped
     if n_trapped > 0:
         meta[M_STATIC_OK] = 0
@@ -837,7 +989,7 @@ def step(net, fac, sol, st, fs, meta, dvec, pressure, want_pressure):  # pragma:
             inflow[dst] += g_in[t] * dvec[k]
     if nfill == 0:
         return NO_FILLING, -1, 0.0, p_inlet, 0, iters, 0
-    best = -1
+    best = np.int64(-1)  # not the literal -1: that would compile invade() twice
     dt = np.inf
     for f in range(nfill):
         p = fill[f]

@@ -130,6 +130,8 @@ class DynamicDrainage(Stepper):
             in_f=np.zeros(n, dtype=np.bool_),
             f_list=np.zeros(n, dtype=np.int64),
         )
+        # The compiled kernels take the same arrays as structs (one pointer each).
+        self._k = tuple(core.struct(x) for x in (self._net, self._fac, self._sol, self._st))
         st = self._st
         # The Python side's views of the state (the same arrays the core updates).
         self.invaded, self.trapped, self.invader_volume = st.invaded, st.trapped, st.vol_in
@@ -211,7 +213,7 @@ class DynamicDrainage(Stepper):
 
     def _refactor(self) -> None:
         self._g_factorized = self._g_unit
-        if not self._core.factor(self._net, self._fac, self._sol, self._st, self._fs, self._meta):
+        if not self._core.factor(*self._k, self._fs, self._meta):
             raise FlowDidNotConverge("pressure matrix is not positive definite")
 
     # -- stepping ----------------------------------------------------------------------
@@ -234,10 +236,7 @@ class DynamicDrainage(Stepper):
             raise StopIteration("drainage already reached breakthrough")
         core = self._core
         status, pore, dt, p_in, nfill, iters, ntr = core.step(
-            self._net,
-            self._fac,
-            self._sol,
-            self._st,
+            *self._k,
             self._fs,
             self._meta,
             self._dvec,
@@ -273,10 +272,7 @@ class DynamicDrainage(Stepper):
         rec_i = np.zeros((limit, 5), dtype=np.int64)
         rec_f = np.zeros((limit, 4))
         k = core.run(
-            self._net,
-            self._fac,
-            self._sol,
-            self._st,
+            *self._k,
             self._fs,
             self._meta,
             self._dvec,
