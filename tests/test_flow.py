@@ -297,3 +297,38 @@ def test_invasion_order_equals_openpnm():
     assert trapped.sum() > 20
     assert np.array_equal(trapped, ours.trapped)
     assert theirs.tolist() == ours.order.tolist()
+
+
+def test_core_small_solve_and_path_merge_match_numpy():
+    """The compiled core's pivoted solve and elimination-tree path merge (which
+    replace np.linalg.solve and np.unique there) against numpy."""
+    from hmpnm.flow import _core as core
+
+    rng = np.random.default_rng(3)
+    for k in (1, 2, 5, 17):
+        a = np.eye(k) + rng.normal(size=(k, k))
+        if k > 1:
+            a[0, 0] = 0.0  # needs a row exchange
+        b = rng.normal(size=k)
+        want = np.linalg.solve(a, b)
+        got = core._dense_solve(a.copy(), b.copy())
+        np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-12)
+    for _ in range(50):
+        pa = np.unique(rng.integers(0, 40, size=rng.integers(1, 8)))
+        pb = np.unique(rng.integers(0, 40, size=rng.integers(0, 8)))
+        path = np.r_[pa, pb].astype(np.int64)
+        np.testing.assert_array_equal(core._merge_paths(path, path.size), np.unique(path))
+
+
+def test_core_structs_share_the_arrays_they_write():
+    """The kernels' structs hold the engine's own arrays (their writes are seen), and
+    an array the kernels write that would have to be copied is refused."""
+    from hmpnm.flow import _core as core
+
+    net = network.lattice(6, seed=0)
+    eng = _engine(net, 1e-3, 1e-3, 1e-7)
+    eng.step()
+    assert eng.invaded.sum() == 2  # the kernel's write reached the named tuple's array
+    bad = eng._st._replace(vol_in=eng._st.vol_in.astype(np.float32))
+    with pytest.raises(ValueError, match="vol_in"):
+        core.struct(bad)
