@@ -260,7 +260,7 @@ def _popen(args, cwd):
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
-        env=dict(os.environ, PYTHONWARNINGS="ignore"),
+        env=dict(os.environ),
     )
 
 
@@ -315,7 +315,8 @@ def test_a_signal_stops_the_sweep_keeps_rows_and_leaves_no_temp(tmp_path, sig, g
 
 
 def test_a_busy_folder_keeps_a_second_sweep_out_and_a_crash_leaves_no_lock(tmp_path, cli):
-    grid = _write_grid(tmp_path / "slow.toml", [30, 30, 30, 30])
+    # long enough (one worker, 12 cases of a few seconds) to outlast three refused calls
+    grid = _write_grid(tmp_path / "slow.toml", [40] * 12)
     out = tmp_path / "r" / "sweep"
     first = _popen(["sweep", str(grid), "--out", str(out), "--workers", "1", "--quiet"], tmp_path)
     try:
