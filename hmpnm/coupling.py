@@ -94,6 +94,10 @@ class CoupledOutcome:
     fractured: bool = False
     rearranged: bool = False
     rearranged_at: list[dict[str, Any]] = field(default_factory=list)
+    unstable: bool = False
+    """Some mechanics solve ended on an equilibrium that is not stable (backend
+    "contact": a tangent stiffness that is not positive definite)."""
+    unstable_at: list[dict[str, Any]] = field(default_factory=list)
     coarse_steps: list[dict[str, Any]] = field(default_factory=list)
     final_every: int = 1
     breakthrough: bool = False
@@ -221,6 +225,11 @@ def couple(
                         {"event": ev.index, "time": ev.time, **info.details.get("rearranged", {})}
                     )
                 out.rearranged |= info.rearranged
+                if info.unstable and not out.unstable:
+                    out.unstable_at.append(
+                        {"event": ev.index, "time": ev.time, **info.details.get("unstable", {})}
+                    )
+                out.unstable |= info.unstable
         row = {
             "event": ev.index,
             "time_s": ev.time,

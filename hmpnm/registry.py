@@ -21,6 +21,7 @@ ENTRY_POINT_GROUP = "hmpnm.backends"
 _BUILTIN: dict[str, str] = {
     "rigid": "hmpnm.backends.rigid:RigidBackend",
     "spring": "hmpnm.backends.spring:SpringBackend",
+    "contact": "hmpnm.backends.contact:ContactBackend",
     "yade": "hmpnm.backends.dem.yade:YadeBackend",
     "liggghts": "hmpnm.backends.dem.liggghts:LiggghtsBackend",
 }

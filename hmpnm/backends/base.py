@@ -74,6 +74,9 @@ class SolveInfo:
     """Some contact has opened: the pack has split there."""
     rearranged: bool = False
     """Contacts were lost or gained beyond the lattice, or positions jumped (DEM)."""
+    unstable: bool = False
+    """The equilibrium reached is not stable: the tangent stiffness on the free DOFs
+    is not positive definite (backend "contact"; the frictionless lattice's buckling)."""
     wall_s: float = 0.0
     details: dict = field(default_factory=dict)
 

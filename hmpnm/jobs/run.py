@@ -282,6 +282,8 @@ def summarize(
         "validity_reasons": reasons,
         "rearranged": bool(outcome.rearranged),
         "rearranged_at": outcome.rearranged_at,
+        "unstable": bool(outcome.unstable),
+        "unstable_at": outcome.unstable_at,
         # Coupling steps that changed a throat radius by more than the bound: the
         # interval was too coarse there (and was halved, down to every event).
         "coupling_too_coarse": bool(outcome.coarse_steps and case.run.coupling_every > 1),

@@ -1,0 +1,453 @@
+"""Backend "contact": the DEM engines' Hertz–Mindlin pack solved quasi-statically
+(MODEL.md §11).
+
+Unknowns: x, y and the rotation θ of every grain, the rotation scaled as φ = a·θ
+(m) so that all unknowns and all residuals share units (m, N).  Contacts: the
+lattice pairs plus any pair whose centres come closer than 2a (a new contact:
+``rearranged``).  Per contact, with d = x_j − x_i, L = |d|, n = d/L, t = (−n_y, n_x),
+δ = 2a − L:
+
+* Fn = (4/3) E* √(a/2) δ^{3/2} (Hertz, δ > 0; open otherwise, no tension);
+* s = s_ref + (d − d_ref)·t − (φ_i + φ_j − φ_i,ref − φ_j,ref), the tangential
+  displacement history since the last committed state (LIGGGHTS ``tangential
+  history``); Ft = −kt s with kt = 8 G* √(a δ / 2), capped at μ Fn with s rescaled;
+* force Fn n + Ft t on j, the opposite on i, torque −a·Ft on both (φ-residual −Ft).
+
+Material constants as the DEM templates: Y = 2(1 − ν²)E*, ν and μ of the case.
+Supports as the DEM scenes: a grain held in x and y is held in θ too (YADE
+``xyzXYZ``, LIGGGHTS ``fix freeze``); rollers and free grains turn.  Without
+friction there is no tangential force and θ is dropped (it carries nothing).
+
+Each solve takes the load from the last solve's forces to the new ones in
+sub-steps (one, halved and redone when Newton does not converge in
+``max_newton`` iterations or more than ``max_set_change`` contacts change
+between stick, slide and open), Newton on the exact tangent (geometric terms
+Fn/L·(I − nnᵀ) and Ft's turning tangent included), assembled vectorized and
+factorized by SuperLU.  The symmetric part of the tangent on the free DOFs is
+factorized with diagonal pivots only (an LDLᵀ in effect): a non-positive pivot
+means the second-order work can vanish or turn negative (Hill's criterion),
+i.e. the pack is ``unstable`` (the frictionless lattice's buckling).  Warm
+solves reuse that factorization (modified Newton) until convergence slows,
+the stick/slide/open set changes, or ``refresh_every`` solves have passed, so
+the stability check runs at every refresh and at the end of every solve whose
+contact set changed.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+from scipy.spatial import cKDTree
+
+from ..errors import BackendError, MechanicsDidNotConverge
+from ..physics.contact import hertz_force, hertz_stiffness, mindlin_shear_modulus
+from .base import Backend, FloatArray, PackSpec, SolveInfo
+
+OPEN, STICK, SLIDE = 0, 1, 2
+
+
+def contact_state(
+    x: FloatArray,
+    phi: FloatArray,
+    ci: np.ndarray,
+    cj: np.ndarray,
+    d_ref: FloatArray,
+    phi_ref: FloatArray,
+    s_ref: FloatArray,
+    *,
+    radius: float,
+    modulus: float,
+    shear_modulus: float,
+    friction: float,
+    tangent: bool,
+) -> dict[str, Any]:
+    """Forces (and optionally the 6×6 tangent blocks) of every contact.
+
+    x (Nq, 2) m, phi (Nq,) m (a·θ); ci, cj (Nc,) grain indices; d_ref (Nc, 2) m,
+    phi_ref (Nc,) m (φ_i + φ_j at the reference state) and s_ref (Nc,) m the
+    committed state.  Returns Fn, Ft (N), s (the history to commit), status
+    (OPEN/STICK/SLIDE), overlap (m), n, t, and with ``tangent`` J (Nc, 6, 6): the
+    derivative of the generalized contact forces (f_i, −Ft, f_j, −Ft) on DOFs
+    (x_i, y_i, φ_i, x_j, y_j, φ_j)."""
+    a = radius
+    d = x[cj] - x[ci]
+    length = np.hypot(d[:, 0], d[:, 1])
+    nrm = d / length[:, None]
+    tng = np.column_stack([-nrm[:, 1], nrm[:, 0]])
+    delta = 2.0 * a - length
+    closed = delta > 0.0
+    dd = d - d_ref
+    s_trial = s_ref + np.einsum("ij,ij->i", dd, tng) - (phi[ci] + phi[cj] - phi_ref)
+    fn = np.where(closed, hertz_force(delta, modulus, a), 0.0)
+    kn = np.where(closed, hertz_stiffness(delta, modulus, a), 0.0)
+    kt = np.where(closed, 8.0 * shear_modulus * np.sqrt(a / 2.0 * np.maximum(delta, 0.0)), 0.0)
+    if friction > 0.0:
+        cap = friction * fn
+        ft = -kt * s_trial
+        slide = closed & (np.abs(ft) > cap)
+        sig = np.sign(s_trial)
+        ft = np.where(slide, -sig * cap, ft)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            s_new = np.where(slide, np.where(kt > 0, -ft / kt, 0.0), s_trial)
+        s_new = np.where(closed, s_new, 0.0)
+        ft = np.where(closed, ft, 0.0)
+    else:
+        slide = np.zeros_like(closed)
+        ft = np.zeros_like(fn)
+        s_new = np.zeros_like(fn)
+        sig = np.zeros_like(fn)
+    status = np.where(~closed, OPEN, np.where(slide, SLIDE, STICK))
+    out: dict[str, Any] = {
+        "fn": fn,
+        "ft": ft,
+        "s": s_new,
+        "status": status,
+        "overlap": delta,
+        "n": nrm,
+        "t": tng,
+    }
+    if not tangent:
+        return out
+    stick = closed & ~slide & (friction > 0.0)
+    # dFt/dd (g) and dFt/dφ (hφ); stick: Ft = −kt s, slide: Ft = −μ σ Fn.
+    with np.errstate(divide="ignore", invalid="ignore"):
+        dkt = np.where(closed, 0.5 * kt / np.maximum(delta, 1e-300), 0.0)  # dkt/dδ
+    fac = 1.0 - np.einsum("ij,ij->i", dd, nrm) / length
+    g_stick = (dkt * s_trial)[:, None] * nrm - (kt * fac)[:, None] * tng
+    g_slide = (friction * sig * kn)[:, None] * nrm
+    g = np.where(stick[:, None], g_stick, np.where(slide[:, None], g_slide, 0.0))
+    h_phi = np.where(stick, kt, 0.0)
+    nn = nrm[:, :, None] * nrm[:, None, :]
+    tt = tng[:, :, None] * tng[:, None, :]
+    nt = nrm[:, :, None] * tng[:, None, :]
+    # A = d(Fn n + Ft t)/dd
+    amat = (
+        -kn[:, None, None] * nn
+        + (fn / length)[:, None, None] * tt
+        + tng[:, :, None] * g[:, None, :]
+        - (ft / length)[:, None, None] * nt
+    )
+    b = h_phi[:, None] * tng  # d(Ft t)/dφ_i = d(Ft t)/dφ_j
+    nc = len(ci)
+    jac = np.zeros((nc, 6, 6))
+    # rows f_i (0,1), m_i (2), f_j (3,4), m_j (5); cols x_i, y_i, φ_i, x_j, y_j, φ_j
+    jac[:, 3:5, 0:2] = -amat
+    jac[:, 3:5, 3:5] = amat
+    jac[:, 3:5, 2] = b
+    jac[:, 3:5, 5] = b
+    jac[:, 0:2, 0:2] = amat
+    jac[:, 0:2, 3:5] = -amat
+    jac[:, 0:2, 2] = -b
+    jac[:, 0:2, 5] = -b
+    for row in (2, 5):
+        jac[:, row, 0:2] = g
+        jac[:, row, 3:5] = -g
+        jac[:, row, 2] = -h_phi
+        jac[:, row, 5] = -h_phi
+    out["J"] = jac
+    return out
+
+
+def generalized_forces(state: dict[str, Any], ci: np.ndarray, cj: np.ndarray, nq: int):
+    """The contact forces on every grain as (Nq, 3): fx, fy and torque / a (N)."""
+    fj = state["fn"][:, None] * state["n"] + state["ft"][:, None] * state["t"]
+    out = np.zeros((nq, 3))
+    np.add.at(out[:, 0:2], cj, fj)
+    np.add.at(out[:, 0:2], ci, -fj)
+    np.add.at(out[:, 2], ci, -state["ft"])
+    np.add.at(out[:, 2], cj, -state["ft"])
+    return out
+
+
+class ContactBackend(Backend):
+    """Hertz–Mindlin grains with rotation, solved to equilibrium by Newton.
+
+    Options: ``tol`` (force tolerance relative to F0, default 1e-8), ``max_newton``
+    (iterations per sub-step, default 30), ``max_halvings`` (default 14),
+    ``max_set_change`` (contacts allowed to change stick/slide/open in one sub-step,
+    default 5 % of the contacts, at least 8), ``refresh_every`` (solves between
+    forced refactorizations, default 8), ``pivot_tol`` (a pivot below this fraction
+    of the largest counts as non-positive, default 1e-10).
+    """
+
+    name = "contact"
+    default_coupling_every = 1
+
+    def build(self, spec: PackSpec) -> None:
+        self.spec = spec
+        o = self.options
+        tol = float(o.get("tol", 1e-8))
+        if not tol > 0:
+            raise BackendError(f"contact: tol = {tol!r}: allowed range is (0, inf)")
+        self.tol = tol * spec.confining_force
+        self.max_newton = int(o.get("max_newton", 30))
+        self.max_halvings = int(o.get("max_halvings", 14))
+        self.refresh_every = int(o.get("refresh_every", 8))
+        self.pivot_tol = float(o.get("pivot_tol", 1e-10))
+        a = spec.radius
+        self.a = a
+        self.mu = float(spec.friction_coefficient)
+        self.gstar = mindlin_shear_modulus(spec.effective_modulus, spec.poisson_ratio)
+        nq = spec.n_particles
+        self.nq = nq
+        x = spec.positions.copy()
+        dem = spec.dem
+        if dem is not None and getattr(dem, "jitter", 0.0) > 0:
+            # The DEM backends' imperfection, drawn the same way, on free components.
+            rng = np.random.default_rng(spec.seed)
+            jit = rng.uniform(-1, 1, spec.positions.shape) * dem.jitter * a
+            x += jit * ~spec.fixed
+        self._x = x
+        self._phi = np.zeros(nq)
+        held = spec.fixed[:, 0] & spec.fixed[:, 1]
+        free = np.column_stack([~spec.fixed[:, 0], ~spec.fixed[:, 1], ~held])
+        if self.mu <= 0.0:
+            free[:, 2] = False
+        self._free = free.ravel()
+        ci, cj = spec.contacts[:, 0].copy(), spec.contacts[:, 1].copy()
+        self._ci, self._cj = ci, cj
+        self._lattice = np.ones(len(ci), dtype=bool)
+        self._s = np.zeros(len(ci))
+        self._pairs = {(int(i), int(j)) for i, j in zip(ci, cj, strict=True)}
+        self._f_old = np.zeros((nq, 2))
+        self._f_new = np.zeros((nq, 2))
+        self._lu = None
+        self._lu_dofs: np.ndarray | None = None
+        self._lu_status: np.ndarray | None = None
+        self._lu_age = 0
+        self._gained: list[tuple[int, int]] = []
+        self._unstable_last: dict[str, Any] | None = None
+        kn0 = float(hertz_stiffness(spec.initial_overlap, spec.effective_modulus, a))
+        self._kn0 = kn0
+        st = self._state(self._x, self._phi, self._refs(), tangent=False)
+        self._status = st["status"]
+
+    # -- helpers ---------------------------------------------------------------------
+    def _refs(self):
+        d = self._x[self._cj] - self._x[self._ci]
+        return d, self._phi[self._ci] + self._phi[self._cj], self._s.copy()
+
+    def _state(self, x, phi, refs, tangent):
+        d_ref, phi_ref, s_ref = refs
+        return contact_state(
+            x, phi, self._ci, self._cj, d_ref, phi_ref, s_ref,
+            radius=self.a, modulus=self.spec.effective_modulus, shear_modulus=self.gstar,
+            friction=self.mu, tangent=tangent,
+        )  # fmt: skip
+
+    def _residual(self, st, load):
+        r = generalized_forces(st, self._ci, self._cj, self.nq)
+        r[:, 0:2] += load
+        return r.ravel()
+
+    def _stiffness(self, st):
+        """K = −∂f/∂q on all 3·Nq DOFs (CSR)."""
+        ci, cj = self._ci, self._cj
+        dofs = np.column_stack([3 * ci, 3 * ci + 1, 3 * ci + 2, 3 * cj, 3 * cj + 1, 3 * cj + 2])
+        rows = np.repeat(dofs, 6, axis=1).ravel()
+        cols = np.tile(dofs, (1, 6)).ravel()
+        vals = -st["J"].ravel()
+        n = 3 * self.nq
+        return sp.csr_matrix((vals, (rows, cols)), shape=(n, n))
+
+    def _factor(self, st):
+        """Factorize the free DOFs' tangent: SuperLU of K (for Newton) and the
+        diagonally pivoted factorization of its symmetric part (inertia)."""
+        kfull = self._stiffness(st)
+        diag = kfull.diagonal()
+        dofs = np.flatnonzero(self._free & (np.abs(diag) > 1e-12 * self._kn0))
+        k = kfull[dofs][:, dofs].tocsc()
+        sym = ((k + k.T) * 0.5).tocsc()
+        try:
+            lu_s = spla.splu(
+                sym, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                options={"SymmetricMode": True},
+            )  # fmt: skip
+            piv = lu_s.U.diagonal()
+            diag_ok = bool(np.array_equal(lu_s.perm_r, lu_s.perm_c))
+            scale = float(np.abs(piv).max()) if piv.size else 1.0
+            n_neg = int(np.count_nonzero(piv <= self.pivot_tol * scale))
+        except RuntimeError:  # an exactly singular pivot
+            lu_s, n_neg, diag_ok = None, 1, True
+        asym = abs(k - k.T).max() if k.nnz else 0.0
+        if lu_s is not None and diag_ok and asym <= 1e-12 * self._kn0:
+            lu = lu_s  # symmetric tangent: one factorization serves both
+        else:
+            try:
+                lu = spla.splu(k, permc_spec="MMD_AT_PLUS_A")
+            except RuntimeError:
+                reg = sp.identity(len(dofs), format="csc") * (1e-9 * self._kn0)
+                lu = spla.splu((k + reg).tocsc(), permc_spec="MMD_AT_PLUS_A")
+        if not diag_ok:
+            # SuperLU pivoted off the diagonal: fall back to the smallest eigenvalue.
+            w = spla.eigsh(sym, k=1, sigma=-1e-6 * self._kn0, which="LM")[0]
+            n_neg = int(np.count_nonzero(w <= 0))
+        self._lu, self._lu_dofs, self._lu_age = lu, dofs, 0
+        self._lu_status = st["status"].copy()
+        self._n_neg = n_neg
+        self.factorizations += 1
+
+    def _newton(self, load, refs, x, phi):
+        """Newton to equilibrium under ``load`` from (x, phi); returns (ok, x, phi, st,
+        iterations, residual)."""
+        res_prev = np.inf
+        free = self._free
+        st = self._state(x, phi, refs, tangent=False)
+        for it in range(1, self.max_newton + 1):
+            r = self._residual(st, load)
+            res = float(np.abs(r[free]).max()) if free.any() else 0.0
+            if not np.isfinite(res):
+                return False, x, phi, st, it, res
+            if res < self.tol:
+                return True, x, phi, st, it - 1, res
+            stale = (
+                self._lu is None
+                or res > 0.3 * res_prev
+                or not np.array_equal(st["status"], self._lu_status)
+            )
+            if stale:
+                self._factor(self._state(x, phi, refs, tangent=True))
+            res_prev = res
+            dq = np.zeros(3 * self.nq)
+            dq[self._lu_dofs] = self._lu.solve(r[self._lu_dofs])
+            step = float(np.abs(dq).max())
+            if not np.isfinite(step):
+                return False, x, phi, st, it, res
+            if step > 0.5 * self.a:  # a step of half a radius is no Newton step
+                dq *= 0.5 * self.a / step
+            dq = dq.reshape(-1, 3)
+            x = x + dq[:, 0:2]
+            phi = phi + dq[:, 2]
+            st = self._state(x, phi, refs, tangent=False)
+        r = self._residual(st, load)
+        res = float(np.abs(r[free]).max())
+        return res < self.tol, x, phi, st, self.max_newton, res
+
+    def _add_new_contacts(self, x) -> int:
+        """Contacts that closed (centres nearer than 2a) and are not in the list yet."""
+        pairs = cKDTree(x).query_pairs(2.0 * self.a, output_type="ndarray")
+        if len(pairs) == 0:
+            return 0
+        new = [(int(i), int(j)) for i, j in pairs if (int(i), int(j)) not in self._pairs]
+        if not new:
+            return 0
+        arr = np.array(new, dtype=np.int64)
+        self._ci = np.r_[self._ci, arr[:, 0]]
+        self._cj = np.r_[self._cj, arr[:, 1]]
+        self._lattice = np.r_[self._lattice, np.zeros(len(new), dtype=bool)]
+        self._s = np.r_[self._s, np.zeros(len(new))]
+        self._status = np.r_[self._status, np.full(len(new), OPEN)]
+        self._pairs.update(new)
+        self._gained.extend(new)
+        self._lu = None
+        return len(new)
+
+    # -- protocol --------------------------------------------------------------------
+    def apply_forces(self, forces: FloatArray) -> None:
+        self._f_new = self._check_forces(forces, self._require_spec())
+
+    def solve(self) -> SolveInfo:
+        spec = self._require_spec()
+        t0 = time.perf_counter()
+        self.factorizations = 0
+        if self._lu_age >= self.refresh_every:
+            self._lu = None
+        f_old, f_new = self._f_old, self._f_new
+        max_change = int(self.options.get("max_set_change", max(8, len(self._ci) // 20)))
+        lam, dlam = 0.0, 1.0
+        iters, substeps, halvings, res = 0, 0, 0, 0.0
+        gained_before = len(self._gained)
+        x0_solve = self._x.copy()
+        while lam < 1.0:
+            target = min(1.0, lam + dlam)
+            load = f_old + target * (f_new - f_old)
+            refs = self._refs()
+            ok, x, phi, st, it, res = self._newton(load, refs, self._x, self._phi)
+            iters += it
+            changed = int(np.count_nonzero(st["status"] != self._status[: len(st["status"])]))
+            if ok and (changed <= max_change or dlam <= 2.0**-self.max_halvings):
+                n_new = self._add_new_contacts(x)
+                if n_new:
+                    # the new contacts start with no history at the state they closed in
+                    refs = (
+                        x[self._cj] - x[self._ci],
+                        phi[self._ci] + phi[self._cj],
+                        np.r_[st["s"], np.zeros(n_new)],
+                    )
+                    self._s = refs[2].copy()
+                    ok, x, phi, st, it, res = self._newton(load, refs, x, phi)
+                    iters += it
+            if ok and (changed <= max_change or dlam <= 2.0**-self.max_halvings):
+                self._x, self._phi, self._s, self._status = x, phi, st["s"], st["status"]
+                lam = target
+                substeps += 1
+                dlam = min(1.0 - lam, 2.0 * dlam) if lam < 1.0 else dlam
+                continue
+            halvings += 1
+            self._lu = None
+            if dlam <= 2.0**-self.max_halvings:
+                self._factor(self._state(x, phi, refs, tangent=True))
+                raise MechanicsDidNotConverge(
+                    f"contact: Newton did not reach the force tolerance {self.tol:.3g} N "
+                    f"(unbalanced {res:.3g} N) with the load step halved "
+                    f"{self.max_halvings} times ({self._n_neg} non-positive pivots of the "
+                    "tangent's symmetric part)"
+                )
+            dlam *= 0.5
+        self._f_old = f_new.copy()
+        # stability of the equilibrium reached: check with a fresh factorization unless
+        # one was made at this contact set in this solve
+        st = self._state(self._x, self._phi, self._refs(), tangent=True)
+        if (
+            self._lu is None
+            or self.factorizations == 0
+            and not np.array_equal(st["status"], self._lu_status)
+        ):
+            self._factor(st)
+        elif self.factorizations == 0:
+            self._lu_age += 1
+        unstable = self._n_neg > 0
+        open_lat = int(np.count_nonzero(self._lattice & (st["status"] == OPEN)))
+        gained = len(self._gained) - gained_before
+        details: dict[str, Any] = {
+            "substeps": substeps,
+            "halvings": halvings,
+            "factorizations": self.factorizations,
+            "sliding_contacts": int(np.count_nonzero(st["status"] == SLIDE)),
+            "contacts_gained": gained,
+            "max_overlap_m": float(max(st["overlap"].max(), 0.0)),
+            "max_jump_m": float(np.hypot(*(self._x - x0_solve).T).max()),
+            "non_positive_pivots": self._n_neg,
+        }
+        if gained:
+            details["rearranged"] = {
+                "contacts_lost": open_lat,
+                "contacts_gained": gained,
+                "first_gained_pairs": [list(p) for p in self._gained[gained_before:][:10]],
+            }
+        if unstable:
+            details["unstable"] = {"non_positive_pivots": self._n_neg}
+        return SolveInfo(
+            converged=True,
+            iterations=iters,
+            residual=res,
+            open_contacts=open_lat,
+            fractured=open_lat > 0,
+            rearranged=gained > 0,
+            unstable=unstable,
+            wall_s=time.perf_counter() - t0,
+            details=details,
+        )
+
+    def positions(self) -> FloatArray:
+        self._require_spec()
+        return self._x.copy()
+
+    def rotations(self) -> FloatArray:
+        """Grain rotations θ, rad, in the spec's order."""
+        self._require_spec()
+        return self._phi / self.a
