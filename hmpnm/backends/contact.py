@@ -41,6 +41,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
+from numba import njit
 from scipy.spatial import cKDTree
 
 from ..errors import BackendError, MechanicsDidNotConverge
@@ -163,15 +164,80 @@ def generalized_forces(state: dict[str, Any], ci: np.ndarray, cj: np.ndarray, nq
     return out
 
 
+@njit(cache=True)
+def _residual_kernel(
+    x, phi, ci, cj, d_ref, phi_ref, s_ref, load, a, c_hertz, c_mindlin, mu, r, s_out, status
+):  # pragma: no cover
+    """Compiled twin of :func:`contact_state` + :func:`generalized_forces` without the
+    tangent: fills r (3·Nq: load + contact forces, torque / a), the history s_out and
+    status; returns the largest overlap."""
+    nq = x.shape[0]
+    for k in range(nq):
+        r[3 * k] = load[k, 0]
+        r[3 * k + 1] = load[k, 1]
+        r[3 * k + 2] = 0.0
+    hmax = 0.0
+    for c in range(ci.shape[0]):
+        i = ci[c]
+        j = cj[c]
+        dx = x[j, 0] - x[i, 0]
+        dy = x[j, 1] - x[i, 1]
+        length = np.sqrt(dx * dx + dy * dy)
+        nx = dx / length
+        ny = dy / length
+        delta = 2.0 * a - length
+        hmax = max(hmax, delta)
+        if delta <= 0.0:
+            s_out[c] = 0.0
+            status[c] = OPEN
+            continue
+        sq = np.sqrt(delta)
+        fn = c_hertz * delta * sq
+        ft = 0.0
+        st = STICK
+        if mu > 0.0:
+            tx = -ny
+            ty = nx
+            s = (
+                s_ref[c]
+                + (dx - d_ref[c, 0]) * tx
+                + (dy - d_ref[c, 1]) * ty
+                - (phi[i] + phi[j] - phi_ref[c])
+            )
+            kt = c_mindlin * sq
+            ft = -kt * s
+            cap = mu * fn
+            if abs(ft) > cap:
+                st = SLIDE
+                ft = cap if ft > 0.0 else -cap
+                s = -ft / kt
+            s_out[c] = s
+        else:
+            s_out[c] = 0.0
+        status[c] = st
+        fx = fn * nx - ft * ny
+        fy = fn * ny + ft * nx
+        r[3 * j] += fx
+        r[3 * j + 1] += fy
+        r[3 * i] -= fx
+        r[3 * i + 1] -= fy
+        r[3 * i + 2] -= ft
+        r[3 * j + 2] -= ft
+    return hmax
+
+
 class ContactBackend(Backend):
     """Hertz–Mindlin grains with rotation, solved to equilibrium by Newton.
 
-    Options: ``tol`` (force tolerance relative to F0, default 1e-8), ``max_newton``
-    (iterations per sub-step, default 30), ``max_halvings`` (default 14),
-    ``max_set_change`` (contacts allowed to change stick/slide/open in one sub-step,
-    default 5 % of the contacts, at least 8), ``refresh_every`` (solves between
-    forced refactorizations, default 8), ``pivot_tol`` (a pivot below this fraction
-    of the largest counts as non-positive, default 1e-10).
+    Options: ``tol`` (force tolerance relative to F0: the largest unbalanced force or
+    torque / a on a free DOF, default 1e-6 — the DEM engines stop at a mean ratio of
+    1e-3), ``max_newton`` (iterations per sub-step, default 30), ``max_halvings``
+    (default 14), ``max_set_change`` (contacts allowed to change between stick, slide
+    and open in one sub-step, default 5 % of the contacts, at least 8),
+    ``refresh_every`` (solves between forced refactorizations, default 25),
+    ``pivot_tol`` (a pivot below this fraction of the largest counts as
+    non-positive, default 1e-10), ``skin`` (neighbour-list skin for new contacts, in
+    radii, default 0.2).
     """
 
     name = "contact"
@@ -180,18 +246,21 @@ class ContactBackend(Backend):
     def build(self, spec: PackSpec) -> None:
         self.spec = spec
         o = self.options
-        tol = float(o.get("tol", 1e-8))
+        tol = float(o.get("tol", 1e-6))
         if not tol > 0:
             raise BackendError(f"contact: tol = {tol!r}: allowed range is (0, inf)")
         self.tol = tol * spec.confining_force
         self.max_newton = int(o.get("max_newton", 30))
         self.max_halvings = int(o.get("max_halvings", 14))
-        self.refresh_every = int(o.get("refresh_every", 8))
+        self.refresh_every = int(o.get("refresh_every", 25))
         self.pivot_tol = float(o.get("pivot_tol", 1e-10))
         a = spec.radius
         self.a = a
+        self.skin = float(o.get("skin", 0.2)) * a
         self.mu = float(spec.friction_coefficient)
         self.gstar = mindlin_shear_modulus(spec.effective_modulus, spec.poisson_ratio)
+        self.c_hertz = 4.0 / 3.0 * spec.effective_modulus * np.sqrt(a / 2.0)
+        self.c_mindlin = 8.0 * self.gstar * np.sqrt(a / 2.0)
         nq = spec.n_particles
         self.nq = nq
         x = spec.positions.copy()
@@ -212,19 +281,19 @@ class ContactBackend(Backend):
         self._ci, self._cj = ci, cj
         self._lattice = np.ones(len(ci), dtype=bool)
         self._s = np.zeros(len(ci))
-        self._pairs = {(int(i), int(j)) for i, j in zip(ci, cj, strict=True)}
+        self._keys = np.sort(ci * nq + cj)
         self._f_old = np.zeros((nq, 2))
         self._f_new = np.zeros((nq, 2))
         self._lu = None
         self._lu_dofs: np.ndarray | None = None
         self._lu_status: np.ndarray | None = None
         self._lu_age = 0
+        self._n_neg = 0
+        self.factorizations = 0
         self._gained: list[tuple[int, int]] = []
-        self._unstable_last: dict[str, Any] | None = None
-        kn0 = float(hertz_stiffness(spec.initial_overlap, spec.effective_modulus, a))
-        self._kn0 = kn0
-        st = self._state(self._x, self._phi, self._refs(), tangent=False)
-        self._status = st["status"]
+        self._kn0 = float(hertz_stiffness(spec.initial_overlap, spec.effective_modulus, a))
+        self._rebuild_candidates()
+        _, self._status, _, _ = self._eval(self._x, self._phi, self._refs(), self._f_old)
 
     # -- helpers ---------------------------------------------------------------------
     def _refs(self):
@@ -239,10 +308,17 @@ class ContactBackend(Backend):
             friction=self.mu, tangent=tangent,
         )  # fmt: skip
 
-    def _residual(self, st, load):
-        r = generalized_forces(st, self._ci, self._cj, self.nq)
-        r[:, 0:2] += load
-        return r.ravel()
+    def _eval(self, x, phi, refs, load):
+        """(residual 3·Nq, status, history s, largest overlap) by the compiled kernel."""
+        d_ref, phi_ref, s_ref = refs
+        r = np.empty(3 * self.nq)
+        s_out = np.empty(len(self._ci))
+        status = np.empty(len(self._ci), dtype=np.int64)
+        hmax = _residual_kernel(
+            x, phi, self._ci, self._cj, d_ref, phi_ref, s_ref, load, self.a, self.c_hertz,
+            self.c_mindlin, self.mu, r, s_out, status,
+        )  # fmt: skip
+        return r, status, s_out, hmax
 
     def _stiffness(self, st):
         """K = −∂f/∂q on all 3·Nq DOFs (CSR)."""
@@ -254,14 +330,19 @@ class ContactBackend(Backend):
         n = 3 * self.nq
         return sp.csr_matrix((vals, (rows, cols)), shape=(n, n))
 
-    def _factor(self, st):
-        """Factorize the free DOFs' tangent: SuperLU of K (for Newton) and the
-        diagonally pivoted factorization of its symmetric part (inertia)."""
+    def _factor(self, x, phi, refs, full: bool = False):
+        """Factorize the free DOFs' tangent at (x, phi).  The symmetric part is
+        factorized with diagonal pivots only (an LDLᵀ: its pivot signs are the
+        inertia); with ``full`` the whole (non-symmetric) tangent is factorized too
+        and serves Newton."""
+        st = self._state(x, phi, refs, tangent=True)
         kfull = self._stiffness(st)
         diag = kfull.diagonal()
         dofs = np.flatnonzero(self._free & (np.abs(diag) > 1e-12 * self._kn0))
         k = kfull[dofs][:, dofs].tocsc()
         sym = ((k + k.T) * 0.5).tocsc()
+        lu_s = None
+        n_neg, diag_ok = 1, True
         try:
             lu_s = spla.splu(
                 sym, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
@@ -271,87 +352,102 @@ class ContactBackend(Backend):
             diag_ok = bool(np.array_equal(lu_s.perm_r, lu_s.perm_c))
             scale = float(np.abs(piv).max()) if piv.size else 1.0
             n_neg = int(np.count_nonzero(piv <= self.pivot_tol * scale))
-        except RuntimeError:  # an exactly singular pivot
-            lu_s, n_neg, diag_ok = None, 1, True
-        asym = abs(k - k.T).max() if k.nnz else 0.0
-        if lu_s is not None and diag_ok and asym <= 1e-12 * self._kn0:
-            lu = lu_s  # symmetric tangent: one factorization serves both
-        else:
+        except RuntimeError:  # an exactly zero pivot: singular, not positive definite
+            pass
+        if not diag_ok:
+            # SuperLU pivoted off the diagonal: count negative eigenvalues instead.
+            w = spla.eigsh(sym, k=6, sigma=0.0, which="LM", return_eigenvectors=False)
+            n_neg = int(np.count_nonzero(w <= self.pivot_tol * self._kn0))
+        # the diagonally pivoted factor serves Newton only where it is safe (positive
+        # definite); elsewhere SuperLU with its own pivoting
+        lu = lu_s if n_neg == 0 else None
+        if full or lu is None or not diag_ok:
             try:
                 lu = spla.splu(k, permc_spec="MMD_AT_PLUS_A")
             except RuntimeError:
                 reg = sp.identity(len(dofs), format="csc") * (1e-9 * self._kn0)
                 lu = spla.splu((k + reg).tocsc(), permc_spec="MMD_AT_PLUS_A")
-        if not diag_ok:
-            # SuperLU pivoted off the diagonal: fall back to the smallest eigenvalue.
-            w = spla.eigsh(sym, k=1, sigma=-1e-6 * self._kn0, which="LM")[0]
-            n_neg = int(np.count_nonzero(w <= 0))
-        self._lu, self._lu_dofs, self._lu_age = lu, dofs, 0
+        self._lu, self._lu_dofs, self._lu_age, self._lu_full = lu, dofs, 0, full
         self._lu_status = st["status"].copy()
         self._n_neg = n_neg
         self.factorizations += 1
 
     def _newton(self, load, refs, x, phi):
-        """Newton to equilibrium under ``load`` from (x, phi); returns (ok, x, phi, st,
-        iterations, residual)."""
+        """Newton to equilibrium under ``load`` from (x, phi); returns (ok, x, phi,
+        status, s, overlap, iterations, residual)."""
         res_prev = np.inf
         free = self._free
-        st = self._state(x, phi, refs, tangent=False)
+        fresh = False
+        r, status, s_new, hmax = self._eval(x, phi, refs, load)
+        res = np.inf
         for it in range(1, self.max_newton + 1):
-            r = self._residual(st, load)
             res = float(np.abs(r[free]).max()) if free.any() else 0.0
             if not np.isfinite(res):
-                return False, x, phi, st, it, res
+                return False, x, phi, status, s_new, hmax, it, res
             if res < self.tol:
-                return True, x, phi, st, it - 1, res
-            stale = (
-                self._lu is None
-                or res > 0.3 * res_prev
-                or not np.array_equal(st["status"], self._lu_status)
-            )
-            if stale:
-                self._factor(self._state(x, phi, refs, tangent=True))
+                return True, x, phi, status, s_new, hmax, it - 1, res
+            slow = res > 0.3 * res_prev
+            if self._lu is None or slow or not np.array_equal(status, self._lu_status):
+                # a fresh symmetric factorization; if even that converges slowly, the
+                # full non-symmetric tangent (sliding contacts, large histories)
+                self._factor(x, phi, refs, full=slow and fresh)
+                fresh = True
             res_prev = res
             dq = np.zeros(3 * self.nq)
             dq[self._lu_dofs] = self._lu.solve(r[self._lu_dofs])
             step = float(np.abs(dq).max())
             if not np.isfinite(step):
-                return False, x, phi, st, it, res
+                return False, x, phi, status, s_new, hmax, it, res
             if step > 0.5 * self.a:  # a step of half a radius is no Newton step
                 dq *= 0.5 * self.a / step
             dq = dq.reshape(-1, 3)
             x = x + dq[:, 0:2]
             phi = phi + dq[:, 2]
-            st = self._state(x, phi, refs, tangent=False)
-        r = self._residual(st, load)
+            r, status, s_new, hmax = self._eval(x, phi, refs, load)
         res = float(np.abs(r[free]).max())
-        return res < self.tol, x, phi, st, self.max_newton, res
+        return res < self.tol, x, phi, status, s_new, hmax, self.max_newton, res
+
+    def _rebuild_candidates(self):
+        """Pairs that are no contact yet but within 2a + 2·skin: only they can close
+        before some grain has moved a skin."""
+        pairs = cKDTree(self._x).query_pairs(2.0 * self.a + 2.0 * self.skin, output_type="ndarray")
+        pairs = pairs.astype(np.int64).reshape(-1, 2)
+        keys = pairs[:, 0] * self.nq + pairs[:, 1]
+        self._cand = pairs[~np.isin(keys, self._keys)]
+        self._x_cand = self._x.copy()
 
     def _add_new_contacts(self, x) -> int:
         """Contacts that closed (centres nearer than 2a) and are not in the list yet."""
-        pairs = cKDTree(x).query_pairs(2.0 * self.a, output_type="ndarray")
-        if len(pairs) == 0:
+        if float(np.abs(x - self._x_cand).max()) > self.skin:
+            pairs = cKDTree(x).query_pairs(2.0 * self.a + 2.0 * self.skin, output_type="ndarray")
+            pairs = pairs.astype(np.int64).reshape(-1, 2)
+            keys = pairs[:, 0] * self.nq + pairs[:, 1]
+            self._cand = pairs[~np.isin(keys, self._keys)]
+            self._x_cand = x.copy()
+        c = self._cand
+        if len(c) == 0:
             return 0
-        new = [(int(i), int(j)) for i, j in pairs if (int(i), int(j)) not in self._pairs]
-        if not new:
+        d = x[c[:, 1]] - x[c[:, 0]]
+        close = np.hypot(d[:, 0], d[:, 1]) < 2.0 * self.a
+        if not close.any():
             return 0
-        arr = np.array(new, dtype=np.int64)
+        arr = c[close]
+        self._cand = c[~close]
         self._ci = np.r_[self._ci, arr[:, 0]]
         self._cj = np.r_[self._cj, arr[:, 1]]
-        self._lattice = np.r_[self._lattice, np.zeros(len(new), dtype=bool)]
-        self._s = np.r_[self._s, np.zeros(len(new))]
-        self._status = np.r_[self._status, np.full(len(new), OPEN)]
-        self._pairs.update(new)
-        self._gained.extend(new)
+        self._lattice = np.r_[self._lattice, np.zeros(len(arr), dtype=bool)]
+        self._status = np.r_[self._status, np.full(len(arr), OPEN)]
+        self._keys = np.sort(np.r_[self._keys, arr[:, 0] * self.nq + arr[:, 1]])
+        self._gained.extend((int(i), int(j)) for i, j in arr)
         self._lu = None
-        return len(new)
+        return len(arr)
 
     # -- protocol --------------------------------------------------------------------
     def apply_forces(self, forces: FloatArray) -> None:
         self._f_new = self._check_forces(forces, self._require_spec())
 
     def solve(self) -> SolveInfo:
-        spec = self._require_spec()
+        self._require_spec()
         t0 = time.perf_counter()
         self.factorizations = 0
         if self._lu_age >= self.refresh_every:
@@ -362,27 +458,29 @@ class ContactBackend(Backend):
         iters, substeps, halvings, res = 0, 0, 0, 0.0
         gained_before = len(self._gained)
         x0_solve = self._x.copy()
+        hmax = 0.0
         while lam < 1.0:
             target = min(1.0, lam + dlam)
             load = f_old + target * (f_new - f_old)
             refs = self._refs()
-            ok, x, phi, st, it, res = self._newton(load, refs, self._x, self._phi)
+            ok, x, phi, status, s_new, hmax, it, res = self._newton(load, refs, self._x, self._phi)
             iters += it
-            changed = int(np.count_nonzero(st["status"] != self._status[: len(st["status"])]))
-            if ok and (changed <= max_change or dlam <= 2.0**-self.max_halvings):
+            changed = int(np.count_nonzero(status != self._status))
+            small = changed <= max_change or dlam <= 2.0**-self.max_halvings
+            if ok and small:
                 n_new = self._add_new_contacts(x)
                 if n_new:
                     # the new contacts start with no history at the state they closed in
                     refs = (
-                        x[self._cj] - x[self._ci],
-                        phi[self._ci] + phi[self._cj],
-                        np.r_[st["s"], np.zeros(n_new)],
+                        np.r_[refs[0], x[self._cj[-n_new:]] - x[self._ci[-n_new:]]],
+                        np.r_[refs[1], phi[self._ci[-n_new:]] + phi[self._cj[-n_new:]]],
+                        np.r_[refs[2], np.zeros(n_new)],
                     )
                     self._s = refs[2].copy()
-                    ok, x, phi, st, it, res = self._newton(load, refs, x, phi)
+                    ok, x, phi, status, s_new, hmax, it, res = self._newton(load, refs, x, phi)
                     iters += it
-            if ok and (changed <= max_change or dlam <= 2.0**-self.max_halvings):
-                self._x, self._phi, self._s, self._status = x, phi, st["s"], st["status"]
+            if ok and small:
+                self._x, self._phi, self._s, self._status = x, phi, s_new, status
                 lam = target
                 substeps += 1
                 dlam = min(1.0 - lam, 2.0 * dlam) if lam < 1.0 else dlam
@@ -390,7 +488,20 @@ class ContactBackend(Backend):
             halvings += 1
             self._lu = None
             if dlam <= 2.0**-self.max_halvings:
-                self._factor(self._state(x, phi, refs, tangent=True))
+                # No equilibrium a tiny load step further on: a limit point (the
+                # tangent turns indefinite there: the pack is unstable and its state is
+                # the last equilibrium reached), or a solver failure (raised).
+                self._factor(x, phi, refs)
+                n_neg_try = self._n_neg
+                self._factor(self._x, self._phi, self._refs())
+                if n_neg_try > 0 or self._n_neg > 0:
+                    limit = f_old + lam * (f_new - f_old)
+                    self._f_old = limit
+                    return self._info(
+                        t0, x0_solve, gained_before, iters, substeps, halvings, res, hmax,
+                        converged=False, unstable=True, load_fraction=lam,
+                        non_positive=max(n_neg_try, self._n_neg),
+                    )  # fmt: skip
                 raise MechanicsDidNotConverge(
                     f"contact: Newton did not reach the force tolerance {self.tol:.3g} N "
                     f"(unbalanced {res:.3g} N) with the load step halved "
@@ -399,29 +510,34 @@ class ContactBackend(Backend):
                 )
             dlam *= 0.5
         self._f_old = f_new.copy()
-        # stability of the equilibrium reached: check with a fresh factorization unless
-        # one was made at this contact set in this solve
-        st = self._state(self._x, self._phi, self._refs(), tangent=True)
-        if (
-            self._lu is None
-            or self.factorizations == 0
-            and not np.array_equal(st["status"], self._lu_status)
-        ):
-            self._factor(st)
+        # Stability of the equilibrium reached: judged on a factorization at this
+        # contact set (a fresh one if the set changed since the last).
+        if self._lu is None or not np.array_equal(self._status, self._lu_status):
+            self._factor(self._x, self._phi, self._refs())
         elif self.factorizations == 0:
             self._lu_age += 1
-        unstable = self._n_neg > 0
-        open_lat = int(np.count_nonzero(self._lattice & (st["status"] == OPEN)))
+        return self._info(
+            t0, x0_solve, gained_before, iters, substeps, halvings, res, hmax,
+            converged=True, unstable=self._n_neg > 0, load_fraction=1.0,
+            non_positive=self._n_neg,
+        )  # fmt: skip
+
+    def _info(
+        self, t0, x0_solve, gained_before, iters, substeps, halvings, res, hmax, *,
+        converged, unstable, load_fraction, non_positive,
+    ) -> SolveInfo:  # fmt: skip
+        open_lat = int(np.count_nonzero(self._lattice & (self._status == OPEN)))
         gained = len(self._gained) - gained_before
         details: dict[str, Any] = {
             "substeps": substeps,
             "halvings": halvings,
             "factorizations": self.factorizations,
-            "sliding_contacts": int(np.count_nonzero(st["status"] == SLIDE)),
+            "sliding_contacts": int(np.count_nonzero(self._status == SLIDE)),
             "contacts_gained": gained,
-            "max_overlap_m": float(max(st["overlap"].max(), 0.0)),
+            "max_overlap_m": float(max(hmax, 0.0)),
             "max_jump_m": float(np.hypot(*(self._x - x0_solve).T).max()),
-            "non_positive_pivots": self._n_neg,
+            "non_positive_pivots": non_positive,
+            "load_fraction": load_fraction,
         }
         if gained:
             details["rearranged"] = {
@@ -430,9 +546,13 @@ class ContactBackend(Backend):
                 "first_gained_pairs": [list(p) for p in self._gained[gained_before:][:10]],
             }
         if unstable:
-            details["unstable"] = {"non_positive_pivots": self._n_neg}
+            details["unstable"] = {
+                "non_positive_pivots": non_positive,
+                "load_fraction": load_fraction,
+                "limit_point": not converged,
+            }
         return SolveInfo(
-            converged=True,
+            converged=converged,
             iterations=iters,
             residual=res,
             open_contacts=open_lat,
