@@ -11,13 +11,15 @@ from hmpnm.backends import get
 
 DEFORMABLE = [
     pytest.param("spring", id="spring"),
+    pytest.param("contact", id="contact"),
     pytest.param("yade", id="yade", marks=pytest.mark.requires_yade),
     pytest.param("liggghts", id="liggghts", marks=pytest.mark.requires_liggghts),
 ]
 ALL = [pytest.param("rigid", id="rigid"), *DEFORMABLE]
 
-#: how closely each backend keeps symmetry and equilibrium (DEM relaxes to a tolerance)
-RTOL = {"spring": 1e-9, "yade": 0.03, "liggghts": 0.03}
+#: how closely each backend keeps symmetry and equilibrium (DEM relaxes to a tolerance;
+#: contact to 1e-6·F0, and its friction history makes the second load path-dependent)
+RTOL = {"spring": 1e-9, "contact": 1e-4, "yade": 0.03, "liggghts": 0.03}
 
 
 @pytest.mark.parametrize("name", ALL)

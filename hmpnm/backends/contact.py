@@ -356,7 +356,11 @@ class ContactBackend(Backend):
             pass
         if not diag_ok:
             # SuperLU pivoted off the diagonal: count negative eigenvalues instead.
-            w = spla.eigsh(sym, k=6, sigma=0.0, which="LM", return_eigenvectors=False)
+            # (the 6 eigenvalues nearest a small negative shift: a lower bound on the count)
+            w = spla.eigsh(
+                sym, k=min(6, sym.shape[0] - 1), sigma=-1e-3 * self._kn0, which="LM",
+                return_eigenvectors=False,
+            )  # fmt: skip
             n_neg = int(np.count_nonzero(w <= self.pivot_tol * self._kn0))
         # the diagonally pivoted factor serves Newton only where it is safe (positive
         # definite); elsewhere SuperLU with its own pivoting

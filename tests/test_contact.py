@@ -1,0 +1,220 @@
+"""Backend "contact" (MODEL.md §11): the DEM engines' Hertz–Mindlin law with grain
+rotation, solved to quasi-static equilibrium by Newton.  Tests named after the law
+they check, each with its tolerance."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import inlet_load, relaxed, scene
+
+import hmpnm
+from hmpnm.backends import get
+from hmpnm.backends.contact import (
+    OPEN,
+    SLIDE,
+    STICK,
+    contact_state,
+    generalized_forces,
+)
+from hmpnm.case import paper
+from hmpnm.errors import MechanicsDidNotConverge
+from hmpnm.physics.contact import (
+    coulomb_tangential,
+    hertz_force,
+    mindlin_shear_modulus,
+    mindlin_stiffness,
+)
+
+A = 1e-3
+E_STAR = 5e5
+NU = 0.3
+MU = 0.5
+
+
+def _pair(delta, s_ref=0.0, *, angle=0.3, shift=0.0, mu=MU, turn=0.0):
+    """One contact between grains 0 and 1 at overlap ``delta`` along ``angle``; grain
+    1 moved by ``shift`` along the tangent and both turned by ``turn`` (φ = a·θ, m)
+    since a reference state with history ``s_ref``."""
+    n = np.array([np.cos(angle), np.sin(angle)])
+    t = np.array([-n[1], n[0]])
+    d = (2 * A - delta) * n
+    x = np.array([[0.0, 0.0], d + shift * t])
+    phi = np.array([turn, turn])
+    st = contact_state(
+        x, phi, np.array([0]), np.array([1]), d[None, :], np.zeros(1), np.array([s_ref]),
+        radius=A, modulus=E_STAR, shear_modulus=mindlin_shear_modulus(E_STAR, NU),
+        friction=mu, tangent=True,
+    )  # fmt: skip
+    return st, n, t, x, phi
+
+
+def test_hertz_one_contact_normal_force_and_direction_within_1e_12():
+    """Fn = (4/3) E* √(a/2) δ^{3/2} along n = (x_j − x_i)/|x_j − x_i|, equal and
+    opposite on the two grains; no tension once open (δ ≤ 0)."""
+    delta = 7e-5
+    st, n, _, _, _ = _pair(delta)
+    fn = 4.0 / 3.0 * E_STAR * np.sqrt(A / 2) * delta**1.5
+    assert st["fn"][0] == pytest.approx(fn, rel=1e-12)
+    assert st["status"][0] == STICK
+    f = generalized_forces(st, np.array([0]), np.array([1]), 2)
+    assert np.allclose(f[1, :2], fn * n, rtol=1e-12, atol=0)
+    assert np.allclose(f[0, :2], -fn * n, rtol=1e-12, atol=0)
+    st_open, *_ = _pair(-1e-6)
+    assert st_open["fn"][0] == 0 and st_open["ft"][0] == 0 and st_open["status"][0] == OPEN
+
+
+def test_mindlin_tangential_force_is_minus_kt_s_then_capped_at_mu_fn_within_1e_12():
+    """Stick: Ft = −kt·s, kt = 8G*√(R*δ), G* = Y/(4(1+ν)(2−ν)), Y = 2(1−ν²)E*, with s
+    the tangential displacement of the contact points (shift − a(θ_i + θ_j)); slide:
+    |Ft| = μ Fn and the history rescaled to |s| = μ Fn / kt (LIGGGHTS)."""
+    delta = 7e-5
+    kt = 8 * (2 * (1 - NU**2) * E_STAR / (4 * (1 + NU) * (2 - NU))) * np.sqrt(A / 2 * delta)
+    assert float(mindlin_stiffness(delta, E_STAR, NU, A)) == pytest.approx(kt, rel=1e-12)
+    fn = float(hertz_force(delta, E_STAR, A))
+    small = 0.1 * MU * fn / kt
+    st, *_ = _pair(delta, shift=small)
+    assert st["status"][0] == STICK
+    kt_s = float(mindlin_stiffness(st["overlap"][0], E_STAR, NU, A))
+    assert st["ft"][0] == pytest.approx(-kt_s * st["s"][0], rel=1e-12)
+    assert st["s"][0] == pytest.approx(small, rel=1e-4)  # the shift, on the turned tangent
+    assert kt_s == pytest.approx(kt, rel=1e-4)
+    # rotation alone: contact points slip by −a(θ_i + θ_j) = −2φ
+    st_r, *_ = _pair(delta, turn=0.25 * small)
+    assert st_r["ft"][0] == pytest.approx(kt * 0.5 * small, rel=1e-9)
+    # torque −a·Ft on both grains: the φ-residual is −Ft
+    f = generalized_forces(st, np.array([0]), np.array([1]), 2)
+    assert np.allclose(f[:, 2], -st["ft"][0], rtol=1e-12)
+    big = 3.0 * MU * fn / kt
+    st_b, *_ = _pair(delta, shift=big)
+    # (the tangential shift lengthens the pair a little: Fn and kt at its overlap)
+    fn_b = float(hertz_force(st_b["overlap"][0], E_STAR, A))
+    kt_b = float(mindlin_stiffness(st_b["overlap"][0], E_STAR, NU, A))
+    assert st_b["status"][0] == SLIDE
+    assert st_b["ft"][0] == pytest.approx(-MU * fn_b, rel=1e-12)
+    assert st_b["s"][0] == pytest.approx(MU * fn_b / kt_b, rel=1e-12)
+    ft, s_kept, sliding = coulomb_tangential([big, -small], kt, fn, MU)
+    assert sliding.tolist() == [True, False]
+    assert ft == pytest.approx([-MU * fn, kt * small], rel=1e-12)
+    assert s_kept == pytest.approx([MU * fn / kt, -small], rel=1e-12)
+
+
+@pytest.mark.parametrize("shift", [0.05, 3.0], ids=["stick", "slide"])
+def test_exact_tangent_including_geometric_term_matches_finite_differences_within_1e_6(shift):
+    """The 6×6 tangent of a contact (Hertz, Fn/L·(I − nnᵀ), Mindlin, Coulomb) against
+    central differences of its forces, relative to its largest entry."""
+    delta = 7e-5
+    kt = float(mindlin_stiffness(delta, E_STAR, NU, A))
+    fn = float(hertz_force(delta, E_STAR, A))
+    st, _, _, x, phi = _pair(delta, s_ref=0.3 * MU * fn / kt, shift=shift * MU * fn / kt)
+    jac = st["J"][0]
+    d_ref = (x[1] - x[0])[None, :] - 1e-7
+    q0 = np.column_stack([x, phi]).ravel()
+
+    def forces(q):
+        q = q.reshape(2, 3)
+        s = contact_state(
+            q[:, :2].copy(), q[:, 2].copy(), np.array([0]), np.array([1]), d_ref,
+            np.zeros(1), np.array([0.3 * MU * fn / kt]), radius=A, modulus=E_STAR,
+            shear_modulus=mindlin_shear_modulus(E_STAR, NU), friction=MU, tangent=False,
+        )  # fmt: skip
+        return generalized_forces(s, np.array([0]), np.array([1]), 2).ravel()
+
+    st2 = contact_state(
+        x, phi, np.array([0]), np.array([1]), d_ref, np.zeros(1),
+        np.array([0.3 * MU * fn / kt]), radius=A, modulus=E_STAR,
+        shear_modulus=mindlin_shear_modulus(E_STAR, NU), friction=MU, tangent=True,
+    )  # fmt: skip
+    jac = st2["J"][0]
+    h = 1e-11
+    fd = np.column_stack([(forces(q0 + h * e) - forces(q0 - h * e)) / (2 * h) for e in np.eye(6)])
+    assert np.abs(jac - fd).max() <= 1e-6 * np.abs(jac).max()
+    assert np.abs(jac).max() > 0
+
+
+def test_force_balance_at_equilibrium_on_free_dofs_below_1e_6_f0():
+    """After a solve under an inlet load of 0.1·F0 every free DOF's unbalanced force
+    (and torque / a), recomputed from the contact law, is below the solver's
+    tolerance 1e-6·F0, while the load is 1e5 times that."""
+    net, spec = scene(10)
+    f = inlet_load(net, spec, 0.1)
+    with get("contact")() as be:
+        be.build(spec)
+        be.apply_forces(f)
+        info = be.solve()
+        x, phi = be.positions(), be.rotations() * spec.radius
+        ci, cj, s_hist = be._ci, be._cj, be._s
+    assert info.converged and not info.unstable
+    # the committed history is the reference: zero further slip at this state
+    st = contact_state(
+        x, phi, ci, cj, x[cj] - x[ci], phi[ci] + phi[cj], s_hist, radius=spec.radius,
+        modulus=spec.effective_modulus,
+        shear_modulus=mindlin_shear_modulus(spec.effective_modulus, spec.poisson_ratio),
+        friction=spec.friction_coefficient, tangent=False,
+    )  # fmt: skip
+    r = generalized_forces(st, ci, cj, spec.n_particles)
+    r[:, :2] += f
+    held = spec.fixed[:, 0] & spec.fixed[:, 1]
+    free = np.column_stack([~spec.fixed, ~held])
+    assert np.abs(r[free]).max() <= 1e-6 * spec.confining_force
+    assert np.abs(f).max() >= 0.05 * spec.confining_force
+    assert np.abs(st["ft"]).max() > 0  # friction is carrying load
+
+
+@pytest.mark.requires_liggghts
+@pytest.mark.requires_yade
+def test_agrees_with_liggghts_and_yade_n10_within_1pct_max_u_and_rmsd():
+    """S17's pack at n = 10 under an inlet load of 0.1·F0 (μ = 0.5): max |u| and the
+    displacement-field RMSD within 1 % of the DEM max |u| (measured: LIGGGHTS +0.23 %,
+    0.21 %; YADE +0.50 %, 0.43 %) — tighter than the 3 % / 5 % of the issue."""
+    net, spec = scene(10)
+    r = relaxed(("contact", "liggghts", "yade"), spec, inlet_load(net, spec, 0.1))
+    uc = r["contact"][0]
+    for dem in ("liggghts", "yade"):
+        ud = r[dem][0]
+        m_d = np.hypot(*ud.T).max()
+        assert abs(np.hypot(*uc.T).max() / m_d - 1) < 0.01, dem
+        assert hmpnm.physics.displacement_rmsd(uc, ud) / m_d < 0.01, dem
+        assert r[dem][1].fractured == r["contact"][1].fractured
+        assert r[dem][1].rearranged == r["contact"][1].rearranged is False
+
+
+def test_frictionless_n8_stiff_grains_stay_stable():
+    """The frictionless lattice is stable at n = 8 (MODEL.md §7): no negative pivot."""
+    net, spec = scene(8, **{"grains.friction_coefficient": 0.0, "dem.jitter": 1e-4})
+    with get("contact")() as be:
+        be.build(spec)
+        be.apply_forces(np.zeros((net.n_particles, 2)))
+        info = be.solve()
+    assert info.converged and not info.unstable
+
+
+@pytest.mark.parametrize(("friction", "expect"), [(0.0, True), (0.5, False)])
+def test_jittered_frictionless_n12_is_unstable_frictional_is_not(friction, expect):
+    """Where both DEM engines rearrange (frictionless, n = 12, jitter 1e-4·a) the
+    tangent's symmetric part has non-positive pivots: outcome ``unstable``, and the
+    run summary says so with its event; μ = 0.5 holds the same pack."""
+    changes = {"grains.friction_coefficient": friction, "dem.jitter": 1e-4}
+    net, spec = scene(12, **changes)
+    with get("contact")() as be:
+        be.build(spec)
+        be.apply_forces(np.zeros((net.n_particles, 2)))
+        info = be.solve()
+    assert info.unstable is expect
+    assert (info.details["non_positive_pivots"] > 0) is expect
+    s = hmpnm.run(
+        paper("S17").replace(**{"network.n": 12, **changes}), backend="contact",
+        coupling_every=25, refine_coupling=False,
+    ).summary  # fmt: skip
+    assert s["unstable"] is expect
+    assert bool(s["unstable_at"]) is expect
+
+
+def test_starved_newton_raises_mechanics_did_not_converge():
+    """One Newton iteration and no halving cannot reach 1e-12·F0 under a 0.2·F0 load."""
+    net, spec = scene(8)
+    with get("contact")(max_newton=1, max_halvings=0, tol=1e-12) as be:
+        be.build(spec)
+        be.apply_forces(inlet_load(net, spec, 0.2))
+        with pytest.raises(MechanicsDidNotConverge, match="force tolerance"):
+            be.solve()
