@@ -291,6 +291,7 @@ class ContactBackend(Backend):
         self._n_neg = 0
         self.factorizations = 0
         self._gained: list[tuple[int, int]] = []
+        self._at_limit = False
         self._kn0 = float(hertz_stiffness(spec.initial_overlap, spec.effective_modulus, a))
         self._rebuild_candidates()
         _, self._status, _, _ = self._eval(self._x, self._phi, self._refs(), self._f_old)
@@ -382,8 +383,10 @@ class ContactBackend(Backend):
         res_prev = np.inf
         free = self._free
         fresh = False
+        n_fresh = 0
         r, status, s_new, hmax = self._eval(x, phi, refs, load)
         res = np.inf
+        res_first = float(np.abs(r[free]).max()) if free.any() else 0.0
         for it in range(1, self.max_newton + 1):
             res = float(np.abs(r[free]).max()) if free.any() else 0.0
             if not np.isfinite(res):
@@ -392,10 +395,14 @@ class ContactBackend(Backend):
                 return True, x, phi, status, s_new, hmax, it - 1, res
             slow = res > 0.3 * res_prev
             if self._lu is None or slow or not np.array_equal(status, self._lu_status):
+                if n_fresh >= 4 or res > 1e3 * res_first:
+                    # still slow (or diverging) on fresh tangents: let the load step halve
+                    return False, x, phi, status, s_new, hmax, it, res
                 # a fresh symmetric factorization; if even that converges slowly, the
                 # full non-symmetric tangent (sliding contacts, large histories)
                 self._factor(x, phi, refs, full=slow and fresh)
                 fresh = True
+                n_fresh += 1
             res_prev = res
             dq = np.zeros(3 * self.nq)
             dq[self._lu_dofs] = self._lu.solve(r[self._lu_dofs])
@@ -459,6 +466,9 @@ class ContactBackend(Backend):
         f_old, f_new = self._f_old, self._f_new
         max_change = int(self.options.get("max_set_change", max(8, len(self._ci) // 20)))
         lam, dlam = 0.0, 1.0
+        # at a limit point already (an earlier solve found no equilibrium further on):
+        # fewer halvings before saying so again
+        min_dlam = 2.0 ** -(min(self.max_halvings, 3) if self._at_limit else self.max_halvings)
         iters, substeps, halvings, res = 0, 0, 0, 0.0
         gained_before = len(self._gained)
         x0_solve = self._x.copy()
@@ -470,7 +480,7 @@ class ContactBackend(Backend):
             ok, x, phi, status, s_new, hmax, it, res = self._newton(load, refs, self._x, self._phi)
             iters += it
             changed = int(np.count_nonzero(status != self._status))
-            small = changed <= max_change or dlam <= 2.0**-self.max_halvings
+            small = changed <= max_change or dlam <= min_dlam
             if ok and small:
                 n_new = self._add_new_contacts(x)
                 if n_new:
@@ -491,7 +501,7 @@ class ContactBackend(Backend):
                 continue
             halvings += 1
             self._lu = None
-            if dlam <= 2.0**-self.max_halvings:
+            if dlam <= min_dlam:
                 # No equilibrium a tiny load step further on: a limit point (the
                 # tangent turns indefinite there: the pack is unstable and its state is
                 # the last equilibrium reached), or a solver failure (raised).
@@ -501,6 +511,7 @@ class ContactBackend(Backend):
                 if n_neg_try > 0 or self._n_neg > 0:
                     limit = f_old + lam * (f_new - f_old)
                     self._f_old = limit
+                    self._at_limit = True
                     return self._info(
                         t0, x0_solve, gained_before, iters, substeps, halvings, res, hmax,
                         converged=False, unstable=True, load_fraction=lam,
@@ -514,6 +525,7 @@ class ContactBackend(Backend):
                 )
             dlam *= 0.5
         self._f_old = f_new.copy()
+        self._at_limit = False
         # Stability of the equilibrium reached: judged on a factorization at this
         # contact set (a fresh one if the set changed since the last).
         if self._lu is None or not np.array_equal(self._status, self._lu_status):

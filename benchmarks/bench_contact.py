@@ -1,0 +1,334 @@
+"""Backend "contact" against the DEM engines: agreement, stability, convergence, cost.
+
+Runs, in this one script (MODEL.md §11, issue 13):
+
+* agreement: paper cases coupled every 25 events (the DEM default) on contact,
+  LIGGGHTS and YADE; max |u| and the displacement-field RMSD (of the final
+  fields) against each engine, and the verdicts deformed / fractured /
+  rearranged (DEM) — unstable (contact);
+* frictionless packs: the jittered n = 12 pack with no load (DEM rearranges,
+  contact should say unstable) and the stiff n = 8 pack under 0.05·F0 (elastic);
+* convergence: S17 and S16 max |u| on contact at n = 25, 50, 100 and over
+  network seeds 0–4 at n = 50;
+* cost: S17 at n = 50 on contact coupled every event, then contact and LIGGGHTS
+  coupled every 25 events one after the other (summary mechanics wall time).
+
+Prints a table and writes benchmarks/results/bench_contact.csv.
+
+    python benchmarks/bench_contact.py [--parts agreement frictionless convergence cost]
+        [--no-yade-50]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from _common import write_rows
+
+import hmpnm
+from hmpnm import network, physics
+from hmpnm.backends import get
+from hmpnm.backends.base import pack_spec
+from hmpnm.case import paper
+
+AGREEMENT = [
+    ("S17", 20),
+    ("S16", 20),
+    ("S3", 20),
+    ("S11", 20),
+    ("S37", 20),
+    ("S17", 50),
+    ("S3", 50),
+]
+VERDICTS = [("S48", 20), ("S15", 20), ("S35", 20)]
+EVERY = 25
+
+
+def _run(case, backend, every=EVERY):
+    t0 = time.perf_counter()
+    r = hmpnm.run(case, backend=backend, coupling_every=every, refine_coupling=False)
+    s = r.summary
+    return {
+        "summary": s,
+        "u": r.fields["grain_displacement_m"],
+        "wall": time.perf_counter() - t0,
+        "mech": s["wall_time_s"]["mechanics"],
+    }
+
+
+def _verdicts(s) -> str:
+    flags = [k for k in ("deformed", "fractured", "rearranged", "unstable") if s.get(k)]
+    return "+".join(flags) or "elastic"
+
+
+def agreement(rows, yade_50: bool) -> None:
+    for case_id, n in AGREEMENT + VERDICTS:
+        case = paper(case_id).replace(**{"network.n": n})
+        c = _run(case, "contact")
+        dems = ["liggghts"] + (["yade"] if (n <= 20 or yade_50) else [])
+        for dem in dems:
+            d = _run(case, dem)
+            sd, sc = d["summary"], c["summary"]
+            m_d = sd["max_displacement_m"]
+            rows.append(
+                {
+                    "part": "agreement" if (case_id, n) in AGREEMENT else "verdicts",
+                    "case": case_id,
+                    "n": n,
+                    "dem": dem,
+                    "coupling_every": EVERY,
+                    "contact_max_u_mm": 1e3 * sc["max_displacement_m"],
+                    "dem_max_u_mm": 1e3 * m_d,
+                    "max_u_err_pct": 100 * (sc["max_displacement_m"] / m_d - 1),
+                    "rmsd_pct_of_dem_max": 100 * physics.displacement_rmsd(c["u"], d["u"]) / m_d,
+                    "contact_verdicts": _verdicts(sc),
+                    "dem_verdicts": _verdicts(sd),
+                    "contact_mech_s": c["mech"],
+                    "dem_mech_s": d["mech"],
+                    "contact_run_s": c["wall"],
+                    "dem_run_s": d["wall"],
+                }
+            )
+            _print_row(rows[-1])
+
+
+def inlet_load(net, spec, fraction: float):
+    """Grain forces (N) of pore pressures decaying from the inlet, the largest pore
+    push ``fraction``·F0 (tests/conftest.py's load)."""
+    d = np.hypot(*(net.pore_coords - net.pore_coords[net.inlet]).T)
+    p = fraction * spec.confining_force / (2 * spec.radius**2) * np.exp(-d / (4 * spec.radius))
+    return physics.pore_forces(p, net.pore_particles, spec.radius, net.n_particles)
+
+
+def frictionless(rows) -> None:
+    # jittered n = 12, no load: DEM rearranges
+    changes = {"grains.friction_coefficient": 0.0, "dem.jitter": 1e-4, "dem.settle_steps": 30000}
+    case = paper("S17").replace(**{"network.n": 12, **changes})
+    net = network.from_case(case)
+    spec = pack_spec(net, case)
+    zero = np.zeros((net.n_particles, 2))
+    out = {}
+    for name in ("contact", "liggghts", "yade"):
+        with get(name)() as be:
+            be.build(spec)
+            be.apply_forces(zero)
+            info = be.solve()
+            out[name] = (be.positions() - spec.positions, info)
+    ci = out["contact"][1]
+    for dem in ("liggghts", "yade"):
+        di = out[dem][1]
+        rows.append(
+            {
+                "part": "frictionless",
+                "case": "S17 mu=0 jitter 1e-4 a, no load",
+                "n": 12,
+                "dem": dem,
+                "contact_verdicts": "unstable" if ci.unstable else "stable",
+                "dem_verdicts": "rearranged" if di.rearranged else "elastic",
+                "contact_non_positive_pivots": ci.details["non_positive_pivots"],
+                "dem_contacts_gained": di.details.get("contacts_gained"),
+            }
+        )
+        _print_row(rows[-1])
+    # stiff n = 8 under 0.05·F0: stable, elastic
+    case = paper("S17").replace(
+        **{
+            "network.n": 8,
+            "grains.friction_coefficient": 0.0,
+            "grains.effective_modulus_Pa": 5e7,
+        }
+    )
+    net = network.from_case(case)
+    spec = pack_spec(net, case)
+    f = inlet_load(net, spec, 0.05)
+    out = {}
+    for name in ("contact", "liggghts", "yade"):
+        with get(name)() as be:
+            be.build(spec)
+            be.apply_forces(f)
+            info = be.solve()
+            out[name] = (be.positions() - spec.positions, info)
+    uc, ci = out["contact"]
+    for dem in ("liggghts", "yade"):
+        ud, di = out[dem]
+        m_d = float(np.hypot(*ud.T).max())
+        rows.append(
+            {
+                "part": "frictionless",
+                "case": "S17 mu=0 E*=50 MPa, 0.05 F0 inlet load",
+                "n": 8,
+                "dem": dem,
+                "contact_max_u_mm": 1e3 * float(np.hypot(*uc.T).max()),
+                "dem_max_u_mm": 1e3 * m_d,
+                "max_u_err_pct": 100 * (float(np.hypot(*uc.T).max()) / m_d - 1),
+                "rmsd_pct_of_dem_max": 100 * physics.displacement_rmsd(uc, ud) / m_d,
+                "contact_verdicts": "unstable" if ci.unstable else "stable",
+                "dem_verdicts": "rearranged" if di.rearranged else "elastic",
+            }
+        )
+        _print_row(rows[-1])
+
+
+def convergence(rows) -> None:
+    for case_id in ("S17", "S16"):
+        for n in (25, 50, 100):
+            c = _run(paper(case_id).replace(**{"network.n": n}), "contact")
+            s = c["summary"]
+            rows.append(
+                {
+                    "part": "convergence",
+                    "case": case_id,
+                    "n": n,
+                    "seed": paper(case_id).network.seed,
+                    "coupling_every": EVERY,
+                    "contact_max_u_mm": 1e3 * s["max_displacement_m"],
+                    "contact_verdicts": _verdicts(s),
+                    "contact_mech_s": c["mech"],
+                    "contact_run_s": c["wall"],
+                }
+            )
+            _print_row(rows[-1])
+        for seed in range(5):
+            case = paper(case_id).replace(**{"network.n": 50, "network.seed": seed})
+            c = _run(case, "contact")
+            s = c["summary"]
+            rows.append(
+                {
+                    "part": "seeds",
+                    "case": case_id,
+                    "n": 50,
+                    "seed": seed,
+                    "coupling_every": EVERY,
+                    "contact_max_u_mm": 1e3 * s["max_displacement_m"],
+                    "contact_verdicts": _verdicts(s),
+                    "contact_mech_s": c["mech"],
+                    "contact_run_s": c["wall"],
+                }
+            )
+            _print_row(rows[-1])
+
+
+def cost(rows) -> None:
+    case = paper("S17").replace(**{"network.n": 50})
+    c1 = _run(case, "contact", every=1)
+    c25 = _run(case, "contact")
+    l25 = _run(case, "liggghts")
+    for label, r, every in (
+        ("contact", c1, 1),
+        ("contact", c25, EVERY),
+        ("liggghts", l25, EVERY),
+    ):
+        s = r["summary"]
+        rows.append(
+            {
+                "part": "cost",
+                "case": "S17",
+                "n": 50,
+                "dem": label,
+                "coupling_every": every,
+                "coupling_steps": s["coupling_steps"],
+                "max_u_mm": 1e3 * s["max_displacement_m"],
+                "run_total_s": s["wall_time_s"]["total"],
+                "flow_s": s["wall_time_s"]["flow"],
+                "mech_s": s["wall_time_s"]["mechanics"],
+                "mech_iterations": s["solver"]["mechanics_iterations"],
+            }
+        )
+        _print_row(rows[-1])
+    rows.append(
+        {
+            "part": "cost",
+            "case": "S17",
+            "n": 50,
+            "dem": "liggghts / contact",
+            "coupling_every": EVERY,
+            "mech_ratio": l25["mech"] / c25["mech"],
+        }
+    )
+    _print_row(rows[-1])
+
+
+def _fmt(v) -> str:
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    return str(v)
+
+
+def _print_row(row) -> None:
+    print(" | ".join(f"{k}={_fmt(v)}" for k, v in row.items()), flush=True)
+
+
+def table(rows) -> str:
+    """The markdown table docs/backends.md carries."""
+    cols = [
+        "part",
+        "case",
+        "n",
+        "dem",
+        "contact_max_u_mm",
+        "dem_max_u_mm",
+        "max_u_err_pct",
+        "rmsd_pct_of_dem_max",
+        "contact_verdicts",
+        "dem_verdicts",
+        "contact_mech_s",
+        "dem_mech_s",
+    ]
+    lines = ["| " + " | ".join(cols) + " |", "|" + " --- |" * len(cols)]
+    for r in rows:
+        if r["part"] in ("agreement", "verdicts", "frictionless"):
+            lines.append("| " + " | ".join(_fmt(r.get(c, "")) for c in cols) + " |")
+    other = [r for r in rows if r["part"] not in ("agreement", "verdicts", "frictionless")]
+    if other:
+        keys = []
+        for r in other:
+            keys += [k for k in r if k not in keys]
+        lines += ["", "| " + " | ".join(keys) + " |", "|" + " --- |" * len(keys)]
+        for r in other:
+            lines.append("| " + " | ".join(_fmt(r.get(c, "")) for c in keys) + " |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--parts",
+        nargs="+",
+        default=["agreement", "frictionless", "convergence", "cost"],
+        choices=["agreement", "frictionless", "convergence", "cost"],
+    )
+    parser.add_argument(
+        "--no-yade-50", action="store_true", help="skip YADE at n = 50 (~45 s per run)"
+    )
+    parser.add_argument(
+        "--out", type=Path, default=Path(__file__).parent / "results" / "bench_contact.csv"
+    )
+    args = parser.parse_args(argv)
+    for name in ("liggghts", "yade"):
+        cls = get(name)
+        if not cls.available():
+            print(f"{name} is not installed here: {cls.unavailable_reason()}", file=sys.stderr)
+            return 2
+    rows: list[dict] = []
+    t0 = time.perf_counter()
+    for part in args.parts:
+        if part == "agreement":
+            agreement(rows, yade_50=not args.no_yade_50)
+        elif part == "frictionless":
+            frictionless(rows)
+        elif part == "convergence":
+            convergence(rows)
+        else:
+            cost(rows)
+    print()
+    print(table(rows))
+    print(f"\n{len(rows)} rows in {time.perf_counter() - t0:.0f} s -> {write_rows(rows, args.out)}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
