@@ -16,7 +16,7 @@ Runs, in this one script (MODEL.md §11, issue 13):
 Prints a table and writes benchmarks/results/bench_contact.csv.
 
     python benchmarks/bench_contact.py [--parts agreement frictionless convergence cost]
-        [--no-yade-50]
+        [--no-yade-50] [--append]
 """
 
 from __future__ import annotations
@@ -252,6 +252,15 @@ def cost(rows) -> None:
     _print_row(rows[-1])
 
 
+def _parse(v: str):
+    for kind in (int, float):
+        try:
+            return kind(v)
+        except ValueError:
+            pass
+    return {"True": True, "False": False}.get(v, v)
+
+
 def _fmt(v) -> str:
     if isinstance(v, float):
         return f"{v:.4g}"
@@ -305,6 +314,9 @@ def main(argv: list[str] | None = None) -> int:
         "--no-yade-50", action="store_true", help="skip YADE at n = 50 (~45 s per run)"
     )
     parser.add_argument(
+        "--append", action="store_true", help="keep the rows already in --out (other parts)"
+    )
+    parser.add_argument(
         "--out", type=Path, default=Path(__file__).parent / "results" / "bench_contact.csv"
     )
     args = parser.parse_args(argv)
@@ -314,6 +326,11 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{name} is not installed here: {cls.unavailable_reason()}", file=sys.stderr)
             return 2
     rows: list[dict] = []
+    if args.append and args.out.exists():
+        import csv
+
+        with open(args.out, newline="") as fh:
+            rows = [{k: _parse(v) for k, v in r.items() if v != ""} for r in csv.DictReader(fh)]
     t0 = time.perf_counter()
     for part in args.parts:
         if part == "agreement":

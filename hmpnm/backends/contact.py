@@ -337,11 +337,22 @@ class ContactBackend(Backend):
         inertia); with ``full`` the whole (non-symmetric) tangent is factorized too
         and serves Newton."""
         st = self._state(x, phi, refs, tangent=True)
-        kfull = self._stiffness(st)
-        diag = kfull.diagonal()
+        ci, cj = self._ci, self._cj
+        cdofs = np.column_stack([3 * ci, 3 * ci + 1, 3 * ci + 2, 3 * cj, 3 * cj + 1, 3 * cj + 2])
+        rows = np.repeat(cdofs, 6, axis=1).ravel()
+        cols = np.tile(cdofs, (1, 6)).ravel()
+        vals = -st["J"].ravel()
+        ndof = 3 * self.nq
+        diag = np.bincount(rows[rows == cols], weights=vals[rows == cols], minlength=ndof)
         dofs = np.flatnonzero(self._free & (np.abs(diag) > 1e-12 * self._kn0))
-        k = kfull[dofs][:, dofs].tocsc()
-        sym = ((k + k.T) * 0.5).tocsc()
+        red = np.full(ndof, -1, dtype=np.int64)
+        red[dofs] = np.arange(len(dofs))
+        rr, cc = red[rows], red[cols]
+        keep = (rr >= 0) & (cc >= 0)
+        rr, cc, vv = rr[keep], cc[keep], vals[keep]
+        nd = len(dofs)
+        k = sp.csc_matrix((vv, (rr, cc)), shape=(nd, nd))
+        sym = sp.csc_matrix((np.r_[vv, vv] * 0.5, (np.r_[rr, cc], np.r_[cc, rr])), shape=(nd, nd))
         lu_s = None
         n_neg, diag_ok = 1, True
         try:
