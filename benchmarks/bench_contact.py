@@ -10,12 +10,13 @@ Runs, in this one script (MODEL.md §11, issue 13):
   contact should say unstable) and the stiff n = 8 pack under 0.05·F0 (elastic);
 * convergence: S17 and S16 max |u| on contact at n = 25, 50, 100 and over
   network seeds 0–4 at n = 50;
+* ladder: rigid, spring, contact and the DEM engines on S17 and S3;
 * cost: S17 at n = 50 on contact coupled every event, then contact and LIGGGHTS
   coupled every 25 events one after the other (summary mechanics wall time).
 
 Prints a table and writes benchmarks/results/bench_contact.csv.
 
-    python benchmarks/bench_contact.py [--parts agreement frictionless convergence cost]
+    python benchmarks/bench_contact.py [--parts agreement frictionless convergence cost ladder]
         [--no-yade-50] [--append]
 """
 
@@ -173,9 +174,9 @@ def frictionless(rows) -> None:
         _print_row(rows[-1])
 
 
-def convergence(rows) -> None:
-    for case_id in ("S17", "S16"):
-        for n in (25, 50, 100):
+def convergence(rows, cases=("S17", "S16"), sizes=(25, 50, 100)) -> None:
+    for case_id in cases:
+        for n in sizes:
             c = _run(paper(case_id).replace(**{"network.n": n}), "contact")
             s = c["summary"]
             rows.append(
@@ -186,6 +187,7 @@ def convergence(rows) -> None:
                     "seed": paper(case_id).network.seed,
                     "coupling_every": EVERY,
                     "contact_max_u_mm": 1e3 * s["max_displacement_m"],
+                    "P_max_Pa": s["P_max_Pa"],
                     "contact_verdicts": _verdicts(s),
                     "contact_mech_s": c["mech"],
                     "contact_run_s": c["wall"],
@@ -207,6 +209,31 @@ def convergence(rows) -> None:
                     "contact_verdicts": _verdicts(s),
                     "contact_mech_s": c["mech"],
                     "contact_run_s": c["wall"],
+                }
+            )
+            _print_row(rows[-1])
+
+
+def ladder(rows) -> None:
+    """rigid < spring < contact < DEM on the same scenes, every 25 events."""
+    for case_id, n in (("S17", 20), ("S17", 50), ("S3", 50)):
+        case = paper(case_id).replace(**{"network.n": n})
+        names = ["rigid", "spring", "contact", "liggghts"] + (["yade"] if n <= 20 else [])
+        for name in names:
+            r = _run(case, name)
+            s = r["summary"]
+            rows.append(
+                {
+                    "part": "ladder",
+                    "case": case_id,
+                    "n": n,
+                    "dem": name,
+                    "coupling_every": EVERY,
+                    "max_u_mm": 1e3 * s["max_displacement_m"],
+                    "P_max_Pa": s["P_max_Pa"],
+                    "saturation": s["saturation_at_breakthrough"],
+                    "verdicts": _verdicts(s),
+                    "mech_s": r["mech"],
                 }
             )
             _print_row(rows[-1])
@@ -307,12 +334,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--parts",
         nargs="+",
-        default=["agreement", "frictionless", "convergence", "cost"],
-        choices=["agreement", "frictionless", "convergence", "cost"],
+        default=["agreement", "frictionless", "convergence", "cost", "ladder"],
+        choices=["agreement", "frictionless", "convergence", "cost", "ladder"],
     )
     parser.add_argument(
         "--no-yade-50", action="store_true", help="skip YADE at n = 50 (~45 s per run)"
     )
+    parser.add_argument("--cases", nargs="+", default=["S17", "S16"], help="convergence cases")
+    parser.add_argument("--sizes", type=int, nargs="+", default=[25, 50, 100])
     parser.add_argument(
         "--append", action="store_true", help="keep the rows already in --out (other parts)"
     )
@@ -338,7 +367,9 @@ def main(argv: list[str] | None = None) -> int:
         elif part == "frictionless":
             frictionless(rows)
         elif part == "convergence":
-            convergence(rows)
+            convergence(rows, args.cases, args.sizes)
+        elif part == "ladder":
+            ladder(rows)
         else:
             cost(rows)
     print()
