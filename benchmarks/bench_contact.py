@@ -372,6 +372,7 @@ def main(argv: list[str] | None = None) -> int:
             ladder(rows)
         else:
             cost(rows)
+        write_rows(rows, args.out)  # after every part: a stopped run keeps what ran
     print()
     print(table(rows))
     print(f"\n{len(rows)} rows in {time.perf_counter() - t0:.0f} s -> {write_rows(rows, args.out)}")
