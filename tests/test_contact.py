@@ -10,7 +10,7 @@ from conftest import inlet_load, relaxed, scene
 
 import hmpnm
 from hmpnm.backends import get
-from hmpnm.backends.contact import (
+from hmpnm.backends.contact_law import (
     OPEN,
     SLIDE,
     STICK,
