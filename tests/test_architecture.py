@@ -165,7 +165,7 @@ def test_registry_finds_a_backend_from_a_fake_distribution(tmp_path, monkeypatch
     assert "dummy" not in backends.names()
     _fake_distribution(tmp_path)
     monkeypatch.syspath_prepend(str(tmp_path))
-    assert backends.names()[:4] == ["rigid", "spring", "yade", "liggghts"]
+    assert backends.names()[:5] == ["rigid", "spring", "contact", "yade", "liggghts"]
     assert "dummy" in backends.names()
     cls = backends.get("dummy")
     assert cls.__name__ == "DummyBackend" and cls.available()

@@ -1,8 +1,8 @@
 """Mechanics backends, found by name through :mod:`hmpnm.registry`.
 
 >>> from hmpnm.backends import get, names
->>> names()[:4]
-['rigid', 'spring', 'yade', 'liggghts']
+>>> names()[:5]
+['rigid', 'spring', 'contact', 'yade', 'liggghts']
 """
 
 from __future__ import annotations

@@ -81,6 +81,7 @@ def compare(
                 "deformed": s["deformed"],
                 "fractured": s["fractured"],
                 "rearranged": s["rearranged"],
+                "unstable": s.get("unstable", False),
                 "events": s["events"],
                 "coupling_steps": s["coupling_steps"],
                 "wall_s": s["wall_time_s"]["total"],
