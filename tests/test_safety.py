@@ -353,6 +353,9 @@ def test_compare_runs_every_backend_at_exactly_the_requested_interval():
         (["sweep", "CASE", "--workers", "-1"], "--workers"),
         (["sweep", "CASE", "--workers", "0"], "--workers"),
         (["reproduce", "--n", "1"], "--n"),
+        (["reproduce", "--n", "4", "--backend", "abaqus", "--out", "rp"], "abaqus"),
+        (["sweep", "CASE", "--backend", "abaqus", "--out", "sw"], "abaqus"),
+        (["sweep", "CASE", "--scheduler", "foo", "--out", "sw"], "--scheduler"),
     ],
 )
 def test_cli_option_out_of_range_is_one_line_exit_2(tmp_path, cli, argv, needle):

@@ -137,11 +137,17 @@ def sweep(
         raise CaseError(f"executor = {executor!r}: must be 'process', 'serial' or 'dask'")
     if workers is not None and (isinstance(workers, bool) or not 1 <= workers <= 1024):
         raise CaseError(f"workers = {workers!r}: allowed range is [1, 1024]")
+    if scheduler is not None:
+        check_scheduler_address(scheduler)
     out = Path(out)
+    pairs = [(c, {}) if isinstance(c, Case) else c for c in cases]
+    # Every case with the [run] overrides, before anything is written: a bad
+    # override is refused with the folder untouched.
+    overrides = {k: run_options.get(k) for k in RUN_OVERRIDES}
+    effective = {c.case_id: with_overrides(c, **overrides) for c, _ in pairs}
     # A new or empty folder, or an earlier sweep's (resumed); never a folder of
     # anything else.
     check_target(out, "sweep", resume=True)
-    pairs = [(c, {}) if isinstance(c, Case) else c for c in cases]
     order = [c.case_id for c, _ in pairs]
     t0 = time.perf_counter()
     with folder_lock(out, "sweep"), SweepSignals() as signals:
@@ -151,15 +157,14 @@ def sweep(
         done = load_rows(out)  # mirrors rows/ while this sweep holds the folder
         todo = []
         mine: dict[str, dict[str, Any]] = {}  # this sweep's rows: already done or run now
-        overrides = {k: run_options.get(k) for k in RUN_OVERRIDES}
         for case, params in pairs:
-            effective = with_overrides(case, **overrides)
             row = done.get(case.case_id)
-            if row is not None and row.get("input_hash") == row_hash(effective, run_options):
+            digest = row_hash(effective[case.case_id], run_options)
+            if row is not None and row.get("input_hash") == digest:
                 if row.get("status") == "ok" or not retry_failed:
                     mine[case.case_id] = row
                     continue
-            todo.append((effective, params))
+            todo.append((effective[case.case_id], params))
         skipped = len(mine)
         result = SweepResult(out=out, table=None, skipped=skipped)
         total = len(todo)
@@ -268,6 +273,15 @@ def _run_pool(todo, job, finish, n: int, signals: SweepSignals) -> None:
         pool.shutdown(wait=True, cancel_futures=True)
 
 
+def check_scheduler_address(address: str) -> str:
+    """A dask scheduler address must be ``scheme://host:port`` (tcp, tls, inproc…)."""
+    import re
+
+    if not re.fullmatch(r"[a-z][a-z0-9+.-]*://[^\s/]+:\d{1,5}", address):
+        raise CaseError(f"--scheduler {address!r}: expected an address like tcp://host:8786")
+    return address
+
+
 def _run_dask(todo, job, finish, scheduler: str | None, workers: int | None, signals) -> None:
     try:
         from dask.distributed import Client, LocalCluster, as_completed
@@ -286,7 +300,10 @@ def _run_dask(todo, job, finish, scheduler: str | None, workers: int | None, sig
         )
         client = Client(cluster)
     else:
-        client = Client(scheduler)
+        try:
+            client = Client(scheduler, timeout="10s")
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise HmpnmError(f"cannot reach the dask scheduler at {scheduler}: {exc}") from None
     futures = []
     try:
         futures = [client.submit(run_case_row, *job(c, p), pure=False) for c, p in todo]

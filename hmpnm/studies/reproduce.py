@@ -21,6 +21,7 @@ from ..case import experiments, paper, paper_ids, paper_table
 from ..io import figures as figs
 from ..io.atomic import write_text
 from ..io.outdir import check_target, claim
+from ..jobs.run import RUN_OVERRIDES, with_overrides
 from ..jobs.sweep import folder_lock, sweep
 from ..physics import DEFORMATION_FRACTION
 from ..physics import dimensionless as dl
@@ -75,6 +76,8 @@ def reproduce(
     report gives each verdict as "k of N seeds" with the mean ± sd of max |u|; the
     paper's statements are checked on the seed means and majority verdicts."""
     out = Path(out)
+    # a bad [run] override is refused before the folder is claimed
+    with_overrides(paper("S1"), **{k: run_options.get(k) for k in RUN_OVERRIDES})
     check_target(out, "reproduce", resume=True)  # new, empty, or an earlier report's
     with folder_lock(out, "reproduce"):  # and the sweep holds out/sweep
         claim(out, "reproduce")
