@@ -208,6 +208,9 @@ def test_jittered_frictionless_n12_is_unstable_frictional_is_not(friction, expec
     ).summary  # fmt: skip
     assert s["unstable"] is expect
     assert bool(s["unstable_at"]) is expect
+    # past a lost stability the result is not an answer: outside the model's validity
+    assert s["valid"] is not expect
+    assert any("lost stability" in r for r in s["validity_reasons"]) is expect
 
 
 def test_starved_newton_raises_mechanics_did_not_converge():

@@ -73,6 +73,42 @@ def test_report_numbers_come_from_the_run(report):
     assert f"{int(table['deformed'].sum())} deformed" in md
 
 
+def _words(r) -> str:
+    """A results.csv row's verdict, spelled out here (not by hmpnm.studies.beside)."""
+    w = ["deformed" if r["deformed"] else "not deformed"]
+    w += ["fractured"] if r["fractured"] else []
+    w += ["unstable"] if str(r.get("unstable")) == "True" else []
+    w += ["outside validity"] if not r["valid"] else []
+    return ", ".join(w)
+
+
+def test_report_puts_spring_and_contact_verdicts_beside_the_papers(report):
+    """Issue 13: the default report runs contact beside spring (every 25 events) and
+    puts both verdicts and max |u| beside the paper's stated ones, case by case."""
+    out, _ = report
+    md = (out / "report.md").read_text()
+    assert "## 8. Spring and contact beside the paper" in md
+    vt = pd.read_csv(out / "verdicts_beside.csv", index_col=0)
+    spring = pd.read_csv(out / "sweep" / "results.csv", index_col=0)
+    contact = pd.read_csv(out / "sweep-contact" / "results.csv", index_col=0)
+    assert len(vt) == 50 and set(contact["coupling_every"]) == {25}
+    for cid in vt.index:
+        for name, t in (("spring", spring), ("contact", contact)):
+            r = t.loc[cid]
+            assert vt.loc[cid, name] == (_words(r) if r["status"] == "ok" else "failed"), cid
+            if r["status"] == "ok":
+                got = vt.loc[cid, f"{name} max |u| (mm)"]
+                assert got == pytest.approx(1e3 * r["max_displacement_m"], rel=1e-12)
+    stated = {"S3": "deformed", "S17": "deformed", "S48": "not deformed", "S35": "not deformed"}
+    for cid, v in stated.items():
+        assert vt.loc[cid, "paper"] == v
+    assert pd.isna(vt.loc["S1", "paper"])  # the paper states no verdict for S1
+    sc = pd.read_csv(out / "statements_beside.csv", index_col=0)
+    assert set(sc["spring"]) | set(sc["contact"]) <= {"agree", "disagree", "not checked"}
+    a = pd.read_csv(out / "agreement.csv", index_col=0)
+    assert (sc["spring"] == a.loc[sc.index, "agrees"]).all()  # the same checks as §6
+
+
 # ---------------------------------------------------------------------------------
 # issue 12: failures, the backend and coupling that ran, cases outside the model's
 # validity, and explanations that do not claim unmeasured causes
@@ -102,15 +138,16 @@ def patched_report(tmp_path_factory):
     out = tmp_path_factory.mktemp("patched") / "r"
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(sw, "run", run)
-        code = main(["reproduce", "--out", str(out), "--n", "6", "--quiet", "--workers", "2"])
+        argv = ["reproduce", "--out", str(out), "--n", "6", "--quiet", "--workers", "2"]
+        code = main([*argv, "--beside", "rigid"])  # a backend beside that never fails
     return out, code
 
 
 def test_reproduce_exits_with_the_failed_cases(patched_report):
     out, code = patched_report
-    assert code == 10 + 1
+    assert code == 10 + 2  # the spring study's and the run beside it
     md = (out / "report.md").read_text()
-    assert f"failed: {FAILS}" in md
+    assert f"failed: {FAILS}, {FAILS} (rigid)" in md
 
 
 def test_report_states_the_backend_and_coupling_that_ran(patched_report):
@@ -122,6 +159,8 @@ def test_report_states_the_backend_and_coupling_that_ran(patched_report):
     table = pd.read_csv(out / "sweep" / "results.csv", index_col=0)
     ok = table[table["status"] == "ok"]
     assert set(ok["backend"]) == {"spring"} and set(ok["coupling_every"]) == {2}
+    beside = pd.read_csv(out / "sweep-rigid" / "results.csv", index_col=0)
+    assert set(beside.loc[beside["status"] == "ok", "backend"]) == {"rigid"}
 
 
 def test_cases_outside_the_validity_are_left_out_of_every_statement(patched_report):
@@ -200,7 +239,7 @@ def test_seed_ensemble_gives_verdicts_as_k_of_n_seeds(tmp_path):
     from hmpnm.studies.reproduce import reproduce
 
     out = tmp_path / "rep"
-    info = reproduce(out, n=6, seeds=[0, 1], workers=2)
+    info = reproduce(out, n=6, seeds=[0, 1], workers=2, beside=None)
     assert info["failed"] == 0
     rows = pd.DataFrame(load_rows(out / "sweep")).T
     assert len(rows) == 100  # 50 cases × 2 seeds

@@ -243,6 +243,8 @@ def test_validity_each_limit_trips_alone_and_only_past_its_bound():
     assert _reasons(inlet_pressure=saw[:-1]) == []  # one swing fewer
     rising = [1e3 * f**k for k in range(20)]  # big jumps, but no see-saw
     assert _reasons(inlet_pressure=rising) == []
+    assert _reasons(unstable_at_event=None) == []
+    assert "event 7" in _reasons(unstable_at_event=7)[0]
 
 
 def test_result_outside_validity_keeps_outputs_says_so_and_exits_3(tmp_path, cli):

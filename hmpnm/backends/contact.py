@@ -69,7 +69,10 @@ class ContactBackend(Backend):
     """
 
     name = "contact"
-    default_coupling_every = 1
+    # Coupled like the DEM engines it stands in for (every 25 events, halved by the
+    # coupling loop where a step moves a throat too far): S17 at n = 50 moves 0.03 %
+    # from every event at a tenth of the cost (docs/data/bench_contact.csv, "cost").
+    default_coupling_every = 25
 
     def build(self, spec: PackSpec) -> None:
         self.spec = spec

@@ -185,7 +185,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     from ..jobs.sweep import SweepInterrupted
     from ..studies.reproduce import reproduce
 
-    bar = progress_bar(args, "paper cases", "case", total=50 * len(args.seeds or [0]))
+    bar = progress_bar(args, "paper cases", "run", total=50 * len(args.seeds or [0]))
 
     def progress(done: int, total: int, row: dict) -> None:
         bar.total = total
@@ -199,6 +199,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
             progress=progress,
             conductance_tol=args.conductance_tol,
             seeds=args.seeds,
+            beside=None if args.beside == "none" else args.beside,
             **({"backend": args.backend} if args.backend else {}),
         )
     except SweepInterrupted as stop:

@@ -67,6 +67,18 @@ EVENT = number(int, 1, 10**12)
 WORKERS = number(int, 1, 1024)
 
 
+def beside_backend(text: str) -> str:
+    """An argparse type: a registered backend's name, "default" or "none"."""
+    from ..registry import backend_names
+
+    allowed = backend_names()
+    if text not in (*allowed, "default", "none"):
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: one of {', '.join(allowed)}, default (contact beside spring) or none"
+        )
+    return text
+
+
 def seed_list(text: str) -> list[int]:
     """An argparse type: seeds as "0-4" (a range, both ends included) or "0,3,7"."""
     try:

@@ -15,6 +15,7 @@ from .options import (
     PRESSURE_TOL,
     WORKERS,
     Parser,
+    beside_backend,
     seed_list,
 )
 
@@ -198,6 +199,14 @@ def build_parser() -> argparse.ArgumentParser:
         type=seed_list,
         metavar="A-B",
         help="run every case on these network seeds; verdicts as k of N seeds",
+    )
+    p.add_argument(
+        "--beside",
+        type=beside_backend,
+        default="default",
+        metavar="BACKEND",
+        help="a second backend whose verdicts the report puts beside the study's and the "
+        "paper's (default: contact beside a spring study; 'none' for none)",
     )
     p.add_argument("--conductance-tol", type=CONDUCTANCE_TOL, default=0.0, metavar="REL")
     p.add_argument("--quiet", action="store_true")

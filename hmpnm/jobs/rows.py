@@ -36,6 +36,7 @@ ROW_FIELDS = (
     "fractured",
     "overlap_beyond_radius",
     "rearranged",
+    "unstable",
 )
 NUMBER_FIELDS = (
     "Fv_over_Fsk",

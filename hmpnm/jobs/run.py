@@ -224,6 +224,7 @@ def summarize(
         max_displacement=outcome.max_displacement,
         fractured=outcome.fractured,
         inlet_pressure=[r["inlet_pressure_Pa"] for r in hist],
+        unstable_at_event=outcome.unstable_at[0]["event"] if outcome.unstable_at else None,
         arrays={
             "pore pressures": f.pressure,
             "saturation": f.saturation,

@@ -71,13 +71,16 @@ def validity_reasons(
     fractured: bool,
     inlet_pressure: ArrayLike,
     arrays: Mapping[str, ArrayLike],
+    unstable_at_event: int | None = None,
     limits: ValidityLimits = DEFAULT_LIMITS,
 ) -> list[str]:
     """Why a run's result is outside the model's validity (empty: it is within).
 
     radius: grain radius a, m; domain_size: the lattice's side, m; max_overlap and
     max_displacement: the run's largest contact overlap and grain displacement, m;
-    inlet_pressure: per event, Pa; arrays: every field to check for NaN / inf."""
+    inlet_pressure: per event, Pa; arrays: every field to check for NaN / inf;
+    unstable_at_event: the first event at which the pack lost stability (the
+    backend's tangent stiffness stopped being positive definite), None if never."""
     reasons = []
     bad = [name for name, a in arrays.items() if not np.all(np.isfinite(np.asarray(a)))]
     scalars = {"max_overlap": max_overlap, "max_displacement": max_displacement}
@@ -99,6 +102,12 @@ def validity_reasons(
         reasons.append(
             f"a fractured pack moved a grain {max_displacement / d:.3g} grain diameters "
             f"(≤ {limits.displacement_over_diameter_open:g} once contacts open)"
+        )
+    if unstable_at_event is not None:
+        reasons.append(
+            f"the pack lost stability at event {unstable_at_event} (tangent stiffness not "
+            "positive definite): past that point a quasi-static model does not follow the "
+            "grains, which rearrange"
         )
     swings = oscillations(inlet_pressure, limits.oscillation_factor)
     if swings >= limits.oscillation_events:

@@ -25,7 +25,13 @@ from ..jobs.run import RUN_OVERRIDES, with_overrides
 from ..jobs.sweep import folder_lock, sweep
 from ..physics import DEFORMATION_FRACTION
 from ..physics import dimensionless as dl
+from .beside import section as beside_section
+from .markdown import md_table, mm_range, phrase_every
 from .statements import statements
+
+#: The coupling interval of the second backend beside the study (the DEM engines'
+#: default; for contact it moves S17's max |u| 0.03 % from every event).
+BESIDE_EVERY = 25
 
 #: Cases shown in the history and field figures (the paper's Fig. 2 groups draw from these).
 CONTRASTING = ("S1", "S3", "S10", "S16", "S17", "S48")
@@ -41,32 +47,14 @@ def power_law_fit(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float]:
     return 10**b, float(k), 1.0 - ss_res / ss_tot if ss_tot > 0 else math.nan
 
 
-def _mm_range(values: pd.Series) -> str:
-    """A length column (m) as "x" or "x–y" in mm."""
-    lo, hi = 1e3 * float(values.min()), 1e3 * float(values.max())
-    return f"{lo:.3g}" if math.isclose(lo, hi) else f"{lo:.3g}–{hi:.3g}"
-
-
-def _md_table(df: pd.DataFrame, floatfmt: str = "{:.3g}") -> str:
-    cols = [df.index.name or "", *map(str, df.columns)]
-    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
-    for idx, row in df.iterrows():
-        cells = [str(idx)]
-        for v in row:
-            if isinstance(v, float | np.floating):
-                cells.append("" if v != v else floatfmt.format(v))
-            else:
-                cells.append(str(v))
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines)
-
-
 def reproduce(
     out: str | Path,
     *,
     workers: int | None = None,
     n: int | None = None,
     seeds: Sequence[int] | None = None,
+    beside: str | None = "default",
+    beside_every: int = BESIDE_EVERY,
     progress: Callable[[int, int, dict[str, Any]], None] | None = None,
     **run_options: Any,
 ) -> dict[str, Any]:
@@ -74,10 +62,22 @@ def reproduce(
 
     With ``seeds`` every case runs once per network seed (ids ``S17-s0`` …) and the
     report gives each verdict as "k of N seeds" with the mean ± sd of max |u|; the
-    paper's statements are checked on the seed means and majority verdicts."""
+    paper's statements are checked on the seed means and majority verdicts.
+    ``beside`` names a second backend whose verdicts the report puts beside the
+    study's and the paper's (run on the same cases, coupled every ``beside_every``
+    events, in ``out/sweep-NAME``): "default" is contact beside a spring study and
+    none otherwise; None runs none."""
     out = Path(out)
-    # a bad [run] override is refused before the folder is claimed
+    study_backend = run_options.get("backend") or "spring"
+    if beside == "default":
+        beside = "contact" if study_backend == "spring" else None
+    if beside == study_backend:
+        beside = None
+    # a bad [run] override, or a backend beside that is not one, is refused before
+    # the folder is claimed
     with_overrides(paper("S1"), **{k: run_options.get(k) for k in RUN_OVERRIDES})
+    if beside:
+        with_overrides(paper("S1"), backend=beside, coupling_every=beside_every)
     check_target(out, "reproduce", resume=True)  # new, empty, or an earlier report's
     with folder_lock(out, "reproduce"):  # and the sweep holds out/sweep
         claim(out, "reproduce")
@@ -94,7 +94,15 @@ def reproduce(
                 for k in seeds
             ]
         run_options.setdefault("backend", "spring")
-        res = sweep(case_list, out / "sweep", workers=workers, progress=progress, **run_options)
+        n_runs = len(case_list)
+        n_all = n_runs * (2 if beside else 1)
+
+        def report(offset: int) -> Callable[[int, int, dict[str, Any]], None] | None:
+            if progress is None:
+                return None
+            return lambda done, _total, row: progress(offset + done, n_all, row)
+
+        res = sweep(case_list, out / "sweep", workers=workers, progress=report(0), **run_options)
         sweep_s = time.perf_counter() - t0
         if seeds:
             table = aggregate_seeds(res.table, ids, seeds)
@@ -102,8 +110,29 @@ def reproduce(
         else:
             table = res.table.loc[[i for i in ids if i in res.table.index]]  # the paper's
             run_ids = None
+        other = None
+        if beside:
+            t1 = time.perf_counter()
+            opts = {**run_options, "backend": beside, "coupling_every": beside_every}
+            res2 = sweep(
+                case_list,
+                out / f"sweep-{beside}",
+                workers=workers,
+                progress=report(n_runs),
+                **opts,
+            )
+            t2 = res2.table
+            t2 = (
+                aggregate_seeds(t2, ids, seeds)
+                if seeds
+                else t2.loc[[i for i in ids if i in t2.index]]
+            )
+            other = (beside, t2, beside_every, time.perf_counter() - t1)
         bad = table[table["status"] != "ok"]
         failures = [(str(cid), str(err)) for cid, err in bad["error"].items()]
+        if other is not None:  # the backend beside: its failures count too, named
+            bad2 = other[1][other[1]["status"] != "ok"]
+            failures += [(f"{cid} ({beside})", str(err)) for cid, err in bad2["error"].items()]
         info = write_report(
             out,
             table[table["status"] == "ok"],
@@ -112,6 +141,7 @@ def reproduce(
             n=n or 50,
             run_ids=run_ids,
             seeds=seeds,
+            beside=other,
         )
         info["failed"] = len(failures)  # now or in an earlier run over this folder
         info["failures"] = failures
@@ -159,10 +189,6 @@ def aggregate_seeds(table: pd.DataFrame, ids: Sequence[str], seeds: Sequence[int
     return out
 
 
-def _phrase_every(k: int) -> str:
-    return "every filling event" if k == 1 else f"every {k} filling events"
-
-
 def what_ran(t: pd.DataFrame) -> tuple[str, str]:
     """(backend, coupling) as the rows of ``t`` record them: "the spring backend",
     "mechanics solved every 2 filling events"; mixed values are listed with counts."""
@@ -177,10 +203,10 @@ def what_ran(t: pd.DataFrame) -> tuple[str, str]:
     if len(every) and every.notna().all():
         counts = every.astype(int).value_counts().sort_index()
         if len(counts) == 1:
-            coupling = f"mechanics solved {_phrase_every(int(counts.index[0]))}"
+            coupling = f"mechanics solved {phrase_every(int(counts.index[0]))}"
         else:
             coupling = "mechanics solved " + ", ".join(
-                f"{_phrase_every(int(k))} ({n} cases)" for k, n in counts.items()
+                f"{phrase_every(int(k))} ({n} cases)" for k, n in counts.items()
             )
         if "coupling_every_final" in t:
             final = pd.to_numeric(t["coupling_every_final"], errors="coerce")
@@ -201,10 +227,12 @@ def write_report(
     n: int = 50,
     run_ids: dict[str, str] | None = None,
     seeds: Sequence[int] = (),
+    beside: tuple[str, pd.DataFrame, int, float] | None = None,
 ) -> dict[str, Any]:
     """Figures, their CSVs and report.md from a sweep's results table (one row per
     paper case; ``run_ids`` names the run folder drawn for each, ``seeds`` the
-    seeds a seed-ensemble table was aggregated over)."""
+    seeds a seed-ensemble table was aggregated over; ``beside`` a second backend's
+    (name, results table of every case that ran, coupling interval, sweep seconds))."""
     run_ids = run_ids or {}
     fdir = out / "figures"
     fdir.mkdir(parents=True, exist_ok=True)
@@ -332,7 +360,7 @@ def write_report(
         f"{sweep_s:.1f} s. {len(t)} cases ran"
         + (f"; failed: {failed}" if failed else "")
         + (f"; {len(outside)} outside the model's validity (listed below)" if len(outside) else "")
-        + f". {n_def} deformed (max |u| ≥ {_mm_range(t['deformation_threshold_m'])} mm). "
+        + f". {n_def} deformed (max |u| ≥ {mm_range(t['deformation_threshold_m'])} mm). "
         "How to read this: docs/report.md.",
         "",
         "## 1. Dimensionless numbers (Tables 1–2)",
@@ -366,7 +394,7 @@ def write_report(
         "",
         "## 6. The paper's statements and ours",
         "",
-        _md_table(agree.set_index("where")[["statement", "hmpnm", "agrees"]]),
+        md_table(agree.set_index("where")[["statement", "hmpnm", "agrees"]]),
         "",
         "### Disagreements",
         "",
@@ -404,11 +432,13 @@ def write_report(
         ]
         for cid, r in outside.iterrows():
             md.append(f"- {cid}: {r['validity_reasons'] or 'no reason given'}")
+    if beside is not None:
+        md += beside_section(out, t, backend, beside, written)
     md += [
         "",
         "## Results table",
         "",
-        _md_table(
+        md_table(
             t[
                 [
                     "events",

@@ -279,3 +279,15 @@ def statements() -> list[Statement]:
             _pattern_check,
         ),
     ]
+
+
+#: The verdicts the paper states case by case (deformed or not), with where it says so.
+PAPER_VERDICTS: dict[str, tuple[bool, str]] = {
+    "S3": (True, "§2.3.1"),
+    "S11": (True, "§2.3.4"),
+    "S21": (False, "§2.3.4"),
+    "S17": (True, "§3.2"),
+    "S48": (False, "§3.2"),
+    "S46": (True, "§3.2"),
+    "S35": (False, "§3.2"),
+}
