@@ -1,62 +1,180 @@
-"""`--fidelity auto`: the choice, its record, its check, and that it keeps the answer."""
+"""`--fidelity auto`: the measured rule, its record, its run-time climbs, and that
+it keeps the DEM reference's answer."""
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
+import json
 
 import pytest
 
 import hmpnm
 from hmpnm.case import paper
-from hmpnm.jobs.fidelity import choose
+from hmpnm.jobs import fidelity
+from hmpnm.jobs.fidelity import choose, load_regime, measured_rung
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "benchmarks"))
+
+def _row(case, regime, rung, err, same=True, flagged=False, model=None, method=None, wall=1.0):
+    return {
+        "case": case,
+        "load_regime": regime,
+        "rung": rung,
+        "method": method or f"{rung}, every event",
+        "coupling_every": 1,
+        "pressure_tol_pc": None,
+        "conductance_tol": 0.0,
+        "err_max_u": err,
+        "model_err_max_u": err if model is None else model,
+        "same_deformed": same,
+        "flagged": flagged,
+        "wall_s": wall,
+        "reference_interval": 12,
+    }
 
 
-def test_choice_rules_and_reasons():
+def test_load_regime_from_the_pressure_ratios_over_their_bounds():
+    # Pc/Pfrac, Pv/Pfrac: S1 7.5e-4, 7.2e-7; S30 0.036, 1.1e-6; S3 7.5e-4, 2.0e-3;
+    # S16 0.036, 0.0107; over the bounds 0.1 and 0.01.
+    assert load_regime(paper("S1")) == "none"  # 0.0075, 7e-5: both < 0.05
+    assert load_regime(paper("S30")) == "capillary"  # 1e-4 < 0.1 × 0.36
+    assert load_regime(paper("S3")) == "drag"  # 0.0075 < 0.1 × 0.20
+    assert load_regime(paper("S16")) == "mixed"  # 0.36 and 1.07
+
+
+def test_rule_takes_the_lowest_rung_within_the_measured_error():
+    t = fidelity.DEFAULT  # max_u_error 0.10
+    table = [
+        _row("A", "capillary", "rigid", 1.0),
+        _row("A", "capillary", "spring", 0.099),
+        _row("A", "capillary", "contact", 0.001),
+        _row("B", "mixed", "spring", 0.5),
+        _row("B", "mixed", "contact", 0.002),
+        _row("C", "mixed", "spring", 0.05, same=False),
+        _row("C", "mixed", "contact", 0.9, flagged=True),  # it said so: the run climbs
+        _row("D", "drag", "spring", 0.02),
+        _row("D", "drag", "contact", 0.2),
+        _row("E", "drag", "contact", 0.01),
+    ]
+    assert measured_rung("capillary", table, t)[0] == "spring"
+    assert measured_rung("mixed", table, t)[0] == "contact"
+    assert measured_rung("drag", table, t)[0] == "spring"
+    assert measured_rung("drag", table, t, above="spring")[0] == "dem"  # D's contact 20 %
+    assert measured_rung("mixed", table, t, above="contact")[0] == "dem"
+    # a regime nobody measured is judged on every row: spring fails B, contact D
+    assert measured_rung("none", table, t)[0] == "dem"
+    tight = fidelity.AutoThresholds(max_u_error=0.01)
+    assert measured_rung("capillary", table, tight)[0] == "contact"
+
+
+def test_rule_needs_the_models_own_error_small_not_a_lucky_coupling():
+    """spring every 25 within 7 % of DEM while spring every event is 68 % off (S1's
+    numbers): the coarse coupling's error cancels the model's; it must not count."""
+    table = [
+        _row("S1", "none", "spring", 0.074, model=0.68, method="spring, every 25", wall=0.04),
+        _row("S1", "none", "spring", 0.68, method="spring, every event", wall=0.07),
+        _row("S1", "none", "contact", 0.19, model=0.012, method="contact, every 25", wall=0.06),
+        _row("S1", "none", "contact", 0.012, method="contact, Δp > 3·Pc", wall=0.065),
+        _row("S1", "none", "contact", 0.012, method="contact, every event", wall=0.15),
+    ]
+    rung, config, _ = measured_rung("none", table)
+    assert (rung, config["method"]) == ("contact", "contact, Δp > 3·Pc")  # the faster one
+    all_flagged = [_row("X", "none", "contact", 9.0, flagged=True)]
+    assert measured_rung("none", all_flagged)[0] == "dem"  # no evidence it ever works
+
+
+def test_shipped_table_choice_follows_its_measurements():
+    rows = fidelity.model_errors()
+    assert {r["rung"] for r in rows} == set(fidelity.RUNGS)
+    for cid in ("S1", "S3", "S17", "S30"):
+        _, rec, _ = choose(paper(cid))
+        lower = fidelity.RUNGS[: fidelity.RUNGS.index(rec["rung"])]
+        mine = [r for r in rows if r["load_regime"] == rec["load_regime"]]
+        for rung in lower:  # every configuration below the choice failed some case
+            configs = {r["method"] for r in mine if r["rung"] == rung}
+            for method in configs:
+                assert any(
+                    not r["flagged"]
+                    and (
+                        not r["same_deformed"]
+                        or r["err_max_u"] > 0.10
+                        or r["model_err_max_u"] > 0.10
+                    )
+                    for r in mine
+                    if r["method"] == method
+                ), (cid, method)
+        assert rec["measured"]
+        assert all(r["load_regime"] == rec["load_regime"] for r in rec["measured"])
+
+
+def test_choice_records_flow_mode_and_kept_dem():
     _, rec, _ = choose(paper("S13"))  # Q = 1e-12
     assert rec["flow_mode"] == "quasi-static" and "Ca" in rec["reason"]
-    _, rec, _ = choose(paper("S1"))  # both ratios far below the bounds
-    assert rec["backend"] == "rigid"
-    c, rec, tol = choose(paper("S17"))
-    assert rec["backend"] == "spring" and rec["coupling_pressure_tol_Pa"] > 0 and tol > 0
-    assert c.run.fidelity == "fixed"
     _, rec, _ = choose(paper("S17").replace(**{"run.backend": "yade"}))
-    assert rec["backend"] == "yade"  # a DEM backend only when asked
+    assert rec["backend"] == "yade"  # a DEM backend asked for is kept
 
 
 def test_summary_records_the_choice(tmp_path):
     r = hmpnm.run(paper("S17").replace(**{"network.n": 12}), fidelity="auto", out=tmp_path / "o")
     f = r.summary["fidelity"]
-    assert f["mode"] == "auto" and f["backend"] == "spring" and f["reason"]
-    import json
+    assert f["mode"] == "auto" and f["rung"] in (*fidelity.RUNGS, "dem") and f["reason"]
+    saved = json.loads((tmp_path / "o" / "summary.json").read_text())["fidelity"]
+    assert saved["reason"] and saved["thresholds"]["max_u_error"] == 0.10
 
-    assert json.loads((tmp_path / "o" / "summary.json").read_text())["fidelity"]["reason"]
 
-
-def test_rigid_choice_is_checked_and_escalated():
-    """S40 looks harmless by its ratios but its fast fingering loads the grains: the
-    one-way spring check catches it and the case is run on spring."""
+def test_rigid_choice_is_checked_and_escalated(monkeypatch):
+    """S40 looks harmless by its ratios but its fast fingering loads the grains: with
+    a table that lets rigid through, the one-way spring check catches it and the
+    case climbs to the next rung the table allows."""
+    table = [_row("X", "none", "rigid", 0.0), _row("X", "none", "spring", 0.0)]
+    table[1].update(method="spring, Δp > 3·Pc", pressure_tol_pc=3.0, conductance_tol=0.01)
+    monkeypatch.setattr(fidelity, "model_errors", lambda: table)
+    assert load_regime(paper("S40")) == "none"
     s = hmpnm.run(paper("S40"), fidelity="auto").summary
     assert s["fidelity"]["backend"] == "spring"
-    assert "escalated" in s["fidelity"]
+    assert "one-way spring estimate" in s["fidelity"]["escalated"]
     assert s["deformed"] is True
 
 
-@pytest.mark.parametrize("n", [14])
-def test_auto_sweep_keeps_every_deformed_answer(tmp_path, n):
-    from bench_fidelity import compare
+@pytest.mark.requires_liggghts
+@pytest.mark.parametrize("cid", ["S17", "S3"])
+def test_auto_keeps_the_dem_answer_within_10_percent(cid):
+    """At n = 12 auto's max |u| is within 10 % of LIGGGHTS coupled every 3 events and
+    its deformed verdict is LIGGGHTS's (the bench's claim, on a smaller lattice)."""
+    case = paper(cid).replace(**{"network.n": 12})
+    ref = hmpnm.run(case, backend="liggghts", coupling_every=3, refine_coupling=False).summary
+    s = hmpnm.run(case, fidelity="auto").summary
+    assert s["deformed"] == ref["deformed"]
+    u, u_ref = s["max_displacement_m"], ref["max_displacement_m"]
+    assert abs(u - u_ref) <= 0.10 * u_ref, (u, u_ref, s["fidelity"]["backend"])
 
-    from hmpnm.jobs.sweep import sweep
 
-    ids = ["S1", "S3", "S13", "S16", "S17", "S40", "S48"]
-    cs = [paper(i).replace(**{"network.n": n}) for i in ids]
-    ref = sweep(
-        cs, tmp_path / "ref", executor="serial", save_runs=False, backend="spring", coupling_every=1
+def test_shipped_table_is_the_committed_charts_measurement():
+    """data/model_errors.csv is model_errors() of docs/data/speed_accuracy.csv: the
+    rule reads what the chart measured, not numbers edited by hand."""
+    from pathlib import Path
+
+    import pandas as pd
+
+    from hmpnm.case.resources import data_path
+    from hmpnm.studies.speed_accuracy import model_errors
+
+    chart = Path(__file__).resolve().parent.parent / "docs" / "data" / "speed_accuracy.csv"
+    table = pd.read_csv(chart, keep_default_na=False, na_values=[""])
+    table["failed"] = table["failed"].fillna("")
+    table["rung"] = table["rung"].fillna("")
+    derived = model_errors(table)
+    shipped = pd.read_csv(data_path("model_errors.csv"))
+    pd.testing.assert_frame_equal(
+        derived.reset_index(drop=True), shipped, check_dtype=False, rtol=1e-12
     )
-    auto = sweep(cs, tmp_path / "auto", executor="serial", save_runs=False, fidelity="auto")
-    t = compare(ref.table, auto.table)
-    assert t["deformed_every_event"].sum() >= 2  # the check has deformed cases to keep
-    assert t["same_deformed"].all(), t
-    assert t["ok"].all(), t
+
+
+@pytest.mark.slow
+@pytest.mark.requires_liggghts
+def test_contact_that_does_not_converge_climbs_to_dem():
+    """S16 at n = 20: contact stops at a limit point (the DEM pack rearranges
+    there); auto records it and answers with LIGGGHTS, which finds the pack deformed."""
+    s = hmpnm.run(paper("S16").replace(**{"network.n": 20}), fidelity="auto").summary
+    f = s["fidelity"]
+    assert f["backend"] == "liggghts" and f["rung"] == "dem"
+    assert "contact" in f["escalated"]
+    assert s["deformed"] is True and s["rearranged"] is True

@@ -1,10 +1,12 @@
-"""Speed against accuracy of hmpnm's methods on contrasting paper cases.
+"""Speed against accuracy of hmpnm's methods against a converged DEM reference.
 
-    python workflows/speed_accuracy.py [--out speed_accuracy] [--n-spring 50] [--n-dem 20]
+    python workflows/speed_accuracy.py [--out speed_accuracy] [--n 20]
 
 Same as ``hmpnm chart speed-accuracy``: OUT/speed_accuracy.csv (one row per
-case × method: wall time and errors against the family's reference) and
-OUT/speed_accuracy.png (log wall time against log error, Pareto fronts).
+case × method: wall time and errors against LIGGGHTS coupled at the interval
+where halving it moves max |u| by < 2 %, that interval and whether it
+converged), OUT/model_errors.csv (the rows ``--fidelity auto`` reads, shipped
+as data/model_errors.csv) and OUT/speed_accuracy.png.
 """
 
 from __future__ import annotations
@@ -19,17 +21,17 @@ from hmpnm.studies.speed_accuracy import best_per_regime, study
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("speed_accuracy"))
-    parser.add_argument("--n-spring", type=int, default=50)
-    parser.add_argument("--n-dem", type=int, default=20)
+    parser.add_argument("--n", type=int, default=20)
+    parser.add_argument("--overwrite", action="store_true")
     args = parser.parse_args(argv)
     table = study(
         args.out,
-        n_spring=args.n_spring,
-        n_dem=args.n_dem,
+        n=args.n,
+        overwrite=args.overwrite,
         progress=lambda s: print(s, file=sys.stderr, flush=True),
     )
     print(best_per_regime(table).to_string(index=False))
-    print(f"wrote {args.out / 'speed_accuracy.csv'} and speed_accuracy.png")
+    print(f"wrote {args.out / 'speed_accuracy.csv'}, model_errors.csv and speed_accuracy.png")
     return 0
 
 

@@ -268,13 +268,15 @@ def cmd_chart(args: argparse.Namespace) -> int:
     folder_target(args.out, "chart", overwrite=args.overwrite)
     table = study(
         args.out,
-        n_spring=args.n_spring,
-        n_dem=args.n_dem,
+        n=args.n,
         overwrite=args.overwrite,
         progress=None if args.quiet else (lambda s: print(s, file=sys.stderr, flush=True)),
     )
     print(best_per_regime(table).to_string(index=False))
-    print(f"outputs: {Path(args.out).resolve()} (speed_accuracy.csv, speed_accuracy.png)")
+    print(
+        f"outputs: {Path(args.out).resolve()} "
+        "(speed_accuracy.csv, model_errors.csv, speed_accuracy.png)"
+    )
     return EXIT_OK
 
 

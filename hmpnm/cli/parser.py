@@ -183,8 +183,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--overwrite", action="store_true", help="replace an earlier chart output in --out"
     )
-    p.add_argument("--n-spring", type=LATTICE_N, default=50)
-    p.add_argument("--n-dem", type=LATTICE_N, default=20)
+    p.add_argument("--n", type=LATTICE_N, default=20, help="lattice size of every run (default 20)")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=c.cmd_chart)
 

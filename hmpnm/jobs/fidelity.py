@@ -1,31 +1,36 @@
 """``fidelity="auto"``: the least model that answers "does it deform, and how much".
 
-From a case's dimensionless numbers (MODEL.md §8) and the regime map:
+The mechanics climb the ladder rigid < spring < contact < DEM by *measured*
+error.  ``data/model_errors.csv`` (``hmpnm chart speed-accuracy`` writes it,
+docs/speed_accuracy.md) holds, for every chart case and every configuration
+of a rung (backend × coupling), its max |u| error and deformed verdict against
+a DEM reference converged in its coupling interval, the backend's own model
+error (its every-event run's), and whether the run flagged itself (contact
+``unstable`` or not converging).  A case is put in a load regime
+(:func:`load_regime`, from its pressure ratios); the rung chosen is the lowest
+with a configuration whose every measured case in that regime kept the
+verdict with its own and its model's max |u| error within ``max_u_error``, or
+flagged itself (the run then climbs); of those configurations the one with
+the least measured wall time.  A regime with no measured case is judged on
+every measured case.  No rung qualifying means DEM (LIGGGHTS, else YADE) at
+the finest coupling interval the regime's references needed.
 
-- invasion percolation (quasi-static flow) when Ca is below ``ca_quasi_static``:
-  viscous pressure drops are then far below the capillary ones and the
-  dynamic engine would only reproduce IP's order, event for event;
-- rigid grains when both Pc/Pfrac and Pv/Pfrac are far below the deformation
-  bounds (by ``rigid_margin``) — and the run is then checked: one spring solve
-  under every pore's largest pressure over the run (a running maximum kept at
-  every event) must move no grain more than
-  ``rigid_check_fraction`` of the deformation threshold, else the case is run
-  again on the spring backend;
-- the spring backend otherwise, its mechanics solved whenever some pore pressure
-  moved by more than ``pressure_tol_factor`` × the capillary pressure 4γ/a since
-  the last solve (every event in fast-changing runs, a few dozen solves in slow
-  ones), with conductances refreshed past ``conductance_tol`` (the
-  speed–accuracy data in docs/speed_accuracy.md: within ~1 % of every-event
-  coupling in max |u| on the paper cases, 2–5× faster);
-- a DEM backend only when the case asks for one (friction, rearrangement).
-
-The choice and its reason go into summary.json under "fidelity".
+At run time (jobs/run.py): a rigid run is checked by one spring solve under
+every pore's largest pressure (no grain may move more than
+``rigid_check_fraction`` of the deformation threshold) and climbs otherwise;
+a contact run that turns ``unstable`` or does not converge (a limit point:
+the DEM pack rearranges there) is run again on DEM.  Flow: invasion
+percolation below ``ca_quasi_static``, the dynamic engine otherwise.  The
+choice, its reason, the thresholds and the measured rows it used go into
+summary.json under "fidelity".
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+import csv
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from functools import cache
 from typing import Any
 
 import numpy as np
@@ -33,21 +38,34 @@ import numpy as np
 from ..backends import get as get_backend
 from ..backends.base import pack_spec
 from ..case import Case
+from ..case.resources import data_path
 from ..network import Network
 from ..physics import dimensionless as dl
 from ..physics import force_matrix
 
+#: The ladder below DEM, cheapest first.
+RUNGS = ("rigid", "spring", "contact")
+#: DEM engines, preferred first (LIGGGHTS ~7x faster per step than YADE, within 1 % on S17).
+DEM_ENGINES = ("liggghts", "yade")
+#: The measured table the rule reads (package data).
+MODEL_ERRORS = "model_errors.csv"
+
 
 @dataclass(frozen=True, kw_only=True)
 class AutoThresholds:
-    """The thresholds of the automatic choice (defaults from the speed–accuracy study)."""
+    """The thresholds of the automatic choice."""
 
     ca_quasi_static: float = 1e-6
-    rigid_margin: float = 1e-2
+    max_u_error: float = 0.10
+    """Largest measured relative max |u| error against the DEM reference a rung may have."""
     rigid_check_fraction: float = 0.1
-    spring_every: int = 10
     pressure_tol_factor: float = 3.0
     conductance_tol: float = 1e-2
+    dem_every: int = 25
+    none_fraction: float = 0.05
+    """Both pressure ratios below this fraction of their bounds: load regime "none"."""
+    dominance: float = 0.1
+    """One ratio (over its bound) below this fraction of the other: that other dominates."""
     capillary_bound: float = dl.CAPILLARY_BOUND
     drag_bound: float = dl.DRAG_BOUND
 
@@ -55,62 +73,242 @@ class AutoThresholds:
 DEFAULT = AutoThresholds()
 
 
-def spring_changes(case: Case, t: AutoThresholds = DEFAULT) -> dict[str, Any]:
-    """The run settings of the spring choice: mechanics solved whenever some pore
-    pressure moved by more than ``pressure_tol_factor`` × Pc (4γ/a, Pa)."""
+def load_regime(case: Case, t: AutoThresholds = DEFAULT) -> str:
+    """ "none", "capillary", "drag" or "mixed", from Pc/Pfrac and Pv/Pfrac over their
+    regime bounds (x and y): none when both are below ``none_fraction``, capillary
+    (drag) when y < ``dominance`` · x (x < ``dominance`` · y), mixed otherwise."""
+    n = dl.numbers(case)
+    x = float(n["Pc_over_Pfrac"]) / t.capillary_bound
+    y = float(n["Pv_over_Pfrac"]) / t.drag_bound
+    if max(x, y) < t.none_fraction:
+        return "none"
+    if y < t.dominance * x:
+        return "capillary"
+    if x < t.dominance * y:
+        return "drag"
+    return "mixed"
+
+
+@cache
+def _shipped_table() -> tuple[dict[str, str], ...]:
+    path = data_path(MODEL_ERRORS)
+    if not path.is_file():
+        raise FileNotFoundError(
+            f"{path}: the measured table of fidelity auto is missing "
+            "(hmpnm chart speed-accuracy writes it as model_errors.csv)"
+        )
+    with path.open(newline="") as fh:
+        return tuple(csv.DictReader(fh))
+
+
+def _num(text: str, missing: float = float("inf")) -> float:
+    return float(text) if text not in ("", "nan", "NaN") else missing
+
+
+def model_errors() -> list[dict[str, Any]]:
+    """The measured rows of data/model_errors.csv, one per case and configuration:
+    case, load_regime, rung (its backend), method, coupling_every,
+    pressure_tol_pc (× 4γ/a, or None), conductance_tol, err_max_u (relative, vs
+    the DEM reference), model_err_max_u (the backend's every-event run's),
+    same_deformed, flagged (the run said it left its model: unstable or did not
+    converge), wall_s, reference_interval (the reference's coupling interval)."""
+    out = []
+    for r in _shipped_table():
+        ptol = _num(r["pressure_tol_pc"], float("nan"))
+        out.append(
+            {
+                "case": r["case"],
+                "load_regime": r["load_regime"],
+                "rung": r["rung"],
+                "method": r["method"],
+                "coupling_every": int(float(r["coupling_every"])),
+                "pressure_tol_pc": None if ptol != ptol else ptol,
+                "conductance_tol": _num(r["conductance_tol"], 0.0),
+                "err_max_u": _num(r["err_max_u"]),
+                "model_err_max_u": _num(r["model_err_max_u"]),
+                "same_deformed": r["same_deformed"] == "True",
+                "flagged": r["flagged"] == "True",
+                "wall_s": _num(r["wall_s"]),
+                "reference_interval": int(float(r["reference_interval"])),
+            }
+        )
+    return out
+
+
+def _row_ok(r: dict[str, Any], t: AutoThresholds) -> bool:
+    """A measured run kept the verdict with its own and its model's max |u| error
+    within ``max_u_error`` — or said it left its model (the run then climbs)."""
+    return r["flagged"] or (
+        r["same_deformed"]
+        and r["err_max_u"] <= t.max_u_error
+        and r["model_err_max_u"] <= t.max_u_error
+    )
+
+
+def measured_rung(
+    regime: str,
+    table: Sequence[dict[str, Any]],
+    t: AutoThresholds = DEFAULT,
+    above: str | None = None,
+) -> tuple[str, dict[str, Any] | None, list[dict[str, Any]]]:
+    """The lowest rung (above ``above`` if given) with a configuration whose every
+    measured run in ``regime`` (every regime's if it has none) is within the error
+    (:func:`_row_ok`, at least one not flagged); of those, the least measured wall
+    time.  Returns (rung or "dem", its configuration row or None, the rows judged)."""
+    rows = [r for r in table if r["load_regime"] == regime] or list(table)
+    start = RUNGS.index(above) + 1 if above else 0
+    for rung in RUNGS[start:]:
+        configs: dict[str, list[dict[str, Any]]] = {}
+        for r in rows:
+            if r["rung"] == rung:
+                configs.setdefault(r["method"], []).append(r)
+        good = [
+            rs
+            for rs in configs.values()
+            if all(_row_ok(r, t) for r in rs) and not all(r["flagged"] for r in rs)
+        ]
+        if good:
+            best = min(good, key=lambda rs: sum(r["wall_s"] for r in rs))
+            return rung, best[0], best
+    return "dem", None, [r for r in rows if r["rung"] == RUNGS[-1]]
+
+
+def dem_interval(regime: str, table: Sequence[dict[str, Any]], t: AutoThresholds = DEFAULT) -> int:
+    """DEM's coupling interval (events): the finest interval at which the measured
+    references of ``regime`` (all rows if it has none) converged; ``dem_every``
+    without measurements."""
+    rows = [r for r in table if r["load_regime"] == regime] or list(table)
+    return min((int(r["reference_interval"]) for r in rows), default=t.dem_every)
+
+
+def dem_engine() -> str | None:
+    """The DEM engine auto uses: the first of :data:`DEM_ENGINES` installed, or None."""
+    for name in DEM_ENGINES:
+        if get_backend(name).available():
+            return name
+    return None
+
+
+def rung_changes(
+    case: Case,
+    rung: str,
+    config: dict[str, Any] | None = None,
+    t: AutoThresholds = DEFAULT,
+    dem_every: int | None = None,
+) -> dict[str, Any]:
+    """The [run] settings of a rung in its measured configuration (coupling every
+    ``coupling_every`` events, or when a pore pressure moved by more than
+    ``pressure_tol_pc`` × 4γ/a, Pa); without one, spring and contact solved past
+    ``pressure_tol_factor`` × 4γ/a; DEM every ``dem_every`` events."""
+    if rung == "dem":
+        engine = dem_engine()
+        if engine is None:  # nothing above contact installed: stay on contact
+            return rung_changes(case, RUNGS[-1], None, t)
+        return {
+            "run.backend": engine,
+            "run.coupling_every": dem_every or t.dem_every,
+            "run.coupling_pressure_tol_Pa": None,
+        }
+    every = int(config["coupling_every"]) if config else 1
+    if rung == "rigid":
+        return {"run.backend": "rigid", "run.coupling_every": every}
+    ptol = config["pressure_tol_pc"] if config else t.pressure_tol_factor
     pc = dl.capillary_pressure(case.fluids.interfacial_tension_N_per_m, case.grains.radius_m)
     return {
-        "run.backend": "spring",
-        "run.coupling_every": 1,
-        "run.coupling_pressure_tol_Pa": t.pressure_tol_factor * pc,
+        "run.backend": rung,
+        "run.coupling_every": every,
+        "run.coupling_pressure_tol_Pa": None if ptol is None else ptol * pc,
     }
 
 
-def choose(case: Case, t: AutoThresholds = DEFAULT) -> tuple[Case, dict[str, Any], float]:
+def spring_changes(case: Case, t: AutoThresholds = DEFAULT) -> dict[str, Any]:
+    """The run settings of spring solved past ``pressure_tol_factor`` × 4γ/a."""
+    return rung_changes(case, "spring", None, t)
+
+
+def conductance_tol(rung: str, config: dict[str, Any] | None, t: AutoThresholds = DEFAULT) -> float:
+    """The conductance tolerance of a rung's run (0 for rigid and DEM)."""
+    if rung not in ("spring", "contact"):
+        return 0.0
+    return float(config["conductance_tol"]) if config else t.conductance_tol
+
+
+def _describe(rung: str, changes: dict[str, Any], tol: float) -> str:
+    if rung == "rigid":
+        return "rigid grains (checked afterwards by one spring solve)"
+    every = changes["run.coupling_every"]
+    if changes["run.backend"] in DEM_ENGINES:
+        return (
+            f"DEM ({changes['run.backend']}) coupled every {every} events "
+            "(the finest interval its measured references in the regime needed)"
+        )
+    ptol = changes.get("run.coupling_pressure_tol_Pa")
+    when = f"when a pore pressure moved by > {ptol:.3g} Pa" if ptol else f"every {every} events"
+    return f"{changes['run.backend']} backend solved {when}, conductance tolerance {tol:g}"
+
+
+def _evidence(rows: Iterable[dict[str, Any]]) -> str:
+    parts = []
+    for r in rows:
+        if r["flagged"]:
+            what = "flagged itself"
+        else:
+            what = f"{100 * r['err_max_u']:.3g} % (model {100 * r['model_err_max_u']:.3g} %)"
+            if not r["same_deformed"]:
+                what += ", verdict differs"
+        parts.append(f"{r['case']} {what}")
+    return ", ".join(parts) or "no measured case"
+
+
+def choose(
+    case: Case,
+    t: AutoThresholds = DEFAULT,
+    table: Sequence[dict[str, Any]] | None = None,
+) -> tuple[Case, dict[str, Any], float]:
     """The case to run under fidelity "auto", the record of the choice, and the
-    conductance tolerance to run it with."""
+    conductance tolerance to run it with (``table``: measured rows, default the
+    shipped data/model_errors.csv)."""
     n = dl.numbers(case)
-    pc, pv, ca = n["Pc_over_Pfrac"], n["Pv_over_Pfrac"], n["Ca"]
+    ca = float(n["Ca"])
     changes: dict[str, Any] = {}
     reasons = []
-    dem = case.run.backend in ("yade", "liggghts")
     if ca < t.ca_quasi_static:
         changes["run.flow_mode"] = "quasi-static"
         reasons.append(f"Ca = {ca:.3g} < {t.ca_quasi_static:g}: quasi-static invasion percolation")
     else:
         changes["run.flow_mode"] = "dynamic"
         reasons.append(f"Ca = {ca:.3g} ≥ {t.ca_quasi_static:g}: dynamic drainage")
-    if dem:
-        backend = case.run.backend
-        reasons.append(f"backend {backend} asked for by the case: kept")
-        tol = 0.0
-    elif pc < t.rigid_margin * t.capillary_bound and pv < t.rigid_margin * t.drag_bound:
-        backend = "rigid"
-        reasons.append(
-            f"Pc/Pfrac = {pc:.3g} and Pv/Pfrac = {pv:.3g} both below {t.rigid_margin:g} × their "
-            "bounds: rigid grains (checked afterwards by one spring solve)"
-        )
+    regime = load_regime(case, t)
+    config: dict[str, Any] | None = None
+    if case.run.backend in DEM_ENGINES:
+        rung, used = "dem", []
+        changes["run.backend"] = case.run.backend
+        reasons.append(f"backend {case.run.backend} asked for by the case: kept")
         tol = 0.0
     else:
-        backend = "spring"
-        changes.update(spring_changes(case, t))
-        ptol = changes["run.coupling_pressure_tol_Pa"]
+        table = model_errors() if table is None else table
+        rung, config, used = measured_rung(regime, table, t)
+        changes.update(rung_changes(case, rung, config, t, dem_interval(regime, table, t)))
+        tol = conductance_tol(rung, config, t)
+        what = f"{config['method']}" if config else "none below DEM"
         reasons.append(
-            f"Pc/Pfrac = {pc:.3g}, Pv/Pfrac = {pv:.3g}: spring backend, mechanics solved when a "
-            f"pore pressure moved by > {ptol:.3g} Pa ({t.pressure_tol_factor:g} × 4γ/a), "
-            f"conductance tolerance {t.conductance_tol:g}"
+            f"load regime {regime} (Pc/Pfrac = {float(n['Pc_over_Pfrac']):.3g}, "
+            f"Pv/Pfrac = {float(n['Pv_over_Pfrac']):.3g}): the lowest rung within "
+            f"{100 * t.max_u_error:g} % of the DEM reference in max |u| on the measured "
+            f"cases is {rung} ({what}: {_evidence(used)}): " + _describe(rung, changes, tol)
         )
-        tol = t.conductance_tol
-    changes["run.backend"] = backend
     changes["run.fidelity"] = "fixed"
     record = {
         "mode": "auto",
-        "backend": backend,
+        "rung": rung,
+        "load_regime": regime,
+        "backend": changes["run.backend"],
         "flow_mode": changes["run.flow_mode"],
         "coupling_every": changes.get("run.coupling_every"),
         "coupling_pressure_tol_Pa": changes.get("run.coupling_pressure_tol_Pa"),
         "conductance_tol": tol,
         "reason": "; ".join(reasons),
+        "measured": [dict(r) for r in used],
         "thresholds": t.__dict__.copy(),
     }
     return case.replace(**changes), record, tol

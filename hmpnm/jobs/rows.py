@@ -148,6 +148,8 @@ def run_case_row(
         if "fidelity" in s:
             row["fidelity_backend"] = s["fidelity"]["backend"]
             row["fidelity_flow_mode"] = s["fidelity"]["flow_mode"]
+            row["fidelity_rung"] = s["fidelity"].get("rung", "")
+            row["fidelity_escalated"] = s["fidelity"].get("escalated", "")
             row["fidelity_reason"] = s["fidelity"]["reason"]
     except Exception as exc:
         row["status"] = "failed"

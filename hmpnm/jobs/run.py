@@ -16,7 +16,7 @@ from ..backends import get as get_backend
 from ..backends.base import pack_spec
 from ..case import Case, resolve
 from ..coupling import CoupledOutcome, CouplingPolicy, couple
-from ..errors import BackendUnavailable
+from ..errors import BackendUnavailable, MechanicsDidNotConverge
 from ..flow import DynamicDrainage, QuasiStaticDrainage, permeability
 from ..io.outdir import check_target
 from ..network import Network, from_case
@@ -305,37 +305,76 @@ def summarize(
 
 
 def _run_auto(case: Case, **kw: Any) -> RunResult:
-    """fidelity "auto": run the least model, check a rigid choice, escalate if needed."""
+    """fidelity "auto": run the least model the measured table allows, in the
+    configuration measured (no coupling refinement), then climb the ladder where
+    the run says it left its model: a rigid run whose one-way spring check moves
+    grains, a contact run that turned unstable or did not converge."""
     out, overwrite = kw.pop("out"), kw.pop("overwrite")
+    user_tol = kw.pop("conductance_tol")
     t0 = time.perf_counter()
     chosen, record, tol = fidelity.choose(case)
-    tol = max(tol, kw.pop("conductance_tol"))
-    rigid = record["backend"] == "rigid"
-    result = run(chosen, conductance_tol=tol, track_peak_pressure=rigid, **kw)
-    if rigid:
-        # The one-way check loads the pack with every pore's largest pressure of the
-        # run (a running maximum over all events, not the saved snapshots).
-        u_est = fidelity.rigid_check(result.network, chosen, [result.outcome.peak_pressure])
-        threshold = result.summary["deformation_threshold_m"]
-        record["rigid_check_max_displacement_m"] = u_est
-        limit = fidelity.DEFAULT.rigid_check_fraction
-        if u_est > limit * threshold:
-            record["escalated"] = (
-                f"one-way spring estimate {u_est:.3g} m > {limit:g} × "
-                f"the deformation threshold: rerun on spring"
-            )
-            changes = fidelity.spring_changes(case)
-            chosen = chosen.replace(**changes)
-            record.update(
-                backend="spring",
-                coupling_every=changes["run.coupling_every"],
-                coupling_pressure_tol_Pa=changes["run.coupling_pressure_tol_Pa"],
-                conductance_tol=max(tol, fidelity.DEFAULT.conductance_tol),
-            )
-            result = run(chosen, conductance_tol=record["conductance_tol"], **kw)
+    rigid = record["rung"] == "rigid"
+    result, why = _run_rung(chosen, record, max(tol, user_tol), rigid, kw)
+    climbs = []
+    while why is not None:
+        table = fidelity.model_errors()
+        regime = record["load_regime"]
+        rung, config, _ = fidelity.measured_rung(regime, table, above=record["rung"])
+        changes = fidelity.rung_changes(
+            case, rung, config, dem_every=fidelity.dem_interval(regime, table)
+        )
+        chosen = chosen.replace(**changes)
+        backend = changes["run.backend"]
+        if rung == "dem" and backend not in fidelity.DEM_ENGINES:
+            rung = backend  # no DEM engine installed
+        tol = fidelity.conductance_tol(rung, config)
+        climbs.append(f"{why}: rerun on {backend}")
+        record.update(
+            rung=rung,
+            backend=backend,
+            coupling_every=changes["run.coupling_every"],
+            coupling_pressure_tol_Pa=changes.get("run.coupling_pressure_tol_Pa"),
+            conductance_tol=tol,
+        )
+        if backend not in ("spring", "contact"):  # DEM: the top of the ladder
+            result = run(chosen, conductance_tol=max(tol, user_tol), refine_coupling=False, **kw)
+            break
+        # each climb is to a strictly higher rung, so this ends
+        result, why = _run_rung(chosen, record, max(tol, user_tol), False, kw)
+    if climbs:
+        record["escalated"] = "; ".join(climbs)
     record["wall_s"] = time.perf_counter() - t0
     result.summary["fidelity"] = record
     result.summary["wall_time_s"]["total"] = record["wall_s"]
     if out is not None:
         result.write(out, overwrite=overwrite)
     return result
+
+
+def _run_rung(
+    chosen: Case, record: dict[str, Any], tol: float, rigid: bool, kw: dict[str, Any]
+) -> tuple[RunResult | None, str | None]:
+    """Run one rung; (result, None) if it stays, (result or None, why) if it must climb."""
+    try:
+        result = run(
+            chosen, conductance_tol=tol, track_peak_pressure=rigid, refine_coupling=False, **kw
+        )
+    except MechanicsDidNotConverge as exc:
+        if record["rung"] != "contact" or fidelity.dem_engine() is None:
+            raise
+        return None, f"contact did not converge ({str(exc)[:120]})"
+    if rigid:
+        u_est = fidelity.rigid_check(result.network, chosen, [result.outcome.peak_pressure])
+        record["rigid_check_max_displacement_m"] = u_est
+        limit = fidelity.DEFAULT.rigid_check_fraction
+        if u_est > limit * result.summary["deformation_threshold_m"]:
+            return result, (
+                f"one-way spring estimate {u_est:.3g} m > {limit:g} × the deformation threshold"
+            )
+    if record["rung"] == "contact" and result.summary.get("unstable"):
+        if fidelity.dem_engine() is None:
+            record["unstable_kept"] = "contact turned unstable and no DEM engine is installed"
+            return result, None
+        at = (result.summary.get("unstable_at") or [{}])[0].get("event")
+        return result, f"contact turned unstable (a limit point, event {at})"
+    return result, None

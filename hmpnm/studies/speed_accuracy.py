@@ -1,16 +1,25 @@
-"""Speed against accuracy: every method combination on contrasting cases.
+"""Speed against accuracy: every method against a converged DEM reference.
 
-For each case and family, every method (flow mode × backend × coupling) is run
-once, timed, and compared with the family's reference: every-event spring for
-the spring family (n = 50), the finest-interval DEM run for the DEM family
-(n = 20).  Errors: max |u| (relative), displacement-field RMSD (relative to
-the reference's max |u|), breakthrough saturation (absolute), P_max
-(relative), and the invaded set (1 − Jaccard index).  ``error`` is the worst
-of these, with the two displacement errors taken relative to the larger of
-the reference's max |u| and the deformation threshold (10 % of a grain
-diameter): on a case that does not deform, a method that misses a
-displacement far below the threshold still answers the question.  The chart
-plots log wall time against log error with the Pareto front of each panel.
+For each case, at n = 20, the reference is the highest-fidelity model converged
+in its coupling interval: LIGGGHTS (YADE where LIGGGHTS is absent) coupled every
+25 events, the interval halved (25, 12, 6, 3, 1) until max |u| moves by less
+than ``REF_CONVERGENCE`` (2 %); the finer run of that last pair is the
+reference.  A case whose max |u| still moves at every-event coupling (S16: the
+DEM pack rearranges, its answer depends on the loading path) keeps the
+every-event run as reference, flagged ``reference_converged`` False in the CSV
+and "NOT converged" in the chart.
+
+Every method (flow mode × backend × coupling, and ``auto``) is run once, timed
+and compared with it: max |u| (relative), displacement-field RMSD (relative to
+the reference's max |u|), breakthrough saturation (absolute), P_max (relative),
+the invaded set (1 − Jaccard index), the deformed verdict.  ``error`` is the
+worst of these, with the two displacement errors taken relative to the larger
+of the reference's max |u| and the deformation threshold (10 % of a grain
+diameter).  The model error of a backend is its every-event run's max |u|
+error; ``err_max_u_coupling`` is a run's max |u| error against the same
+backend and flow mode coupled at every event: the two side by side.  The rows
+of auto's rungs (rigid, spring, contact at auto's coupling) make the measured
+table :func:`model_errors` that ``--fidelity auto`` reads (data/model_errors.csv).
 """
 
 from __future__ import annotations
@@ -29,6 +38,7 @@ from ..case import paper
 from ..io import figures
 from ..io.figures import ERROR_FLOOR
 from ..io.outdir import check_target, replacing
+from ..jobs import fidelity as fid
 from ..jobs.run import run
 from ..physics import dimensionless as dl
 from ..physics import displacement_rmsd
@@ -38,8 +48,13 @@ CASES = (
     ("S30", "capillary-dominated"),
     ("S3", "drag-dominated"),
     ("S16", "mixed"),
+    ("S17", "mixed"),
     ("S1", "none"),
 )
+#: The reference's coupling intervals, coarsest first (each about half the last).
+REF_INTERVALS = (25, 12, 6, 3, 1)
+#: The reference is converged when halving its interval moves max |u| by less than this.
+REF_CONVERGENCE = 0.02
 
 
 @dataclass(frozen=True)
@@ -54,17 +69,20 @@ class Method:
     """Coupling pressure tolerance as a multiple of the capillary pressure 4γ/a."""
     conductance_tol: float = 0.0
     fidelity: str = "fixed"
-    family: str = "spring"
+    rung: str = ""
+    """The auto ladder's rung this method is the configuration of ("" if none)."""
 
     def run_kwargs(self, case) -> dict[str, Any]:
         kw: dict[str, Any] = {
-            "backend": self.backend,
             "flow_mode": self.flow_mode,
             "coupling_every": self.coupling_every,
             "conductance_tol": self.conductance_tol,
             "refine_coupling": False,
             "fidelity": self.fidelity,
         }
+        if self.fidelity == "auto":  # auto picks all of it
+            return {"fidelity": "auto"}
+        kw["backend"] = self.backend
         if self.pressure_tol_pc is not None:
             pc = dl.capillary_pressure(
                 case.fluids.interfacial_tension_N_per_m, case.grains.radius_m
@@ -73,35 +91,35 @@ class Method:
         return kw
 
 
-def spring_methods() -> list[Method]:
-    m = [Method("spring, every event (reference)", "spring")]
-    m += [Method(f"spring, every {k}", "spring", coupling_every=k) for k in (5, 20, 100)]
-    m += [Method(f"spring, Δp > {f:g}·Pc", "spring", pressure_tol_pc=f) for f in (1.0, 3.0, 10.0)]
-    m += [
-        Method("spring, every event, conductance tol 1e-2", "spring", conductance_tol=1e-2),
-        Method("rigid, dynamic", "rigid"),
-        Method("spring, quasi-static IP", "spring", flow_mode="quasi-static"),
-        Method("rigid, quasi-static IP", "rigid", flow_mode="quasi-static"),
-        Method("auto", "spring", fidelity="auto"),
-    ]
+def reference_engine() -> str | None:
+    """LIGGGHTS if installed (≈7× faster per step than YADE, within 1 % on S17), else YADE."""
+    return fid.dem_engine()
+
+
+def methods(engine: str | None = "liggghts") -> list[Method]:
+    """The methods compared with the reference (its own interval ladder apart)."""
+    t = fid.DEFAULT
+    ptol, ctol = t.pressure_tol_factor, t.conductance_tol
+    m = [Method("rigid, dynamic", "rigid", rung="rigid")]
+    m += [Method("rigid, quasi-static IP", "rigid", flow_mode="quasi-static")]
+    for be in ("spring", "contact"):
+        m += [
+            Method(f"{be}, every event", be, rung=be),
+            Method(f"{be}, every 25", be, coupling_every=25, rung=be),
+            Method(
+                f"{be}, Δp > {ptol:g}·Pc", be, pressure_tol_pc=ptol, conductance_tol=ctol, rung=be
+            ),
+            Method(f"{be}, quasi-static IP", be, flow_mode="quasi-static"),
+        ]
+    if engine is not None:
+        m.append(Method(f"{engine}, every 100", engine, coupling_every=100))
+    if engine != "yade" and get_backend("yade").available():
+        m.append(Method("yade, every 25", "yade", coupling_every=25))
+    m.append(Method("auto", "auto", fidelity="auto"))
     return m
 
 
-def dem_methods() -> list[Method]:
-    m = [Method("yade, every 5 (reference)", "yade", coupling_every=5, family="dem")]
-    m += [Method(f"yade, every {k}", "yade", coupling_every=k, family="dem") for k in (25, 100)]
-    m += [
-        Method(f"liggghts, every {k}", "liggghts", coupling_every=k, family="dem")
-        for k in (5, 25, 100)
-    ]
-    m += [
-        Method("spring, every event", "spring", family="dem"),
-        Method("rigid, dynamic", "rigid", family="dem"),
-    ]
-    return m
-
-
-def _metrics(res, ref) -> dict[str, float]:
+def _metrics(res, ref) -> dict[str, Any]:
     s, r = res.summary, ref.summary
     u, ur = res.fields["grain_displacement_m"], ref.fields["grain_displacement_m"]
     umax_ref = max(r["max_displacement_m"], 1e-30)
@@ -109,12 +127,13 @@ def _metrics(res, ref) -> dict[str, float]:
     inv = res.fields["pore_status"] == 2
     inv_r = ref.fields["pore_status"] == 2
     jac = np.count_nonzero(inv & inv_r) / max(np.count_nonzero(inv | inv_r), 1)
-    e = {
+    e: dict[str, Any] = {
         "err_max_u": abs(s["max_displacement_m"] - r["max_displacement_m"]) / umax_ref,
         "err_rmsd": displacement_rmsd(u, ur) / umax_ref,
         "err_saturation": abs(s["saturation_at_breakthrough"] - r["saturation_at_breakthrough"]),
         "err_p_max": abs(s["P_max_Pa"] - r["P_max_Pa"]) / max(r["P_max_Pa"], 1e-30),
         "err_invasion": 1.0 - jac,
+        "same_deformed": bool(s["deformed"]) == bool(r["deformed"]),
     }
     d_u = abs(s["max_displacement_m"] - r["max_displacement_m"]) / scale
     d_rmsd = e["err_rmsd"] * umax_ref / scale
@@ -133,90 +152,222 @@ def pareto(points: np.ndarray) -> np.ndarray:
     return keep
 
 
+def _timed(case, m: Method):
+    t0 = time.perf_counter()
+    try:
+        return run(case, **m.run_kwargs(case)), None, time.perf_counter() - t0
+    except Exception as exc:
+        return None, f"{type(exc).__name__}: {exc}", time.perf_counter() - t0
+
+
+def converged_reference(
+    case,
+    engine: str,
+    intervals: tuple[int, ...] = REF_INTERVALS,
+    tol: float = REF_CONVERGENCE,
+    progress: Callable[[str], None] | None = None,
+) -> dict[str, Any]:
+    """Run ``engine`` at each interval until max |u| moves by less than ``tol``.
+
+    Returns {"result", "interval", "label", "wall_s", "converged", "change", "note",
+    "runs"}: the finer run of the last pair, its interval, label and wall time (s),
+    whether the last halving moved max |u| by less than ``tol``, that relative
+    change, why the ladder stopped short (a finer run failed), and every ladder run
+    as (Method, result, wall_s)."""
+    runs: list[tuple[Method, Any, float]] = []
+    change = float("nan")
+    note = ""
+    for k in intervals:
+        m = Method(
+            f"{engine}, every {k}" if k > 1 else f"{engine}, every event", engine, coupling_every=k
+        )
+        if progress:
+            progress(f"{case.case_id} n={case.network.n}: reference ladder {m.label}")
+        res, err, wall = _timed(case, m)
+        if res is None:
+            if not runs:
+                raise RuntimeError(f"{case.case_id}: the reference run {m.label} failed: {err}")
+            note = f"{m.label} failed ({err}); the reference is the finest run that finished"
+            break
+        if runs:
+            u0 = runs[-1][1].summary["max_displacement_m"]
+            u1 = res.summary["max_displacement_m"]
+            change = abs(u1 - u0) / max(u1, 1e-30)
+        runs.append((m, res, wall))
+        if change < tol:
+            break
+    m, res, wall = runs[-1]
+    return {
+        "result": res,
+        "interval": m.coupling_every,
+        "label": m.label,
+        "wall_s": wall,
+        "converged": bool(change < tol),
+        "change": change,
+        "note": note,
+        "runs": runs,
+    }
+
+
+def _row(cid, regime, case, m: Method, res, err, wall, ref) -> dict[str, Any]:
+    row: dict[str, Any] = {
+        "case": cid,
+        "regime": regime,
+        "load_regime": fid.load_regime(case),
+        "n": case.network.n,
+        "method": m.label,
+        "backend": m.backend,
+        "flow_mode": m.flow_mode,
+        "coupling_every": m.coupling_every,
+        "pressure_tol_pc": m.pressure_tol_pc,
+        "conductance_tol": m.conductance_tol,
+        "rung": m.rung,
+        "wall_s": wall,
+        "failed": err or "",
+        "reference": ref["label"],
+        "reference_interval": ref["interval"],
+        "reference_converged": ref["converged"],
+        "reference_change": ref["change"],
+        "reference_wall_s": ref["wall_s"],
+        "reference_note": ref["note"],
+        "is_reference": res is ref["result"],
+    }
+    if res is not None:
+        row.update(_metrics(res, ref["result"]))
+        s = res.summary
+        row.update(
+            backend=s.get("backend", m.backend) if m.fidelity == "auto" else m.backend,
+            max_displacement_m=s["max_displacement_m"],
+            saturation=s["saturation_at_breakthrough"],
+            P_max_Pa=s["P_max_Pa"],
+            coupling_steps=s["coupling_steps"],
+            deformed=s["deformed"],
+            fractured=s["fractured"],
+            rearranged=s["rearranged"],
+            unstable=bool(s.get("unstable", False)),
+            valid=s["valid"],
+            validity_reasons="; ".join(s["validity_reasons"]),
+        )
+        if m.fidelity == "auto":
+            f = s["fidelity"]
+            row.update(backend=f["backend"], auto_rung=f["rung"], auto_reason=f["reason"])
+            row["auto_escalated"] = f.get("escalated", "")
+    return row
+
+
+def _coupling_errors(table: pd.DataFrame) -> pd.Series:
+    """max |u| error of each row against the same backend and flow mode at every
+    event (the reference engine's rows: against the reference, its finest run)."""
+    out = pd.Series(np.nan, index=table.index)
+    if "err_max_u" in table:
+        engine = table["reference"].str.split(",").str[0]
+        same = (table["backend"] == engine) & (table["method"] != "auto")
+        out[same] = table.loc[same, "err_max_u"]
+    fine = table[(table["coupling_every"] == 1) & ~table["method"].str.contains("Δp|auto")]
+    for (cid, be, fm), grp in table.groupby(["case", "backend", "flow_mode"]):
+        f = fine[(fine["case"] == cid) & (fine["backend"] == be) & (fine["flow_mode"] == fm)]
+        if f.empty or "max_displacement_m" not in table:
+            continue
+        u_f = float(f["max_displacement_m"].iloc[0])
+        out[grp.index] = (grp["max_displacement_m"] - u_f).abs() / max(u_f, 1e-30)
+    return out
+
+
 def study(
     out: str | Path,
     *,
     cases: tuple[tuple[str, str], ...] = CASES,
-    n_spring: int = 50,
-    n_dem: int = 20,
-    spring: list[Method] | None = None,
-    dem: list[Method] | None = None,
+    n: int = 20,
+    method_list: list[Method] | None = None,
     progress: Callable[[str], None] | None = None,
     overwrite: bool = False,
 ) -> pd.DataFrame:
-    """Run every method on every case; write speed_accuracy.csv and .png into ``out``
-    (new, empty, or an earlier chart output replaced with ``overwrite``), together.
-    A run outside the model's validity is kept in the table with ``valid`` False and
-    its reasons, drawn apart and never on a Pareto front or chosen as best."""
+    """Run the reference ladder and every method on every case; write
+    speed_accuracy.csv, model_errors.csv and speed_accuracy.png into ``out`` (new,
+    empty, or an earlier chart output replaced with ``overwrite``), together.  A run
+    outside the model's validity is kept with ``valid`` False and its reasons, drawn
+    apart and never on a Pareto front or chosen as best."""
     out = Path(out)
     check_target(out, "chart", overwrite=overwrite)
-    families = [("spring", n_spring, spring if spring is not None else spring_methods())]
-    dem_list = dem if dem is not None else dem_methods()
-    dem_list = [m for m in dem_list if get_backend(m.backend).available()]
-    if dem_list and dem_list[0].backend in ("yade", "liggghts"):
-        families.append(("dem", n_dem, dem_list))
+    engine = reference_engine()
+    if engine is None:
+        raise RuntimeError("the speed–accuracy chart needs a DEM engine (LIGGGHTS or YADE)")
+    mlist = method_list if method_list is not None else methods(engine)
+    mlist = [m for m in mlist if m.fidelity == "auto" or get_backend(m.backend).available()]
     rows = []
     for cid, regime in cases:
-        for family, n, methods in families:
-            case = paper(cid).replace(**{"network.n": n})
-            ref = None
-            for m in methods:
-                if progress:
-                    progress(f"{cid} n={n}: {m.label}")
-                t0 = time.perf_counter()
-                try:
-                    res = run(case, **m.run_kwargs(case))
-                    err = None
-                except Exception as exc:
-                    res, err = None, f"{type(exc).__name__}: {exc}"
-                wall = time.perf_counter() - t0
-                if ref is None:
-                    if res is None:
-                        raise RuntimeError(f"{cid}: the reference {m.label} failed: {err}")
-                    ref = res
-                row = {
-                    "case": cid,
-                    "regime": regime,
-                    "family": family,
-                    "n": n,
-                    "method": m.label,
-                    "backend": m.backend,
-                    "flow_mode": m.flow_mode,
-                    "wall_s": wall,
-                    "failed": err or "",
-                }
-                if res is not None:
-                    row.update(_metrics(res, ref))
-                    s = res.summary
-                    row.update(
-                        max_displacement_m=s["max_displacement_m"],
-                        saturation=s["saturation_at_breakthrough"],
-                        P_max_Pa=s["P_max_Pa"],
-                        coupling_steps=s["coupling_steps"],
-                        deformed=s["deformed"],
-                        rearranged=s["rearranged"],
-                        valid=s["valid"],
-                        validity_reasons="; ".join(s["validity_reasons"]),
-                    )
-                rows.append(row)
+        case = paper(cid).replace(**{"network.n": n})
+        ref = converged_reference(case, engine, progress=progress)
+        for m, res, wall in ref["runs"]:
+            rows.append(_row(cid, regime, case, m, res, None, wall, ref))
+        for m in mlist:
+            if progress:
+                progress(f"{cid} n={n}: {m.label}")
+            res, err, wall = _timed(case, m)
+            rows.append(_row(cid, regime, case, m, res, err, wall, ref))
     table = pd.DataFrame(rows)
     if "valid" not in table:
         table["valid"] = False
     table["valid"] = table["valid"].fillna(False).astype(bool)
+    table["err_max_u_coupling"] = _coupling_errors(table)
     table["pareto"] = False
-    for _, grp in table[(table["failed"] == "") & table["valid"]].groupby(["case", "family"]):
+    for _, grp in table[(table["failed"] == "") & table["valid"]].groupby("case"):
         pts = np.column_stack([grp["wall_s"], np.maximum(grp["error"], ERROR_FLOOR)])
         table.loc[grp.index[pareto(pts)], "pareto"] = True
     with replacing(out, "chart") as tmp:
         table.to_csv(tmp / "speed_accuracy.csv", index=False)
+        model_errors(table).to_csv(tmp / "model_errors.csv", index=False)
         figures.save(figures.speed_accuracy_chart(table), tmp / "speed_accuracy.png")
     return table
 
 
+def model_errors(table: pd.DataFrame) -> pd.DataFrame:
+    """The rows auto's rule reads (data/model_errors.csv): per case and rung
+    configuration, max |u| error and verdict against the reference, the
+    backend's own model error (its every-event run's max |u| error), and whether
+    the run flagged itself (unstable, or failed to converge)."""
+    t = table[table["rung"].fillna("") != ""].copy()
+    failed = t["failed"].fillna("") != ""
+    every = t[(t["coupling_every"] == 1) & t["pressure_tol_pc"].isna()]
+    model = every.set_index(["case", "backend"])["err_max_u"]
+    t["model_err_max_u"] = [
+        model.get((c, b), np.nan) for c, b in zip(t["case"], t["backend"], strict=True)
+    ]
+    unstable = t["unstable"].astype("boolean").fillna(False).astype(bool)
+    t["flagged"] = failed | unstable
+    t["same_deformed"] = t["same_deformed"].astype("boolean").fillna(False).astype(bool)
+    ref = table[table["is_reference"].astype(bool)].set_index("case")
+    t["reference_max_displacement_m"] = t["case"].map(ref["max_displacement_m"])
+    t["reference_deformed"] = t["case"].map(ref["deformed"])
+    cols = [
+        "case",
+        "load_regime",
+        "rung",
+        "method",
+        "coupling_every",
+        "pressure_tol_pc",
+        "conductance_tol",
+        "err_max_u",
+        "model_err_max_u",
+        "same_deformed",
+        "flagged",
+        "wall_s",
+        "max_displacement_m",
+        "deformed",
+        "reference",
+        "reference_interval",
+        "reference_converged",
+        "reference_change",
+        "reference_max_displacement_m",
+        "reference_deformed",
+    ]
+    return t[cols].reset_index(drop=True)
+
+
 def best_per_regime(table: pd.DataFrame, tolerance: float = 0.05) -> pd.DataFrame:
-    """The fastest method within ``tolerance`` error of its reference, per case and family."""
+    """The fastest method within ``tolerance`` error of the reference, per case."""
     valid = table["valid"] if "valid" in table else True
     ok = table[(table["failed"] == "") & valid & (table["error"] <= tolerance)]
-    idx = ok.groupby(["case", "family"])["wall_s"].idxmin()
-    cols = ["case", "regime", "family", "method", "wall_s", "error", "err_max_u"]
+    idx = ok.groupby("case")["wall_s"].idxmin()
+    cols = ["case", "regime", "method", "wall_s", "error", "err_max_u", "reference_wall_s"]
     return ok.loc[idx, cols].reset_index(drop=True)

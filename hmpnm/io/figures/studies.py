@@ -15,25 +15,30 @@ ERROR_FLOOR = 1e-7
 
 
 def speed_accuracy_chart(table) -> Figure:
-    """Log wall time against log error, a marker per method, a panel per case and
-    family, each panel's Pareto front drawn."""
+    """Log wall time against log error, a marker per method, a panel per case with
+    its reference (interval, converged or not) in the title and its Pareto front."""
     import numpy as np
 
     plt = pyplot()
     t = table[table["failed"] == ""]
-    panels = list(t.groupby(["family", "case"], sort=False))
-    ncol = min(4, len(panels))
-    nrow = int(np.ceil(len(panels) / ncol))
-    fig, axes = plt.subplots(nrow, ncol, figsize=(3.6 * ncol, 3.3 * nrow + 1.2), squeeze=False)
+    cases = list(t.groupby("case", sort=False))
+    # top row: the worst error; bottom row: max |u| alone (the model error shows there)
+    ys = [("error", "error vs reference")]
+    if "err_max_u" in t:
+        ys.append(("err_max_u", "max |u| error vs reference"))
+    panels = [(c, g, y) for y in ys for c, g in cases]
+    ncol, nrow = len(cases), len(ys)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(4.0 * ncol, 3.7 * nrow + 1.8), squeeze=False)
     methods = list(dict.fromkeys(t["method"]))
     markers = "osD^vP*Xph<>8H"
     cmap = plt.get_cmap("tab20")
     style = {m: (markers[i % len(markers)], cmap(i % 20)) for i, m in enumerate(methods)}
-    for ax, ((family, case), grp) in zip(axes.ravel(), panels, strict=False):
-        err = np.maximum(grp["error"].to_numpy(dtype=float), ERROR_FLOOR)
+    for ax, (case, grp, (ycol, ylabel)) in zip(axes.ravel(), panels, strict=False):
+        err = np.maximum(grp[ycol].to_numpy(dtype=float), ERROR_FLOOR)
         wall = grp["wall_s"].to_numpy(dtype=float)
         valid = grp["valid"].to_numpy(dtype=bool) if "valid" in grp else np.ones(len(grp), bool)
-        for m, w, e, ok in zip(grp["method"], wall, err, valid, strict=True):
+        is_ref = grp["is_reference"].to_numpy(dtype=bool) if "is_reference" in grp else None
+        for i, (m, w, e, ok) in enumerate(zip(grp["method"], wall, err, valid, strict=True)):
             mk, col = style[m]
             if ok:
                 ax.scatter(
@@ -41,16 +46,32 @@ def speed_accuracy_chart(table) -> Figure:
                 )
             else:  # outside the model's validity: drawn apart, never on the front
                 ax.scatter(w, e, marker="x", color="grey", s=40, zorder=3)
-        front = grp["pareto"].to_numpy(dtype=bool)
-        order = np.argsort(wall[front])
-        ax.plot(wall[front][order], err[front][order], "k--", lw=0.8, zorder=2)
+            if is_ref is not None and is_ref[i]:
+                ax.scatter(w, e, marker="o", s=160, facecolors="none", edgecolors="r", zorder=4)
+        if ycol == "error":
+            front = grp["pareto"].to_numpy(dtype=bool)
+            order = np.argsort(wall[front])
+            ax.plot(wall[front][order], err[front][order], "k--", lw=0.8, zorder=2)
+            ax.axhline(0.05, color="grey", lw=0.5, ls=":")
+        else:  # fidelity auto's bound on a rung's measured max |u| error
+            ax.axhline(0.10, color="r", lw=0.6, ls=":")
         ax.set_xscale("log")
         ax.set_yscale("log")
-        regime = grp["regime"].iloc[0]
-        ax.set_title(f"{case} ({regime}), {family} family, n = {grp['n'].iloc[0]}", fontsize=8)
+        r = grp.iloc[0]
+        title = f"{case} ({r['regime']}), n = {r['n']}"
+        if "reference" in grp:
+            state = (
+                f"converged: moved {100 * r['reference_change']:.2g} % at the last halving"
+                if r["reference_converged"]
+                else f"NOT converged: last halving moved {100 * r['reference_change']:.2g} %"
+            )
+            note = r.get("reference_note")
+            if isinstance(note, str) and note:
+                state += "; every event failed"
+            title += f"\nreference {r['reference']}\n({state})"
+        ax.set_title(title if ycol == "error" else f"{case}: max |u| alone", fontsize=7)
         ax.set_xlabel("wall time (s)")
-        ax.set_ylabel("error vs reference")
-        ax.axhline(0.05, color="grey", lw=0.5, ls=":")
+        ax.set_ylabel(ylabel)
         ax.grid(True, which="major", lw=0.3, alpha=0.5)
     for ax in axes.ravel()[len(panels) :]:
         ax.axis("off")
@@ -61,17 +82,21 @@ def speed_accuracy_chart(table) -> Figure:
         for m in methods
     ]
     handles.append(plt.Line2D([], [], color="k", ls="--", label="Pareto front"))
+    handles.append(plt.Line2D([], [], color="r", ls=":", label="10 %: auto's bound (max |u|)"))
+    handles.append(
+        plt.Line2D([], [], marker="o", color="r", mfc="none", ls="", label="the reference")
+    )
     if "valid" in t and not t["valid"].all():
         handles.append(
             plt.Line2D([], [], marker="x", color="grey", ls="", label="outside model validity")
         )
-    fig.legend(handles=handles, loc="lower center", ncol=4, fontsize=7, frameon=False)
+    fig.legend(handles=handles, loc="lower center", ncol=5, fontsize=7, frameon=False)
     fig.suptitle(
-        "Speed against accuracy (error: worst of max |u|, RMSD, saturation, "
-        "P_max, invaded set; floor 1e-7)",
+        "Speed against accuracy vs a DEM reference converged in its coupling interval "
+        "(error: worst of max |u|, RMSD, saturation, P_max, invaded set; floor 1e-7)",
         fontsize=9,
     )
-    fig.tight_layout(rect=(0, 0.12, 1, 0.96))
+    fig.tight_layout(rect=(0, 0.16, 1, 0.96))
     return fig
 
 
