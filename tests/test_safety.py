@@ -349,7 +349,7 @@ def test_compare_runs_every_backend_at_exactly_the_requested_interval():
         (["compare", "CASE", "--n", "0"], "--n"),
         (["compare", "CASE", "--backends", "spring,foo"], "foo"),
         (["render", "CASE", "--event", "0"], "--event"),
-        (["chart", "speed-accuracy", "--n-dem", "1"], "--n-dem"),
+        (["chart", "speed-accuracy", "--n", "1"], "--n"),
         (["sweep", "CASE", "--workers", "-1"], "--workers"),
         (["sweep", "CASE", "--workers", "0"], "--workers"),
         (["reproduce", "--n", "1"], "--n"),
