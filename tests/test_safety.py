@@ -286,14 +286,33 @@ def test_flow_did_not_converge_is_raised_by_an_active_set_cut_short():
         engine.run()
 
 
-def test_fidelity_rigid_check_uses_every_pores_peak_pressure_over_all_events():
+def test_fidelity_rigid_check_uses_every_pores_peak_pressure_over_all_events(monkeypatch):
     from hmpnm import network
     from hmpnm.backends.base import pack_spec
     from hmpnm.backends.spring import SpringBackend
+    from hmpnm.jobs import fidelity
     from hmpnm.jobs.run import make_engine
     from hmpnm.physics import force_matrix
 
-    case = paper("S1").replace(**{"network.n": 12})  # capillary-weak: auto picks rigid
+    # a measured table under which auto picks rigid for S1 (the shipped one never
+    # does: rigid's max |u| error is 100 %), to exercise the rigid check
+    row = {
+        "case": "X",
+        "load_regime": "none",
+        "rung": "rigid",
+        "method": "rigid, dynamic",
+        "coupling_every": 1,
+        "pressure_tol_pc": None,
+        "conductance_tol": 0.0,
+        "err_max_u": 0.0,
+        "model_err_max_u": 0.0,
+        "same_deformed": True,
+        "flagged": False,
+        "wall_s": 0.1,
+        "reference_interval": 1,
+    }
+    monkeypatch.setattr(fidelity, "model_errors", lambda: [row])
+    case = paper("S1").replace(**{"network.n": 12})  # capillary-weak
     res = hmpnm.run(case, fidelity="auto")
     rec = res.summary["fidelity"]
     assert rec["backend"] == "rigid"
