@@ -7,9 +7,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from ..errors import CaseError
 from ..network import Network
 from ..physics.pore import entry_pressure
-from . import _kernels as kern
+from . import _ip
 
 FloatArray = NDArray[np.float64]
 
@@ -55,19 +56,15 @@ def invasion_percolation(
         r = network.throat_radius if radius is None else radius
         entry = entry_pressure(r, interfacial_tension, contact_angle)
     entry = np.ascontiguousarray(entry, dtype=float)
-    indptr, nbrs, thr = network.adjacency
-    pore_step, entry_at, order = kern.ip_sequence(
-        entry, network.throat_conns, indptr, thr, network.inlet
+    conns = network.throat_conns
+    if entry.shape != (conns.shape[0],):
+        raise CaseError(f"entry: expected shape ({conns.shape[0]},), got {entry.shape}")
+    if np.isnan(entry).any():
+        raise CaseError("entry: every entry pressure must be a number (no NaN)")
+    perm = _ip.sorted_throats(entry)
+    step, order_kept, entry_kept, trapped = _ip.invade(
+        perm, entry, conns, network.n_pores, network.inlet, network.outlets, trapping
     )
-    if trapping:
-        trapped = kern.trapped_from_sequence(pore_step, indptr, nbrs, network.outlets)
-    else:
-        trapped = np.zeros(network.n_pores, dtype=bool)
-    keep = ~trapped[order]
-    order_kept = order[keep]
-    entry_kept = entry_at[keep]
-    step = -np.ones(network.n_pores, dtype=np.int64)
-    step[order_kept] = np.arange(order_kept.size)
     out_steps = step[network.outlets & (step >= 0)]
     bt = int(out_steps.min()) if out_steps.size else -1
     vol = network.pore_volume

@@ -1,0 +1,221 @@
+"""Compiled (numba) invasion percolation with trapping, in one pass over int32 arrays.
+
+Forward: Prim's order from the inlet: throats ranked once by a stable radix sort
+of their entry pressures (ties to the lower throat index), the frontier a
+64-ary bitmap tree over the ranks.  Backward: union–find over
+the invasion order reversed (Masson 2016), O(N α(N)).  The slow oracle is
+:func:`hmpnm.testing.invasion.reference_invasion` (the former heapq kernels).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+from numba.cpython.unsafe.numbers import trailing_zeros
+
+
+@njit(cache=True, nogil=True)
+def _incidence(ends, n_pores):  # pragma: no cover - compiled
+    """CSR pore → incident throats as interleaved (neighbour pore, throat rank)
+    int32 pairs, ranks ascending in each row; ends: (Nt, 2) pores by rank."""
+    nt = ends.shape[0]
+    ptr = np.zeros(n_pores + 1, dtype=np.int32)
+    for r in range(nt):
+        ptr[ends[r, 0] + 1] += 1
+        ptr[ends[r, 1] + 1] += 1
+    for p in range(n_pores):
+        ptr[p + 1] += ptr[p]
+    fill = ptr[:-1].copy()
+    adj = np.empty(4 * nt, dtype=np.int32)
+    for r in range(nt):
+        a = ends[r, 0]
+        b = ends[r, 1]
+        adj[2 * fill[a]] = b
+        adj[2 * fill[a] + 1] = r
+        fill[a] += 1
+        adj[2 * fill[b]] = a
+        adj[2 * fill[b] + 1] = r
+        fill[b] += 1
+    return ptr, adj
+
+
+@njit(cache=True, nogil=True)
+def sorted_throats(key):  # pragma: no cover - compiled
+    """Throat indices by ascending key, ties by index: a stable LSD radix sort
+    (11-bit digits) of the keys' order-preserving uint64 images; (Nt,) int32."""
+    n = key.size
+    k = key + 0.0  # −0.0 → +0.0, so the two compare equal as floats do
+    u = k.view(np.uint64).copy()
+    sign = np.uint64(1) << np.uint64(63)
+    for i in range(n):
+        u[i] = ~u[i] if u[i] & sign else u[i] | sign
+    idx = np.arange(n, dtype=np.int32)
+    u2 = np.empty_like(u)
+    idx2 = np.empty_like(idx)
+    count = np.empty(2048, dtype=np.int64)
+    mask = np.uint64(2047)
+    for shift in range(0, 64, 11):
+        sh = np.uint64(shift)
+        count[:] = 0
+        for i in range(n):
+            count[(u[i] >> sh) & mask] += 1
+        if n == 0 or count[(u[0] >> sh) & mask] == n:
+            continue  # every key has this digit: the pass would not move anything
+        total = 0
+        for d in range(2048):
+            c = count[d]
+            count[d] = total
+            total += c
+        for i in range(n):
+            d = (u[i] >> sh) & mask
+            j = count[d]
+            count[d] = j + 1
+            u2[j] = u[i]
+            idx2[j] = idx[i]
+        u, u2 = u2, u
+        idx, idx2 = idx2, idx
+    return idx
+
+
+@njit(cache=True, nogil=True)
+def _forward(perm, conns, n_pores, inlet):  # pragma: no cover - compiled
+    """Invasion order from ``inlet``: (step (Np,) int32, −1 unreached; order (m,)
+    int32; rank of the throat invaded at each step (m,), −1 for the inlet; ptr,
+    adj of the incidence CSR).
+
+    perm: throats in priority order.  The frontier is a set of ranks kept in a
+    64-ary bitmap tree (a bit per throat per level), so push, delete and
+    find-min touch one word per level; each throat enters it at most once.
+    """
+    nt = perm.size
+    ends = np.empty((nt, 2), dtype=np.int32)
+    for r in range(nt):
+        ends[r, 0] = conns[perm[r], 0]
+        ends[r, 1] = conns[perm[r], 1]
+    ptr, adj = _incidence(ends, n_pores)
+    levels = 1
+    width = (nt + 63) >> 6
+    while width > 1:
+        levels += 1
+        width = (width + 63) >> 6
+    off = np.zeros(levels + 1, dtype=np.int64)
+    width = (nt + 63) >> 6
+    for lv in range(levels):
+        off[lv + 1] = off[lv] + max(width, 1)
+        width = (width + 63) >> 6
+    words = np.zeros(off[levels], dtype=np.uint64)
+    one = np.uint64(1)
+    invaded = np.zeros(n_pores, dtype=np.uint8)
+    order = np.empty(n_pores, dtype=np.int32)
+    via = np.empty(n_pores, dtype=np.int32)
+    m = 0
+    n_in = 0
+    new = inlet
+    r = np.int64(-1)
+    while True:
+        invaded[new] = 1
+        order[m] = new
+        via[m] = r
+        m += 1
+        for k in range(ptr[new], ptr[new + 1]):
+            r = np.int64(adj[2 * k + 1])
+            if invaded[adj[2 * k]] == 0:  # push r
+                n_in += 1
+                for _ in range(levels):
+                    w = off[_] + (r >> 6)
+                    was = words[w]
+                    words[w] = was | (one << np.uint64(r & 63))
+                    if was != 0:
+                        break
+                    r >>= 6
+            else:  # both ends invaded now (this includes the throat just taken)
+                n_in -= 1
+                for _ in range(levels):
+                    w = off[_] + (r >> 6)
+                    words[w] &= ~(one << np.uint64(r & 63))
+                    if words[w] != 0:
+                        break
+                    r >>= 6
+        if n_in == 0:
+            break
+        r = np.int64(0)  # find-min; the loop above deletes it at the new pore
+        for lv in range(levels - 1, -1, -1):
+            r = (r << 6) | np.int64(trailing_zeros(words[off[lv] + r]))
+        new = ends[r, 1] if invaded[ends[r, 0]] else ends[r, 0]
+    step = np.full(n_pores, -1, dtype=np.int32)
+    for s in range(m):
+        step[order[s]] = s
+    return step, order[:m], via[:m], ptr, adj
+
+
+@njit(cache=True, nogil=True)
+def _root(parent, x):  # pragma: no cover - compiled
+    while parent[x] != x:
+        parent[x] = parent[parent[x]]
+        x = parent[x]
+    return x
+
+
+@njit(cache=True, nogil=True)
+def _trapped(step, order, ptr, adj, outlets):  # pragma: no cover - compiled
+    """Trapped pores: just before its step, the pore's defending cluster holds no
+    outlet.  Outlets stay escape routes once invaded (as in OpenPNM)."""
+    n = step.size
+    big = np.int32(n + 1)
+    rank = step.copy()
+    for p in range(n):
+        if outlets[p]:
+            rank[p] = big
+    parent = np.arange(n, dtype=np.int32)
+    size = np.ones(n, dtype=np.int32)
+    has_out = outlets.copy()
+    trapped = np.zeros(n, dtype=np.bool_)
+    for s in range(order.size - 1, 0, -1):
+        p = order[s]
+        if outlets[p]:
+            continue
+        rp = p
+        for k in range(ptr[p], ptr[p + 1]):
+            q = adj[2 * k]
+            if rank[q] > s:
+                rq = _root(parent, q)
+                if rq != rp:
+                    if size[rq] < size[rp]:
+                        rq, rp = rp, rq
+                    parent[rp] = rq
+                    size[rq] += size[rp]
+                    has_out[rq] = has_out[rq] or has_out[rp]
+                    rp = rq
+        if not has_out[rp]:
+            trapped[p] = True
+    return trapped
+
+
+@njit(cache=True, nogil=True)
+def invade(perm, entry, conns, n_pores, inlet, outlets, trapping):  # pragma: no cover
+    """Invasion percolation with (optionally) trapping from one inlet pore.
+
+    perm: (Nt,) throats in invasion priority (:func:`sorted_throats` of the entry
+    pressures, or OpenPNM's argsort); entry: (Nt,) entry pressure, Pa; conns: (Nt, 2).  Returns
+    (pore_step (Np,) int64, −1 trapped or unreached; order (m,) int64, trapped
+    pores left out; entry pressure overcome at each step of order (m,), Pa;
+    trapped (Np,) bool).
+    """
+    step, order, via, ptr, adj = _forward(perm, conns, n_pores, inlet)
+    if trapping:
+        trapped = _trapped(step, order, ptr, adj, outlets)
+    else:
+        trapped = np.zeros(n_pores, dtype=np.bool_)
+    pore_step = np.full(n_pores, -1, dtype=np.int64)
+    kept = np.empty(order.size, dtype=np.int64)
+    kept_entry = np.empty(order.size, dtype=np.float64)
+    m = 0
+    for s in range(order.size):
+        p = order[s]
+        if trapped[p]:
+            continue
+        pore_step[p] = m
+        kept[m] = p
+        kept_entry[m] = entry[perm[via[s]]] if s > 0 else 0.0
+        m += 1
+    return pore_step, kept[:m], kept_entry[:m], trapped
