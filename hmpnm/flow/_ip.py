@@ -15,28 +15,29 @@ from numba.cpython.unsafe.numbers import trailing_zeros
 
 
 @njit(cache=True, nogil=True)
-def _incidence(ends, n_pores):  # pragma: no cover - compiled
-    """CSR pore → incident throats as interleaved (neighbour pore, throat rank)
-    int32 pairs, ranks ascending in each row; ends: (Nt, 2) pores by rank."""
-    nt = ends.shape[0]
-    ptr = np.zeros(n_pores + 1, dtype=np.int32)
-    for r in range(nt):
-        ptr[ends[r, 0] + 1] += 1
-        ptr[ends[r, 1] + 1] += 1
-    for p in range(n_pores):
-        ptr[p + 1] += ptr[p]
-    fill = ptr[:-1].copy()
-    adj = np.empty(4 * nt, dtype=np.int32)
-    for r in range(nt):
-        a = ends[r, 0]
-        b = ends[r, 1]
-        adj[2 * fill[a]] = b
-        adj[2 * fill[a] + 1] = r
-        fill[a] += 1
-        adj[2 * fill[b]] = a
-        adj[2 * fill[b] + 1] = r
-        fill[b] += 1
-    return ptr, adj
+def _incidence(conns, rank, n_pores):  # pragma: no cover - compiled
+    """Pore → incident throats as (neighbour pore, throat rank) int32 pairs, in
+    rows of fixed width (the largest degree) padded with neighbour −1; rank: (Nt,)
+    each throat's priority.  A row is one cache line, with no row pointer to fetch."""
+    nt = conns.shape[0]
+    deg = np.zeros(n_pores, dtype=np.int32)
+    for t in range(nt):
+        deg[conns[t, 0]] += 1
+        deg[conns[t, 1]] += 1
+    width = max(deg.max(), 1) if n_pores > 0 else 1
+    adj = np.full((n_pores, width, 2), -1, dtype=np.int32)
+    deg[:] = 0
+    for t in range(nt):
+        a = conns[t, 0]
+        b = conns[t, 1]
+        r = rank[t]
+        adj[a, deg[a], 0] = b
+        adj[a, deg[a], 1] = r
+        deg[a] += 1
+        adj[b, deg[b], 0] = a
+        adj[b, deg[b], 1] = r
+        deg[b] += 1
+    return adj
 
 
 @njit(cache=True, nogil=True)
@@ -80,8 +81,8 @@ def sorted_throats(key):  # pragma: no cover - compiled
 @njit(cache=True, nogil=True)
 def _forward(perm, conns, n_pores, inlet):  # pragma: no cover - compiled
     """Invasion order from ``inlet``: (step (Np,) int32, −1 unreached; order (m,)
-    int32; rank of the throat invaded at each step (m,), −1 for the inlet; ptr,
-    adj of the incidence CSR).
+    int32; rank of the throat invaded at each step (m,), −1 for the inlet; the
+    incidence rows of :func:`_incidence`).
 
     perm: throats in priority order.  The frontier is a set of ranks kept in a
     64-ary bitmap tree (a bit per throat per level), so push, delete and
@@ -89,10 +90,14 @@ def _forward(perm, conns, n_pores, inlet):  # pragma: no cover - compiled
     """
     nt = perm.size
     ends = np.empty((nt, 2), dtype=np.int32)
+    rank = np.empty(nt, dtype=np.int32)
     for r in range(nt):
-        ends[r, 0] = conns[perm[r], 0]
-        ends[r, 1] = conns[perm[r], 1]
-    ptr, adj = _incidence(ends, n_pores)
+        t = perm[r]
+        ends[r, 0] = conns[t, 0]
+        ends[r, 1] = conns[t, 1]
+        rank[t] = r
+    adj = _incidence(conns, rank, n_pores)
+    row = adj.shape[1]
     levels = 1
     width = (nt + 63) >> 6
     while width > 1:
@@ -117,9 +122,12 @@ def _forward(perm, conns, n_pores, inlet):  # pragma: no cover - compiled
         order[m] = new
         via[m] = r
         m += 1
-        for k in range(ptr[new], ptr[new + 1]):
-            r = np.int64(adj[2 * k + 1])
-            if invaded[adj[2 * k]] == 0:  # push r
+        for k in range(row):
+            o = adj[new, k, 0]
+            if o < 0:
+                break
+            r = np.int64(adj[new, k, 1])
+            if invaded[o] == 0:  # push r
                 n_in += 1
                 for _ in range(levels):
                     w = off[_] + (r >> 6)
@@ -145,7 +153,7 @@ def _forward(perm, conns, n_pores, inlet):  # pragma: no cover - compiled
     step = np.full(n_pores, -1, dtype=np.int32)
     for s in range(m):
         step[order[s]] = s
-    return step, order[:m], via[:m], ptr, adj
+    return step, order[:m], via[:m], adj
 
 
 @njit(cache=True, nogil=True)
@@ -157,7 +165,7 @@ def _root(parent, x):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True)
-def _trapped(step, order, ptr, adj, outlets):  # pragma: no cover - compiled
+def _trapped(step, order, adj, outlets):  # pragma: no cover - compiled
     """Trapped pores: just before its step, the pore's defending cluster holds no
     outlet.  Outlets stay escape routes once invaded (as in OpenPNM)."""
     n = step.size
@@ -175,8 +183,10 @@ def _trapped(step, order, ptr, adj, outlets):  # pragma: no cover - compiled
         if outlets[p]:
             continue
         rp = p
-        for k in range(ptr[p], ptr[p + 1]):
-            q = adj[2 * k]
+        for k in range(adj.shape[1]):
+            q = adj[p, k, 0]
+            if q < 0:
+                break
             if rank[q] > s:
                 rq = _root(parent, q)
                 if rq != rp:
@@ -201,9 +211,9 @@ def invade(perm, entry, conns, n_pores, inlet, outlets, trapping):  # pragma: no
     pores left out; entry pressure overcome at each step of order (m,), Pa;
     trapped (Np,) bool).
     """
-    step, order, via, ptr, adj = _forward(perm, conns, n_pores, inlet)
+    step, order, via, adj = _forward(perm, conns, n_pores, inlet)
     if trapping:
-        trapped = _trapped(step, order, ptr, adj, outlets)
+        trapped = _trapped(step, order, adj, outlets)
     else:
         trapped = np.zeros(n_pores, dtype=np.bool_)
     pore_step = np.full(n_pores, -1, dtype=np.int64)

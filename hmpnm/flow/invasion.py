@@ -44,14 +44,21 @@ def invasion_percolation(
     radius: FloatArray | None = None,
     entry: FloatArray | None = None,
     trapping: bool = True,
+    ties: str = "index",
 ) -> InvasionResult:
     """Invasion percolation with trapping from the inlet pore (MODEL.md §3).
 
     Each step invades, through the accessible throat of lowest entry pressure
     2γ cosθ / r (or the given ``entry`` pressures, Pa), the pore behind it.
     Pores whose defending cluster has no path to an outlet are trapped and
-    never invaded.  Ties go to the lower throat index.
+    never invaded.  Ties in entry pressure go to the lower throat index
+    (``ties="index"``), or, with ``ties="openpnm"``, to the throat earlier in
+    ``np.argsort(entry)`` as OpenPNM 3.6 ranks them (its quicksort is not stable,
+    so that order can depend on the CPU's sorting kernels).  With distinct entry
+    pressures the two agree.
     """
+    if ties not in ("index", "openpnm"):
+        raise CaseError(f"ties = {ties!r}: must be 'index' or 'openpnm'")
     if entry is None:
         r = network.throat_radius if radius is None else radius
         entry = entry_pressure(r, interfacial_tension, contact_angle)
@@ -61,7 +68,10 @@ def invasion_percolation(
         raise CaseError(f"entry: expected shape ({conns.shape[0]},), got {entry.shape}")
     if np.isnan(entry).any():
         raise CaseError("entry: every entry pressure must be a number (no NaN)")
-    perm = _ip.sorted_throats(entry)
+    if ties == "index":
+        perm = _ip.sorted_throats(entry)
+    else:
+        perm = np.argsort(entry).astype(np.int32)
     step, order_kept, entry_kept, trapped = _ip.invade(
         perm, entry, conns, network.n_pores, network.inlet, network.outlets, trapping
     )
