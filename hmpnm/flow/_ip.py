@@ -2,9 +2,13 @@
 
 Forward: Prim's order from the inlet: throats ranked once by a stable radix sort
 of their entry pressures (ties to the lower throat index), the frontier a
-64-ary bitmap tree over the ranks.  Backward: union–find over
-the invasion order reversed (Masson 2016), O(N α(N)).  The slow oracle is
+64-ary bitmap tree over the ranks.  Backward: union–find over the invasion
+order reversed (Masson 2016), O(N α(N)).  The slow oracle is
 :func:`hmpnm.testing.invasion.reference_invasion` (the former heapq kernels).
+
+Compile time matters (first use): two entry points, the helpers inlined, and
+only np.empty / np.zeros from NumPy's API (each NumPy function numba types
+costs compile time).
 """
 
 from __future__ import annotations
@@ -13,51 +17,33 @@ import numpy as np
 from numba import njit
 from numba.cpython.unsafe.numbers import trailing_zeros
 
-
-@njit(cache=True, nogil=True)
-def _incidence(conns, rank, n_pores):  # pragma: no cover - compiled
-    """Pore → incident throats as (neighbour pore, throat rank) int32 pairs, in
-    rows of fixed width (the largest degree) padded with neighbour −1; rank: (Nt,)
-    each throat's priority.  A row is one cache line, with no row pointer to fetch."""
-    nt = conns.shape[0]
-    deg = np.zeros(n_pores, dtype=np.int32)
-    for t in range(nt):
-        deg[conns[t, 0]] += 1
-        deg[conns[t, 1]] += 1
-    width = max(deg.max(), 1) if n_pores > 0 else 1
-    adj = np.full((n_pores, width, 2), -1, dtype=np.int32)
-    deg[:] = 0
-    for t in range(nt):
-        a = conns[t, 0]
-        b = conns[t, 1]
-        r = rank[t]
-        adj[a, deg[a], 0] = b
-        adj[a, deg[a], 1] = r
-        deg[a] += 1
-        adj[b, deg[b], 0] = a
-        adj[b, deg[b], 1] = r
-        deg[b] += 1
-    return adj
+SIGN = np.uint64(1) << np.uint64(63)
+NEG_ZERO = SIGN  # the bits of −0.0
 
 
 @njit(cache=True, nogil=True)
 def sorted_throats(key):  # pragma: no cover - compiled
-    """Throat indices by ascending key, ties by index: a stable LSD radix sort
-    (11-bit digits) of the keys' order-preserving uint64 images; (Nt,) int32."""
+    """Throat indices by ascending key, ties by index (−0.0 ties with +0.0): a
+    stable LSD radix sort (11-bit digits) of the keys' order-preserving uint64
+    images; (Nt,) int32."""
     n = key.size
-    k = key + 0.0  # −0.0 → +0.0, so the two compare equal as floats do
-    u = k.view(np.uint64).copy()
-    sign = np.uint64(1) << np.uint64(63)
+    bits = key.view(np.uint64)
+    u = np.empty(n, dtype=np.uint64)
+    idx = np.empty(n, dtype=np.int32)
     for i in range(n):
-        u[i] = ~u[i] if u[i] & sign else u[i] | sign
-    idx = np.arange(n, dtype=np.int32)
-    u2 = np.empty_like(u)
-    idx2 = np.empty_like(idx)
+        b = bits[i]
+        if b == NEG_ZERO:
+            b = np.uint64(0)
+        u[i] = ~b if b & SIGN else b | SIGN
+        idx[i] = i
+    u2 = np.empty(n, dtype=np.uint64)
+    idx2 = np.empty(n, dtype=np.int32)
     count = np.empty(2048, dtype=np.int64)
     mask = np.uint64(2047)
     for shift in range(0, 64, 11):
         sh = np.uint64(shift)
-        count[:] = 0
+        for d in range(2048):
+            count[d] = 0
         for i in range(n):
             count[(u[i] >> sh) & mask] += 1
         if n == 0 or count[(u[0] >> sh) & mask] == n:
@@ -78,7 +64,38 @@ def sorted_throats(key):  # pragma: no cover - compiled
     return idx
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
+def _incidence(conns, rank, n_pores):  # pragma: no cover - compiled
+    """Pore → incident throats as (neighbour pore, throat rank) int32 pairs, in
+    rows of fixed width (the largest degree) padded with neighbour −1; rank: (Nt,)
+    each throat's priority.  A row is one cache line, with no row pointer to fetch."""
+    nt = conns.shape[0]
+    deg = np.zeros(n_pores, dtype=np.int32)
+    width = 1
+    for t in range(nt):
+        for e in range(2):
+            p = conns[t, e]
+            deg[p] += 1
+            width = max(width, deg[p])
+    adj = np.empty((n_pores, width, 2), dtype=np.int32)
+    for p in range(n_pores):
+        deg[p] = 0
+        for k in range(width):
+            adj[p, k, 0] = -1
+    for t in range(nt):
+        a = conns[t, 0]
+        b = conns[t, 1]
+        r = rank[t]
+        adj[a, deg[a], 0] = b
+        adj[a, deg[a], 1] = r
+        deg[a] += 1
+        adj[b, deg[b], 0] = a
+        adj[b, deg[b], 1] = r
+        deg[b] += 1
+    return adj
+
+
+@njit(cache=True, nogil=True, inline="always")
 def _forward(perm, conns, n_pores, inlet):  # pragma: no cover - compiled
     """Invasion order from ``inlet``: (step (Np,) int32, −1 unreached; order (m,)
     int32; rank of the throat invaded at each step (m,), −1 for the inlet; the
@@ -129,8 +146,8 @@ def _forward(perm, conns, n_pores, inlet):  # pragma: no cover - compiled
             r = np.int64(adj[new, k, 1])
             if invaded[o] == 0:  # push r
                 n_in += 1
-                for _ in range(levels):
-                    w = off[_] + (r >> 6)
+                for lv in range(levels):
+                    w = off[lv] + (r >> 6)
                     was = words[w]
                     words[w] = was | (one << np.uint64(r & 63))
                     if was != 0:
@@ -138,8 +155,8 @@ def _forward(perm, conns, n_pores, inlet):  # pragma: no cover - compiled
                     r >>= 6
             else:  # both ends invaded now (this includes the throat just taken)
                 n_in -= 1
-                for _ in range(levels):
-                    w = off[_] + (r >> 6)
+                for lv in range(levels):
+                    w = off[lv] + (r >> 6)
                     words[w] &= ~(one << np.uint64(r & 63))
                     if words[w] != 0:
                         break
@@ -150,13 +167,15 @@ def _forward(perm, conns, n_pores, inlet):  # pragma: no cover - compiled
         for lv in range(levels - 1, -1, -1):
             r = (r << 6) | np.int64(trailing_zeros(words[off[lv] + r]))
         new = ends[r, 1] if invaded[ends[r, 0]] else ends[r, 0]
-    step = np.full(n_pores, -1, dtype=np.int32)
+    step = np.empty(n_pores, dtype=np.int32)
+    for p in range(n_pores):
+        step[p] = -1
     for s in range(m):
         step[order[s]] = s
     return step, order[:m], via[:m], adj
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def _root(parent, x):  # pragma: no cover - compiled
     while parent[x] != x:
         parent[x] = parent[parent[x]]
@@ -164,20 +183,21 @@ def _root(parent, x):  # pragma: no cover - compiled
     return x
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def _trapped(step, order, adj, outlets):  # pragma: no cover - compiled
     """Trapped pores: just before its step, the pore's defending cluster holds no
     outlet.  Outlets stay escape routes once invaded (as in OpenPNM)."""
     n = step.size
-    big = np.int32(n + 1)
-    rank = step.copy()
-    for p in range(n):
-        if outlets[p]:
-            rank[p] = big
-    parent = np.arange(n, dtype=np.int32)
-    size = np.ones(n, dtype=np.int32)
-    has_out = outlets.copy()
+    rank = np.empty(n, dtype=np.int32)  # outlets count as invaded last
+    parent = np.empty(n, dtype=np.int32)
+    size = np.empty(n, dtype=np.int32)
+    has_out = np.empty(n, dtype=np.bool_)
     trapped = np.zeros(n, dtype=np.bool_)
+    for p in range(n):
+        rank[p] = n + 1 if outlets[p] else step[p]
+        parent[p] = p
+        size[p] = 1
+        has_out[p] = outlets[p]
     for s in range(order.size - 1, 0, -1):
         p = order[s]
         if outlets[p]:
@@ -205,18 +225,20 @@ def _trapped(step, order, adj, outlets):  # pragma: no cover - compiled
 def invade(perm, entry, conns, n_pores, inlet, outlets, trapping):  # pragma: no cover
     """Invasion percolation with (optionally) trapping from one inlet pore.
 
-    perm: (Nt,) throats in invasion priority (:func:`sorted_throats` of the entry
-    pressures, or OpenPNM's argsort); entry: (Nt,) entry pressure, Pa; conns: (Nt, 2).  Returns
-    (pore_step (Np,) int64, −1 trapped or unreached; order (m,) int64, trapped
-    pores left out; entry pressure overcome at each step of order (m,), Pa;
-    trapped (Np,) bool).
+    perm: (Nt,) throats in invasion priority (:func:`sorted_throats` of the
+    entry pressures, or OpenPNM's argsort); entry: (Nt,) entry pressure, Pa;
+    conns: (Nt, 2).  Returns (pore_step (Np,) int64, −1 trapped or unreached;
+    order (m,) int64, trapped pores left out; entry pressure overcome at each
+    step of order (m,), Pa; trapped (Np,) bool).
     """
     step, order, via, adj = _forward(perm, conns, n_pores, inlet)
     if trapping:
         trapped = _trapped(step, order, adj, outlets)
     else:
         trapped = np.zeros(n_pores, dtype=np.bool_)
-    pore_step = np.full(n_pores, -1, dtype=np.int64)
+    pore_step = np.empty(n_pores, dtype=np.int64)
+    for p in range(n_pores):
+        pore_step[p] = -1
     kept = np.empty(order.size, dtype=np.int64)
     kept_entry = np.empty(order.size, dtype=np.float64)
     m = 0
