@@ -106,13 +106,10 @@ def _forward(perm, conns, n_pores, inlet):  # pragma: no cover - compiled
     find-min touch one word per level; each throat enters it at most once.
     """
     nt = perm.size
-    ends = np.empty((nt, 2), dtype=np.int32)
     rank = np.empty(nt, dtype=np.int32)
     for r in range(nt):
-        t = perm[r]
-        ends[r, 0] = conns[t, 0]
-        ends[r, 1] = conns[t, 1]
-        rank[t] = r
+        rank[perm[r]] = r
+    target = np.empty(nt, dtype=np.int32)  # by rank: the pore a frontier throat leads to
     adj = _incidence(conns, rank, n_pores)
     row = adj.shape[1]
     levels = 1
@@ -145,6 +142,7 @@ def _forward(perm, conns, n_pores, inlet):  # pragma: no cover - compiled
                 break
             r = np.int64(adj[new, k, 1])
             if invaded[o] == 0:  # push r
+                target[r] = o
                 n_in += 1
                 for lv in range(levels):
                     w = off[lv] + (r >> 6)
@@ -166,7 +164,7 @@ def _forward(perm, conns, n_pores, inlet):  # pragma: no cover - compiled
         r = np.int64(0)  # find-min; the loop above deletes it at the new pore
         for lv in range(levels - 1, -1, -1):
             r = (r << 6) | np.int64(trailing_zeros(words[off[lv] + r]))
-        new = ends[r, 1] if invaded[ends[r, 0]] else ends[r, 0]
+        new = target[r]
     step = np.empty(n_pores, dtype=np.int32)
     for p in range(n_pores):
         step[p] = -1
