@@ -24,41 +24,40 @@ NEG_ZERO = SIGN  # the bits of −0.0
 @njit(cache=True, nogil=True)
 def sorted_throats(key):  # pragma: no cover - compiled
     """Throat indices by ascending key, ties by index (−0.0 ties with +0.0): a
-    stable LSD radix sort (11-bit digits) of the keys' order-preserving uint64
-    images; (Nt,) int32."""
+    stable LSD radix sort (11-bit digits, all six histograms in one read) of the
+    keys' order-preserving uint64 images; (Nt,) int32."""
     n = key.size
     bits = key.view(np.uint64)
     u = np.empty(n, dtype=np.uint64)
     idx = np.empty(n, dtype=np.int32)
+    count = np.zeros((6, 2048), dtype=np.int64)
+    mask = np.uint64(2047)
     for i in range(n):
         b = bits[i]
         if b == NEG_ZERO:
             b = np.uint64(0)
-        u[i] = ~b if b & SIGN else b | SIGN
+        v = ~b if b & SIGN else b | SIGN
+        u[i] = v
         idx[i] = i
+        for d in range(6):
+            count[d, (v >> np.uint64(11 * d)) & mask] += 1
     u2 = np.empty(n, dtype=np.uint64)
     idx2 = np.empty(n, dtype=np.int32)
-    count = np.empty(2048, dtype=np.int64)
-    mask = np.uint64(2047)
-    for shift in range(0, 64, 11):
-        sh = np.uint64(shift)
-        for d in range(2048):
-            count[d] = 0
-        for i in range(n):
-            count[(u[i] >> sh) & mask] += 1
-        if n == 0 or count[(u[0] >> sh) & mask] == n:
+    for d in range(6):
+        sh = np.uint64(11 * d)
+        if n == 0 or count[d, (u[0] >> sh) & mask] == n:
             continue  # every key has this digit: the pass would not move anything
         total = 0
-        for d in range(2048):
-            c = count[d]
-            count[d] = total
+        for j in range(2048):
+            c = count[d, j]
+            count[d, j] = total
             total += c
         for i in range(n):
-            d = (u[i] >> sh) & mask
-            j = count[d]
-            count[d] = j + 1
-            u2[j] = u[i]
-            idx2[j] = idx[i]
+            j = (u[i] >> sh) & mask
+            k = count[d, j]
+            count[d, j] = k + 1
+            u2[k] = u[i]
+            idx2[k] = idx[i]
         u, u2 = u2, u
         idx, idx2 = idx2, idx
     return idx
