@@ -173,28 +173,30 @@ def _forward(perm, conns, n_pores, inlet):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _root(parent, x):  # pragma: no cover - compiled
-    while parent[x] != x:
-        parent[x] = parent[parent[x]]
-        x = parent[x]
+def _root(link, x):  # pragma: no cover - compiled
+    """Root of x's set, halving the path; link[x] ≥ 0 is a parent, < 0 a root."""
+    while link[x] >= 0:
+        up = link[x]
+        if link[up] >= 0:
+            link[x] = link[up]
+        x = up
     return x
 
 
 @njit(cache=True, nogil=True, inline="always")
 def _trapped(step, order, adj, outlets):  # pragma: no cover - compiled
     """Trapped pores: just before its step, the pore's defending cluster holds no
-    outlet.  Outlets stay escape routes once invaded (as in OpenPNM)."""
+    outlet.  Outlets stay escape routes once invaded (as in OpenPNM).
+
+    One int32 per pore for the union–find: a parent index, or at a root
+    −(2·size + holds an outlet)."""
     n = step.size
     rank = np.empty(n, dtype=np.int32)  # outlets count as invaded last
-    parent = np.empty(n, dtype=np.int32)
-    size = np.empty(n, dtype=np.int32)
-    has_out = np.empty(n, dtype=np.bool_)
+    link = np.empty(n, dtype=np.int32)
     trapped = np.zeros(n, dtype=np.bool_)
     for p in range(n):
         rank[p] = n + 1 if outlets[p] else step[p]
-        parent[p] = p
-        size[p] = 1
-        has_out[p] = outlets[p]
+        link[p] = -3 if outlets[p] else -2
     for s in range(order.size - 1, 0, -1):
         p = order[s]
         if outlets[p]:
@@ -205,15 +207,16 @@ def _trapped(step, order, adj, outlets):  # pragma: no cover - compiled
             if q < 0:
                 break
             if rank[q] > s:
-                rq = _root(parent, q)
+                rq = _root(link, q)
                 if rq != rp:
-                    if size[rq] < size[rp]:
+                    a = -link[rp]
+                    b = -link[rq]
+                    if b < a:
                         rq, rp = rp, rq
-                    parent[rp] = rq
-                    size[rq] += size[rp]
-                    has_out[rq] = has_out[rq] or has_out[rp]
+                    link[rq] = -(((a >> 1) + (b >> 1)) << 1 | ((a | b) & 1))
+                    link[rp] = rq
                     rp = rq
-        if not has_out[rp]:
+        if link[rp] & 1 == 0:  # −x is odd exactly when x is odd
             trapped[p] = True
     return trapped
 
