@@ -36,6 +36,7 @@ from numba import njit, types
 from numba.experimental import structref
 
 from ._cholesky import _numeric_left, solve_into
+from ._supernodal import numeric_super
 
 Array = np.ndarray
 
@@ -70,6 +71,13 @@ class Fac(NamedTuple):
     rk: Array
     rpos: Array
     scratch: Array
+    sn_ptr: Array  # supernodes and their update lists (see _supernodal)
+    up_ptr: Array
+    up_k: Array
+    up_a: Array
+    up_b: Array
+    relmap: Array  # (n,) scratch of the supernodal factorization
+    tmp: Array
 
 
 class Sol(NamedTuple):
@@ -136,6 +144,7 @@ FIELD_TYPES: dict[type, dict[str, Any]] = {
     Fac: dict(
         lo_p=_I1, lo_i=_I1, off_slot=_I1, diag_slot=_I1, inner=_I1, parent=_I1, lp=_I1,
         li=_I1, lx=_F1, perm=_I1, iperm=_I1, rp=_I1, rk=_I1, rpos=_I1, scratch=_F1,
+        sn_ptr=_I1, up_ptr=_I1, up_k=_I1, up_a=_I1, up_b=_I1, relmap=_I1, tmp=_F1,
     ),
     Sol: dict(
         W=_F2, G=_F2, ia_e=_I1, ja_e=_I1, kind_s=_I1, idx_s=_I1, cdel=_F1, slot_t=_I1,
@@ -185,7 +194,7 @@ def _dtype(t) -> tuple[np.dtype, int]:
 
 
 #: The fields the kernels write: the Python side reads them, so they must be shared.
-WRITTEN = {Net: (), Fac: ("lx", "scratch"), Sol: Sol._fields, St: St._fields}
+WRITTEN = {Net: (), Fac: ("lx", "scratch", "relmap", "tmp"), Sol: Sol._fields, St: St._fields}
 
 
 def struct(tup: NamedTuple) -> Struct:
@@ -219,6 +228,7 @@ M_EVENTS = 9  # events so far
 M_NBASE = 10  # menisci open in the base matrix
 M_DONE = 11  # slots whose column is computed (the rest wait for flush())
 M_NF = 12  # pores with valid rows of W (the "front")
+M_LEFT = 13  # 1: factorize with the left-looking column kernel (the oracle), 0: supernodal
 M_LEN = 14
 
 # fs (float64) indices
@@ -484,7 +494,13 @@ def factor(net, fac, sol, st, fs, meta):  # pragma: no cover - compiled
         lo_x[off_slot[s]] = -g_now[inner[s]]
     for k in range(n):
         lo_x[diag_slot[k]] = diag[perm[k]]
-    ok = _numeric_left(lo_p, lo_i, lo_x, lp, li, rp, rk, rpos, n, lx, scratch)
+    if meta[M_LEFT] == 1:
+        ok = _numeric_left(lo_p, lo_i, lo_x, lp, li, rp, rk, rpos, n, lx, scratch)
+    else:
+        ok = numeric_super(
+            lo_p, lo_i, lo_x, lp, li, fac.sn_ptr, fac.up_ptr, fac.up_k, fac.up_a, fac.up_b, lx,
+            fac.relmap, fac.tmp,
+        )  # fmt: skip
     if not ok:
         for k in range(n):
             scratch[k] = 0.0

@@ -52,12 +52,18 @@ class DynamicDrainage(Stepper):
         max_rank: int = 96,
         max_iterations: int = 200,
         conductance_tol: float = 0.0,
+        factorization: str = "supernodal",
     ) -> None:
         from . import _core as core
         from ._cholesky import LaplacianCholesky
+        from ._supernodal import supernodes
 
         if rate <= 0:
             raise CaseError(f"rate = {rate!r}: allowed range is (0, 1] m3_per_s")
+        if factorization not in ("supernodal", "left-looking"):
+            raise CaseError(
+                f"factorization = {factorization!r}: allowed are 'supernodal', 'left-looking'"
+            )
         self._core = core
         self.conductance_tol = float(conductance_tol)
         self.lagged_updates = 0
@@ -81,11 +87,14 @@ class DynamicDrainage(Stepper):
         )  # fmt: skip
 
         chol = LaplacianCholesky(conns, n, outlets, network.pressure_order)
+        sn = supernodes(chol._lp, chol._li, chol._parent)
         self._fac = core.Fac(
             lo_p=chol._lo_p, lo_i=chol._lo_i, off_slot=chol._lo_off_slot,
             diag_slot=chol._lo_diag_slot, inner=chol._inner, parent=chol._parent,
             lp=chol._lp, li=chol._li, lx=np.zeros(chol.nnz), perm=chol.perm,
             iperm=chol.iperm, rp=chol._rp, rk=chol._rk, rpos=chol._rpos, scratch=np.zeros(n),
+            sn_ptr=sn.sn_ptr, up_ptr=sn.up_ptr, up_k=sn.up_k, up_a=sn.up_a, up_b=sn.up_b,
+            relmap=np.zeros(n, dtype=np.int64), tmp=np.zeros(sn.tmp_size),
         )  # fmt: skip
         cap = int(max_rank)
         self._sol = core.Sol(
@@ -143,6 +152,7 @@ class DynamicDrainage(Stepper):
         self._meta = np.zeros(core.M_LEN, dtype=np.int64)
         self._meta[core.M_INLET] = network.inlet
         self._meta[core.M_MAXIT] = int(max_iterations)
+        self._meta[core.M_LEFT] = int(factorization == "left-looking")
         self._dvec = np.zeros(nt)
         self.pressure = np.zeros(n)
         self._pressure_buf = np.zeros(n)
