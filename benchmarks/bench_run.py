@@ -10,13 +10,24 @@ matrix (its Laplacian with the outlets held), timed in this process (best of 50)
 that ``wall / superlu`` compares runs on machines of other speeds or under other load
 (issue 14's goal: S17 at n = 50, exact every-event coupling, <= 220 units).
 
+With ``--baseline TREE`` (e.g. the main checkout) each case instead runs in child
+processes, alternating: this tree, then TREE, ``--pairs`` times; the table gives each
+tree's best wall time, their ratio, and whether max |u|, saturation and P_max agree
+within 1e-9 (relative) and the invasion order is the same.  The baseline's numba
+cache goes to a temporary folder (TREE is not written to).
+
     python benchmarks/bench_run.py [--cases S17 S48] [--n 50] [--tols 0 0.01]
+    python benchmarks/bench_run.py --cases S17 --tols 0 --baseline /work/main
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -41,6 +52,81 @@ def superlu_unit(case) -> float:
     return t
 
 
+ROOT = Path(__file__).resolve().parents[1]
+CHILD = """
+import hashlib, json, sys, time
+import numpy as np
+import hmpnm
+from hmpnm.case import paper
+cid, n, tol, repeat = sys.argv[1], int(sys.argv[2]), float(sys.argv[3]), int(sys.argv[4])
+hmpnm.run(paper(cid).replace(**{"network.n": 10}))
+case = paper(cid).replace(**{"network.n": n})
+hmpnm.run(case, conductance_tol=tol)
+best = float("inf")
+for _ in range(repeat):
+    t0 = time.perf_counter()
+    res = hmpnm.run(case, conductance_tol=tol)
+    best = min(best, time.perf_counter() - t0)
+s = res.summary
+order = np.asarray(res.outcome.invasion_event, dtype=np.int64)
+print(json.dumps({"wall_s": best, "events": s["events"], "flow_s": s["wall_time_s"]["flow"],
+    "mechanics_s": s["wall_time_s"]["mechanics"], "max_displacement_m": s["max_displacement_m"],
+    "saturation": s["saturation_at_breakthrough"], "P_max_Pa": s["P_max_Pa"],
+    "order_sha": hashlib.sha1(order.tobytes()).hexdigest()}))
+"""
+
+
+def in_child(tree: Path, args: list[str], cache: str | None) -> dict:
+    """Run CHILD with ``tree`` first on the path; its JSON line."""
+    env = {**os.environ, "PYTHONPATH": str(tree)}
+    if cache:
+        env["NUMBA_CACHE_DIR"] = cache
+    out = subprocess.run(
+        [sys.executable, "-c", CHILD, *args], env=env, capture_output=True, text=True, check=True
+    ).stdout
+    return json.loads(out.strip().splitlines()[-1])
+
+
+def compare(args) -> int:
+    """This tree against ``args.baseline`` in alternating child processes."""
+    rows = []
+    cache = tempfile.mkdtemp(prefix="bench_run_baseline_cache_")
+    for cid in args.cases:
+        for tol in args.tols:
+            child_args = [cid, str(args.n), str(tol), str(args.repeat)]
+            new, old = [], []
+            for _ in range(args.pairs):
+                new.append(in_child(ROOT, child_args, None))
+                old.append(in_child(args.baseline, child_args, cache))
+            a, b = min(new, key=lambda r: r["wall_s"]), min(old, key=lambda r: r["wall_s"])
+            rel = {
+                k: abs(a[k] - b[k]) / abs(b[k])
+                for k in ("max_displacement_m", "saturation", "P_max_Pa")
+            }
+            rows.append({
+                "case": cid, "n": args.n, "conductance_tol": tol, "events": a["events"],
+                "wall_s": a["wall_s"], "baseline_wall_s": b["wall_s"],
+                "ratio": a["wall_s"] / b["wall_s"],
+                "walls_s": " ".join(f"{r['wall_s']:.3f}" for r in new),
+                "baseline_walls_s": " ".join(f"{r['wall_s']:.3f}" for r in old),
+                "max_rel_diff": max(rel.values()),
+                "same_events": a["events"] == b["events"],
+                "same_order": a["order_sha"] == b["order_sha"],
+                "baseline": str(args.baseline), "load_average": os.getloadavg()[0],
+            })  # fmt: skip
+    write_rows(rows, args.out)
+    print(f"{'case':<5} {'tol':>6} {'events':>6} {'new s':>7} {'base s':>7} {'ratio':>6} "
+          f"{'max rel diff':>12} {'same order':>10}")  # fmt: skip
+    for r in rows:
+        print(
+            f"{r['case']:<5} {r['conductance_tol']:>6g} {r['events']:>6} {r['wall_s']:>7.3f} "
+            f"{r['baseline_wall_s']:>7.3f} {r['ratio']:>6.2f} {r['max_rel_diff']:>12.1e} "
+            f"{r['same_order']!s:>10}"
+        )
+    print(f"wrote {args.out}", file=sys.stderr)
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cases", nargs="+", default=["S17", "S48"])
@@ -50,7 +136,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--out", type=Path, default=Path(__file__).parent / "results" / "bench_run.csv"
     )
+    parser.add_argument("--baseline", type=Path, help="another tree to compare against")
+    parser.add_argument("--pairs", type=int, default=3, help="with --baseline")
     args = parser.parse_args(argv)
+    if args.baseline is not None:
+        return compare(args)
     rows = []
     for cid in args.cases:
         case = paper(cid).replace(**{"network.n": args.n})

@@ -126,6 +126,7 @@ class St(NamedTuple):
     in_a: Array  # (n,) bool: elimination-tree ancestors of the front
     in_f: Array  # (n,) bool: pore is on the front
     f_list: Array  # the front's pores, first meta[M_NF] entries
+    pend: Array  # front pores whose rows of W wait for flush(), first meta[M_NPEND]
 
 
 # -- the named tuples as compiled structs -----------------------------------------------
@@ -155,6 +156,7 @@ FIELD_TYPES: dict[type, dict[str, Any]] = {
         is_open=_B1, cand=_I1, cand_pos=_I1, entry=_F1, g_in=_F1, g_def=_F1, coef=_F1,
         yl=_F1, work=_F1, mark=_I1, path=_I1, col=_F1, inflow=_F1, queue=_I1,
         base_open=_B1, base_sign=_F1, base_list=_I1, in_a=_B1, in_f=_B1, f_list=_I1,
+        pend=_I1,
     ),
 }  # fmt: skip
 
@@ -229,7 +231,8 @@ M_NBASE = 10  # menisci open in the base matrix
 M_DONE = 11  # slots whose column is computed (the rest wait for flush())
 M_NF = 12  # pores with valid rows of W (the "front")
 M_LEFT = 13  # 1: factorize with the left-looking column kernel (the oracle), 0: supernodal
-M_LEN = 14
+M_NPEND = 14  # front pores whose rows of W are not computed yet (St.pend)
+M_LEN = 16
 
 # fs (float64) indices
 F_RATE = 0  # Q, m³/s
@@ -382,6 +385,25 @@ def ensure_front(q, net, fac, sol, st, meta):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
+def front_later(q, net, fac, st, meta):  # pragma: no cover - compiled
+    """As :func:`ensure_front`, but pore q's rows of W wait for the next
+    :func:`flush` (none are needed if the matrix is refactorized first)."""
+    in_a, in_f = st.in_a, st.in_f
+    if q >= net.outlets.size or in_f[q]:
+        return
+    in_f[q] = True
+    st.f_list[meta[M_NF]] = q
+    meta[M_NF] += 1
+    j = fac.iperm[q]
+    while j != -1 and not in_a[j]:
+        in_a[j] = True
+        j = fac.parent[j]
+    if meta[M_DONE] > 0:
+        st.pend[meta[M_NPEND]] = q
+        meta[M_NPEND] += 1
+
+
+@njit(cache=True)
 def full_solve(fac, b, n, out, work):  # pragma: no cover - compiled
     """out[:n] = B⁻¹ b in pore order; out[n] = 0."""
     solve_into(fac.lp, fac.li, fac.lx, fac.perm, fac.iperm, b, work, out)
@@ -427,6 +449,16 @@ def flush(net, fac, sol, st, meta):  # pragma: no cover - compiled
     n = net.outlets.size
     m0 = meta[M_DONE]
     m = meta[M_SLOTS]
+    for h in range(meta[M_NPEND]):  # rows of the columns computed before q joined
+        q = st.pend[h]
+        column(fac, q, n, n, work, path, in_a)
+        meta[M_COLUMNS] += 1
+        for s in range(m0):
+            v = work[iperm[ia_e[s]]] if ia_e[s] < n else 0.0
+            if ja_e[s] < n:
+                v -= work[iperm[ja_e[s]]]
+            W[q, s] = v
+    meta[M_NPEND] = 0
     if m <= m0:
         return
     nf = meta[M_NF]
@@ -515,6 +547,7 @@ def factor(net, fac, sol, st, fs, meta):  # pragma: no cover - compiled
         cdel[s] = 0.0
     meta[M_SLOTS] = 0
     meta[M_DONE] = 0
+    meta[M_NPEND] = 0
     meta[M_STATIC_OK] = 0
     meta[M_FACTORS] += 1
     # A new front: the inlet and the endpoints of every candidate meniscus.
@@ -840,11 +873,41 @@ def _cand_remove(t, cand, cand_pos, meta):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def invade(pore, net, fac, sol, st, fs, meta, m_coef):  # pragma: no cover - compiled
+def _locally_joined(free, k, net, st, meta, limit):  # pragma: no cover - compiled
+    """Whether free[1:k] are reached from free[0] within ``limit`` pores by a
+    breadth-first search over the pores neither invaded nor trapped."""
+    indptr, nbrs = net.indptr, net.nbrs
+    invaded, trapped, mark, queue = st.invaded, st.trapped, st.mark, st.queue
+    meta[M_STAMP] += 1
+    stamp = meta[M_STAMP]
+    queue[0] = free[0]
+    mark[free[0]] = stamp
+    head, tail, found = 0, 1, 1
+    while head < tail and head < limit:
+        p = queue[head]
+        head += 1
+        for kk in range(indptr[p], indptr[p + 1]):
+            q = nbrs[kk]
+            if invaded[q] or trapped[q] or mark[q] == stamp:
+                continue
+            mark[q] = stamp
+            queue[tail] = q
+            tail += 1
+            for f in range(1, k):
+                if free[f] == q:
+                    found += 1
+            if found == k:
+                return True
+    return False
+
+
+@njit(cache=True)
+def invade(pore, net, fac, sol, st, fs, meta, m_coef, field, have_field):  # pragma: no cover
     """Mark ``pore`` invaded; update menisci, conductances and trapping.
 
     Pressures of newly trapped pores are frozen from the interval's field
-    (coef with m_coef slots, read before any change).  Returns (ok, trapped)."""
+    (coef with m_coef slots, read before any change; ``field`` holds it already
+    when ``have_field``).  Returns (ok, trapped)."""
     indptr, nbrs, thr, outlets = net.indptr, net.nbrs, net.thr, net.outlets
     invaded, trapped, frozen, ground, g_now, is_open = (
         st.invaded,
@@ -875,6 +938,12 @@ def invade(pore, net, fac, sol, st, fs, meta, m_coef):  # pragma: no cover - com
                 free[nfree] = q
             nfree += 1
     new_trapped = np.empty(0, dtype=np.int64)
+    # The defending cluster the pore belonged to had an outlet other than the pore
+    # (else it would be trapped already, or this is breakthrough): if its free
+    # neighbours stay joined, nothing is cut off.  A small local search settles
+    # that for most events; the full searches below decide the rest.
+    if 2 <= nfree <= 4 and not outlets[pore] and _locally_joined(free, nfree, net, st, meta, 64):
+        nfree = 0
     if nfree >= 2:
         found = np.empty(n, dtype=np.int64)
         nfound = 0
@@ -912,8 +981,9 @@ def invade(pore, net, fac, sol, st, fs, meta, m_coef):  # pragma: no cover - com
         new_trapped = found[:nfound]
         n_trapped = nfound
         if nfound > 0:
-            field = np.zeros(n)
-            pressure_all(net, fac, sol, st, coef, m_coef, field, st.yl)
+            if not have_field:
+                field = np.zeros(n)
+                pressure_all(net, fac, sol, st, coef, m_coef, field, st.yl)
             for h in range(nfound):
                 frozen[found[h]] = field[found[h]]
     # Guess which new menisci open, from the interval's pressures (saves
@@ -921,18 +991,25 @@ def invade(pore, net, fac, sol, st, fs, meta, m_coef):  # pragma: no cover - com
     entry = st.entry
     # Once full, the pore joins the invading cluster: take the pressure of its
     # highest invaded neighbour.
+    # With the field at hand the new front pores need no rows of W yet.
     p_here = -np.inf
     for k in range(indptr[pore], indptr[pore + 1]):
         q = nbrs[k]
         if invaded[q] and q != pore:
-            p_here = max(p_here, pressure_at(q, sol, coef, m_coef, st.yl))
+            pq = field[q] if have_field else pressure_at(q, sol, coef, m_coef, st.yl)
+            p_here = max(p_here, pq)
     guess = np.zeros(4, dtype=np.bool_)
     g_k = 0
     for k in range(indptr[pore], indptr[pore + 1]):
         q = nbrs[k]
         if not invaded[q] and not trapped[q] and g_k < 4:
-            ensure_front(q, net, fac, sol, st, meta)
-            guess[g_k] = p_here - pressure_at(q, sol, coef, m_coef, st.yl) > entry[thr[k]]
+            if have_field:
+                front_later(q, net, fac, st, meta)
+                pq = field[q]
+            else:
+                ensure_front(q, net, fac, sol, st, meta)
+                pq = pressure_at(q, sol, coef, m_coef, st.yl)
+            guess[g_k] = p_here - pq > entry[thr[k]]
             g_k += 1
     g_k = 0
     for k in range(indptr[pore], indptr[pore + 1]):
@@ -1020,11 +1097,12 @@ def step(net, fac, sol, st, fs, meta, dvec, pressure, want_pressure):  # pragma:
         vol_in[p] += inflow[p] * dt
         inflow[p] = 0.0
     vol_in[best] = volume[best]
-    if want_pressure or outlets[best]:
+    have_field = want_pressure or outlets[best]
+    if have_field:
         pressure_all(net, fac, sol, st, coef, m, pressure, yl)
     fs[F_TIME] += dt
     meta[M_EVENTS] += 1
-    ok, n_trapped = invade(best, net, fac, sol, st, fs, meta, m)
+    ok, n_trapped = invade(best, net, fac, sol, st, fs, meta, m, pressure, have_field)
     if not ok:
         return NOT_SPD, best, dt, p_inlet, nfill, iters, n_trapped
     status = BREAKTHROUGH if outlets[best] else OK

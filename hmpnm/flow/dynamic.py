@@ -11,7 +11,7 @@ from numpy.typing import NDArray
 
 from ..errors import CaseError, FlowDidNotConverge
 from ..network import Network
-from ..physics.pore import conductance, entry_pressure
+from ..physics.pore import entry_pressure
 from .stepper import FlowEvent, Stepper
 
 FloatArray = NDArray[np.float64]
@@ -19,6 +19,11 @@ FloatArray = NDArray[np.float64]
 #: The dynamic engine resolves viscous pressure drops down to this fraction of the
 #: capillary entry pressures (double precision, with the solves' conditioning).
 RESOLVABLE_DROP = 1e-12
+
+
+def _pi_r4(r: FloatArray) -> FloatArray:
+    """π r⁴ as :func:`hmpnm.physics.pore.conductance` computes it (bitwise)."""
+    return np.pi * r**4
 
 
 class DynamicDrainage(Stepper):
@@ -138,6 +143,7 @@ class DynamicDrainage(Stepper):
             in_a=np.zeros(n, dtype=np.bool_),
             in_f=np.zeros(n, dtype=np.bool_),
             f_list=np.zeros(n, dtype=np.int64),
+            pend=np.zeros(n, dtype=np.int64),
         )
         # The compiled kernels take the same arrays as structs (one pointer each).
         self._k = tuple(core.struct(x) for x in (self._net, self._fac, self._sol, self._st))
@@ -165,6 +171,11 @@ class DynamicDrainage(Stepper):
         for k in range(indptr[inlet], indptr[inlet + 1]):
             if not self.invaded[nbrs[k]]:
                 core._cand_add(int(thr[k]), self._cand, self._cand_pos, self._meta)
+        # Denominators 8 μ L of physics.conductance, in its order of operations.
+        length = np.asarray(network.throat_length, dtype=float)
+        self._den_in = 8.0 * np.asarray(self.mu_in) * length
+        self._den_def = 8.0 * np.asarray(self.mu_def) * length
+        self._den_unit = 8.0 * np.asarray(1.0) * length
         self._set_geometry(network.throat_radius if radius is None else radius)
         self._fs[core.F_STAB] = float(np.median(self._g_def))
         # Below this the viscous pressure drops are lost in the round-off of the
@@ -188,10 +199,12 @@ class DynamicDrainage(Stepper):
         self.radius = r.copy()
         self._entry[:] = entry_pressure(r, self.gamma, self.theta)
         # Each fluid's own conductance(r, L, μ), not g_unit/μ: the low-Ca volume
-        # balance (test_volume_conserved_1e9) is that sensitive to rounding.
-        self._g_in[:] = net.throat_share * conductance(r, net.throat_length, self.mu_in)
-        self._g_def[:] = net.throat_share * conductance(r, net.throat_length, self.mu_def)
-        self._g_unit = conductance(r, net.throat_length, 1.0) if g_unit is None else g_unit
+        # balance (test_volume_conserved_1e9) is that sensitive to rounding.  The
+        # same operations as physics.conductance, with π r⁴ taken once.
+        pr4 = _pi_r4(r)
+        self._g_in[:] = net.throat_share * (pr4 / self._den_in)
+        self._g_def[:] = net.throat_share * (pr4 / self._den_def)
+        self._g_unit = pr4 / self._den_unit if g_unit is None else g_unit
         i, j = net.throat_conns[:, 0], net.throat_conns[:, 1]
         inv_i, inv_j = self.invaded[i], self.invaded[j]
         g = np.where(inv_i & inv_j, self._g_in, self._g_def)
@@ -209,7 +222,7 @@ class DynamicDrainage(Stepper):
         unless every one of them is within ``conductance_tol`` (relative) of the
         values last factorized, in which case those are kept (exact when 0)."""
         r = np.asarray(radius, dtype=float)
-        g = conductance(r, self.network.throat_length, 1.0)
+        g = _pi_r4(r) / self._den_unit
         if self.conductance_tol > 0.0:
             drift = float(np.max(np.abs(g / self._g_factorized - 1.0)))
             if drift <= self.conductance_tol:
