@@ -11,9 +11,16 @@ hmpnm against OpenPNM (the ``bench`` extra) in the same child process, warm,
 best of ``--ip-repeat``, with whether both give the same invaded order and
 trapped set; the child's peak RSS.
 
+``--partial N:EVENTS`` stops the coupled run at size N after EVENTS events (a
+run too long for the session): its row gives the wall time of those events, the
+time per event, and an estimate of the whole run (time per event of those
+events times the event count extrapolated from the full sizes' fit), marked
+"estimate"; the exponent is fitted over the full runs only.
+
 Prints a table and writes benchmarks/results/bench_growth.csv.
 
-    python benchmarks/bench_growth.py [--sizes 25 50 100 200] [--ip-n 1000] [--no-openpnm]
+    python benchmarks/bench_growth.py [--sizes 25 50 100 200] [--partial 200:2000]
+        [--ip-n 1000] [--no-openpnm]
 """
 
 from __future__ import annotations
@@ -32,19 +39,20 @@ from _common import best_of, write_rows
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def child_coupled(n: int, case_id: str) -> dict:
+def child_coupled(n: int, case_id: str, max_events: int = 0) -> dict:
     import hmpnm
     from hmpnm.case import paper
 
     hmpnm.run(paper(case_id).replace(**{"network.n": 10}))  # compile / load kernels
     case = paper(case_id).replace(**{"network.n": n})
     t0 = time.perf_counter()
-    res = hmpnm.run(case)
+    res = hmpnm.run(case, max_events=max_events or None)
     wall = time.perf_counter() - t0
     s = res.summary
     return {
         "wall_s": wall,
         "events": s["events"],
+        "breakthrough": s["breakthrough"],
         "flow_s": s["wall_time_s"]["flow"],
         "mechanics_s": s["wall_time_s"]["mechanics"],
         "max_displacement_m": s["max_displacement_m"],
@@ -107,7 +115,7 @@ def main(argv: list[str] | None = None) -> int:
     if argv[:1] == ["--child"]:
         kind = argv[1]
         if kind == "coupled":
-            r = child_coupled(int(argv[2]), argv[3])
+            r = child_coupled(int(argv[2]), argv[3], int(argv[4]))
         else:
             r = child_ip(int(argv[2]), int(argv[3]), argv[4] == "1")
         print(json.dumps(r))
@@ -115,6 +123,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--case", default="S17")
     parser.add_argument("--sizes", type=int, nargs="*", default=[25, 50, 100, 200])
+    parser.add_argument("--partial", nargs="*", default=[], help="N:EVENTS, see above")
     parser.add_argument("--ip-n", type=int, default=1000, help="0: skip")
     parser.add_argument("--ip-repeat", type=int, default=3)
     parser.add_argument("--no-openpnm", action="store_true")
@@ -122,19 +131,27 @@ def main(argv: list[str] | None = None) -> int:
         "--out", type=Path, default=Path(__file__).parent / "results" / "bench_growth.csv"
     )
     args = parser.parse_args(argv)
+    partial = {int(k): int(v) for k, v in (p.split(":") for p in args.partial)}
     rows = []
     for n in args.sizes:
-        r, rss = in_child(["coupled", str(n), args.case])
+        r, rss = in_child(["coupled", str(n), args.case, str(partial.get(n, 0))])
         rows.append({"benchmark": "coupled spring every-event", "case": args.case, "n": n,
-                     "pores": n * n, **r, "peak_rss_mib": rss})  # fmt: skip
+                     "pores": n * n, **r, "us_per_event": 1e6 * r["wall_s"] / r["events"],
+                     "partial": n in partial, "peak_rss_mib": rss})  # fmt: skip
         print(f"n={n}: {r['wall_s']:.2f} s, {r['events']} events, {rss:.0f} MiB", flush=True)
-    if len(rows) >= 2:
-        x = np.log([r["pores"] for r in rows])
-        y = np.log([r["wall_s"] for r in rows])
-        b = float(np.polyfit(x, y, 1)[0])
+    full = [r for r in rows if not r["partial"]]
+    if len(full) >= 2:
+        x = np.log([r["pores"] for r in full])
+        b = float(np.polyfit(x, np.log([r["wall_s"] for r in full]), 1)[0])
+        be, ae = np.polyfit(x, np.log([r["events"] for r in full]), 1)
         for r in rows:
             r["fitted_exponent"] = b
-        print(f"wall ∝ pores^{b:.2f}")
+            if r["partial"]:
+                events = float(np.exp(ae + be * np.log(r["pores"])))
+                r["estimate_events"] = round(events)
+                r["estimate_wall_s"] = r["wall_s"] / r["events"] * events
+                print(f"n={r['n']}: estimate {r['estimate_wall_s']:.0f} s for ~{events:.0f} events")
+        print(f"wall ∝ pores^{b:.2f} (full runs), events ∝ pores^{be:.2f}")
     if args.ip_n:
         with_op = "0" if args.no_openpnm else "1"
         r, rss = in_child(["ip", str(args.ip_n), str(args.ip_repeat), with_op])

@@ -62,15 +62,17 @@ cid, n, tol, repeat = sys.argv[1], int(sys.argv[2]), float(sys.argv[3]), int(sys
 hmpnm.run(paper(cid).replace(**{"network.n": 10}))
 case = paper(cid).replace(**{"network.n": n})
 hmpnm.run(case, conductance_tol=tol)
-best = float("inf")
+best = cpu = float("inf")
 for _ in range(repeat):
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     res = hmpnm.run(case, conductance_tol=tol)
     best = min(best, time.perf_counter() - t0)
+    cpu = min(cpu, time.process_time() - c0)
 s = res.summary
 order = np.asarray(res.outcome.invasion_event, dtype=np.int64)
-print(json.dumps({"wall_s": best, "events": s["events"], "flow_s": s["wall_time_s"]["flow"],
-    "mechanics_s": s["wall_time_s"]["mechanics"], "max_displacement_m": s["max_displacement_m"],
+print(json.dumps({"wall_s": best, "cpu_s": cpu, "events": s["events"],
+    "flow_s": s["wall_time_s"]["flow"], "mechanics_s": s["wall_time_s"]["mechanics"],
+    "max_displacement_m": s["max_displacement_m"],
     "saturation": s["saturation_at_breakthrough"], "P_max_Pa": s["P_max_Pa"],
     "order_sha": hashlib.sha1(order.tobytes()).hexdigest()}))
 """
@@ -107,6 +109,9 @@ def compare(args) -> int:
                 "case": cid, "n": args.n, "conductance_tol": tol, "events": a["events"],
                 "wall_s": a["wall_s"], "baseline_wall_s": b["wall_s"],
                 "ratio": a["wall_s"] / b["wall_s"],
+                "cpu_s": min(r["cpu_s"] for r in new),
+                "baseline_cpu_s": min(r["cpu_s"] for r in old),
+                "cpu_ratio": min(r["cpu_s"] for r in new) / min(r["cpu_s"] for r in old),
                 "walls_s": " ".join(f"{r['wall_s']:.3f}" for r in new),
                 "baseline_walls_s": " ".join(f"{r['wall_s']:.3f}" for r in old),
                 "max_rel_diff": max(rel.values()),
@@ -116,11 +121,12 @@ def compare(args) -> int:
             })  # fmt: skip
     write_rows(rows, args.out)
     print(f"{'case':<5} {'tol':>6} {'events':>6} {'new s':>7} {'base s':>7} {'ratio':>6} "
-          f"{'max rel diff':>12} {'same order':>10}")  # fmt: skip
+          f"{'cpu ratio':>9} {'max rel diff':>12} {'same order':>10}")  # fmt: skip
     for r in rows:
         print(
             f"{r['case']:<5} {r['conductance_tol']:>6g} {r['events']:>6} {r['wall_s']:>7.3f} "
-            f"{r['baseline_wall_s']:>7.3f} {r['ratio']:>6.2f} {r['max_rel_diff']:>12.1e} "
+            f"{r['baseline_wall_s']:>7.3f} {r['ratio']:>6.2f} {r['cpu_ratio']:>9.2f} "
+            f"{r['max_rel_diff']:>12.1e} "
             f"{r['same_order']!s:>10}"
         )
     print(f"wrote {args.out}", file=sys.stderr)
