@@ -176,6 +176,7 @@ class DynamicDrainage(Stepper):
         self._den_in = 8.0 * np.asarray(self.mu_in) * length
         self._den_def = 8.0 * np.asarray(self.mu_def) * length
         self._den_unit = 8.0 * np.asarray(1.0) * length
+        self._conn_i, self._conn_j = conns[:, 0].copy(), conns[:, 1].copy()
         self._set_geometry(network.throat_radius if radius is None else radius)
         self._fs[core.F_STAB] = float(np.median(self._g_def))
         # Below this the viscous pressure drops are lost in the round-off of the
@@ -191,9 +192,8 @@ class DynamicDrainage(Stepper):
         self._refactor()
 
     # -- geometry --------------------------------------------------------------------
-    def _set_geometry(self, radius: FloatArray, g_unit: FloatArray | None = None) -> None:
-        """Radii, entry pressures and conductances; ``g_unit`` (the conductance at
-        unit viscosity, kept to measure later drift) if the caller has it."""
+    def _set_geometry(self, radius: FloatArray, pr4: FloatArray | None = None) -> None:
+        """Radii, entry pressures and conductances; ``pr4`` (π r⁴) if the caller has it."""
         net = self.network
         r = np.asarray(radius, dtype=float)
         self.radius = r.copy()
@@ -201,12 +201,11 @@ class DynamicDrainage(Stepper):
         # Each fluid's own conductance(r, L, μ), not g_unit/μ: the low-Ca volume
         # balance (test_volume_conserved_1e9) is that sensitive to rounding.  The
         # same operations as physics.conductance, with π r⁴ taken once.
-        pr4 = _pi_r4(r)
+        pr4 = _pi_r4(r) if pr4 is None else pr4
         self._g_in[:] = net.throat_share * (pr4 / self._den_in)
         self._g_def[:] = net.throat_share * (pr4 / self._den_def)
-        self._g_unit = pr4 / self._den_unit if g_unit is None else g_unit
-        i, j = net.throat_conns[:, 0], net.throat_conns[:, 1]
-        inv_i, inv_j = self.invaded[i], self.invaded[j]
+        self._g_unit = pr4 / self._den_unit  # kept to measure later drift
+        inv_i, inv_j = self.invaded[self._conn_i], self.invaded[self._conn_j]
         g = np.where(inv_i & inv_j, self._g_in, self._g_def)
         men = inv_i ^ inv_j
         g[men] = np.where(self._is_open[men], self._g_in[men], 0.0)
@@ -222,16 +221,16 @@ class DynamicDrainage(Stepper):
         unless every one of them is within ``conductance_tol`` (relative) of the
         values last factorized, in which case those are kept (exact when 0)."""
         r = np.asarray(radius, dtype=float)
-        g = _pi_r4(r) / self._den_unit
+        pr4 = _pi_r4(r)
         if self.conductance_tol > 0.0:
-            drift = float(np.max(np.abs(g / self._g_factorized - 1.0)))
+            drift = float(np.max(np.abs(pr4 / self._den_unit / self._g_factorized - 1.0)))
             if drift <= self.conductance_tol:
                 self.radius = r.copy()
                 self._entry[:] = entry_pressure(r, self.gamma, self.theta)
                 self._meta[self._core.M_STATIC_OK] = 0
                 self.lagged_updates += 1
                 return
-        self._set_geometry(r, g)
+        self._set_geometry(r, pr4)
         self._refactor()
 
     def _refactor(self) -> None:
