@@ -245,6 +245,9 @@ F_LEN = 4
 THROAT = np.int64(0)
 PORE = np.int64(1)
 
+#: Pores the local trapping check of invade() visits before the full searches decide.
+LOCAL = np.int64(64)
+
 # step() status codes
 OK = 0
 BREAKTHROUGH = 1
@@ -942,7 +945,7 @@ def invade(pore, net, fac, sol, st, fs, meta, m_coef, field, have_field):  # pra
     # (else it would be trapped already, or this is breakthrough): if its free
     # neighbours stay joined, nothing is cut off.  A small local search settles
     # that for most events; the full searches below decide the rest.
-    if 2 <= nfree <= 4 and not outlets[pore] and _locally_joined(free, nfree, net, st, meta, 64):
+    if 2 <= nfree <= 4 and not outlets[pore] and _locally_joined(free, nfree, net, st, meta, LOCAL):
         nfree = 0
     if nfree >= 2:
         found = np.empty(n, dtype=np.int64)
