@@ -215,3 +215,19 @@ def test_deferred_front_rows_give_the_same_events_1e10():
     for ea, eb in zip(a, b, strict=True):
         assert ea.time == pytest.approx(eb.time, rel=1e-10, abs=0)
         assert ea.inlet_pressure == pytest.approx(eb.inlet_pressure, rel=1e-10, abs=0)
+
+
+def test_supernodal_factor_of_a_diagonal_matrix_is_its_square_root():
+    """No throat between two held pores: L is the diagonal's square root."""
+    lp = np.arange(5, dtype=np.int64)
+    li = np.arange(4, dtype=np.int64)
+    sn = supernodes(lp, li, -np.ones(4, dtype=np.int64))
+    assert sn.up_k.size == 0
+    d = np.array([4.0, 9.0, 2.0, 1.0])
+    lx = np.zeros(4)
+    ok = numeric_super(
+        lp, li, d, lp, li, sn.sn_ptr, sn.up_ptr, sn.up_k, sn.up_a, sn.up_b, lx,
+        np.zeros(4, dtype=np.int64), np.zeros(sn.tmp_size),
+    )  # fmt: skip
+    assert ok
+    assert np.array_equal(lx, np.sqrt(d))

@@ -54,6 +54,9 @@ def supernodes(lp: IntArray, li: IntArray, parent: IntArray) -> Supernodes:
     pos = np.arange(below.sum(), dtype=np.int64) - np.repeat(start, below) + np.repeat(ncols, below)
     rows = li[np.repeat(lp[first], below) + pos]
     target = sn_of[rows]
+    if rows.size == 0:  # a diagonal matrix: no supernode updates another
+        none = np.zeros(0, dtype=np.int64)
+        return Supernodes(sn_ptr, np.zeros(nsn + 1, dtype=np.int64), none, none, none, 1)
     # One update per (K, J) run: rows are sorted, so each J is one contiguous run.
     new = np.r_[True, (k_of[1:] != k_of[:-1]) | (target[1:] != target[:-1])]
     heads = np.flatnonzero(new)
