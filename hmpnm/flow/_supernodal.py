@@ -11,6 +11,10 @@ scattered write per entry, not one per entry and column of K), then is
 factorized densely in place.  The left-looking column kernel
 (``_cholesky._numeric_left``) is the oracle: same pattern, same matrix, the
 same factor to round-off.
+
+numba caches a caller with its callees compiled in, keyed on the caller's own
+file: after editing :func:`numeric_super`, clear the cache of ``_core`` (its
+``factor`` would otherwise keep the old code).
 """
 
 from __future__ import annotations
