@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .backends.base import Backend, PackSpec
-from .errors import CaseError
+from .errors import CaseError, MechanicsDidNotConverge
 from .network import Network
 from .physics.forces import force_matrix, throat_radii
 
@@ -98,6 +98,9 @@ class CoupledOutcome:
     """Some mechanics solve ended on an equilibrium that is not stable (backend
     "contact": a tangent stiffness that is not positive definite)."""
     unstable_at: list[dict[str, Any]] = field(default_factory=list)
+    limit_steps: list[int] = field(default_factory=list)
+    """Events whose mechanics solve stopped at a limit point (``converged`` False with
+    ``unstable``): the state kept is the last equilibrium, short of the full load."""
     coarse_steps: list[dict[str, Any]] = field(default_factory=list)
     final_every: int = 1
     breakthrough: bool = False
@@ -185,6 +188,13 @@ def couple(
                 forces = (fmat @ p).reshape(2, -1).T
                 backend.apply_forces(forces)
                 info = backend.solve()
+                if not info.converged:
+                    if not info.unstable:  # never a silent non-equilibrium state
+                        raise MechanicsDidNotConverge(
+                            f"{backend.name}: the mechanics solve at event {ev.index} did "
+                            f"not converge (residual {info.residual:.3g})"
+                        )
+                    out.limit_steps.append(int(ev.index))
                 x = backend.positions()
                 mech_wall = time.perf_counter() - t1
                 out.mechanics_s += mech_wall

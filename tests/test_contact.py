@@ -211,9 +211,10 @@ def test_jittered_frictionless_n12_is_unstable_frictional_is_not(friction, expec
 
 
 def test_starved_newton_raises_mechanics_did_not_converge():
-    """One Newton iteration and no halving cannot reach 1e-12·F0 under a 0.2·F0 load."""
+    """One Newton iteration, no halving and no relaxation fallback cannot reach
+    1e-12·F0 under a 0.2·F0 load."""
     net, spec = scene(8)
-    with get("contact")(max_newton=1, max_halvings=0, tol=1e-12) as be:
+    with get("contact")(max_newton=1, max_halvings=0, tol=1e-12, relax_steps=0) as be:
         be.build(spec)
         be.apply_forces(inlet_load(net, spec, 0.2))
         with pytest.raises(MechanicsDidNotConverge, match="force tolerance"):

@@ -40,7 +40,6 @@ from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 from scipy.spatial import cKDTree
 
 from ..errors import BackendError, MechanicsDidNotConverge
@@ -52,9 +51,10 @@ from .contact_law import (
     contact_state,
     residual_kernel,
 )
+from .contact_solve import ContactSolver
 
 
-class ContactBackend(Backend):
+class ContactBackend(ContactSolver, Backend):
     """Hertz–Mindlin grains with rotation, solved to equilibrium by Newton.
 
     Options: ``tol`` (force tolerance relative to F0: the largest unbalanced force or
@@ -62,8 +62,12 @@ class ContactBackend(Backend):
     1e-3), ``max_newton`` (iterations per sub-step, default 30), ``max_halvings``
     (default 14), ``max_set_change`` (contacts allowed to change between stick, slide
     and open in one sub-step, default 5 % of the contacts, at least 8),
-    ``refresh_every`` (solves between forced refactorizations, default 25),
-    ``pivot_tol`` (a pivot below this fraction of the largest counts as
+    ``refresh_every`` (solves between forced refactorizations, default 400; 0:
+    refactorize at every Newton iteration, exact Newton), ``slow`` (refactorize when
+    an iteration reduces the residual by less than this factor, default 0.1),
+    ``newton_tangent`` ("full", default, or "sym": the symmetric part only) and
+    ``newton_precision`` ("single", default, or "double") of the factor Newton
+    reuses, ``pivot_tol`` (a pivot below this fraction of the largest counts as
     non-positive, default 1e-10), ``skin`` (neighbour-list skin for new contacts, in
     radii, default 0.2).
     """
@@ -80,7 +84,19 @@ class ContactBackend(Backend):
         self.tol = tol * spec.confining_force
         self.max_newton = int(o.get("max_newton", 30))
         self.max_halvings = int(o.get("max_halvings", 14))
-        self.refresh_every = int(o.get("refresh_every", 25))
+        self.refresh_every = int(o.get("refresh_every", 400))
+        self.slow = float(o.get("slow", 0.1))
+        self.relax_steps = int(o.get("relax_steps", 400))
+        self.relax_move = float(o.get("relax_move", 3.0))
+        self.relax_min_c = float(o.get("relax_min_c", 1e-6))
+        self.relax_below = float(o.get("relax_below", 0.25))
+        self.tangent = str(o.get("newton_tangent", "full"))
+        self.precision = str(o.get("newton_precision", "single"))
+        if self.tangent not in ("full", "sym") or self.precision not in ("single", "double"):
+            raise BackendError(
+                f"contact: newton_tangent = {self.tangent!r}, newton_precision = "
+                f"{self.precision!r}: allowed 'full' | 'sym' and 'single' | 'double'"
+            )
         self.pivot_tol = float(o.get("pivot_tol", 1e-10))
         a = spec.radius
         self.a = a
@@ -129,12 +145,17 @@ class ContactBackend(Backend):
         d = self._x[self._cj] - self._x[self._ci]
         return d, self._phi[self._ci] + self._phi[self._cj], self._s.copy()
 
-    def _state(self, x, phi, refs, tangent):
+    def _refs_at(self, x, phi, s):
+        """References at (x, phi) with history s (new contacts appended with s = 0)."""
+        s_full = np.r_[s, np.zeros(len(self._ci) - len(s))]
+        return x[self._cj] - x[self._ci], phi[self._ci] + phi[self._cj], s_full
+
+    def _state(self, x, phi, refs, tangent, elastic=False):
         d_ref, phi_ref, s_ref = refs
         return contact_state(
             x, phi, self._ci, self._cj, d_ref, phi_ref, s_ref,
             radius=self.a, modulus=self.spec.effective_modulus, shear_modulus=self.gstar,
-            friction=self.mu, tangent=tangent,
+            friction=self.mu, tangent=tangent, elastic=elastic,
         )  # fmt: skip
 
     def _eval(self, x, phi, refs, load):
@@ -159,70 +180,19 @@ class ContactBackend(Backend):
         n = 3 * self.nq
         return sp.csr_matrix((vals, (rows, cols)), shape=(n, n))
 
-    def _factor(self, x, phi, refs, full: bool = False):
-        """Factorize the free DOFs' tangent at (x, phi).  The symmetric part is
-        factorized with diagonal pivots only (an LDLᵀ: its pivot signs are the
-        inertia); with ``full`` the whole (non-symmetric) tangent is factorized too
-        and serves Newton."""
-        st = self._state(x, phi, refs, tangent=True)
-        ci, cj = self._ci, self._cj
-        cdofs = np.column_stack([3 * ci, 3 * ci + 1, 3 * ci + 2, 3 * cj, 3 * cj + 1, 3 * cj + 2])
-        rows = np.repeat(cdofs, 6, axis=1).ravel()
-        cols = np.tile(cdofs, (1, 6)).ravel()
-        vals = -st["J"].ravel()
-        ndof = 3 * self.nq
-        diag = np.bincount(rows[rows == cols], weights=vals[rows == cols], minlength=ndof)
-        dofs = np.flatnonzero(self._free & (np.abs(diag) > 1e-12 * self._kn0))
-        red = np.full(ndof, -1, dtype=np.int64)
-        red[dofs] = np.arange(len(dofs))
-        rr, cc = red[rows], red[cols]
-        keep = (rr >= 0) & (cc >= 0)
-        rr, cc, vv = rr[keep], cc[keep], vals[keep]
-        nd = len(dofs)
-        k = sp.csc_matrix((vv, (rr, cc)), shape=(nd, nd))
-        sym = sp.csc_matrix((np.r_[vv, vv] * 0.5, (np.r_[rr, cc], np.r_[cc, rr])), shape=(nd, nd))
-        lu_s = None
-        n_neg, diag_ok = 1, True
-        try:
-            lu_s = spla.splu(
-                sym, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                options={"SymmetricMode": True},
-            )  # fmt: skip
-            piv = lu_s.U.diagonal()
-            diag_ok = bool(np.array_equal(lu_s.perm_r, lu_s.perm_c))
-            scale = float(np.abs(piv).max()) if piv.size else 1.0
-            n_neg = int(np.count_nonzero(piv <= self.pivot_tol * scale))
-        except RuntimeError:  # an exactly zero pivot: singular, not positive definite
-            pass
-        if not diag_ok:
-            # SuperLU pivoted off the diagonal: count negative eigenvalues instead.
-            # (the 6 eigenvalues nearest a small negative shift: a lower bound on the count)
-            w = spla.eigsh(
-                sym, k=min(6, sym.shape[0] - 1), sigma=-1e-3 * self._kn0, which="LM",
-                return_eigenvectors=False,
-            )  # fmt: skip
-            n_neg = int(np.count_nonzero(w <= self.pivot_tol * self._kn0))
-        # the diagonally pivoted factor serves Newton only where it is safe (positive
-        # definite); elsewhere SuperLU with its own pivoting
-        lu = lu_s if n_neg == 0 else None
-        if full or lu is None or not diag_ok:
-            try:
-                lu = spla.splu(k, permc_spec="MMD_AT_PLUS_A")
-            except RuntimeError:
-                reg = sp.identity(len(dofs), format="csc") * (1e-9 * self._kn0)
-                lu = spla.splu((k + reg).tocsc(), permc_spec="MMD_AT_PLUS_A")
-        self._lu, self._lu_dofs, self._lu_age, self._lu_full = lu, dofs, 0, full
-        self._lu_status = st["status"].copy()
-        self._n_neg = n_neg
-        self.factorizations += 1
-
     def _newton(self, load, refs, x, phi):
         """Newton to equilibrium under ``load`` from (x, phi); returns (ok, x, phi,
-        status, s, overlap, iterations, residual)."""
+        status, s, overlap, iterations, residual).  A factorization is reused while
+        the residual falls by the factor ``slow`` per iteration (modified Newton); with
+        ``refresh_every`` = 0 every iteration refactorizes (exact Newton, the oracle).
+        A tangent refreshed because contacts changed between stick, slide and open does
+        not count as a failure (stick/slide ties at the Coulomb cap flip from one
+        iteration to the next while Newton converges); four slow fresh tangents, or 15
+        factorizations in all, do."""
         res_prev = np.inf
         free = self._free
         fresh = False
-        n_fresh = 0
+        n_slow, n_fresh = 0, 0
         r, status, s_new, hmax = self._eval(x, phi, refs, load)
         res = np.inf
         res_first = float(np.abs(r[free]).max()) if free.any() else 0.0
@@ -232,9 +202,11 @@ class ContactBackend(Backend):
                 return False, x, phi, status, s_new, hmax, it, res
             if res < self.tol:
                 return True, x, phi, status, s_new, hmax, it - 1, res
-            slow = res > 0.3 * res_prev
-            if self._lu is None or slow or not np.array_equal(status, self._lu_status):
-                if n_fresh >= 4 or res > 1e3 * res_first:
+            slow = res > self.slow * res_prev
+            exact = self.refresh_every == 0 and not (slow and fresh)
+            if exact or self._lu is None or slow or not np.array_equal(status, self._lu_status):
+                n_slow += bool(slow and fresh)
+                if ((n_slow >= 4 or n_fresh >= 15) and not exact) or res > 1e3 * res_first:
                     # still slow (or diverging) on fresh tangents: let the load step halve
                     return False, x, phi, status, s_new, hmax, it, res
                 # a fresh symmetric factorization; if even that converges slowly, the
@@ -243,8 +215,10 @@ class ContactBackend(Backend):
                 fresh = True
                 n_fresh += 1
             res_prev = res
+            dofs = self._lu_dofs
+            rhs = r[dofs]
             dq = np.zeros(3 * self.nq)
-            dq[self._lu_dofs] = self._lu.solve(r[self._lu_dofs])
+            dq[dofs] = self._lu.solve(rhs.astype(self._lu.L.dtype, copy=False))
             step = float(np.abs(dq).max())
             if not np.isfinite(step):
                 return False, x, phi, status, s_new, hmax, it, res
@@ -308,7 +282,8 @@ class ContactBackend(Backend):
         # at a limit point already (an earlier solve found no equilibrium further on):
         # fewer halvings before saying so again
         min_dlam = 2.0 ** -(min(self.max_halvings, 3) if self._at_limit else self.max_halvings)
-        iters, substeps, halvings, res = 0, 0, 0, 0.0
+        iters, substeps, halvings, relaxed, res = 0, 0, 0, 0, 0.0
+        tried_relax = False
         gained_before = len(self._gained)
         x0_solve = self._x.copy()
         hmax = 0.0
@@ -338,6 +313,37 @@ class ContactBackend(Backend):
                 substeps += 1
                 dlam = min(1.0 - lam, 2.0 * dlam) if lam < 1.0 else dlam
                 continue
+            relax_now = dlam <= max(self.relax_below, min_dlam)
+            if not ok and not tried_relax and relax_now and self.relax_steps > 0:
+                # Newton stalls on a small load step (stick/slide/open flipping, a grain
+                # the fluid pushes off its contacts): follow the pack's yielding by
+                # pseudo-transient continuation to the whole remaining load
+                tried_relax = True
+                load = f_new
+                ok, x, phi, status, s_new, hmax, it, res = self._relax(
+                    load, refs, self._x, self._phi
+                )
+                iters += it
+                relaxed += 1
+                if ok:
+                    self._x, self._phi, self._s, self._status = x, phi, s_new, status
+                    lam = 1.0
+                    substeps += 1
+                    continue
+                moved = float(np.hypot(*(x - self._x).T).max())
+                if np.isfinite(res) and np.isfinite(moved):
+                    # the relaxation did not settle (relax_steps pseudo-time steps, or a
+                    # grain went relax_move radii): under this load the pack keeps
+                    # moving, as DEM's rearranging packs do: a limit point; the state
+                    # kept is the last equilibrium reached
+                    limit = f_old + lam * (f_new - f_old)
+                    self._f_old = limit
+                    self._at_limit = True
+                    return self._info(
+                        t0, x0_solve, gained_before, iters, substeps, halvings, res, hmax,
+                        converged=False, unstable=True, load_fraction=lam, non_positive=0,
+                        relaxed=relaxed, flowed=moved / self.a,
+                    )  # fmt: skip
             halvings += 1
             self._lu = None
             if dlam <= min_dlam:
@@ -354,7 +360,7 @@ class ContactBackend(Backend):
                     return self._info(
                         t0, x0_solve, gained_before, iters, substeps, halvings, res, hmax,
                         converged=False, unstable=True, load_fraction=lam,
-                        non_positive=max(n_neg_try, self._n_neg),
+                        non_positive=max(n_neg_try, self._n_neg), relaxed=relaxed,
                     )  # fmt: skip
                 raise MechanicsDidNotConverge(
                     f"contact: Newton did not reach the force tolerance {self.tol:.3g} N "
@@ -374,12 +380,12 @@ class ContactBackend(Backend):
         return self._info(
             t0, x0_solve, gained_before, iters, substeps, halvings, res, hmax,
             converged=True, unstable=self._n_neg > 0, load_fraction=1.0,
-            non_positive=self._n_neg,
+            non_positive=self._n_neg, relaxed=relaxed,
         )  # fmt: skip
 
     def _info(
         self, t0, x0_solve, gained_before, iters, substeps, halvings, res, hmax, *,
-        converged, unstable, load_fraction, non_positive,
+        converged, unstable, load_fraction, non_positive, relaxed=0, flowed=0.0,
     ) -> SolveInfo:  # fmt: skip
         open_lat = int(np.count_nonzero(self._lattice & (self._status == OPEN)))
         gained = len(self._gained) - gained_before
@@ -393,6 +399,7 @@ class ContactBackend(Backend):
             "max_jump_m": float(np.hypot(*(self._x - x0_solve).T).max()),
             "non_positive_pivots": non_positive,
             "load_fraction": load_fraction,
+            "relaxations": relaxed,
         }
         if gained:
             details["rearranged"] = {
@@ -405,6 +412,7 @@ class ContactBackend(Backend):
                 "non_positive_pivots": non_positive,
                 "load_fraction": load_fraction,
                 "limit_point": not converged,
+                "relaxation_moved_radii": flowed,
             }
         return SolveInfo(
             converged=converged,

@@ -28,6 +28,7 @@ def contact_state(
     shear_modulus: float,
     friction: float,
     tangent: bool,
+    elastic: bool = False,
 ) -> dict[str, Any]:
     """Forces (and optionally the 6×6 tangent blocks) of every contact.
 
@@ -36,7 +37,8 @@ def contact_state(
     committed state.  Returns Fn, Ft (N), s (the history to commit), status
     (OPEN/STICK/SLIDE), overlap (m), n, t, and with ``tangent`` J (Nc, 6, 6): the
     derivative of the generalized contact forces (f_i, −Ft, f_j, −Ft) on DOFs
-    (x_i, y_i, φ_i, x_j, y_j, φ_j)."""
+    (x_i, y_i, φ_i, x_j, y_j, φ_j); with ``elastic`` sliding contacts take the
+    sticking tangent (kt at their capped history) instead."""
     a = radius
     d = x[cj] - x[ci]
     length = np.hypot(d[:, 0], d[:, 1])
@@ -76,12 +78,14 @@ def contact_state(
     }
     if not tangent:
         return out
-    stick = closed & ~slide & (friction > 0.0)
+    stick = closed & (friction > 0.0) & (~slide | elastic)
+    if elastic:
+        slide = np.zeros_like(slide)
     # dFt/dd (g) and dFt/dφ (hφ); stick: Ft = −kt s, slide: Ft = −μ σ Fn.
     with np.errstate(divide="ignore", invalid="ignore"):
         dkt = np.where(closed, 0.5 * kt / np.maximum(delta, 1e-300), 0.0)  # dkt/dδ
     fac = 1.0 - np.einsum("ij,ij->i", dd, nrm) / length
-    g_stick = (dkt * s_trial)[:, None] * nrm - (kt * fac)[:, None] * tng
+    g_stick = (dkt * s_new)[:, None] * nrm - (kt * fac)[:, None] * tng
     g_slide = (friction * sig * kn)[:, None] * nrm
     g = np.where(stick[:, None], g_stick, np.where(slide[:, None], g_slide, 0.0))
     h_phi = np.where(stick, kt, 0.0)

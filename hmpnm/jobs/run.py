@@ -284,6 +284,10 @@ def summarize(
         "rearranged_at": outcome.rearranged_at,
         "unstable": bool(outcome.unstable),
         "unstable_at": outcome.unstable_at,
+        # Coupling steps whose mechanics stopped at a limit point (no equilibrium
+        # under the full load: the state kept is the last equilibrium reached).
+        "mechanics_limit_steps": len(outcome.limit_steps),
+        "mechanics_limit_events": outcome.limit_steps[:50],
         # Coupling steps that changed a throat radius by more than the bound: the
         # interval was too coarse there (and was halved, down to every event).
         "coupling_too_coarse": bool(outcome.coarse_steps and case.run.coupling_every > 1),

@@ -1,0 +1,181 @@
+"""The contact backend's linear algebra (MODEL.md §11): the free DOFs' tangent, its
+factorization for Newton with the stability verdict, and the pseudo-transient
+relaxation that takes over where Newton stalls.  A mixin of
+:class:`~hmpnm.backends.contact.ContactBackend` (it uses that class's state)."""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from .contact_law import SLIDE
+
+
+class ContactSolver:
+    """Tangent assembly, factorization and relaxation of :class:`ContactBackend`."""
+
+    def _assemble(self, x, phi, refs, elastic: bool = False, all_free: bool = False):
+        """The free DOFs' tangent K = −∂f/∂q at (x, phi) as CSC, with the DOFs it
+        keeps (free and with a non-zero diagonal).  With ``elastic`` sliding contacts
+        take their sticking tangent (the elastic comparison pack, for stability); with
+        ``all_free`` every free DOF is kept (a shifted matrix is regular anyway)."""
+        st = self._state(x, phi, refs, tangent=True, elastic=elastic)
+        ci, cj = self._ci, self._cj
+        cdofs = np.column_stack([3 * ci, 3 * ci + 1, 3 * ci + 2, 3 * cj, 3 * cj + 1, 3 * cj + 2])
+        rows = np.repeat(cdofs, 6, axis=1).ravel()
+        cols = np.tile(cdofs, (1, 6)).ravel()
+        vals = -st["J"].ravel()
+        ndof = 3 * self.nq
+        diag = np.bincount(rows[rows == cols], weights=vals[rows == cols], minlength=ndof)
+        dofs = np.flatnonzero(self._free & (all_free | (np.abs(diag) > 1e-12 * self._kn0)))
+        red = np.full(ndof, -1, dtype=np.int64)
+        red[dofs] = np.arange(len(dofs))
+        rr, cc = red[rows], red[cols]
+        keep = (rr >= 0) & (cc >= 0)
+        rr, cc, vv = rr[keep], cc[keep], vals[keep]
+        nd = len(dofs)
+        k = sp.csc_matrix((vv, (rr, cc)), shape=(nd, nd))
+        return k, dofs, st
+
+    def _factor(self, x, phi, refs, full: bool = False):
+        """Factorize the free DOFs' tangent at (x, phi) for Newton, and judge the
+        stability there: the symmetric part of the elastic comparison tangent
+        (sliding contacts sticking: a sliding contact's non-associated tangent has an
+        indefinite symmetric part that is no loss of stability) is factorized with
+        diagonal pivots only (an LDLᵀ: its pivot signs are the inertia); with ``full``
+        the whole tangent is factorized with SuperLU's pivoting."""
+        k, dofs, st = self._assemble(x, phi, refs)
+        ke = k
+        if np.any(st["status"] == SLIDE):
+            ke, dofs_e, _ = self._assemble(x, phi, refs, elastic=True)
+            if not np.array_equal(dofs_e, dofs):  # (a DOF only sliding contacts hold)
+                ke = k
+        sym = ((ke + ke.T) * 0.5).tocsc()
+        lu_s = None
+        n_neg, diag_ok = 1, True
+        try:
+            lu_s = spla.splu(
+                sym, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                options={"SymmetricMode": True},
+            )  # fmt: skip
+            piv = lu_s.U.diagonal()
+            diag_ok = bool(np.array_equal(lu_s.perm_r, lu_s.perm_c))
+            scale = float(np.abs(piv).max()) if piv.size else 1.0
+            n_neg = int(np.count_nonzero(piv <= self.pivot_tol * scale))
+        except RuntimeError:  # an exactly zero pivot: singular, not positive definite
+            pass
+        if not diag_ok:
+            # SuperLU pivoted off the diagonal: count negative eigenvalues instead.
+            # (the 6 eigenvalues nearest a small negative shift: a lower bound on the count)
+            w = spla.eigsh(
+                sym, k=min(6, sym.shape[0] - 1), sigma=-1e-3 * self._kn0, which="LM",
+                return_eigenvectors=False,
+            )  # fmt: skip
+            n_neg = int(np.count_nonzero(w <= self.pivot_tol * self._kn0))
+        # The factor Newton uses.  Where the pack is positive definite: the whole
+        # tangent (exact Newton steps; the symmetric part alone converges ~4x slower),
+        # diagonally pivoted in the symmetric part's ordering, in single precision by
+        # default (a reused factor is an approximate tangent anyway; its 1e-4 relative
+        # error is below the staleness, and single-precision solves are ~1.4x faster).
+        # Elsewhere SuperLU's own pivoting, in double precision.
+        lu = None
+        if n_neg == 0 and diag_ok and not full:
+            single = self.precision == "single"
+            tangent = (k if self.tangent == "full" else ((k + k.T) * 0.5).tocsc()).astype(
+                np.float32 if single else np.float64
+            )
+            if self.tangent == "sym" and not single and ke is k:
+                lu = lu_s
+            else:
+                try:
+                    lu = spla.splu(
+                        tangent, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                        options={"SymmetricMode": True},
+                    )  # fmt: skip
+                except RuntimeError:
+                    lu = lu_s
+        if lu is None:
+            try:
+                lu = spla.splu(k, permc_spec="MMD_AT_PLUS_A")
+            except RuntimeError:
+                reg = sp.identity(len(dofs), format="csc") * (1e-9 * self._kn0)
+                lu = spla.splu((k + reg).tocsc(), permc_spec="MMD_AT_PLUS_A")
+        self._lu, self._lu_dofs, self._lu_age, self._lu_full = lu, dofs, 0, full
+        self._lu_status = st["status"].copy()
+        self._n_neg = n_neg
+        self.factorizations += 1
+
+    def _relax(self, load, refs, x, phi):
+        """Pseudo-transient continuation (a viscous pseudo-dynamics, as the DEM
+        engines' damping, stepped implicitly): (K + c·kn0·I) Δq = r with c following
+        the residual (switched evolution relaxation, c ← c·res/res_prev), so it ends
+        in Newton near the equilibrium.  The fallback where Newton stalls at a tiny
+        load step (stick/slide/open flipping, a grain held by nothing but the fluid):
+        it follows the way the pack yields to the first state in equilibrium, or stops
+        when a grain has moved ``relax_move`` radii (the pack flows: no equilibrium
+        near).  Returns what :meth:`_newton` does."""
+        free = self._free
+        c, res_prev = 1.0, np.inf
+        lu, c_f, age, nc, dofs = None, 1.0, 0, len(self._ci), self._lu_dofs
+        try_below = 1e-1 * self.spec.confining_force
+        x0 = x
+        r, status, s_new, hmax = self._eval(x, phi, refs, load)
+        res = float(np.abs(r[free]).max())
+        for it in range(1, self.relax_steps + 1):
+            if not np.isfinite(res):
+                break
+            if res < self.tol:
+                self._lu = None
+                return True, x, phi, status, s_new, hmax, it - 1, res
+            if res < 0.1 * try_below:
+                # near an equilibrium stick/slide chatter can stall the path-following
+                # steps: Newton from here, the history frozen at this state
+                try_below = res
+                self._lu = None
+                out = self._newton(load, refs, x, phi)
+                if out[0]:
+                    self._lu = None
+                    return (*out[:6], it + out[6], out[7])
+            if np.isfinite(res_prev):
+                c = float(np.clip(c * res / res_prev, self.relax_min_c, 1e3))
+            grew = res > res_prev
+            res_prev = res
+            # a factorization serves a few steps while the shift stays within 2x of it
+            if lu is None or grew or age >= 8 or not 0.5 < c / c_f < 2.0 or len(self._ci) != nc:
+                k, dofs, _ = self._assemble(x, phi, refs, all_free=True)
+                shift = sp.identity(len(dofs), format="csc") * (c * self._kn0)
+                self.factorizations += 1
+                try:
+                    lu = spla.splu(
+                        (k + shift).tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                        options={"SymmetricMode": True},
+                    )  # fmt: skip
+                except RuntimeError:
+                    lu = None
+                    c *= 10.0
+                    continue
+                c_f, age, nc = c, 0, len(self._ci)
+            age += 1
+            dq = np.zeros(3 * self.nq)
+            dq[dofs] = lu.solve(r[dofs])
+            step = float(np.abs(dq).max())
+            if not np.isfinite(step):
+                break
+            if step > 0.05 * self.a:
+                dq *= 0.05 * self.a / step
+            dq = dq.reshape(-1, 3)
+            x = x + dq[:, 0:2]
+            phi = phi + dq[:, 2]
+            r, status, s_new, hmax = self._eval(x, phi, refs, load)
+            # friction follows the pseudo-time path: the history is committed at every
+            # step (dissipative, as in the DEM engines), so the relaxation settles
+            if self._add_new_contacts(x):  # a grain met a new neighbour on its way
+                self._s = np.r_[self._s, np.zeros(len(self._ci) - len(self._s))]
+                r, status, s_new, hmax = self._eval(x, phi, self._refs_at(x, phi, s_new), load)
+            refs = (x[self._cj] - x[self._ci], phi[self._ci] + phi[self._cj], s_new.copy())
+            res = float(np.abs(r[free]).max())
+            if float(np.hypot(*(x - x0).T).max()) > self.relax_move * self.a:
+                break
+        self._lu = None
+        return False, x, phi, status, s_new, hmax, self.relax_steps, res
