@@ -3,11 +3,19 @@ versions of hmpnm's fast paths.  Nothing in hmpnm's production code imports this
 
 - :class:`ReferenceDrainage`: the dynamic drainage engine with SciPy solves.
 - :func:`solve_chains_reference`: the spring backend's Hertz chains, vectorized.
+- :data:`CONTACT_EXACT_NEWTON`, :data:`CONTACT_PREVIOUS`: the contact backend's
+  exact-Newton and first-landed solver paths, as backend options.
 """
 
 from __future__ import annotations
 
+from .contact import CONTACT_EXACT_NEWTON, CONTACT_PREVIOUS
 from .drainage import ReferenceDrainage
 from .springs import solve_chains_reference
 
-__all__ = ["ReferenceDrainage", "solve_chains_reference"]
+__all__ = [
+    "CONTACT_EXACT_NEWTON",
+    "CONTACT_PREVIOUS",
+    "ReferenceDrainage",
+    "solve_chains_reference",
+]

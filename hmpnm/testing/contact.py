@@ -1,0 +1,21 @@
+"""Oracle options of the contact backend: its solver paths kept for comparison."""
+
+from __future__ import annotations
+
+from typing import Any
+
+#: Exact Newton: the full tangent refactorized at every iteration, in double precision.
+CONTACT_EXACT_NEWTON: dict[str, Any] = {
+    "refresh_every": 0,
+    "newton_tangent": "full",
+    "newton_precision": "double",
+}
+
+#: The solver as first landed: the symmetric part of the tangent refactorized every 25
+#: solves or when an iteration reduced the residual by less than 0.3, double precision.
+CONTACT_PREVIOUS: dict[str, Any] = {
+    "refresh_every": 25,
+    "slow": 0.3,
+    "newton_tangent": "sym",
+    "newton_precision": "double",
+}

@@ -1,0 +1,141 @@
+"""The contact backend's solver paths (MODEL.md §11): the reused-factor Newton against
+exact Newton, the relaxation where Newton stalls, and the coupling loop's reading of
+an unconverged solve.  Tolerances stated in each test."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import inlet_load, relaxed, scene
+
+import hmpnm
+from hmpnm.backends import get
+from hmpnm.backends.base import Backend, SolveInfo
+from hmpnm.backends.contact_law import contact_state, generalized_forces
+from hmpnm.case import paper
+from hmpnm.errors import MechanicsDidNotConverge
+from hmpnm.physics.contact import mindlin_shear_modulus
+from hmpnm.testing import CONTACT_EXACT_NEWTON, CONTACT_PREVIOUS
+
+# S48's grains (E* = 1 GPa, σ = 250 Pa): the fluid pushes the inlet grains off their
+# contacts with forces of several F0, and Newton alone stalls there.
+S48_GRAINS = {"grains.effective_modulus_Pa": 1e9, "grains.confining_stress_Pa": 250.0}
+
+
+def _path(options, net, spec, fractions):
+    with get("contact")(**options) as be:
+        be.build(spec)
+        xs = []
+        for f in fractions:
+            be.apply_forces(inlet_load(net, spec, f))
+            info = be.solve()
+            assert info.converged and not info.unstable
+            xs.append(be.positions())
+    return np.array(xs)
+
+
+def test_reused_factor_newton_follows_exact_newton_within_1e_5_of_max_u():
+    """15 load steps (inlet loads 0.02–0.3·F0, n = 12, μ = 0.5): the default solver
+    (a factorization of the full tangent reused across solves, single precision) and
+    the first-landed one (symmetric part, refreshed every 25 solves) give every
+    step's positions within 1e-5 of the largest displacement of exact Newton's
+    (a fresh factorization every iteration); both stop at a force residual of 1e-6·F0
+    (measured 1.3e-6 of max |u|)."""
+    net, spec = scene(12)
+    fractions = 0.02 * np.arange(1, 16)
+    exact = _path(CONTACT_EXACT_NEWTON, net, spec, fractions)
+    u_max = np.hypot(*(exact - spec.positions).transpose(2, 0, 1)).max()
+    assert u_max > 0.1 * spec.initial_overlap
+    for options in ({}, CONTACT_PREVIOUS):
+        x = _path(options, net, spec, fractions)
+        assert np.abs(x - exact).max() <= 1e-5 * u_max, options
+
+
+def _force_balance(be, spec, f):
+    x, phi = be.positions(), be.rotations() * spec.radius
+    ci, cj = be._ci, be._cj
+    st = contact_state(
+        x, phi, ci, cj, x[cj] - x[ci], phi[ci] + phi[cj], be._s, radius=spec.radius,
+        modulus=spec.effective_modulus,
+        shear_modulus=mindlin_shear_modulus(spec.effective_modulus, spec.poisson_ratio),
+        friction=spec.friction_coefficient, tangent=False,
+    )  # fmt: skip
+    r = generalized_forces(st, ci, cj, spec.n_particles)
+    r[:, :2] += f
+    held = spec.fixed[:, 0] & spec.fixed[:, 1]
+    free = np.column_stack([~spec.fixed, ~held])
+    return float(np.abs(r[free]).max())
+
+
+def test_relaxation_reaches_force_balance_1e_6_where_newton_stalls():
+    """S48's grains at n = 10 under an inlet load of 20·F0: Newton alone (no
+    relaxation) finds no equilibrium past a fraction of the load; the pseudo-transient
+    relaxation does — every free DOF balanced within the tolerance 1e-6·F0, contacts
+    opened (fractured), stable."""
+    net, spec = scene(10, **S48_GRAINS)
+    f = inlet_load(net, spec, 20.0)
+    with get("contact")(relax_steps=0) as be:
+        be.build(spec)
+        be.apply_forces(f)
+        try:
+            info = be.solve()
+            stalled = not info.converged
+        except MechanicsDidNotConverge:
+            stalled = True
+    assert stalled
+    with get("contact")() as be:
+        be.build(spec)
+        be.apply_forces(f)
+        info = be.solve()
+        assert info.converged and not info.unstable and info.fractured
+        assert info.details["relaxations"] >= 1
+        assert _force_balance(be, spec, f) <= 1e-6 * spec.confining_force
+
+
+@pytest.mark.requires_liggghts
+def test_relaxed_state_agrees_with_liggghts_within_3pct_max_u():
+    """S48's grains at n = 10 under an inlet load of 5·F0, where the relaxation takes
+    over (the whole load at once, as a DEM coupling step applies it), against
+    LIGGGHTS: max |u| within 3 % (the issue's bound; measured +1.3 %, and −6 % on
+    the incremental Newton path), the same fractured verdict."""
+    net, spec = scene(10, **S48_GRAINS)
+    r = relaxed(("contact", "liggghts"), spec, inlet_load(net, spec, 5.0))
+    assert r["contact"][1].details["relaxations"] >= 1
+    uc, ud = r["contact"][0], r["liggghts"][0]
+    m_d = np.hypot(*ud.T).max()
+    assert abs(np.hypot(*uc.T).max() / m_d - 1) < 0.03
+    assert r["contact"][1].fractured == r["liggghts"][1].fractured
+
+
+class _Unconverged(Backend):
+    """A backend whose every solve ends unconverged (and not at a limit point)."""
+
+    name = "unconverged-test"
+
+    def build(self, spec):
+        self.spec = spec
+
+    def apply_forces(self, forces):
+        pass
+
+    def solve(self):
+        return SolveInfo(
+            converged=False, iterations=1, residual=1.0, open_contacts=0, fractured=False
+        )
+
+    def positions(self):
+        return self.spec.positions.copy()
+
+
+def test_coupling_loop_raises_on_an_unconverged_solve_that_is_no_limit_point():
+    """SolveInfo.converged False without ``unstable`` stops the run with
+    MechanicsDidNotConverge naming the event (never a silent non-equilibrium state)."""
+    from hmpnm import registry
+
+    registry.register("unconverged-test", _Unconverged)
+    case = paper("S17").replace(**{"network.n": 8})
+    try:
+        with pytest.raises(MechanicsDidNotConverge, match="event"):
+            hmpnm.run(case, backend="unconverged-test", coupling_every=1, refine_coupling=False)
+    finally:
+        registry._REGISTERED.pop("unconverged-test", None)
