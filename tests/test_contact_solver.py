@@ -68,11 +68,11 @@ def _force_balance(be, spec, f):
 
 
 def test_relaxation_reaches_force_balance_1e_6_where_newton_stalls():
-    """S48's grains at n = 10 under an inlet load of 20·F0: Newton alone (no
+    """S48's grains at n = 12 under an inlet load of 20·F0: Newton alone (no
     relaxation) finds no equilibrium past a fraction of the load; the pseudo-transient
     relaxation does — every free DOF balanced within the tolerance 1e-6·F0, contacts
     opened (fractured), stable."""
-    net, spec = scene(10, **S48_GRAINS)
+    net, spec = scene(12, **S48_GRAINS)
     f = inlet_load(net, spec, 20.0)
     with get("contact")(relax_steps=0) as be:
         be.build(spec)

@@ -60,14 +60,16 @@ class ContactBackend(ContactSolver, Backend):
     Options: ``tol`` (force tolerance relative to F0: the largest unbalanced force or
     torque / a on a free DOF, default 1e-6 — the DEM engines stop at a mean ratio of
     1e-3), ``max_newton`` (iterations per sub-step, default 30), ``max_halvings``
-    (default 14), ``max_set_change`` (contacts allowed to change between stick, slide
+    (default 14), ``stale_changes`` (contacts that may change between stick, slide
+    and open before a reused factorization is refreshed, default 1 % of them, at
+    least 8), ``max_set_change`` (contacts allowed to change between stick, slide
     and open in one sub-step, default 5 % of the contacts, at least 8),
     ``refresh_every`` (solves between forced refactorizations, default 400; 0:
     refactorize at every Newton iteration, exact Newton), ``slow`` (refactorize when
     an iteration reduces the residual by less than this factor, default 0.1),
-    ``newton_tangent`` ("full", default, or "sym": the symmetric part only) and
-    ``newton_precision`` ("single", default, or "double") of the factor Newton
-    reuses, ``pivot_tol`` (a pivot below this fraction of the largest counts as
+    ``newton_tangent`` ("sym", default: the symmetric part, whose factorization
+    also gives the stability verdict, or "full") and ``newton_precision``
+    ("double", default, or "single") of the factor Newton reuses, ``pivot_tol`` (a pivot below this fraction of the largest counts as
     non-positive, default 1e-10), ``skin`` (neighbour-list skin for new contacts, in
     radii, default 0.2).
     """
@@ -86,12 +88,13 @@ class ContactBackend(ContactSolver, Backend):
         self.max_halvings = int(o.get("max_halvings", 14))
         self.refresh_every = int(o.get("refresh_every", 400))
         self.slow = float(o.get("slow", 0.1))
+        self.stale_changes = int(o.get("stale_changes", -1))
         self.relax_steps = int(o.get("relax_steps", 400))
         self.relax_move = float(o.get("relax_move", 3.0))
         self.relax_min_c = float(o.get("relax_min_c", 1e-6))
         self.relax_below = float(o.get("relax_below", 0.25))
-        self.tangent = str(o.get("newton_tangent", "full"))
-        self.precision = str(o.get("newton_precision", "single"))
+        self.tangent = str(o.get("newton_tangent", "sym"))
+        self.precision = str(o.get("newton_precision", "double"))
         if self.tangent not in ("full", "sym") or self.precision not in ("single", "double"):
             raise BackendError(
                 f"contact: newton_tangent = {self.tangent!r}, newton_precision = "
@@ -123,6 +126,8 @@ class ContactBackend(ContactSolver, Backend):
         self._free = free.ravel()
         ci, cj = spec.contacts[:, 0].copy(), spec.contacts[:, 1].copy()
         self._ci, self._cj = ci, cj
+        if self.stale_changes < 0:
+            self.stale_changes = max(8, len(ci) // 100)
         self._lattice = np.ones(len(ci), dtype=bool)
         self._s = np.zeros(len(ci))
         self._keys = np.sort(ci * nq + cj)
@@ -180,6 +185,15 @@ class ContactBackend(ContactSolver, Backend):
         n = 3 * self.nq
         return sp.csr_matrix((vals, (rows, cols)), shape=(n, n))
 
+    def _stale(self, status) -> bool:
+        """Whether more than ``stale_changes`` contacts changed between stick, slide
+        and open since the last factorization (fewer: the factor stays, Newton's
+        convergence tells when it no longer serves)."""
+        lu_status = self._lu_status
+        if lu_status is None or len(lu_status) != len(status):
+            return True
+        return int(np.count_nonzero(status != lu_status)) > self.stale_changes
+
     def _newton(self, load, refs, x, phi):
         """Newton to equilibrium under ``load`` from (x, phi); returns (ok, x, phi,
         status, s, overlap, iterations, residual).  A factorization is reused while
@@ -204,7 +218,7 @@ class ContactBackend(ContactSolver, Backend):
                 return True, x, phi, status, s_new, hmax, it - 1, res
             slow = res > self.slow * res_prev
             exact = self.refresh_every == 0 and not (slow and fresh)
-            if exact or self._lu is None or slow or not np.array_equal(status, self._lu_status):
+            if exact or self._lu is None or slow or self._stale(status):
                 n_slow += bool(slow and fresh)
                 if ((n_slow >= 4 or n_fresh >= 15) and not exact) or res > 1e3 * res_first:
                     # still slow (or diverging) on fresh tangents: let the load step halve
@@ -373,7 +387,7 @@ class ContactBackend(ContactSolver, Backend):
         self._at_limit = False
         # Stability of the equilibrium reached: judged on a factorization at this
         # contact set (a fresh one if the set changed since the last).
-        if self._lu is None or not np.array_equal(self._status, self._lu_status):
+        if self._lu is None or self._stale(self._status):
             self._factor(self._x, self._phi, self._refs())
         elif self.factorizations == 0:
             self._lu_age += 1

@@ -73,19 +73,23 @@ class ContactSolver:
                 return_eigenvectors=False,
             )  # fmt: skip
             n_neg = int(np.count_nonzero(w <= self.pivot_tol * self._kn0))
-        # The factor Newton uses.  Where the pack is positive definite: the whole
-        # tangent (exact Newton steps; the symmetric part alone converges ~4x slower),
-        # diagonally pivoted in the symmetric part's ordering, in single precision by
-        # default (a reused factor is an approximate tangent anyway; its 1e-4 relative
-        # error is below the staleness, and single-precision solves are ~1.4x faster).
+        # The factor Newton uses.  Where the pack is positive definite: by default the
+        # symmetric part's factorization itself (one factorization per refresh); as
+        # options the whole tangent (contraction per iteration ~0.005 against ~0.018
+        # for the symmetric part, measured on S17 n = 50, but a second factorization)
+        # and single precision (a reused factor is an approximate tangent anyway;
+        # single-precision solves ~1.4x faster on their own, no faster in a run).
         # Elsewhere SuperLU's own pivoting, in double precision.
         lu = None
         if n_neg == 0 and diag_ok and not full:
             single = self.precision == "single"
-            tangent = (k if self.tangent == "full" else ((k + k.T) * 0.5).tocsc()).astype(
+            tangent = (k if self.tangent == "full" else sym).astype(
                 np.float32 if single else np.float64
             )
-            if self.tangent == "sym" and not single and ke is k:
+            if self.tangent == "sym" and not single:
+                # (with sliding contacts: the elastic comparison pack's, the initial-
+                # stiffness method of plasticity; a slow convergence brings the full
+                # tangent, below)
                 lu = lu_s
             else:
                 try:

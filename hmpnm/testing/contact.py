@@ -12,9 +12,11 @@ CONTACT_EXACT_NEWTON: dict[str, Any] = {
 }
 
 #: The solver as first landed: the symmetric part of the tangent refactorized every 25
-#: solves or when an iteration reduced the residual by less than 0.3, double precision.
+#: solves, whenever a contact changed between stick, slide and open, or when an
+#: iteration reduced the residual by less than 0.3; double precision.
 CONTACT_PREVIOUS: dict[str, Any] = {
     "refresh_every": 25,
+    "stale_changes": 0,
     "slow": 0.3,
     "newton_tangent": "sym",
     "newton_precision": "double",
