@@ -69,8 +69,11 @@ class ContactBackend(ContactSolver, Backend):
     an iteration reduces the residual by less than this factor, default 0.1),
     ``newton_tangent`` ("sym", default: the symmetric part, whose factorization
     also gives the stability verdict, or "full") and ``newton_precision``
-    ("double", default, or "single") of the factor Newton reuses, ``pivot_tol`` (a pivot below this fraction of the largest counts as
-    non-positive, default 1e-10), ``skin`` (neighbour-list skin for new contacts, in
+    ("double", default, or "single") of the factor Newton reuses, ``pivot_tol`` (a
+    pivot below this fraction of the largest counts as non-positive, default 1e-10),
+    ``relax_steps``, ``relax_move``, ``relax_below`` (the relaxation fallback: at most
+    400 pseudo-time steps, stopped when a grain has moved 3 radii, tried once Newton
+    fails on a quarter of the load step or less), ``skin`` (neighbour-list skin for new contacts, in
     radii, default 0.2).
     """
 
