@@ -8,16 +8,18 @@ Runs, in this one script (MODEL.md §11, issue 13):
   rearranged (DEM) — unstable (contact);
 * frictionless packs: the jittered n = 12 pack with no load (DEM rearranges,
   contact should say unstable) and the stiff n = 8 pack under 0.05·F0 (elastic);
-* convergence: S17 and S16 max |u| on contact at n = 25, 50, 100 and over
-  network seeds 0–4 at n = 50;
+* convergence: S17 and S16 max |u| on contact at n = 25, 50, 100 (LIGGGHTS at
+  n = 25, 50 beside it: the DEM growth) and S17 over network seeds 0–4 at n = 50;
 * ladder: rigid, spring, contact and the DEM engines on S17 and S3;
-* cost: S17 at n = 50 on contact coupled every event, then contact and LIGGGHTS
-  coupled every 25 events one after the other (summary mechanics wall time).
+* cost: S17 at n = 50 on contact coupled every event and every 25 events, each
+  also with the first-landed solver path (alternately, same process), then
+  LIGGGHTS coupled every 25 events right after (summary mechanics wall time).
 
 Prints a table and writes benchmarks/results/bench_contact.csv.
 
     python benchmarks/bench_contact.py [--parts agreement frictionless convergence cost ladder]
-        [--no-yade-50] [--append]
+        [--no-yade-50] [--append] [--cases S17 S16] [--sizes 25 50 100]
+        [--dem-sizes 25 50] [--seed-cases S17] [--out docs/data/bench_contact.csv]
 """
 
 from __future__ import annotations
@@ -49,9 +51,12 @@ VERDICTS = [("S48", 20), ("S15", 20), ("S35", 20)]
 EVERY = 25
 
 
-def _run(case, backend, every=EVERY):
+def _run(case, backend, every=EVERY, options=None):
     t0 = time.perf_counter()
-    r = hmpnm.run(case, backend=backend, coupling_every=every, refine_coupling=False)
+    r = hmpnm.run(
+        case, backend=backend, coupling_every=every, refine_coupling=False,
+        backend_options=options,
+    )  # fmt: skip
     s = r.summary
     return {
         "summary": s,
@@ -174,26 +179,43 @@ def frictionless(rows) -> None:
         _print_row(rows[-1])
 
 
-def convergence(rows, cases=("S17", "S16"), sizes=(25, 50, 100)) -> None:
+def convergence(
+    rows, cases=("S17", "S16"), sizes=(25, 50, 100), dem_sizes=(25, 50), seed_cases=("S17",)
+) -> None:
+    """max |u| on contact at each size (and LIGGGHTS at ``dem_sizes``: the DEM growth
+    to compare with), then over network seeds 0–4 at n = 50."""
     for case_id in cases:
         for n in sizes:
-            c = _run(paper(case_id).replace(**{"network.n": n}), "contact")
+            case = paper(case_id).replace(**{"network.n": n})
+            c = _run(case, "contact")
             s = c["summary"]
-            rows.append(
-                {
-                    "part": "convergence",
-                    "case": case_id,
-                    "n": n,
-                    "seed": paper(case_id).network.seed,
-                    "coupling_every": EVERY,
-                    "contact_max_u_mm": 1e3 * s["max_displacement_m"],
-                    "P_max_Pa": s["P_max_Pa"],
-                    "contact_verdicts": _verdicts(s),
-                    "contact_mech_s": c["mech"],
-                    "contact_run_s": c["wall"],
-                }
-            )
+            row = {
+                "part": "convergence",
+                "case": case_id,
+                "n": n,
+                "seed": paper(case_id).network.seed,
+                "coupling_every": EVERY,
+                "contact_max_u_mm": 1e3 * s["max_displacement_m"],
+                "P_max_Pa": s["P_max_Pa"],
+                "contact_verdicts": _verdicts(s),
+                "contact_mech_s": c["mech"],
+                "contact_run_s": c["wall"],
+                "coupling_steps": s["coupling_steps"],
+                "mech_iterations": s["solver"]["mechanics_iterations"],
+            }
+            if n in dem_sizes:
+                d = _run(case, "liggghts")
+                sd = d["summary"]
+                row.update(
+                    dem="liggghts",
+                    dem_max_u_mm=1e3 * sd["max_displacement_m"],
+                    max_u_err_pct=100 * (s["max_displacement_m"] / sd["max_displacement_m"] - 1),
+                    dem_verdicts=_verdicts(sd),
+                    dem_mech_s=d["mech"],
+                )
+            rows.append(row)
             _print_row(rows[-1])
+    for case_id in seed_cases:
         for seed in range(5):
             case = paper(case_id).replace(**{"network.n": 50, "network.seed": seed})
             c = _run(case, "contact")
@@ -240,15 +262,20 @@ def ladder(rows) -> None:
 
 
 def cost(rows) -> None:
+    """S17 n = 50: contact every event and every 25 events, with the first-landed
+    solver path (hmpnm.testing.CONTACT_PREVIOUS) run alternately in this process;
+    then LIGGGHTS every 25 events right after contact's every-25 run."""
+    from hmpnm.testing import CONTACT_PREVIOUS
+
     case = paper("S17").replace(**{"network.n": 50})
-    c1 = _run(case, "contact", every=1)
-    c25 = _run(case, "contact")
+    runs = []
+    for every in (1, EVERY):
+        for label, options in (("contact previous", CONTACT_PREVIOUS), ("contact", None)):
+            runs.append((label, every, _run(case, "contact", every=every, options=options)))
+    c25 = runs[-1][2]
     l25 = _run(case, "liggghts")
-    for label, r, every in (
-        ("contact", c1, 1),
-        ("contact", c25, EVERY),
-        ("liggghts", l25, EVERY),
-    ):
+    runs.append(("liggghts", EVERY, l25))
+    for label, every, r in runs:
         s = r["summary"]
         rows.append(
             {
@@ -263,6 +290,19 @@ def cost(rows) -> None:
                 "flow_s": s["wall_time_s"]["flow"],
                 "mech_s": s["wall_time_s"]["mechanics"],
                 "mech_iterations": s["solver"]["mechanics_iterations"],
+            }
+        )
+        _print_row(rows[-1])
+    for every in (1, EVERY):
+        prev, new = (r for _, e, r in runs[:4] if e == every)
+        rows.append(
+            {
+                "part": "cost",
+                "case": "S17",
+                "n": 50,
+                "dem": "contact previous / contact",
+                "coupling_every": every,
+                "mech_ratio": prev["mech"] / new["mech"],
             }
         )
         _print_row(rows[-1])
@@ -343,6 +383,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--cases", nargs="+", default=["S17", "S16"], help="convergence cases")
     parser.add_argument("--sizes", type=int, nargs="+", default=[25, 50, 100])
     parser.add_argument(
+        "--dem-sizes", type=int, nargs="*", default=[25, 50], help="convergence: LIGGGHTS too"
+    )
+    parser.add_argument("--seed-cases", nargs="*", default=["S17"], help="convergence: seeds 0-4")
+    parser.add_argument(
         "--append", action="store_true", help="keep the rows already in --out (other parts)"
     )
     parser.add_argument(
@@ -367,7 +411,7 @@ def main(argv: list[str] | None = None) -> int:
         elif part == "frictionless":
             frictionless(rows)
         elif part == "convergence":
-            convergence(rows, args.cases, args.sizes)
+            convergence(rows, args.cases, args.sizes, args.dem_sizes, args.seed_cases)
         elif part == "ladder":
             ladder(rows)
         else:

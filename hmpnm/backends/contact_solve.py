@@ -15,11 +15,12 @@ from .contact_law import SLIDE
 class ContactSolver:
     """Tangent assembly, factorization and relaxation of :class:`ContactBackend`."""
 
-    def _assemble(self, x, phi, refs, elastic: bool = False, all_free: bool = False):
+    def _assemble(self, x, phi, refs, elastic: bool = False, all_free: bool = False, dofs=None):
         """The free DOFs' tangent K = −∂f/∂q at (x, phi) as CSC, with the DOFs it
         keeps (free and with a non-zero diagonal).  With ``elastic`` sliding contacts
         take their sticking tangent (the elastic comparison pack, for stability); with
-        ``all_free`` every free DOF is kept (a shifted matrix is regular anyway)."""
+        ``all_free`` every free DOF is kept (a shifted matrix is regular anyway); or
+        the given ``dofs``."""
         st = self._state(x, phi, refs, tangent=True, elastic=elastic)
         ci, cj = self._ci, self._cj
         cdofs = np.column_stack([3 * ci, 3 * ci + 1, 3 * ci + 2, 3 * cj, 3 * cj + 1, 3 * cj + 2])
@@ -28,7 +29,9 @@ class ContactSolver:
         vals = -st["J"].ravel()
         ndof = 3 * self.nq
         diag = np.bincount(rows[rows == cols], weights=vals[rows == cols], minlength=ndof)
-        dofs = np.flatnonzero(self._free & (all_free | (np.abs(diag) > 1e-12 * self._kn0)))
+        if dofs is None:
+            keep_dof = all_free | (np.abs(diag) > 1e-12 * self._kn0)
+            dofs = np.flatnonzero(self._free & keep_dof)
         red = np.full(ndof, -1, dtype=np.int64)
         red[dofs] = np.arange(len(dofs))
         rr, cc = red[rows], red[cols]
@@ -45,12 +48,9 @@ class ContactSolver:
         indefinite symmetric part that is no loss of stability) is factorized with
         diagonal pivots only (an LDLᵀ: its pivot signs are the inertia); with ``full``
         the whole tangent is factorized with SuperLU's pivoting."""
-        k, dofs, st = self._assemble(x, phi, refs)
-        ke = k
-        if np.any(st["status"] == SLIDE):
-            ke, dofs_e, _ = self._assemble(x, phi, refs, elastic=True)
-            if not np.array_equal(dofs_e, dofs):  # (a DOF only sliding contacts hold)
-                ke = k
+        ke, dofs, st = self._assemble(x, phi, refs, elastic=True)
+        sliding = bool(np.any(st["status"] == SLIDE))
+        k = None  # the actual tangent, assembled only where it is needed
         sym = ((ke + ke.T) * 0.5).tocsc()
         lu_s = None
         n_neg, diag_ok = 1, True
@@ -81,6 +81,8 @@ class ContactSolver:
         # single-precision solves ~1.4x faster on their own, no faster in a run).
         # Elsewhere SuperLU's own pivoting, in double precision.
         lu = None
+        if full or self.tangent == "full" or n_neg > 0 or not diag_ok:
+            k = self._assemble(x, phi, refs, dofs=dofs)[0] if sliding else ke
         if n_neg == 0 and diag_ok and not full:
             single = self.precision == "single"
             tangent = (k if self.tangent == "full" else sym).astype(
@@ -100,6 +102,15 @@ class ContactSolver:
                 except RuntimeError:
                     lu = lu_s
         if lu is None:
+            # A DOF that only sliding contacts hold has no stiffness in the actual
+            # tangent: an empty pivot column, on which SuperLU's partial pivoting
+            # calls BLAS with illegal sizes (the "DTRSV parameter 6 had an illegal
+            # value" lines on stderr).  A tiny stiffness there (1e-9·kn0) keeps it
+            # regular.
+            dk = np.abs(k.diagonal())
+            weak = dk < 1e-12 * self._kn0
+            if weak.any():
+                k = (k + sp.diags(np.where(weak, 1e-9 * self._kn0, 0.0))).tocsc()
             try:
                 lu = spla.splu(k, permc_spec="MMD_AT_PLUS_A")
             except RuntimeError:
