@@ -37,6 +37,7 @@ from hmpnm import network, physics
 from hmpnm.backends import get
 from hmpnm.backends.base import pack_spec
 from hmpnm.case import paper
+from hmpnm.errors import MechanicsDidNotConverge
 
 AGREEMENT = [
     ("S17", 20),
@@ -204,7 +205,13 @@ def convergence(
                 "mech_iterations": s["solver"]["mechanics_iterations"],
             }
             if n in dem_sizes:
-                d = _run(case, "liggghts")
+                try:
+                    d = _run(case, "liggghts")
+                except MechanicsDidNotConverge as e:  # the DEM relaxation stalled
+                    row.update(dem="liggghts", dem_verdicts=f"error: {e}"[:120])
+                    rows.append(row)
+                    _print_row(row)
+                    continue
                 sd = d["summary"]
                 row.update(
                     dem="liggghts",
