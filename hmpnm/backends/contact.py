@@ -283,6 +283,17 @@ class ContactBackend(ContactSolver, Backend):
         self._lu = None
         return len(arr)
 
+    def _drop_contacts(self, n_keep: int, g_keep: int) -> None:
+        """Forget the contacts added after the first ``n_keep`` (a relaxation that
+        did not settle: the state goes back to the last equilibrium)."""
+        self._ci, self._cj = self._ci[:n_keep], self._cj[:n_keep]
+        self._lattice, self._status = self._lattice[:n_keep], self._status[:n_keep]
+        self._s = self._s[:n_keep]
+        self._keys = np.sort(self._ci * self.nq + self._cj)
+        del self._gained[g_keep:]
+        self._lu = None
+        self._rebuild_candidates()
+
     # -- protocol --------------------------------------------------------------------
     def apply_forces(self, forces: FloatArray) -> None:
         self._f_new = self._check_forces(forces, self._require_spec())
@@ -337,11 +348,14 @@ class ContactBackend(ContactSolver, Backend):
                 # pseudo-transient continuation to the whole remaining load
                 tried_relax = True
                 load = f_new
+                n_before, g_before = len(self._ci), len(self._gained)
                 ok, x, phi, status, s_new, hmax, it, res = self._relax(
                     load, refs, self._x, self._phi
                 )
                 iters += it
                 relaxed += 1
+                if not ok and len(self._ci) > n_before:
+                    self._drop_contacts(n_before, g_before)  # back to the last equilibrium
                 if ok:
                     self._x, self._phi, self._s, self._status = x, phi, s_new, status
                     lam = 1.0
