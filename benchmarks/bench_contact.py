@@ -72,8 +72,10 @@ def _verdicts(s) -> str:
     return "+".join(flags) or "elastic"
 
 
-def agreement(rows, yade_50: bool) -> None:
+def agreement(rows, yade_50: bool, only=None) -> None:
     for case_id, n in AGREEMENT + VERDICTS:
+        if only and case_id not in only:
+            continue
         case = paper(case_id).replace(**{"network.n": n})
         c = _run(case, "contact")
         dems = ["liggghts"] + (["yade"] if (n <= 20 or yade_50) else [])
@@ -388,6 +390,7 @@ def main(argv: list[str] | None = None) -> int:
         "--no-yade-50", action="store_true", help="skip YADE at n = 50 (~45 s per run)"
     )
     parser.add_argument("--cases", nargs="+", default=["S17", "S16"], help="convergence cases")
+    parser.add_argument("--agreement-cases", nargs="*", help="agreement: only these cases")
     parser.add_argument("--sizes", type=int, nargs="+", default=[25, 50, 100])
     parser.add_argument(
         "--dem-sizes", type=int, nargs="*", default=[25, 50], help="convergence: LIGGGHTS too"
@@ -414,7 +417,7 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     for part in args.parts:
         if part == "agreement":
-            agreement(rows, yade_50=not args.no_yade_50)
+            agreement(rows, yade_50=not args.no_yade_50, only=args.agreement_cases)
         elif part == "frictionless":
             frictionless(rows)
         elif part == "convergence":
