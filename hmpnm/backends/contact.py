@@ -66,7 +66,7 @@ class ContactBackend(ContactSolver, Backend):
     and open in one sub-step, default 5 % of the contacts, at least 8),
     ``refresh_every`` (solves between forced refactorizations, default 400; 0:
     refactorize at every Newton iteration, exact Newton), ``slow`` (refactorize when
-    an iteration reduces the residual by less than this factor, default 0.1),
+    an iteration reduces the residual by less than this factor, default 0.2),
     ``newton_tangent`` ("sym", default: the symmetric part, whose factorization
     also gives the stability verdict, or "full") and ``newton_precision``
     ("double", default, or "single") of the factor Newton reuses, ``pivot_tol`` (a
@@ -90,7 +90,7 @@ class ContactBackend(ContactSolver, Backend):
         self.max_newton = int(o.get("max_newton", 30))
         self.max_halvings = int(o.get("max_halvings", 14))
         self.refresh_every = int(o.get("refresh_every", 400))
-        self.slow = float(o.get("slow", 0.1))
+        self.slow = float(o.get("slow", 0.2))
         self.stale_changes = int(o.get("stale_changes", -1))
         self.relax_steps = int(o.get("relax_steps", 400))
         self.relax_move = float(o.get("relax_move", 3.0))
