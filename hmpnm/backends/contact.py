@@ -69,7 +69,9 @@ class ContactBackend(ContactSolver, Backend):
     an iteration reduces the residual by less than this factor, default 0.2),
     ``newton_tangent`` ("sym", default: the symmetric part, whose factorization
     also gives the stability verdict, or "full") and ``newton_precision``
-    ("double", default, or "single") of the factor Newton reuses, ``pivot_tol`` (a
+    ("double", default, or "single") of the factor Newton reuses, ``sticky_full``
+    (once a slow refresh needed the full tangent, the next slow one goes to it at
+    once; default True), ``pivot_tol`` (a
     pivot below this fraction of the largest counts as non-positive, default 1e-10),
     ``relax_steps``, ``relax_move``, ``relax_below`` (the relaxation fallback: at most
     400 pseudo-time steps, stopped when a grain has moved 3 radii, tried once Newton
@@ -92,6 +94,8 @@ class ContactBackend(ContactSolver, Backend):
         self.refresh_every = int(o.get("refresh_every", 400))
         self.slow = float(o.get("slow", 0.2))
         self.stale_changes = int(o.get("stale_changes", -1))
+        self.sticky_full = bool(o.get("sticky_full", True))
+        self._full_streak = 0
         self.relax_steps = int(o.get("relax_steps", 400))
         self.relax_move = float(o.get("relax_move", 3.0))
         self.relax_min_c = float(o.get("relax_min_c", 1e-6))
@@ -227,8 +231,12 @@ class ContactBackend(ContactSolver, Backend):
                     # still slow (or diverging) on fresh tangents: let the load step halve
                     return False, x, phi, status, s_new, hmax, it, res
                 # a fresh symmetric factorization; if even that converges slowly, the
-                # full non-symmetric tangent (sliding contacts, large histories)
-                self._factor(x, phi, refs, full=slow and fresh)
+                # full non-symmetric tangent (sliding contacts, large histories) — at
+                # once when the last slow refresh needed it too (``sticky_full``)
+                full = slow and (fresh or (self._full_streak > 0 and self.sticky_full))
+                self._factor(x, phi, refs, full=full)
+                if slow:
+                    self._full_streak = self._full_streak + 1 if full else 0
                 fresh = True
                 n_fresh += 1
             res_prev = res

@@ -17,6 +17,7 @@ CONTACT_EXACT_NEWTON: dict[str, Any] = {
 CONTACT_PREVIOUS: dict[str, Any] = {
     "refresh_every": 25,
     "stale_changes": 0,
+    "sticky_full": False,
     "slow": 0.3,
     "newton_tangent": "sym",
     "newton_precision": "double",
