@@ -4,12 +4,21 @@ versions of hmpnm's fast paths.  Nothing in hmpnm's production code imports this
 - :class:`ReferenceDrainage`: the dynamic drainage engine with SciPy solves.
 - :func:`solve_chains_reference`: the spring backend's Hertz chains, vectorized.
 - :func:`reference_invasion`: invasion percolation by the former heapq kernels.
+- :data:`CONTACT_EXACT_NEWTON`, :data:`CONTACT_PREVIOUS`: the contact backend's
+  exact-Newton and first-landed solver paths, as backend options.
 """
 
 from __future__ import annotations
 
+from .contact import CONTACT_EXACT_NEWTON, CONTACT_PREVIOUS
 from .drainage import ReferenceDrainage
 from .invasion import reference_invasion
 from .springs import solve_chains_reference
 
-__all__ = ["ReferenceDrainage", "reference_invasion", "solve_chains_reference"]
+__all__ = [
+    "CONTACT_EXACT_NEWTON",
+    "CONTACT_PREVIOUS",
+    "ReferenceDrainage",
+    "reference_invasion",
+    "solve_chains_reference",
+]
