@@ -99,6 +99,9 @@ class CoupledOutcome:
     "contact": a tangent stiffness that is not positive definite)."""
     unstable_at: list[dict[str, Any]] = field(default_factory=list)
     limit_steps: list[int] = field(default_factory=list)
+    #: The event after which the grains stayed at their last equilibrium because the
+    #: pack had lost stability (None: the mechanics ran to the end).
+    mechanics_stopped_at: int | None = None
     """Events whose mechanics solve stopped at a limit point (``converged`` False with
     ``unstable``): the state kept is the last equilibrium, short of the full load."""
     coarse_steps: list[dict[str, Any]] = field(default_factory=list)
@@ -166,7 +169,9 @@ def couple(
             break
         t0 = time.perf_counter()
         want_p = policy.track_peak_pressure or (
-            deformable and (policy.needs_pressure_every_event or since + 1 >= every)
+            deformable
+            and out.mechanics_stopped_at is None
+            and (policy.needs_pressure_every_event or since + 1 >= every)
         )
         ev = engine.step(want_pressure=want_p or (engine.events + 1) % save_every == 0)
         out.flow_s += time.perf_counter() - t0
@@ -177,7 +182,7 @@ def couple(
             out.peak_pressure = np.maximum(peak, engine.pressure)
         since += 1
         coupled = False
-        if deformable:
+        if deformable and out.mechanics_stopped_at is None:
             if policy.pressure_tol is not None:
                 due = float(np.abs(engine.pressure - p_last_mech).max()) > policy.pressure_tol
             else:
@@ -240,6 +245,12 @@ def couple(
                         {"event": ev.index, "time": ev.time, **info.details.get("unstable", {})}
                     )
                 out.unstable |= info.unstable
+                if out.unstable:
+                    # Past a lost stability no quasi-static state is an answer (the
+                    # run is outside the model's validity) and every further solve
+                    # would be a relaxation that does not settle: the grains stay
+                    # at the last equilibrium, the flow runs on to breakthrough.
+                    out.mechanics_stopped_at = int(ev.index)
         row = {
             "event": ev.index,
             "time_s": ev.time,

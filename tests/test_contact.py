@@ -202,15 +202,24 @@ def test_jittered_frictionless_n12_is_unstable_frictional_is_not(friction, expec
         info = be.solve()
     assert info.unstable is expect
     assert (info.details["non_positive_pivots"] > 0) is expect
-    s = hmpnm.run(
+    res = hmpnm.run(
         paper("S17").replace(**{"network.n": 12, **changes}), backend="contact",
         coupling_every=25, refine_coupling=False,
-    ).summary  # fmt: skip
+    )  # fmt: skip
+    s = res.summary
     assert s["unstable"] is expect
     assert bool(s["unstable_at"]) is expect
     # past a lost stability the result is not an answer: outside the model's validity
     assert s["valid"] is not expect
     assert any("lost stability" in r for r in s["validity_reasons"]) is expect
+    # ... and the grains stay at the last equilibrium: no mechanics solve after it
+    coupled = [r["event"] for r in res.outcome.history if r["coupled"]]
+    if expect:
+        at = s["unstable_at"][0]["event"]
+        assert s["mechanics_stopped_at_event"] == at and max(coupled) == at
+        assert res.outcome.history[-1]["event"] > at  # the flow ran on
+    else:
+        assert s["mechanics_stopped_at_event"] is None and len(coupled) > 1
 
 
 def test_starved_newton_raises_mechanics_did_not_converge():

@@ -289,6 +289,7 @@ def summarize(
         # under the full load: the state kept is the last equilibrium reached).
         "mechanics_limit_steps": len(outcome.limit_steps),
         "mechanics_limit_events": outcome.limit_steps[:50],
+        "mechanics_stopped_at_event": outcome.mechanics_stopped_at,
         # Coupling steps that changed a throat radius by more than the bound: the
         # interval was too coarse there (and was halved, down to every event).
         "coupling_too_coarse": bool(outcome.coarse_steps and case.run.coupling_every > 1),
