@@ -42,6 +42,9 @@ class CouplingPolicy:
 
     track_peak_pressure: keep every pore's largest pressure over all events (the
     flow engine then computes the full field at every event).
+
+    hold_grains: why the mechanics is not solved at all (the grains stay where the
+    backend built them, the flow runs alone), or None to solve it.
     """
 
     every: int = 1
@@ -49,6 +52,7 @@ class CouplingPolicy:
     max_radius_step: float = 0.05
     refine: bool = True
     track_peak_pressure: bool = False
+    hold_grains: str | None = None
 
     def __post_init__(self) -> None:
         if self.every < 1:
@@ -133,7 +137,7 @@ def couple(
     x = x0.copy()
     radii = r0.copy()
     fmat = force_matrix(network.pore_particles, network.grain_radius, network.n_particles)
-    deformable = backend.deformable
+    deformable = backend.deformable and policy.hold_grains is None
     n_pores = network.n_pores
     save_every = save_every or max(1, n_pores // 40)
     invasion_event = np.full(n_pores, -1, dtype=np.int64)

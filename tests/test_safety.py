@@ -248,12 +248,17 @@ def test_validity_each_limit_trips_alone_and_only_past_its_bound():
 
 
 def test_result_outside_validity_keeps_outputs_says_so_and_exits_3(tmp_path, cli):
-    # γ = 10 N/m on grains of E* = 5 kPa: overlaps of 8 radii, displacements of
-    # twenty grain diameters, an inlet pressure that see-saws by 10×.
+    # γ = 10 N/m on grains of E* = 5 kPa (σ' = 250 Pa: the pre-stress overlap is
+    # S1's 0.36 radii; past 0.5 the grains would be held): fluid-driven overlaps of
+    # 6.5 radii and displacements of twenty grain diameters, four domain sizes.
     case = _case_file(
         tmp_path,
         "soft",
-        **{"fluids.interfacial_tension_N_per_m": 10.0, "grains.effective_modulus_Pa": 5e3},
+        **{
+            "fluids.interfacial_tension_N_per_m": 10.0,
+            "grains.effective_modulus_Pa": 5e3,
+            "grains.confining_stress_Pa": 250.0,
+        },
     )
     out = tmp_path / "out"
     res = cli("run", str(case), "--out", str(out), "--quiet")
@@ -265,7 +270,8 @@ def test_result_outside_validity_keeps_outputs_says_so_and_exits_3(tmp_path, cli
     s = json.loads((out / "summary.json").read_text())
     assert s["valid"] is False
     assert any("Hertz" in r for r in s["validity_reasons"])
-    assert any("oscillates" in r for r in s["validity_reasons"])
+    assert any("of the domain" in r for r in s["validity_reasons"])
+    assert any("grain diameters" in r for r in s["validity_reasons"])
     assert (out / "fields.npz").is_file()
 
 
@@ -424,3 +430,24 @@ def test_sweep_and_reproduce_refuse_a_folder_of_user_files(tmp_path, cli, comman
     assert res.returncode == 2
     assert str(d) in _one_line(res)
     assert _tree(tmp_path) == before
+
+
+@pytest.mark.parametrize("backend", ["spring", "contact"])
+def test_a_pack_overlapped_past_hertz_before_injection_is_held_and_invalid(backend):
+    """S36: σ' = 250 kPa on E* = 500 kPa grains overlaps them by h0 = 1.65 a before
+    any fluid moves (Hertz: F0 = 4a²σ' per contact, h0 = (3F0 / (4E* √(a/2)))^⅔; the
+    contact law's range ends at 0.5 a). No contact law has a pack to solve there: the
+    grains are held, the flow runs to breakthrough, the result is outside validity."""
+    from hmpnm.case import paper
+
+    g = paper("S36").grains
+    f0 = 4 * g.radius_m**2 * g.confining_stress_Pa
+    h0 = (3 * f0 / (4 * g.effective_modulus_Pa * (g.radius_m / 2) ** 0.5)) ** (2 / 3)
+    assert h0 / g.radius_m == pytest.approx(1.651, abs=1e-3)
+    s = hmpnm.run(paper("S36").replace(**{"network.n": 8}), backend=backend).summary
+    assert "1.65 radii" in s["mechanics_held"]
+    assert s["coupling_steps"] == 0 and s["max_displacement_m"] == 0.0
+    assert s["breakthrough"] and not s["valid"]
+    assert any("Hertz" in r for r in s["validity_reasons"])
+    s17 = hmpnm.run(paper("S17").replace(**{"network.n": 8}), backend=backend).summary
+    assert s17["mechanics_held"] is None and s17["coupling_steps"] > 0

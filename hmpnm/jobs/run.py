@@ -22,7 +22,7 @@ from ..io.outdir import check_target
 from ..network import Network, from_case
 from ..physics import deformation_threshold, initial_contraction
 from ..physics import dimensionless as dl
-from ..physics.validity import validity_reasons
+from ..physics.validity import DEFAULT_LIMITS, validity_reasons
 from . import fidelity
 
 #: The [run] settings that :func:`run` and :func:`hmpnm.jobs.sweep.sweep` take as keywords.
@@ -153,6 +153,7 @@ def run(
         pressure_tol=case.run.coupling_pressure_tol_Pa,
         refine=refine_coupling,
         track_peak_pressure=track_peak_pressure,
+        hold_grains=hold_reason(case),
     )
     network = from_case(case)
     engine = make_engine(case, network, conductance_tol)
@@ -175,6 +176,22 @@ def run(
     if out is not None:
         result.write(out, overwrite=overwrite)
     return result
+
+
+def hold_reason(case: Case) -> str | None:
+    """Why a case's mechanics is not solved (None: it is): a confining stress whose
+    Hertz overlap alone is past the contact law's range (the validity limit) leaves
+    no grain pack for any contact law to solve (S36 at n = 50: a relaxation of ten
+    minutes on contact for a result outside the model's validity either way)."""
+    g = case.grains
+    h0 = initial_contraction(g.radius_m, g.effective_modulus_Pa, g.confining_stress_Pa)
+    limit = DEFAULT_LIMITS.overlap_over_radius
+    if h0 > limit * g.radius_m:
+        return (
+            f"the confining stress alone overlaps the grains by {h0 / g.radius_m:.3g} radii "
+            f"(Hertz's range: ≤ {limit:g}): the grains are held, the flow runs alone"
+        )
+    return None
 
 
 def final_fields(network: Network, outcome: CoupledOutcome) -> dict[str, np.ndarray]:
@@ -290,6 +307,7 @@ def summarize(
         "mechanics_limit_steps": len(outcome.limit_steps),
         "mechanics_limit_events": outcome.limit_steps[:50],
         "mechanics_stopped_at_event": outcome.mechanics_stopped_at,
+        "mechanics_held": hold_reason(case),
         # Coupling steps that changed a throat radius by more than the bound: the
         # interval was too coarse there (and was halved, down to every event).
         "coupling_too_coarse": bool(outcome.coarse_steps and case.run.coupling_every > 1),
