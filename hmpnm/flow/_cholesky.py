@@ -14,117 +14,68 @@ from numpy.typing import NDArray
 
 
 @njit(cache=True)
-def _etree(ap, ai, n):  # pragma: no cover - compiled
-    """Elimination tree of a symmetric matrix given by its upper triangle (CSC)."""
-    parent = -np.ones(n, dtype=np.int64)
-    ancestor = -np.ones(n, dtype=np.int64)
+def _symbolic(ap, ai, n):  # pragma: no cover - compiled
+    """Elimination tree and the pattern of L of a symmetric matrix given by its upper
+    triangle (CSC): returns (parent, lp, li), each column of L with its diagonal
+    first and its rows rising (CSparse's cs_etree, then cs_ereach once to count the
+    entries and once to place them; one kernel, so one compile at first use)."""
+    parent = np.empty(n, dtype=np.int64)
+    mark = np.empty(n, dtype=np.int64)  # the etree's ancestors, then the row stamps
     for k in range(n):
+        parent[k] = -1
+        mark[k] = -1
         for p in range(ap[k], ap[k + 1]):
             i = ai[p]
             while i != -1 and i < k:
-                inext = ancestor[i]
-                ancestor[i] = k
+                inext = mark[i]
+                mark[i] = k
                 if inext == -1:
                     parent[i] = k
                 i = inext
-    return parent
-
-
-@njit(cache=True)
-def _ereach(ap, ai, k, parent, stack, mark, stamp):  # pragma: no cover - compiled
-    """Nonzero pattern of row k of L (CSparse cs_ereach); returns top of stack."""
-    n = parent.size
-    top = n
-    mark[k] = stamp
-    for p in range(ap[k], ap[k + 1]):
-        i = ai[p]
-        if i > k:
-            continue
-        length = 0
-        while mark[i] != stamp:
-            stack[length] = i
-            length += 1
-            mark[i] = stamp
-            i = parent[i]
-        while length > 0:
-            length -= 1
-            top -= 1
-            stack[top] = stack[length]
-    return top
-
-
-@njit(cache=True)
-def _symbolic(ap, ai, n):  # pragma: no cover - compiled
-    parent = _etree(ap, ai, n)
-    counts = np.ones(n, dtype=np.int64)  # diagonal
-    stack = np.empty(n, dtype=np.int64)
-    mark = -np.ones(n, dtype=np.int64)
-    for k in range(n):
-        top = _ereach(ap, ai, k, parent, stack, mark, k)
-        for s in range(top, n):
-            counts[stack[s]] += 1
     lp = np.zeros(n + 1, dtype=np.int64)
-    for j in range(n):
-        lp[j + 1] = lp[j] + counts[j]
-    return parent, lp
+    for rnd in range(2):
+        if rnd == 1:
+            for j in range(n):  # counts (lp[j + 1]) to column starts
+                lp[j + 1] += lp[j]
+            li = np.empty(lp[n], dtype=np.int64)
+            fill = lp[:n].copy()
+        else:
+            li = np.empty(0, dtype=np.int64)
+            fill = lp[:0].copy()
+        for k in range(n):
+            mark[k] = -1
+        for k in range(n):
+            # Row k of L: the etree paths from the entries of column k up to k.
+            mark[k] = k
+            for p in range(ap[k], ap[k + 1]):
+                i = ai[p]
+                while i < k and mark[i] != k:
+                    mark[i] = k
+                    if rnd == 0:
+                        lp[i + 1] += 1
+                    else:
+                        li[fill[i]] = k
+                        fill[i] += 1
+                    i = parent[i]
+            if rnd == 0:
+                lp[k + 1] += 1  # the diagonal
+            else:
+                li[fill[k]] = k
+                fill[k] += 1
+    return parent, lp, li
 
 
-@njit(cache=True)
-def _numeric(ap, ai, ax, parent, lp, n):  # pragma: no cover - compiled
-    """Up-looking Cholesky (CSparse cs_chol). Returns (li, lx, ok)."""
-    nnz = lp[n]
-    li = np.empty(nnz, dtype=np.int64)
-    lx = np.zeros(nnz)
-    c = lp[:-1].copy()
-    x = np.zeros(n)
-    stack = np.empty(n, dtype=np.int64)
-    mark = -np.ones(n, dtype=np.int64)
-    for k in range(n):
-        top = _ereach(ap, ai, k, parent, stack, mark, k)
-        x[k] = 0.0
-        for p in range(ap[k], ap[k + 1]):
-            if ai[p] <= k:
-                x[ai[p]] = ax[p]
-        d = x[k]
-        x[k] = 0.0
-        for s in range(top, n):
-            i = stack[s]
-            lki = x[i] / lx[lp[i]]
-            x[i] = 0.0
-            for p in range(lp[i] + 1, c[i]):
-                x[li[p]] -= lx[p] * lki
-            d -= lki * lki
-            p = c[i]
-            c[i] += 1
-            li[p] = k
-            lx[p] = lki
-        if d <= 0.0:
-            return li, lx, False
-        p = c[k]
-        c[k] += 1
-        li[p] = k
-        lx[p] = np.sqrt(d)
-    return li, lx, True
-
-
-@njit(cache=True)
-def _row_patterns(lp, li, n):  # pragma: no cover - compiled
-    """For each row j of L, the columns k < j holding an entry and its position in lx."""
-    counts = np.zeros(n + 1, dtype=np.int64)
-    for k in range(n):
-        for p in range(lp[k] + 1, lp[k + 1]):
-            counts[li[p] + 1] += 1
-    rp = np.cumsum(counts)
-    fill = rp[:-1].copy()
-    rk = np.empty(rp[-1], dtype=np.int64)
-    rpos = np.empty(rp[-1], dtype=np.int64)
-    for k in range(n):
-        for p in range(lp[k] + 1, lp[k + 1]):
-            i = li[p]
-            rk[fill[i]] = k
-            rpos[fill[i]] = p
-            fill[i] += 1
-    return rp, rk, rpos
+def _row_patterns(lp: NDArray[np.int64], li: NDArray[np.int64], n: int) -> tuple:
+    """For each row j of L, the columns k < j holding an entry (rising) and its
+    position in lx: (rp, rk, rpos), rows in CSR."""
+    col = np.repeat(np.arange(n, dtype=np.int64), np.diff(lp))
+    pos = np.arange(lp[n], dtype=np.int64)
+    off = pos != lp[col]  # every entry but the diagonals
+    rows = li[off]
+    order = np.argsort(rows, kind="stable")  # within a row, columns stay rising
+    rp = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(np.bincount(rows, minlength=n), out=rp[1:])
+    return rp, col[off][order], pos[off][order]
 
 
 @njit(cache=True)
@@ -273,7 +224,8 @@ class LaplacianCholesky:
         slot[order] = np.arange(order.size)
         self._off_slot = slot[: row.size]
         self._diag_slot = slot[row.size :]  # in permuted order
-        self._parent, self._lp = _symbolic(self._ap, self._ai, n)
+        # The pattern of L is fixed: the symbolic analysis gives it once.
+        self._parent, self._lp, li = _symbolic(self._ap, self._ai, n)
         # The lower triangle in CSC, for the left-looking numeric factorization.
         lrows = np.r_[col, np.arange(n)]
         lcols = np.r_[row, np.arange(n)]
@@ -284,13 +236,6 @@ class LaplacianCholesky:
         lslot[lorder] = np.arange(lorder.size)
         self._lo_off_slot = lslot[: row.size]
         self._lo_diag_slot = lslot[row.size :]
-        # The pattern of L is fixed: get it once from the up-looking factorization
-        # of a matrix with every entry present, then the row patterns from it.
-        ax = np.full(self._ai.size, -1.0)
-        ax[self._diag_slot] = 5.0
-        li, _, ok = _numeric(self._ap, self._ai, ax, self._parent, self._lp, n)
-        if not ok:  # pragma: no cover - a diagonally dominant matrix is SPD
-            raise NotPositiveDefinite("symbolic analysis failed")
         self._li = li
         self._rp, self._rk, self._rpos = _row_patterns(self._lp, li, n)
         self._lx: NDArray[np.float64] | None = None
