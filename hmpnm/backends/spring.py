@@ -235,14 +235,30 @@ def _solve_chains(
         for k in range(nc):
             h_out[ch, k] = h_state[ch, k]
             f_out[ch, k] = f0 + s_in[ch, k]
-    if redo.any():
-        idx = np.flatnonzero(redo)
-        sub_s = s_in[idx].copy()
-        sub_h = np.empty((idx.size, nc))
-        sub_f = np.empty((idx.size, nc))
-        sub_f0 = f0_state[idx].copy()
+    n_redo = 0
+    for ch in range(n_chain):
+        if redo[ch]:
+            n_redo += 1
+    if n_redo > 0:
+        # Plain loops, not np.flatnonzero and fancy indexing: each numpy function a
+        # kernel uses is one more compile at first use.
+        idx = np.empty(n_redo, dtype=np.int64)
+        sub_s = np.empty((n_redo, nc))
+        sub_len = np.empty(n_redo)
+        sub_f0 = np.empty(n_redo)
+        a = 0
+        for ch in range(n_chain):
+            if redo[ch]:
+                idx[a] = ch
+                sub_len[a] = length[ch]
+                sub_f0[a] = f0_state[ch]
+                for k in range(nc):
+                    sub_s[a, k] = s_in[ch, k]
+                a += 1
+        sub_h = np.empty((n_redo, nc))
+        sub_f = np.empty((n_redo, nc))
         it2, res2, st2 = _solve_chains_bracketed(
-            sub_s, length[idx], radius, modulus, tol, fscale, max_iter, sub_f0, sub_h, sub_f
+            sub_s, sub_len, radius, modulus, tol, fscale, max_iter, sub_f0, sub_h, sub_f
         )
         for a in range(idx.size):
             ch = idx[a]
@@ -363,3 +379,15 @@ class SpringBackend(Backend):
     def positions(self) -> FloatArray:
         self._require_spec()
         return self._x.copy()
+
+
+def ahead_of_time() -> list[tuple[object, tuple]]:
+    """The compiled kernel :meth:`SpringBackend.solve` calls, with its signature, for
+    compiling it before the first solve (:mod:`hmpnm.jobs.precompile`)."""
+    from numba import types
+
+    f1, f2 = types.float64[::1], types.float64[:, ::1]
+    i1, i2 = types.int64[::1], types.int64[:, ::1]
+    f, i = types.float64, types.int64
+    forces = types.float64[::1, :]  # the coupling's force matrix is Fortran-ordered
+    return [(_relax, (forces, i2, i1, f1, f2, f, f, f, f, i, f1, f2))]
