@@ -82,9 +82,23 @@ def cmd_regime_map(args: argparse.Namespace) -> int:
 
 def cmd_run(args: argparse.Namespace) -> int:
     from ..case import resolve
-    from ..jobs.run import run
+    from ..jobs import precompile
 
     case = resolve(args.case)
+    out = args.out or Path("runs") / case.case_id
+    folder_target(out, "run", overwrite=args.overwrite)
+    # With an empty numba cache, a child compiles the drainage step meanwhile.
+    dynamic = (args.flow_mode or case.run.flow_mode) == "dynamic"
+    fixed = (args.fidelity or case.run.fidelity) != "auto"
+    with precompile.start(dynamic=dynamic and fixed) as ahead:
+        if ahead.proc is not None:  # this process's share, before the rest of the imports
+            precompile.compile_here(args.backend or case.run.backend)
+        return _run_and_report(args, case, out, ahead)
+
+
+def _run_and_report(args: argparse.Namespace, case, out: Path, ahead) -> int:
+    from ..jobs.run import run
+
     bar = progress_bar(args, f"{case.case_id} events", "ev", leave=False)
     every = max(1, case.network.n**2 // 200)
 
@@ -98,8 +112,6 @@ def cmd_run(args: argparse.Namespace) -> int:
                 refresh=False,
             )
 
-    out = args.out or Path("runs") / case.case_id
-    folder_target(out, "run", overwrite=args.overwrite)
     try:
         result = run(
             case,
@@ -111,6 +123,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             conductance_tol=args.conductance_tol,
             fidelity=args.fidelity,
             progress=progress,
+            ready=ahead.wait,
         )
         bar.update(len(result.outcome.history) - bar.n)
     finally:

@@ -1039,3 +1039,23 @@ def run(net, fac, sol, st, fs, meta, dvec, pressure, max_events, rec_i, rec_f): 
         if status != OK:
             break
     return k
+
+
+def ahead_of_time() -> tuple[list[tuple[Any, tuple]], list[tuple[Any, tuple]]]:
+    """The kernels a coupled run calls, with the signatures it calls them with, for
+    compiling them before the first event (:mod:`hmpnm.jobs.precompile`): first
+    ``step``, which another process compiles with everything it calls, then leaves
+    of ``step`` that this process can compile meanwhile (ordered as ``step`` first
+    reaches them).  A test checks that a run compiles exactly these signatures."""
+    net, fac, sol, st = (_STRUCT_TYPES[c] for c in (Net, Fac, Sol, St))
+    i8, b = types.int64, types.boolean
+    step_ = [(step, (net, fac, sol, st, _F1, _I1, _F1, _F1, b))]
+    leaves = [
+        (static_solve, (net, fac, sol, st, _F1, _I1)),
+        (_dense_solve, (_F2, _F1)),
+        (pressure_at, (i8, sol, _F1, i8, _F1)),
+        (pressure_all, (net, fac, sol, st, _F1, i8, _F1, _F1)),
+        (_cand_remove, (i8, _I1, _I1, _I1)),
+        (_cand_add, (i8, _I1, _I1, _I1)),
+    ]
+    return step_, leaves

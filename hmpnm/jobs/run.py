@@ -107,6 +107,7 @@ def run(
     out: str | Path | None = None,
     overwrite: bool = False,
     track_peak_pressure: bool = False,
+    ready: Callable[[], None] | None = None,
 ) -> RunResult:
     """Run one case to breakthrough on a mechanics backend (default: the case's,
     "spring" unless it says otherwise) and return its :class:`RunResult`.
@@ -117,7 +118,9 @@ def run(
     :mod:`hmpnm.jobs.fidelity` choose flow mode, backend and coupling.  With
     ``refine_coupling`` a too-coarse coupling interval is halved as the run goes.
     ``track_peak_pressure`` keeps every pore's largest pressure over the run
-    (``result.outcome.peak_pressure``).
+    (``result.outcome.peak_pressure``).  ``ready`` is called once the flow engine
+    is built, before the first event (the CLI waits there for the step that
+    :mod:`hmpnm.jobs.precompile` compiles in a child process).
     """
     case = with_overrides(
         resolve(case),
@@ -157,6 +160,8 @@ def run(
     network = from_case(case)
     engine = make_engine(case, network, conductance_tol)
     spec = pack_spec(network, case)
+    if ready is not None:
+        ready()
     with cls(**(backend_options or {})) as be:
         outcome = couple(
             network,
