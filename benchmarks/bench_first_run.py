@@ -54,7 +54,7 @@ def _timed_ahead(marks: dict) -> None:
         from hmpnm.jobs import precompile
     except ImportError:  # a tree without it (the baseline)
         return
-    start, wait = precompile.start, precompile.Ahead.wait
+    start, wait, release = precompile.start, precompile.Ahead.wait, precompile.Ahead.release
 
     def timed_start(*a, **k):
         marks["cpu_at_spawn_s"] = _cpu()
@@ -66,7 +66,12 @@ def _timed_ahead(marks: dict) -> None:
         marks["cpu_after_wait_s"] = _cpu()
         marks["child_cpu_s"] = _cpu(resource.RUSAGE_CHILDREN)
 
+    def timed_release(self) -> None:
+        marks.setdefault("cpu_at_release_s", _cpu())  # its share compiled
+        release(self)
+
     precompile.start, precompile.Ahead.wait = timed_start, timed_wait
+    precompile.Ahead.release = timed_release
 
 
 def _child(out_json: str, argv: list[str], profile: bool) -> int:
@@ -131,7 +136,9 @@ def _child(out_json: str, argv: list[str], profile: bool) -> int:
 
 def two_core_estimate(m: dict) -> float:
     """Wall seconds on two idle cores, from the CPU marks: the parent's work and the
-    child's (started at the parent's ``cpu_at_spawn_s``) overlap until the wait."""
+    child's (started at the parent's ``cpu_at_spawn_s``) overlap until the wait.  It
+    leaves out any time the child idles waiting for the parent's share (released at
+    the parent's ``cpu_at_release_s``)."""
     if "cpu_at_wait_s" not in m:  # no child: one process
         return m["cpu_total_s"]
     ready = max(m["cpu_at_wait_s"], m["cpu_at_spawn_s"] + m["child_cpu_s"])
@@ -179,6 +186,9 @@ def one_run(case: str, cache: Path, profile: bool, root: Path = ROOT) -> dict:
     child = json.loads(prof.read_text())
     marks = child["marks"]
     row["child_cpu_s"] = marks.get("child_cpu_s", 0.0)
+    row["cpu_at_spawn_s"] = marks.get("cpu_at_spawn_s", 0.0)
+    row["cpu_at_release_s"] = marks.get("cpu_at_release_s", 0.0)  # the parent's share done
+    row["cpu_at_wait_s"] = marks.get("cpu_at_wait_s", 0.0)  # the parent's, before waiting
     row["two_core_estimate_s"] = two_core_estimate(marks)
     if profile:
         row["compile"] = exclusive(child["records"])

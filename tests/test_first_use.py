@@ -86,8 +86,9 @@ def test_ahead_of_time_signatures_are_the_ones_a_coupled_run_compiles(tmp_path):
         from hmpnm.jobs.run import run
 
         run(resolve("S17").replace(**{"network.n": 6}), backend="spring")
-        step, leaves = _core.ahead_of_time()
-        for kernel, sig in step + leaves + spring.ahead_of_time():
+        plan = _core.ahead_of_time()
+        pairs = plan.child_first + plan.here + [plan.after] + plan.late + plan.child_last
+        for kernel, sig in pairs + spring.ahead_of_time():
             used = [tuple(s) for s in kernel.signatures]
             print(kernel.py_func.__name__, tuple(sig) in used, used)
         """,
@@ -95,7 +96,7 @@ def test_ahead_of_time_signatures_are_the_ones_a_coupled_run_compiles(tmp_path):
     )
     assert proc.returncode == 0, proc.stderr
     lines = proc.stdout.splitlines()
-    assert len(lines) == 8
+    assert len(lines) == 11
     assert all(line.split()[1] == "True" for line in lines), proc.stdout
 
 
@@ -116,15 +117,19 @@ def test_the_child_fills_an_empty_cache_that_another_process_then_loads(tmp_path
     cache = str(tmp_path / "numba")
     env = {**os.environ, "NUMBA_CACHE_DIR": cache}
     env["PYTHONPATH"] = os.pathsep.join([str(ROOT), env.get("PYTHONPATH", "")])
-    child = subprocess.run(
-        [sys.executable, "-m", "hmpnm.jobs.precompile"], env=env, timeout=900, check=False
+    child = subprocess.run(  # stdin at EOF: no parent share to wait for
+        [sys.executable, "-m", "hmpnm.jobs.precompile"],
+        env=env,
+        stdin=subprocess.DEVNULL,
+        timeout=900,
+        check=False,
     )
     assert child.returncode == 0
     assert list(Path(cache).rglob("_core.step-*.nbi"))
     proc = _python(
         """
         from hmpnm.flow import _core
-        (step, sig), = _core.ahead_of_time()[0]
+        (step, sig), = _core.ahead_of_time().child_last
         step.compile(sig)
         print(step.stats.cache_hits[sig], _core.interval.signatures)
         """,

@@ -92,7 +92,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     fixed = (args.fidelity or case.run.fidelity) != "auto"
     with precompile.start(dynamic=dynamic and fixed) as ahead:
         if ahead.proc is not None:  # this process's share, before the rest of the imports
-            precompile.compile_here(args.backend or case.run.backend)
+            precompile.compile_here(args.backend or case.run.backend, ahead)
         return _run_and_report(args, case, out, ahead)
 
 

@@ -1041,21 +1041,33 @@ def run(net, fac, sol, st, fs, meta, dvec, pressure, max_events, rec_i, rec_f): 
     return k
 
 
-def ahead_of_time() -> tuple[list[tuple[Any, tuple]], list[tuple[Any, tuple]]]:
-    """The kernels a coupled run calls, with the signatures it calls them with, for
-    compiling them before the first event (:mod:`hmpnm.jobs.precompile`): first
-    ``step``, which another process compiles with everything it calls, then leaves
-    of ``step`` that this process can compile meanwhile (ordered as ``step`` first
-    reaches them).  A test checks that a run compiles exactly these signatures."""
+class AheadOfTime(NamedTuple):
+    """Who compiles what before a coupled run's first event (hmpnm.jobs.precompile)."""
+
+    child_first: list  # (kernel, signature): another process compiles these first,
+    here: list  # this process compiles these meanwhile (ordered as step reaches them),
+    after: tuple  # then, once the child has cached this callee of theirs,
+    late: list  # these, which step reaches last; then the child compiles
+    child_last: list  # these, which call all the above (step: the whole coupled event)
+
+
+def ahead_of_time() -> AheadOfTime:
+    """The kernels a coupled run calls, with the signatures it calls them with, split
+    between two processes that compile them into the cache at once (see
+    :class:`AheadOfTime`).  A test checks that a run compiles exactly these."""
     net, fac, sol, st = (_STRUCT_TYPES[c] for c in (Net, Fac, Sol, St))
     i8, b = types.int64, types.boolean
-    step_ = [(step, (net, fac, sol, st, _F1, _I1, _F1, _F1, b))]
-    leaves = [
-        (static_solve, (net, fac, sol, st, _F1, _I1)),
-        (_dense_solve, (_F2, _F1)),
-        (pressure_at, (i8, sol, _F1, i8, _F1)),
-        (pressure_all, (net, fac, sol, st, _F1, i8, _F1, _F1)),
-        (_cand_remove, (i8, _I1, _I1, _I1)),
-        (_cand_add, (i8, _I1, _I1, _I1)),
-    ]
-    return step_, leaves
+    return AheadOfTime(
+        child_first=[(interval, (net, fac, sol, st, _F1, _I1, _F1))],
+        here=[
+            (static_solve, (net, fac, sol, st, _F1, _I1)),
+            (_dense_solve, (_F2, _F1)),
+            (pressure_at, (i8, sol, _F1, i8, _F1)),
+            (pressure_all, (net, fac, sol, st, _F1, i8, _F1, _F1)),
+            (_cand_remove, (i8, _I1, _I1, _I1)),
+            (_cand_add, (i8, _I1, _I1, _I1)),
+        ],
+        after=(set_term, (i8, i8, net, fac, sol, st, _F1, _I1)),
+        late=[(invade, (i8, net, fac, sol, st, _F1, _I1, i8))],
+        child_last=[(step, (net, fac, sol, st, _F1, _I1, _F1, _F1, b))],
+    )
