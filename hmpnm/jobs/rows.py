@@ -60,6 +60,7 @@ EXCLUDED_OPTIONS = {
     "out": "where a run writes its files, not what it computes (the sweep sets run folders)",
     "overwrite": "whether a run may replace an earlier output folder, not what it computes",
     "track_peak_pressure": "keeps every pore's peak pressure beside the result, changes none",
+    "ready": "a callback before the first event (the CLI waits there for its compile child)",
 }
 
 
