@@ -198,7 +198,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     from ..jobs.sweep import SweepInterrupted
     from ..studies.reproduce import reproduce
 
-    bar = progress_bar(args, "paper cases", "case", total=50 * len(args.seeds or [0]))
+    bar = progress_bar(args, "paper cases", "run", total=50 * len(args.seeds or [0]))
 
     def progress(done: int, total: int, row: dict) -> None:
         bar.total = total
@@ -212,6 +212,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
             progress=progress,
             conductance_tol=args.conductance_tol,
             seeds=args.seeds,
+            beside=None if args.beside == "none" else args.beside,
             **({"backend": args.backend} if args.backend else {}),
         )
     except SweepInterrupted as stop:
@@ -281,13 +282,15 @@ def cmd_chart(args: argparse.Namespace) -> int:
     folder_target(args.out, "chart", overwrite=args.overwrite)
     table = study(
         args.out,
-        n_spring=args.n_spring,
-        n_dem=args.n_dem,
+        n=args.n,
         overwrite=args.overwrite,
         progress=None if args.quiet else (lambda s: print(s, file=sys.stderr, flush=True)),
     )
     print(best_per_regime(table).to_string(index=False))
-    print(f"outputs: {Path(args.out).resolve()} (speed_accuracy.csv, speed_accuracy.png)")
+    print(
+        f"outputs: {Path(args.out).resolve()} "
+        "(speed_accuracy.csv, model_errors.csv, speed_accuracy.png)"
+    )
     return EXIT_OK
 
 

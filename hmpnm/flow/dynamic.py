@@ -11,7 +11,7 @@ from numpy.typing import NDArray
 
 from ..errors import CaseError, FlowDidNotConverge
 from ..network import Network
-from ..physics.pore import conductance, entry_pressure
+from ..physics.pore import entry_pressure
 from .stepper import FlowEvent, Stepper
 
 FloatArray = NDArray[np.float64]
@@ -19,6 +19,11 @@ FloatArray = NDArray[np.float64]
 #: The dynamic engine resolves viscous pressure drops down to this fraction of the
 #: capillary entry pressures (double precision, with the solves' conditioning).
 RESOLVABLE_DROP = 1e-12
+
+
+def _pi_r4(r: FloatArray) -> FloatArray:
+    """π r⁴ as :func:`hmpnm.physics.pore.conductance` computes it (bitwise)."""
+    return np.pi * r**4
 
 
 class DynamicDrainage(Stepper):
@@ -52,12 +57,18 @@ class DynamicDrainage(Stepper):
         max_rank: int = 96,
         max_iterations: int = 200,
         conductance_tol: float = 0.0,
+        factorization: str = "supernodal",
     ) -> None:
         from . import _core as core
         from ._cholesky import LaplacianCholesky
+        from ._supernodal import supernodes
 
         if rate <= 0:
             raise CaseError(f"rate = {rate!r}: allowed range is (0, 1] m3_per_s")
+        if factorization not in ("supernodal", "left-looking"):
+            raise CaseError(
+                f"factorization = {factorization!r}: allowed are 'supernodal', 'left-looking'"
+            )
         self._core = core
         self.conductance_tol = float(conductance_tol)
         self.lagged_updates = 0
@@ -81,11 +92,14 @@ class DynamicDrainage(Stepper):
         )  # fmt: skip
 
         chol = LaplacianCholesky(conns, n, outlets, network.pressure_order)
+        sn = supernodes(chol._lp, chol._li, chol._parent)
         self._fac = core.Fac(
             lo_p=chol._lo_p, lo_i=chol._lo_i, off_slot=chol._lo_off_slot,
             diag_slot=chol._lo_diag_slot, inner=chol._inner, parent=chol._parent,
             lp=chol._lp, li=chol._li, lx=np.zeros(chol.nnz), perm=chol.perm,
             iperm=chol.iperm, rp=chol._rp, rk=chol._rk, rpos=chol._rpos, scratch=np.zeros(n),
+            sn_ptr=sn.sn_ptr, up_ptr=sn.up_ptr, up_k=sn.up_k, up_a=sn.up_a, up_b=sn.up_b,
+            relmap=np.zeros(n, dtype=np.int64), tmp=np.zeros(sn.tmp_size),
         )  # fmt: skip
         cap = int(max_rank)
         self._sol = core.Sol(
@@ -129,6 +143,7 @@ class DynamicDrainage(Stepper):
             in_a=np.zeros(n, dtype=np.bool_),
             in_f=np.zeros(n, dtype=np.bool_),
             f_list=np.zeros(n, dtype=np.int64),
+            pend=np.zeros(n, dtype=np.int64),
         )
         # The compiled kernels take the same arrays as structs (one pointer each).
         self._k = tuple(core.struct(x) for x in (self._net, self._fac, self._sol, self._st))
@@ -143,6 +158,7 @@ class DynamicDrainage(Stepper):
         self._meta = np.zeros(core.M_LEN, dtype=np.int64)
         self._meta[core.M_INLET] = network.inlet
         self._meta[core.M_MAXIT] = int(max_iterations)
+        self._meta[core.M_LEFT] = int(factorization == "left-looking")
         self._dvec = np.zeros(nt)
         self.pressure = np.zeros(n)
         self._pressure_buf = np.zeros(n)
@@ -155,6 +171,12 @@ class DynamicDrainage(Stepper):
         for k in range(indptr[inlet], indptr[inlet + 1]):
             if not self.invaded[nbrs[k]]:
                 core._cand_add(int(thr[k]), self._cand, self._cand_pos, self._meta)
+        # Denominators 8 μ L of physics.conductance, in its order of operations.
+        length = np.asarray(network.throat_length, dtype=float)
+        self._den_in = 8.0 * np.asarray(self.mu_in) * length
+        self._den_def = 8.0 * np.asarray(self.mu_def) * length
+        self._den_unit = 8.0 * np.asarray(1.0) * length
+        self._conn_i, self._conn_j = conns[:, 0].copy(), conns[:, 1].copy()
         self._set_geometry(network.throat_radius if radius is None else radius)
         self._fs[core.F_STAB] = float(np.median(self._g_def))
         # Below this the viscous pressure drops are lost in the round-off of the
@@ -170,20 +192,20 @@ class DynamicDrainage(Stepper):
         self._refactor()
 
     # -- geometry --------------------------------------------------------------------
-    def _set_geometry(self, radius: FloatArray, g_unit: FloatArray | None = None) -> None:
-        """Radii, entry pressures and conductances; ``g_unit`` (the conductance at
-        unit viscosity, kept to measure later drift) if the caller has it."""
+    def _set_geometry(self, radius: FloatArray, pr4: FloatArray | None = None) -> None:
+        """Radii, entry pressures and conductances; ``pr4`` (π r⁴) if the caller has it."""
         net = self.network
         r = np.asarray(radius, dtype=float)
         self.radius = r.copy()
         self._entry[:] = entry_pressure(r, self.gamma, self.theta)
         # Each fluid's own conductance(r, L, μ), not g_unit/μ: the low-Ca volume
-        # balance (test_volume_conserved_1e9) is that sensitive to rounding.
-        self._g_in[:] = net.throat_share * conductance(r, net.throat_length, self.mu_in)
-        self._g_def[:] = net.throat_share * conductance(r, net.throat_length, self.mu_def)
-        self._g_unit = conductance(r, net.throat_length, 1.0) if g_unit is None else g_unit
-        i, j = net.throat_conns[:, 0], net.throat_conns[:, 1]
-        inv_i, inv_j = self.invaded[i], self.invaded[j]
+        # balance (test_volume_conserved_1e9) is that sensitive to rounding.  The
+        # same operations as physics.conductance, with π r⁴ taken once.
+        pr4 = _pi_r4(r) if pr4 is None else pr4
+        self._g_in[:] = net.throat_share * (pr4 / self._den_in)
+        self._g_def[:] = net.throat_share * (pr4 / self._den_def)
+        self._g_unit = pr4 / self._den_unit  # kept to measure later drift
+        inv_i, inv_j = self.invaded[self._conn_i], self.invaded[self._conn_j]
         g = np.where(inv_i & inv_j, self._g_in, self._g_def)
         men = inv_i ^ inv_j
         g[men] = np.where(self._is_open[men], self._g_in[men], 0.0)
@@ -199,16 +221,16 @@ class DynamicDrainage(Stepper):
         unless every one of them is within ``conductance_tol`` (relative) of the
         values last factorized, in which case those are kept (exact when 0)."""
         r = np.asarray(radius, dtype=float)
-        g = conductance(r, self.network.throat_length, 1.0)
+        pr4 = _pi_r4(r)
         if self.conductance_tol > 0.0:
-            drift = float(np.max(np.abs(g / self._g_factorized - 1.0)))
+            drift = float(np.max(np.abs(pr4 / self._den_unit / self._g_factorized - 1.0)))
             if drift <= self.conductance_tol:
                 self.radius = r.copy()
                 self._entry[:] = entry_pressure(r, self.gamma, self.theta)
                 self._meta[self._core.M_STATIC_OK] = 0
                 self.lagged_updates += 1
                 return
-        self._set_geometry(r, g)
+        self._set_geometry(r, pr4)
         self._refactor()
 
     def _refactor(self) -> None:

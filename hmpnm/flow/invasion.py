@@ -7,9 +7,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from ..errors import CaseError
 from ..network import Network
 from ..physics.pore import entry_pressure
-from . import _kernels as kern
+from . import _ip
 
 FloatArray = NDArray[np.float64]
 
@@ -43,31 +44,37 @@ def invasion_percolation(
     radius: FloatArray | None = None,
     entry: FloatArray | None = None,
     trapping: bool = True,
+    ties: str = "index",
 ) -> InvasionResult:
     """Invasion percolation with trapping from the inlet pore (MODEL.md §3).
 
     Each step invades, through the accessible throat of lowest entry pressure
     2γ cosθ / r (or the given ``entry`` pressures, Pa), the pore behind it.
     Pores whose defending cluster has no path to an outlet are trapped and
-    never invaded.  Ties go to the lower throat index.
+    never invaded.  Ties in entry pressure go to the lower throat index
+    (``ties="index"``), or, with ``ties="openpnm"``, to the throat earlier in
+    ``np.argsort(entry)`` as OpenPNM 3.6 ranks them (its quicksort is not stable,
+    so that order can depend on the CPU's sorting kernels).  With distinct entry
+    pressures the two agree.
     """
+    if ties not in ("index", "openpnm"):
+        raise CaseError(f"ties = {ties!r}: must be 'index' or 'openpnm'")
     if entry is None:
         r = network.throat_radius if radius is None else radius
         entry = entry_pressure(r, interfacial_tension, contact_angle)
     entry = np.ascontiguousarray(entry, dtype=float)
-    indptr, nbrs, thr = network.adjacency
-    pore_step, entry_at, order = kern.ip_sequence(
-        entry, network.throat_conns, indptr, thr, network.inlet
-    )
-    if trapping:
-        trapped = kern.trapped_from_sequence(pore_step, indptr, nbrs, network.outlets)
+    conns = network.throat_conns
+    if entry.shape != (conns.shape[0],):
+        raise CaseError(f"entry: expected shape ({conns.shape[0]},), got {entry.shape}")
+    if np.isnan(entry).any():
+        raise CaseError("entry: every entry pressure must be a number (no NaN)")
+    if ties == "index":
+        perm = _ip.sorted_throats(entry)
     else:
-        trapped = np.zeros(network.n_pores, dtype=bool)
-    keep = ~trapped[order]
-    order_kept = order[keep]
-    entry_kept = entry_at[keep]
-    step = -np.ones(network.n_pores, dtype=np.int64)
-    step[order_kept] = np.arange(order_kept.size)
+        perm = np.argsort(entry).astype(np.int32)
+    step, order_kept, entry_kept, trapped = _ip.invade(
+        perm, entry, conns, network.n_pores, network.inlet, network.outlets, trapping
+    )
     out_steps = step[network.outlets & (step >= 0)]
     bt = int(out_steps.min()) if out_steps.size else -1
     vol = network.pore_volume
