@@ -1165,6 +1165,6 @@ def ahead_of_time() -> AheadOfTime:
             (_cand_add, (i8, _I1, _I1, _I1)),
         ],
         after=(set_term, (i8, i8, net, fac, sol, st, _F1, _I1)),
-        late=[(invade, (i8, net, fac, sol, st, _F1, _I1, i8))],
+        late=[(invade, (i8, net, fac, sol, st, _F1, _I1, i8, _F1, b))],
         child_last=[(step, (net, fac, sol, st, _F1, _I1, _F1, _F1, b))],
     )
