@@ -78,6 +78,9 @@ class Network:
     """(Np, 4) the corner grains of each pore: lower-left, lower-right, upper-left, upper-right."""
     particle_fixed: BoolArray = field(repr=False)
     """(Nq, 2) True where a grain's x (column 0) or y (column 1) is held."""
+    pore_share: FloatArray = field(repr=False)
+    """(Np,) the fraction of each pore's cell inside the domain: 1, or ½ / ¼ on the
+    quarter domain's mirror lines (pore_volume is (8 − 4π/3) a³ × pore_share)."""
 
     @property
     def n_pores(self) -> int:
@@ -193,7 +196,7 @@ def lattice(
         raise CaseError(f"throat_length = {throat_length!r}: must be 'spacing' or 'diameter'")
 
     share = np.ones(nt)
-    vol = np.full(n * n, pore_volume(a))
+    pshare = np.ones(n * n)
     outlets = np.zeros(n * n, dtype=bool)
     fixed = np.zeros((m * m, 2), dtype=bool)
     if domain == "quarter":
@@ -204,8 +207,8 @@ def lattice(
         # ones in the right column.
         share[:nh][hj == n - 1] = 0.5
         share[nh:][vi == n - 1] = 0.5
-        vol[idx[n - 1, :]] *= 0.5
-        vol[idx[:, n - 1]] *= 0.5
+        pshare[idx[n - 1, :]] *= 0.5
+        pshare[idx[:, n - 1]] *= 0.5
         fixed[gidx[:, 0], :] = True  # left column fixed
         fixed[gidx[0, :], :] = True  # bottom row fixed
         fixed[gidx[m - 1, :], 1] = True  # top row: roller (no y motion)
@@ -219,6 +222,7 @@ def lattice(
         edge[0, :] = edge[-1, :] = edge[:, 0] = edge[:, -1] = True
         fixed[edge.ravel(), :] = True
 
+    vol = pore_volume(a) * pshare
     return Network(
         n=n,
         domain=domain,
@@ -237,6 +241,7 @@ def lattice(
         throat_axis=throat_axis,
         pore_particles=pore_particles,
         particle_fixed=fixed,
+        pore_share=pshare,
     )
 
 

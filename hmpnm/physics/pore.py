@@ -29,3 +29,86 @@ def entry_pressure(
 def pore_volume(radius: float) -> float:
     """Volume of one lattice pore: a (2a)³ cell less one sphere's worth of solid, m³."""
     return (8.0 - 4.0 * np.pi / 3.0) * radius**3
+
+
+#: Cell thickness (the slab the quasi-2D lattice lives in) per grain radius a: 2a (MODEL.md §1).
+CELL_THICKNESS_FACTOR = 2.0
+
+#: Floor of a moving pore volume, as a fraction of its initial volume (MODEL.md §1: never ≤ 0).
+MIN_VOLUME_FRACTION = 0.01
+
+#: A pore's corner grains (network order lower-left, lower-right, upper-left, upper-right)
+#: walked counter-clockwise round the cell.
+_CCW = (0, 1, 3, 2)
+
+SOLIDS = ("sphere", "disc")
+
+
+def cell_volume(
+    corners: ArrayLike, grain_radius: float, thickness: float, solid: str = "sphere"
+) -> FloatArray:
+    """Pore volume of quadrilateral cells from their four grain centres, m³.
+
+    ``corners`` (..., 4, 2) in m, in the network's corner order (lower-left,
+    lower-right, upper-left, upper-right).  The volume is the prism of the
+    quadrilateral (shoelace area × ``thickness``) less the grain wedge inside it at
+    each corner — the sector of angle φ (the cell's interior angle there): a³·2φ/3
+    for spheres of radius a centred in the slab (``thickness`` ≥ 2a), a²φ/2 ×
+    thickness for discs (cylinders through the slab) — plus, for each edge whose
+    grains overlap (centre distance s < 2a), the half of their lens that lies in the
+    cell, which the two wedges subtracted twice.
+
+    Exact while the cell is convex, no grain reaches a cell edge it is not on
+    (corner-to-far-edge distances ≥ a) and diagonal grains do not overlap (both
+    hold on the lattice within the model's validity limits).  At spacing 2a
+    (touching spheres) a square cell has (8 − 4π/3) a³, :func:`pore_volume`.
+    """
+    if solid not in SOLIDS:
+        raise ValueError(f"solid = {solid!r}: must be one of {SOLIDS}")
+    a = float(grain_radius)
+    h = float(thickness)
+    if solid == "sphere" and h < 2.0 * a:
+        raise ValueError(f"thickness = {h!r} m: spheres of radius {a!r} m need ≥ 2a")
+    c = np.asarray(corners, dtype=float)[..., _CCW, :]
+    nxt = np.roll(c, -1, axis=-2)
+    prv = np.roll(c, 1, axis=-2)
+    x, y = c[..., 0], c[..., 1]
+    area = 0.5 * np.sum(x * nxt[..., 1] - nxt[..., 0] * y, axis=-1)
+    u, v = nxt - c, prv - c
+    cross = u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
+    dot = np.sum(u * v, axis=-1)
+    angle = np.mod(np.arctan2(cross, dot), 2.0 * np.pi)  # interior angle, CCW cell
+    s = np.minimum(np.hypot(u[..., 0], u[..., 1]), 2.0 * a)  # edge lengths
+    if solid == "sphere":
+        wedges = (2.0 / 3.0) * a**3 * np.sum(angle, axis=-1)
+        lens = np.pi * (4.0 * a + s) * (2.0 * a - s) ** 2 / 12.0
+    else:
+        wedges = 0.5 * a**2 * h * np.sum(angle, axis=-1)
+        lens = h * (2.0 * a**2 * np.arccos(s / (2.0 * a)) - 0.5 * s * np.sqrt(4.0 * a**2 - s**2))
+    return h * area - wedges + 0.5 * np.sum(lens, axis=-1)
+
+
+def moving_pore_volumes(
+    positions: ArrayLike,
+    initial_positions: ArrayLike,
+    pore_particles: NDArray[np.int64],
+    initial_volume: ArrayLike,
+    share: ArrayLike,
+    grain_radius: float,
+    floor_fraction: float = MIN_VOLUME_FRACTION,
+) -> FloatArray:
+    """Pore volumes after grain motion, m³: V = max(V0 + share·(Vc(x) − Vc(x0)), floor·V0).
+
+    Vc is :func:`cell_volume` of each pore's four grains (spheres in a 2a slab),
+    positions (Nq, 2) in m; V0 the initial volumes (the paper's (8 − 4π/3) a³ ×
+    share), share the pore's fraction inside the domain (½ or ¼ on the quarter
+    domain's mirror lines).  Equal to V0 at zero displacement, and it changes by
+    the cell's exact geometric dilation.
+    """
+    a = float(grain_radius)
+    h = CELL_THICKNESS_FACTOR * a
+    x = np.asarray(positions, dtype=float)
+    x0 = np.asarray(initial_positions, dtype=float)
+    dv = cell_volume(x[pore_particles], a, h) - cell_volume(x0[pore_particles], a, h)
+    v0 = np.asarray(initial_volume, dtype=float)
+    return np.maximum(v0 + np.asarray(share, dtype=float) * dv, floor_fraction * v0)
