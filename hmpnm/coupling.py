@@ -1,7 +1,8 @@
 """The staggered two-way coupling loop (MODEL.md §6).
 
 flow event(s) → pore pressures → fluid forces → backend → grain positions →
-throat radii (entry pressure, conductance) → next event.  The loop knows the
+throat radii (entry pressure, conductance) and, with ``moving_volumes``, pore
+volumes → next event.  The loop knows the
 :class:`~hmpnm.backends.base.Backend` protocol only, never which backend it
 drives.
 """
@@ -20,6 +21,7 @@ from .backends.base import Backend, PackSpec
 from .errors import CaseError
 from .network import Network
 from .physics.forces import force_matrix, throat_radii
+from .physics.pore import CELL_THICKNESS_FACTOR, cell_volume, moving_pore_volumes
 
 FloatArray = NDArray[np.float64]
 
@@ -105,6 +107,10 @@ class CoupledOutcome:
     invasion_event: NDArray[np.int64] | None = None
     peak_pressure: FloatArray | None = None
     """Every pore's largest pressure over all events, Pa (with track_peak_pressure)."""
+    pore_volume: FloatArray | None = None
+    """The pore volumes at the end, m³ (the initial ones unless moving_volumes)."""
+    max_volume_change: float = 0.0
+    """The largest |V/V0 − 1| of any pore over the run (moving_volumes)."""
 
 
 def couple(
@@ -117,9 +123,12 @@ def couple(
     max_events: int,
     save_every: int | None = None,
     progress: Callable[[dict[str, Any]], None] | None = None,
+    moving_volumes: bool = False,
 ) -> CoupledOutcome:
     """Run ``engine`` (a drainage stepper) to breakthrough with ``backend``'s
-    mechanics, coupled by ``policy``.  ``backend`` must be open (context)."""
+    mechanics, coupled by ``policy``.  ``backend`` must be open (context).  With
+    ``moving_volumes`` every mechanics solve also gives the engine new pore volumes
+    (:func:`~hmpnm.physics.pore.moving_pore_volumes`: each cell from its grains)."""
     r0 = network.throat_radius.copy()
     r_min = MIN_RADIUS_FRACTION * 0.5 * network.grain_radius
     backend.build(spec)
@@ -127,6 +136,8 @@ def couple(
     x = x0.copy()
     radii = r0.copy()
     fmat = force_matrix(network.pore_particles, network.grain_radius, network.n_particles)
+    a = network.grain_radius
+    vc0 = cell_volume(x0[network.pore_particles], a, CELL_THICKNESS_FACTOR * a)
     deformable = backend.deformable
     n_pores = network.n_pores
     save_every = save_every or max(1, n_pores // 40)
@@ -207,6 +218,16 @@ def couple(
                     every = refined
                 radii = new_radii
                 engine.update_radii(radii)
+                # After breakthrough the flow is over: the volumes stay those the last
+                # event saw, so the saturation field agrees with the breakthrough value.
+                if moving_volumes and not engine.done:
+                    vol = moving_pore_volumes(
+                        x, x0, network.pore_particles, network.pore_volume,
+                        network.pore_share, a, initial_cell_volume=vc0,
+                    )  # fmt: skip
+                    engine.update_pore_volumes(vol)
+                    change = float(np.max(np.abs(vol / network.pore_volume - 1.0)))
+                    out.max_volume_change = max(out.max_volume_change, change)
                 out.flow_s += time.perf_counter() - t2
                 p_last_mech = p.copy()
                 since = 0
@@ -262,4 +283,5 @@ def couple(
         snaps.append(out.final)
     out.invasion_event = invasion_event
     out.final_every = every
+    out.pore_volume = np.array(engine.volume, dtype=float)
     return out

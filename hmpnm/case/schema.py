@@ -31,6 +31,7 @@ CASE_ID = re.compile(r"[A-Za-z0-9_-][A-Za-z0-9_.-]{0,127}")
 CASE_ID_RULE = "letters, digits, '_', '.', '-' (1-128, not starting with '.')"
 DOMAINS = ("quarter", "full")
 FIDELITIES = ("fixed", "auto")
+PORE_VOLUMES = ("moving", "fixed")
 
 
 def _rng(lo: float, hi: float, lo_open: bool = False, hi_open: bool = False) -> dict:
@@ -193,6 +194,10 @@ class RunSettings:
     """Stop (and report) after this many filling events even without breakthrough."""
     fidelity: str = field(default="fixed", metadata={"choices": FIDELITIES})
     """'fixed': run exactly this backend and flow mode; 'auto': choose the least model."""
+    pore_volumes: str = field(default="fixed", metadata={"choices": PORE_VOLUMES})
+    """'moving': each pore's volume follows its four grains at every mechanics solve
+    (the cell less the grain wedges, MODEL.md §1; docs/pore_volumes.md); 'fixed':
+    the initial (8 − 4π/3) a³ throughout."""
 
     def __post_init__(self) -> None:
         _validate(self)

@@ -31,7 +31,7 @@ class DynamicDrainage(Stepper):
     which menisci move (those with p_i − p_j > Pc carry q = g (p_i − p_j − Pc)),
     then time advances until the first filling pore is full.
     :meth:`update_radii` changes throat radii (entry pressures, conductances)
-    between steps, as mechanics does.
+    between steps, as mechanics does; :meth:`update_pore_volumes` the pore volumes.
 
     The inlet pore is full of invading fluid at t = 0: injected volume Q·t is
     the invaded volume less the inlet pore's.  Trapped pores keep the pressure
@@ -73,7 +73,8 @@ class DynamicDrainage(Stepper):
         ends = conns.copy()
         ends[outlets[ends]] = n
         indptr, nbrs, thr = network.adjacency
-        self.volume = np.ascontiguousarray(network.pore_volume, dtype=float)
+        # A copy (update_pore_volumes changes it in place; the core reads it).
+        self.volume = np.array(network.pore_volume, dtype=float)
         self.total_volume = float(self.volume.sum())
         self._net = core.Net(
             conns=conns, ends=ends, indptr=indptr, nbrs=nbrs, thr=thr, outlets=outlets,
@@ -245,6 +246,10 @@ class DynamicDrainage(Stepper):
         )
         if status not in (core.OK, core.BREAKTHROUGH):
             self._fail(status)
+        if self._owed != 0.0:  # storage of moving pore volumes (Stepper.update_pore_volumes)
+            settled = self._settle(dt)
+            self._fs[core.F_TIME] += settled - dt
+            dt = settled
         bt = status == core.BREAKTHROUGH
         if want_pressure or bt:
             self.pressure = np.where(self.trapped, self._frozen, self._pressure_buf)
@@ -267,6 +272,8 @@ class DynamicDrainage(Stepper):
     def run(self, max_events: int | None = None) -> list[FlowEvent]:
         """Step until breakthrough (or ``max_events``); return the events.  Runs in
         compiled code; :attr:`pressure` is the last interval's field."""
+        if self._owed != 0.0:  # storage to settle event by event: the Python loop
+            return Stepper.run(self, max_events)
         core = self._core
         limit = self.network.n_pores if max_events is None else int(max_events)
         rec_i = np.zeros((limit, 5), dtype=np.int64)

@@ -40,7 +40,7 @@ class QuasiStaticDrainage(Stepper):
         self.rate = float(rate)
         n = network.n_pores
         self._indptr, self._nbrs, self._thr = network.adjacency
-        self.volume = network.pore_volume.astype(float)
+        self.volume = network.pore_volume.astype(float)  # a copy: update_pore_volumes
         self.total_volume = float(self.volume.sum())
         self.invaded = np.zeros(n, dtype=bool)
         self.trapped = np.zeros(n, dtype=bool)
@@ -93,7 +93,7 @@ class QuasiStaticDrainage(Stepper):
         a, b = self.network.throat_conns[t]
         pore = int(b if self.invaded[a] else a)
         pc = float(self.entry[t])
-        dt = self.volume[pore] / self.rate
+        dt = self._settle(self.volume[pore] / self.rate)
         self.time += dt
         self.events += 1
         trapped = self._invade(pore)

@@ -42,8 +42,53 @@ class FlowEvent:
 
 class Stepper:
     """Views shared by the drainage steppers (they keep invader_volume, volume,
-    invaded, trapped and network; the Python ones also the adjacency _indptr,
+    invaded, trapped, rate and network; the Python ones also the adjacency _indptr,
     _nbrs, _mark, _stamp and a ``_trap(pores)`` method)."""
+
+    _owed = 0.0
+    """Invading fluid placed in pores by volume changes and not yet paid by the
+    injection, m³ (negative: fluid expelled into the front, not yet placed)."""
+
+    def update_pore_volumes(self, volume: FloatArray) -> None:
+        """New pore volumes (m³) between steps, as the grains move.
+
+        Invaded pores stay full: the invading fluid they gain (lose) is drawn from
+        (returned to) the injection.  A partly filled pore keeps its invading
+        volume — the defending fluid is what is displaced — unless the pore
+        shrinks below it: it is then full and the excess is returned.  The
+        balance is settled in time: the next events take the owed volume's
+        Q-time longer (shorter, not below 0), so Q·t stays the invaded volume
+        less the inlet pore's initial volume, less :attr:`storage_owed`, which is
+        non-zero only while a returned surplus exceeds a whole event's filling.
+        Pressures are unchanged: the staggered step lumps the storage flux."""
+        v = np.asarray(volume, dtype=float)
+        if v.shape != self.volume.shape or not np.all(np.isfinite(v)) or np.any(v <= 0):
+            raise ValueError(f"pore volumes: expected {self.volume.shape} finite values > 0 m³")
+        inv = self.invader_volume
+        old = inv.copy()
+        self.volume[:] = v  # in place: the compiled core reads this array
+        np.minimum(inv, v, out=inv)
+        inv[self.invaded] = v[self.invaded]
+        self._owed += float(np.sum(inv - old))
+        self.total_volume = float(v.sum())
+
+    @property
+    def storage_owed(self) -> float:
+        """Invader volume placed by pore-volume changes and not yet injected, m³."""
+        return self._owed
+
+    def _settle(self, dt: float) -> float:
+        """The time step of an event whose front filled for ``dt`` (s) at rate Q,
+        with the owed storage paid: dt + owed/Q, or 0 if a surplus exceeds it
+        (the rest carries on to the next event)."""
+        if self._owed == 0.0:
+            return dt
+        step = dt + self._owed / self.rate
+        if step >= 0.0:
+            self._owed = 0.0
+            return step
+        self._owed = step * self.rate
+        return 0.0
 
     def run(self, max_events: int | None = None) -> list[FlowEvent]:
         """Step until breakthrough (or ``max_events``); return the events."""

@@ -33,6 +33,7 @@ RUN_OVERRIDES = (
     "coupling_pressure_tol_Pa",
     "max_events",
     "fidelity",
+    "pore_volumes",
 )
 
 
@@ -107,6 +108,7 @@ def run(
     out: str | Path | None = None,
     overwrite: bool = False,
     track_peak_pressure: bool = False,
+    pore_volumes: str | None = None,
 ) -> RunResult:
     """Run one case to breakthrough on a mechanics backend (default: the case's,
     "spring" unless it says otherwise) and return its :class:`RunResult`.
@@ -127,6 +129,7 @@ def run(
         coupling_pressure_tol_Pa=coupling_pressure_tol_Pa,
         max_events=max_events,
         fidelity=fidelity,
+        pore_volumes=pore_volumes,
     )
     if out is not None:
         check_target(out, "run", overwrite=overwrite)
@@ -167,6 +170,7 @@ def run(
             max_events=case.run.max_events,
             save_every=save_every,
             progress=progress,
+            moving_volumes=case.run.pore_volumes == "moving",
         )
     wall = time.perf_counter() - t_start
     summary = summarize(case, network, engine, outcome, wall)
@@ -193,7 +197,10 @@ def final_fields(network: Network, outcome: CoupledOutcome) -> dict[str, np.ndar
         "pore_status": f.status,
         "pore_trapped": f.status == 3,
         "pore_invasion_event": outcome.invasion_event,
-        "pore_volume_m3": network.pore_volume,
+        "pore_volume_initial_m3": network.pore_volume,
+        "pore_volume_m3": outcome.pore_volume
+        if outcome.pore_volume is not None
+        else network.pore_volume,
     }
 
 
@@ -245,6 +252,8 @@ def summarize(
             "every_events": case.run.coupling_every,
             "pressure_tol_Pa": case.run.coupling_pressure_tol_Pa,
         },
+        "pore_volumes": case.run.pore_volumes,
+        "max_pore_volume_change": outcome.max_volume_change,
         "network": {
             "n": network.n,
             "domain": network.domain,

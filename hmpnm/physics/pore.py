@@ -69,23 +69,30 @@ def cell_volume(
     h = float(thickness)
     if solid == "sphere" and h < 2.0 * a:
         raise ValueError(f"thickness = {h!r} m: spheres of radius {a!r} m need ≥ 2a")
-    c = np.asarray(corners, dtype=float)[..., _CCW, :]
-    nxt = np.roll(c, -1, axis=-2)
-    prv = np.roll(c, 1, axis=-2)
-    x, y = c[..., 0], c[..., 1]
-    area = 0.5 * np.sum(x * nxt[..., 1] - nxt[..., 0] * y, axis=-1)
-    u, v = nxt - c, prv - c
-    cross = u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
-    dot = np.sum(u * v, axis=-1)
-    angle = np.mod(np.arctan2(cross, dot), 2.0 * np.pi)  # interior angle, CCW cell
-    s = np.minimum(np.hypot(u[..., 0], u[..., 1]), 2.0 * a)  # edge lengths
+    c = np.asarray(corners, dtype=float)
+    ring = [c[..., k, :] for k in _CCW]  # counter-clockwise
+    edges = [ring[(k + 1) % 4] - ring[k] for k in range(4)]
+    d1, d2 = ring[2] - ring[0], ring[3] - ring[1]
+    area = 0.5 * (d1[..., 0] * d2[..., 1] - d1[..., 1] * d2[..., 0])  # shoelace
+    angles = 0.0
+    lens = 0.0
+    for k in range(4):
+        u, v = edges[k], -edges[k - 1]  # from corner k to its next and previous corners
+        cross = u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
+        dot = u[..., 0] * v[..., 0] + u[..., 1] * v[..., 1]
+        angles = angles + np.mod(np.arctan2(cross, dot), 2.0 * np.pi)  # interior angle
+        s = np.minimum(np.hypot(u[..., 0], u[..., 1]), 2.0 * a)
+        if solid == "sphere":
+            lens = lens + np.pi * (4.0 * a + s) * (2.0 * a - s) ** 2 / 12.0
+        else:
+            lens = lens + h * (
+                2.0 * a**2 * np.arccos(s / (2.0 * a)) - 0.5 * s * np.sqrt(4.0 * a**2 - s**2)
+            )
     if solid == "sphere":
-        wedges = (2.0 / 3.0) * a**3 * np.sum(angle, axis=-1)
-        lens = np.pi * (4.0 * a + s) * (2.0 * a - s) ** 2 / 12.0
+        wedges = (2.0 / 3.0) * a**3 * angles
     else:
-        wedges = 0.5 * a**2 * h * np.sum(angle, axis=-1)
-        lens = h * (2.0 * a**2 * np.arccos(s / (2.0 * a)) - 0.5 * s * np.sqrt(4.0 * a**2 - s**2))
-    return h * area - wedges + 0.5 * np.sum(lens, axis=-1)
+        wedges = 0.5 * a**2 * h * angles
+    return h * area - wedges + 0.5 * lens
 
 
 def moving_pore_volumes(
@@ -96,6 +103,7 @@ def moving_pore_volumes(
     share: ArrayLike,
     grain_radius: float,
     floor_fraction: float = MIN_VOLUME_FRACTION,
+    initial_cell_volume: ArrayLike | None = None,
 ) -> FloatArray:
     """Pore volumes after grain motion, m³: V = max(V0 + share·(Vc(x) − Vc(x0)), floor·V0).
 
@@ -103,12 +111,18 @@ def moving_pore_volumes(
     positions (Nq, 2) in m; V0 the initial volumes (the paper's (8 − 4π/3) a³ ×
     share), share the pore's fraction inside the domain (½ or ¼ on the quarter
     domain's mirror lines).  Equal to V0 at zero displacement, and it changes by
-    the cell's exact geometric dilation.
+    the cell's exact geometric dilation.  ``initial_cell_volume``, Vc(x0), if the
+    caller keeps it (it is recomputed otherwise).
     """
     a = float(grain_radius)
     h = CELL_THICKNESS_FACTOR * a
     x = np.asarray(positions, dtype=float)
     x0 = np.asarray(initial_positions, dtype=float)
-    dv = cell_volume(x[pore_particles], a, h) - cell_volume(x0[pore_particles], a, h)
+    vc0 = (
+        cell_volume(x0[pore_particles], a, h)
+        if initial_cell_volume is None
+        else initial_cell_volume
+    )
+    dv = cell_volume(x[pore_particles], a, h) - np.asarray(vc0, dtype=float)
     v0 = np.asarray(initial_volume, dtype=float)
     return np.maximum(v0 + np.asarray(share, dtype=float) * dv, floor_fraction * v0)

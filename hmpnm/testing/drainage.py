@@ -266,10 +266,11 @@ class ReferenceDrainage(Stepper):
         dts = remaining / inflow[filling]
         k = int(np.argmin(dts))
         dt = float(max(dts[k], 0.0))
+        step_dt = self._settle(dt)
         pore = int(filling[k])
         self.invader_volume[filling] += inflow[filling] * dt
         self.invader_volume[pore] = self.volume[pore]
-        self.time += dt
+        self.time += step_dt
         self.events += 1
         inlet_p = float(x[self.network.inlet])
         trapped_now = self._invade(pore)
@@ -281,7 +282,7 @@ class ReferenceDrainage(Stepper):
             index=self.events,
             pore=pore,
             time=self.time,
-            dt=dt,
+            dt=step_dt,
             injected_volume=self.rate * self.time,
             inlet_pressure=inlet_p,
             saturation=float(self.invader_volume.sum() / self.total_volume),
