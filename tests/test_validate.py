@@ -38,10 +38,14 @@ def test_validate_quick_writes_report_csv_and_figures(tmp_path, cli):
     assert res.returncode == 0, res.stderr
     table = pd.read_csv(out / "validate.csv")
     assert set(table["status"]) <= {"pass", "fail", "not run"}
-    assert len(table) == 13
+    assert len(table) == 14
     report = (out / "report.md").read_text()
     for check in table["check"]:
         assert check in report
     assert (out / "figures" / "lenormand.png").stat().st_size > 10_000
     assert (out / "figures" / "fractal_dimension.png").stat().st_size > 10_000
     assert "E8" in report  # the misprint is named
+    volumes = pd.read_csv(out / "pore_volumes.csv")
+    assert list(volumes["case"]) == ["S17", "S16"]
+    assert (volumes["max_pore_volume_change"] > 0).all()  # the volumes did move
+    assert "## Pore volumes that follow the grains" in report

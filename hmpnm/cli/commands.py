@@ -110,6 +110,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             max_events=args.max_events,
             conductance_tol=args.conductance_tol,
             fidelity=args.fidelity,
+            pore_volumes=args.pore_volumes,
             progress=progress,
         )
         bar.update(len(result.outcome.history) - bar.n)

@@ -93,6 +93,12 @@ def build_parser() -> argparse.ArgumentParser:
         choices=["fixed", "auto"],
         help="auto: choose the least model (flow mode, backend, coupling) for the case",
     )
+    p.add_argument(
+        "--pore-volumes",
+        choices=["moving", "fixed"],
+        help="moving: each pore's volume follows its four grains (default: the case's, "
+        "fixed; docs/pore_volumes.md)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--no-figures", action="store_true")
     p.add_argument("--no-vtk", action="store_true")

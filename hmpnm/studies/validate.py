@@ -29,6 +29,7 @@ from ..io.outdir import check_target, replacing
 from ..jobs.run import drainage_inputs, run
 from ..physics import dimensionless as dl
 from ..physics import displacement_rmsd, hertz_overlap
+from . import pore_volumes as pv
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -56,6 +57,8 @@ class Sizes:
     openpnm_n: int = 50
     dem_n: int = 10
     convergence_n: tuple[int, ...] = (25, 50, 100)
+    pore_volume_n: int = 50
+    pore_volume_backends: tuple[str, ...] = ("spring", "contact")
 
 
 QUICK = Sizes(
@@ -67,6 +70,8 @@ QUICK = Sizes(
     openpnm_n=12,
     dem_n=6,
     convergence_n=(10, 14),
+    pore_volume_n=10,
+    pore_volume_backends=("spring",),
 )
 
 
@@ -414,6 +419,7 @@ def validate(
     rows.append(step("Poiseuille permeability", poiseuille_permeability))
     rows.append(step("Hertz contacts", hertz_two_contacts))
     rows.append(step("mass balance", mass_balance))
+    rows.append(step("mass balance, moving volumes", lambda: Row(**pv.mass_balance_row())))
     rows.append(step("OpenPNM order", lambda: openpnm_order(sizes.openpnm_n)))
     for trapping in (True, False):
         row, extra[f"fractal_{trapping}"] = step(
@@ -438,18 +444,23 @@ def validate(
                 lambda b=backend: lattice_convergence(b, sizes.convergence_n),
             )
         )
+    volumes = step(
+        "pore volumes that follow the grains",
+        lambda: pv.effect(sizes.pore_volume_n, sizes.pore_volume_backends),
+    )
     table = pd.DataFrame([asdict(r) for r in rows])
     wall = time.perf_counter() - t0
     with replacing(out, "validate") as tmp:
         table.to_csv(tmp / "validate.csv", index=False)
         phase.to_csv(tmp / "lenormand.csv", index=False)
+        volumes.to_csv(tmp / "pore_volumes.csv", index=False)
         (tmp / "figures").mkdir()
         figs.save(figs.lenormand_diagram(phase), tmp / "figures" / "lenormand.png")
         figs.save(
             figs.fractal_dimension_plot(extra["fractal_True"], extra["fractal_False"]),
             tmp / "figures" / "fractal_dimension.png",
         )
-        (tmp / "report.md").write_text(_report(table, wall))
+        (tmp / "report.md").write_text(_report(table, wall) + "\n" + pv.section(volumes))
     return table
 
 

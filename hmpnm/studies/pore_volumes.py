@@ -1,0 +1,114 @@
+"""Pore volumes that follow the grains (``[run] pore_volumes``): their volume balance
+and their effect on the paper's deformed cases, for ``hmpnm validate``
+(docs/pore_volumes.md)."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from ..backends import get as get_backend
+from ..case import paper
+from ..jobs.run import run
+
+#: The cases the effect is measured on (issue 15): S17 deforms, S16 deforms most.
+CASES = ("S17", "S16")
+
+#: Moving volumes become the default if they move a result by more than this (issue 15).
+DEFAULT_THRESHOLD = 0.01
+
+
+def mass_balance_row(n: int = 20) -> dict[str, str]:
+    """Q·t against the invaded volume at breakthrough of a coupled run (S17, spring,
+    every event) whose pore volumes follow the grains: a validation row's fields."""
+    case = paper("S17").replace(**{"network.n": n})
+    res = run(case, backend="spring", coupling_every=1, pore_volumes="moving")
+    f, net = res.fields, res.network
+    invaded = float(np.sum(f["pore_saturation"] * f["pore_volume_m3"]))
+    invaded -= float(net.pore_volume[net.inlet])
+    injected = float(res.summary["injected_volume_m3"])
+    err = abs(invaded / injected - 1)
+    change = res.summary["max_pore_volume_change"]
+    return dict(
+        check=f"mass balance with pore volumes that follow the grains (S17, n = {n}, spring)",
+        measured=f"invaded − inlet = {invaded:.9e} m³ vs Q·t = {injected:.9e} m³ ({err:.1e})",
+        reference="equal (incompressible fluids; pore dilation in storage)",
+        source="conservation of volume",
+        tolerance="1e-9 relative",
+        status="pass" if err <= 1e-9 else "fail",
+        note=f"pore volumes changed by up to {change:.0%}",
+    )
+
+
+def effect(
+    n: int = 50, backends: Sequence[str] = ("spring",), cases: Sequence[str] = CASES
+) -> pd.DataFrame:
+    """Each case on each backend (every-event coupling) with fixed and with moving
+    pore volumes: breakthrough saturation, max |u|, P_max and their relative change."""
+    rows: list[dict[str, Any]] = []
+    for backend in backends:
+        if not get_backend(backend).available():
+            continue
+        for cid in cases:
+            case = paper(cid).replace(**{"network.n": n})
+            got = {}
+            for mode in ("fixed", "moving"):
+                t0 = time.perf_counter()
+                s = run(case, backend=backend, coupling_every=1, pore_volumes=mode).summary
+                got[mode] = (s, time.perf_counter() - t0)
+            (sf, wf), (sm, wm) = got["fixed"], got["moving"]
+            row: dict[str, Any] = {"case": cid, "backend": backend, "n": n}
+            for key, name in (
+                ("saturation_at_breakthrough", "S_bt"),
+                ("max_displacement_m", "max_u_m"),
+                ("P_max_Pa", "P_max_Pa"),
+                ("events", "events"),
+            ):
+                row[f"{name}_fixed"] = sf[key]
+                row[f"{name}_moving"] = sm[key]
+                if name != "events":
+                    row[f"{name}_change"] = sm[key] / sf[key] - 1.0
+            row["max_pore_volume_change"] = sm["max_pore_volume_change"]
+            row["valid_fixed"], row["valid_moving"] = sf["valid"], sm["valid"]
+            row["wall_s_fixed"], row["wall_s_moving"] = wf, wm
+            rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def section(table: pd.DataFrame, threshold: float = DEFAULT_THRESHOLD) -> str:
+    """The report's markdown section on ``table`` (from :func:`effect`)."""
+    lines = [
+        "## Pore volumes that follow the grains",
+        "",
+        'Each case with `[run] pore_volumes = "fixed"` (the initial (8 − 4π/3) a³) and '
+        '`"moving"` (each cell from its four grains, less the grain wedges; '
+        "docs/pore_volumes.md), every-event coupling. Moving volumes become the "
+        f"default if they move a result by more than {threshold:.0%}.",
+        "",
+        "| case | backend | n | S_bt fixed | S_bt moving | change | max \\|u\\| fixed (mm) "
+        "| max \\|u\\| moving (mm) | change | P_max change | largest pore dilation | valid |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in table.itertuples():
+        valid = "yes" if r.valid_fixed and r.valid_moving else "no (outside the model's limits)"
+        lines.append(
+            f"| {r.case} | {r.backend} | {r.n} | {r.S_bt_fixed:.4f} | {r.S_bt_moving:.4f} "
+            f"| {r.S_bt_change:+.2%} | {1e3 * r.max_u_m_fixed:.4f} | {1e3 * r.max_u_m_moving:.4f} "
+            f"| {r.max_u_m_change:+.2%} | {r.P_max_Pa_change:+.2%} "
+            f"| {r.max_pore_volume_change:.0%} | {valid} |"
+        )
+    if len(table):
+        worst = float(
+            np.max(np.abs(table[["S_bt_change", "max_u_m_change"]].to_numpy(dtype=float)))
+        )
+        verdict = "above" if worst > threshold else "within"
+        lines += [
+            "",
+            f"Largest change of S_bt or max |u|: {worst:.2%}, {verdict} the {threshold:.0%} "
+            "that would make moving volumes the default.",
+        ]
+    return "\n".join([*lines, ""])
