@@ -21,7 +21,7 @@ from .backends.base import Backend, PackSpec
 from .errors import CaseError
 from .network import Network
 from .physics.forces import force_matrix, throat_radii
-from .physics.pore import CELL_THICKNESS_FACTOR, cell_volume, moving_pore_volumes
+from .physics.pore import lattice_cell_volume, moving_pore_volumes
 
 FloatArray = NDArray[np.float64]
 
@@ -137,7 +137,7 @@ def couple(
     radii = r0.copy()
     fmat = force_matrix(network.pore_particles, network.grain_radius, network.n_particles)
     a = network.grain_radius
-    vc0 = cell_volume(x0[network.pore_particles], a, CELL_THICKNESS_FACTOR * a)
+    vc0 = lattice_cell_volume(x0, network.pore_particles, a)
     deformable = backend.deformable
     n_pores = network.n_pores
     save_every = save_every or max(1, n_pores // 40)

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from hmpnm import network as nw
-from hmpnm.physics.pore import cell_volume, moving_pore_volumes, pore_volume
+from hmpnm.physics.pore import cell_volume, lattice_cell_volume, moving_pore_volumes, pore_volume
 
 A = 1.0  # grain radius (the formula is scale-free; m)
 H = 2.0 * A
@@ -136,3 +136,12 @@ def test_moving_pore_volumes_keep_a_floor():
     x[4] = x0[0] + [0.01, 0.01]  # the centre grain collapses onto the lower-left one
     v = moving_pore_volumes(x, x0, net.pore_particles, net.pore_volume, net.pore_share, A)
     assert np.all(v >= 0.01 * net.pore_volume)
+
+
+def test_lattice_cell_volume_equals_cell_volume_on_a_moved_lattice_1e14():
+    """The lattice's fast path (wedges = one sphere, as the angles of a simple
+    quadrilateral sum to 2π) against the general formula, on compressed moved cells."""
+    net = nw.lattice(12, spacing=S, grain_radius=A)
+    _, x = _moved(net, seed=5, scale=0.1)
+    fast = lattice_cell_volume(x, net.pore_particles, A)
+    np.testing.assert_allclose(fast, cell_volume(x[net.pore_particles], A, H), rtol=1e-14)

@@ -95,6 +95,26 @@ def cell_volume(
     return h * area - wedges + 0.5 * lens
 
 
+def lattice_cell_volume(
+    positions: ArrayLike, pore_particles: NDArray[np.int64], grain_radius: float
+) -> FloatArray:
+    """:func:`cell_volume` of every pore's cell (spheres in a 2a slab), m³, from
+    grain positions (Nq, 2) in m and the pores' corner grains (Np, 4): the same
+    value for every simple (non-self-intersecting) cell, whose interior angles sum
+    to 2π — the wedges are one sphere, (4/3)πa³ — without the angles (3× faster)."""
+    a = float(grain_radius)
+    h = CELL_THICKNESS_FACTOR * a
+    x = np.asarray(positions, dtype=float)
+    gx, gy = np.ascontiguousarray(x[:, 0]), np.ascontiguousarray(x[:, 1])
+    ll, lr, ul, ur = (pore_particles[:, k] for k in range(4))
+    area = 0.5 * ((gx[ur] - gx[ll]) * (gy[ul] - gy[lr]) - (gy[ur] - gy[ll]) * (gx[ul] - gx[lr]))
+    lens = np.zeros(area.shape)
+    for i, j in ((ll, lr), (lr, ur), (ur, ul), (ul, ll)):
+        s = np.minimum(np.hypot(gx[j] - gx[i], gy[j] - gy[i]), 2.0 * a)
+        lens += (4.0 * a + s) * (2.0 * a - s) ** 2
+    return h * area - (4.0 / 3.0) * np.pi * a**3 + (np.pi / 24.0) * lens
+
+
 def moving_pore_volumes(
     positions: ArrayLike,
     initial_positions: ArrayLike,
@@ -107,22 +127,19 @@ def moving_pore_volumes(
 ) -> FloatArray:
     """Pore volumes after grain motion, m³: V = max(V0 + share·(Vc(x) − Vc(x0)), floor·V0).
 
-    Vc is :func:`cell_volume` of each pore's four grains (spheres in a 2a slab),
-    positions (Nq, 2) in m; V0 the initial volumes (the paper's (8 − 4π/3) a³ ×
-    share), share the pore's fraction inside the domain (½ or ¼ on the quarter
-    domain's mirror lines).  Equal to V0 at zero displacement, and it changes by
-    the cell's exact geometric dilation.  ``initial_cell_volume``, Vc(x0), if the
-    caller keeps it (it is recomputed otherwise).
+    Vc is the cell volume of each pore's four grains (:func:`lattice_cell_volume`,
+    spheres in a 2a slab), positions (Nq, 2) in m; V0 the initial volumes (the
+    paper's (8 − 4π/3) a³ × share), share the pore's fraction inside the domain
+    (½ or ¼ on the quarter domain's mirror lines).  Equal to V0 at zero
+    displacement, and it changes by the cell's exact geometric dilation.
+    ``initial_cell_volume``: Vc(x0), if the caller keeps it (else recomputed).
     """
     a = float(grain_radius)
-    h = CELL_THICKNESS_FACTOR * a
-    x = np.asarray(positions, dtype=float)
-    x0 = np.asarray(initial_positions, dtype=float)
     vc0 = (
-        cell_volume(x0[pore_particles], a, h)
+        lattice_cell_volume(initial_positions, pore_particles, a)
         if initial_cell_volume is None
-        else initial_cell_volume
+        else np.asarray(initial_cell_volume, dtype=float)
     )
-    dv = cell_volume(x[pore_particles], a, h) - np.asarray(vc0, dtype=float)
+    dv = lattice_cell_volume(positions, pore_particles, a) - vc0
     v0 = np.asarray(initial_volume, dtype=float)
     return np.maximum(v0 + np.asarray(share, dtype=float) * dv, floor_fraction * v0)
