@@ -21,7 +21,7 @@ from .backends.base import Backend, PackSpec
 from .errors import CaseError
 from .network import Network
 from .physics.forces import force_matrix, throat_radii
-from .physics.pore import lattice_cell_volume, moving_pore_volumes
+from .physics.pore import lattice_cell_volume, mirrored_corners, moving_pore_volumes
 
 FloatArray = NDArray[np.float64]
 
@@ -137,7 +137,8 @@ def couple(
     radii = r0.copy()
     fmat = force_matrix(network.pore_particles, network.grain_radius, network.n_particles)
     a = network.grain_radius
-    vc0 = lattice_cell_volume(x0, network.pore_particles, a)
+    mirrors = network.mirror_lines
+    vc0 = lattice_cell_volume(mirrored_corners(x0, network.pore_particles, mirrors), a)
     deformable = backend.deformable
     n_pores = network.n_pores
     save_every = save_every or max(1, n_pores // 40)
@@ -223,7 +224,7 @@ def couple(
                 if moving_volumes and not engine.done:
                     vol = moving_pore_volumes(
                         x, x0, network.pore_particles, network.pore_volume,
-                        network.pore_share, a, initial_cell_volume=vc0,
+                        network.pore_share, a, mirrors, initial_cell_volume=vc0,
                     )  # fmt: skip
                     engine.update_pore_volumes(vol)
                     change = float(np.max(np.abs(vol / network.pore_volume - 1.0)))

@@ -109,6 +109,18 @@ class Network:
         return np.cumsum(indptr), dst.astype(np.int64), thr.astype(np.int64)
 
     @cached_property
+    def mirror_lines(self) -> tuple[tuple[int, BoolArray, float], ...]:
+        """The quarter domain's mirror lines as (axis, pores they halve, line, m):
+        the vertical one through the right column's pore centres (axis 0), the
+        horizontal one through the top row's (axis 1); none on the full domain."""
+        if self.domain != "quarter":
+            return ()
+        col = np.arange(self.n_pores) % self.n
+        row = np.arange(self.n_pores) // self.n
+        x_m, y_m = self.pore_coords[self.inlet]
+        return ((0, col == self.n - 1, float(x_m)), (1, row == self.n - 1, float(y_m)))
+
+    @cached_property
     def pressure_order(self) -> IntArray:
         """Fill-reducing ordering of the pressure matrix (outlets held), for solvers."""
         return fill_reducing_order(self.throat_conns, self.n_pores, self.outlets)

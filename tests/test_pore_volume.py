@@ -7,7 +7,13 @@ import numpy as np
 import pytest
 
 from hmpnm import network as nw
-from hmpnm.physics.pore import cell_volume, lattice_cell_volume, moving_pore_volumes, pore_volume
+from hmpnm.physics.pore import (
+    cell_volume,
+    lattice_cell_volume,
+    mirrored_corners,
+    moving_pore_volumes,
+    pore_volume,
+)
 
 A = 1.0  # grain radius (the formula is scale-free; m)
 H = 2.0 * A
@@ -119,9 +125,12 @@ def test_cells_tile_the_quarter_domain_so_their_total_area_is_conserved_1e12():
 def test_moving_pore_volumes_change_by_share_times_the_cell_dilation():
     net = nw.lattice(4, spacing=S, grain_radius=A)
     x0, x = _moved(net, seed=3)
-    v = moving_pore_volumes(x, x0, net.pore_particles, net.pore_volume, net.pore_share, A)
-    cells_x = np.array([grid_volume(x[p], A, H, "sphere", 1000) for p in net.pore_particles])
-    cells_0 = np.array([grid_volume(x0[p], A, H, "sphere", 1000) for p in net.pore_particles])
+    v = moving_pore_volumes(
+        x, x0, net.pore_particles, net.pore_volume, net.pore_share, A, net.mirror_lines
+    )
+    cx, c0 = (mirrored_corners(y, net.pore_particles, net.mirror_lines) for y in (x, x0))
+    cells_x = np.array([grid_volume(c, A, H, "sphere", 1000) for c in cx])
+    cells_0 = np.array([grid_volume(c, A, H, "sphere", 1000) for c in c0])
     expected = net.pore_volume + net.pore_share * (cells_x - cells_0)
     # scanline error at 1000² on moved cells: ≤ 1.5e-5 of a cell (measured against
     # 4000²) on each side, so 4e-5; the dilations are ~5 % of a cell
@@ -134,7 +143,9 @@ def test_moving_pore_volumes_keep_a_floor():
     x0 = net.particle_coords
     x = x0.copy()
     x[4] = x0[0] + [0.01, 0.01]  # the centre grain collapses onto the lower-left one
-    v = moving_pore_volumes(x, x0, net.pore_particles, net.pore_volume, net.pore_share, A)
+    v = moving_pore_volumes(
+        x, x0, net.pore_particles, net.pore_volume, net.pore_share, A, net.mirror_lines
+    )
     assert np.all(v >= 0.01 * net.pore_volume)
 
 
@@ -143,5 +154,37 @@ def test_lattice_cell_volume_equals_cell_volume_on_a_moved_lattice_1e14():
     quadrilateral sum to 2π) against the general formula, on compressed moved cells."""
     net = nw.lattice(12, spacing=S, grain_radius=A)
     _, x = _moved(net, seed=5, scale=0.1)
-    fast = lattice_cell_volume(x, net.pore_particles, A)
+    fast = lattice_cell_volume(x[net.pore_particles], A)
     np.testing.assert_allclose(fast, cell_volume(x[net.pore_particles], A, H), rtol=1e-14)
+
+
+def test_quarter_mirror_cells_equal_the_full_domains_under_symmetric_motion_1e13():
+    """A motion of the full domain symmetric about both centre lines: the quarter
+    domain's pore volumes (its mirror cells built from its in-domain grains) equal
+    the full domain's in the same quadrant, whatever the quarter's own grains on the
+    far side of the mirror lines do (here: held, as the rollers hold them)."""
+    n = 6
+    full = nw.lattice(2 * n - 1, domain="full", spacing=S, grain_radius=A)
+    quarter = nw.lattice(n, spacing=S, grain_radius=A)
+    m = 2 * n  # full grains per side
+    rng = np.random.default_rng(7)
+    u = 0.05 * A * rng.standard_normal((m, m, 2))  # [J, I, (x, y)]
+    u = (u + u[:, ::-1] * [-1, 1] + u[::-1, :] * [1, -1] + u[::-1, ::-1] * [-1, -1]) / 4
+    x_full = full.particle_coords + u.reshape(-1, 2)
+    vf = moving_pore_volumes(
+        x_full,
+        full.particle_coords,
+        full.pore_particles,
+        np.ones(full.n_pores),
+        np.ones(full.n_pores),
+        A,
+    )
+    x_q = quarter.particle_coords.copy().reshape(n + 1, n + 1, 2)
+    x_q[:n, :n] += u[:n, :n]  # the quarter's in-domain grains; row and column n held
+    vq = moving_pore_volumes(
+        x_q.reshape(-1, 2), quarter.particle_coords, quarter.pore_particles,
+        np.ones(quarter.n_pores), np.ones(quarter.n_pores), A, quarter.mirror_lines,
+    )  # fmt: skip
+    same = vf.reshape(2 * n - 1, 2 * n - 1)[:n, :n].ravel()
+    np.testing.assert_allclose(vq, same, rtol=1e-13)
+    assert np.abs(vq - 1).max() > 1e-2 * pore_volume(A)  # the volumes did change

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -95,23 +97,46 @@ def cell_volume(
     return h * area - wedges + 0.5 * lens
 
 
-def lattice_cell_volume(
-    positions: ArrayLike, pore_particles: NDArray[np.int64], grain_radius: float
+#: A mirror line of the domain: (axis, pores, line) — axis 0 for the vertical line
+#: x = line (m), 1 for the horizontal y = line; pores (Np,) bool, the cells it halves.
+Mirror = tuple[int, NDArray[np.bool_], float]
+
+
+def mirrored_corners(
+    positions: ArrayLike,
+    pore_particles: NDArray[np.int64],
+    mirrors: Sequence[Mirror] = (),
 ) -> FloatArray:
-    """:func:`cell_volume` of every pore's cell (spheres in a 2a slab), m³, from
-    grain positions (Nq, 2) in m and the pores' corner grains (Np, 4): the same
-    value for every simple (non-self-intersecting) cell, whose interior angles sum
-    to 2π — the wedges are one sphere, (4/3)πa³ — without the angles (3× faster)."""
+    """Each pore's four corner-grain positions (Np, 4, 2), m, with the corners of a
+    cell a mirror line halves replaced by the mirror images of its in-domain ones
+    (the cell of the full symmetric problem, whose in-domain part is its share)."""
+    c = np.asarray(positions, dtype=float)[pore_particles]
+    for axis, pores, line in mirrors:
+        # beyond a vertical line: lower-right, upper-right from lower-left, upper-left;
+        # beyond a horizontal one: upper-left, upper-right from lower-left, lower-right
+        out, src = ((1, 3), (0, 2)) if axis == 0 else ((2, 3), (0, 1))
+        for o, i in zip(out, src, strict=True):
+            c[pores, o, :] = c[pores, i, :]
+            c[pores, o, axis] = 2.0 * line - c[pores, i, axis]
+    return c
+
+
+def lattice_cell_volume(corners: ArrayLike, grain_radius: float) -> FloatArray:
+    """:func:`cell_volume` of cells (..., 4, 2) of spheres in a 2a slab, m³: the
+    same value for every simple (non-self-intersecting) cell, whose interior angles
+    sum to 2π — the wedges are one sphere, (4/3)πa³ — without the angles (3× faster)."""
     a = float(grain_radius)
-    h = CELL_THICKNESS_FACTOR * a
-    x = np.asarray(positions, dtype=float)
-    gx, gy = np.ascontiguousarray(x[:, 0]), np.ascontiguousarray(x[:, 1])
-    ll, lr, ul, ur = (pore_particles[:, k] for k in range(4))
-    area = 0.5 * ((gx[ur] - gx[ll]) * (gy[ul] - gy[lr]) - (gy[ur] - gy[ll]) * (gx[ul] - gx[lr]))
+    c = np.asarray(corners, dtype=float)
+    gx, gy = c[..., 0], c[..., 1]
+    area = 0.5 * (
+        (gx[..., 3] - gx[..., 0]) * (gy[..., 2] - gy[..., 1])
+        - (gy[..., 3] - gy[..., 0]) * (gx[..., 2] - gx[..., 1])
+    )
     lens = np.zeros(area.shape)
-    for i, j in ((ll, lr), (lr, ur), (ur, ul), (ul, ll)):
-        s = np.minimum(np.hypot(gx[j] - gx[i], gy[j] - gy[i]), 2.0 * a)
+    for i, j in ((0, 1), (1, 3), (3, 2), (2, 0)):
+        s = np.minimum(np.hypot(gx[..., j] - gx[..., i], gy[..., j] - gy[..., i]), 2.0 * a)
         lens += (4.0 * a + s) * (2.0 * a - s) ** 2
+    h = CELL_THICKNESS_FACTOR * a
     return h * area - (4.0 / 3.0) * np.pi * a**3 + (np.pi / 24.0) * lens
 
 
@@ -122,24 +147,26 @@ def moving_pore_volumes(
     initial_volume: ArrayLike,
     share: ArrayLike,
     grain_radius: float,
+    mirrors: Sequence[Mirror] = (),
     floor_fraction: float = MIN_VOLUME_FRACTION,
     initial_cell_volume: ArrayLike | None = None,
 ) -> FloatArray:
     """Pore volumes after grain motion, m³: V = max(V0 + share·(Vc(x) − Vc(x0)), floor·V0).
 
-    Vc is the cell volume of each pore's four grains (:func:`lattice_cell_volume`,
-    spheres in a 2a slab), positions (Nq, 2) in m; V0 the initial volumes (the
-    paper's (8 − 4π/3) a³ × share), share the pore's fraction inside the domain
-    (½ or ¼ on the quarter domain's mirror lines).  Equal to V0 at zero
+    Vc is the cell volume of each pore's four grains (:func:`lattice_cell_volume`
+    of :func:`mirrored_corners`: a cell that a mirror line halves is the full
+    symmetric cell of its in-domain grains), positions (Nq, 2) in m; V0 the initial
+    volumes (the paper's (8 − 4π/3) a³ × share), share the pore's fraction inside
+    the domain (½ or ¼ on the quarter domain's mirror lines).  Equal to V0 at zero
     displacement, and it changes by the cell's exact geometric dilation.
     ``initial_cell_volume``: Vc(x0), if the caller keeps it (else recomputed).
     """
     a = float(grain_radius)
     vc0 = (
-        lattice_cell_volume(initial_positions, pore_particles, a)
+        lattice_cell_volume(mirrored_corners(initial_positions, pore_particles, mirrors), a)
         if initial_cell_volume is None
         else np.asarray(initial_cell_volume, dtype=float)
     )
-    dv = lattice_cell_volume(positions, pore_particles, a) - vc0
+    dv = lattice_cell_volume(mirrored_corners(positions, pore_particles, mirrors), a) - vc0
     v0 = np.asarray(initial_volume, dtype=float)
     return np.maximum(v0 + np.asarray(share, dtype=float) * dv, floor_fraction * v0)

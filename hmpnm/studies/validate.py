@@ -58,7 +58,7 @@ class Sizes:
     dem_n: int = 10
     convergence_n: tuple[int, ...] = (25, 50, 100)
     pore_volume_n: int = 50
-    pore_volume_backends: tuple[str, ...] = ("spring", "contact")
+    pore_volume_backends: tuple[str, ...] = ("spring",)  # contact: docs/pore_volumes.md
 
 
 QUICK = Sizes(
