@@ -96,8 +96,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--pore-volumes",
         choices=["moving", "fixed"],
-        help="moving: each pore's volume follows its four grains (default: the case's, "
-        "fixed; docs/pore_volumes.md)",
+        help="moving (the default): each pore's volume follows its four grains; fixed: "
+        "the initial volumes throughout (docs/pore_volumes.md)",
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--no-figures", action="store_true")
