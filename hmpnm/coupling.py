@@ -21,7 +21,7 @@ from .backends.base import Backend, PackSpec
 from .errors import CaseError
 from .network import Network
 from .physics.forces import force_matrix, throat_radii
-from .physics.pore import lattice_cell_volume, mirrored_corners, moving_pore_volumes
+from .physics.pore import corner_map, lattice_cell_volume, mirrored_corners, moving_pore_volumes
 
 FloatArray = NDArray[np.float64]
 
@@ -138,6 +138,7 @@ def couple(
     fmat = force_matrix(network.pore_particles, network.grain_radius, network.n_particles)
     a = network.grain_radius
     mirrors = network.mirror_lines
+    corners = corner_map(network.pore_particles, mirrors)
     vc0 = lattice_cell_volume(mirrored_corners(x0, network.pore_particles, mirrors), a)
     deformable = backend.deformable
     n_pores = network.n_pores
@@ -224,7 +225,7 @@ def couple(
                 if moving_volumes and not engine.done:
                     vol = moving_pore_volumes(
                         x, x0, network.pore_particles, network.pore_volume,
-                        network.pore_share, a, mirrors, initial_cell_volume=vc0,
+                        network.pore_share, a, initial_cell_volume=vc0, corners=corners,
                     )  # fmt: skip
                     engine.update_pore_volumes(vol)
                     change = float(np.max(np.abs(vol / network.pore_volume - 1.0)))

@@ -102,6 +102,30 @@ def cell_volume(
 Mirror = tuple[int, NDArray[np.bool_], float]
 
 
+def corner_map(
+    pore_particles: NDArray[np.int64], mirrors: Sequence[Mirror] = ()
+) -> tuple[NDArray[np.int64], FloatArray, FloatArray]:
+    """How to read every pore's four corners, mirrored where a mirror line halves
+    its cell (:func:`mirrored_corners`), from flat grain positions: (index, sign,
+    offset), each (4, 2, Np), with corner k's coordinate d = offset + sign ·
+    positions.ravel()[index] (m).  Build once per network."""
+    pp = np.asarray(pore_particles, dtype=np.int64)
+    index = np.stack([np.stack([2 * pp[:, k], 2 * pp[:, k] + 1]) for k in range(4)])
+    sign = np.ones(index.shape)
+    offset = np.zeros(index.shape)
+    for axis, pores, line in mirrors:
+        # beyond a vertical line: lower-right, upper-right from lower-left, upper-left;
+        # beyond a horizontal one: upper-left, upper-right from lower-left, lower-right
+        out, src = ((1, 3), (0, 2)) if axis == 0 else ((2, 3), (0, 1))
+        for o, i in zip(out, src, strict=True):
+            index[o][:, pores] = index[i][:, pores]
+            sign[o][:, pores] = sign[i][:, pores]
+            offset[o][:, pores] = offset[i][:, pores]
+            sign[o, axis, pores] *= -1.0
+            offset[o, axis, pores] = 2.0 * line - offset[o, axis, pores]
+    return index, sign, offset
+
+
 def mirrored_corners(
     positions: ArrayLike,
     pore_particles: NDArray[np.int64],
@@ -110,34 +134,29 @@ def mirrored_corners(
     """Each pore's four corner-grain positions (Np, 4, 2), m, with the corners of a
     cell a mirror line halves replaced by the mirror images of its in-domain ones
     (the cell of the full symmetric problem, whose in-domain part is its share)."""
-    c = np.asarray(positions, dtype=float)[pore_particles]
-    for axis, pores, line in mirrors:
-        # beyond a vertical line: lower-right, upper-right from lower-left, upper-left;
-        # beyond a horizontal one: upper-left, upper-right from lower-left, lower-right
-        out, src = ((1, 3), (0, 2)) if axis == 0 else ((2, 3), (0, 1))
-        for o, i in zip(out, src, strict=True):
-            c[pores, o, :] = c[pores, i, :]
-            c[pores, o, axis] = 2.0 * line - c[pores, i, axis]
-    return c
+    index, sign, offset = corner_map(pore_particles, mirrors)
+    flat = np.asarray(positions, dtype=float).ravel()
+    return np.transpose(offset + sign * flat[index], (2, 0, 1))
+
+
+def _cell_volume_kdn(c: FloatArray, a: float) -> FloatArray:
+    """lattice_cell_volume over corners laid out (4 corners, 2 coordinates, ...)."""
+    gx, gy = c[:, 0], c[:, 1]
+    area = 0.5 * ((gx[3] - gx[0]) * (gy[2] - gy[1]) - (gy[3] - gy[0]) * (gx[2] - gx[1]))
+    lens = np.zeros(area.shape)
+    for i, j in ((0, 1), (1, 3), (3, 2), (2, 0)):
+        s = np.minimum(np.hypot(gx[j] - gx[i], gy[j] - gy[i]), 2.0 * a)
+        lens += (4.0 * a + s) * (2.0 * a - s) ** 2
+    h = CELL_THICKNESS_FACTOR * a
+    return h * area - (4.0 / 3.0) * np.pi * a**3 + (np.pi / 24.0) * lens
 
 
 def lattice_cell_volume(corners: ArrayLike, grain_radius: float) -> FloatArray:
     """:func:`cell_volume` of cells (..., 4, 2) of spheres in a 2a slab, m³: the
     same value for every simple (non-self-intersecting) cell, whose interior angles
     sum to 2π — the wedges are one sphere, (4/3)πa³ — without the angles (3× faster)."""
-    a = float(grain_radius)
-    c = np.asarray(corners, dtype=float)
-    gx, gy = c[..., 0], c[..., 1]
-    area = 0.5 * (
-        (gx[..., 3] - gx[..., 0]) * (gy[..., 2] - gy[..., 1])
-        - (gy[..., 3] - gy[..., 0]) * (gx[..., 2] - gx[..., 1])
-    )
-    lens = np.zeros(area.shape)
-    for i, j in ((0, 1), (1, 3), (3, 2), (2, 0)):
-        s = np.minimum(np.hypot(gx[..., j] - gx[..., i], gy[..., j] - gy[..., i]), 2.0 * a)
-        lens += (4.0 * a + s) * (2.0 * a - s) ** 2
-    h = CELL_THICKNESS_FACTOR * a
-    return h * area - (4.0 / 3.0) * np.pi * a**3 + (np.pi / 24.0) * lens
+    c = np.moveaxis(np.asarray(corners, dtype=float), (-2, -1), (0, 1))
+    return _cell_volume_kdn(c, float(grain_radius))
 
 
 def moving_pore_volumes(
@@ -150,6 +169,7 @@ def moving_pore_volumes(
     mirrors: Sequence[Mirror] = (),
     floor_fraction: float = MIN_VOLUME_FRACTION,
     initial_cell_volume: ArrayLike | None = None,
+    corners: tuple[NDArray[np.int64], FloatArray, FloatArray] | None = None,
 ) -> FloatArray:
     """Pore volumes after grain motion, m³: V = max(V0 + share·(Vc(x) − Vc(x0)), floor·V0).
 
@@ -159,14 +179,16 @@ def moving_pore_volumes(
     volumes (the paper's (8 − 4π/3) a³ × share), share the pore's fraction inside
     the domain (½ or ¼ on the quarter domain's mirror lines).  Equal to V0 at zero
     displacement, and it changes by the cell's exact geometric dilation.
-    ``initial_cell_volume``: Vc(x0), if the caller keeps it (else recomputed).
+    ``initial_cell_volume`` (Vc(x0)) and ``corners`` (:func:`corner_map` of
+    pore_particles and mirrors), if the caller keeps them (else recomputed).
     """
     a = float(grain_radius)
-    vc0 = (
-        lattice_cell_volume(mirrored_corners(initial_positions, pore_particles, mirrors), a)
-        if initial_cell_volume is None
-        else np.asarray(initial_cell_volume, dtype=float)
-    )
-    dv = lattice_cell_volume(mirrored_corners(positions, pore_particles, mirrors), a) - vc0
+    index, sign, offset = corner_map(pore_particles, mirrors) if corners is None else corners
+
+    def vc(x: ArrayLike) -> FloatArray:
+        return _cell_volume_kdn(offset + sign * np.asarray(x, dtype=float).ravel()[index], a)
+
+    vc0 = vc(initial_positions) if initial_cell_volume is None else initial_cell_volume
+    dv = vc(positions) - np.asarray(vc0, dtype=float)
     v0 = np.asarray(initial_volume, dtype=float)
     return np.maximum(v0 + np.asarray(share, dtype=float) * dv, floor_fraction * v0)
