@@ -122,6 +122,7 @@ def _run_and_report(args: argparse.Namespace, case, out: Path, ahead) -> int:
             max_events=args.max_events,
             conductance_tol=args.conductance_tol,
             fidelity=args.fidelity,
+            pore_volumes=args.pore_volumes,
             progress=progress,
             ready=ahead.wait,
         )
