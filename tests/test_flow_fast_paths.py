@@ -177,8 +177,9 @@ def test_engine_conductances_equal_physics_conductance_bitwise():
 
 def test_coupled_spring_run_equals_tree_before_1e9():
     """S17 at n = 24 (spring, every event) as the main tree before these fast paths
-    ran it (numbers from a child process of that tree, tests/golden): max |u|,
-    saturation and P_max within 1e-9 relative, the same invasion order."""
+    ran it (numbers from a child process of that tree, tests/golden; that tree had
+    fixed pore volumes): max |u|, saturation and P_max within 1e-9 relative, the
+    same invasion order."""
     import json
     from pathlib import Path
 
@@ -186,7 +187,7 @@ def test_coupled_spring_run_equals_tree_before_1e9():
     from hmpnm.case import paper
 
     gold = json.loads((Path(__file__).parent / "golden" / "coupled_S17_n24_main.json").read_text())
-    res = hmpnm.run(paper("S17").replace(**{"network.n": 24}))
+    res = hmpnm.run(paper("S17").replace(**{"network.n": 24, "run.pore_volumes": "fixed"}))
     assert res.summary["events"] == gold["events"]
     for key in ("max_displacement_m", "saturation_at_breakthrough", "P_max_Pa"):
         assert res.summary[key] == pytest.approx(gold[key], rel=1e-9, abs=0), key
