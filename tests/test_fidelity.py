@@ -170,9 +170,17 @@ def test_shipped_table_is_the_committed_charts_measurement():
 
 @pytest.mark.slow
 @pytest.mark.requires_liggghts
-def test_contact_that_does_not_converge_climbs_to_dem():
-    """S16 at n = 20: contact stops at a limit point (the DEM pack rearranges
-    there); auto records it and answers with LIGGGHTS, which finds the pack deformed."""
+def test_contact_that_does_not_converge_climbs_to_dem(monkeypatch):
+    """S16 at n = 20 where contact does not converge (forced here: since contact's
+    relaxation fallback it converges on S16): auto records it and answers with
+    LIGGGHTS, which finds the pack deformed and rearranged."""
+    from hmpnm.backends.contact import ContactBackend
+    from hmpnm.errors import MechanicsDidNotConverge
+
+    def fail(self):
+        raise MechanicsDidNotConverge("contact: forced by the test")
+
+    monkeypatch.setattr(ContactBackend, "solve", fail)
     s = hmpnm.run(paper("S16").replace(**{"network.n": 20}), fidelity="auto").summary
     f = s["fidelity"]
     assert f["backend"] == "liggghts" and f["rung"] == "dem"
