@@ -109,6 +109,7 @@ def section(table: pd.DataFrame, threshold: float = DEFAULT_THRESHOLD) -> str:
         lines += [
             "",
             f"Largest change of S_bt or max |u|: {worst:.2%}, {verdict} the {threshold:.0%} "
-            "that would make moving volumes the default.",
+            "that would make moving volumes the default (they are not yet: on S8 "
+            "they stop the drainage, docs/pore_volumes.md).",
         ]
     return "\n".join([*lines, ""])
