@@ -171,9 +171,9 @@ def test_shipped_table_is_the_committed_charts_measurement():
 @pytest.mark.slow
 @pytest.mark.requires_liggghts
 def test_contact_that_does_not_converge_climbs_to_dem(monkeypatch):
-    """S16 at n = 20 where contact does not converge (forced here: since contact's
-    relaxation fallback it converges on S16): auto records it and answers with
-    LIGGGHTS, which finds the pack deformed and rearranged."""
+    """S16 at n = 20 where contact does not converge (forced here, so that the test
+    does not hang on what contact's solver does on S16): auto records it and
+    answers with LIGGGHTS, which finds the pack deformed and rearranged."""
     from hmpnm.backends.contact import ContactBackend
     from hmpnm.errors import MechanicsDidNotConverge
 

@@ -256,3 +256,18 @@ def test_seed_ensemble_gives_verdicts_as_k_of_n_seeds(tmp_path):
     assert "| S17 |" in report
     line = next(x for x in report.splitlines() if x.startswith("| S17 |"))
     assert line.rstrip(" |").split("|")[-2].strip() == str(k)
+
+
+def test_beside_verdicts_read_flags_from_csv_text_and_nan():
+    """Rows read back from results.csv carry "True"/"False" text or NaN for flags
+    older rows lack: each is read as the flag it spells (bool("False") would say
+    deformed), a missing `valid` as valid, a missing `unstable` as stable."""
+    from hmpnm.studies.beside import verdict
+
+    row = {"status": "ok", "deformed": "False", "fractured": "True", "valid": "True"}
+    assert verdict(row) == "not deformed, fractured"
+    row = {"status": "ok", "deformed": True, "unstable": float("nan"), "valid": float("nan")}
+    assert verdict(row) == "deformed"
+    row = {"status": "ok", "deformed": "True", "unstable": "True", "valid": "False"}
+    assert verdict(row) == "deformed, unstable, outside validity"
+    assert verdict({"status": "failed"}) == "failed"

@@ -22,8 +22,8 @@ def verdict(row: Mapping) -> str:
     "unstable" or "outside validity" where they hold; "failed" if it did not run."""
     if str(row.get("status", "ok")) != "ok":
         return "failed"
-    words = ["deformed" if bool(row["deformed"]) else "not deformed"]
-    if bool(row.get("fractured", False)):
+    words = ["deformed" if _flag(row["deformed"]) else "not deformed"]
+    if _flag(row.get("fractured")):
         words.append("fractured")
     if _flag(row.get("unstable")):
         words.append("unstable")
@@ -44,7 +44,7 @@ def _answer(row: Mapping) -> bool | None:
     """The run's deformed verdict if it is an answer (ran, within validity), else None."""
     if str(row.get("status", "ok")) != "ok" or not _flag(row.get("valid", True), default=True):
         return None
-    return bool(row["deformed"])
+    return _flag(row["deformed"])
 
 
 def verdict_table(tables: Mapping[str, pd.DataFrame], ids: Sequence[str]) -> pd.DataFrame:
