@@ -22,6 +22,7 @@ from .errors import CaseError, MechanicsDidNotConverge
 from .network import Network
 from .physics.forces import force_matrix, throat_radii
 from .physics.pore import corner_map, lattice_cell_volume, mirrored_corners, moving_pore_volumes
+from .physics.validity import DEFAULT_LIMITS, ValidityLimits, mechanics_reasons
 
 FloatArray = NDArray[np.float64]
 
@@ -47,6 +48,13 @@ class CouplingPolicy:
 
     hold_grains: why the mechanics is not solved at all (the grains stay where the
     backend built them, the flow runs alone), or None to solve it.
+
+    stop_outside_validity: after the first mechanics solve whose grains are past
+    these limits (:func:`~hmpnm.physics.validity.mechanics_reasons`), the grains
+    stay where that solve left them and the flow runs on alone: the throats a
+    grain that left its neighbours flanked no longer exist, so radii read off
+    them mean nothing (and the linear spring chains would carry the grains on
+    without bound).  None: solve to the end regardless.
     """
 
     every: int = 1
@@ -55,6 +63,7 @@ class CouplingPolicy:
     refine: bool = True
     track_peak_pressure: bool = False
     hold_grains: str | None = None
+    stop_outside_validity: ValidityLimits | None = DEFAULT_LIMITS
 
     def __post_init__(self) -> None:
         if self.every < 1:
@@ -105,11 +114,13 @@ class CoupledOutcome:
     "contact": a tangent stiffness that is not positive definite)."""
     unstable_at: list[dict[str, Any]] = field(default_factory=list)
     limit_steps: list[int] = field(default_factory=list)
-    #: The event after which the grains stayed at their last equilibrium because the
-    #: pack had lost stability (None: the mechanics ran to the end).
-    mechanics_stopped_at: int | None = None
     """Events whose mechanics solve stopped at a limit point (``converged`` False with
     ``unstable``): the state kept is the last equilibrium, short of the full load."""
+    mechanics_stopped_at: int | None = None
+    """The event after which the grains stayed where they were, because the pack had
+    lost stability or left the model's validity (None: the mechanics ran to the end)."""
+    mechanics_stopped_reason: str | None = None
+    """Why the mechanics stopped at :attr:`mechanics_stopped_at`."""
     coarse_steps: list[dict[str, Any]] = field(default_factory=list)
     final_every: int = 1
     breakthrough: bool = False
@@ -147,6 +158,7 @@ def couple(
     radii = r0.copy()
     fmat = force_matrix(network.pore_particles, network.grain_radius, network.n_particles)
     a = network.grain_radius
+    domain_size = network.n * network.spacing
     mirrors = network.mirror_lines
     corners = corner_map(network.pore_particles, mirrors)
     vc0 = lattice_cell_volume(mirrored_corners(x0, network.pore_particles, mirrors), a)
@@ -278,6 +290,19 @@ def couple(
                     # would be a relaxation that does not settle: the grains stay
                     # at the last equilibrium, the flow runs on to breakthrough.
                     out.mechanics_stopped_at = int(ev.index)
+                    out.mechanics_stopped_reason = "the pack lost stability"
+                elif policy.stop_outside_validity is not None:
+                    why = mechanics_reasons(
+                        radius=a,
+                        domain_size=domain_size,
+                        max_overlap=out.max_overlap,
+                        max_displacement=out.max_displacement,
+                        fractured=out.fractured,
+                        limits=policy.stop_outside_validity,
+                    )
+                    if why:
+                        out.mechanics_stopped_at = int(ev.index)
+                        out.mechanics_stopped_reason = "; ".join(why)
         row = {
             "event": ev.index,
             "time_s": ev.time,

@@ -194,12 +194,12 @@ class RunSettings:
     """Stop (and report) after this many filling events even without breakthrough."""
     fidelity: str = field(default="fixed", metadata={"choices": FIDELITIES})
     """'fixed': run exactly this backend and flow mode; 'auto': choose the least model."""
-    pore_volumes: str = field(default="fixed", metadata={"choices": PORE_VOLUMES})
-    """'moving': each pore's volume follows its four grains at every mechanics solve
-    (the cell less the grain wedges, MODEL.md §1; docs/pore_volumes.md); 'fixed':
-    the initial (8 − 4π/3) a³ throughout (the default until 'moving' runs every
-    paper case: on S8 its cells collapse and the pressure matrix loses positive
-    definiteness, docs/pore_volumes.md)."""
+    pore_volumes: str = field(default="moving", metadata={"choices": PORE_VOLUMES})
+    """'moving' (the default): each pore's volume follows its four grains at every
+    mechanics solve (the cell less the grain wedges, MODEL.md §1;
+    docs/pore_volumes.md); 'fixed': the initial (8 − 4π/3) a³ throughout, as the
+    paper.  'moving' is the default because it moves S40's breakthrough saturation
+    by 1.1 % (docs/data/pore_volumes_sweep.csv)."""
 
     def __post_init__(self) -> None:
         _validate(self)

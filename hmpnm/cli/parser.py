@@ -97,7 +97,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--pore-volumes",
         choices=["moving", "fixed"],
-        help="moving: each pore's volume follows its four grains; fixed (the default): "
+        help="moving (the default): each pore's volume follows its four grains; fixed: "
         "the initial volumes throughout (docs/pore_volumes.md)",
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -321,6 +321,7 @@ def summarize(
         "mechanics_limit_steps": len(outcome.limit_steps),
         "mechanics_limit_events": outcome.limit_steps[:50],
         "mechanics_stopped_at_event": outcome.mechanics_stopped_at,
+        "mechanics_stopped_reason": outcome.mechanics_stopped_reason,
         "mechanics_held": hold_reason(case),
         # Coupling steps that changed a throat radius by more than the bound: the
         # interval was too coarse there (and was halved, down to every event).

@@ -62,6 +62,38 @@ def oscillations(inlet_pressure: ArrayLike, factor: float) -> int:
     return longest
 
 
+def mechanics_reasons(
+    *,
+    radius: float,
+    domain_size: float,
+    max_overlap: float,
+    max_displacement: float,
+    fractured: bool,
+    limits: ValidityLimits = DEFAULT_LIMITS,
+) -> list[str]:
+    """The grain state's share of :func:`validity_reasons`: why a pack with this
+    largest overlap and displacement (m) is past what the lattice describes (empty:
+    it is not).  The coupling loop checks it after every mechanics solve."""
+    reasons = []
+    if max_overlap > limits.overlap_over_radius * radius:
+        reasons.append(
+            f"contact overlap {max_overlap / radius:.3g} grain radii exceeds Hertz's range "
+            f"(≤ {limits.overlap_over_radius:g} radii)"
+        )
+    if max_displacement > limits.displacement_over_domain * domain_size:
+        reasons.append(
+            f"max |u| {max_displacement * 1e3:.4g} mm is {max_displacement / domain_size:.3g} "
+            f"of the domain (≤ {limits.displacement_over_domain:g} for a small-strain pack)"
+        )
+    d = 2.0 * radius
+    if fractured and max_displacement > limits.displacement_over_diameter_open * d:
+        reasons.append(
+            f"a fractured pack moved a grain {max_displacement / d:.3g} grain diameters "
+            f"(≤ {limits.displacement_over_diameter_open:g} once contacts open)"
+        )
+    return reasons
+
+
 def validity_reasons(
     *,
     radius: float,
@@ -87,22 +119,14 @@ def validity_reasons(
     bad += [name for name, v in scalars.items() if not np.isfinite(v)]
     if bad:
         reasons.append(f"non-finite values in {', '.join(bad)}")
-    if max_overlap > limits.overlap_over_radius * radius:
-        reasons.append(
-            f"contact overlap {max_overlap / radius:.3g} grain radii exceeds Hertz's range "
-            f"(≤ {limits.overlap_over_radius:g} radii)"
-        )
-    if max_displacement > limits.displacement_over_domain * domain_size:
-        reasons.append(
-            f"max |u| {max_displacement * 1e3:.4g} mm is {max_displacement / domain_size:.3g} "
-            f"of the domain (≤ {limits.displacement_over_domain:g} for a small-strain pack)"
-        )
-    d = 2.0 * radius
-    if fractured and max_displacement > limits.displacement_over_diameter_open * d:
-        reasons.append(
-            f"a fractured pack moved a grain {max_displacement / d:.3g} grain diameters "
-            f"(≤ {limits.displacement_over_diameter_open:g} once contacts open)"
-        )
+    reasons += mechanics_reasons(
+        radius=radius,
+        domain_size=domain_size,
+        max_overlap=max_overlap,
+        max_displacement=max_displacement,
+        fractured=fractured,
+        limits=limits,
+    )
     if unstable_at_event is not None:
         reasons.append(
             f"the pack lost stability at event {unstable_at_event} (tangent stiffness not "

@@ -22,6 +22,13 @@ CASES = ("S17", "S16")
 DEFAULT_THRESHOLD = 0.01
 
 
+def _change(new: float, old: float) -> float:
+    """Relative change new/old − 1 (0 where both are 0, e.g. grains held)."""
+    if old == 0.0:
+        return 0.0 if new == 0.0 else float("inf")
+    return new / old - 1.0
+
+
 def mass_balance_row(n: int = 20) -> dict[str, str]:
     """Q·t against the invaded volume at breakthrough of a coupled run (S17, spring,
     every event) whose pore volumes follow the grains: a validation row's fields."""
@@ -71,7 +78,7 @@ def effect(
                 row[f"{name}_fixed"] = sf[key]
                 row[f"{name}_moving"] = sm[key]
                 if name != "events":
-                    row[f"{name}_change"] = sm[key] / sf[key] - 1.0
+                    row[f"{name}_change"] = _change(sm[key], sf[key])
             row["max_pore_volume_change"] = sm["max_pore_volume_change"]
             row["valid_fixed"], row["valid_moving"] = sf["valid"], sm["valid"]
             row["wall_s_fixed"], row["wall_s_moving"] = wf, wm
