@@ -132,6 +132,9 @@ def validity_status(summary: dict) -> int:
     if summary.get("valid", True):
         return EXIT_OK
     reasons = "; ".join(summary.get("validity_reasons", [])) or "see summary.json"
+    stopped = summary.get("mechanics_stopped_at_event")
+    if stopped is not None:
+        reasons += f" (the grains were held from event {stopped} on; the flow ran alone)"
     print(f"outside the model's validity: {reasons}", file=sys.stderr)
     return EXIT_INVALID
 
