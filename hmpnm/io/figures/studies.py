@@ -30,9 +30,12 @@ def speed_accuracy_chart(table) -> Figure:
     ncol, nrow = len(cases), len(ys)
     fig, axes = plt.subplots(nrow, ncol, figsize=(4.0 * ncol, 3.7 * nrow + 1.8), squeeze=False)
     methods = list(dict.fromkeys(t["method"]))
-    markers = "osD^vP*Xph<>8H"
+    # auto has its own conspicuous marker; the others a marker and colour each
+    markers = "osD^vPXph<>8Hd"
     cmap = plt.get_cmap("tab20")
-    style = {m: (markers[i % len(markers)], cmap(i % 20)) for i, m in enumerate(methods)}
+    others = [m for m in methods if m != "auto"]
+    style = {m: (markers[i % len(markers)], cmap(i % 20)) for i, m in enumerate(others)}
+    style["auto"] = ("*", "k")
     for ax, (case, grp, (ycol, ylabel)) in zip(axes.ravel(), panels, strict=False):
         err = np.maximum(grp[ycol].to_numpy(dtype=float), ERROR_FLOOR)
         wall = grp["wall_s"].to_numpy(dtype=float)
@@ -41,8 +44,9 @@ def speed_accuracy_chart(table) -> Figure:
         for i, (m, w, e, ok) in enumerate(zip(grp["method"], wall, err, valid, strict=True)):
             mk, col = style[m]
             if ok:
+                size = 110 if m == "auto" else 40
                 ax.scatter(
-                    w, e, marker=mk, color=col, s=40, edgecolors="k", linewidths=0.4, zorder=3
+                    w, e, marker=mk, color=col, s=size, edgecolors="k", linewidths=0.4, zorder=3
                 )
             else:  # outside the model's validity: drawn apart, never on the front
                 ax.scatter(w, e, marker="x", color="grey", s=40, zorder=3)
@@ -96,7 +100,7 @@ def speed_accuracy_chart(table) -> Figure:
         "(error: worst of max |u|, RMSD, saturation, P_max, invaded set; floor 1e-7)",
         fontsize=9,
     )
-    fig.tight_layout(rect=(0, 0.16, 1, 0.96))
+    fig.tight_layout(rect=(0, 0.12, 1, 0.96))
     return fig
 
 
