@@ -186,3 +186,79 @@ def test_contact_that_does_not_converge_climbs_to_dem(monkeypatch):
     assert f["backend"] == "liggghts" and f["rung"] == "dem"
     assert "contact" in f["escalated"]
     assert s["deformed"] is True and s["rearranged"] is True
+
+
+def test_model_errors_flag_a_run_whose_mechanics_stopped_past_validity():
+    """A chart row whose mechanics stopped past the model's validity (S16 on contact
+    every 25 at n = 20: a grain of the fractured pack moved one diameter) is
+    flagged, like an unstable one; a valid row is not."""
+    import numpy as np
+    import pandas as pd
+
+    from hmpnm.studies.speed_accuracy import model_errors
+
+    base = {
+        "case": "S16",
+        "load_regime": "mixed",
+        "rung": "contact",
+        "pressure_tol_pc": np.nan,
+        "conductance_tol": 0.0,
+        "err_max_u": 0.17,
+        "same_deformed": True,
+        "failed": "",
+        "unstable": False,
+        "wall_s": 0.6,
+        "max_displacement_m": 2.0e-3,
+        "deformed": True,
+        "reference": "liggghts, every 6",
+        "reference_interval": 6,
+        "reference_converged": True,
+        "reference_change": 0.0125,
+        "is_reference": False,
+        "valid": True,
+        "mechanics_stopped_at_event": np.nan,
+    }
+    rows = [
+        {**base, "method": "contact, every event", "coupling_every": 1, "err_max_u": 0.01},
+        {
+            **base,
+            "method": "contact, every 25",
+            "coupling_every": 25,
+            "valid": False,
+            "mechanics_stopped_at_event": 25,
+        },
+        {
+            **base,
+            "rung": "",
+            "backend": "liggghts",
+            "method": "liggghts, every 6",
+            "coupling_every": 6,
+            "is_reference": True,
+            "err_max_u": 0.0,
+        },
+    ]
+    table = pd.DataFrame(rows)
+    table["backend"] = table["backend"].fillna("contact")
+    m = model_errors(table).set_index("method")
+    assert not m.loc["contact, every event", "flagged"]
+    assert m.loc["contact, every 25", "flagged"]
+
+
+@pytest.mark.slow
+@pytest.mark.requires_liggghts
+def test_contact_stopped_past_validity_climbs_to_dem(monkeypatch):
+    """S16 at n = 20 on contact every 25 events stops its mechanics past the model's
+    validity (docs/speed_accuracy.md); auto, given a table that picks that
+    configuration, does not return it: it climbs to LIGGGHTS, whose run is valid."""
+    table = [
+        _row("S17", "mixed", "contact", 0.001, method="contact, every 25"),
+        _row("S16", "mixed", "contact", 0.17, flagged=True, method="contact, every 25"),
+    ]
+    for r in table:
+        r.update(coupling_every=25, reference_interval=6)
+    monkeypatch.setattr(fidelity, "model_errors", lambda: table)
+    s = hmpnm.run(paper("S16").replace(**{"network.n": 20}), fidelity="auto").summary
+    f = s["fidelity"]
+    assert f["backend"] == "liggghts" and f["rung"] == "dem" and f["coupling_every"] == 6
+    assert "stopped past the model's validity" in f["escalated"]
+    assert s["valid"] is True and s["mechanics_stopped_at_event"] is None

@@ -6,7 +6,8 @@ docs/speed_accuracy.md) holds, for every chart case and every configuration
 of a rung (backend × coupling), its max |u| error and deformed verdict against
 a DEM reference converged in its coupling interval, the backend's own model
 error (its every-event run's), and whether the run flagged itself (contact
-``unstable`` or not converging).  A case is put in a load regime
+``unstable`` or not converging, or a run whose mechanics stopped past the
+model's validity).  A case is put in a load regime
 (:func:`load_regime`, from its pressure ratios); the rung chosen is the lowest
 with a configuration whose every measured case in that regime kept the
 verdict with its own and its model's max |u| error within ``max_u_error``, or
@@ -19,7 +20,9 @@ At run time (jobs/run.py): a rigid run is checked by one spring solve under
 every pore's largest pressure (no grain may move more than
 ``rigid_check_fraction`` of the deformation threshold) and climbs otherwise;
 a contact run that turns ``unstable`` or does not converge (a limit point:
-the DEM pack rearranges there) is run again on DEM.  Flow: invasion
+the DEM pack rearranges there) is run again on DEM, and a spring or contact
+run whose mechanics stopped past the model's validity (coupling.py: e.g. a
+grain of a fractured pack left its neighbours) climbs to the next rung.  Flow: invasion
 percolation below ``ca_quasi_static``, the dynamic engine otherwise.  The
 choice, its reason, the thresholds and the measured rows it used go into
 summary.json under "fidelity".
@@ -110,8 +113,9 @@ def model_errors() -> list[dict[str, Any]]:
     case, load_regime, rung (its backend), method, coupling_every,
     pressure_tol_pc (× 4γ/a, or None), conductance_tol, err_max_u (relative, vs
     the DEM reference), model_err_max_u (the backend's every-event run's),
-    same_deformed, flagged (the run said it left its model: unstable or did not
-    converge), wall_s, reference_interval (the reference's coupling interval)."""
+    same_deformed, flagged (the run said it left its model: unstable, did not
+    converge, or its mechanics stopped past the model's validity), wall_s,
+    reference_interval (the reference's coupling interval)."""
     out = []
     for r in _shipped_table():
         ptol = _num(r["pressure_tol_pc"], float("nan"))

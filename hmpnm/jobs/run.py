@@ -347,7 +347,8 @@ def _run_auto(case: Case, **kw: Any) -> RunResult:
     """fidelity "auto": run the least model the measured table allows, in the
     configuration measured (no coupling refinement), then climb the ladder where
     the run says it left its model: a rigid run whose one-way spring check moves
-    grains, a contact run that turned unstable or did not converge."""
+    grains, a contact run that turned unstable or did not converge, a spring or
+    contact run whose mechanics stopped past the model's validity."""
     out, overwrite = kw.pop("out"), kw.pop("overwrite")
     user_tol = kw.pop("conductance_tol")
     t0 = time.perf_counter()
@@ -416,4 +417,15 @@ def _run_rung(
             return result, None
         at = (result.summary.get("unstable_at") or [{}])[0].get("event")
         return result, f"contact turned unstable (a limit point, event {at})"
+    stopped = result.summary.get("mechanics_stopped_at_event")
+    if record["rung"] in ("spring", "contact") and stopped is not None:
+        # its mechanics stopped past the model's validity (a grain left its
+        # neighbours, an overlap past the contact law): no answer while a rung
+        # above can give one
+        if record["rung"] == "contact" and fidelity.dem_engine() is None:
+            record["invalid_kept"] = "outside the model's validity and no DEM engine is installed"
+            return result, None
+        why = str(result.summary.get("mechanics_stopped_reason") or "")[:120]
+        rung = record["rung"]
+        return result, f"{rung} stopped past the model's validity at event {stopped} ({why})"
     return result, None

@@ -245,6 +245,7 @@ def _row(cid, regime, case, m: Method, res, err, wall, ref) -> dict[str, Any]:
             fractured=s["fractured"],
             rearranged=s["rearranged"],
             unstable=bool(s.get("unstable", False)),
+            mechanics_stopped_at_event=s.get("mechanics_stopped_at_event"),
             valid=s["valid"],
             validity_reasons="; ".join(s["validity_reasons"]),
         )
@@ -325,7 +326,8 @@ def model_errors(table: pd.DataFrame) -> pd.DataFrame:
     """The rows auto's rule reads (data/model_errors.csv): per case and rung
     configuration, max |u| error and verdict against the reference, the
     backend's own model error (its every-event run's max |u| error), and whether
-    the run flagged itself (unstable, or failed to converge)."""
+    the run flagged itself (unstable, failed to converge, or its mechanics
+    stopped past the model's validity)."""
     t = table[table["rung"].fillna("") != ""].copy()
     failed = t["failed"].fillna("") != ""
     every = t[(t["coupling_every"] == 1) & t["pressure_tol_pc"].isna()]
@@ -334,7 +336,11 @@ def model_errors(table: pd.DataFrame) -> pd.DataFrame:
         model.get((c, b), np.nan) for c, b in zip(t["case"], t["backend"], strict=True)
     ]
     unstable = t["unstable"].astype("boolean").fillna(False).astype(bool)
-    t["flagged"] = failed | unstable
+    # a run whose mechanics stopped past the model's validity said it left its
+    # model, as an unstable one does: auto climbs from it at run time (jobs/run.py)
+    col = "mechanics_stopped_at_event"
+    stopped = t[col].notna() if col in t else False
+    t["flagged"] = failed | unstable | stopped
     t["same_deformed"] = t["same_deformed"].astype("boolean").fillna(False).astype(bool)
     ref = table[table["is_reference"].astype(bool)].set_index("case")
     t["reference_max_displacement_m"] = t["case"].map(ref["max_displacement_m"])
