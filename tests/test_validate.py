@@ -38,10 +38,10 @@ def test_validate_quick_writes_report_csv_and_figures(tmp_path, cli):
     assert res.returncode == 0, res.stderr
     table = pd.read_csv(out / "validate.csv")
     assert set(table["status"]) <= {"pass", "fail", "not run"}
-    assert len(table) == 14
+    assert len(table) == 17  # 14 + contact's convergence + a seed row per backend
     report = (out / "report.md").read_text()
     for check in table["check"]:
-        assert check in report
+        assert check.replace("|", "\\|") in report  # escaped in the markdown table
     assert (out / "figures" / "lenormand.png").stat().st_size > 10_000
     assert (out / "figures" / "fractal_dimension.png").stat().st_size > 10_000
     assert "E8" in report  # the misprint is named

@@ -296,10 +296,10 @@ def cmd_chart(args: argparse.Namespace) -> int:
 
 
 def cmd_validate(args: argparse.Namespace) -> int:
-    from ..studies.validate import QUICK, validate
+    from ..studies.validate import QUICK, STEPS, validate
 
     folder_target(args.out, "validate", overwrite=args.overwrite)
-    bar = progress_bar(args, "validation rows", "row", total=11)
+    bar = progress_bar(args, "validation rows", "row", total=STEPS)
 
     def progress(label: str) -> None:
         bar.set_postfix_str(label, refresh=False)

@@ -115,8 +115,10 @@ def section(table: pd.DataFrame, threshold: float = DEFAULT_THRESHOLD) -> str:
         verdict = "above" if worst > threshold else "within"
         lines += [
             "",
-            f"Largest change of S_bt or max |u|: {worst:.2%}, {verdict} the {threshold:.0%} "
-            "that would make moving volumes the default (they are not yet: on S8 "
-            "they stop the drainage, docs/pore_volumes.md).",
+            f"Largest change of S_bt or max |u| here: {worst:.2%}, {verdict} the "
+            f"{threshold:.0%} that makes moving volumes the default. Moving volumes are "
+            "the default: over the 50 paper cases at n = 50 (benchmarks/"
+            "pore_volumes_sweep.py, docs/data/pore_volumes_sweep.csv) they move a valid "
+            "result by more than that (docs/pore_volumes.md).",
         ]
     return "\n".join([*lines, ""])

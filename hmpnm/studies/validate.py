@@ -30,6 +30,7 @@ from ..jobs.run import drainage_inputs, run
 from ..physics import dimensionless as dl
 from ..physics import displacement_rmsd, hertz_overlap
 from . import pore_volumes as pv
+from .mechanics_rows import lattice_convergence, seed_spread
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -57,6 +58,10 @@ class Sizes:
     openpnm_n: int = 50
     dem_n: int = 10
     convergence_n: tuple[int, ...] = (25, 50, 100)
+    contact_convergence_n: tuple[int, ...] = (25, 50)
+    """contact: S17 at n = 100 took over 3 min here (not run to its end), past the budget."""
+    seed_n: int = 50
+    seeds: int = 5
     pore_volume_n: int = 50
     pore_volume_backends: tuple[str, ...] = ("spring",)  # contact: docs/pore_volumes.md
 
@@ -70,6 +75,9 @@ QUICK = Sizes(
     openpnm_n=12,
     dem_n=6,
     convergence_n=(10, 14),
+    contact_convergence_n=(10, 14),
+    seed_n=10,
+    seeds=2,
     pore_volume_n=10,
     pore_volume_backends=("spring",),
 )
@@ -375,21 +383,10 @@ def experiments_classification() -> Row:
     )
 
 
-def lattice_convergence(backend: str, ns: tuple[int, ...]) -> Row:
-    u = [
-        run(paper("S17").replace(**{"network.n": n}), backend=backend).summary["max_displacement_m"]
-        for n in ns
-    ]
-    change = abs(u[-1] / u[-2] - 1)
-    return Row(
-        check=f"lattice-size convergence of S17's max |u| on {backend}",
-        measured=", ".join(f"{x * 1e3:.3f} mm (n = {n})" for n, x in zip(ns, u, strict=True)),
-        reference="a continuum answer independent of the lattice size",
-        source="mesh convergence",
-        tolerance=f"≤ 10 % change from n = {ns[-2]} to {ns[-1]}",
-        status=_verdict(change <= 0.10),
-        note=f"change {change:.1%}",
-    )
+#: The mechanics backends of the convergence and seed rows (DEM: too slow at n = 100).
+MECHANICS_ROWS = ("spring", "contact")
+#: Progress steps of :func:`validate` (the CLI's bar).
+STEPS = 12 + 2 * len(MECHANICS_ROWS)
 
 
 # ---------------------------------------------------------------------------------
@@ -437,11 +434,18 @@ def validate(
     )
     rows.append(step("DEM cross-engine", lambda: dem_cross_engine(sizes.dem_n)))
     rows.append(step("E1–E8", experiments_classification))
-    for backend in ("spring",):
+    for backend in MECHANICS_ROWS:
+        ns = sizes.contact_convergence_n if backend == "contact" else sizes.convergence_n
         rows.append(
             step(
                 f"convergence ({backend})",
-                lambda b=backend: lattice_convergence(b, sizes.convergence_n),
+                lambda b=backend, ns=ns: Row(**lattice_convergence(b, ns)),
+            )
+        )
+        rows.append(
+            step(
+                f"seed spread ({backend})",
+                lambda b=backend: Row(**seed_spread(b, sizes.seed_n, sizes.seeds)),
             )
         )
     volumes = step(
@@ -478,9 +482,8 @@ def _report(table: pd.DataFrame, wall: float) -> str:
     ]
     for r in table.itertuples():
         result = r.status.upper() + (f" — {r.note}" if r.note else "")
-        lines.append(
-            f"| {r.check} | {r.measured} | {r.reference} | {r.source} | {r.tolerance} | {result} |"
-        )
+        cells = (r.check, r.measured, r.reference, r.source, r.tolerance, result)
+        lines.append("| " + " | ".join(str(c).replace("|", "\\|") for c in cells) + " |")
     lines += [
         "",
         "![Lenormand phase diagram](figures/lenormand.png)",
