@@ -49,3 +49,42 @@ def test_validate_quick_writes_report_csv_and_figures(tmp_path, cli):
     assert list(volumes["case"]) == ["S17", "S16"]
     assert (volumes["max_pore_volume_change"] > 0).all()  # the volumes did move
     assert "## Pore volumes that follow the grains" in report
+
+
+def test_mechanics_rows_judge_the_last_doubling_and_the_seed_spread_at_10_percent():
+    from hmpnm.studies import mechanics_rows as mr
+
+    def fake(values):
+        return lambda backend, n, seed: values[(n, seed)]
+
+    ok = mr.lattice_convergence("spring", (25, 50), fake({(25, 0): 1e-3, (50, 0): 1.09e-3}))
+    bad = mr.lattice_convergence("spring", (25, 50), fake({(25, 0): 1e-3, (50, 0): 1.11e-3}))
+    assert (ok["status"], bad["status"]) == ("pass", "fail")
+    # sd/mean of (1, 1.2) is 0.1/1.1 = 9.1 %; of (1, 1.3) 0.15/1.15 = 13 %
+    tight = mr.seed_spread("spring", 50, 2, fake({(50, 0): 1.0, (50, 1): 1.2}))
+    wide = mr.seed_spread("spring", 50, 2, fake({(50, 0): 1.0, (50, 1): 1.3}))
+    assert (tight["status"], wide["status"]) == ("pass", "fail")
+
+
+def test_mechanics_rows_of_an_engine_not_installed_say_not_run(monkeypatch):
+    from hmpnm.studies import mechanics_rows as mr
+
+    class Absent:
+        @staticmethod
+        def available():
+            return False
+
+        @staticmethod
+        def unavailable_reason():
+            return "no such engine here"
+
+    monkeypatch.setattr(mr, "get_backend", lambda name: Absent)
+
+    def never(*_):
+        raise AssertionError("an absent engine must not be run")
+
+    for row in (
+        mr.lattice_convergence("yade", (25, 50), never),
+        mr.seed_spread("yade", 50, 5, never),
+    ):
+        assert row["status"] == "not run" and "no such engine here" in row["note"]

@@ -296,10 +296,11 @@ def cmd_chart(args: argparse.Namespace) -> int:
 
 
 def cmd_validate(args: argparse.Namespace) -> int:
-    from ..studies.validate import QUICK, STEPS, validate
+    from ..studies.validate import QUICK, steps, validate
 
     folder_target(args.out, "validate", overwrite=args.overwrite)
-    bar = progress_bar(args, "validation rows", "row", total=STEPS)
+    sizes = QUICK if args.quick else None
+    bar = progress_bar(args, "validation rows", "row", total=steps(sizes))
 
     def progress(label: str) -> None:
         bar.set_postfix_str(label, refresh=False)
@@ -307,7 +308,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
 
     try:
         table = validate(
-            args.out, sizes=QUICK if args.quick else None, overwrite=args.overwrite,
+            args.out, sizes=sizes, overwrite=args.overwrite,
             progress=progress,
         )  # fmt: skip
     finally:

@@ -9,6 +9,7 @@ and figures into the output folder.
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from collections.abc import Callable
@@ -30,7 +31,7 @@ from ..jobs.run import drainage_inputs, run
 from ..physics import dimensionless as dl
 from ..physics import displacement_rmsd, hertz_overlap
 from . import pore_volumes as pv
-from .mechanics_rows import lattice_convergence, seed_spread
+from .mechanics_rows import lattice_convergence, s17_max_u, seed_spread
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -60,6 +61,10 @@ class Sizes:
     convergence_n: tuple[int, ...] = (25, 50, 100)
     contact_convergence_n: tuple[int, ...] = (25, 50)
     """contact: S17 at n = 100 took over 3 min here (not run to its end), past the budget."""
+    dem_convergence_n: tuple[int, ...] = (25, 50)
+    """YADE, LIGGGHTS: n = 100 is far past the budget (YADE ≈ 45 s a run at n = 50)."""
+    mechanics_backends: tuple[str, ...] = ("spring", "contact", "liggghts", "yade")
+    """The backends of the convergence and seed rows (a DEM engine not installed: "not run")."""
     seed_n: int = 50
     seeds: int = 5
     pore_volume_n: int = 50
@@ -76,6 +81,8 @@ QUICK = Sizes(
     dem_n=6,
     convergence_n=(10, 14),
     contact_convergence_n=(10, 14),
+    dem_convergence_n=(6, 8),
+    mechanics_backends=("spring", "contact"),
     seed_n=10,
     seeds=2,
     pore_volume_n=10,
@@ -87,9 +94,7 @@ def _verdict(ok: bool) -> str:
     return "pass" if ok else "fail"
 
 
-# ---------------------------------------------------------------------------------
-# laws with closed forms
-# ---------------------------------------------------------------------------------
+# --- laws with closed forms ---
 def poiseuille_permeability() -> Row:
     """A uniform lattice (λ = 0) of Poiseuille throats has k = π r⁴ / (16 a d)."""
     net = nw.lattice(n=20, disorder=0.0)
@@ -160,9 +165,7 @@ def mass_balance() -> Row:
     )
 
 
-# ---------------------------------------------------------------------------------
-# invasion percolation
-# ---------------------------------------------------------------------------------
+# --- invasion percolation ---
 def openpnm_order(n: int) -> Row:
     try:
         import openpnm as op
@@ -241,9 +244,7 @@ def fractal_dimension(ns: tuple[int, ...], seeds: int, trapping: bool) -> tuple[
     return row, {"n": list(ns), "mean": means, "sd": sds, "d_inf": float(d_inf)}
 
 
-# ---------------------------------------------------------------------------------
-# dynamic drainage: Lenormand's regimes, viscous fingering
-# ---------------------------------------------------------------------------------
+# --- dynamic drainage: Lenormand's regimes, viscous fingering ---
 def _dynamic_case(n: int, ca: float, m: float, seed: int = 0, domain: str = "quarter"):
     """A case with capillary number ``ca`` and viscosity ratio ``m`` (S17's fluids
     and grains otherwise), rigid grains."""
@@ -332,9 +333,7 @@ def viscous_fingering(n: int, seeds: int) -> Row:
     )
 
 
-# ---------------------------------------------------------------------------------
-# mechanics and the paper's experiments
-# ---------------------------------------------------------------------------------
+# --- mechanics and the paper's experiments ---
 def dem_cross_engine(n: int) -> Row:
     names = [b for b in ("yade", "liggghts") if get_backend(b).available()]
     if len(names) < 2:
@@ -383,15 +382,12 @@ def experiments_classification() -> Row:
     )
 
 
-#: The mechanics backends of the convergence and seed rows (DEM: too slow at n = 100).
-MECHANICS_ROWS = ("spring", "contact")
-#: Progress steps of :func:`validate` (the CLI's bar).
-STEPS = 12 + 2 * len(MECHANICS_ROWS)
+def steps(sizes: Sizes | None = None) -> int:
+    """Progress steps of :func:`validate` with ``sizes`` (the CLI's bar)."""
+    return 12 + 2 * len((sizes or Sizes()).mechanics_backends)
 
 
-# ---------------------------------------------------------------------------------
-# the study
-# ---------------------------------------------------------------------------------
+# --- the study ---
 def validate(
     out: str | Path,
     *,
@@ -434,18 +430,21 @@ def validate(
     )
     rows.append(step("DEM cross-engine", lambda: dem_cross_engine(sizes.dem_n)))
     rows.append(step("E1–E8", experiments_classification))
-    for backend in MECHANICS_ROWS:
-        ns = sizes.contact_convergence_n if backend == "contact" else sizes.convergence_n
+    max_u = functools.cache(s17_max_u)  # n = seed_n, seed 0 is in both rows
+    for backend in sizes.mechanics_backends:
+        ns = {"spring": sizes.convergence_n, "contact": sizes.contact_convergence_n}.get(
+            backend, sizes.dem_convergence_n
+        )
         rows.append(
             step(
                 f"convergence ({backend})",
-                lambda b=backend, ns=ns: Row(**lattice_convergence(b, ns)),
+                lambda b=backend, ns=ns: Row(**lattice_convergence(b, ns, max_u)),
             )
         )
         rows.append(
             step(
                 f"seed spread ({backend})",
-                lambda b=backend: Row(**seed_spread(b, sizes.seed_n, sizes.seeds)),
+                lambda b=backend: Row(**seed_spread(b, sizes.seed_n, sizes.seeds, max_u)),
             )
         )
     volumes = step(
