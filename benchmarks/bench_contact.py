@@ -2,6 +2,10 @@
 
 Runs, in this one script (MODEL.md §11, issue 13):
 
+* dem_tolerance: LIGGGHTS and YADE at ``[dem] unbalanced_tol`` 1e-3, 1e-4, 1e-5
+  (1e-6 if 1e-5 still moves) on S3 n = 20, 50 and S17 n = 20: max |u|, its change
+  between successive tolerances and the mechanics time; the converged tolerance
+  per engine (REFERENCE_TOL, which the agreement part uses);
 * agreement: paper cases coupled every 25 events (the DEM default) on contact,
   LIGGGHTS and YADE; max |u| and the displacement-field RMSD (of the final
   fields) against each engine, and the verdicts deformed / fractured /
@@ -17,7 +21,8 @@ Runs, in this one script (MODEL.md §11, issue 13):
 
 Prints a table and writes benchmarks/results/bench_contact.csv.
 
-    python benchmarks/bench_contact.py [--parts agreement frictionless convergence cost ladder]
+    python benchmarks/bench_contact.py [--parts dem_tolerance agreement frictionless
+        convergence cost ladder] [--dem-tol liggghts=1e-3 yade=1e-4] [--label RUN]
         [--no-yade-50] [--append] [--cases S17 S16] [--sizes 25 50 100]
         [--dem-sizes 25 50] [--seed-cases S17] [--out docs/data/bench_contact.csv]
 """
@@ -50,6 +55,14 @@ AGREEMENT = [
 ]
 VERDICTS = [("S48", 20), ("S15", 20), ("S35", 20)]
 EVERY = 25
+TOL_CASES = [("S3", 20), ("S3", 50), ("S17", 20)]
+TOLS = (1e-3, 1e-4, 1e-5, 1e-6)
+CONVERGED_PCT = 0.1  # a tolerance is converged when max |u| moves less than this to the next
+# The DEM references' [dem] unbalanced_tol: per engine, the loosest tolerance whose
+# max |u| moves < CONVERGED_PCT to the next tighter one on TOL_CASES (part
+# dem_tolerance; docs/backends.md). The engines' default stays 1e-3.
+REFERENCE_TOL = {"liggghts": 1e-3, "yade": 1e-5}
+DEFAULT_TOL = 1e-3  # DemSettings.unbalanced_tol: what rows without dem_tol used
 
 
 def _run(case, backend, every=EVERY, options=None):
@@ -67,12 +80,76 @@ def _run(case, backend, every=EVERY, options=None):
     }
 
 
+def _dem_case(case, tol):
+    return case if tol is None else case.replace(**{"dem.unbalanced_tol": tol})
+
+
+def dem_tolerance(rows, cases=TOL_CASES) -> dict[str, float]:
+    """max |u| of each DEM engine at ``[dem] unbalanced_tol`` 1e-3, 1e-4, 1e-5 (and
+    1e-6 when 1e-5 still moves by CONVERGED_PCT or more), every 25 events. Per case
+    the converged tolerance is the loosest one whose max |u| moves less than
+    CONVERGED_PCT to the next tighter one; per engine, the tightest over the cases."""
+    chosen: dict[str, float] = {}
+    for case_id, n in cases:
+        case = paper(case_id).replace(**{"network.n": n})
+        c = _run(case, "contact")
+        m_c = c["summary"]["max_displacement_m"]
+        for dem in ("liggghts", "yade"):
+            maxu: list[float] = []
+            for tol in TOLS:
+                if len(maxu) == 3 and abs(100 * (maxu[2] / maxu[1] - 1)) < CONVERGED_PCT:
+                    break
+                d = _run(_dem_case(case, tol), dem)
+                sd = d["summary"]
+                maxu.append(sd["max_displacement_m"])
+                rows.append(
+                    {
+                        "part": "dem_tolerance",
+                        "case": case_id,
+                        "n": n,
+                        "dem": dem,
+                        "coupling_every": EVERY,
+                        "dem_tol": tol,
+                        "dem_max_u_mm": 1e3 * maxu[-1],
+                        "change_from_looser_pct": (
+                            100 * (maxu[-1] / maxu[-2] - 1) if len(maxu) > 1 else None
+                        ),
+                        "contact_max_u_mm": 1e3 * m_c,
+                        "max_u_err_pct": 100 * (m_c / maxu[-1] - 1),
+                        "dem_verdicts": _verdicts(sd),
+                        "dem_mech_s": d["mech"],
+                        "dem_run_s": d["wall"],
+                        "mech_iterations": sd["solver"]["mechanics_iterations"],
+                    }
+                )
+                _print_row(rows[-1])
+            ok = [
+                TOLS[i]
+                for i in range(len(maxu) - 1)
+                if abs(100 * (maxu[i + 1] / maxu[i] - 1)) < CONVERGED_PCT
+            ]
+            tol_case = ok[0] if ok else float("nan")  # nan: not converged at 1e-6
+            rows.append(
+                {"part": "dem_tolerance_choice", "case": case_id, "n": n, "dem": dem,
+                 "dem_tol": tol_case}
+            )  # fmt: skip
+            _print_row(rows[-1])
+            chosen[dem] = min(chosen.get(dem, 1.0), tol_case)
+    for dem, tol in chosen.items():
+        rows.append({"part": "dem_tolerance_choice", "case": "all", "dem": dem, "dem_tol": tol})
+        _print_row(rows[-1])
+    return chosen
+
+
 def _verdicts(s) -> str:
     flags = [k for k in ("deformed", "fractured", "rearranged", "unstable") if s.get(k)]
     return "+".join(flags) or "elastic"
 
 
-def agreement(rows, yade_50: bool, only=None) -> None:
+def agreement(rows, yade_50: bool, only=None, dem_tol=None) -> None:
+    """contact against each DEM engine, the engine relaxed to ``dem_tol[engine]``
+    (``[dem] unbalanced_tol``; REFERENCE_TOL by default)."""
+    dem_tol = dict(REFERENCE_TOL if dem_tol is None else dem_tol)
     for case_id, n in AGREEMENT + VERDICTS:
         if only and case_id not in only:
             continue
@@ -80,7 +157,7 @@ def agreement(rows, yade_50: bool, only=None) -> None:
         c = _run(case, "contact")
         dems = ["liggghts"] + (["yade"] if (n <= 20 or yade_50) else [])
         for dem in dems:
-            d = _run(case, dem)
+            d = _run(_dem_case(case, dem_tol[dem]), dem)
             sd, sc = d["summary"], c["summary"]
             m_d = sd["max_displacement_m"]
             rows.append(
@@ -100,6 +177,7 @@ def agreement(rows, yade_50: bool, only=None) -> None:
                     "dem_mech_s": d["mech"],
                     "contact_run_s": c["wall"],
                     "dem_run_s": d["wall"],
+                    "dem_tol": dem_tol[dem],
                 }
             )
             _print_row(rows[-1])
@@ -205,6 +283,9 @@ def convergence(
                 "contact_run_s": c["wall"],
                 "coupling_steps": s["coupling_steps"],
                 "mech_iterations": s["solver"]["mechanics_iterations"],
+                "unstable_at_event": (s.get("unstable_at") or [{}])[0].get("event"),
+                "mech_stopped_at_event": s.get("mechanics_stopped_at_event"),
+                "mech_limit_steps": s.get("mechanics_limit_steps"),
             }
             if n in dem_sizes:
                 try:
@@ -328,6 +409,10 @@ def cost(rows) -> None:
     _print_row(rows[-1])
 
 
+def _key(r: dict) -> tuple:
+    return tuple(r.get(k) for k in ("part", "case", "n", "dem", "dem_tol", "seed"))
+
+
 def _parse(v: str):
     for kind in (int, float):
         try:
@@ -384,7 +469,7 @@ def main(argv: list[str] | None = None) -> int:
         "--parts",
         nargs="+",
         default=["agreement", "frictionless", "convergence", "cost", "ladder"],
-        choices=["agreement", "frictionless", "convergence", "cost", "ladder"],
+        choices=["dem_tolerance", "agreement", "frictionless", "convergence", "cost", "ladder"],
     )
     parser.add_argument(
         "--no-yade-50", action="store_true", help="skip YADE at n = 50 (~45 s per run)"
@@ -397,7 +482,17 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--seed-cases", nargs="*", default=["S17"], help="convergence: seeds 0-4")
     parser.add_argument(
-        "--append", action="store_true", help="keep the rows already in --out (other parts)"
+        "--dem-tol",
+        nargs="+",
+        default=[f"{k}={v:g}" for k, v in REFERENCE_TOL.items()],
+        help="agreement: [dem] unbalanced_tol per engine, e.g. liggghts=1e-3 yade=1e-4",
+    )
+    parser.add_argument("--label", default="", help="the 'run' column of this run's rows")
+    parser.add_argument(
+        "--append",
+        action="store_true",
+        help="keep the rows already in --out; a new row replaces an old one of the same "
+        "part, case, n, engine, DEM tolerance and seed",
     )
     parser.add_argument(
         "--out", type=Path, default=Path(__file__).parent / "results" / "bench_contact.csv"
@@ -408,16 +503,31 @@ def main(argv: list[str] | None = None) -> int:
         if not cls.available():
             print(f"{name} is not installed here: {cls.unavailable_reason()}", file=sys.stderr)
             return 2
-    rows: list[dict] = []
+    dem_tol = {k: float(v) for k, v in (item.split("=") for item in args.dem_tol)}
+    old: list[dict] = []
     if args.append and args.out.exists():
         import csv
 
         with open(args.out, newline="") as fh:
-            rows = [{k: _parse(v) for k, v in r.items() if v != ""} for r in csv.DictReader(fh)]
+            old = [{k: _parse(v) for k, v in r.items() if v != ""} for r in csv.DictReader(fh)]
+        for r in old:  # rows from before the dem_tol column ran at the default
+            if r.get("dem") in ("liggghts", "yade") and "dem_tol" not in r:
+                r["dem_tol"] = DEFAULT_TOL
+    rows: list[dict] = []
     t0 = time.perf_counter()
+
+    def _save() -> Path:
+        for r in rows:
+            if args.label:
+                r.setdefault("run", args.label)
+        keys = {_key(r) for r in rows}
+        return write_rows([r for r in old if _key(r) not in keys] + rows, args.out)
+
     for part in args.parts:
-        if part == "agreement":
-            agreement(rows, yade_50=not args.no_yade_50, only=args.agreement_cases)
+        if part == "dem_tolerance":
+            dem_tolerance(rows)
+        elif part == "agreement":
+            agreement(rows, not args.no_yade_50, args.agreement_cases, dem_tol)
         elif part == "frictionless":
             frictionless(rows)
         elif part == "convergence":
@@ -426,10 +536,10 @@ def main(argv: list[str] | None = None) -> int:
             ladder(rows)
         else:
             cost(rows)
-        write_rows(rows, args.out)  # after every part: a stopped run keeps what ran
+        _save()  # after every part: a stopped run keeps what ran
     print()
     print(table(rows))
-    print(f"\n{len(rows)} rows in {time.perf_counter() - t0:.0f} s -> {write_rows(rows, args.out)}")
+    print(f"\n{len(rows)} rows in {time.perf_counter() - t0:.0f} s -> {_save()}")
     return 0
 
 
