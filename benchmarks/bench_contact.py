@@ -61,7 +61,7 @@ CONVERGED_PCT = 0.1  # a tolerance is converged when max |u| moves less than thi
 # The DEM references' [dem] unbalanced_tol: per engine, the loosest tolerance whose
 # max |u| moves < CONVERGED_PCT to the next tighter one on TOL_CASES (part
 # dem_tolerance; docs/backends.md). The engines' default stays 1e-3.
-REFERENCE_TOL = {"liggghts": 1e-3, "yade": 1e-5}
+REFERENCE_TOL = {"liggghts": 1e-5, "yade": 1e-5}
 DEFAULT_TOL = 1e-3  # DemSettings.unbalanced_tol: what rows without dem_tol used
 
 
@@ -84,7 +84,7 @@ def _dem_case(case, tol):
     return case if tol is None else case.replace(**{"dem.unbalanced_tol": tol})
 
 
-def dem_tolerance(rows, cases=TOL_CASES) -> dict[str, float]:
+def dem_tolerance(rows, cases=TOL_CASES, engines=("liggghts", "yade")) -> dict[str, float]:
     """max |u| of each DEM engine at ``[dem] unbalanced_tol`` 1e-3, 1e-4, 1e-5 (and
     1e-6 when 1e-5 still moves by CONVERGED_PCT or more), every 25 events. Per case
     the converged tolerance is the loosest one whose max |u| moves less than
@@ -94,7 +94,7 @@ def dem_tolerance(rows, cases=TOL_CASES) -> dict[str, float]:
         case = paper(case_id).replace(**{"network.n": n})
         c = _run(case, "contact")
         m_c = c["summary"]["max_displacement_m"]
-        for dem in ("liggghts", "yade"):
+        for dem in engines:
             maxu: list[float] = []
             for tol in TOLS:
                 if len(maxu) == 3 and abs(100 * (maxu[2] / maxu[1] - 1)) < CONVERGED_PCT:
@@ -146,7 +146,7 @@ def _verdicts(s) -> str:
     return "+".join(flags) or "elastic"
 
 
-def agreement(rows, yade_50: bool, only=None, dem_tol=None) -> None:
+def agreement(rows, yade_50: bool, only=None, dem_tol=None, engines=("liggghts", "yade")) -> None:
     """contact against each DEM engine, the engine relaxed to ``dem_tol[engine]``
     (``[dem] unbalanced_tol``; REFERENCE_TOL by default)."""
     dem_tol = dict(REFERENCE_TOL if dem_tol is None else dem_tol)
@@ -155,9 +155,22 @@ def agreement(rows, yade_50: bool, only=None, dem_tol=None) -> None:
             continue
         case = paper(case_id).replace(**{"network.n": n})
         c = _run(case, "contact")
-        dems = ["liggghts"] + (["yade"] if (n <= 20 or yade_50) else [])
+        dems = [e for e in engines if e == "liggghts" or n <= 20 or yade_50]
         for dem in dems:
-            d = _run(_dem_case(case, dem_tol[dem]), dem)
+            tol = dem_tol[dem]
+            try:
+                d = _run(_dem_case(case, tol), dem)
+            except MechanicsDidNotConverge as e:  # a pack that flows never settles
+                rows.append(
+                    {"part": "agreement" if (case_id, n) in AGREEMENT else "verdicts",
+                     "case": case_id, "n": n, "dem": dem, "coupling_every": EVERY,
+                     "dem_verdicts": f"error: {e}"[:160], "dem_tol": tol}
+                )  # fmt: skip
+                _print_row(rows[-1])
+                if tol >= DEFAULT_TOL:
+                    continue
+                tol = DEFAULT_TOL  # then the default's answer, labelled as such
+                d = _run(_dem_case(case, tol), dem)
             sd, sc = d["summary"], c["summary"]
             m_d = sd["max_displacement_m"]
             rows.append(
@@ -177,7 +190,7 @@ def agreement(rows, yade_50: bool, only=None, dem_tol=None) -> None:
                     "dem_mech_s": d["mech"],
                     "contact_run_s": c["wall"],
                     "dem_run_s": d["wall"],
-                    "dem_tol": dem_tol[dem],
+                    "dem_tol": tol,
                 }
             )
             _print_row(rows[-1])
@@ -284,6 +297,10 @@ def convergence(
                 "coupling_steps": s["coupling_steps"],
                 "mech_iterations": s["solver"]["mechanics_iterations"],
                 "unstable_at_event": (s.get("unstable_at") or [{}])[0].get("event"),
+                "unstable_load_fraction": (s.get("unstable_at") or [{}])[0].get("load_fraction"),
+                "unstable_moved_radii": (s.get("unstable_at") or [{}])[0].get(
+                    "relaxation_moved_radii"
+                ),
                 "mech_stopped_at_event": s.get("mechanics_stopped_at_event"),
                 "mech_limit_steps": s.get("mechanics_limit_steps"),
             }
@@ -476,6 +493,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--cases", nargs="+", default=["S17", "S16"], help="convergence cases")
     parser.add_argument("--agreement-cases", nargs="*", help="agreement: only these cases")
+    parser.add_argument("--agreement-engines", nargs="+", default=["liggghts", "yade"])
     parser.add_argument("--sizes", type=int, nargs="+", default=[25, 50, 100])
     parser.add_argument(
         "--dem-sizes", type=int, nargs="*", default=[25, 50], help="convergence: LIGGGHTS too"
@@ -487,6 +505,13 @@ def main(argv: list[str] | None = None) -> int:
         default=[f"{k}={v:g}" for k, v in REFERENCE_TOL.items()],
         help="agreement: [dem] unbalanced_tol per engine, e.g. liggghts=1e-3 yade=1e-4",
     )
+    parser.add_argument(
+        "--tol-cases",
+        nargs="+",
+        default=[f"{c}:{n}" for c, n in TOL_CASES],
+        help="dem_tolerance: CASE:n items",
+    )
+    parser.add_argument("--tol-engines", nargs="+", default=["liggghts", "yade"])
     parser.add_argument("--label", default="", help="the 'run' column of this run's rows")
     parser.add_argument(
         "--append",
@@ -525,9 +550,12 @@ def main(argv: list[str] | None = None) -> int:
 
     for part in args.parts:
         if part == "dem_tolerance":
-            dem_tolerance(rows)
+            tol_cases = [(c, int(n)) for c, n in (x.split(":") for x in args.tol_cases)]
+            dem_tolerance(rows, tol_cases, args.tol_engines)
         elif part == "agreement":
-            agreement(rows, not args.no_yade_50, args.agreement_cases, dem_tol)
+            agreement(
+                rows, not args.no_yade_50, args.agreement_cases, dem_tol, args.agreement_engines
+            )
         elif part == "frictionless":
             frictionless(rows)
         elif part == "convergence":
