@@ -36,8 +36,21 @@ from pathlib import Path
 
 import numpy as np
 from _common import write_rows
+from _contact_common import (
+    DEFAULT_TOL,
+    EVERY,
+    REFERENCE_TOL,
+    TOL_CASES,
+    _dem_case,
+    _fmt,
+    _key,
+    _parse,
+    _print_row,
+    _run,
+    _verdicts,
+    dem_tolerance,
+)
 
-import hmpnm
 from hmpnm import network, physics
 from hmpnm.backends import get
 from hmpnm.backends.base import pack_spec
@@ -54,96 +67,6 @@ AGREEMENT = [
     ("S3", 50),
 ]
 VERDICTS = [("S48", 20), ("S15", 20), ("S35", 20)]
-EVERY = 25
-TOL_CASES = [("S3", 20), ("S3", 50), ("S17", 20)]
-TOLS = (1e-3, 1e-4, 1e-5, 1e-6)
-CONVERGED_PCT = 0.1  # a tolerance is converged when max |u| moves less than this to the next
-# The DEM references' [dem] unbalanced_tol: per engine, the loosest tolerance whose
-# max |u| moves < CONVERGED_PCT to the next tighter one on TOL_CASES (part
-# dem_tolerance; docs/backends.md). The engines' default stays 1e-3.
-REFERENCE_TOL = {"liggghts": 1e-5, "yade": 1e-5}
-DEFAULT_TOL = 1e-3  # DemSettings.unbalanced_tol: what rows without dem_tol used
-
-
-def _run(case, backend, every=EVERY, options=None):
-    t0 = time.perf_counter()
-    r = hmpnm.run(
-        case, backend=backend, coupling_every=every, refine_coupling=False,
-        backend_options=options,
-    )  # fmt: skip
-    s = r.summary
-    return {
-        "summary": s,
-        "u": r.fields["grain_displacement_m"],
-        "wall": time.perf_counter() - t0,
-        "mech": s["wall_time_s"]["mechanics"],
-    }
-
-
-def _dem_case(case, tol):
-    return case if tol is None else case.replace(**{"dem.unbalanced_tol": tol})
-
-
-def dem_tolerance(rows, cases=TOL_CASES, engines=("liggghts", "yade")) -> dict[str, float]:
-    """max |u| of each DEM engine at ``[dem] unbalanced_tol`` 1e-3, 1e-4, 1e-5 (and
-    1e-6 when 1e-5 still moves by CONVERGED_PCT or more), every 25 events. Per case
-    the converged tolerance is the loosest one whose max |u| moves less than
-    CONVERGED_PCT to the next tighter one; per engine, the tightest over the cases."""
-    chosen: dict[str, float] = {}
-    for case_id, n in cases:
-        case = paper(case_id).replace(**{"network.n": n})
-        c = _run(case, "contact")
-        m_c = c["summary"]["max_displacement_m"]
-        for dem in engines:
-            maxu: list[float] = []
-            for tol in TOLS:
-                if len(maxu) == 3 and abs(100 * (maxu[2] / maxu[1] - 1)) < CONVERGED_PCT:
-                    break
-                d = _run(_dem_case(case, tol), dem)
-                sd = d["summary"]
-                maxu.append(sd["max_displacement_m"])
-                rows.append(
-                    {
-                        "part": "dem_tolerance",
-                        "case": case_id,
-                        "n": n,
-                        "dem": dem,
-                        "coupling_every": EVERY,
-                        "dem_tol": tol,
-                        "dem_max_u_mm": 1e3 * maxu[-1],
-                        "change_from_looser_pct": (
-                            100 * (maxu[-1] / maxu[-2] - 1) if len(maxu) > 1 else None
-                        ),
-                        "contact_max_u_mm": 1e3 * m_c,
-                        "max_u_err_pct": 100 * (m_c / maxu[-1] - 1),
-                        "dem_verdicts": _verdicts(sd),
-                        "dem_mech_s": d["mech"],
-                        "dem_run_s": d["wall"],
-                        "mech_iterations": sd["solver"]["mechanics_iterations"],
-                    }
-                )
-                _print_row(rows[-1])
-            ok = [
-                TOLS[i]
-                for i in range(len(maxu) - 1)
-                if abs(100 * (maxu[i + 1] / maxu[i] - 1)) < CONVERGED_PCT
-            ]
-            tol_case = ok[0] if ok else float("nan")  # nan: not converged at 1e-6
-            rows.append(
-                {"part": "dem_tolerance_choice", "case": case_id, "n": n, "dem": dem,
-                 "dem_tol": tol_case}
-            )  # fmt: skip
-            _print_row(rows[-1])
-            chosen[dem] = min(chosen.get(dem, 1.0), tol_case)
-    for dem, tol in chosen.items():
-        rows.append({"part": "dem_tolerance_choice", "case": "all", "dem": dem, "dem_tol": tol})
-        _print_row(rows[-1])
-    return chosen
-
-
-def _verdicts(s) -> str:
-    flags = [k for k in ("deformed", "fractured", "rearranged", "unstable") if s.get(k)]
-    return "+".join(flags) or "elastic"
 
 
 def agreement(rows, yade_50: bool, only=None, dem_tol=None, engines=("liggghts", "yade")) -> None:
@@ -424,29 +347,6 @@ def cost(rows) -> None:
         }
     )
     _print_row(rows[-1])
-
-
-def _key(r: dict) -> tuple:
-    return tuple(r.get(k) for k in ("part", "case", "n", "dem", "dem_tol", "seed"))
-
-
-def _parse(v: str):
-    for kind in (int, float):
-        try:
-            return kind(v)
-        except ValueError:
-            pass
-    return {"True": True, "False": False}.get(v, v)
-
-
-def _fmt(v) -> str:
-    if isinstance(v, float):
-        return f"{v:.4g}"
-    return str(v)
-
-
-def _print_row(row) -> None:
-    print(" | ".join(f"{k}={_fmt(v)}" for k, v in row.items()), flush=True)
 
 
 def table(rows) -> str:
