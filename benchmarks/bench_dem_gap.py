@@ -2,7 +2,7 @@
 
 YADE's ``Ig2_Sphere_Sphere_ScGeom`` (``avoidGranularRatcheting = True``, its default,
 which the hmpnm scene keeps) computes the shear increment as
-α·(v_j − v_i) + rotations×(a·n) with α = 2a/(2a − δ): the translational part is
+α·(v_j − v_i) − a(ω_i + ω_j) × n with α = 2a/(2a − δ): the translational part is
 scaled by α, the torque arm is the contact point's a − δ/2 (ScGeom::getIncidentVel,
 Law2_ScGeom_MindlinPhys_Mindlin). That is LIGGGHTS' kinematics (arm a − δ/2) times
 α, i.e. an effective Mindlin stiffness α·kt; on S3 and S11 (h0 = 0.36a) α = 1.216.
