@@ -2,6 +2,10 @@
 
 Runs, in this one script (MODEL.md §11, issue 13):
 
+* dem_tolerance: LIGGGHTS and YADE at ``[dem] unbalanced_tol`` 1e-3, 1e-4, 1e-5
+  (1e-6 if 1e-5 still moves) on S3 n = 20, 50 and S17 n = 20: max |u|, its change
+  between successive tolerances and the mechanics time; the converged tolerance
+  per engine (REFERENCE_TOL, which the agreement part uses);
 * agreement: paper cases coupled every 25 events (the DEM default) on contact,
   LIGGGHTS and YADE; max |u| and the displacement-field RMSD (of the final
   fields) against each engine, and the verdicts deformed / fractured /
@@ -17,7 +21,8 @@ Runs, in this one script (MODEL.md §11, issue 13):
 
 Prints a table and writes benchmarks/results/bench_contact.csv.
 
-    python benchmarks/bench_contact.py [--parts agreement frictionless convergence cost ladder]
+    python benchmarks/bench_contact.py [--parts dem_tolerance agreement frictionless
+        convergence cost ladder] [--dem-tol liggghts=1e-3 yade=1e-4] [--label RUN]
         [--no-yade-50] [--append] [--cases S17 S16] [--sizes 25 50 100]
         [--dem-sizes 25 50] [--seed-cases S17] [--out docs/data/bench_contact.csv]
 """
@@ -31,8 +36,21 @@ from pathlib import Path
 
 import numpy as np
 from _common import write_rows
+from _contact_common import (
+    DEFAULT_TOL,
+    EVERY,
+    REFERENCE_TOL,
+    TOL_CASES,
+    _dem_case,
+    _fmt,
+    _key,
+    _parse,
+    _print_row,
+    _run,
+    _verdicts,
+    dem_tolerance,
+)
 
-import hmpnm
 from hmpnm import network, physics
 from hmpnm.backends import get
 from hmpnm.backends.base import pack_spec
@@ -49,38 +67,33 @@ AGREEMENT = [
     ("S3", 50),
 ]
 VERDICTS = [("S48", 20), ("S15", 20), ("S35", 20)]
-EVERY = 25
 
 
-def _run(case, backend, every=EVERY, options=None):
-    t0 = time.perf_counter()
-    r = hmpnm.run(
-        case, backend=backend, coupling_every=every, refine_coupling=False,
-        backend_options=options,
-    )  # fmt: skip
-    s = r.summary
-    return {
-        "summary": s,
-        "u": r.fields["grain_displacement_m"],
-        "wall": time.perf_counter() - t0,
-        "mech": s["wall_time_s"]["mechanics"],
-    }
-
-
-def _verdicts(s) -> str:
-    flags = [k for k in ("deformed", "fractured", "rearranged", "unstable") if s.get(k)]
-    return "+".join(flags) or "elastic"
-
-
-def agreement(rows, yade_50: bool, only=None) -> None:
+def agreement(rows, yade_50: bool, only=None, dem_tol=None, engines=("liggghts", "yade")) -> None:
+    """contact against each DEM engine, the engine relaxed to ``dem_tol[engine]``
+    (``[dem] unbalanced_tol``; REFERENCE_TOL by default)."""
+    dem_tol = dict(REFERENCE_TOL if dem_tol is None else dem_tol)
     for case_id, n in AGREEMENT + VERDICTS:
         if only and case_id not in only:
             continue
         case = paper(case_id).replace(**{"network.n": n})
         c = _run(case, "contact")
-        dems = ["liggghts"] + (["yade"] if (n <= 20 or yade_50) else [])
+        dems = [e for e in engines if e == "liggghts" or n <= 20 or yade_50]
         for dem in dems:
-            d = _run(case, dem)
+            tol = dem_tol[dem]
+            try:
+                d = _run(_dem_case(case, tol), dem)
+            except MechanicsDidNotConverge as e:  # a pack that flows never settles
+                rows.append(
+                    {"part": "agreement" if (case_id, n) in AGREEMENT else "verdicts",
+                     "case": case_id, "n": n, "dem": dem, "coupling_every": EVERY,
+                     "dem_verdicts": f"error: {e}"[:160], "dem_tol": tol}
+                )  # fmt: skip
+                _print_row(rows[-1])
+                if tol >= DEFAULT_TOL:
+                    continue
+                tol = DEFAULT_TOL  # then the default's answer, labelled as such
+                d = _run(_dem_case(case, tol), dem)
             sd, sc = d["summary"], c["summary"]
             m_d = sd["max_displacement_m"]
             rows.append(
@@ -100,6 +113,7 @@ def agreement(rows, yade_50: bool, only=None) -> None:
                     "dem_mech_s": d["mech"],
                     "contact_run_s": c["wall"],
                     "dem_run_s": d["wall"],
+                    "dem_tol": tol,
                 }
             )
             _print_row(rows[-1])
@@ -205,6 +219,13 @@ def convergence(
                 "contact_run_s": c["wall"],
                 "coupling_steps": s["coupling_steps"],
                 "mech_iterations": s["solver"]["mechanics_iterations"],
+                "unstable_at_event": (s.get("unstable_at") or [{}])[0].get("event"),
+                "unstable_load_fraction": (s.get("unstable_at") or [{}])[0].get("load_fraction"),
+                "unstable_moved_radii": (s.get("unstable_at") or [{}])[0].get(
+                    "relaxation_moved_radii"
+                ),
+                "mech_stopped_at_event": s.get("mechanics_stopped_at_event"),
+                "mech_limit_steps": s.get("mechanics_limit_steps"),
             }
             if n in dem_sizes:
                 try:
@@ -328,25 +349,6 @@ def cost(rows) -> None:
     _print_row(rows[-1])
 
 
-def _parse(v: str):
-    for kind in (int, float):
-        try:
-            return kind(v)
-        except ValueError:
-            pass
-    return {"True": True, "False": False}.get(v, v)
-
-
-def _fmt(v) -> str:
-    if isinstance(v, float):
-        return f"{v:.4g}"
-    return str(v)
-
-
-def _print_row(row) -> None:
-    print(" | ".join(f"{k}={_fmt(v)}" for k, v in row.items()), flush=True)
-
-
 def table(rows) -> str:
     """The markdown table docs/backends.md carries."""
     cols = [
@@ -384,20 +386,38 @@ def main(argv: list[str] | None = None) -> int:
         "--parts",
         nargs="+",
         default=["agreement", "frictionless", "convergence", "cost", "ladder"],
-        choices=["agreement", "frictionless", "convergence", "cost", "ladder"],
+        choices=["dem_tolerance", "agreement", "frictionless", "convergence", "cost", "ladder"],
     )
     parser.add_argument(
         "--no-yade-50", action="store_true", help="skip YADE at n = 50 (~45 s per run)"
     )
     parser.add_argument("--cases", nargs="+", default=["S17", "S16"], help="convergence cases")
     parser.add_argument("--agreement-cases", nargs="*", help="agreement: only these cases")
+    parser.add_argument("--agreement-engines", nargs="+", default=["liggghts", "yade"])
     parser.add_argument("--sizes", type=int, nargs="+", default=[25, 50, 100])
     parser.add_argument(
         "--dem-sizes", type=int, nargs="*", default=[25, 50], help="convergence: LIGGGHTS too"
     )
     parser.add_argument("--seed-cases", nargs="*", default=["S17"], help="convergence: seeds 0-4")
     parser.add_argument(
-        "--append", action="store_true", help="keep the rows already in --out (other parts)"
+        "--dem-tol",
+        nargs="+",
+        default=[f"{k}={v:g}" for k, v in REFERENCE_TOL.items()],
+        help="agreement: [dem] unbalanced_tol per engine, e.g. liggghts=1e-3 yade=1e-4",
+    )
+    parser.add_argument(
+        "--tol-cases",
+        nargs="+",
+        default=[f"{c}:{n}" for c, n in TOL_CASES],
+        help="dem_tolerance: CASE:n items",
+    )
+    parser.add_argument("--tol-engines", nargs="+", default=["liggghts", "yade"])
+    parser.add_argument("--label", default="", help="the 'run' column of this run's rows")
+    parser.add_argument(
+        "--append",
+        action="store_true",
+        help="keep the rows already in --out; a new row replaces an old one of the same "
+        "part, case, n, engine, DEM tolerance and seed",
     )
     parser.add_argument(
         "--out", type=Path, default=Path(__file__).parent / "results" / "bench_contact.csv"
@@ -408,16 +428,34 @@ def main(argv: list[str] | None = None) -> int:
         if not cls.available():
             print(f"{name} is not installed here: {cls.unavailable_reason()}", file=sys.stderr)
             return 2
-    rows: list[dict] = []
+    dem_tol = {k: float(v) for k, v in (item.split("=") for item in args.dem_tol)}
+    old: list[dict] = []
     if args.append and args.out.exists():
         import csv
 
         with open(args.out, newline="") as fh:
-            rows = [{k: _parse(v) for k, v in r.items() if v != ""} for r in csv.DictReader(fh)]
+            old = [{k: _parse(v) for k, v in r.items() if v != ""} for r in csv.DictReader(fh)]
+        for r in old:  # rows from before the dem_tol column ran at the default
+            if r.get("dem") in ("liggghts", "yade") and "dem_tol" not in r:
+                r["dem_tol"] = DEFAULT_TOL
+    rows: list[dict] = []
     t0 = time.perf_counter()
+
+    def _save() -> Path:
+        for r in rows:
+            if args.label:
+                r.setdefault("run", args.label)
+        keys = {_key(r) for r in rows}
+        return write_rows([r for r in old if _key(r) not in keys] + rows, args.out)
+
     for part in args.parts:
-        if part == "agreement":
-            agreement(rows, yade_50=not args.no_yade_50, only=args.agreement_cases)
+        if part == "dem_tolerance":
+            tol_cases = [(c, int(n)) for c, n in (x.split(":") for x in args.tol_cases)]
+            dem_tolerance(rows, tol_cases, args.tol_engines)
+        elif part == "agreement":
+            agreement(
+                rows, not args.no_yade_50, args.agreement_cases, dem_tol, args.agreement_engines
+            )
         elif part == "frictionless":
             frictionless(rows)
         elif part == "convergence":
@@ -426,10 +464,10 @@ def main(argv: list[str] | None = None) -> int:
             ladder(rows)
         else:
             cost(rows)
-        write_rows(rows, args.out)  # after every part: a stopped run keeps what ran
+        _save()  # after every part: a stopped run keeps what ran
     print()
     print(table(rows))
-    print(f"\n{len(rows)} rows in {time.perf_counter() - t0:.0f} s -> {write_rows(rows, args.out)}")
+    print(f"\n{len(rows)} rows in {time.perf_counter() - t0:.0f} s -> {_save()}")
     return 0
 
 
