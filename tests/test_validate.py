@@ -3,6 +3,8 @@ following from the measured number and the stated tolerance."""
 
 from __future__ import annotations
 
+from dataclasses import asdict
+
 import pandas as pd
 import pytest
 
@@ -10,9 +12,13 @@ from hmpnm.studies import validate as v
 
 
 def test_closed_form_rows_pass_at_their_tolerance():
-    # Hagen–Poiseuille (1e-9), Hertz in series (1e-8), volume conservation (1e-9).
-    for row in (v.poiseuille_permeability(), v.hertz_two_contacts(), v.mass_balance()):
-        assert row.status == "pass", row
+    # One Poiseuille throat (1e-10), a lattice of them (1e-9), Hertz in series (1e-8),
+    # volume conservation (1e-9).
+    from hmpnm.studies import closed_forms as cf
+
+    rows = [cf.poiseuille_single_throat(), cf.poiseuille_permeability(), cf.hertz_two_contacts()]
+    for row in [*rows, asdict(v.mass_balance())]:
+        assert row["status"] == "pass", row
 
 
 def test_a_row_fails_when_its_measurement_misses_the_reference():
@@ -38,7 +44,7 @@ def test_validate_quick_writes_report_csv_and_figures(tmp_path, cli):
     assert res.returncode == 0, res.stderr
     table = pd.read_csv(out / "validate.csv")
     assert set(table["status"]) <= {"pass", "fail", "not run"}
-    assert len(table) == 17  # 14 + contact's convergence + a seed row per backend
+    assert len(table) == 18  # 14 rows, then convergence and seeds on spring and contact
     report = (out / "report.md").read_text()
     for check in table["check"]:
         assert check.replace("|", "\\|") in report  # escaped in the markdown table

@@ -22,14 +22,14 @@ import pandas as pd
 
 from .. import network as nw
 from ..backends import get as get_backend
-from ..backends.base import pack_spec
 from ..case import experiments, paper
-from ..flow import DynamicDrainage, invasion_percolation, permeability
+from ..flow import DynamicDrainage, invasion_percolation
 from ..io import figures as figs
 from ..io.outdir import check_target, replacing
 from ..jobs.run import drainage_inputs, run
 from ..physics import dimensionless as dl
-from ..physics import displacement_rmsd, hertz_overlap
+from ..physics import displacement_rmsd
+from . import closed_forms as cf
 from . import pore_volumes as pv
 from .mechanics_rows import lattice_convergence, s17_max_u, seed_spread
 
@@ -95,57 +95,6 @@ def _verdict(ok: bool) -> str:
 
 
 # --- laws with closed forms ---
-def poiseuille_permeability() -> Row:
-    """A uniform lattice (λ = 0) of Poiseuille throats has k = π r⁴ / (16 a d)."""
-    net = nw.lattice(n=20, disorder=0.0)
-    a, d = net.grain_radius, net.spacing
-    r = float(net.throat_radius[0])
-    expected = math.pi * r**4 / (16 * a * d)
-    k = permeability(net)
-    err = abs(k / expected - 1)
-    return Row(
-        check="uniform-lattice permeability (Hagen–Poiseuille throats)",
-        measured=f"{k:.6e} m² (rel. error {err:.1e})",
-        reference=f"π r⁴/(16 a d) = {expected:.6e} m²",
-        source="Hagen–Poiseuille law in series and parallel",
-        tolerance="1e-9 relative",
-        status=_verdict(err <= 1e-9),
-    )
-
-
-def hertz_two_contacts() -> Row:
-    """One free grain between two held ones, pushed by f: F_l − F_r = f and
-    h(F_l) + h(F_r) = 2 h0, solved here by bisection, against the spring backend."""
-    case = paper("S17").replace(**{"network.n": 2})
-    net = nw.from_case(case)
-    spec = pack_spec(net, case)
-    free = np.flatnonzero(~spec.fixed[:, 0])
-    f = 0.3 * spec.confining_force
-    forces = np.zeros_like(spec.positions)
-    forces[free, 0] = f
-    with get_backend("spring")() as be:
-        be.build(spec)
-        be.apply_forces(forces)
-        be.solve()
-        u = be.positions()[free, 0] - spec.positions[free, 0]
-    h0, e, a = spec.initial_overlap, spec.effective_modulus, spec.radius
-    lo, hi = 0.0, f + 2 * spec.confining_force  # F_r in [0, ...]: the left contact pushes
-    for _ in range(200):
-        fr = 0.5 * (lo + hi)
-        gap = float(hertz_overlap(fr + f, e, a) + hertz_overlap(fr, e, a)) - 2 * h0
-        lo, hi = (lo, fr) if gap > 0 else (fr, hi)
-    expected = float(hertz_overlap(fr + f, e, a)) - h0  # the grain moves by the left's extra
-    err = float(np.max(np.abs(u / expected - 1)))
-    return Row(
-        check="Hertz contacts in series (one free grain, spring backend)",
-        measured=f"u = {u[0] * 1e6:.6f} µm (rel. error {err:.1e})",
-        reference=f"{expected * 1e6:.6f} µm",
-        source="Hertz (1882) F = (4/3) E* √(a/2) h^{3/2}, equilibrium solved by bisection",
-        tolerance="1e-8 relative",
-        status=_verdict(err <= 1e-8),
-    )
-
-
 def mass_balance() -> Row:
     """Injected volume Q·t against the invaded pore volume at breakthrough."""
     case = paper("S17").replace(**{"network.n": 20})
@@ -384,7 +333,7 @@ def experiments_classification() -> Row:
 
 def steps(sizes: Sizes | None = None) -> int:
     """Progress steps of :func:`validate` with ``sizes`` (the CLI's bar)."""
-    return 12 + 2 * len((sizes or Sizes()).mechanics_backends)
+    return 13 + 2 * len((sizes or Sizes()).mechanics_backends)
 
 
 # --- the study ---
@@ -409,8 +358,9 @@ def validate(
             progress(label)
         return fn()
 
-    rows.append(step("Poiseuille permeability", poiseuille_permeability))
-    rows.append(step("Hertz contacts", hertz_two_contacts))
+    rows.append(step("Poiseuille throat", lambda: Row(**cf.poiseuille_single_throat())))
+    rows.append(step("Poiseuille permeability", lambda: Row(**cf.poiseuille_permeability())))
+    rows.append(step("Hertz contacts", lambda: Row(**cf.hertz_two_contacts())))
     rows.append(step("mass balance", mass_balance))
     rows.append(step("mass balance, moving volumes", lambda: Row(**pv.mass_balance_row())))
     rows.append(step("OpenPNM order", lambda: openpnm_order(sizes.openpnm_n)))
