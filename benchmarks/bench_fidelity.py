@@ -2,13 +2,18 @@
 
 For each case of the speed–accuracy chart (n = 20): the reference ladder of
 hmpnm.studies.speed_accuracy (LIGGGHTS, coupling interval halved from 25
-events until max |u| moves < 2 %), then auto, the reference run again, auto
-again — alternated in this process, the faster of each pair kept.  Checks
+events until max |u| moves < 2 %, relaxed to ``[dem] unbalanced_tol`` 1e-5),
+then auto, the reference run again, auto again — alternated in this process,
+the faster of each pair kept.  Checks
 what auto must keep: the reference's deformed verdict, max |u| within 10 %,
 and a wall time at least 2× below the reference run's.  Prints the table and
 the load average, writes docs/data/bench_fidelity.csv.
 
     python benchmarks/bench_fidelity.py [--cases S30,S3,S16,S17,S1] [--n 20]
+        [--reference-dem-tol 1e-5] [--out CSV]
+
+Auto runs the case as a user would, at its own ``[dem] unbalanced_tol`` (1e-3)
+when it climbs to DEM.
 """
 
 from __future__ import annotations
@@ -23,7 +28,12 @@ import pandas as pd
 
 from hmpnm.case import paper
 from hmpnm.jobs.run import run
-from hmpnm.studies.speed_accuracy import CASES, converged_reference, reference_engine
+from hmpnm.studies.speed_accuracy import (
+    CASES,
+    REF_DEM_TOL,
+    converged_reference,
+    reference_engine,
+)
 
 MAX_U_TOL = 0.10
 SPEEDUP_GOAL = 2.0
@@ -35,14 +45,15 @@ def _timed(case, **kw):
     return res, time.perf_counter() - t0
 
 
-def compare_case(cid: str, n: int, engine: str) -> dict:
-    """One row: the converged reference against auto, both timed twice, alternated."""
+def compare_case(cid: str, n: int, engine: str, dem_tol: float = REF_DEM_TOL) -> dict:
+    """One row: the converged reference (its DEM runs at ``[dem] unbalanced_tol``
+    ``dem_tol``) against auto, both timed twice, alternated."""
     case = paper(cid).replace(**{"network.n": n})
-    ref = converged_reference(case, engine)
+    ref = converged_reference(case, engine, dem_tol=dem_tol)
     r = ref["result"].summary
     ref_kw = {"backend": engine, "coupling_every": ref["interval"], "refine_coupling": False}
     auto1, a1 = _timed(case, fidelity="auto")
-    _, r2 = _timed(case, **ref_kw)
+    _, r2 = _timed(ref["case"], **ref_kw)
     auto2, a2 = _timed(case, fidelity="auto")
     s, f = auto2.summary, auto2.summary["fidelity"]
     u_ref, u = r["max_displacement_m"], s["max_displacement_m"]
@@ -56,11 +67,13 @@ def compare_case(cid: str, n: int, engine: str) -> dict:
         "reference_converged": ref["converged"],
         "reference_change": ref["change"],
         "reference_note": ref["note"],
+        "reference_dem_tol": ref["dem_tol"],
         "reference_max_u_mm": 1e3 * u_ref,
         "reference_deformed": bool(r["deformed"]),
         "auto_backend": f["backend"],
         "auto_rung": f["rung"],
         "auto_escalated": f.get("escalated", ""),
+        "auto_dem_tol": case.dem.unbalanced_tol if f["rung"] == "dem" else float("nan"),
         "auto_max_u_mm": 1e3 * u,
         "auto_deformed": bool(s["deformed"]),
         "auto_same_as_first": auto1.summary["max_displacement_m"] == u,
@@ -79,6 +92,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cases", default=",".join(c for c, _ in CASES))
     parser.add_argument("--n", type=int, default=20)
+    parser.add_argument("--reference-dem-tol", type=float, default=REF_DEM_TOL)
     parser.add_argument(
         "--out",
         type=Path,
@@ -92,7 +106,7 @@ def main(argv: list[str] | None = None) -> int:
     load0 = os.getloadavg()[0]
     rows = []
     for cid in args.cases.split(","):
-        rows.append(compare_case(cid, args.n, engine))
+        rows.append(compare_case(cid, args.n, engine, args.reference_dem_tol))
         print(f"{cid}: done", file=sys.stderr, flush=True)
     t = pd.DataFrame(rows)
     t["load_average_1min"] = f"{load0:.1f}-{os.getloadavg()[0]:.1f}"

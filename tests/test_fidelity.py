@@ -214,6 +214,7 @@ def test_model_errors_flag_a_run_whose_mechanics_stopped_past_validity():
         "reference_interval": 6,
         "reference_converged": True,
         "reference_change": 0.0125,
+        "reference_dem_tol": 1e-5,
         "is_reference": False,
         "valid": True,
         "mechanics_stopped_at_event": np.nan,

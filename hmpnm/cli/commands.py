@@ -285,6 +285,7 @@ def cmd_chart(args: argparse.Namespace) -> int:
         args.out,
         n=args.n,
         overwrite=args.overwrite,
+        reference_dem_tol=args.reference_dem_tol,
         progress=None if args.quiet else (lambda s: print(s, file=sys.stderr, flush=True)),
     )
     print(best_per_regime(table).to_string(index=False))

@@ -64,6 +64,7 @@ CONDUCTANCE_TOL = number(float, 0, 0.5)
 MAX_EVENTS = number(int, 1, 10**12)
 LATTICE_N = number(int, 2, 2000)
 EVENT = number(int, 1, 10**12)
+DEM_TOL = number(float, 0, 1, lo_open=True, hi_open=True)  # [dem] unbalanced_tol
 WORKERS = number(int, 1, 1024)
 
 

@@ -9,6 +9,7 @@ from . import commands as c
 from .options import (
     CONDUCTANCE_TOL,
     COUPLING_EVERY,
+    DEM_TOL,
     EVENT,
     LATTICE_N,
     MAX_EVENTS,
@@ -191,6 +192,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--overwrite", action="store_true", help="replace an earlier chart output in --out"
     )
     p.add_argument("--n", type=LATTICE_N, default=20, help="lattice size of every run (default 20)")
+    p.add_argument(
+        "--reference-dem-tol",
+        type=DEM_TOL,
+        default=1e-5,
+        help="[dem] unbalanced_tol of the reference ladder's DEM runs (default 1e-5, "
+        "converged on small loads; the DEM methods keep the case's own)",
+    )
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=c.cmd_chart)
 

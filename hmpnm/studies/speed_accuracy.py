@@ -4,10 +4,14 @@ For each case, at n = 20, the reference is the highest-fidelity model converged
 in its coupling interval: LIGGGHTS (YADE where LIGGGHTS is absent) coupled every
 25 events, the interval halved (25, 12, 6, 3, 1) until max |u| moves by less
 than ``REF_CONVERGENCE`` (2 %); the finer run of that last pair is the
-reference.  A case whose max |u| still moves at every-event coupling (S16: the
-DEM pack rearranges, its answer depends on the loading path) keeps the
-every-event run as reference, flagged ``reference_converged`` False in the CSV
-and "NOT converged" in the chart.
+reference.  The ladder relaxes each DEM solve to ``[dem] unbalanced_tol``
+``REF_DEM_TOL`` (1e-5: converged in it on the small-load cases, where the
+default 1e-3 is off by 1–2 %; docs/backends.md); the DEM engines measured as
+methods run at the case's own tolerance (the default users run), and every row
+says which (``dem_tol``, ``reference_dem_tol``).  A case whose max |u| still
+moves at every-event coupling (S1) keeps the every-event run as reference,
+flagged ``reference_converged`` False in the CSV and "NOT converged" in the
+chart.
 
 Every method (flow mode × backend × coupling, and ``auto``) is run once, timed
 and compared with it: max |u| (relative), displacement-field RMSD (relative to
@@ -55,6 +59,12 @@ CASES = (
 REF_INTERVALS = (25, 12, 6, 3, 1)
 #: The reference is converged when halving its interval moves max |u| by less than this.
 REF_CONVERGENCE = 0.02
+#: The reference ladder's ``[dem] unbalanced_tol``: the loosest tolerance within 0.1 %
+#: of every tighter one on the issue-13 cases, both engines (benchmarks/bench_contact.py
+#: part dem_tolerance, REFERENCE_TOL in benchmarks/_contact_common.py).
+REF_DEM_TOL = 1e-5
+#: Backends whose runs relax to ``[dem] unbalanced_tol``.
+DEM_BACKENDS = ("liggghts", "yade")
 
 
 @dataclass(frozen=True)
@@ -166,14 +176,18 @@ def converged_reference(
     intervals: tuple[int, ...] = REF_INTERVALS,
     tol: float = REF_CONVERGENCE,
     progress: Callable[[str], None] | None = None,
+    dem_tol: float | None = REF_DEM_TOL,
 ) -> dict[str, Any]:
-    """Run ``engine`` at each interval until max |u| moves by less than ``tol``.
+    """Run ``engine`` at each interval until max |u| moves by less than ``tol``,
+    every run relaxed to ``[dem] unbalanced_tol`` ``dem_tol`` (None: the case's own).
 
     Returns {"result", "interval", "label", "wall_s", "converged", "change", "note",
-    "runs"}: the finer run of the last pair, its interval, label and wall time (s),
-    whether the last halving moved max |u| by less than ``tol``, that relative
-    change, why the ladder stopped short (a finer run failed), and every ladder run
-    as (Method, result, wall_s)."""
+    "runs", "dem_tol", "case"}: the finer run of the last pair, its interval, label
+    and wall time (s), whether the last halving moved max |u| by less than ``tol``,
+    that relative change, why the ladder stopped short (a finer run failed), every
+    ladder run as (Method, result, wall_s), the tolerance used and the case as run."""
+    if dem_tol is not None:
+        case = case.replace(**{"dem.unbalanced_tol": dem_tol})
     runs: list[tuple[Method, Any, float]] = []
     change = float("nan")
     note = ""
@@ -206,6 +220,8 @@ def converged_reference(
         "change": change,
         "note": note,
         "runs": runs,
+        "dem_tol": case.dem.unbalanced_tol,
+        "case": case,
     }
 
 
@@ -222,12 +238,14 @@ def _row(cid, regime, case, m: Method, res, err, wall, ref) -> dict[str, Any]:
         "pressure_tol_pc": m.pressure_tol_pc,
         "conductance_tol": m.conductance_tol,
         "rung": m.rung,
+        "dem_tol": case.dem.unbalanced_tol if m.backend in DEM_BACKENDS else np.nan,
         "wall_s": wall,
         "failed": err or "",
         "reference": ref["label"],
         "reference_interval": ref["interval"],
         "reference_converged": ref["converged"],
         "reference_change": ref["change"],
+        "reference_dem_tol": ref["dem_tol"],
         "reference_wall_s": ref["wall_s"],
         "reference_note": ref["note"],
         "is_reference": res is ref["result"],
@@ -252,6 +270,8 @@ def _row(cid, regime, case, m: Method, res, err, wall, ref) -> dict[str, Any]:
         if m.fidelity == "auto":
             f = s["fidelity"]
             row.update(backend=f["backend"], auto_rung=f["rung"], auto_reason=f["reason"])
+            if f["backend"] in DEM_BACKENDS:  # auto climbed to DEM: the case's tolerance
+                row["dem_tol"] = case.dem.unbalanced_tol
             row["auto_escalated"] = f.get("escalated", "")
     return row
 
@@ -282,8 +302,10 @@ def study(
     method_list: list[Method] | None = None,
     progress: Callable[[str], None] | None = None,
     overwrite: bool = False,
+    reference_dem_tol: float = REF_DEM_TOL,
 ) -> pd.DataFrame:
-    """Run the reference ladder and every method on every case; write
+    """Run the reference ladder (its DEM solves relaxed to ``[dem] unbalanced_tol``
+    ``reference_dem_tol``) and every method (at the case's own tolerance) on every case; write
     speed_accuracy.csv, model_errors.csv and speed_accuracy.png into ``out`` (new,
     empty, or an earlier chart output replaced with ``overwrite``), together.  A run
     outside the model's validity is kept with ``valid`` False and its reasons, drawn
@@ -298,9 +320,9 @@ def study(
     rows = []
     for cid, regime in cases:
         case = paper(cid).replace(**{"network.n": n})
-        ref = converged_reference(case, engine, progress=progress)
+        ref = converged_reference(case, engine, progress=progress, dem_tol=reference_dem_tol)
         for m, res, wall in ref["runs"]:
-            rows.append(_row(cid, regime, case, m, res, None, wall, ref))
+            rows.append(_row(cid, regime, ref["case"], m, res, None, wall, ref))
         for m in mlist:
             if progress:
                 progress(f"{cid} n={n}: {m.label}")
@@ -364,6 +386,7 @@ def model_errors(table: pd.DataFrame) -> pd.DataFrame:
         "reference_interval",
         "reference_converged",
         "reference_change",
+        "reference_dem_tol",
         "reference_max_displacement_m",
         "reference_deformed",
     ]

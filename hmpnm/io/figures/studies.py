@@ -16,7 +16,8 @@ ERROR_FLOOR = 1e-7
 
 def speed_accuracy_chart(table) -> Figure:
     """Log wall time against log error, a marker per method, a panel per case with
-    its reference (interval, converged or not) in the title and its Pareto front."""
+    its reference (interval, converged or not, its DEM relaxation tolerance) in the
+    title and its Pareto front."""
     import numpy as np
 
     plt = pyplot()
@@ -72,7 +73,9 @@ def speed_accuracy_chart(table) -> Figure:
             note = r.get("reference_note")
             if isinstance(note, str) and note:
                 state += "; every event failed"
-            title += f"\nreference {r['reference']}\n({state})"
+            tol = r.get("reference_dem_tol")
+            at = f", unbalanced_tol {tol:g}" if isinstance(tol, float) and tol == tol else ""
+            title += f"\nreference {r['reference']}{at}\n({state})"
         ax.set_title(title if ycol == "error" else f"{case}: max |u| alone", fontsize=7)
         ax.set_xlabel("wall time (s)")
         ax.set_ylabel(ylabel)
