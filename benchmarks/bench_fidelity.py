@@ -68,6 +68,7 @@ def compare_case(cid: str, n: int, engine: str, dem_tol: float = REF_DEM_TOL) ->
         "reference_change": ref["change"],
         "reference_note": ref["note"],
         "reference_dem_tol": ref["dem_tol"],
+        "reference_dem_tol_note": ref["dem_tol_note"],
         "reference_max_u_mm": 1e3 * u_ref,
         "reference_deformed": bool(r["deformed"]),
         "auto_backend": f["backend"],

@@ -180,14 +180,44 @@ def converged_reference(
 ) -> dict[str, Any]:
     """Run ``engine`` at each interval until max |u| moves by less than ``tol``,
     every run relaxed to ``[dem] unbalanced_tol`` ``dem_tol`` (None: the case's own).
+    Where the first run fails at ``dem_tol`` (S16: the fractured pack flows, its
+    relaxation stalls above 1e-5) the ladder runs at the case's own tolerance, and
+    ``dem_tol_note`` says so.
 
     Returns {"result", "interval", "label", "wall_s", "converged", "change", "note",
-    "runs", "dem_tol", "case"}: the finer run of the last pair, its interval, label
-    and wall time (s), whether the last halving moved max |u| by less than ``tol``,
-    that relative change, why the ladder stopped short (a finer run failed), every
-    ladder run as (Method, result, wall_s), the tolerance used and the case as run."""
-    if dem_tol is not None:
-        case = case.replace(**{"dem.unbalanced_tol": dem_tol})
+    "runs", "dem_tol", "dem_tol_note", "dem_tol_requested", "case"}: the finer run
+    of the last pair, its interval, label and wall time (s), whether the last
+    halving moved max |u| by less than ``tol``, that relative change, why the ladder
+    stopped short (a finer run failed), every ladder run as (Method, result,
+    wall_s), the tolerance used, why it is not ``dem_tol`` ("" if it is), ``dem_tol``
+    itself and the case as run."""
+    own = case.dem.unbalanced_tol
+    if dem_tol is None or dem_tol == own:
+        return _ladder(case, engine, intervals, tol, progress)
+    try:
+        return _ladder(
+            case.replace(**{"dem.unbalanced_tol": dem_tol}), engine, intervals, tol, progress
+        )
+    except _FirstRunFailed as exc:
+        ref = _ladder(case, engine, intervals, tol, progress)
+        ref["dem_tol_requested"] = dem_tol
+        ref["dem_tol_note"] = (
+            f"{exc.label} failed at unbalanced_tol {dem_tol:g} ({exc.err}); "
+            f"the ladder ran at the case's {own:g}"
+        )
+        return ref
+
+
+class _FirstRunFailed(RuntimeError):
+    """The reference ladder's first (coarsest) run failed."""
+
+    def __init__(self, case_id: str, label: str, err: str) -> None:
+        super().__init__(f"{case_id}: the reference run {label} failed: {err}")
+        self.label, self.err = label, err
+
+
+def _ladder(case, engine, intervals, tol, progress) -> dict[str, Any]:
+    """converged_reference's interval ladder at the case's own DEM settings."""
     runs: list[tuple[Method, Any, float]] = []
     change = float("nan")
     note = ""
@@ -200,7 +230,7 @@ def converged_reference(
         res, err, wall = _timed(case, m)
         if res is None:
             if not runs:
-                raise RuntimeError(f"{case.case_id}: the reference run {m.label} failed: {err}")
+                raise _FirstRunFailed(case.case_id, m.label, err or "")
             note = f"{m.label} failed ({err}); the reference is the finest run that finished"
             break
         if runs:
@@ -221,6 +251,8 @@ def converged_reference(
         "note": note,
         "runs": runs,
         "dem_tol": case.dem.unbalanced_tol,
+        "dem_tol_note": "",
+        "dem_tol_requested": case.dem.unbalanced_tol,
         "case": case,
     }
 
@@ -246,6 +278,8 @@ def _row(cid, regime, case, m: Method, res, err, wall, ref) -> dict[str, Any]:
         "reference_converged": ref["converged"],
         "reference_change": ref["change"],
         "reference_dem_tol": ref["dem_tol"],
+        "reference_dem_tol_note": ref["dem_tol_note"],
+        "reference_dem_tol_requested": ref["dem_tol_requested"],
         "reference_wall_s": ref["wall_s"],
         "reference_note": ref["note"],
         "is_reference": res is ref["result"],

@@ -75,6 +75,9 @@ def speed_accuracy_chart(table) -> Figure:
                 state += "; every event failed"
             tol = r.get("reference_dem_tol")
             at = f", unbalanced_tol {tol:g}" if isinstance(tol, float) and tol == tol else ""
+            why = r.get("reference_dem_tol_note")
+            if isinstance(why, str) and why:  # the requested tolerance did not settle
+                at += f" ({r.get('reference_dem_tol_requested', float('nan')):g} did not settle)"
             title += f"\nreference {r['reference']}{at}\n({state})"
         ax.set_title(title if ycol == "error" else f"{case}: max |u| alone", fontsize=7)
         ax.set_xlabel("wall time (s)")

@@ -1,0 +1,50 @@
+"""The speed–accuracy chart's reference ladder: its DEM relaxation tolerance."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+from hmpnm.case import paper
+from hmpnm.studies import speed_accuracy as sa
+
+
+def _fake_runs(monkeypatch, fails_at: float | None):
+    """Replace the timed run by one that records each run's [dem] unbalanced_tol and
+    interval, fails at ``fails_at``, and returns max |u| = 1 mm + 0.1 mm / interval
+    (so halving 25 → 12 moves it 0.4 %, under the 2 % rule)."""
+    seen: list[tuple[float, int]] = []
+
+    def timed(case, m):
+        tol = case.dem.unbalanced_tol
+        seen.append((tol, m.coupling_every))
+        if fails_at is not None and tol == fails_at:
+            return None, "MechanicsDidNotConverge: stalled", 0.1
+        u = 1e-3 + 1e-4 / m.coupling_every
+        return SimpleNamespace(summary={"max_displacement_m": u}), None, 0.1
+
+    monkeypatch.setattr(sa, "_timed", timed)
+    return seen
+
+
+def test_reference_ladder_relaxes_to_the_requested_dem_tolerance(monkeypatch):
+    """Every ladder run is at the requested 1e-5, not the case's default 1e-3."""
+    seen = _fake_runs(monkeypatch, fails_at=None)
+    case = paper("S17").replace(**{"network.n": 20})
+    assert case.dem.unbalanced_tol == 1e-3
+    ref = sa.converged_reference(case, "liggghts", dem_tol=1e-5)
+    assert seen == [(1e-5, 25), (1e-5, 12)]
+    assert ref["dem_tol"] == 1e-5 and ref["dem_tol_note"] == ""
+    assert ref["case"].dem.unbalanced_tol == 1e-5 and ref["interval"] == 12
+
+
+def test_reference_ladder_falls_back_to_the_cases_tolerance_where_it_does_not_settle(
+    monkeypatch,
+):
+    """Where the first run fails at 1e-5 (S16's stalled relaxation), the whole ladder
+    runs at the case's own 1e-3 and says so."""
+    seen = _fake_runs(monkeypatch, fails_at=1e-5)
+    case = paper("S16").replace(**{"network.n": 20})
+    ref = sa.converged_reference(case, "liggghts", dem_tol=1e-5)
+    assert seen == [(1e-5, 25), (1e-3, 25), (1e-3, 12)]
+    assert ref["dem_tol"] == 1e-3 and ref["dem_tol_requested"] == 1e-5
+    assert "1e-05" in ref["dem_tol_note"] and "stalled" in ref["dem_tol_note"]
