@@ -48,3 +48,18 @@ def test_reference_ladder_falls_back_to_the_cases_tolerance_where_it_does_not_se
     assert seen == [(1e-5, 25), (1e-3, 25), (1e-3, 12)]
     assert ref["dem_tol"] == 1e-3 and ref["dem_tol_requested"] == 1e-5
     assert "1e-05" in ref["dem_tol_note"] and "stalled" in ref["dem_tol_note"]
+
+
+def test_chart_command_passes_the_reference_tolerance():
+    """`hmpnm chart speed-accuracy` defaults the reference's tolerance to the
+    study's 1e-5, takes another, and rejects one outside (0, 1)."""
+    import pytest
+
+    from hmpnm.cli.parser import build_parser
+
+    p = build_parser()
+    assert p.parse_args(["chart", "speed-accuracy"]).reference_dem_tol == sa.REF_DEM_TOL == 1e-5
+    args = p.parse_args(["chart", "speed-accuracy", "--reference-dem-tol", "1e-4"])
+    assert args.reference_dem_tol == 1e-4
+    with pytest.raises(Exception, match=r"allowed range is \(0, 1\)"):
+        p.parse_args(["chart", "speed-accuracy", "--reference-dem-tol", "0"])
