@@ -4,10 +4,14 @@ For each case, at n = 20, the reference is the highest-fidelity model converged
 in its coupling interval: LIGGGHTS (YADE where LIGGGHTS is absent) coupled every
 25 events, the interval halved (25, 12, 6, 3, 1) until max |u| moves by less
 than ``REF_CONVERGENCE`` (2 %); the finer run of that last pair is the
-reference.  A case whose max |u| still moves at every-event coupling (S16: the
-DEM pack rearranges, its answer depends on the loading path) keeps the
-every-event run as reference, flagged ``reference_converged`` False in the CSV
-and "NOT converged" in the chart.
+reference.  The ladder relaxes each DEM solve to ``[dem] unbalanced_tol``
+``REF_DEM_TOL`` (1e-5: converged in it on the small-load cases, where the
+default 1e-3 is off by 1–2 %; docs/backends.md); the DEM engines measured as
+methods run at the case's own tolerance (the default users run), and every row
+says which (``dem_tol``, ``reference_dem_tol``).  A case whose max |u| still
+moves at every-event coupling (S1) keeps the every-event run as reference,
+flagged ``reference_converged`` False in the CSV and "NOT converged" in the
+chart.
 
 Every method (flow mode × backend × coupling, and ``auto``) is run once, timed
 and compared with it: max |u| (relative), displacement-field RMSD (relative to
@@ -55,6 +59,12 @@ CASES = (
 REF_INTERVALS = (25, 12, 6, 3, 1)
 #: The reference is converged when halving its interval moves max |u| by less than this.
 REF_CONVERGENCE = 0.02
+#: The reference ladder's ``[dem] unbalanced_tol``: the loosest tolerance within 0.1 %
+#: of every tighter one on the issue-13 cases, both engines (benchmarks/bench_contact.py
+#: part dem_tolerance, REFERENCE_TOL in benchmarks/_contact_common.py).
+REF_DEM_TOL = 1e-5
+#: Backends whose runs relax to ``[dem] unbalanced_tol``.
+DEM_BACKENDS = ("liggghts", "yade")
 
 
 @dataclass(frozen=True)
@@ -166,14 +176,48 @@ def converged_reference(
     intervals: tuple[int, ...] = REF_INTERVALS,
     tol: float = REF_CONVERGENCE,
     progress: Callable[[str], None] | None = None,
+    dem_tol: float | None = REF_DEM_TOL,
 ) -> dict[str, Any]:
-    """Run ``engine`` at each interval until max |u| moves by less than ``tol``.
+    """Run ``engine`` at each interval until max |u| moves by less than ``tol``,
+    every run relaxed to ``[dem] unbalanced_tol`` ``dem_tol`` (None: the case's own).
+    Where the first run fails at ``dem_tol`` (S16: the fractured pack flows, its
+    relaxation stalls above 1e-5) the ladder runs at the case's own tolerance, and
+    ``dem_tol_note`` says so.
 
     Returns {"result", "interval", "label", "wall_s", "converged", "change", "note",
-    "runs"}: the finer run of the last pair, its interval, label and wall time (s),
-    whether the last halving moved max |u| by less than ``tol``, that relative
-    change, why the ladder stopped short (a finer run failed), and every ladder run
-    as (Method, result, wall_s)."""
+    "runs", "dem_tol", "dem_tol_note", "dem_tol_requested", "case"}: the finer run
+    of the last pair, its interval, label and wall time (s), whether the last
+    halving moved max |u| by less than ``tol``, that relative change, why the ladder
+    stopped short (a finer run failed), every ladder run as (Method, result,
+    wall_s), the tolerance used, why it is not ``dem_tol`` ("" if it is), ``dem_tol``
+    itself and the case as run."""
+    own = case.dem.unbalanced_tol
+    if dem_tol is None or dem_tol == own:
+        return _ladder(case, engine, intervals, tol, progress)
+    try:
+        return _ladder(
+            case.replace(**{"dem.unbalanced_tol": dem_tol}), engine, intervals, tol, progress
+        )
+    except _FirstRunFailed as exc:
+        ref = _ladder(case, engine, intervals, tol, progress)
+        ref["dem_tol_requested"] = dem_tol
+        ref["dem_tol_note"] = (
+            f"{exc.label} failed at unbalanced_tol {dem_tol:g} ({exc.err}); "
+            f"the ladder ran at the case's {own:g}"
+        )
+        return ref
+
+
+class _FirstRunFailed(RuntimeError):
+    """The reference ladder's first (coarsest) run failed."""
+
+    def __init__(self, case_id: str, label: str, err: str) -> None:
+        super().__init__(f"{case_id}: the reference run {label} failed: {err}")
+        self.label, self.err = label, err
+
+
+def _ladder(case, engine, intervals, tol, progress) -> dict[str, Any]:
+    """converged_reference's interval ladder at the case's own DEM settings."""
     runs: list[tuple[Method, Any, float]] = []
     change = float("nan")
     note = ""
@@ -186,7 +230,7 @@ def converged_reference(
         res, err, wall = _timed(case, m)
         if res is None:
             if not runs:
-                raise RuntimeError(f"{case.case_id}: the reference run {m.label} failed: {err}")
+                raise _FirstRunFailed(case.case_id, m.label, err or "")
             note = f"{m.label} failed ({err}); the reference is the finest run that finished"
             break
         if runs:
@@ -206,6 +250,10 @@ def converged_reference(
         "change": change,
         "note": note,
         "runs": runs,
+        "dem_tol": case.dem.unbalanced_tol,
+        "dem_tol_note": "",
+        "dem_tol_requested": case.dem.unbalanced_tol,
+        "case": case,
     }
 
 
@@ -222,12 +270,16 @@ def _row(cid, regime, case, m: Method, res, err, wall, ref) -> dict[str, Any]:
         "pressure_tol_pc": m.pressure_tol_pc,
         "conductance_tol": m.conductance_tol,
         "rung": m.rung,
+        "dem_tol": case.dem.unbalanced_tol if m.backend in DEM_BACKENDS else np.nan,
         "wall_s": wall,
         "failed": err or "",
         "reference": ref["label"],
         "reference_interval": ref["interval"],
         "reference_converged": ref["converged"],
         "reference_change": ref["change"],
+        "reference_dem_tol": ref["dem_tol"],
+        "reference_dem_tol_note": ref["dem_tol_note"],
+        "reference_dem_tol_requested": ref["dem_tol_requested"],
         "reference_wall_s": ref["wall_s"],
         "reference_note": ref["note"],
         "is_reference": res is ref["result"],
@@ -252,6 +304,8 @@ def _row(cid, regime, case, m: Method, res, err, wall, ref) -> dict[str, Any]:
         if m.fidelity == "auto":
             f = s["fidelity"]
             row.update(backend=f["backend"], auto_rung=f["rung"], auto_reason=f["reason"])
+            if f["backend"] in DEM_BACKENDS:  # auto climbed to DEM: the case's tolerance
+                row["dem_tol"] = case.dem.unbalanced_tol
             row["auto_escalated"] = f.get("escalated", "")
     return row
 
@@ -282,8 +336,10 @@ def study(
     method_list: list[Method] | None = None,
     progress: Callable[[str], None] | None = None,
     overwrite: bool = False,
+    reference_dem_tol: float = REF_DEM_TOL,
 ) -> pd.DataFrame:
-    """Run the reference ladder and every method on every case; write
+    """Run the reference ladder (its DEM solves relaxed to ``[dem] unbalanced_tol``
+    ``reference_dem_tol``) and every method (at the case's own tolerance) on every case; write
     speed_accuracy.csv, model_errors.csv and speed_accuracy.png into ``out`` (new,
     empty, or an earlier chart output replaced with ``overwrite``), together.  A run
     outside the model's validity is kept with ``valid`` False and its reasons, drawn
@@ -298,9 +354,9 @@ def study(
     rows = []
     for cid, regime in cases:
         case = paper(cid).replace(**{"network.n": n})
-        ref = converged_reference(case, engine, progress=progress)
+        ref = converged_reference(case, engine, progress=progress, dem_tol=reference_dem_tol)
         for m, res, wall in ref["runs"]:
-            rows.append(_row(cid, regime, case, m, res, None, wall, ref))
+            rows.append(_row(cid, regime, ref["case"], m, res, None, wall, ref))
         for m in mlist:
             if progress:
                 progress(f"{cid} n={n}: {m.label}")
@@ -364,6 +420,7 @@ def model_errors(table: pd.DataFrame) -> pd.DataFrame:
         "reference_interval",
         "reference_converged",
         "reference_change",
+        "reference_dem_tol",
         "reference_max_displacement_m",
         "reference_deformed",
     ]
