@@ -36,7 +36,11 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[25, 50, 100, 200])
     ap.add_argument("--repeat", type=int, default=20)
-    ap.add_argument("--out", type=Path, default=Path("docs/data/bench_factor_floor.csv"))
+    ap.add_argument(
+        "--out",
+        type=Path,
+        default=Path(__file__).resolve().parents[1] / "docs/data/bench_factor_floor.csv",
+    )
     a = ap.parse_args()
     rows = []
     for n in a.sizes:

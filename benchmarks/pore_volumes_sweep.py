@@ -32,7 +32,11 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=50)
     ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--out", type=Path, default=Path("docs/data/pore_volumes_sweep.csv"))
+    ap.add_argument(
+        "--out",
+        type=Path,
+        default=Path(__file__).resolve().parents[1] / "docs/data/pore_volumes_sweep.csv",
+    )
     a = ap.parse_args()
     cases = [f"S{i}" for i in range(1, 51)]
     with ProcessPoolExecutor(a.workers) as ex:
