@@ -36,7 +36,8 @@ class CouplingPolicy:
 
     every: solve after every ``every``-th filling event; pressure_tol (Pa): if
     set, solve instead whenever some pore pressure changed by more than this
-    since the last mechanics solve.  The last event is always coupled.
+    since the last mechanics solve.  The last event is always coupled (unless the
+    mechanics stopped, below).
 
     max_radius_step: a coupling step that changes some throat radius by more
     than this fraction of the mean radius a/2 is too coarse (the flow saw
@@ -50,11 +51,13 @@ class CouplingPolicy:
     backend built them, the flow runs alone), or None to solve it.
 
     stop_outside_validity: after the first mechanics solve whose grains are past
-    these limits (:func:`~hmpnm.physics.validity.mechanics_reasons`), the grains
-    stay where that solve left them and the flow runs on alone: the throats a
-    grain that left its neighbours flanked no longer exist, so radii read off
-    them mean nothing (and the linear spring chains would carry the grains on
-    without bound).  None: solve to the end regardless.
+    these limits (:func:`~hmpnm.physics.validity.mechanics_reasons`) no further
+    solve is made: the grains, throat radii and pore volumes stay those of that
+    solve (the first state outside validity, which the run is flagged for) and
+    the flow runs on alone to breakthrough.  Solving on would read radii off
+    throats that a grain which left its neighbours no longer flanks, and the
+    linear spring chains would carry the grains on without bound.  None: solve
+    to the end regardless.
     """
 
     every: int = 1

@@ -55,3 +55,71 @@ def test_the_mechanics_stops_at_the_first_coupled_event_past_one_grain_diameter_
     assert not _after(r.history, first)["coupled"].any()
     u_final = np.hypot(*r.fields["grain_displacement_m"].T).max()
     assert u_final == pytest.approx(s["max_displacement_m"], rel=1e-12)
+
+
+class _Walker:
+    """A stub mechanics backend: each solve moves one free grain 0.5 mm further in x
+    and reports the pack fractured, so the one-diameter limit (2 mm for a = 1 mm) is
+    first exceeded at the 5th solve (2.5 mm; the 4th is 2.0 mm, not beyond it)."""
+
+    name = "walker-test"
+    deformable = True
+
+    def __init__(self):
+        self.solves = 0
+
+    def build(self, spec):
+        self.spec = spec
+        self.x = spec.positions.copy()
+        self.grain = int(np.flatnonzero(~spec.fixed[:, 0])[0])
+
+    def apply_forces(self, forces):
+        pass
+
+    def solve(self):
+        from hmpnm.backends.base import SolveInfo
+
+        self.solves += 1
+        self.x[self.grain, 0] += 0.5e-3
+        return SolveInfo(
+            converged=True, iterations=1, residual=0.0, open_contacts=1, fractured=True
+        )
+
+    def positions(self):
+        return self.x.copy()
+
+
+def _couple_walker(stop):
+    from hmpnm.backends.base import pack_spec
+    from hmpnm.coupling import CouplingPolicy, couple
+    from hmpnm.jobs.run import make_engine
+    from hmpnm.network import from_case
+
+    case = paper("S17").replace(**{"network.n": 8})
+    assert case.grains.radius_m == 1e-3
+    net = from_case(case)
+    be = _Walker()
+    policy = CouplingPolicy(every=3, refine=False, stop_outside_validity=stop)
+    out = couple(
+        net, make_engine(case, net), be, pack_spec(net, case), policy=policy, max_events=10**6
+    )
+    return out, be
+
+
+def test_the_stop_comes_at_the_first_solve_past_one_diameter_and_no_solve_follows():
+    from hmpnm.physics.validity import DEFAULT_LIMITS
+
+    out, be = _couple_walker(DEFAULT_LIMITS)
+    coupled = [r["event"] for r in out.history if r["coupled"]]
+    assert coupled == [3, 6, 9, 12, 15] and be.solves == 5
+    assert out.mechanics_stopped_at == 15
+    assert "grain diameters" in out.mechanics_stopped_reason
+    assert out.max_displacement == pytest.approx(2.5e-3, rel=1e-12)
+    assert out.breakthrough
+
+
+def test_without_the_stop_the_mechanics_is_solved_to_the_end():
+    out, be = _couple_walker(None)
+    coupled = [r["event"] for r in out.history if r["coupled"]]
+    assert out.mechanics_stopped_at is None and be.solves == len(coupled) > 5
+    assert out.max_displacement == pytest.approx(0.5e-3 * be.solves, rel=1e-12)

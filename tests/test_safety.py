@@ -265,7 +265,7 @@ def test_result_outside_validity_keeps_outputs_says_so_and_exits_3(tmp_path, cli
     assert res.returncode == 3, res.stderr
     line = _one_line(res)
     assert line.startswith("outside the model's validity: ")
-    assert "the grains were held from event" in line
+    assert "the grains were held after event" in line
     import json
 
     s = json.loads((out / "summary.json").read_text())

@@ -8,10 +8,11 @@ from hmpnm.case import paper
 from hmpnm.studies import speed_accuracy as sa
 
 
-def _fake_runs(monkeypatch, fails_at: float | None):
+def _fake_runs(monkeypatch, fails_at: float | None, invalid_at: tuple[int, ...] = ()):
     """Replace the timed run by one that records each run's [dem] unbalanced_tol and
     interval, fails at ``fails_at``, and returns max |u| = 1 mm + 0.1 mm / interval
-    (so halving 25 → 12 moves it 0.4 %, under the 2 % rule)."""
+    (so halving 25 → 12 moves it 0.4 %, under the 2 % rule); the runs at the
+    intervals ``invalid_at`` are outside the model's validity."""
     seen: list[tuple[float, int]] = []
 
     def timed(case, m):
@@ -20,7 +21,8 @@ def _fake_runs(monkeypatch, fails_at: float | None):
         if fails_at is not None and tol == fails_at:
             return None, "MechanicsDidNotConverge: stalled", 0.1
         u = 1e-3 + 1e-4 / m.coupling_every
-        return SimpleNamespace(summary={"max_displacement_m": u}), None, 0.1
+        valid = m.coupling_every not in invalid_at
+        return SimpleNamespace(summary={"max_displacement_m": u, "valid": valid}), None, 0.1
 
     monkeypatch.setattr(sa, "_timed", timed)
     return seen
@@ -63,3 +65,13 @@ def test_chart_command_passes_the_reference_tolerance():
     assert args.reference_dem_tol == 1e-4
     with pytest.raises(Exception, match=r"allowed range is \(0, 1\)"):
         p.parse_args(["chart", "speed-accuracy", "--reference-dem-tol", "0"])
+
+
+def test_a_pair_with_a_run_outside_validity_is_not_judged_converged(monkeypatch):
+    """25 → 12 moves 0.4 % (under 2 %) but the every-25 run is outside validity
+    (grains held at a limit can agree by construction): the ladder halves on to 6."""
+    seen = _fake_runs(monkeypatch, fails_at=None, invalid_at=(25,))
+    case = paper("S17").replace(**{"network.n": 20})
+    ref = sa.converged_reference(case, "liggghts", dem_tol=1e-5)
+    assert [k for _, k in seen] == [25, 12, 6]
+    assert ref["interval"] == 6 and ref["converged"]

@@ -134,8 +134,8 @@ def validity_status(summary: dict) -> int:
         return EXIT_OK
     reasons = "; ".join(summary.get("validity_reasons", [])) or "see summary.json"
     stopped = summary.get("mechanics_stopped_at_event")
-    if stopped is not None:
-        reasons += f" (the grains were held from event {stopped} on; the flow ran alone)"
+    if stopped is not None and stopped < summary.get("events", 0):
+        reasons += f" (the grains were held after event {stopped}; the flow ran on alone)"
     print(f"outside the model's validity: {reasons}", file=sys.stderr)
     return EXIT_INVALID
 

@@ -236,7 +236,10 @@ def _ladder(case, engine, intervals, tol, progress) -> dict[str, Any]:
         if runs:
             u0 = runs[-1][1].summary["max_displacement_m"]
             u1 = res.summary["max_displacement_m"]
-            change = abs(u1 - u0) / max(u1, 1e-30)
+            # Runs outside validity (grains held at a limit) can agree by
+            # construction: only a pair of valid runs is judged (nan otherwise).
+            valid = runs[-1][1].summary["valid"] and res.summary["valid"]
+            change = abs(u1 - u0) / max(u1, 1e-30) if valid else float("nan")
         runs.append((m, res, wall))
         if change < tol:
             break

@@ -69,6 +69,8 @@ def speed_accuracy_chart(table) -> Figure:
                 f"converged: moved {100 * r['reference_change']:.2g} % at the last halving"
                 if r["reference_converged"]
                 else f"NOT converged: last halving moved {100 * r['reference_change']:.2g} %"
+                if r["reference_change"] == r["reference_change"]  # not nan
+                else "NOT converged: the last pair is outside the model's validity"
             )
             note = r.get("reference_note")
             if isinstance(note, str) and note:
