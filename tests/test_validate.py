@@ -60,8 +60,8 @@ def test_validate_quick_writes_report_csv_and_figures(tmp_path, cli):
 def test_mechanics_rows_judge_the_last_doubling_and_the_seed_spread_at_10_percent():
     from hmpnm.studies import mechanics_rows as mr
 
-    def fake(values):
-        return lambda backend, n, seed: values[(n, seed)]
+    def fake(values, invalid=()):
+        return lambda backend, n, seed: (values[(n, seed)], (n, seed) not in invalid)
 
     ok = mr.lattice_convergence("spring", (25, 50), fake({(25, 0): 1e-3, (50, 0): 1.09e-3}))
     bad = mr.lattice_convergence("spring", (25, 50), fake({(25, 0): 1e-3, (50, 0): 1.11e-3}))
@@ -70,6 +70,9 @@ def test_mechanics_rows_judge_the_last_doubling_and_the_seed_spread_at_10_percen
     tight = mr.seed_spread("spring", 50, 2, fake({(50, 0): 1.0, (50, 1): 1.2}))
     wide = mr.seed_spread("spring", 50, 2, fake({(50, 0): 1.0, (50, 1): 1.3}))
     assert (tight["status"], wide["status"]) == ("pass", "fail")
+    assert "outside validity" not in tight["note"]
+    flagged = mr.seed_spread("spring", 50, 2, fake({(50, 0): 1.0, (50, 1): 1.2}, {(50, 1)}))
+    assert flagged["note"].endswith("outside validity: seed 1")
 
 
 def test_mechanics_rows_of_an_engine_not_installed_say_not_run(monkeypatch):

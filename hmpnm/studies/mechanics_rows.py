@@ -12,14 +12,22 @@ from ..backends import get as get_backend
 from ..case import paper
 from ..jobs.run import run
 
-#: (backend, n, seed) → S17's max |u|, m.
-MaxU = Callable[[str, int, int], float]
+#: (backend, n, seed) → (S17's max |u| in m, whether the run is within validity).
+MaxU = Callable[[str, int, int], tuple[float, bool]]
 
 
-def s17_max_u(backend: str, n: int, seed: int = 0) -> float:
-    """S17's max |u| (m) on ``backend`` (its default coupling) at lattice size ``n``."""
+def s17_max_u(backend: str, n: int, seed: int = 0) -> tuple[float, bool]:
+    """S17's max |u| (m) on ``backend`` (its default coupling) at lattice size ``n``,
+    and whether the run is within the model's validity."""
     case = paper("S17").replace(**{"network.n": n, "network.seed": seed})
-    return float(run(case, backend=backend).summary["max_displacement_m"])
+    s = run(case, backend=backend).summary
+    return float(s["max_displacement_m"]), bool(s["valid"])
+
+
+def _outside(valid: list[bool], what: str) -> str:
+    """A note naming the runs outside validity ("" if none)."""
+    bad = [w for w, ok in zip(what, valid, strict=True) if not ok]
+    return f"; outside validity: {', '.join(bad)}" if bad else ""
 
 
 def not_installed(what: str, backend: str) -> dict[str, str] | None:
@@ -46,8 +54,10 @@ def lattice_convergence(
     skipped = not_installed("lattice-size convergence", backend)
     if skipped:
         return skipped
-    u = [max_u(backend, n, 0) for n in ns]
+    got = [max_u(backend, n, 0) for n in ns]
+    u = [x for x, _ in got]
     change = abs(u[-1] / u[-2] - 1)
+    outside = _outside([ok for _, ok in got], [f"n = {n}" for n in ns])
     return dict(
         check=f"lattice-size convergence of S17's max |u| on {backend}",
         measured=", ".join(f"{x * 1e3:.3f} mm (n = {n})" for n, x in zip(ns, u, strict=True)),
@@ -55,7 +65,7 @@ def lattice_convergence(
         source="mesh convergence",
         tolerance=f"≤ 10 % change from n = {ns[-2]} to {ns[-1]}",
         status="pass" if change <= 0.10 else "fail",
-        note=f"change {change:.1%}",
+        note=f"change {change:.1%}{outside}",
     )
 
 
@@ -64,8 +74,10 @@ def seed_spread(backend: str, n: int, seeds: int, max_u: MaxU = s17_max_u) -> di
     skipped = not_installed("seed spread", backend)
     if skipped:
         return skipped
-    u = np.array([max_u(backend, n, k) for k in range(seeds)])
-    cv = float(u.std() / u.mean())
+    got = [max_u(backend, n, k) for k in range(seeds)]
+    u = np.array([x for x, _ in got])
+    cv = float(u.std() / u.mean())  # population sd over the seeds
+    outside = _outside([ok for _, ok in got], [f"seed {k}" for k in range(seeds)])
     return dict(
         check=f"seed spread of S17's max |u| on {backend} (n = {n}, seeds 0–{seeds - 1})",
         measured=f"{1e3 * u.mean():.4f} ± {1e3 * u.std():.4f} mm (sd/mean {cv:.1%}; "
@@ -74,5 +86,5 @@ def seed_spread(backend: str, n: int, seeds: int, max_u: MaxU = s17_max_u) -> di
         source="the paper's labels are single-seed (issue 15)",
         tolerance="sd/mean ≤ 10 %",
         status="pass" if cv <= 0.10 else "fail",
-        note=f"max/min {u.max() / u.min():.2f}",
+        note=f"max/min {u.max() / u.min():.2f}{outside}",
     )
