@@ -15,6 +15,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from hmpnm.cli.options import DEM_TOL
 from hmpnm.studies.speed_accuracy import REF_DEM_TOL, best_per_regime, study
 
 
@@ -25,7 +26,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--overwrite", action="store_true")
     parser.add_argument(
         "--reference-dem-tol",
-        type=float,
+        type=DEM_TOL,
         default=REF_DEM_TOL,
         help=f"[dem] unbalanced_tol of the reference ladder (default {REF_DEM_TOL:g})",
     )
