@@ -386,3 +386,36 @@ def test_rows_outside_the_model_validity_are_counted_apart(tmp_path, monkeypatch
     code = main([*args, "--executor", "serial", "--quiet", "--no-save-runs"])
     assert code == 0
     assert "1 outside the model's validity" in capsys.readouterr().out
+
+
+def test_cli_sweep_seeds_runs_each_case_per_seed_and_counts_the_verdicts(cli, tmp_path):
+    """--seeds 0-2: three runs per case (ids CASE-sK, each on its network seed) and
+    seeds.csv with, per case, the deformed count and max |u| mean ± sample sd of
+    those three rows of results.csv."""
+    import pandas as pd
+
+    out = tmp_path / "sw"
+    args = ("S17", "S48", "--set", "network.n=10", "--seeds", "0-2", "--executor", "serial")
+    res = cli("sweep", *args, "--out", str(out), "--quiet", "--no-save-runs")
+    assert res.returncode == 0, res.stderr
+    runs = pd.read_csv(out / "results.csv").set_index("case_id")
+    assert sorted(runs.index) == sorted(f"{c}-s{k}" for c in ("S17", "S48") for k in range(3))
+    assert [int(runs.loc[f"S17-s{k}", "param:network.seed"]) for k in range(3)] == [0, 1, 2]
+    seeds = pd.read_csv(out / "seeds.csv").set_index("case")
+    for cid in ("S17", "S48"):
+        mine = runs.loc[[f"{cid}-s{k}" for k in range(3)]]
+        u = mine["max_displacement_m"].to_numpy()
+        assert seeds.loc[cid, "deformed_seeds"] == int(mine["deformed"].astype(bool).sum())
+        assert seeds.loc[cid, "max_displacement_m"] == pytest.approx(u.mean(), rel=1e-12)
+        assert seeds.loc[cid, "max_displacement_sd_m"] == pytest.approx(u.std(ddof=1), rel=1e-12)
+        assert f"{cid} over 3 seeds: deformed" in res.stdout
+    # the seeds really differ: three networks, three answers
+    assert runs.loc[["S17-s0", "S17-s1", "S17-s2"], "max_displacement_m"].nunique() == 3
+
+
+def test_cli_run_seeds_is_a_sweep_of_one_case(cli, tmp_path):
+    out = tmp_path / "r"
+    res = cli("run", "S15", "--seeds", "0,3", "--out", str(out), "--quiet")
+    assert res.returncode == 0, res.stderr
+    assert (out / "results.csv").is_file() and (out / "seeds.csv").is_file()
+    assert "S15 over 2 seeds: deformed 0 of 2" in res.stdout

@@ -85,6 +85,17 @@ def cmd_run(args: argparse.Namespace) -> int:
     from ..jobs import precompile
 
     case = resolve(args.case)
+    if args.seeds:  # a seed ensemble of one case is a sweep
+        out = args.out or Path("runs") / f"{case.case_id}-seeds"
+        from ..jobs.run import with_overrides
+
+        case = with_overrides(
+            case,
+            coupling_pressure_tol_Pa=args.coupling_pressure_tol,
+            max_events=args.max_events,
+            pore_volumes=args.pore_volumes,
+        )
+        return _sweep_and_report(args, [(case, {})], out)
     out = args.out or Path("runs") / case.case_id
     folder_target(out, "run", overwrite=args.overwrite)
     # With an empty numba cache, a child compiles the drainage step meanwhile.
@@ -148,11 +159,56 @@ def _run_and_report(args: argparse.Namespace, case, out: Path, ahead) -> int:
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     from ..case import apply_keys, collect_cases
-    from ..jobs.sweep import SweepInterrupted, sweep
 
     sets = parse_sets(args.set)
     pairs = [(apply_keys(c, sets, "--set"), p) for c, p in collect_cases(args.cases)]
-    out = args.out or Path("sweep")
+    return _sweep_and_report(args, pairs, args.out or Path("sweep"))
+
+
+def _with_seeds(pairs: list, seeds: list[int] | None) -> list:
+    """Each (case, grid parameters) once per network seed, ids ``CASE-sK`` and the seed
+    among the parameters (as is without seeds)."""
+    if not seeds:
+        return pairs
+    return [
+        (
+            c.replace(**{"network.seed": k, "case_id": f"{c.case_id}-s{k}"}),
+            {**params, "network.seed": k},
+        )
+        for c, params in pairs
+        for k in seeds
+    ]
+
+
+def _report_seeds(table, pairs: list, seeds: list[int], out: Path) -> None:
+    """seeds.csv (one row per case over its seeds) and a line per case."""
+    from ..io.atomic import write_text
+    from ..studies.reproduce import aggregate_seeds
+
+    ids = list(dict.fromkeys(c.case_id for c, _ in pairs))
+    agg = aggregate_seeds(table, ids, seeds)
+    drop = ["input_hash", "case_hash", "param:network.seed"]  # per seed, not per case
+    agg = agg.drop(columns=[c for c in drop if c in agg.columns])
+    write_text(Path(out) / "seeds.csv", agg.to_csv(index=True, index_label="case"))
+    n = len(seeds)
+    for cid, r in agg.iterrows():
+        if r.get("status") != "ok":
+            print(f"  {cid}: a seed failed ({r.get('error', '')})")
+            continue
+        print(
+            f"  {cid} over {n} seeds: deformed {int(r['deformed_seeds'])} of {n}, fractured "
+            f"{int(r['fractured_seeds'])} of {n}, max |u| {1e3 * r['max_displacement_m']:.4g} "
+            f"± {1e3 * r['max_displacement_sd_m']:.2g} mm (mean ± sd)"
+            f"{'' if r['valid'] else ', some seeds outside validity'}"
+        )
+    print(f"seeds: {(Path(out) / 'seeds.csv').resolve()}")
+
+
+def _sweep_and_report(args: argparse.Namespace, base_pairs: list, out: Path) -> int:
+    from ..jobs.sweep import SweepInterrupted, sweep
+
+    seeds = getattr(args, "seeds", None)
+    pairs = _with_seeds(base_pairs, seeds)
     bar = progress_bar(args, "cases", "case")
 
     def progress(done: int, total: int, row: dict) -> None:
@@ -161,16 +217,17 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         bar.set_postfix(last=row["case_id"], status=row["status"], refresh=False)
 
     try:
+        scheduler = getattr(args, "scheduler", None)
         result = sweep(
             pairs,
             out,
-            workers=args.workers,
-            executor="dask" if args.scheduler else args.executor,
-            scheduler=args.scheduler,
-            retry_failed=args.retry_failed,
-            save_runs=not args.no_save_runs,
-            write_vtk=args.vtk,
-            write_figures=args.figures,
+            workers=getattr(args, "workers", None),
+            executor="dask" if scheduler else getattr(args, "executor", "process"),
+            scheduler=scheduler,
+            retry_failed=getattr(args, "retry_failed", False),
+            save_runs=not getattr(args, "no_save_runs", False),
+            write_vtk=getattr(args, "vtk", False),
+            write_figures=getattr(args, "figures", False),
             progress=progress,
             backend=args.backend,
             flow_mode=args.flow_mode,
@@ -192,6 +249,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     for cid, why in result.outside_validity:
         print(f"  outside the model's validity {cid}: {why}")
     print(f"results: {(Path(out) / 'results.csv').resolve()}")
+    if seeds:
+        _report_seeds(result.table, base_pairs, seeds, out)
     return EXIT_OK if result.failed == 0 else EXIT_SWEEP_FAILED + min(result.failed, 99)
 
 

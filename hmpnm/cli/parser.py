@@ -101,6 +101,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="moving (the default): each pore's volume follows its four grains; fixed: "
         "the initial volumes throughout (docs/pore_volumes.md)",
     )
+    p.add_argument(
+        "--seeds",
+        type=seed_list,
+        metavar="A-B",
+        help="run the case on each of these network seeds: a sweep folder (results.csv; "
+        "seeds.csv with the verdicts as k of N seeds)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--no-figures", action="store_true")
     p.add_argument("--no-vtk", action="store_true")
@@ -112,6 +119,13 @@ def build_parser() -> argparse.ArgumentParser:
         nargs="*",
         metavar="CASE",
         help="case ids, case files or grid specs (TOML with [grid]); default S1–S50",
+    )
+    p.add_argument(
+        "--seeds",
+        type=seed_list,
+        metavar="A-B",
+        help="run every case on each of these network seeds (ids CASE-sK); seeds.csv "
+        "gives the verdicts as k of N seeds and max |u| mean ± sd",
     )
     p.add_argument("--out", type=Path, help="sweep folder (default ./sweep); rerun to resume")
     p.add_argument("--backend")
