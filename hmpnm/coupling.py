@@ -161,7 +161,6 @@ def couple(
     radii = r0.copy()
     fmat = force_matrix(network.pore_particles, network.grain_radius, network.n_particles)
     a = network.grain_radius
-    domain_size = network.n * network.spacing
     mirrors = network.mirror_lines
     corners = corner_map(network.pore_particles, mirrors)
     vc0 = lattice_cell_volume(mirrored_corners(x0, network.pore_particles, mirrors), a)
@@ -297,7 +296,7 @@ def couple(
                 elif policy.stop_outside_validity is not None:
                     why = mechanics_reasons(
                         radius=a,
-                        domain_size=domain_size,
+                        domain_size=network.side,
                         max_overlap=out.max_overlap,
                         max_displacement=out.max_displacement,
                         fractured=out.fractured,

@@ -94,6 +94,11 @@ class Network:
     def n_particles(self) -> int:
         return self.particle_coords.shape[0]
 
+    @property
+    def side(self) -> float:
+        """The lattice's side n·d, m (the domain size of the validity limits)."""
+        return self.n * self.spacing
+
     @cached_property
     def adjacency(self) -> tuple[IntArray, IntArray, IntArray]:
         """CSR maps pore → neighbour pores and pore → incident throats (same

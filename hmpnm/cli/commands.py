@@ -95,7 +95,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             max_events=args.max_events,
             pore_volumes=args.pore_volumes,
         )
-        return _sweep_and_report(args, [(case, {})], out)
+        return _sweep_and_report(args, [(case, {})], out, {})
     out = args.out or Path("runs") / case.case_id
     folder_target(out, "run", overwrite=args.overwrite)
     # With an empty numba cache, a child compiles the drainage step meanwhile.
@@ -162,7 +162,16 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
     sets = parse_sets(args.set)
     pairs = [(apply_keys(c, sets, "--set"), p) for c, p in collect_cases(args.cases)]
-    return _sweep_and_report(args, pairs, args.out or Path("sweep"))
+    options = dict(
+        workers=args.workers,
+        executor="dask" if args.scheduler else args.executor,
+        scheduler=args.scheduler,
+        retry_failed=args.retry_failed,
+        save_runs=not args.no_save_runs,
+        write_vtk=args.vtk,
+        write_figures=args.figures,
+    )
+    return _sweep_and_report(args, pairs, args.out or Path("sweep"), options)
 
 
 def _with_seeds(pairs: list, seeds: list[int] | None) -> list:
@@ -204,10 +213,12 @@ def _report_seeds(table, pairs: list, seeds: list[int], out: Path) -> None:
     print(f"seeds: {(Path(out) / 'seeds.csv').resolve()}")
 
 
-def _sweep_and_report(args: argparse.Namespace, base_pairs: list, out: Path) -> int:
+def _sweep_and_report(args: argparse.Namespace, base_pairs: list, out: Path, options: dict) -> int:
+    """Sweep ``base_pairs`` (on each of ``args.seeds``) into ``out`` with the sweep's own
+    ``options`` (workers, executor, …) and the run options of ``args``; print the tally."""
     from ..jobs.sweep import SweepInterrupted, sweep
 
-    seeds = getattr(args, "seeds", None)
+    seeds = args.seeds
     pairs = _with_seeds(base_pairs, seeds)
     bar = progress_bar(args, "cases", "case")
 
@@ -217,17 +228,10 @@ def _sweep_and_report(args: argparse.Namespace, base_pairs: list, out: Path) -> 
         bar.set_postfix(last=row["case_id"], status=row["status"], refresh=False)
 
     try:
-        scheduler = getattr(args, "scheduler", None)
         result = sweep(
             pairs,
             out,
-            workers=getattr(args, "workers", None),
-            executor="dask" if scheduler else getattr(args, "executor", "process"),
-            scheduler=scheduler,
-            retry_failed=getattr(args, "retry_failed", False),
-            save_runs=not getattr(args, "no_save_runs", False),
-            write_vtk=getattr(args, "vtk", False),
-            write_figures=getattr(args, "figures", False),
+            **options,
             progress=progress,
             backend=args.backend,
             flow_mode=args.flow_mode,

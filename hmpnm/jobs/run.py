@@ -248,7 +248,7 @@ def summarize(
     f = outcome.final
     reasons = validity_reasons(
         radius=a,
-        domain_size=network.n * network.spacing,
+        domain_size=network.side,
         max_overlap=max_overlap,
         max_displacement=outcome.max_displacement,
         fractured=outcome.fractured,
