@@ -63,8 +63,6 @@ REF_CONVERGENCE = 0.02
 #: of every tighter one on the issue-13 cases, both engines (benchmarks/bench_contact.py
 #: part dem_tolerance, REFERENCE_TOL in benchmarks/_contact_common.py).
 REF_DEM_TOL = 1e-5
-#: Backends whose runs relax to ``[dem] unbalanced_tol``.
-DEM_BACKENDS = ("liggghts", "yade")
 
 
 @dataclass(frozen=True)
@@ -273,7 +271,7 @@ def _row(cid, regime, case, m: Method, res, err, wall, ref) -> dict[str, Any]:
         "pressure_tol_pc": m.pressure_tol_pc,
         "conductance_tol": m.conductance_tol,
         "rung": m.rung,
-        "dem_tol": case.dem.unbalanced_tol if m.backend in DEM_BACKENDS else np.nan,
+        "dem_tol": case.dem.unbalanced_tol if m.backend in fid.DEM_ENGINES else np.nan,
         "wall_s": wall,
         "failed": err or "",
         "reference": ref["label"],
@@ -307,7 +305,7 @@ def _row(cid, regime, case, m: Method, res, err, wall, ref) -> dict[str, Any]:
         if m.fidelity == "auto":
             f = s["fidelity"]
             row.update(backend=f["backend"], auto_rung=f["rung"], auto_reason=f["reason"])
-            if f["backend"] in DEM_BACKENDS:  # auto climbed to DEM: the case's tolerance
+            if f["backend"] in fid.DEM_ENGINES:  # auto climbed to DEM: the case's tolerance
                 row["dem_tol"] = case.dem.unbalanced_tol
             row["auto_escalated"] = f.get("escalated", "")
     return row
