@@ -158,7 +158,8 @@ def test_shipped_table_is_the_committed_charts_measurement():
     from hmpnm.studies.speed_accuracy import model_errors
 
     chart = Path(__file__).resolve().parent.parent / "docs" / "data" / "speed_accuracy.csv"
-    table = pd.read_csv(chart, keep_default_na=False, na_values=[""])
+    text = {"failed": str, "rung": str}  # an all-empty column would read as float
+    table = pd.read_csv(chart, keep_default_na=False, na_values=[""], dtype=text)
     table["failed"] = table["failed"].fillna("")
     table["rung"] = table["rung"].fillna("")
     derived = model_errors(table)
