@@ -24,8 +24,8 @@ def s17_max_u(backend: str, n: int, seed: int = 0) -> tuple[float, bool]:
     return float(s["max_displacement_m"]), bool(s["valid"])
 
 
-def _outside(valid: list[bool], what: str) -> str:
-    """A note naming the runs outside validity ("" if none)."""
+def _outside(valid: list[bool], what: list[str]) -> str:
+    """A note naming the runs (``what``, one label a run) outside validity ("" if none)."""
     bad = [w for w, ok in zip(what, valid, strict=True) if not ok]
     return f"; outside validity: {', '.join(bad)}" if bad else ""
 
