@@ -293,14 +293,22 @@ def ladder(rows) -> None:
 
 def cost(rows) -> None:
     """S17 n = 50: contact every event and every 25 events, with the first-landed
-    solver path (hmpnm.testing.CONTACT_PREVIOUS) run alternately in this process;
-    then LIGGGHTS every 25 events right after contact's every-25 run."""
-    from hmpnm.testing import CONTACT_PREVIOUS
+    solver path (hmpnm.testing.CONTACT_PREVIOUS) and SuperLU in place of CHOLMOD
+    (CONTACT_SUPERLU) run alternately in this process; then LIGGGHTS every 25 events
+    right after contact's every-25 run."""
+    from hmpnm.backends import _cholmod
+    from hmpnm.testing import CONTACT_PREVIOUS, CONTACT_SUPERLU
 
     case = paper("S17").replace(**{"network.n": 50})
+    paths = [("contact previous", CONTACT_PREVIOUS), ("contact superlu", CONTACT_SUPERLU)]
+    if _cholmod.available():
+        paths.append(("contact", {"factorization": "cholmod"}))
+    else:
+        print("scikit-sparse is not installed: 'contact' is the SuperLU path")
+        paths[-1] = ("contact", CONTACT_SUPERLU)
     runs = []
     for every in (1, EVERY):
-        for label, options in (("contact previous", CONTACT_PREVIOUS), ("contact", None)):
+        for label, options in paths:
             runs.append((label, every, _run(case, "contact", every=every, options=options)))
     c25 = runs[-1][2]
     l25 = _run(case, "liggghts")
@@ -324,18 +332,21 @@ def cost(rows) -> None:
         )
         _print_row(rows[-1])
     for every in (1, EVERY):
-        prev, new = (r for _, e, r in runs[:4] if e == every)
-        rows.append(
-            {
-                "part": "cost",
-                "case": "S17",
-                "n": 50,
-                "dem": "contact previous / contact",
-                "coupling_every": every,
-                "mech_ratio": prev["mech"] / new["mech"],
-            }
-        )
-        _print_row(rows[-1])
+        by = {label: r for label, e, r in runs if e == every and label != "liggghts"}
+        for label in ("contact previous", "contact superlu"):
+            rows.append(
+                {
+                    "part": "cost",
+                    "case": "S17",
+                    "n": 50,
+                    "dem": f"{label} / contact",
+                    "coupling_every": every,
+                    "mech_ratio": by[label]["mech"] / by["contact"]["mech"],
+                    "total_ratio": by[label]["summary"]["wall_time_s"]["total"]
+                    / by["contact"]["summary"]["wall_time_s"]["total"],
+                }
+            )
+            _print_row(rows[-1])
     rows.append(
         {
             "part": "cost",

@@ -3,9 +3,10 @@
 # run the whole suite: ruff, then pytest.  Usage: sh scripts/test.sh [PYTEST ARGS]
 cd "$(dirname "$0")/.."
 . scripts/pyenv.sh
-# The DEM engines: YADE's module (run by Debian's /usr/bin/python3) and LIGGGHTS.
-apt_install python3-yade liggghts libliggghts3
-"$PY" -m pip install -q -e ".[test,dask,bench]"
+# The DEM engines: YADE's module (run by Debian's /usr/bin/python3) and LIGGGHTS;
+# SuiteSparse for scikit-sparse's CHOLMOD (the contact backend's factorizations).
+apt_install python3-yade liggghts libliggghts3 libsuitesparse-dev
+"$PY" -m pip install -q -e ".[test,dask,bench,cholmod]"
 "$PY" -m ruff check .
 "$PY" -m ruff format --check .
 # lint-imports (import-linter's command) through $PY, whichever environment that is.

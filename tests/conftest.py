@@ -80,16 +80,21 @@ def _engine_missing(marker: str) -> str | None:
     that is not installed skips; a backend that fails to import is a failure."""
     from hmpnm.backends import get
 
+    if marker == "requires_cholmod":
+        from hmpnm.backends import _cholmod
+
+        return None if _cholmod.available() else "scikit-sparse (CHOLMOD) is not installed"
     name = {"requires_yade": "yade", "requires_liggghts": "liggghts"}[marker]
     cls = get(name)
     return None if cls.available() else cls.unavailable_reason()
 
 
 def pytest_collection_modifyitems(config, items):
-    """Skip requires_yade / requires_liggghts tests only where the engine is absent."""
+    """Skip requires_yade / requires_liggghts / requires_cholmod tests only where the
+    engine or library is absent."""
     reasons: dict[str, str | None] = {}
     for item in items:
-        for marker in ("requires_yade", "requires_liggghts"):
+        for marker in ("requires_yade", "requires_liggghts", "requires_cholmod"):
             if item.get_closest_marker(marker):
                 if marker not in reasons:
                     reasons[marker] = _engine_missing(marker)

@@ -13,9 +13,9 @@ from hmpnm.backends import get
 from hmpnm.backends.base import Backend, SolveInfo
 from hmpnm.backends.contact_law import contact_state, generalized_forces
 from hmpnm.case import paper
-from hmpnm.errors import MechanicsDidNotConverge
+from hmpnm.errors import BackendError, MechanicsDidNotConverge
 from hmpnm.physics.contact import mindlin_shear_modulus
-from hmpnm.testing import CONTACT_EXACT_NEWTON, CONTACT_PREVIOUS
+from hmpnm.testing import CONTACT_EXACT_NEWTON, CONTACT_PREVIOUS, CONTACT_SUPERLU
 
 # S48's grains (E* = 1 GPa, σ = 250 Pa): the fluid pushes the inlet grains off their
 # contacts with forces of several F0, and Newton alone stalls there.
@@ -46,9 +46,50 @@ def test_reused_factor_newton_follows_exact_newton_within_1e_5_of_max_u():
     exact = _path(CONTACT_EXACT_NEWTON, net, spec, fractions)
     u_max = np.hypot(*(exact - spec.positions).transpose(2, 0, 1)).max()
     assert u_max > 0.1 * spec.initial_overlap
-    for options in ({}, CONTACT_PREVIOUS):
+    for options in ({}, CONTACT_PREVIOUS, CONTACT_SUPERLU):
         x = _path(options, net, spec, fractions)
         assert np.abs(x - exact).max() <= 1e-5 * u_max, options
+
+
+@pytest.mark.requires_cholmod
+def test_cholmod_ldl_solves_the_tangent_as_superlu_to_1e_12():
+    """The factor Newton reuses, CHOLMOD's LDLᵀ (the default where scikit-sparse is
+    installed) against SuperLU's of the same symmetric tangent (S17's grains, n = 12,
+    under an inlet load of 0.2·F0): the same solution of K x = b to 1e-12 relative,
+    and the same positions after the solve to 1e-5 of max |u| (both stop at a force
+    residual of 1e-6·F0)."""
+    import scipy.sparse.linalg as spla
+
+    from hmpnm.backends._cholmod import LdlFactor
+
+    net, spec = scene(12)
+    f = inlet_load(net, spec, 0.2)
+    xs = {}
+    for name in ("cholmod", "superlu"):
+        with get("contact")(factorization=name) as be:
+            be.build(spec)
+            be.apply_forces(f)
+            assert be.solve().converged
+            xs[name] = be.positions()
+            if name == "cholmod":
+                assert isinstance(be._lu, LdlFactor)  # the CHOLMOD path ran
+                k, dofs, _ = be._assemble(be._x, be._phi, be._refs(), elastic=True)
+                sym = ((k + k.T) * 0.5).tocsc()
+                b = np.random.default_rng(0).normal(size=len(dofs))
+                be._factor(be._x, be._phi, be._refs())
+                x_chol = be._lu.solve(b)
+                x_lu = spla.splu(sym).solve(b)
+                assert np.abs(x_chol - x_lu).max() <= 1e-12 * np.abs(x_lu).max()
+    u_max = np.hypot(*(xs["superlu"] - spec.positions).T).max()
+    assert u_max > 0
+    assert np.abs(xs["cholmod"] - xs["superlu"]).max() <= 1e-5 * u_max
+
+
+def test_unknown_factorization_is_refused():
+    _net, spec = scene(6)
+    with get("contact")(factorization="lapack") as be:
+        with pytest.raises(BackendError, match="factorization"):
+            be.build(spec)
 
 
 def _force_balance(be, spec, f):

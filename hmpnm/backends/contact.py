@@ -44,6 +44,7 @@ from scipy.spatial import cKDTree
 
 from ..errors import BackendError, MechanicsDidNotConverge
 from ..physics.contact import hertz_stiffness, mindlin_shear_modulus
+from . import _cholmod
 from .base import Backend, FloatArray, PackSpec, SolveInfo
 from .contact_law import (
     OPEN,
@@ -111,6 +112,20 @@ class ContactBackend(ContactSolver, Backend):
                 f"{self.precision!r}: allowed 'full' | 'sym' and 'single' | 'double'"
             )
         self.pivot_tol = float(o.get("pivot_tol", 1e-10))
+        self.factorization = str(
+            o.get("factorization", "cholmod" if _cholmod.available() else "superlu")
+        )
+        if self.factorization not in ("cholmod", "superlu"):
+            raise BackendError(
+                f"contact: factorization = {self.factorization!r}: allowed 'cholmod' | 'superlu'"
+            )
+        if self.factorization == "cholmod":
+            if not _cholmod.available():
+                raise BackendError(
+                    "contact: factorization = 'cholmod' needs scikit-sparse "
+                    "(pip install 'hmpnm[cholmod]', with Debian's libsuitesparse-dev)"
+                )
+            self._cholmod = _cholmod.SymmetricFactorizer()
         a = spec.radius
         self.a = a
         self.skin = float(o.get("skin", 0.2)) * a
@@ -246,7 +261,7 @@ class ContactBackend(ContactSolver, Backend):
             dofs = self._lu_dofs
             rhs = r[dofs]
             dq = np.zeros(3 * self.nq)
-            dq[dofs] = self._lu.solve(rhs.astype(self._lu.L.dtype, copy=False))
+            dq[dofs] = self._lu.solve(rhs.astype(self._lu_dtype, copy=False))
             step = float(np.abs(dq).max())
             if not np.isfinite(step):
                 return False, x, phi, status, s_new, hmax, it, res

@@ -9,6 +9,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from ._cholmod import LdlFactor
 from .contact_law import SLIDE
 
 
@@ -52,6 +53,12 @@ class ContactSolver:
         sliding = bool(np.any(st["status"] == SLIDE))
         k = None  # the actual tangent, assembled only where it is needed
         sym = ((ke + ke.T) * 0.5).tocsc()
+        if self.factorization == "cholmod" and not full and self.tangent == "sym":
+            chol = self._cholmod.factor(sym, self.pivot_tol)
+            if chol is not None:  # positive definite: the factor Newton reuses
+                self._keep_factor(chol, dofs, full, st, n_neg=0)
+                return
+            # not positive definite (or CHOLMOD refused): SuperLU's verdict and factor
         lu_s = None
         n_neg, diag_ok = 1, True
         try:
@@ -116,7 +123,12 @@ class ContactSolver:
             except RuntimeError:
                 reg = sp.identity(len(dofs), format="csc") * (1e-9 * self._kn0)
                 lu = spla.splu((k + reg).tocsc(), permc_spec="MMD_AT_PLUS_A")
+        self._keep_factor(lu, dofs, full, st, n_neg=n_neg)
+
+    def _keep_factor(self, lu, dofs, full, st, *, n_neg: int) -> None:
+        """Keep ``lu`` (anything with ``solve`` and ``dtype``) as Newton's factor."""
         self._lu, self._lu_dofs, self._lu_age, self._lu_full = lu, dofs, 0, full
+        self._lu_dtype = lu.dtype if isinstance(lu, LdlFactor) else lu.L.dtype
         self._lu_status = st["status"].copy()
         self._n_neg = n_neg
         self.factorizations += 1

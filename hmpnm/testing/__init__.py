@@ -4,13 +4,14 @@ versions of hmpnm's fast paths.  Nothing in hmpnm's production code imports this
 - :class:`ReferenceDrainage`: the dynamic drainage engine with SciPy solves.
 - :func:`solve_chains_reference`: the spring backend's Hertz chains, vectorized.
 - :func:`reference_invasion`: invasion percolation by the former heapq kernels.
-- :data:`CONTACT_EXACT_NEWTON`, :data:`CONTACT_PREVIOUS`: the contact backend's
-  exact-Newton and first-landed solver paths, as backend options.
+- :data:`CONTACT_EXACT_NEWTON`, :data:`CONTACT_PREVIOUS`, :data:`CONTACT_SUPERLU`:
+  the contact backend's exact-Newton, first-landed and SuperLU-only solver paths,
+  as backend options.
 """
 
 from __future__ import annotations
 
-from .contact import CONTACT_EXACT_NEWTON, CONTACT_PREVIOUS
+from .contact import CONTACT_EXACT_NEWTON, CONTACT_PREVIOUS, CONTACT_SUPERLU
 from .drainage import ReferenceDrainage
 from .invasion import reference_invasion
 from .springs import solve_chains_reference
@@ -18,6 +19,7 @@ from .springs import solve_chains_reference
 __all__ = [
     "CONTACT_EXACT_NEWTON",
     "CONTACT_PREVIOUS",
+    "CONTACT_SUPERLU",
     "ReferenceDrainage",
     "reference_invasion",
     "solve_chains_reference",

@@ -13,7 +13,7 @@ CONTACT_EXACT_NEWTON: dict[str, Any] = {
 
 #: The solver as first landed: the symmetric part of the tangent refactorized every 25
 #: solves, whenever a contact changed between stick, slide and open, or when an
-#: iteration reduced the residual by less than 0.3; double precision.
+#: iteration reduced the residual by less than 0.3; double precision; SuperLU.
 CONTACT_PREVIOUS: dict[str, Any] = {
     "refresh_every": 25,
     "stale_changes": 0,
@@ -21,4 +21,9 @@ CONTACT_PREVIOUS: dict[str, Any] = {
     "slow": 0.3,
     "newton_tangent": "sym",
     "newton_precision": "double",
+    "factorization": "superlu",
 }
+
+#: SciPy's SuperLU for every factorization (what the backend uses without scikit-sparse;
+#: the default factorizes a positive-definite tangent with CHOLMOD's LDLᵀ).
+CONTACT_SUPERLU: dict[str, Any] = {"factorization": "superlu"}

@@ -1,0 +1,74 @@
+"""CHOLMOD's simplicial LDLᵀ (SuiteSparse, through scikit-sparse) of the contact
+tangent's symmetric part: the factorization Newton reuses where the pack is
+positive definite.  Optional: without scikit-sparse the contact backend factorizes
+with SciPy's SuperLU, as it did before (``factorization = "superlu"``).
+
+Measured on S17 at n = 50 (7 399 free DOFs, benchmarks/bench_contact.py part
+``cost``): one solve 0.34 ms against SuperLU's 0.74 ms, a factorization ~13 ms
+against 20–35 ms."""
+
+from __future__ import annotations
+
+import importlib.util
+
+import numpy as np
+import scipy.sparse as sp
+from numpy.typing import NDArray
+
+
+def available() -> bool:
+    """Whether scikit-sparse's CHOLMOD can be imported (nothing is imported here)."""
+    return importlib.util.find_spec("sksparse") is not None
+
+
+class LdlFactor:
+    """A CHOLMOD LDLᵀ factor with the SuperLU-like face Newton uses: ``solve`` and
+    ``dtype``."""
+
+    dtype = np.dtype(np.float64)
+
+    def __init__(self, factor) -> None:
+        self._factor = factor
+
+    def solve(self, b: NDArray[np.float64]) -> NDArray[np.float64]:
+        """A⁻¹ b for one right-hand side."""
+        return self._factor.solve_A(b)
+
+
+class SymmetricFactorizer:
+    """LDLᵀ factorizations of symmetric matrices, the symbolic analysis (AMD
+    ordering) kept while the sparsity pattern stays the same."""
+
+    def __init__(self) -> None:
+        from sksparse.cholmod import analyze  # an optional dependency: imported on use
+
+        self._analyze = analyze
+        self._analysis = None
+        self._pattern: tuple[NDArray, NDArray] | None = None
+
+    def factor(self, a: sp.csc_matrix, pivot_tol: float) -> LdlFactor | None:
+        """The LDLᵀ of the symmetric CSC matrix ``a`` if every pivot of D exceeds
+        ``pivot_tol`` × the largest (positive definite); None otherwise (an
+        indefinite, singular or failed factorization: the caller's SuperLU judges)."""
+        from sksparse.cholmod import CholmodError
+
+        a = a.tocsc()
+        a.sort_indices()
+        same = (
+            self._pattern is not None
+            and np.array_equal(self._pattern[0], a.indptr)
+            and np.array_equal(self._pattern[1], a.indices)
+        )
+        if not same:
+            self._analysis = self._analyze(a, mode="simplicial", ordering_method="amd")
+            self._pattern = (a.indptr.copy(), a.indices.copy())
+        try:
+            f = self._analysis.cholesky(a)
+        except CholmodError:
+            return None
+        d = f.D()
+        if d.size == 0 or not np.all(np.isfinite(d)):
+            return None
+        if np.count_nonzero(d <= pivot_tol * float(np.abs(d).max())):
+            return None
+        return LdlFactor(f)
