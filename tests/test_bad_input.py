@@ -183,3 +183,20 @@ def test_cli_bad_input_exits_2_with_one_line(tmp_path, cli, argv, needle):
     assert needle in lines[0]
     assert "Traceback" not in res.stderr
     assert not (tmp_path / "x.png").exists()
+
+
+@pytest.mark.parametrize("name", ["rigid", "spring", "contact", "yade", "liggghts"])
+def test_backend_refuses_an_option_it_does_not_read_naming_it(name):
+    """A misspelt backend option (``precision`` for contact's ``newton_precision``)
+    is one line naming it and the allowed ones, not silently ignored."""
+    from hmpnm.backends import get
+    from hmpnm.errors import BackendError
+
+    cls = get(name)
+    with pytest.raises(BackendError) as info:
+        cls(precision="single")
+    msg = str(info.value)
+    assert f"{name}: unknown option 'precision'" in msg and "\n" not in msg
+    for known in sorted(cls.option_names):
+        assert known in msg
+    cls(**{k: v for k, v in [("tol", 1e-6)] if k in cls.option_names}).close()

@@ -99,8 +99,18 @@ class Backend(abc.ABC):
     deformable: ClassVar[bool] = True
     #: Filling events between mechanics solves when the case does not say.
     default_coupling_every: ClassVar[int] = 1
+    #: The keyword options the backend reads; any other is refused (None: not checked,
+    #: for a backend that does not say).
+    option_names: ClassVar[frozenset[str] | None] = None
 
     def __init__(self, **options: Any) -> None:
+        known = self.option_names
+        unknown = [] if known is None else sorted(set(options) - known)
+        if unknown:
+            allowed = ", ".join(sorted(known or ())) or "none"
+            raise BackendError(
+                f"{self.name}: unknown option {', '.join(map(repr, unknown))}: allowed {allowed}"
+            )
         self.options = options
         self.spec: PackSpec | None = None
 

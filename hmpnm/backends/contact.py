@@ -85,6 +85,14 @@ class ContactBackend(ContactSolver, Backend):
     # coupling loop where a step moves a throat too far): S17 at n = 50 moves 0.03 %
     # from every event at a tenth of the cost (docs/data/bench_contact.csv, "cost").
     default_coupling_every = 25
+    option_names = frozenset(
+        {
+            "tol", "max_newton", "max_halvings", "refresh_every", "slow", "stale_changes",
+            "sticky_full", "relax_steps", "relax_move", "relax_min_c", "relax_below",
+            "newton_tangent", "newton_precision", "pivot_tol", "factorization", "skin",
+            "max_set_change",
+        }
+    )  # fmt: skip
 
     def build(self, spec: PackSpec) -> None:
         self.spec = spec

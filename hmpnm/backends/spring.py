@@ -326,6 +326,7 @@ class SpringBackend(Backend):
     """
 
     name = "spring"
+    option_names = frozenset({"tol", "max_iter"})
 
     def build(self, spec: PackSpec) -> None:
         self.spec = spec

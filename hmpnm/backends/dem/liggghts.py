@@ -166,6 +166,7 @@ class LiggghtsBackend(DemBackend):
     """DEM grain pack in LIGGGHTS: Hertz contacts with history (friction), 2-D."""
 
     name = "liggghts"
+    option_names = frozenset({"start_timeout"})
 
     @classmethod
     def available(cls) -> bool:

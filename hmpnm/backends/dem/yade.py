@@ -51,6 +51,7 @@ class YadeBackend(DemBackend):
     """
 
     name = "yade"
+    option_names = frozenset({"start_timeout"})
 
     @classmethod
     def available(cls) -> bool:
