@@ -1,0 +1,180 @@
+"""Helpers of bench_factor_floor.py: the engine's own pressure matrix, its solve
+timed inside compiled code, CHOLMOD (scikit-sparse) beside it, and the refactorization
+counts of the reproduce study's sweeps.
+
+Times are seconds (best of the given repeats, warm).  Without scikit-sparse the
+CHOLMOD functions are not called (:func:`cholmod` returns None)."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+from numba import njit
+
+from hmpnm import network
+from hmpnm.flow import _core as core
+from hmpnm.flow._cholesky import solve_into
+
+
+def cholmod():
+    """scikit-sparse's ``analyze``, or None (with the reason printed) if not importable."""
+    try:
+        from sksparse.cholmod import analyze
+    except ImportError as err:
+        print(f"note: scikit-sparse not importable ({err}); CHOLMOD columns skipped")
+        return None
+    return analyze
+
+
+def engine_matrix(engine) -> sp.csc_matrix:
+    """The matrix ``_core.factor`` factorizes from the engine's current state (SI,
+    m³/(s·Pa)): the Laplacian of the throat conductances now (g_now; 0 for a closed
+    meniscus, kept as an explicit zero so the pattern is the engine's), identity rows
+    at the outlets, the pores' ground terms plus the inlet stabilizer on the diagonal."""
+    net = engine.network
+    return network.laplacian(
+        net.throat_conns, engine._st.g_now, net.n_pores, net.outlets, _ground(engine)
+    )
+
+
+@njit(cache=False)
+def _solves(lp, li, lx, perm, iperm, b, work, out, k):  # pragma: no cover - compiled
+    for _ in range(k):
+        solve_into(lp, li, lx, perm, iperm, b, work, out)
+
+
+def our_solve(engine, b: np.ndarray, repeat: int) -> tuple[float, np.ndarray]:
+    """Seconds of one forward/backward solve with the engine's current factor, called
+    from compiled code as the engine calls it (best of ``repeat`` batches, per solve),
+    and the solution."""
+    f = engine._fac
+    out, work = np.empty(b.size), np.empty(b.size)
+    args = (f.lp, f.li, f.lx, f.perm, f.iperm, b, work, out)
+    _solves(*args, 1)
+    batch = 10
+    best = float("inf")
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        _solves(*args, batch)
+        best = min(best, (time.perf_counter() - t0) / batch)
+    return best, out.copy()
+
+
+def _best(fn, repeat: int, budget_s: float = 5.0) -> float:
+    """Best seconds of ``fn()`` (which returns its own timed span) over at most
+    ``repeat`` calls, stopping once ``budget_s`` is spent (at least one call)."""
+    best, spent = float("inf"), 0.0
+    for _ in range(repeat):
+        t = fn()
+        best, spent = min(best, t), spent + t
+        if spent > budget_s:
+            break
+    return best
+
+
+def _timed(fn):
+    def call() -> float:
+        t0 = time.perf_counter()
+        fn()
+        return time.perf_counter() - t0
+
+    return call
+
+
+def _update_columns(net, dg: np.ndarray, mask: np.ndarray) -> sp.csc_matrix:
+    """C with C Cᵀ = Σ_t |dg_t| (e_i − e_j)(e_i − e_j)ᵀ over throats ``mask`` (an outlet
+    end's row dropped: its row of the matrix is held)."""
+    t = np.flatnonzero(mask)
+    s = np.sqrt(np.abs(dg[t]))
+    i, j = net.throat_conns[t, 0], net.throat_conns[t, 1]
+    ki, kj = ~net.outlets[i], ~net.outlets[j]
+    cols = np.arange(t.size)
+    return sp.csc_matrix(
+        (np.r_[s[ki], -s[kj]], (np.r_[i[ki], j[kj]], np.r_[cols[ki], cols[kj]])),
+        shape=(net.n_pores, t.size),
+    )
+
+
+def cholmod_columns(
+    analyze, engine, b: np.ndarray, x_ours: np.ndarray, repeat: int, rel_change: float = 1e-5
+) -> dict[str, Any]:
+    """CHOLMOD on the engine's matrix A: numeric refactorization (simplicial,
+    supernodal; CHOLMOD's default ordering) and solve, in ms; the solutions checked
+    against ours; then the rank-k update + downdate that changes every nonzero throat
+    conductance by a random relative amount in ±``rel_change`` (k = those throats),
+    against refactorizing the changed matrix, and the same for 64 throats (the rank
+    at which an update would cost one refactorization follows from it)."""
+    net = engine.network
+    a = engine_matrix(engine)
+    row: dict[str, Any] = {}
+    scale = float(np.max(np.abs(x_ours)))
+    for mode in ("simplicial", "supernodal"):
+        fac = analyze(a, mode=mode)
+        fac.cholesky_inplace(a)
+        t_fac = _best(_timed(lambda fac=fac: fac.cholesky_inplace(a)), repeat)
+        t_sol = _best(_timed(lambda fac=fac: fac(b)), repeat)
+        row[f"cholmod_{mode}_refactor_ms"] = 1e3 * t_fac
+        row[f"cholmod_{mode}_solve_ms"] = 1e3 * t_sol
+        row[f"cholmod_{mode}_nnz_L"] = fac.L().nnz
+        row[f"cholmod_{mode}_vs_ours_max_rel"] = float(np.max(np.abs(fac(b) - x_ours)) / scale)
+    # Rank-k update/downdate of a simplicial factor (CHOLMOD's updown needs one).
+    g = engine._st.g_now.copy()
+    rng = np.random.default_rng(0)
+    dg = g * rel_change * (2.0 * rng.random(g.size) - 1.0)
+    live = g != 0.0
+    fac = analyze(a, mode="simplicial")
+    for label, sel in (("all", live), ("k64", live & (np.cumsum(live) <= 64))):
+        up = _update_columns(net, dg, sel & (dg > 0))
+        down = _update_columns(net, dg, sel & (dg < 0))
+
+        def update(up=up, down=down) -> float:
+            fac.cholesky_inplace(a)  # back to the factor of A, untimed
+            t0 = time.perf_counter()
+            fac.update_inplace(up)
+            fac.update_inplace(down, subtract=True)
+            return time.perf_counter() - t0
+
+        t_up = _best(update, repeat, budget_s=10.0)
+        g2 = np.where(sel, g + dg, g)
+        a2 = network.laplacian(net.throat_conns, g2, net.n_pores, net.outlets, _ground(engine))
+        ref = analyze(a2, mode="simplicial")
+        ref.cholesky_inplace(a2)
+        x_ref = ref(b)
+        err = float(np.max(np.abs(fac(b) - x_ref)) / np.max(np.abs(x_ref)))
+        row[f"cholmod_update_{label}_rank"] = up.shape[1] + down.shape[1]
+        row[f"cholmod_update_{label}_ms"] = 1e3 * t_up
+        row[f"cholmod_update_{label}_vs_refactor_max_rel"] = err
+    per_column = row["cholmod_update_k64_ms"] / row["cholmod_update_k64_rank"]
+    row["cholmod_update_all_over_refactor"] = (
+        row["cholmod_update_all_ms"] / row["cholmod_simplicial_refactor_ms"]
+    )
+    row["cholmod_update_breakeven_rank"] = row["cholmod_simplicial_refactor_ms"] / per_column
+    return row
+
+
+def _ground(engine) -> np.ndarray:
+    """The diagonal ground terms of :func:`engine_matrix` (inlet stabilizer included)."""
+    ground = engine._st.ground.copy()
+    ground[engine.network.inlet] += engine._fs[core.F_STAB]
+    return ground
+
+
+def sweep_counts(folder: Path) -> dict[str, dict[str, Any]]:
+    """Per case of a finished sweep folder: events, coupling steps, the flow engine's
+    numeric factorizations and the run's wall time (s), from runs/<id>/summary.json."""
+    counts = {}
+    for path in sorted((folder / "runs").glob("*/summary.json")):
+        s = json.loads(path.read_text())
+        counts[path.parent.name] = {
+            "events": s["events"],
+            "coupling_steps": s["coupling_steps"],
+            "factorizations": s["solver"]["flow_factorizations"],
+            "run_wall_s": s["wall_time_s"]["total"],
+            "breakthrough": s["breakthrough"],
+        }
+    return counts
