@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -48,42 +49,45 @@ def _solves(lp, li, lx, perm, iperm, b, work, out, k):  # pragma: no cover - com
         solve_into(lp, li, lx, perm, iperm, b, work, out)
 
 
-def our_solve(engine, b: np.ndarray, repeat: int) -> tuple[float, np.ndarray]:
-    """Seconds of one forward/backward solve with the engine's current factor, called
-    from compiled code as the engine calls it (best of ``repeat`` batches, per solve),
-    and the solution."""
+def our_solve(engine, b: np.ndarray) -> tuple[Callable[[], float], np.ndarray]:
+    """A timer of one forward/backward solve with the engine's current factor, called
+    from compiled code as the engine calls it (seconds per solve, a batch of 10), and
+    the solution."""
     f = engine._fac
     out, work = np.empty(b.size), np.empty(b.size)
     args = (f.lp, f.li, f.lx, f.perm, f.iperm, b, work, out)
     _solves(*args, 1)
-    batch = 10
-    best = float("inf")
-    for _ in range(repeat):
+
+    def timer(batch: int = 10) -> float:
         t0 = time.perf_counter()
         _solves(*args, batch)
-        best = min(best, (time.perf_counter() - t0) / batch)
-    return best, out.copy()
+        return (time.perf_counter() - t0) / batch
+
+    return timer, out.copy()
 
 
-def _best(fn, repeat: int, budget_s: float = 5.0) -> float:
-    """Best seconds of ``fn()`` (which returns its own timed span) over at most
-    ``repeat`` calls, stopping once ``budget_s`` is spent (at least one call)."""
-    best, spent = float("inf"), 0.0
-    for _ in range(repeat):
-        t = fn()
-        best, spent = min(best, t), spent + t
-        if spent > budget_s:
-            break
-    return best
+def timed(fn: Callable[[], Any]) -> Callable[[], float]:
+    """A timer of ``fn()``: seconds of one call."""
 
-
-def _timed(fn):
     def call() -> float:
         t0 = time.perf_counter()
         fn()
         return time.perf_counter() - t0
 
     return call
+
+
+def round_robin(timers: dict[str, Callable[[], float]], repeat: int) -> dict[str, float]:
+    """Best seconds of each timer over ``repeat`` rounds, the timers alternating within
+    a round (so load that comes and goes falls on all of them); two warm-up rounds."""
+    for _ in range(2):
+        for t in timers.values():
+            t()
+    best = dict.fromkeys(timers, float("inf"))
+    for _ in range(repeat):
+        for name, t in timers.items():
+            best[name] = min(best[name], t())
+    return best
 
 
 def _update_columns(net, dg: np.ndarray, mask: np.ndarray) -> sp.csc_matrix:
@@ -100,35 +104,44 @@ def _update_columns(net, dg: np.ndarray, mask: np.ndarray) -> sp.csc_matrix:
     )
 
 
-def cholmod_columns(
-    analyze, engine, b: np.ndarray, x_ours: np.ndarray, repeat: int, rel_change: float = 1e-5
-) -> dict[str, Any]:
-    """CHOLMOD on the engine's matrix A: numeric refactorization (simplicial,
-    supernodal; CHOLMOD's default ordering) and solve, in ms; the solutions checked
-    against ours; then the rank-k update + downdate that changes every nonzero throat
-    conductance by a random relative amount in ±``rel_change`` (k = those throats),
-    against refactorizing the changed matrix, and the same for 64 throats (the rank
-    at which an update would cost one refactorization follows from it)."""
-    net = engine.network
+def cholmod_timers(analyze, engine, b: np.ndarray, x_ours: np.ndarray):
+    """CHOLMOD factors (simplicial, supernodal; its default ordering) of the engine's
+    matrix A, timers of their numeric refactorization and solve, and their columns
+    (nnz of L, largest difference of the solution from ours relative to max |x|)."""
     a = engine_matrix(engine)
+    timers: dict[str, Callable[[], float]] = {}
     row: dict[str, Any] = {}
     scale = float(np.max(np.abs(x_ours)))
     for mode in ("simplicial", "supernodal"):
         fac = analyze(a, mode=mode)
         fac.cholesky_inplace(a)
-        t_fac = _best(_timed(lambda fac=fac: fac.cholesky_inplace(a)), repeat)
-        t_sol = _best(_timed(lambda fac=fac: fac(b)), repeat)
-        row[f"cholmod_{mode}_refactor_ms"] = 1e3 * t_fac
-        row[f"cholmod_{mode}_solve_ms"] = 1e3 * t_sol
+        timers[f"cholmod_{mode}_refactor"] = timed(lambda fac=fac: fac.cholesky_inplace(a))
+        timers[f"cholmod_{mode}_solve"] = timed(lambda fac=fac: fac(b))
         row[f"cholmod_{mode}_nnz_L"] = fac.L().nnz
         row[f"cholmod_{mode}_vs_ours_max_rel"] = float(np.max(np.abs(fac(b) - x_ours)) / scale)
-    # Rank-k update/downdate of a simplicial factor (CHOLMOD's updown needs one).
+    return timers, row
+
+
+def cholmod_update(
+    analyze, engine, b: np.ndarray, repeat: int, rel_change: float = 1e-5
+) -> dict[str, Any]:
+    """CHOLMOD's rank-k update + downdate of the simplicial factor of the engine's
+    matrix (its updown needs one) that changes every nonzero throat conductance by a
+    random relative amount in ±``rel_change`` (k = those throats), and the same for
+    the first 64 throats; each timed against refactorizing (ms, in alternation) and
+    checked against the factor of the changed matrix.  The rank at which an update
+    costs one refactorization follows from the 64-throat one."""
+    net = engine.network
+    a = engine_matrix(engine)
     g = engine._st.g_now.copy()
     rng = np.random.default_rng(0)
     dg = g * rel_change * (2.0 * rng.random(g.size) - 1.0)
     live = g != 0.0
     fac = analyze(a, mode="simplicial")
-    for label, sel in (("all", live), ("k64", live & (np.cumsum(live) <= 64))):
+    fac.cholesky_inplace(a)
+    t_ref = float("inf")
+    row: dict[str, Any] = {}
+    for label, sel in (("k64", live & (np.cumsum(live) <= 64)), ("all", live)):
         up = _update_columns(net, dg, sel & (dg > 0))
         down = _update_columns(net, dg, sel & (dg < 0))
 
@@ -139,7 +152,13 @@ def cholmod_columns(
             fac.update_inplace(down, subtract=True)
             return time.perf_counter() - t0
 
-        t_up = _best(update, repeat, budget_s=10.0)
+        t_up = float("inf")
+        for k in range(repeat):  # alternating with a refactorization
+            t_ref = min(t_ref, timed(lambda: fac.cholesky_inplace(a))())
+            t_up = min(t_up, update())
+            if k >= 1 and t_up > 2.0:  # the rank-79 600 update at n = 200: best of 2
+                break
+        update()
         g2 = np.where(sel, g + dg, g)
         a2 = network.laplacian(net.throat_conns, g2, net.n_pores, net.outlets, _ground(engine))
         ref = analyze(a2, mode="simplicial")
@@ -149,11 +168,10 @@ def cholmod_columns(
         row[f"cholmod_update_{label}_rank"] = up.shape[1] + down.shape[1]
         row[f"cholmod_update_{label}_ms"] = 1e3 * t_up
         row[f"cholmod_update_{label}_vs_refactor_max_rel"] = err
+    row["cholmod_update_refactor_ms"] = 1e3 * t_ref
+    row["cholmod_update_all_over_refactor"] = row["cholmod_update_all_ms"] / (1e3 * t_ref)
     per_column = row["cholmod_update_k64_ms"] / row["cholmod_update_k64_rank"]
-    row["cholmod_update_all_over_refactor"] = (
-        row["cholmod_update_all_ms"] / row["cholmod_simplicial_refactor_ms"]
-    )
-    row["cholmod_update_breakeven_rank"] = row["cholmod_simplicial_refactor_ms"] / per_column
+    row["cholmod_update_breakeven_rank"] = 1e3 * t_ref / per_column
     return row
 
 
@@ -166,7 +184,8 @@ def _ground(engine) -> np.ndarray:
 
 def sweep_counts(folder: Path) -> dict[str, dict[str, Any]]:
     """Per case of a finished sweep folder: events, coupling steps, the flow engine's
-    numeric factorizations and the run's wall time (s), from runs/<id>/summary.json."""
+    numeric factorizations, and the run's wall, flow and mechanics times (s), from
+    runs/<id>/summary.json."""
     counts = {}
     for path in sorted((folder / "runs").glob("*/summary.json")):
         s = json.loads(path.read_text())
@@ -175,6 +194,8 @@ def sweep_counts(folder: Path) -> dict[str, dict[str, Any]]:
             "coupling_steps": s["coupling_steps"],
             "factorizations": s["solver"]["flow_factorizations"],
             "run_wall_s": s["wall_time_s"]["total"],
+            "run_flow_s": s["wall_time_s"]["flow"],
+            "run_mechanics_s": s["wall_time_s"]["mechanics"],
             "breakthrough": s["breakthrough"],
         }
     return counts

@@ -39,8 +39,17 @@ import time
 from pathlib import Path
 
 import numpy as np
-from _common import best_of, write_rows
-from _floor_common import cholmod, cholmod_columns, engine_matrix, our_solve, sweep_counts
+from _common import write_rows
+from _floor_common import (
+    cholmod,
+    cholmod_timers,
+    cholmod_update,
+    engine_matrix,
+    our_solve,
+    round_robin,
+    sweep_counts,
+    timed,
+)
 from bench_run import superlu_unit
 
 from hmpnm import network
@@ -63,55 +72,58 @@ def _rhs(net) -> np.ndarray:
     return b
 
 
-def timed_engine(case, repeat: int):
-    """The case's flow engine, its refactorization and solve seconds, the rhs and x."""
+def timed_engine(case, repeat: int, extra=None):
+    """The case's flow engine, the rhs, our solution and the residual of the rebuilt
+    matrix, and the best seconds of our refactorization and solve and of the timers
+    ``extra(engine, b, x)`` returns (with its columns), all in alternation."""
     net = network.from_case(case)
     engine = make_engine(case, net)
-    t_factor, _ = best_of(engine._refactor, repeat=repeat, warmup=2)
     b = _rhs(net)
-    t_solve, x = our_solve(engine, b, repeat)
+    solve, x = our_solve(engine, b)
     a = engine_matrix(engine)
     resid = float(np.linalg.norm(a @ x - b) / np.linalg.norm(b))
     if resid > 1e-10:  # the rebuilt matrix is not the one the engine factorized
         raise RuntimeError(f"engine_matrix residual {resid:.1e} > 1e-10")
-    return engine, t_factor, t_solve, b, x, resid
+    timers, cols = extra(engine, b, x) if extra else ({}, {})
+    best = round_robin({"refactor": timed(engine._refactor), "solve": solve, **timers}, repeat)
+    return engine, best, cols, b, resid
 
 
 def factor_part(a: argparse.Namespace) -> None:
     analyze = cholmod()
+    extra = (lambda e, b, x: cholmod_timers(analyze, e, b, x)) if analyze else None
     rows = []
     for n in a.sizes:
         case = paper("S17").replace(**{"network.n": n})
-        engine, t_factor, t_solve, b, x, resid = timed_engine(case, a.repeat)
+        engine, best, cols, b, resid = timed_engine(case, a.repeat, extra)
         net = engine.network
         unit = superlu_unit(case)
         events = MEASURED_EVENTS.get(n, round(0.68 * n * n))
-        floor = events * t_factor
+        floor = events * best["refactor"]
         r = {
             "case": "S17",
             "n": n,
             "pores": net.n_pores,
             "throats": net.n_throats,
-            "refactor_ms": 1e3 * t_factor,
-            "solve_ms": 1e3 * t_solve,
+            "refactor_ms": 1e3 * best["refactor"],
+            "solve_ms": 1e3 * best["solve"],
             "nnz_L": int(engine._fac.li.size),
             "engine_matrix_residual": resid,
             "superlu_unit_ms": 1e3 * unit,
             "events": events,
             "events_measured": n in MEASURED_EVENTS,
             "floor_s": floor,
-            "solve_floor_s": events * t_solve,
+            "solve_floor_s": events * best["solve"],
             "goal_s": GOALS_S.get(n, ""),
             "floor_over_goal": floor / GOALS_S[n] if n in GOALS_S else "",
         }
         if analyze is not None:
-            r.update(cholmod_columns(analyze, engine, b, x, a.repeat))
-            r["cholmod_floor_s"] = (
-                events
-                * min(r["cholmod_simplicial_refactor_ms"], r["cholmod_supernodal_refactor_ms"])
-                / 1e3
-            )
-            r["cholmod_solve_floor_s"] = events * r["cholmod_simplicial_solve_ms"] / 1e3
+            r.update({f"{k}_ms": 1e3 * v for k, v in best.items() if k.startswith("cholmod")})
+            r.update(cols)
+            r.update(cholmod_update(analyze, engine, b, a.repeat))
+            fastest = min(best["cholmod_simplicial_refactor"], best["cholmod_supernodal_refactor"])
+            r["cholmod_floor_s"] = events * fastest
+            r["cholmod_solve_floor_s"] = events * best["cholmod_simplicial_solve"]
         r["load_average_1min"] = os.getloadavg()[0]
         r["measured_at"] = time.strftime("%Y-%m-%d %H:%M")
         rows.append(r)
@@ -138,10 +150,10 @@ def reproduce_part(a: argparse.Namespace) -> None:
     cases = [paper(i) for i in (a.cases or paper_ids())]
     scratch = a.sweep_dir or Path(tempfile.mkdtemp(prefix="bench_reproduce_floor_"))
     studies = (("spring", {}), ("contact", {"backend": "contact", "coupling_every": BESIDE_EVERY}))
-    timed = {}
+    per_case = {}
     for c in cases:  # one refactorization and solve at each case's network (n = 50)
-        _, t_factor, t_solve, *_ = timed_engine(c, a.repeat)
-        timed[c.case_id] = (t_factor, t_solve)
+        best = timed_engine(c, a.repeat)[1]
+        per_case[c.case_id] = (best["refactor"], best["solve"])
     rows = []
     for study, opts in studies:
         load0 = os.getloadavg()[0]
@@ -152,7 +164,7 @@ def reproduce_part(a: argparse.Namespace) -> None:
         part = []
         for c in cases:
             k = counts[c.case_id]
-            t_factor, t_solve = timed[c.case_id]
+            t_factor, t_solve = per_case[c.case_id]
             part.append({
                 "study": study, "case": c.case_id, "n": c.network.n,
                 "coupling_every": opts.get("coupling_every", 1), **k,
@@ -162,8 +174,8 @@ def reproduce_part(a: argparse.Namespace) -> None:
             })  # fmt: skip
         total = {
             key: sum(r[key] for r in part)
-            for key in ("events", "coupling_steps", "factorizations", "run_wall_s",
-                        "refactor_floor_s", "solve_floor_s")
+            for key in ("events", "coupling_steps", "factorizations", "run_wall_s", "run_flow_s",
+                        "run_mechanics_s", "refactor_floor_s", "solve_floor_s")
         }  # fmt: skip
         floor = max(total["refactor_floor_s"] / a.workers, max(r["refactor_floor_s"] for r in part))
         part.append({
