@@ -66,13 +66,14 @@ def our_solve(engine, b: np.ndarray) -> tuple[Callable[[], float], np.ndarray]:
     return timer, out.copy()
 
 
-def timed(fn: Callable[[], Any]) -> Callable[[], float]:
-    """A timer of ``fn()``: seconds of one call."""
+def timed(fn: Callable[[], Any], batch: int = 1) -> Callable[[], float]:
+    """A timer of ``fn()``: seconds per call of ``batch`` calls in a row."""
 
     def call() -> float:
         t0 = time.perf_counter()
-        fn()
-        return time.perf_counter() - t0
+        for _ in range(batch):
+            fn()
+        return (time.perf_counter() - t0) / batch
 
     return call
 
@@ -116,7 +117,8 @@ def cholmod_timers(analyze, engine, b: np.ndarray, x_ours: np.ndarray):
         fac = analyze(a, mode=mode)
         fac.cholesky_inplace(a)
         timers[f"cholmod_{mode}_refactor"] = timed(lambda fac=fac: fac.cholesky_inplace(a))
-        timers[f"cholmod_{mode}_solve"] = timed(lambda fac=fac: fac(b))
+        # in batches of 10 as ours (a lone call after other work can take 2x as long)
+        timers[f"cholmod_{mode}_solve"] = timed(lambda fac=fac: fac(b), batch=10)
         row[f"cholmod_{mode}_nnz_L"] = fac.L().nnz
         row[f"cholmod_{mode}_vs_ours_max_rel"] = float(np.max(np.abs(fac(b) - x_ours)) / scale)
     return timers, row

@@ -11,7 +11,9 @@ of the network's Laplacian (the unit of bench_run.py); if scikit-sparse imports,
 CHOLMOD's numeric refactorization (simplicial, supernodal) and solve of the same
 matrix, and its rank-k update + downdate changing every throat conductance by a
 random relative ±1e-5 (k = the throats) against refactorizing.  Events of a coupled
-S17 run at that size: bench_growth's measured counts where given, else 0.68 n².
+S17 run at that size: bench_growth's measured counts where given (n ≤ 100), else the
+events of the case's flow alone (rigid backend, run here: 455 / 1790 / 7001 at
+n = 25 / 50 / 100, within 1 % of the coupled counts).
 ``floor_s`` = events × our refactorization; ``solve_floor_s`` = events × one solve
 (the floor even with no refactorization at all).  Goals (issue 14): n = 50 every
 event ≤ 1.0 s, n = 200 ≤ 60 s.  All times best of ``--repeat`` (the CHOLMOD
@@ -52,6 +54,7 @@ from _floor_common import (
 )
 from bench_run import superlu_unit
 
+import hmpnm
 from hmpnm import network
 from hmpnm.case import paper, paper_ids
 from hmpnm.jobs.run import make_engine
@@ -98,7 +101,10 @@ def factor_part(a: argparse.Namespace) -> None:
         engine, best, cols, b, resid = timed_engine(case, a.repeat, extra)
         net = engine.network
         unit = superlu_unit(case)
-        events = MEASURED_EVENTS.get(n, round(0.68 * n * n))
+        t0 = time.perf_counter()
+        rigid = hmpnm.run(case, backend="rigid").summary  # flow alone: its events
+        rigid_s = time.perf_counter() - t0
+        events = MEASURED_EVENTS.get(n, rigid["events"])
         floor = events * best["refactor"]
         r = {
             "case": "S17",
@@ -111,7 +117,10 @@ def factor_part(a: argparse.Namespace) -> None:
             "engine_matrix_residual": resid,
             "superlu_unit_ms": 1e3 * unit,
             "events": events,
-            "events_measured": n in MEASURED_EVENTS,
+            "events_source": "spring run (bench_growth)" if n in MEASURED_EVENTS else "rigid run",
+            "rigid_events": rigid["events"],
+            "rigid_factorizations": rigid["solver"]["flow_factorizations"],
+            "rigid_wall_s": rigid_s,  # one run
             "floor_s": floor,
             "solve_floor_s": events * best["solve"],
             "goal_s": GOALS_S.get(n, ""),
@@ -123,6 +132,9 @@ def factor_part(a: argparse.Namespace) -> None:
             r.update(cholmod_update(analyze, engine, b, a.repeat))
             fastest = min(best["cholmod_simplicial_refactor"], best["cholmod_supernodal_refactor"])
             r["cholmod_floor_s"] = events * fastest
+            for k in ("simplicial_refactor", "supernodal_refactor", "simplicial_solve"):
+                ours = best["refactor" if k.endswith("refactor") else "solve"]
+                r[f"cholmod_{k}_over_ours"] = best[f"cholmod_{k}"] / ours
             r["cholmod_solve_floor_s"] = events * best["cholmod_simplicial_solve"]
         r["load_average_1min"] = os.getloadavg()[0]
         r["measured_at"] = time.strftime("%Y-%m-%d %H:%M")
