@@ -164,8 +164,8 @@ def reproduce_part(a: argparse.Namespace) -> None:
     studies = (("spring", {}), ("contact", {"backend": "contact", "coupling_every": BESIDE_EVERY}))
     per_case = {}
     for c in cases:  # one refactorization and solve at each case's network (n = 50)
-        best = timed_engine(c, a.repeat)[1]
-        per_case[c.case_id] = (best["refactor"], best["solve"])
+        engine, best, *_ = timed_engine(c, a.repeat)
+        per_case[c.case_id] = (best["refactor"], best["solve"], int(engine._fac.li.size))
     rows = []
     for study, opts in studies:
         load0 = os.getloadavg()[0]
@@ -176,11 +176,11 @@ def reproduce_part(a: argparse.Namespace) -> None:
         part = []
         for c in cases:
             k = counts[c.case_id]
-            t_factor, t_solve = per_case[c.case_id]
+            t_factor, t_solve, nnz = per_case[c.case_id]
             part.append({
                 "study": study, "case": c.case_id, "n": c.network.n,
                 "coupling_every": opts.get("coupling_every", 1), **k,
-                "refactor_ms": 1e3 * t_factor, "solve_ms": 1e3 * t_solve,
+                "nnz_L": nnz, "refactor_ms": 1e3 * t_factor, "solve_ms": 1e3 * t_solve,
                 "refactor_floor_s": k["factorizations"] * t_factor,
                 "solve_floor_s": k["events"] * t_solve,
             })  # fmt: skip
