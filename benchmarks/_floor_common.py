@@ -59,6 +59,7 @@ def our_solve(engine, b: np.ndarray) -> tuple[Callable[[], float], np.ndarray]:
     _solves(*args, 1)
 
     def timer(batch: int = 10) -> float:
+        _solves(*args, 1)
         t0 = time.perf_counter()
         _solves(*args, batch)
         return (time.perf_counter() - t0) / batch
@@ -67,9 +68,11 @@ def our_solve(engine, b: np.ndarray) -> tuple[Callable[[], float], np.ndarray]:
 
 
 def timed(fn: Callable[[], Any], batch: int = 1) -> Callable[[], float]:
-    """A timer of ``fn()``: seconds per call of ``batch`` calls in a row."""
+    """A timer of ``fn()``: one untimed call (the caches warm), then seconds per call
+    of ``batch`` calls in a row."""
 
     def call() -> float:
+        fn()
         t0 = time.perf_counter()
         for _ in range(batch):
             fn()
@@ -80,7 +83,8 @@ def timed(fn: Callable[[], Any], batch: int = 1) -> Callable[[], float]:
 
 def round_robin(timers: dict[str, Callable[[], float]], repeat: int) -> dict[str, float]:
     """Best seconds of each timer over ``repeat`` rounds, the timers alternating within
-    a round (so load that comes and goes falls on all of them); two warm-up rounds."""
+    a round (so load that comes and goes falls on all of them; each timer warms its
+    own caches first, so the times are warm ones); two warm-up rounds."""
     for _ in range(2):
         for t in timers.values():
             t()
@@ -117,7 +121,7 @@ def cholmod_timers(analyze, engine, b: np.ndarray, x_ours: np.ndarray):
         fac = analyze(a, mode=mode)
         fac.cholesky_inplace(a)
         timers[f"cholmod_{mode}_refactor"] = timed(lambda fac=fac: fac.cholesky_inplace(a))
-        # in batches of 10 as ours (a lone call after other work can take 2x as long)
+        # in batches of 10 as ours
         timers[f"cholmod_{mode}_solve"] = timed(lambda fac=fac: fac(b), batch=10)
         row[f"cholmod_{mode}_nnz_L"] = fac.L().nnz
         row[f"cholmod_{mode}_vs_ours_max_rel"] = float(np.max(np.abs(fac(b) - x_ours)) / scale)
