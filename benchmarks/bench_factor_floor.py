@@ -16,8 +16,9 @@ events of the case's flow alone (rigid backend, run here: 455 / 1790 / 7001 at
 n = 25 / 50 / 100, within 1 % of the coupled counts).
 ``floor_s`` = events × our refactorization; ``solve_floor_s`` = events × one solve
 (the floor even with no refactorization at all).  Goals (issue 14): n = 50 every
-event ≤ 1.0 s, n = 200 ≤ 60 s.  All times best of ``--repeat`` (the CHOLMOD
-update: until 10 s are spent), warm.
+event ≤ 1.0 s, n = 200 ≤ 60 s.  All times best of ``--repeat``, warm, ours and
+CHOLMOD's in alternation (the CHOLMOD update alternating with a refactorization;
+best of 2 once one takes over 2 s).
 
 Part ``reproduce``: the spring study of ``hmpnm reproduce`` (S1–S50, n = 50, every
 event) and the contact runs beside it (every 25 events), each run as a sweep with
@@ -29,6 +30,7 @@ the floor of that sweep from refactorizations alone; goal: reproduce ≤ 30 s.
 
     python benchmarks/bench_factor_floor.py [--parts factor reproduce]
         [--sizes 25 50 100 200] [--repeat 20] [--workers 2] [--out PATH]
+    (committed: --parts factor reproduce --repeat 30)
         [--out-reproduce PATH] [--sweep-dir DIR] [--cases S1 S2 ...]
 """
 
