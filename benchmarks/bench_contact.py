@@ -328,6 +328,7 @@ def cost(rows) -> None:
                 "flow_s": s["wall_time_s"]["flow"],
                 "mech_s": s["wall_time_s"]["mechanics"],
                 "mech_iterations": s["solver"]["mechanics_iterations"],
+                **({"dem_tol": DEFAULT_TOL} if label == "liggghts" else {}),
             }
         )
         _print_row(rows[-1])
