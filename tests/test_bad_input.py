@@ -185,10 +185,11 @@ def test_cli_bad_input_exits_2_with_one_line(tmp_path, cli, argv, needle):
     assert not (tmp_path / "x.png").exists()
 
 
-@pytest.mark.parametrize("name", ["rigid", "spring", "contact", "yade", "liggghts"])
+@pytest.mark.parametrize("name", ["spring", "contact", "yade", "liggghts"])
 def test_backend_refuses_an_option_it_does_not_read_naming_it(name):
     """A misspelt backend option (``precision`` for contact's ``newton_precision``)
-    is one line naming it and the allowed ones, not silently ignored."""
+    is one line naming it and the allowed ones, not silently ignored.  (``rigid``
+    solves nothing and takes any: a sweep's options for the other backends pass it.)"""
     from hmpnm.backends import get
     from hmpnm.errors import BackendError
 

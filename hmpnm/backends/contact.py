@@ -72,7 +72,8 @@ class ContactBackend(ContactSolver, Backend):
     also gives the stability verdict, or "full") and ``newton_precision``
     ("double", default, or "single") of the factor Newton reuses, ``sticky_full``
     (once a slow refresh needed the full tangent, the next slow one goes to it at
-    once; default True), ``pivot_tol`` (a
+    once; default True), ``factorization`` ("cholmod", CHOLMOD's LDLᵀ of a positive
+    definite tangent, the default where scikit-sparse is installed, or "superlu"), ``pivot_tol`` (a
     pivot below this fraction of the largest counts as non-positive, default 1e-10),
     ``relax_steps``, ``relax_move``, ``relax_below`` (the relaxation fallback: at most
     400 pseudo-time steps, stopped when a grain has moved 3 radii, tried once Newton
@@ -86,13 +87,10 @@ class ContactBackend(ContactSolver, Backend):
     # from every event at a tenth of the cost (docs/data/bench_contact.csv, "cost").
     default_coupling_every = 25
     option_names = frozenset(
-        {
-            "tol", "max_newton", "max_halvings", "refresh_every", "slow", "stale_changes",
-            "sticky_full", "relax_steps", "relax_move", "relax_min_c", "relax_below",
-            "newton_tangent", "newton_precision", "pivot_tol", "factorization", "skin",
-            "max_set_change",
-        }
-    )  # fmt: skip
+        "tol max_newton max_halvings refresh_every slow stale_changes sticky_full relax_steps "
+        "relax_move relax_min_c relax_below newton_tangent newton_precision pivot_tol "
+        "factorization skin max_set_change".split()
+    )
 
     def build(self, spec: PackSpec) -> None:
         self.spec = spec
