@@ -305,7 +305,7 @@ def cost(rows) -> None:
         paths.append(("contact", {"factorization": "cholmod"}))
     else:
         print("scikit-sparse is not installed: 'contact' is the SuperLU path")
-        paths[-1] = ("contact", CONTACT_SUPERLU)
+        paths.append(("contact", CONTACT_SUPERLU))
     runs = []
     for every in (1, EVERY):
         for label, options in paths:

@@ -4,8 +4,9 @@
 cd "$(dirname "$0")/.."
 . scripts/pyenv.sh
 # The DEM engines: YADE's module (run by Debian's /usr/bin/python3) and LIGGGHTS;
-# SuiteSparse for scikit-sparse's CHOLMOD (the contact backend's factorizations).
-apt_install python3-yade liggghts libliggghts3 libsuitesparse-dev
+# SuiteSparse, a C compiler and Python's headers to build scikit-sparse's CHOLMOD
+# (the contact backend's factorizations; it has no wheel for this platform).
+apt_install python3-yade liggghts libliggghts3 libsuitesparse-dev gcc python3-dev
 "$PY" -m pip install -q -e ".[test,dask,bench,cholmod]"
 "$PY" -m ruff check .
 "$PY" -m ruff format --check .

@@ -185,11 +185,10 @@ def test_cli_bad_input_exits_2_with_one_line(tmp_path, cli, argv, needle):
     assert not (tmp_path / "x.png").exists()
 
 
-@pytest.mark.parametrize("name", ["spring", "contact", "yade", "liggghts"])
+@pytest.mark.parametrize("name", ["rigid", "spring", "contact", "yade", "liggghts"])
 def test_backend_refuses_an_option_it_does_not_read_naming_it(name):
     """A misspelt backend option (``precision`` for contact's ``newton_precision``)
-    is one line naming it and the allowed ones, not silently ignored.  (``rigid``
-    solves nothing and takes any: a sweep's options for the other backends pass it.)"""
+    is one line naming it and the allowed ones, not silently ignored."""
     from hmpnm.backends import get
     from hmpnm.errors import BackendError
 
@@ -201,3 +200,19 @@ def test_backend_refuses_an_option_it_does_not_read_naming_it(name):
     for known in sorted(cls.option_names):
         assert known in msg
     cls(**{k: v for k, v in [("tol", 1e-6)] if k in cls.option_names}).close()
+
+
+def test_run_options_go_to_the_backend_that_reads_them_and_a_misspelt_one_is_refused():
+    """A run's, sweep's or comparison's backend options may be meant for several
+    backends: each gets its share; an option no backend declares is one line."""
+    from hmpnm.backends import get, options_for
+    from hmpnm.errors import BackendError
+
+    opts = {"tol": 1e-8, "factorization": "superlu"}
+    assert options_for(get("spring"), opts) == {"tol": 1e-8}
+    assert options_for(get("contact"), opts) == opts
+    assert options_for(get("rigid"), opts) == {}
+    with pytest.raises(BackendError) as info:
+        options_for(get("spring"), {"precision": "single"})
+    msg = str(info.value)
+    assert "unknown option 'precision': no backend reads it" in msg and "\n" not in msg

@@ -77,6 +77,7 @@ def test_cholmod_ldl_solves_the_tangent_as_superlu_to_1e_12():
                 sym = ((k + k.T) * 0.5).tocsc()
                 b = np.random.default_rng(0).normal(size=len(dofs))
                 be._factor(be._x, be._phi, be._refs())
+                assert isinstance(be._lu, LdlFactor)  # and not SuperLU against itself
                 x_chol = be._lu.solve(b)
                 x_lu = spla.splu(sym).solve(b)
                 assert np.abs(x_chol - x_lu).max() <= 1e-12 * np.abs(x_lu).max()
@@ -85,11 +86,76 @@ def test_cholmod_ldl_solves_the_tangent_as_superlu_to_1e_12():
     assert np.abs(xs["cholmod"] - xs["superlu"]).max() <= 1e-5 * u_max
 
 
-def test_unknown_factorization_is_refused():
+@pytest.mark.requires_cholmod
+def test_cholmod_ldl_declines_indefinite_and_singular_and_keeps_its_factors():
+    """SymmetricFactorizer: None for an indefinite and for a singular matrix (SuperLU
+    then judges); a factor handed out earlier is unchanged by a later refactorization
+    of the same pattern; a new pattern gets a new analysis (solves exact to 1e-12)."""
+    import scipy.sparse as sp
+
+    from hmpnm.backends._cholmod import SymmetricFactorizer
+
+    f = SymmetricFactorizer()
+    lap = sp.diags([-1.0, 2.0, -1.0], [-1, 0, 1], shape=(6, 6), format="csc")
+    assert f.factor((lap - 0.5 * sp.identity(6)).tocsc(), 1e-10) is None  # eigenvalue < 0
+    singular = lap.tolil()
+    singular[0, 0] = 1.0
+    singular[5, 5] = 1.0  # the free-free Laplacian: constant vectors in its null space
+    assert f.factor(singular.tocsc(), 1e-10) is None
+    b = np.arange(1.0, 7.0)
+    first = f.factor(lap, 1e-10)
+    x_first = first.solve(b)
+    second = f.factor((2.0 * lap).tocsc(), 1e-10)
+    assert np.allclose(first.solve(b), x_first, rtol=1e-12, atol=0)
+    assert np.allclose(second.solve(b), 0.5 * x_first, rtol=1e-12, atol=0)
+    big = sp.diags([-1.0, 2.0, -1.0], [-1, 0, 1], shape=(9, 9), format="csc")
+    x_big = f.factor(big, 1e-10).solve(np.ones(9))
+    assert np.allclose(big @ x_big, np.ones(9), rtol=1e-12, atol=0)
+
+
+def test_factorization_not_one_of_two_is_one_line_naming_both():
     _net, spec = scene(6)
     with get("contact")(factorization="lapack") as be:
-        with pytest.raises(BackendError, match="factorization"):
+        with pytest.raises(BackendError) as info:
             be.build(spec)
+    msg = str(info.value)
+    assert "factorization = 'lapack'" in msg and "'cholmod' | 'superlu'" in msg
+    assert "\n" not in msg
+
+
+def test_cholmod_asked_without_scikit_sparse_is_one_line_naming_the_install(monkeypatch):
+    from hmpnm.backends import _cholmod
+
+    monkeypatch.setattr(_cholmod, "available", lambda: False)
+    _net, spec = scene(6)
+    with get("contact")(factorization="cholmod") as be:
+        with pytest.raises(BackendError) as info:
+            be.build(spec)
+    msg = str(info.value)
+    assert "scikit-sparse" in msg and "hmpnm[cholmod]" in msg and "\n" not in msg
+    with get("contact")() as be:  # the default falls back to SuperLU
+        be.build(spec)
+        assert be.factorization == "superlu"
+
+
+def test_single_precision_newton_keeps_a_float32_superlu_factor():
+    """newton_precision = "single" is honoured whatever the default factorization:
+    the factor Newton reuses is single precision (SuperLU's; CHOLMOD's is double)."""
+    net, spec = scene(12)
+    with get("contact")(newton_precision="single") as be:
+        be.build(spec)
+        be.apply_forces(inlet_load(net, spec, 0.2))
+        assert be.solve().converged
+        be._factor(be._x, be._phi, be._refs())
+        assert be._lu_dtype == np.float32
+
+
+def test_summary_names_the_factorization_contact_used():
+    from hmpnm.backends import _cholmod
+
+    r = hmpnm.run(paper("S17").replace(**{"network.n": 8}), backend="contact")
+    expected = "cholmod" if _cholmod.available() else "superlu"
+    assert r.summary["solver"]["mechanics_factorization"] == expected
 
 
 def _force_balance(be, spec, f):

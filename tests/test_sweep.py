@@ -129,10 +129,27 @@ def test_failed_case_is_recorded_and_the_sweep_goes_on(tmp_path):
         backend_options={"tol": 0.0},
     )
     assert retry.ran == 1 and retry.failed == 1  # only the failure runs again
-    # other backend options are other inputs: both run again, and now converge
+    # other backend options are other inputs of the backend that reads them: the
+    # spring case runs again and now converges; rigid reads no option, its row stands
     fixed = sweep([ok, bad], tmp_path / "s", executor="serial", save_runs=False)
-    assert fixed.ran == 2 and fixed.failed == 0
+    assert fixed.ran == 1 and fixed.skipped == 1 and fixed.failed == 0
     assert fixed.table.loc["bad", "status"] == "ok"
+
+
+def test_row_hash_covers_contacts_factorization_default(monkeypatch):
+    """A contact row's input hash names the factorization this install defaults to
+    (CHOLMOD or SuperLU change results at tolerance level, S48 more): the same case
+    hashes differently when the default changes, and the same as when asked for."""
+    from hmpnm.backends import _cholmod
+    from hmpnm.jobs.rows import row_hash
+
+    case = paper("S17").replace(**{"network.n": 8, "run.backend": "contact"})
+    monkeypatch.setattr(_cholmod, "available", lambda: True)
+    with_cholmod = row_hash(case, {})
+    assert with_cholmod == row_hash(case, {"backend_options": {"factorization": "cholmod"}})
+    monkeypatch.setattr(_cholmod, "available", lambda: False)
+    assert row_hash(case, {}) != with_cholmod
+    assert row_hash(case, {}) == row_hash(case, {"backend_options": {"factorization": "superlu"}})
 
 
 def test_changed_inputs_are_run_again(tmp_path):

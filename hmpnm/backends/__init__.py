@@ -7,6 +7,10 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from typing import Any
+
+from ..errors import BackendError
 from ..registry import ENTRY_POINT_GROUP, load_backend, register
 from ..registry import backend_names as names
 from .base import Backend, PackSpec, SolveInfo
@@ -22,6 +26,25 @@ def available() -> list[str]:
     return [n for n in names() if get(n).available()]
 
 
+def options_for(cls: type[Backend], options: Mapping[str, Any] | None) -> dict[str, Any]:
+    """The share of ``options`` (meant for a run, a sweep or a comparison that may
+    use several backends) that ``cls`` reads.  An option that no registered backend
+    declares is refused in one line (a misspelt name is never dropped silently)."""
+    options = dict(options or {})
+    if cls.option_names is None:  # a backend that does not say takes all
+        return options
+    declared: set[str] = set()
+    for n in names():
+        declared |= get(n).option_names or set()
+    unknown = sorted(set(options) - declared)
+    if unknown:
+        raise BackendError(
+            f"backend_options: unknown option {', '.join(map(repr, unknown))}: no backend "
+            f"reads it ({cls.name} reads {', '.join(sorted(cls.option_names)) or 'none'})"
+        )
+    return {k: v for k, v in options.items() if k in cls.option_names}
+
+
 __all__ = [
     "ENTRY_POINT_GROUP",
     "Backend",
@@ -30,5 +53,6 @@ __all__ = [
     "available",
     "get",
     "names",
+    "options_for",
     "register",
 ]

@@ -3,12 +3,14 @@ tangent's symmetric part: the factorization Newton reuses where the pack is
 positive definite.  Optional: without scikit-sparse the contact backend factorizes
 with SciPy's SuperLU, as it did before (``factorization = "superlu"``).
 
-Measured on S17 at n = 50 (7 399 free DOFs, benchmarks/bench_contact.py part
-``cost``): one solve 0.34 ms against SuperLU's 0.74 ms, a factorization ~13 ms
-against 20–35 ms."""
+On S17 at n = 50 (7 399 free DOFs) a run coupled at every event takes 1.48× less
+mechanics time than with SuperLU (benchmarks/bench_contact.py part ``cost``);
+ad-hoc timings of recorded tangents: one solve 0.34 ms against SuperLU's 0.74 ms,
+a factorization ~13 ms against 19–35 ms."""
 
 from __future__ import annotations
 
+import functools
 import importlib.util
 
 import numpy as np
@@ -16,9 +18,17 @@ import scipy.sparse as sp
 from numpy.typing import NDArray
 
 
+@functools.cache
 def available() -> bool:
-    """Whether scikit-sparse's CHOLMOD can be imported (nothing is imported here)."""
-    return importlib.util.find_spec("sksparse") is not None
+    """Whether scikit-sparse's CHOLMOD imports here (tried once, on first call: a
+    build whose libcholmod went missing counts as absent)."""
+    if importlib.util.find_spec("sksparse") is None:
+        return False
+    try:
+        import sksparse.cholmod  # noqa: F401
+    except (ImportError, OSError):
+        return False
+    return True
 
 
 class LdlFactor:

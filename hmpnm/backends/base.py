@@ -114,6 +114,17 @@ class Backend(abc.ABC):
         self.options = options
         self.spec: PackSpec | None = None
 
+    def solver_settings(self) -> dict[str, Any]:
+        """Settings the backend chose itself that change its results (summary.json's
+        ``solver``); none by default."""
+        return {}
+
+    @classmethod
+    def resolved_options(cls, options: dict[str, Any]) -> dict[str, Any]:
+        """``options`` with the result-changing defaults this install decides filled
+        in (a sweep row's input hash covers them)."""
+        return dict(options)
+
     @classmethod
     def available(cls) -> bool:
         """True if this backend's engine is installed here."""

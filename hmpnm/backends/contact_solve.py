@@ -5,16 +5,29 @@ relaxation that takes over where Newton stalls.  A mixin of
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from . import _cholmod
 from ._cholmod import LdlFactor
 from .contact_law import SLIDE
 
 
 class ContactSolver:
     """Tangent assembly, factorization and relaxation of :class:`ContactBackend`."""
+
+    def solver_settings(self) -> dict[str, Any]:
+        """The factorization Newton used (it changes results at tolerance level)."""
+        return {"mechanics_factorization": self.factorization}
+
+    @classmethod
+    def resolved_options(cls, options: dict[str, Any]) -> dict[str, Any]:
+        """``options`` with this install's default factorization filled in."""
+        default = "cholmod" if _cholmod.available() else "superlu"
+        return {"factorization": default, **options}
 
     def _assemble(self, x, phi, refs, elastic: bool = False, all_free: bool = False, dofs=None):
         """The free DOFs' tangent K = −∂f/∂q at (x, phi) as CSC, with the DOFs it
@@ -53,7 +66,12 @@ class ContactSolver:
         sliding = bool(np.any(st["status"] == SLIDE))
         k = None  # the actual tangent, assembled only where it is needed
         sym = ((ke + ke.T) * 0.5).tocsc()
-        if self.factorization == "cholmod" and not full and self.tangent == "sym":
+        if (
+            self.factorization == "cholmod"
+            and not full
+            and self.tangent == "sym"
+            and self.precision == "double"
+        ):
             chol = self._cholmod.factor(sym, self.pivot_tol)
             if chol is not None:  # positive definite: the factor Newton reuses
                 self._keep_factor(chol, dofs, full, st, n_neg=0)

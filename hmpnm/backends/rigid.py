@@ -11,6 +11,7 @@ class RigidBackend(Backend):
     """The least model: fluid forces act on nothing, throats keep their radii."""
 
     name = "rigid"
+    option_names: frozenset[str] = frozenset()
     deformable = False
 
     def build(self, spec: PackSpec) -> None:

@@ -14,6 +14,9 @@ from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
+from ..backends import get as get_backend
+from ..backends import names as backend_names
+from ..backends import options_for
 from ..case import Case
 from ..errors import CaseError
 from ..io.atomic import write_text
@@ -96,8 +99,16 @@ def result_options(run_options: Mapping[str, Any]) -> dict[str, Any]:
 
 def row_hash(case: Case, run_options: Mapping[str, Any]) -> str:
     """The input hash of a sweep row: ``case`` (with its [run] overrides applied) and
-    the options beside it that change a result.  Equal hashes, equal results."""
-    data = {"case": case.input_hash(), "options": result_options(run_options)}
+    the options beside it that change a result — of the backend options, the share
+    the case's backend reads with the defaults this install decides filled in (the
+    contact backend's factorization).  Equal hashes, equal results."""
+    opts = result_options(run_options)
+    if case.run.fidelity == "fixed" and case.run.backend in backend_names():
+        cls = get_backend(case.run.backend)
+        opts["backend_options"] = _canonical(
+            cls.resolved_options(options_for(cls, opts["backend_options"]))
+        )
+    data = {"case": case.input_hash(), "options": opts}
     text = json.dumps(data, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 

@@ -13,6 +13,7 @@ import numpy as np
 
 from .._version import __version__
 from ..backends import get as get_backend
+from ..backends import options_for
 from ..backends.base import pack_spec
 from ..case import Case, resolve
 from ..coupling import CoupledOutcome, CouplingPolicy, couple
@@ -166,7 +167,8 @@ def run(
     spec = pack_spec(network, case)
     if ready is not None:
         ready()
-    with cls(**(backend_options or {})) as be:
+    # a sweep's or a comparison's options may be meant for another backend too
+    with cls(**options_for(cls, backend_options)) as be:
         outcome = couple(
             network,
             engine,
@@ -178,8 +180,10 @@ def run(
             progress=progress,
             moving_volumes=case.run.pore_volumes == "moving",
         )
+        settings = be.solver_settings()
     wall = time.perf_counter() - t_start
     summary = summarize(case, network, engine, outcome, wall)
+    summary["solver"].update(settings)
     fields = final_fields(network, outcome)
     result = RunResult(case=case, network=network, summary=summary, outcome=outcome, fields=fields)
     if out is not None:

@@ -113,7 +113,9 @@ def reproduce(
         other = None
         if beside:
             t1 = time.perf_counter()
+            # the study's backend options are the study backend's, not the beside one's
             opts = {**run_options, "backend": beside, "coupling_every": beside_every}
+            opts.pop("backend_options", None)
             res2 = sweep(
                 case_list,
                 out / f"sweep-{beside}",
