@@ -203,3 +203,31 @@ def test_equal_radii_ties_are_broken_deterministically():
     # lowest throat index first among the inlet's equal throats
     first = min(t for t in range(net.n_throats) if net.inlet in net.throat_conns[t])
     assert ip.order[1] in net.throat_conns[first]
+
+
+def test_outside_validity_line_names_how_the_pack_lost_stability():
+    """The unstable line says what was shown: a tangent that is not positive
+    definite, a relaxation that flowed (a grain moved ≥ 1 radius without settling;
+    S8, S16 on contact move 3 radii), or a relaxation that ran out of steps while
+    the grains barely moved (S48 at n = 50: no equilibrium found, not an instability)."""
+    from hmpnm.physics.validity import validity_reasons
+
+    def line(detail):
+        reasons = validity_reasons(
+            radius=1e-3, domain_size=0.1, max_overlap=1e-6, max_displacement=1e-6,
+            fractured=False, inlet_pressure=[1.0, 2.0], arrays={}, unstable_at_event=225,
+            unstable_detail=detail,
+        )  # fmt: skip
+        assert len(reasons) == 1
+        return reasons[0]
+
+    assert "lost stability at event 225 (tangent stiffness not positive definite)" in line(
+        {"non_positive_pivots": 10, "relaxation_moved_radii": 0.0}
+    )
+    assert "moved a grain 3.01 radii without settling" in line(
+        {"non_positive_pivots": 0, "relaxation_moved_radii": 3.007}
+    )
+    budget = line({"non_positive_pivots": 0, "relaxation_moved_radii": 0.000986})
+    assert budget.startswith("no equilibrium found at event 225")
+    assert "0.000986 radii" in budget and "lost stability" not in budget
+    assert "tangent stiffness not positive definite" in line(None)  # no account given

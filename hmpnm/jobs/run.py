@@ -258,6 +258,7 @@ def summarize(
         fractured=outcome.fractured,
         inlet_pressure=[r["inlet_pressure_Pa"] for r in hist],
         unstable_at_event=outcome.unstable_at[0]["event"] if outcome.unstable_at else None,
+        unstable_detail=outcome.unstable_at[0] if outcome.unstable_at else None,
         arrays={
             "pore pressures": f.pressure,
             "saturation": f.saturation,

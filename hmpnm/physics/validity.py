@@ -26,6 +26,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -104,6 +105,7 @@ def validity_reasons(
     inlet_pressure: ArrayLike,
     arrays: Mapping[str, ArrayLike],
     unstable_at_event: int | None = None,
+    unstable_detail: Mapping[str, Any] | None = None,
     limits: ValidityLimits = DEFAULT_LIMITS,
 ) -> list[str]:
     """Why a run's result is outside the model's validity (empty: it is within).
@@ -112,7 +114,9 @@ def validity_reasons(
     max_displacement: the run's largest contact overlap and grain displacement, m;
     inlet_pressure: per event, Pa; arrays: every field to check for NaN / inf;
     unstable_at_event: the first event at which the pack lost stability (the
-    backend's tangent stiffness stopped being positive definite), None if never."""
+    backend's tangent stiffness stopped being positive definite, or no equilibrium
+    was found), None if never; unstable_detail: the backend's account of it
+    (``non_positive_pivots``, ``relaxation_moved_radii``), which names which."""
     reasons = []
     bad = [name for name, a in arrays.items() if not np.all(np.isfinite(np.asarray(a)))]
     scalars = {"max_overlap": max_overlap, "max_displacement": max_displacement}
@@ -128,11 +132,7 @@ def validity_reasons(
         limits=limits,
     )
     if unstable_at_event is not None:
-        reasons.append(
-            f"the pack lost stability at event {unstable_at_event} (tangent stiffness not "
-            "positive definite): past that point a quasi-static model does not follow the "
-            "grains, which rearrange"
-        )
+        reasons.append(_unstable_reason(unstable_at_event, unstable_detail or {}))
     swings = oscillations(inlet_pressure, limits.oscillation_factor)
     if swings >= limits.oscillation_events:
         reasons.append(
@@ -140,3 +140,29 @@ def validity_reasons(
             f"{limits.oscillation_factor:g}"
         )
     return reasons
+
+
+def _unstable_reason(event: int, detail: Mapping[str, Any]) -> str:
+    """The outside-validity line of a pack that lost stability at ``event``: a
+    tangent that is not positive definite, a relaxation that flowed (a grain moved a
+    radius or more without settling), or one that ran out of steps while the grains
+    barely moved (no equilibrium found: a solver limit, not a shown instability)."""
+    pivots = int(detail.get("non_positive_pivots") or 0)
+    moved = detail.get("relaxation_moved_radii")
+    if pivots > 0 or moved is None:
+        return (
+            f"the pack lost stability at event {event} (tangent stiffness not positive "
+            "definite): past that point a quasi-static model does not follow the grains, "
+            "which rearrange"
+        )
+    if float(moved) >= 1.0:
+        return (
+            f"the pack lost stability at event {event} (no equilibrium: the relaxation "
+            f"moved a grain {float(moved):.3g} radii without settling): past that point a "
+            "quasi-static model does not follow the grains, which rearrange"
+        )
+    return (
+        f"no equilibrium found at event {event}: the relaxation did not settle within its "
+        f"step budget (the grains moved {float(moved):.3g} radii; the tangent stiffness "
+        "stayed positive definite), so the grains are held at the last equilibrium"
+    )
