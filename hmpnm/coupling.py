@@ -292,7 +292,13 @@ def couple(
                     # would be a relaxation that does not settle: the grains stay
                     # at the last equilibrium, the flow runs on to breakthrough.
                     out.mechanics_stopped_at = int(ev.index)
-                    out.mechanics_stopped_reason = "the pack lost stability"
+                    how = out.unstable_at[0] if out.unstable_at else {}
+                    flowed = float(how.get("relaxation_moved_radii") or 0.0) >= 1.0
+                    out.mechanics_stopped_reason = (
+                        "the pack lost stability"
+                        if how.get("non_positive_pivots") or flowed or not how
+                        else "no equilibrium found (the relaxation ran out of steps)"
+                    )
                 elif policy.stop_outside_validity is not None:
                     why = mechanics_reasons(
                         radius=a,

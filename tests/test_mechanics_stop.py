@@ -123,3 +123,38 @@ def test_without_the_stop_the_mechanics_is_solved_to_the_end():
     coupled = [r["event"] for r in out.history if r["coupled"]]
     assert out.mechanics_stopped_at is None and be.solves == len(coupled) > 5
     assert out.max_displacement == pytest.approx(0.5e-3 * be.solves, rel=1e-12)
+
+
+class _OutOfSteps(_Walker):
+    """A stub whose 2nd solve is `unstable` the way S48's is at n = 50: a
+    relaxation out of steps with a positive-definite tangent, grains barely moved."""
+
+    name = "out-of-steps-test"
+
+    def solve(self):
+        from hmpnm.backends.base import SolveInfo
+
+        self.solves += 1
+        bad = self.solves == 2
+        detail = {"non_positive_pivots": 0, "limit_point": True, "relaxation_moved_radii": 1e-3}
+        return SolveInfo(
+            converged=not bad, iterations=1, residual=0.0, open_contacts=0, fractured=False,
+            unstable=bad, details={"unstable": detail} if bad else {},
+        )  # fmt: skip
+
+
+def test_a_relaxation_out_of_steps_is_named_no_equilibrium_not_lost_stability():
+    from hmpnm.backends.base import pack_spec
+    from hmpnm.coupling import CouplingPolicy, couple
+    from hmpnm.jobs.run import make_engine
+    from hmpnm.network import from_case
+
+    case = paper("S17").replace(**{"network.n": 8})
+    net = from_case(case)
+    be = _OutOfSteps()
+    out = couple(
+        net, make_engine(case, net), be, pack_spec(net, case),
+        policy=CouplingPolicy(every=3, refine=False), max_events=10**6,
+    )  # fmt: skip
+    assert out.unstable and out.mechanics_stopped_at == 6 and be.solves == 2
+    assert out.mechanics_stopped_reason == "no equilibrium found (the relaxation ran out of steps)"
