@@ -74,8 +74,9 @@ def test_sweep_killed_midway_resumes_without_loss_or_repeat(tmp_path):
     )
     deadline = time.time() + 300
     while time.time() < deadline:
-        done = list((out / "rows").glob("*.json")) if (out / "rows").exists() else []
-        if len(done) >= 2:
+        # rows as the sweep counts them: an atomic write's temporary file
+        # (".<name>.XXXX.json", which pathlib's glob also matches) is not one yet
+        if len(load_rows(out)) >= 2:
             break
         time.sleep(0.01)
     os.killpg(proc.pid, signal.SIGKILL)
