@@ -22,7 +22,7 @@ from .errors import CaseError, MechanicsDidNotConverge
 from .network import Network
 from .physics.forces import force_matrix, throat_radii
 from .physics.pore import corner_map, lattice_cell_volume, mirrored_corners, moving_pore_volumes
-from .physics.validity import DEFAULT_LIMITS, ValidityLimits, mechanics_reasons
+from .physics.validity import DEFAULT_LIMITS, ValidityLimits, mechanics_reasons, unstable_kind
 
 FloatArray = NDArray[np.float64]
 
@@ -292,12 +292,11 @@ def couple(
                     # would be a relaxation that does not settle: the grains stay
                     # at the last equilibrium, the flow runs on to breakthrough.
                     out.mechanics_stopped_at = int(ev.index)
-                    how = out.unstable_at[0] if out.unstable_at else {}
-                    flowed = float(how.get("relaxation_moved_radii") or 0.0) >= 1.0
+                    how = unstable_kind(out.unstable_at[0] if out.unstable_at else {})
                     out.mechanics_stopped_reason = (
-                        "the pack lost stability"
-                        if how.get("non_positive_pivots") or flowed or not how
-                        else "no equilibrium found (the relaxation ran out of steps)"
+                        "no equilibrium found (the relaxation ran out of steps)"
+                        if how == "no_equilibrium"
+                        else "the pack lost stability"
                     )
                 elif policy.stop_outside_validity is not None:
                     why = mechanics_reasons(

@@ -216,3 +216,52 @@ def test_run_options_go_to_the_backend_that_reads_them_and_a_misspelt_one_is_ref
         options_for(get("spring"), {"precision": "single"})
     msg = str(info.value)
     assert "unknown option 'precision': no backend reads it" in msg and "\n" not in msg
+
+
+def _undeclared_backend():
+    from hmpnm.backends import Backend
+
+    class Undeclared(Backend):  # a plugin that reads options it does not name
+        name = "undeclared-test"
+
+        def build(self, spec): ...
+        def apply_forces(self, forces): ...
+        def solve(self): ...
+        def positions(self): ...
+
+    return Undeclared
+
+
+_Undeclared = _undeclared_backend()
+_Undeclared.__qualname__ = "_Undeclared"  # importable as test_bad_input:_Undeclared
+
+
+def test_options_for_defers_to_an_undeclaring_plugin_and_skips_a_broken_one(monkeypatch):
+    """A registered backend that does not declare its options may read any name: none
+    is refused then; a plugin that fails to load declares nothing and stops nothing."""
+    from hmpnm import registry
+    from hmpnm.backends import get, options_for, register
+    from hmpnm.errors import BackendError
+
+    monkeypatch.setattr(registry, "_REGISTERED", dict(registry._REGISTERED))
+    register("broken-test", "no_such_module_here:X")
+    assert options_for(get("spring"), {"tol": 1e-9}) == {"tol": 1e-9}
+    with pytest.raises(BackendError, match="no backend reads it"):
+        options_for(get("spring"), {"plug_opt": 1})
+
+    register("undeclared-test", _Undeclared)
+    assert options_for(get("spring"), {"plug_opt": 1, "tol": 1e-9}) == {"tol": 1e-9}
+    assert options_for(_Undeclared, {"plug_opt": 1}) == {"plug_opt": 1}
+
+
+def test_sweep_with_a_misspelt_backend_option_writes_nothing(tmp_path):
+    from hmpnm.case import paper
+    from hmpnm.errors import BackendError
+    from hmpnm.jobs.sweep import sweep
+
+    case = paper("S17").replace(**{"network.n": 8})
+    out = tmp_path / "s"
+    with pytest.raises(BackendError) as info:
+        sweep([case], out, executor="serial", backend_options={"precison": "single"})
+    assert "unknown option 'precison'" in str(info.value) and "\n" not in str(info.value)
+    assert not out.exists()

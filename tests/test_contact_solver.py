@@ -138,6 +138,7 @@ def test_cholmod_asked_without_scikit_sparse_is_one_line_naming_the_install(monk
         assert be.factorization == "superlu"
 
 
+@pytest.mark.requires_cholmod
 def test_single_precision_newton_keeps_a_float32_superlu_factor():
     """newton_precision = "single" is honoured whatever the default factorization:
     the factor Newton reuses is single precision (SuperLU's; CHOLMOD's is double)."""
@@ -153,9 +154,12 @@ def test_single_precision_newton_keeps_a_float32_superlu_factor():
 def test_summary_names_the_factorization_contact_used():
     from hmpnm.backends import _cholmod
 
-    r = hmpnm.run(paper("S17").replace(**{"network.n": 8}), backend="contact")
+    case = paper("S17").replace(**{"network.n": 8})
+    r = hmpnm.run(case, backend="contact")
     expected = "cholmod" if _cholmod.available() else "superlu"
     assert r.summary["solver"]["mechanics_factorization"] == expected
+    single = hmpnm.run(case, backend="contact", backend_options={"newton_precision": "single"})
+    assert single.summary["solver"]["mechanics_factorization"] == "superlu"
 
 
 def _force_balance(be, spec, f):

@@ -136,7 +136,10 @@ class _OutOfSteps(_Walker):
 
         self.solves += 1
         bad = self.solves == 2
-        detail = {"non_positive_pivots": 0, "limit_point": True, "relaxation_moved_radii": 1e-3}
+        detail = {
+            "non_positive_pivots": 0, "limit_point": True, "relaxation_moved_radii": 1e-3,
+            "relaxation_out_of_steps": True,
+        }  # fmt: skip
         return SolveInfo(
             converged=not bad, iterations=1, residual=0.0, open_contacts=0, fractured=False,
             unstable=bad, details={"unstable": detail} if bad else {},
@@ -158,3 +161,31 @@ def test_a_relaxation_out_of_steps_is_named_no_equilibrium_not_lost_stability():
     )  # fmt: skip
     assert out.unstable and out.mechanics_stopped_at == 6 and be.solves == 2
     assert out.mechanics_stopped_reason == "no equilibrium found (the relaxation ran out of steps)"
+
+
+class _Flowed(_OutOfSteps):
+    """The same, but the relaxation stopped because a grain moved its 3 radii."""
+
+    def solve(self):
+        info = super().solve()
+        if info.unstable:
+            info.details["unstable"].update(
+                relaxation_moved_radii=3.0, relaxation_out_of_steps=False
+            )
+        return info
+
+
+def test_a_relaxation_that_flowed_is_named_lost_stability():
+    from hmpnm.backends.base import pack_spec
+    from hmpnm.coupling import CouplingPolicy, couple
+    from hmpnm.jobs.run import make_engine
+    from hmpnm.network import from_case
+
+    case = paper("S17").replace(**{"network.n": 8})
+    net = from_case(case)
+    out = couple(
+        net, make_engine(case, net), _Flowed(), pack_spec(net, case),
+        policy=CouplingPolicy(every=3, refine=False), max_events=10**6,
+    )  # fmt: skip
+    assert out.mechanics_stopped_at == 6
+    assert out.mechanics_stopped_reason == "the pack lost stability"

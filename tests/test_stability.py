@@ -225,9 +225,16 @@ def test_outside_validity_line_names_how_the_pack_lost_stability():
         {"non_positive_pivots": 10, "relaxation_moved_radii": 0.0}
     )
     assert "moved a grain 3.01 radii without settling" in line(
-        {"non_positive_pivots": 0, "relaxation_moved_radii": 3.007}
+        {
+            "non_positive_pivots": 0,
+            "relaxation_moved_radii": 3.007,
+            "relaxation_out_of_steps": False,
+        }
     )
-    budget = line({"non_positive_pivots": 0, "relaxation_moved_radii": 0.000986})
+    budget = line(
+        {"non_positive_pivots": 0, "relaxation_moved_radii": 0.000986,
+         "relaxation_out_of_steps": True}
+    )  # fmt: skip
     assert budget.startswith("no equilibrium found at event 225")
     assert "0.000986 radii" in budget and "lost stability" not in budget
     assert "tangent stiffness not positive definite" in line(None)  # no account given

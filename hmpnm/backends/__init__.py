@@ -29,20 +29,30 @@ def available() -> list[str]:
 def options_for(cls: type[Backend], options: Mapping[str, Any] | None) -> dict[str, Any]:
     """The share of ``options`` (meant for a run, a sweep or a comparison that may
     use several backends) that ``cls`` reads.  An option that no registered backend
-    declares is refused in one line (a misspelt name is never dropped silently)."""
+    declares is refused in one line (a misspelt name is never dropped silently);
+    where some registered backend does not declare its options, none is refused."""
     options = dict(options or {})
-    if cls.option_names is None:  # a backend that does not say takes all
+    mine = cls.option_names
+    if mine is None:  # a backend that does not say takes all
+        return options
+    if set(options) <= mine:
         return options
     declared: set[str] = set()
     for n in names():
-        declared |= get(n).option_names or set()
+        try:
+            other = get(n).option_names
+        except BackendError:  # a plugin that does not load declares nothing here
+            continue
+        if other is None:
+            return {k: v for k, v in options.items() if k in mine}
+        declared |= other
     unknown = sorted(set(options) - declared)
     if unknown:
         raise BackendError(
             f"backend_options: unknown option {', '.join(map(repr, unknown))}: no backend "
-            f"reads it ({cls.name} reads {', '.join(sorted(cls.option_names)) or 'none'})"
+            f"reads it ({cls.name} reads {', '.join(sorted(mine)) or 'none'})"
         )
-    return {k: v for k, v in options.items() if k in cls.option_names}
+    return {k: v for k, v in options.items() if k in mine}
 
 
 __all__ = [

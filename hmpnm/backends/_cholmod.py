@@ -26,7 +26,7 @@ def available() -> bool:
         return False
     try:
         import sksparse.cholmod  # noqa: F401
-    except (ImportError, OSError):
+    except Exception:  # ImportError, OSError, a binary-incompatible build's ValueError
         return False
     return True
 

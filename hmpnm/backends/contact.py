@@ -476,6 +476,7 @@ class ContactBackend(ContactSolver, Backend):
                 "load_fraction": load_fraction,
                 "limit_point": not converged,
                 "relaxation_moved_radii": flowed,
+                "relaxation_out_of_steps": bool(relaxed and flowed <= self.relax_move),
             }
         return SolveInfo(
             converged=converged,

@@ -21,13 +21,23 @@ class ContactSolver:
 
     def solver_settings(self) -> dict[str, Any]:
         """The factorization Newton used (it changes results at tolerance level)."""
-        return {"mechanics_factorization": self.factorization}
+        return {"mechanics_factorization": self._effective_factorization(self.options)}
 
     @classmethod
     def resolved_options(cls, options: dict[str, Any]) -> dict[str, Any]:
-        """``options`` with this install's default factorization filled in."""
+        """``options`` with the factorization this install uses for them filled in."""
+        return {**options, "factorization": cls._effective_factorization(options)}
+
+    @staticmethod
+    def _effective_factorization(options: dict[str, Any]) -> str:
+        """CHOLMOD where asked for or the default here, except for the paths that
+        keep SuperLU (single precision, the full tangent)."""
         default = "cholmod" if _cholmod.available() else "superlu"
-        return {"factorization": default, **options}
+        fac = str(options.get("factorization", default))
+        keeps_superlu = options.get("newton_precision", "double") == "single" or (
+            options.get("newton_tangent", "sym") == "full"
+        )
+        return "superlu" if keeps_superlu else fac
 
     def _assemble(self, x, phi, refs, elastic: bool = False, all_free: bool = False, dofs=None):
         """The free DOFs' tangent K = −∂f/∂q at (x, phi) as CSC, with the DOFs it

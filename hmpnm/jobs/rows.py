@@ -15,7 +15,6 @@ from pathlib import Path
 from typing import Any
 
 from ..backends import get as get_backend
-from ..backends import names as backend_names
 from ..backends import options_for
 from ..case import Case
 from ..errors import CaseError
@@ -103,7 +102,7 @@ def row_hash(case: Case, run_options: Mapping[str, Any]) -> str:
     the case's backend reads with the defaults this install decides filled in (the
     contact backend's factorization).  Equal hashes, equal results."""
     opts = result_options(run_options)
-    if case.run.fidelity == "fixed" and case.run.backend in backend_names():
+    if case.run.fidelity == "fixed":
         cls = get_backend(case.run.backend)
         opts["backend_options"] = _canonical(
             cls.resolved_options(options_for(cls, opts["backend_options"]))
@@ -129,12 +128,15 @@ def run_case_row(
     run_options: dict[str, Any],
     write_vtk: bool,
     write_figures: bool,
+    digest: str,
 ) -> dict[str, Any]:
-    """Run one case and return its results row (a failure becomes a row too)."""
+    """Run one case and return its results row (a failure becomes a row too);
+    ``digest`` is its :func:`row_hash`, as the sweep computed it (a remote worker's
+    install may differ)."""
     t0 = time.perf_counter()
     row: dict[str, Any] = {
         "case_id": case.case_id,
-        "input_hash": row_hash(case, run_options),
+        "input_hash": digest,
         "case_hash": case.input_hash(),
         "valid": True,
         "validity_reasons": "",

@@ -18,7 +18,10 @@ for a case only once its row is written.
 A row's ``input_hash`` is :func:`row_hash`: the case's own hash
 (:meth:`Case.input_hash`, kept in the row as ``case_hash`` and in the run's
 summary.json as ``input_hash``) and the run options that change a result but are
-passed beside the case (:data:`RESULT_OPTIONS`).  Options that cannot change a
+passed beside the case (:data:`RESULT_OPTIONS`; of the backend options, the share
+the case's backend reads, with the defaults this install decides filled in — the
+contact backend's factorization — for a case of fixed fidelity; an ``auto`` case
+hashes the options as given).  Options that cannot change a
 result are left out (:data:`EXCLUDED_OPTIONS`, and the sweep's own keywords:
 where and how it runs — ``workers``, ``executor``, ``scheduler`` — which outputs it
 keeps — ``save_runs``, ``write_vtk``, ``write_figures`` — ``retry_failed`` and
@@ -145,6 +148,9 @@ def sweep(
     # override is refused with the folder untouched.
     overrides = {k: run_options.get(k) for k in RUN_OVERRIDES}
     effective = {c.case_id: with_overrides(c, **overrides) for c, _ in pairs}
+    # each row's input hash, once (a misspelt backend option is refused here, with
+    # the folder untouched)
+    digests = {cid: row_hash(c, run_options) for cid, c in effective.items()}
     # A new or empty folder, or an earlier sweep's (resumed); never a folder of
     # anything else.
     check_target(out, "sweep", resume=True)
@@ -159,7 +165,7 @@ def sweep(
         mine: dict[str, dict[str, Any]] = {}  # this sweep's rows: already done or run now
         for case, params in pairs:
             row = done.get(case.case_id)
-            digest = row_hash(effective[case.case_id], run_options)
+            digest = digests[case.case_id]
             if row is not None and row.get("input_hash") == digest:
                 if row.get("status") == "ok" or not retry_failed:
                     mine[case.case_id] = row
@@ -192,9 +198,9 @@ def sweep(
                 progress(result.ran, total, row)
 
         def job(case: Case, params: dict[str, Any]) -> tuple:
-            digest = row_hash(case, run_options)
+            digest = digests[case.case_id]
             run_dir = str(staged_dir(out, case.case_id, digest)) if save_runs else None
-            return (case, params, run_dir, run_options, write_vtk, write_figures)
+            return (case, params, run_dir, run_options, write_vtk, write_figures, digest)
 
         try:
             try:

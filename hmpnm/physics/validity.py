@@ -142,27 +142,35 @@ def validity_reasons(
     return reasons
 
 
+def unstable_kind(detail: Mapping[str, Any]) -> str:
+    """How a pack was judged unstable, from the backend's account of it
+    (``non_positive_pivots``, ``relaxation_out_of_steps``): "pivots" (a tangent not
+    positive definite, or no account given), "flowed" (a relaxation that moved a
+    grain its bound of radii without settling), "no_equilibrium" (a relaxation that
+    ran out of steps with the tangent positive definite: a solver limit)."""
+    if int(detail.get("non_positive_pivots") or 0) > 0 or "relaxation_moved_radii" not in detail:
+        return "pivots"
+    return "no_equilibrium" if detail.get("relaxation_out_of_steps") else "flowed"
+
+
 def _unstable_reason(event: int, detail: Mapping[str, Any]) -> str:
-    """The outside-validity line of a pack that lost stability at ``event``: a
-    tangent that is not positive definite, a relaxation that flowed (a grain moved a
-    radius or more without settling), or one that ran out of steps while the grains
-    barely moved (no equilibrium found: a solver limit, not a shown instability)."""
-    pivots = int(detail.get("non_positive_pivots") or 0)
-    moved = detail.get("relaxation_moved_radii")
-    if pivots > 0 or moved is None:
+    """The outside-validity line of a pack found unstable at ``event``."""
+    kind = unstable_kind(detail)
+    moved = float(detail.get("relaxation_moved_radii") or 0.0)
+    if kind == "pivots":
         return (
             f"the pack lost stability at event {event} (tangent stiffness not positive "
             "definite): past that point a quasi-static model does not follow the grains, "
             "which rearrange"
         )
-    if float(moved) >= 1.0:
+    if kind == "flowed":
         return (
             f"the pack lost stability at event {event} (no equilibrium: the relaxation "
-            f"moved a grain {float(moved):.3g} radii without settling): past that point a "
+            f"moved a grain {moved:.3g} radii without settling): past that point a "
             "quasi-static model does not follow the grains, which rearrange"
         )
     return (
         f"no equilibrium found at event {event}: the relaxation did not settle within its "
-        f"step budget (the grains moved {float(moved):.3g} radii; the tangent stiffness "
+        f"step budget (the grains moved {moved:.3g} radii; the tangent stiffness "
         "stayed positive definite), so the grains are held at the last equilibrium"
     )

@@ -149,7 +149,8 @@ def section(
         f"paper's stated ones (§2.3, §3.2): {name1} {counts[name1]}; {name2} "
         f"{counts[name2]}. {name1.capitalize()} and {name2} agree in "
         f'{counts.get("between", "no case")}. A verdict with "outside validity" '
-        '(for contact: "unstable", the pack lost stability) is not an answer. '
+        '(for contact: "unstable", the pack lost stability or no equilibrium was found) '
+        "is not an answer. "
         "Files: `verdicts_beside.csv`, `statements_beside.csv`.",
         "",
         "### The paper's statements on each backend",

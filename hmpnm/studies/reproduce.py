@@ -17,6 +17,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from ..backends import get as get_backend
+from ..backends import options_for
 from ..case import experiments, paper, paper_ids, paper_table
 from ..io import figures as figs
 from ..io.atomic import write_text
@@ -76,6 +78,8 @@ def reproduce(
     # a bad [run] override, or a backend beside that is not one, is refused before
     # the folder is claimed
     with_overrides(paper("S1"), **{k: run_options.get(k) for k in RUN_OVERRIDES})
+    # and a misspelt backend option (the study backend's share of them)
+    options_for(get_backend(study_backend), run_options.get("backend_options"))
     if beside:
         with_overrides(paper("S1"), backend=beside, coupling_every=beside_every)
     check_target(out, "reproduce", resume=True)  # new, empty, or an earlier report's
