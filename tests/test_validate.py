@@ -3,8 +3,6 @@ following from the measured number and the stated tolerance."""
 
 from __future__ import annotations
 
-from dataclasses import asdict
-
 import pandas as pd
 import pytest
 
@@ -17,8 +15,8 @@ def test_closed_form_rows_pass_at_their_tolerance():
     from hmpnm.studies import closed_forms as cf
 
     rows = [cf.poiseuille_single_throat(), cf.poiseuille_permeability(), cf.hertz_two_contacts()]
-    for row in [*rows, asdict(v.mass_balance())]:
-        assert row["status"] == "pass", row
+    for row in [*rows, v.mass_balance()]:
+        assert row.status == "pass", row
 
 
 def test_a_row_fails_when_its_measurement_misses_the_reference():
@@ -65,14 +63,14 @@ def test_mechanics_rows_judge_the_last_doubling_and_the_seed_spread_at_10_percen
 
     ok = mr.lattice_convergence("spring", (25, 50), fake({(25, 0): 1e-3, (50, 0): 1.09e-3}))
     bad = mr.lattice_convergence("spring", (25, 50), fake({(25, 0): 1e-3, (50, 0): 1.11e-3}))
-    assert (ok["status"], bad["status"]) == ("pass", "fail")
+    assert (ok.status, bad.status) == ("pass", "fail")
     # sd/mean of (1, 1.2) is 0.1/1.1 = 9.1 %; of (1, 1.3) 0.15/1.15 = 13 %
     tight = mr.seed_spread("spring", 50, 2, fake({(50, 0): 1.0, (50, 1): 1.2}))
     wide = mr.seed_spread("spring", 50, 2, fake({(50, 0): 1.0, (50, 1): 1.3}))
-    assert (tight["status"], wide["status"]) == ("pass", "fail")
-    assert "outside validity" not in tight["note"]
+    assert (tight.status, wide.status) == ("pass", "fail")
+    assert "outside validity" not in tight.note
     flagged = mr.seed_spread("spring", 50, 2, fake({(50, 0): 1.0, (50, 1): 1.2}, {(50, 1)}))
-    assert flagged["note"].endswith("outside validity: seed 1")
+    assert flagged.note.endswith("outside validity: seed 1")
 
 
 def test_mechanics_rows_of_an_engine_not_installed_say_not_run(monkeypatch):
@@ -96,4 +94,4 @@ def test_mechanics_rows_of_an_engine_not_installed_say_not_run(monkeypatch):
         mr.lattice_convergence("yade", (25, 50), never),
         mr.seed_spread("yade", 50, 5, never),
     ):
-        assert row["status"] == "not run" and "no such engine here" in row["note"]
+        assert row.status == "not run" and "no such engine here" in row.note

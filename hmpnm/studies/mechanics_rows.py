@@ -1,6 +1,5 @@
 """Mechanics rows of ``hmpnm validate``: S17's max |u| against the lattice size and
-over network seeds, per mechanics backend (each a dict of a validation row's
-fields: check, measured, reference, source, tolerance, status, note)."""
+over network seeds, per mechanics backend (each a :class:`~.checks.Row`)."""
 
 from __future__ import annotations
 
@@ -11,6 +10,7 @@ import numpy as np
 from ..backends import get as get_backend
 from ..case import paper
 from ..jobs.run import run
+from .checks import Row, not_run, verdict
 
 #: (backend, n, seed) → (S17's max |u| in m, whether the run is within validity).
 MaxU = Callable[[str, int, int], tuple[float, bool]]
@@ -30,25 +30,18 @@ def _outside(valid: list[bool], what: list[str]) -> str:
     return f"; outside validity: {', '.join(bad)}" if bad else ""
 
 
-def not_installed(what: str, backend: str) -> dict[str, str] | None:
+def not_installed(what: str, backend: str) -> Row | None:
     """A "not run" row for ``backend`` if it is not installed here, else None."""
     cls = get_backend(backend)
     if cls.available():
         return None
-    return dict(
+    return not_run(
         check=f"{what} of S17's max |u| on {backend}",
-        measured="—",
-        reference="—",
-        source="—",
-        tolerance="—",
-        status="not run",
         note=f"{backend} is not installed: {cls.unavailable_reason()}",
     )
 
 
-def lattice_convergence(
-    backend: str, ns: tuple[int, ...], max_u: MaxU = s17_max_u
-) -> dict[str, str]:
+def lattice_convergence(backend: str, ns: tuple[int, ...], max_u: MaxU = s17_max_u) -> Row:
     """S17's max |u| at each lattice size ``ns`` on ``backend``; passes if the last
     doubling moves it by ≤ 10 %."""
     skipped = not_installed("lattice-size convergence", backend)
@@ -58,18 +51,18 @@ def lattice_convergence(
     u = [x for x, _ in got]
     change = abs(u[-1] / u[-2] - 1)
     outside = _outside([ok for _, ok in got], [f"n = {n}" for n in ns])
-    return dict(
+    return Row(
         check=f"lattice-size convergence of S17's max |u| on {backend}",
         measured=", ".join(f"{x * 1e3:.3f} mm (n = {n})" for n, x in zip(ns, u, strict=True)),
         reference="a continuum answer independent of the lattice size",
         source="mesh convergence",
         tolerance=f"≤ 10 % change from n = {ns[-2]} to {ns[-1]}",
-        status="pass" if change <= 0.10 else "fail",
+        status=verdict(change <= 0.10),
         note=f"change {change:.1%}{outside}",
     )
 
 
-def seed_spread(backend: str, n: int, seeds: int, max_u: MaxU = s17_max_u) -> dict[str, str]:
+def seed_spread(backend: str, n: int, seeds: int, max_u: MaxU = s17_max_u) -> Row:
     """S17's max |u| over network seeds 0 … seeds − 1: what a single-seed label means."""
     skipped = not_installed("seed spread", backend)
     if skipped:
@@ -78,13 +71,13 @@ def seed_spread(backend: str, n: int, seeds: int, max_u: MaxU = s17_max_u) -> di
     u = np.array([x for x, _ in got])
     cv = float(u.std() / u.mean())  # population sd over the seeds
     outside = _outside([ok for _, ok in got], [f"seed {k}" for k in range(seeds)])
-    return dict(
+    return Row(
         check=f"seed spread of S17's max |u| on {backend} (n = {n}, seeds 0–{seeds - 1})",
         measured=f"{1e3 * u.mean():.4f} ± {1e3 * u.std():.4f} mm (sd/mean {cv:.1%}; "
         f"{1e3 * u.min():.4f}–{1e3 * u.max():.4f} mm)",
         reference="an answer that does not depend on the network's random throat radii",
         source="the paper's labels are single-seed (issue 15)",
         tolerance="sd/mean ≤ 10 %",
-        status="pass" if cv <= 0.10 else "fail",
+        status=verdict(cv <= 0.10),
         note=f"max/min {u.max() / u.min():.2f}{outside}",
     )

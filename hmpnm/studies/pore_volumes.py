@@ -14,6 +14,7 @@ import pandas as pd
 from ..backends import get as get_backend
 from ..case import paper
 from ..jobs.run import run
+from .checks import Row, verdict
 
 #: The cases the effect is measured on (issue 15): S17 deforms, S16 deforms most.
 CASES = ("S17", "S16")
@@ -29,9 +30,9 @@ def _change(new: float, old: float) -> float:
     return new / old - 1.0
 
 
-def mass_balance_row(n: int = 20) -> dict[str, str]:
+def mass_balance_row(n: int = 20) -> Row:
     """Q·t against the invaded volume at breakthrough of a coupled run (S17, spring,
-    every event) whose pore volumes follow the grains: a validation row's fields."""
+    every event) whose pore volumes follow the grains: a validation row."""
     case = paper("S17").replace(**{"network.n": n})
     res = run(case, backend="spring", coupling_every=1, pore_volumes="moving")
     f, net = res.fields, res.network
@@ -40,13 +41,13 @@ def mass_balance_row(n: int = 20) -> dict[str, str]:
     injected = float(res.summary["injected_volume_m3"])
     err = abs(invaded / injected - 1)
     change = res.summary["max_pore_volume_change"]
-    return dict(
+    return Row(
         check=f"mass balance with pore volumes that follow the grains (S17, n = {n}, spring)",
         measured=f"invaded − inlet = {invaded:.9e} m³ vs Q·t = {injected:.9e} m³ ({err:.1e})",
         reference="equal (incompressible fluids; pore dilation in storage)",
         source="conservation of volume",
         tolerance="1e-9 relative",
-        status="pass" if err <= 1e-9 else "fail",
+        status=verdict(err <= 1e-9),
         note=f"pore volumes changed by up to {change:.0%}",
     )
 

@@ -31,20 +31,8 @@ from ..physics import dimensionless as dl
 from ..physics import displacement_rmsd
 from . import closed_forms as cf
 from . import pore_volumes as pv
+from .checks import Row, not_run, verdict
 from .mechanics_rows import lattice_convergence, s17_max_u, seed_spread
-
-
-@dataclass(frozen=True, kw_only=True)
-class Row:
-    """One validation row: what was measured, against what, and the verdict."""
-
-    check: str
-    measured: str
-    reference: str
-    source: str
-    tolerance: str
-    status: str  # "pass", "fail" or "not run"
-    note: str = ""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -90,10 +78,6 @@ QUICK = Sizes(
 )
 
 
-def _verdict(ok: bool) -> str:
-    return "pass" if ok else "fail"
-
-
 # --- laws with closed forms ---
 def mass_balance() -> Row:
     """Injected volume Q·t against the invaded pore volume at breakthrough."""
@@ -110,7 +94,7 @@ def mass_balance() -> Row:
         reference="equal (incompressible fluids)",
         source="conservation of volume",
         tolerance="1e-9 relative",
-        status=_verdict(err <= 1e-9),
+        status=verdict(err <= 1e-9),
     )
 
 
@@ -119,13 +103,11 @@ def openpnm_order(n: int) -> Row:
     try:
         import openpnm as op
     except ImportError:
-        return Row(
+        return not_run(
             check="IP order and trapped set identical to OpenPNM's",
-            measured="—",
             reference="OpenPNM InvasionPercolation + trapping",
             source="OpenPNM (Gostick et al. 2016)",
             tolerance="identical",
-            status="not run",
             note="OpenPNM is not installed (pip install 'hmpnm[bench]')",
         )
     from .openpnm import openpnm_invasion
@@ -147,7 +129,7 @@ def openpnm_order(n: int) -> Row:
         reference="OpenPNM InvasionPercolation + apply_trapping",
         source="OpenPNM (Gostick et al. 2016)",
         tolerance="identical",
-        status=_verdict(same == len(seeds)),
+        status=verdict(same == len(seeds)),
     )
 
 
@@ -187,7 +169,7 @@ def fractal_dimension(ns: tuple[int, ...], seeds: int, trapping: bool) -> tuple[
         reference=f"{ref:.3f}",
         source=src,
         tolerance="± 0.05",
-        status=_verdict(abs(d_inf - ref) <= 0.05),
+        status=verdict(abs(d_inf - ref) <= 0.05),
         note=f"{seeds} seeds per n, full domain; D∞ from a fit D(n) = D∞ + c/n",
     )
     return row, {"n": list(ns), "mean": means, "sd": sds, "d_inf": float(d_inf)}
@@ -239,7 +221,7 @@ def lenormand(n: int) -> tuple[list[Row], pd.DataFrame]:
             reference="invasion percolation's saturation",
             source="Lenormand, Touboul & Zarcone 1988",
             tolerance="within 5 % of IP",
-            status=_verdict(cap <= 0.05),
+            status=verdict(cap <= 0.05),
         ),
         Row(
             check="Lenormand: stable displacement (M = 1e3) fills more as Ca grows",
@@ -247,7 +229,7 @@ def lenormand(n: int) -> tuple[list[Row], pd.DataFrame]:
             reference="rising",
             source="Lenormand, Touboul & Zarcone 1988",
             tolerance="strictly higher at Ca = 1e-1",
-            status=_verdict(sat[1e3, 1e-1] > sat[1e3, 1e-6]),
+            status=verdict(sat[1e3, 1e-1] > sat[1e3, 1e-6]),
         ),
         Row(
             check="Lenormand: viscous fingering (M = 1e-3) fills less as Ca grows",
@@ -255,7 +237,7 @@ def lenormand(n: int) -> tuple[list[Row], pd.DataFrame]:
             reference="falling",
             source="Lenormand, Touboul & Zarcone 1988",
             tolerance="strictly lower at Ca = 1e-1",
-            status=_verdict(sat[1e-3, 1e-1] < sat[1e-3, 1e-8]),
+            status=verdict(sat[1e-3, 1e-1] < sat[1e-3, 1e-8]),
         ),
     ]
     return rows, table
@@ -278,7 +260,7 @@ def viscous_fingering(n: int, seeds: int) -> Row:
         reference="1.62 ± 0.04",
         source="Måløy, Feder & Jøssang 1985",
         tolerance="± 0.1 (reference ± 0.04 and our seed spread)",
-        status=_verdict(abs(d - 1.62) <= 0.1),
+        status=verdict(abs(d - 1.62) <= 0.1),
     )
 
 
@@ -286,13 +268,11 @@ def viscous_fingering(n: int, seeds: int) -> Row:
 def dem_cross_engine(n: int) -> Row:
     names = [b for b in ("yade", "liggghts") if get_backend(b).available()]
     if len(names) < 2:
-        return Row(
+        return not_run(
             check="DEM cross-engine agreement (YADE vs LIGGGHTS)",
-            measured="—",
             reference="each other",
             source="YADE (Šmilauer et al.), LIGGGHTS (Kloss et al. 2012)",
             tolerance="max |u| within 1 %",
-            status="not run",
             note=f"installed here: {', '.join(names) or 'none'}",
         )
     case = paper("S17").replace(**{"network.n": n})
@@ -307,7 +287,7 @@ def dem_cross_engine(n: int) -> Row:
         reference="each other",
         source="YADE (Šmilauer et al.), LIGGGHTS (Kloss et al. 2012)",
         tolerance="max |u| within 1 %",
-        status=_verdict(err <= 0.01),
+        status=verdict(err <= 0.01),
     )
 
 
@@ -325,7 +305,7 @@ def experiments_classification() -> Row:
         reference="deformation observed in the Hele-Shaw experiments",
         source="Zadeh et al. 2023 (the paper's Table 3)",
         tolerance="8 of 8",
-        status=_verdict(agree == len(e)),
+        status=verdict(agree == len(e)),
         note="E8's printed Pv/Pfrac equals E7's although its rate is ten times larger: "
         "a misprint in the paper, used as printed",
     )
@@ -358,11 +338,11 @@ def validate(
             progress(label)
         return fn()
 
-    rows.append(step("Poiseuille throat", lambda: Row(**cf.poiseuille_single_throat())))
-    rows.append(step("Poiseuille permeability", lambda: Row(**cf.poiseuille_permeability())))
-    rows.append(step("Hertz contacts", lambda: Row(**cf.hertz_two_contacts())))
+    rows.append(step("Poiseuille throat", cf.poiseuille_single_throat))
+    rows.append(step("Poiseuille permeability", cf.poiseuille_permeability))
+    rows.append(step("Hertz contacts", cf.hertz_two_contacts))
     rows.append(step("mass balance", mass_balance))
-    rows.append(step("mass balance, moving volumes", lambda: Row(**pv.mass_balance_row())))
+    rows.append(step("mass balance, moving volumes", pv.mass_balance_row))
     rows.append(step("OpenPNM order", lambda: openpnm_order(sizes.openpnm_n)))
     for trapping in (True, False):
         row, extra[f"fractal_{trapping}"] = step(
@@ -388,13 +368,13 @@ def validate(
         rows.append(
             step(
                 f"convergence ({backend})",
-                lambda b=backend, ns=ns: Row(**lattice_convergence(b, ns, max_u)),
+                lambda b=backend, ns=ns: lattice_convergence(b, ns, max_u),
             )
         )
         rows.append(
             step(
                 f"seed spread ({backend})",
-                lambda b=backend: Row(**seed_spread(b, sizes.seed_n, sizes.seeds, max_u)),
+                lambda b=backend: seed_spread(b, sizes.seed_n, sizes.seeds, max_u),
             )
         )
     volumes = step(
