@@ -31,6 +31,11 @@ def available() -> bool:
     return True
 
 
+def default_factorization() -> str:
+    """The contact backend's factorization where none is asked for."""
+    return "cholmod" if available() else "superlu"
+
+
 class LdlFactor:
     """A CHOLMOD LDLᵀ factor with the SuperLU-like face Newton uses: ``solve`` and
     ``dtype``."""

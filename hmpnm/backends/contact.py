@@ -118,9 +118,7 @@ class ContactBackend(ContactSolver, Backend):
                 f"{self.precision!r}: allowed 'full' | 'sym' and 'single' | 'double'"
             )
         self.pivot_tol = float(o.get("pivot_tol", 1e-10))
-        self.factorization = str(
-            o.get("factorization", "cholmod" if _cholmod.available() else "superlu")
-        )
+        self.factorization = str(o.get("factorization", _cholmod.default_factorization()))
         if self.factorization not in ("cholmod", "superlu"):
             raise BackendError(
                 f"contact: factorization = {self.factorization!r}: allowed 'cholmod' | 'superlu'"

@@ -32,8 +32,7 @@ class ContactSolver:
     def _effective_factorization(options: dict[str, Any]) -> str:
         """CHOLMOD where asked for or the default here, except for the paths that
         keep SuperLU (single precision, the full tangent)."""
-        default = "cholmod" if _cholmod.available() else "superlu"
-        fac = str(options.get("factorization", default))
+        fac = str(options.get("factorization", _cholmod.default_factorization()))
         keeps_superlu = options.get("newton_precision", "double") == "single" or (
             options.get("newton_tangent", "sym") == "full"
         )
