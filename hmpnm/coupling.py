@@ -20,8 +20,15 @@ from numpy.typing import NDArray
 from .backends.base import Backend, PackSpec
 from .errors import CaseError, MechanicsDidNotConverge
 from .network import Network
-from .physics.forces import force_matrix, throat_radii
-from .physics.pore import corner_map, lattice_cell_volume, mirrored_corners, moving_pore_volumes
+from .packs.geometry import cell_volumes
+from .physics.forces import throat_radii
+from .physics.pore import (
+    MIN_VOLUME_FRACTION,
+    corner_map,
+    lattice_cell_volume,
+    mirrored_corners,
+    moving_pore_volumes,
+)
 from .physics.validity import DEFAULT_LIMITS, ValidityLimits, mechanics_reasons, unstable_kind
 
 FloatArray = NDArray[np.float64]
@@ -137,6 +144,27 @@ class CoupledOutcome:
     """The largest |V/V0 − 1| of any pore over the run (moving_volumes)."""
 
 
+def _volume_rule(network: Network, x0: NDArray[np.float64]) -> Callable:
+    """Pore volumes that follow the grains, x (Nq, 2) m → (Np,) m³: the lattice's mirrored
+    quadrilaterals (:func:`~hmpnm.physics.pore.moving_pore_volumes`), or on any pack
+    V = max(V0 + Vc(x) − Vc(x0), floor·V0) with Vc the cells' void volumes."""
+    a = network.grain_radius
+    if network.is_lattice:
+        mirrors = network.mirror_lines
+        corners = corner_map(network.pore_particles, mirrors)
+        vc0 = lattice_cell_volume(mirrored_corners(x0, network.pore_particles, mirrors), a)
+        return lambda x: moving_pore_volumes(
+            x, x0, network.pore_particles, network.pore_volume,
+            network.pore_share, a, initial_cell_volume=vc0, corners=corners,
+        )  # fmt: skip
+    pack, cells = network.pack, network.cells
+    vc0 = cell_volumes(x0, pack.radii, cells, pack.thickness_m)
+    v0 = network.pore_volume
+    return lambda x: np.maximum(
+        v0 + cell_volumes(x, pack.radii, cells, pack.thickness_m) - vc0, MIN_VOLUME_FRACTION * v0
+    )
+
+
 def couple(
     network: Network,
     engine: Any,
@@ -159,11 +187,8 @@ def couple(
     x0 = backend.positions()
     x = x0.copy()
     radii = r0.copy()
-    fmat = force_matrix(network.pore_particles, network.grain_radius, network.n_particles)
-    a = network.grain_radius
-    mirrors = network.mirror_lines
-    corners = corner_map(network.pore_particles, mirrors)
-    vc0 = lattice_cell_volume(mirrored_corners(x0, network.pore_particles, mirrors), a)
+    fmat = network.force_map
+    moved_volumes = _volume_rule(network, x0) if moving_volumes else None
     deformable = backend.deformable and policy.hold_grains is None
     n_pores = network.n_pores
     save_every = save_every or max(1, n_pores // 40)
@@ -236,7 +261,7 @@ def couple(
                 out.mechanics_s += mech_wall
                 t2 = time.perf_counter()
                 new_radii = throat_radii(
-                    x, x0, network.throat_particles, network.throat_axis, r0, r_min
+                    x, x0, network.throat_particles, network.throat_direction, r0, r_min
                 )
                 dr = float(np.abs(new_radii - radii).max())
                 if dr > r_step_bound and policy.pressure_tol is None:
@@ -255,11 +280,8 @@ def couple(
                 engine.update_radii(radii)
                 # After breakthrough the flow is over: the volumes stay those the last
                 # event saw, so the saturation field agrees with the breakthrough value.
-                if moving_volumes and not engine.done:
-                    vol = moving_pore_volumes(
-                        x, x0, network.pore_particles, network.pore_volume,
-                        network.pore_share, a, initial_cell_volume=vc0, corners=corners,
-                    )  # fmt: skip
+                if moved_volumes is not None and not engine.done:
+                    vol = moved_volumes(x)
                     engine.update_pore_volumes(vol)
                     change = float(np.max(np.abs(vol / network.pore_volume - 1.0)))
                     out.max_volume_change = max(out.max_volume_change, change)
@@ -300,7 +322,7 @@ def couple(
                     )
                 elif policy.stop_outside_validity is not None:
                     why = mechanics_reasons(
-                        radius=a,
+                        radius=network.grain_radius,
                         domain_size=network.side,
                         max_overlap=out.max_overlap,
                         max_displacement=out.max_displacement,

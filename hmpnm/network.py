@@ -1,4 +1,9 @@
-"""The seeded square-lattice pore network and its grain pack (MODEL.md §1, §4).
+"""The seeded pore network derived from a grain pack (MODEL.md §1, §4, §12).
+
+A network is built from a :class:`~hmpnm.packs.pack.Pack` and its cells
+(:func:`from_pack`); :func:`lattice` is the paper's square lattice through that
+path, :func:`from_case` any case's pack.  On the square lattice the indexing is
+(the same everywhere in hmpnm, never renumbered by a backend):
 
 Indexing (the same everywhere in hmpnm, never renumbered by a backend):
 
@@ -23,7 +28,7 @@ pore (odd n), outlets on all four edges.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 from typing import TYPE_CHECKING
 
@@ -31,7 +36,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import CaseError
-from .physics.contact import initial_contraction
+from .packs.cells import Cells
+from .packs.geometry import cell_volumes, force_map, polygon_centroids
+from .packs.hexagonal import hexagonal_pack
+from .packs.pack import BOTTOM, LEFT, RIGHT, TOP, Pack
+from .packs.square import square_pack
+from .physics.contact import hertz_overlap, initial_contraction
 from .physics.pore import pore_volume
 
 if TYPE_CHECKING:
@@ -44,14 +54,16 @@ BoolArray = NDArray[np.bool_]
 
 @dataclass(frozen=True, eq=False)
 class Network:
-    """A lattice pore network with its grains; plain numpy arrays, SI units."""
+    """A pore network with its grains; plain numpy arrays, SI units."""
 
     n: int
+    """The case's size: n × n pores on the square lattice, about (n + 1)² grains on any pack."""
     domain: str
     grain_radius: float
-    """a, m."""
+    """a (the mean radius ā on a polydisperse pack), m."""
     spacing: float
-    """Lattice spacing d = 2a − h0, m."""
+    """Lattice spacing d = 2a − h0 (on any pack: the mean centre distance of its
+    throats' grain pairs), m."""
     pore_coords: FloatArray
     """(Np, 2) pore centres, m."""
     throat_conns: IntArray
@@ -72,15 +84,20 @@ class Network:
     """(Nq, 2) initial grain centres, m."""
     throat_particles: IntArray
     """(Nt, 2) the grain pair flanking each throat (lower/left grain first)."""
-    throat_axis: IntArray
-    """(Nt,) 0 if the flanking pair lies along x (x-separation), 1 along y."""
-    pore_particles: IntArray
-    """(Np, 4) the corner grains of each pore: lower-left, lower-right, upper-left, upper-right."""
+    throat_axis: IntArray | None
+    """(Nt,) 0 if the flanking pair lies along x (x-separation), 1 along y; square lattice only."""
+    pore_particles: IntArray | None
+    """(Np, 4) the corner grains of each pore: lower-left, lower-right, upper-left,
+    upper-right; square lattice only (any pack: :attr:`cells`)."""
     particle_fixed: BoolArray = field(repr=False)
     """(Nq, 2) True where a grain's x (column 0) or y (column 1) is held."""
     pore_share: FloatArray = field(repr=False)
     """(Np,) the fraction of each pore's cell inside the domain: 1, or ½ / ¼ on the
     quarter domain's mirror lines (pore_volume is (8 − 4π/3) a³ × pore_share)."""
+    pack: Pack | None = field(default=None, repr=False)
+    """The grain pack the network was derived from."""
+    cells: Cells | None = field(default=None, repr=False)
+    """The pore polygons (counter-clockwise grain rings) and the throats' shared edges."""
 
     @property
     def n_pores(self) -> int:
@@ -96,8 +113,38 @@ class Network:
 
     @property
     def side(self) -> float:
-        """The lattice's side n·d, m (the domain size of the validity limits)."""
-        return self.n * self.spacing
+        """The box's width, m (n·d on the lattice): the domain size of the validity limits."""
+        if self.pack is None:
+            return self.n * self.spacing
+        return self.pack.box[2] - self.pack.box[0]
+
+    @property
+    def is_lattice(self) -> bool:
+        """True on the square lattice (the spring backend's chains need it)."""
+        return self.throat_axis is not None
+
+    @property
+    def particle_radius(self) -> FloatArray:
+        """(Nq,) grain radii, m."""
+        if self.pack is None:
+            return np.full(self.n_particles, self.grain_radius)
+        return self.pack.radii
+
+    @cached_property
+    def throat_direction(self) -> FloatArray:
+        """(Nt, 2) unit vector from a throat's first flanking grain to its second, in the
+        initial pack (the direction whose separation opens the throat)."""
+        x0 = self.particle_coords
+        d = x0[self.throat_particles[:, 1]] - x0[self.throat_particles[:, 0]]
+        return d / np.hypot(d[:, 0], d[:, 1])[:, None]
+
+    @cached_property
+    def force_map(self):
+        """Sparse map pore pressures (Pa) → grain forces (N), ``(M @ p).reshape(2, -1).T``
+        (:func:`hmpnm.packs.geometry.force_map`)."""
+        if self.pack is None or self.cells is None:
+            raise CaseError("network: built without a pack, it has no force map")
+        return force_map(self.particle_coords, self.pack.radii, self.cells, self.pack.thickness_m)
 
     @cached_property
     def adjacency(self) -> tuple[IntArray, IntArray, IntArray]:
@@ -148,137 +195,220 @@ def lattice(
     throat_radius: FloatArray | None = None,
     throat_length: str = "spacing",
 ) -> Network:
-    """Build the n × n lattice.
+    """Build the n × n lattice (:func:`~hmpnm.packs.square.square_pack` through
+    :func:`from_pack`).
 
     spacing defaults to 2a (use :func:`from_case` for 2a − h0); throat_radius,
     if given, replaces the seeded draw.  throat_length is "spacing" (the
-    pore-centre distance, the default) or "diameter" (2a).
+    pore-centre distance, the default) or "diameter" (2a).  The pore centres,
+    throat lengths and pore volumes are the general rules' values in closed form
+    (the paper's (8 − 4π/3) a³: the cell of the unstrained lattice) and the
+    quarter domain's mirror lines halve the pores and throats on them.
     """
     if n < 2:
         raise CaseError(f"n = {n}: allowed range is [2, 2000]")
-    if domain not in ("quarter", "full"):
-        raise CaseError(f"domain = {domain!r}: must be 'quarter' or 'full'")
-    if domain == "full" and n % 2 == 0:
-        raise CaseError(f"n = {n}: the full domain needs an odd n (centre pore)")
+    _check_domain(domain, n, odd_needed=True)
     a = float(grain_radius)
     d = 2.0 * a if spacing is None else float(spacing)
     if not (0 < d <= 2.0 * a):
         raise CaseError(f"spacing = {d!r}: allowed range is (0, 2a] m")
-
-    ii, jj = np.meshgrid(np.arange(n), np.arange(n))  # jj: row, ii: column
-    pore_coords = np.column_stack([(ii.ravel() + 0.5) * d, (jj.ravel() + 0.5) * d])
-    idx = np.arange(n * n).reshape(n, n)  # idx[j, i]
-
-    h_left = idx[:, :-1].ravel()
-    h_right = idx[:, 1:].ravel()
-    v_low = idx[:-1, :].ravel()
-    v_up = idx[1:, :].ravel()
-    conns = np.column_stack([np.r_[h_left, v_low], np.r_[h_right, v_up]]).astype(np.int64)
-    nt = conns.shape[0]
-    nh = h_left.size
-
-    m = n + 1
-    gi, gj = np.meshgrid(np.arange(m), np.arange(m))
-    particle_coords = np.column_stack([gi.ravel() * d, gj.ravel() * d]).astype(float)
-    gidx = np.arange(m * m).reshape(m, m)  # gidx[J, I]
-
-    # Horizontal throat (i, j)-(i+1, j): edge x = (i+1) d, grains (i+1, j) and (i+1, j+1).
-    hi, hj = h_left % n, h_left // n
-    h_pair = np.column_stack([gidx[hj, hi + 1], gidx[hj + 1, hi + 1]])
-    # Vertical throat (i, j)-(i, j+1): edge y = (j+1) d, grains (i, j+1) and (i+1, j+1).
-    vi, vj = v_low % n, v_low // n
-    v_pair = np.column_stack([gidx[vj + 1, vi], gidx[vj + 1, vi + 1]])
-    throat_particles = np.vstack([h_pair, v_pair]).astype(np.int64)
-    throat_axis = np.r_[np.ones(nh, dtype=np.int64), np.zeros(nt - nh, dtype=np.int64)]
-
-    pi_, pj_ = ii.ravel(), jj.ravel()
-    pore_particles = np.column_stack(
-        [gidx[pj_, pi_], gidx[pj_, pi_ + 1], gidx[pj_ + 1, pi_], gidx[pj_ + 1, pi_ + 1]]
-    ).astype(np.int64)
-
-    if throat_radius is None:
-        r0 = draw_radii(nt, a, disorder, seed)
-    else:
-        r0 = np.asarray(throat_radius, dtype=float).copy()
-        if r0.shape != (nt,):
-            raise CaseError(f"throat_radius: expected shape ({nt},), got {r0.shape}")
-        if not np.all(np.isfinite(r0)) or np.any(r0 <= 0):
-            raise CaseError("throat_radius: every radius must be finite and > 0 m")
-
+    pack, cells = square_pack(n, a, d, domain)
+    nt = cells.n_throats
     if throat_length == "spacing":
         length = np.full(nt, d)
     elif throat_length == "diameter":
         length = np.full(nt, 2.0 * a)
     else:
         raise CaseError(f"throat_length = {throat_length!r}: must be 'spacing' or 'diameter'")
-
+    ii, jj = np.meshgrid(np.arange(n), np.arange(n))  # jj: row, ii: column
+    pore_coords = np.column_stack([(ii.ravel() + 0.5) * d, (jj.ravel() + 0.5) * d])
     share = np.ones(nt)
     pshare = np.ones(n * n)
-    outlets = np.zeros(n * n, dtype=bool)
-    fixed = np.zeros((m * m, 2), dtype=bool)
     if domain == "quarter":
-        inlet = int(idx[n - 1, n - 1])
-        outlets[idx[:, 0]] = True
-        outlets[idx[0, :]] = True
         # Throats along the mirror lines: horizontal ones in the top row, vertical
-        # ones in the right column.
-        share[:nh][hj == n - 1] = 0.5
-        share[nh:][vi == n - 1] = 0.5
+        # ones in the right column; the pores on them are halves (the corner a quarter).
+        nh = n * (n - 1)
+        idx = np.arange(n * n).reshape(n, n)
+        h_left, v_low = idx[:, :-1].ravel(), idx[:-1, :].ravel()
+        share[:nh][h_left // n == n - 1] = 0.5
+        share[nh:][v_low % n == n - 1] = 0.5
         pshare[idx[n - 1, :]] *= 0.5
         pshare[idx[:, n - 1]] *= 0.5
-        fixed[gidx[:, 0], :] = True  # left column fixed
-        fixed[gidx[0, :], :] = True  # bottom row fixed
-        fixed[gidx[m - 1, :], 1] = True  # top row: roller (no y motion)
-        fixed[gidx[:, m - 1], 0] = True  # right column: roller (no x motion)
-    else:
-        c = (n - 1) // 2
-        inlet = int(idx[c, c])
-        outlets[idx[:, 0]] = outlets[idx[:, -1]] = True
-        outlets[idx[0, :]] = outlets[idx[-1, :]] = True
-        edge = np.zeros((m, m), dtype=bool)
-        edge[0, :] = edge[-1, :] = edge[:, 0] = edge[:, -1] = True
-        fixed[edge.ravel(), :] = True
-
-    vol = pore_volume(a) * pshare
-    return Network(
-        n=n,
-        domain=domain,
-        grain_radius=a,
-        spacing=d,
+    net = from_pack(
+        pack,
+        cells,
+        disorder=disorder,
+        seed=seed,
+        throat_radius=throat_radius,
         pore_coords=pore_coords,
-        throat_conns=conns,
-        throat_radius=r0,
         throat_length=length,
+        pore_volume=pore_volume(a) * pshare,
         throat_share=share,
-        pore_volume=vol,
+        pore_share=pshare,
+    )
+    nh = n * (n - 1)
+    pore_particles = np.column_stack(
+        [cells.grains[0::4], cells.grains[1::4], cells.grains[3::4], cells.grains[2::4]]
+    ).astype(np.int64)
+    axis = np.r_[np.ones(nh, dtype=np.int64), np.zeros(nt - nh, dtype=np.int64)]
+    return replace(net, throat_axis=axis, pore_particles=pore_particles)
+
+
+def _check_domain(domain: str, n: int, odd_needed: bool) -> None:
+    if domain not in ("quarter", "full"):
+        raise CaseError(f"domain = {domain!r}: must be 'quarter' or 'full'")
+    if odd_needed and domain == "full" and n % 2 == 0:
+        raise CaseError(f"n = {n}: the full domain needs an odd n (centre pore)")
+
+
+def _size(pack: Pack) -> int:
+    """The case size n of a pack: the lattice's, else the n of (n + 1)² ≈ its grains."""
+    if pack.lattice_n is not None:
+        return pack.lattice_n
+    return max(2, round(float(np.sqrt(pack.n_grains))) - 1)
+
+
+#: The walls whose pores are outlets, per domain.
+OUTLET_WALLS = {"quarter": (LEFT, BOTTOM), "full": (LEFT, RIGHT, BOTTOM, TOP)}
+
+
+def from_pack(
+    pack: Pack,
+    cells: Cells,
+    *,
+    disorder: float,
+    seed: int,
+    throat_radius: FloatArray | None = None,
+    pore_coords: FloatArray | None = None,
+    throat_length: FloatArray | None = None,
+    pore_volume: FloatArray | None = None,
+    throat_share: FloatArray | None = None,
+    pore_share: FloatArray | None = None,
+    n: int | None = None,
+) -> Network:
+    """The network of a pack (MODEL.md §12): one pore per cell, one throat per shared
+    edge, flanked by that edge's grain pair.
+
+    Initial throat radius r0 = ξ·(a_i + a_j)/4 + max(g0, 0)/2, ξ = 1 + λ(2u − 1)
+    seeded (g0 the pair's surface gap; the lattice's a/2·ξ), drawn in throat order;
+    pore centres the cells' area centroids; throat length the distance between the
+    two pore centres; pore volumes :func:`~hmpnm.packs.geometry.cell_volumes`.  The
+    inlet is the pore nearest the box's top-right corner (quarter) or its centre
+    (full); outlets are the pores with an edge whose two grains rest on an outlet
+    wall (left and bottom on the quarter domain, any on the full one).  The keyword
+    arrays replace a general rule by a generator's closed form of it.
+    """
+    x = pack.positions
+    rad = pack.radii
+    nt, npores = cells.n_throats, cells.n_pores
+    tg = cells.throat_grains
+    if throat_radius is None:
+        rng = np.random.default_rng(seed)
+        xi = 1.0 + disorder * (2.0 * rng.random(nt) - 1.0)
+        gap = np.hypot(*(x[tg[:, 1]] - x[tg[:, 0]]).T) - rad[tg[:, 0]] - rad[tg[:, 1]]
+        r0 = (rad[tg[:, 0]] + rad[tg[:, 1]]) / 4.0 * xi + np.maximum(gap, 0.0) / 2.0
+    else:
+        r0 = np.asarray(throat_radius, dtype=float).copy()
+        if r0.shape != (nt,):
+            raise CaseError(f"throat_radius: expected shape ({nt},), got {r0.shape}")
+        if not np.all(np.isfinite(r0)) or np.any(r0 <= 0):
+            raise CaseError("throat_radius: every radius must be finite and > 0 m")
+    centres = polygon_centroids(x, cells) if pore_coords is None else pore_coords
+    tp = cells.throat_pores
+    if throat_length is None:
+        throat_length = np.hypot(*(centres[tp[:, 1]] - centres[tp[:, 0]]).T)
+    if pore_volume is None:
+        pore_volume = cell_volumes(x, rad, cells, pack.thickness_m)
+        if not np.all(pore_volume > 0):
+            raise CaseError(
+                f"network: {int(np.sum(pore_volume <= 0))} pore cell(s) of the {pack.kind} "
+                "pack have no void volume"
+            )
+    # Outlets: a cell edge whose two grains rest on one outlet wall.
+    g, gn = cells.grains, cells.grains[cells.next_corner]
+    on_outlet = np.zeros(g.size, dtype=bool)
+    for wall in OUTLET_WALLS[pack.domain]:
+        on_outlet |= ((pack.walls[g] & wall) != 0) & ((pack.walls[gn] & wall) != 0)
+    outlets = np.zeros(npores, dtype=bool)
+    outlets[cells.corner_pore[on_outlet]] = True
+    x0, y0, x1, y1 = pack.box
+    target = (x1, y1) if pack.domain == "quarter" else (0.5 * (x0 + x1), 0.5 * (y0 + y1))
+    inlet = int(np.argmin(np.hypot(centres[:, 0] - target[0], centres[:, 1] - target[1])))
+    lo_first = tg.copy()
+    spacing = (
+        float(np.mean(np.hypot(*(x[tg[:, 1]] - x[tg[:, 0]]).T))) if nt else 2.0 * pack.mean_radius
+    )
+    return Network(
+        n=_size(pack) if n is None else int(n),
+        domain=pack.domain,
+        grain_radius=pack.mean_radius if pack.kind != "square" else float(rad[0]),
+        spacing=spacing if pack.kind != "square" else float(x[1, 0] - x[0, 0]),
+        pore_coords=centres,
+        throat_conns=tp.astype(np.int64),
+        throat_radius=r0,
+        throat_length=np.asarray(throat_length, dtype=float),
+        throat_share=np.ones(nt) if throat_share is None else throat_share,
+        pore_volume=np.asarray(pore_volume, dtype=float),
         inlet=inlet,
         outlets=outlets,
-        particle_coords=particle_coords,
-        throat_particles=throat_particles,
-        throat_axis=throat_axis,
-        pore_particles=pore_particles,
-        particle_fixed=fixed,
-        pore_share=pshare,
+        particle_coords=x.copy(),
+        throat_particles=lo_first.astype(np.int64),
+        throat_axis=None,
+        pore_particles=None,
+        particle_fixed=pack.held,
+        pore_share=np.ones(npores) if pore_share is None else pore_share,
+        pack=pack,
+        cells=cells,
     )
 
 
 def from_case(case) -> Network:
-    """The network of a case: its seeded radii and the spacing 2a − h0 of its grains."""
+    """The network of a case: its pack (``[network] pack``) in the confined state and the
+    seeded throat radii."""
     g, net = case.grains, case.network
-    h0 = initial_contraction(g.radius_m, g.effective_modulus_Pa, g.confining_stress_Pa)
-    if not h0 < 2.0 * g.radius_m:
+    a = g.radius_m
+    h0 = initial_contraction(a, g.effective_modulus_Pa, g.confining_stress_Pa)
+    if not h0 < 2.0 * a:
         raise CaseError(
             f"grains: the confining stress {g.confining_stress_Pa:g} Pa overlaps the grains by "
             f"h0 = {h0:g} m ≥ 2a; lower σ' or raise E*"
         )
-    return lattice(
-        net.n,
-        grain_radius=g.radius_m,
-        disorder=net.disorder,
-        seed=net.seed,
-        domain=net.domain,
-        spacing=2.0 * g.radius_m - h0,
-    )
+    if net.pack == "square":
+        return lattice(
+            net.n,
+            grain_radius=a,
+            disorder=net.disorder,
+            seed=net.seed,
+            domain=net.domain,
+            spacing=2.0 * a - h0,
+        )
+    if net.pack == "hexagonal":
+        pack, cells = hexagonal_pack(
+            net.n + 1, _odd(net.n + 1), a, hexagonal_spacing(case), net.domain
+        )
+    else:
+        raise CaseError(f"network.pack = {net.pack!r}: not available yet")
+    return from_pack(pack, cells, disorder=net.disorder, seed=net.seed, n=net.n)
+
+
+def _odd(k: int) -> int:
+    return k if k % 2 else k + 1
+
+
+def hexagonal_spacing(case) -> float:
+    """Centre spacing of a hexagonal pack under σ', m: each contact carries
+    F = σ'·d·T/√3 (the Cauchy stress of a triangular lattice of spacing d, cell
+    thickness T = 2a) at its Hertz overlap h, d = 2a − h."""
+    g = case.grains
+    a, t = g.radius_m, 2.0 * g.radius_m
+    d = 2.0 * a
+    for _ in range(60):
+        f = g.confining_stress_Pa * d * t / np.sqrt(3.0)
+        d_new = 2.0 * a - float(hertz_overlap(f, g.effective_modulus_Pa, a))
+        if abs(d_new - d) <= 1e-15 * a:
+            return d_new
+        d = d_new
+    return d
 
 
 def laplacian(

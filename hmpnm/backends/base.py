@@ -27,13 +27,14 @@ FloatArray = NDArray[np.float64]
 
 @dataclass(frozen=True, kw_only=True, eq=False)
 class PackSpec:
-    """A grain pack on the lattice of MODEL.md §1, §4–5, SI units."""
+    """A grain pack (MODEL.md §4–5, §12), SI units."""
 
     n: int
-    """Pores per side; (n+1)² grains, index J·(n+1) + I."""
+    """The case size: pores per side of the square lattice ((n+1)² grains, index
+    J·(n+1) + I); about (n+1)² grains on any other pack."""
     domain: str
     radius: float
-    """Grain radius a, m."""
+    """Grain radius a (the mean ā of a polydisperse pack), m."""
     effective_modulus: float
     """E*, Pa."""
     poisson_ratio: float
@@ -47,9 +48,17 @@ class PackSpec:
     fixed: NDArray[np.bool_]
     """(Nq, 2) True where a grain's x / y is held."""
     contacts: NDArray[np.int64]
-    """(Nc, 2) the lattice's 4-neighbour grain pairs (lower/left grain first)."""
-    contact_axis: NDArray[np.int64]
-    """(Nc,) 0 for a pair along x, 1 along y."""
+    """(Nc, 2) the grain pairs in contact in the initial state: on the square lattice
+    its 4-neighbour pairs (lower/left grain first), on any pack the pairs that
+    overlap (smaller index first)."""
+    contact_axis: NDArray[np.int64] | None
+    """(Nc,) 0 for a pair along x, 1 along y; None off the square lattice."""
+    radii: FloatArray | None = None
+    """(Nq,) grain radii, m (None: every grain has :attr:`radius`)."""
+    kind: str = "square"
+    """The pack generator ("square", "hexagonal", "random")."""
+    thickness: float | None = None
+    """Cell thickness T, m (None: 2a)."""
     dem: Any = None
     """DEM numerics (a :class:`hmpnm.case.DemSettings`), for the DEM backends."""
     seed: int = 0
@@ -57,6 +66,18 @@ class PackSpec:
     @property
     def n_particles(self) -> int:
         return self.positions.shape[0]
+
+    @property
+    def grain_radii(self) -> FloatArray:
+        """(Nq,) grain radii, m."""
+        if self.radii is None:
+            return np.full(self.n_particles, self.radius)
+        return self.radii
+
+    @property
+    def is_lattice(self) -> bool:
+        """True on the square lattice (the spring backend's row and column chains)."""
+        return self.contact_axis is not None
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -190,31 +211,63 @@ class Backend(abc.ABC):
 
 
 def pack_spec(network, case) -> PackSpec:
-    """The grain pack of a case on its network (MODEL.md §4–5)."""
+    """The grain pack of a case on its network (MODEL.md §4–5, §12)."""
     from ..physics.contact import confining_contact_force, initial_contraction
 
     g = case.grains
-    m = network.n + 1
-    gidx = np.arange(m * m).reshape(m, m)
-    pairs_x = np.column_stack([gidx[:, :-1].ravel(), gidx[:, 1:].ravel()])
-    pairs_y = np.column_stack([gidx[:-1, :].ravel(), gidx[1:, :].ravel()])
-    contacts = np.vstack([pairs_x, pairs_y]).astype(np.int64)
-    axis = np.r_[np.zeros(len(pairs_x), dtype=np.int64), np.ones(len(pairs_y), dtype=np.int64)]
+    pack = getattr(network, "pack", None)
+    if pack is None or pack.kind == "square":
+        m = network.n + 1
+        gidx = np.arange(m * m).reshape(m, m)
+        pairs_x = np.column_stack([gidx[:, :-1].ravel(), gidx[:, 1:].ravel()])
+        pairs_y = np.column_stack([gidx[:-1, :].ravel(), gidx[1:, :].ravel()])
+        contacts = np.vstack([pairs_x, pairs_y]).astype(np.int64)
+        axis = np.r_[np.zeros(len(pairs_x), dtype=np.int64), np.ones(len(pairs_y), dtype=np.int64)]
+        radius = g.radius_m
+        overlap = initial_contraction(g.radius_m, g.effective_modulus_Pa, g.confining_stress_Pa)
+        radii, thickness, kind = None, None, "square"
+    else:
+        contacts = overlapping_pairs(network.particle_coords, pack.radii)
+        axis = None
+        radius = pack.mean_radius
+        radii, thickness, kind = pack.radii.copy(), pack.thickness_m, pack.kind
+        x, r = network.particle_coords, pack.radii
+        gaps = (
+            r[contacts[:, 0]]
+            + r[contacts[:, 1]]
+            - np.hypot(*(x[contacts[:, 1]] - x[contacts[:, 0]]).T)
+        )
+        overlap = float(gaps.mean()) if len(gaps) else 0.0
     return PackSpec(
         n=network.n,
         domain=network.domain,
-        radius=g.radius_m,
+        radius=radius,
         effective_modulus=g.effective_modulus_Pa,
         poisson_ratio=g.poisson_ratio,
         friction_coefficient=g.friction_coefficient,
-        confining_force=confining_contact_force(g.radius_m, g.confining_stress_Pa),
-        initial_overlap=initial_contraction(
-            g.radius_m, g.effective_modulus_Pa, g.confining_stress_Pa
-        ),
+        confining_force=confining_contact_force(radius, g.confining_stress_Pa),
+        initial_overlap=overlap,
         positions=network.particle_coords.copy(),
         fixed=network.particle_fixed.copy(),
         contacts=contacts,
         contact_axis=axis,
+        radii=radii,
+        kind=kind,
+        thickness=thickness,
         dem=case.dem,
         seed=case.network.seed,
     )
+
+
+def overlapping_pairs(positions: FloatArray, radii: FloatArray) -> NDArray[np.int64]:
+    """(Nc, 2) the grain pairs whose centres are closer than the sum of their radii,
+    smaller index first, sorted."""
+    from scipy.spatial import cKDTree
+
+    x = np.asarray(positions, dtype=float)
+    r = np.asarray(radii, dtype=float)
+    pairs = cKDTree(x).query_pairs(2.0 * float(r.max()), output_type="ndarray").astype(np.int64)
+    i, j = pairs[:, 0], pairs[:, 1]
+    keep = np.hypot(*(x[j] - x[i]).T) < r[i] + r[j]
+    pairs = np.sort(pairs[keep], axis=1)
+    return pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]

@@ -30,6 +30,7 @@ FLOW_MODES = ("dynamic", "quasi-static")
 CASE_ID = re.compile(r"[A-Za-z0-9_-][A-Za-z0-9_.-]{0,127}")
 CASE_ID_RULE = "letters, digits, '_', '.', '-' (1-128, not starting with '.')"
 DOMAINS = ("quarter", "full")
+PACK_KINDS = ("square", "hexagonal", "random")
 FIDELITIES = ("fixed", "auto")
 PORE_VOLUMES = ("moving", "fixed")
 
@@ -152,16 +153,26 @@ class Grains:
 
 @dataclass(frozen=True, kw_only=True)
 class NetworkSpec:
-    """The seeded square lattice (MODEL.md §1)."""
+    """The seeded pore network and its grain pack (MODEL.md §1, §12)."""
 
     n: int = field(default=50, metadata={**_rng(2, 2000), "int": True})
-    """Pores per side (n × n pores, (n+1) × (n+1) grains)."""
+    """The size: n × n pores and (n+1) × (n+1) grains on the square lattice, about
+    (n+1)² grains on any other pack."""
     disorder: float = field(default=0.3, metadata=_rng(0, 1, hi_open=True))
     """λ: throat radii are Uniform[(1−λ)a/2, (1+λ)a/2]."""
     seed: int = field(default=0, metadata={**_rng(0, 2**63 - 1), "int": True})
     """Seed of the numpy Generator that draws the radii."""
     domain: str = field(default="quarter", metadata={"choices": DOMAINS})
     """'quarter' (inlet at the top-right corner) or 'full' (inlet at the centre, n odd)."""
+    pack: str = field(default="square", metadata={"choices": PACK_KINDS})
+    """The grain pack: 'square' (the paper's lattice), 'hexagonal' (coordination 6) or
+    'random' (polydisperse, made by compressing a random placement to σ')."""
+    radius_min_fraction: float = field(default=0.8, metadata=_rng(0, 1, lo_open=True))
+    """Smallest grain radius of a random pack, as a fraction of grains.radius_m."""
+    radius_max_fraction: float = field(default=1.2, metadata=_rng(1, 10))
+    """Largest grain radius of a random pack, as a fraction of grains.radius_m."""
+    pack_seed: int = field(default=0, metadata={**_rng(0, 2**63 - 1), "int": True})
+    """Seed of a random pack's radii and placement."""
 
     def __post_init__(self) -> None:
         _validate(self)
@@ -276,6 +287,13 @@ class Case:
         data = self.to_dict()
         data.pop("case_id")
         data.pop("description")
+        net = data["network"]
+        # The pack's own inputs change a result only on the packs that read them.
+        if net["pack"] != "random":
+            for key in ("radius_min_fraction", "radius_max_fraction", "pack_seed"):
+                net.pop(key)
+        if net["pack"] == "square":
+            net.pop("pack")
         text = json.dumps(data, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 

@@ -38,21 +38,25 @@ def throat_radii(
     positions: ArrayLike,
     initial_positions: ArrayLike,
     throat_particles: NDArray[np.int64],
-    throat_axis: NDArray[np.int64],
+    throat_direction: ArrayLike,
     initial_radius: ArrayLike,
     minimum_radius: float,
 ) -> FloatArray:
     """Throat radii after grain motion: r = max(r0 + (s − s0)/2, r_min), m.
 
-    s is the axial separation of the grain pair flanking the throat (its
-    y-separation for a pair stacked vertically), s0 its initial value.
+    s is the separation of the grain pair flanking the throat along the pair's
+    initial direction ``throat_direction`` ((Nt, 2) unit vectors; to first order
+    the change of its centre distance), s0 its initial value: on the square
+    lattice exactly the axial separation of MODEL.md §5.
     """
-    x = np.asarray(positions, dtype=float).ravel()
-    x0 = np.asarray(initial_positions, dtype=float).ravel()
-    ia = 2 * throat_particles[:, 0] + throat_axis
-    ib = 2 * throat_particles[:, 1] + throat_axis
-    ds = (x[ib] - x[ia]) - (x0[ib] - x0[ia])
-    return np.maximum(np.asarray(initial_radius, dtype=float) + 0.5 * ds, minimum_radius)
+    x = np.asarray(positions, dtype=float)
+    x0 = np.asarray(initial_positions, dtype=float)
+    e = np.asarray(throat_direction, dtype=float)
+    a, b = throat_particles[:, 0], throat_particles[:, 1]
+    d, d0 = x[b] - x[a], x0[b] - x0[a]
+    s = d[:, 0] * e[:, 0] + d[:, 1] * e[:, 1]
+    s0 = d0[:, 0] * e[:, 0] + d0[:, 1] * e[:, 1]
+    return np.maximum(np.asarray(initial_radius, dtype=float) + 0.5 * (s - s0), minimum_radius)
 
 
 def force_matrix(pore_particles: NDArray[np.int64], radius: float, n_particles: int):

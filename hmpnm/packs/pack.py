@@ -1,0 +1,86 @@
+"""The grain pack: centres, radii, supports, cell thickness (MODEL.md §12)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+BoolArray = NDArray[np.bool_]
+
+#: Wall tags of a grain (bit flags): which box side it rests on.
+LEFT, RIGHT, BOTTOM, TOP = 1, 2, 4, 8
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
+class Pack:
+    """A quasi-2-D grain pack in a box, SI units.
+
+    The network is derived from it (pores are the cells of the triangulation of
+    the centres), never the other way round.
+    """
+
+    kind: str
+    """The generator: one of :data:`hmpnm.case.schema.PACK_KINDS`."""
+    domain: str
+    """"quarter" (inlet at the top-right corner, outlets on the left and bottom walls)
+    or "full" (inlet at the centre, outlets on every wall)."""
+    positions: FloatArray
+    """(N, 2) grain centres in the confined initial state, m."""
+    radii: FloatArray
+    """(N,) grain radii, m."""
+    walls: IntArray
+    """(N,) wall tags (:data:`LEFT` | :data:`RIGHT` | :data:`BOTTOM` | :data:`TOP`)
+    of the grains that rest on a side of the box, 0 elsewhere."""
+    thickness_m: float
+    """The cell thickness T, m (2a on the lattice, 2·max a_i in general)."""
+    box: tuple[float, float, float, float]
+    """(x_min, y_min, x_max, y_max), m: the box the grains fill."""
+    lattice_n: int | None = None
+    """n of the square lattice ((n + 1)² grains), None for any other pack."""
+    info: MappingProxyType = field(default_factory=lambda: MappingProxyType({}))
+    """What the generator reports: packing fraction, coordination number, …"""
+
+    @property
+    def n_grains(self) -> int:
+        return self.positions.shape[0]
+
+    @property
+    def mean_radius(self) -> float:
+        """ā, m."""
+        return float(self.radii.mean())
+
+    @property
+    def held(self) -> BoolArray:
+        """(N, 2) True where a grain's x / y is held (:func:`supports`)."""
+        return supports(self.walls, self.domain)
+
+
+def supports(walls: IntArray, domain: str) -> BoolArray:
+    """The supports of grains resting on the walls (MODEL.md §4, §12), (N, 2) bool.
+
+    Quarter domain: grains on the left and bottom walls (the outlets' side) are held;
+    grains on the top wall roll on it (y held), on the right wall (x held).  Full
+    domain: every grain on a wall is held.
+    """
+    w = np.asarray(walls, dtype=np.int64)
+    on = lambda tag: (w & tag) != 0  # noqa: E731
+    fixed = np.zeros((w.size, 2), dtype=bool)
+    if domain == "quarter":
+        hold = on(LEFT) | on(BOTTOM)
+        fixed[hold, :] = True
+        fixed[on(TOP), 1] = True
+        fixed[on(RIGHT), 0] = True
+    else:
+        fixed[w != 0, :] = True
+    return fixed
+
+
+def frozen_info(**values: Any) -> MappingProxyType:
+    """A read-only mapping for :attr:`Pack.info`."""
+    return MappingProxyType(dict(values))

@@ -1,0 +1,80 @@
+"""Packs and the networks derived from them (MODEL.md §12)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from hmpnm.network import lattice
+from hmpnm.packs.geometry import cell_volumes, force_map, polygon_centroids
+from hmpnm.packs.hexagonal import hexagonal_pack
+from hmpnm.physics.forces import force_matrix, throat_radii
+from hmpnm.testing.lattice import landed_lattice
+
+ARRAYS = (
+    "pore_coords throat_conns throat_radius throat_length throat_share pore_volume outlets "
+    "particle_coords throat_particles throat_axis pore_particles particle_fixed pore_share"
+).split()
+
+
+@pytest.mark.parametrize(
+    "kw",
+    [
+        dict(n=7, seed=3, spacing=1.923e-3),
+        dict(n=9, domain="full", seed=1, spacing=1.9e-3),
+        dict(n=4, disorder=0.0, throat_length="diameter"),
+        dict(n=50, seed=0, spacing=2e-3 - 7.7e-5),
+    ],
+)
+def test_square_pack_network_equals_the_landed_lattice_bit_for_bit(kw):
+    new, old = lattice(**kw), landed_lattice(**kw)
+    for name in ARRAYS:
+        a, b = getattr(new, name), getattr(old, name)
+        assert a.dtype == b.dtype and np.array_equal(a, b), name
+    for name in ("n", "domain", "grain_radius", "spacing", "inlet", "side"):
+        assert getattr(new, name) == getattr(old, name), name
+
+
+def test_general_force_map_is_the_lattice_corner_rule_bit_for_bit():
+    net = lattice(12, seed=2, spacing=1.93e-3)
+    old = force_matrix(net.pore_particles, net.grain_radius, net.n_particles)
+    p = np.random.default_rng(0).uniform(-1e3, 5e3, net.n_pores)
+    assert np.array_equal(net.force_map @ p, old @ p)
+    assert net.force_map.nnz == old.nnz
+
+
+def test_throat_separation_along_the_initial_pair_direction_is_the_axial_rule():
+    net = lattice(10, seed=1, spacing=1.95e-3)
+    rng = np.random.default_rng(4)
+    x = net.particle_coords + rng.normal(0, 2e-5, net.particle_coords.shape)
+    r_min = 5e-6
+    # MODEL.md §5: a pair's axial separation (x for a pair along x, y along y).
+    ia = 2 * net.throat_particles[:, 0] + net.throat_axis
+    ib = 2 * net.throat_particles[:, 1] + net.throat_axis
+    xf, x0f = x.ravel(), net.particle_coords.ravel()
+    old = np.maximum(net.throat_radius + 0.5 * ((xf[ib] - xf[ia]) - (x0f[ib] - x0f[ia])), r_min)
+    new = throat_radii(
+        x, net.particle_coords, net.throat_particles, net.throat_direction, net.throat_radius,
+        r_min,
+    )  # fmt: skip
+    assert np.array_equal(new, old)
+
+
+def test_lattice_closed_forms_are_the_general_rules_to_1e_12():
+    """The square lattice's pore centres and unstrained pore volume (8 − 4π/3)a³ are
+    the general cell rules evaluated on the lattice (centroids; at spacing 2a)."""
+    a = 1e-3
+    net = lattice(7, grain_radius=a, spacing=2 * a, domain="full")
+    c = polygon_centroids(net.particle_coords, net.cells)
+    np.testing.assert_allclose(c, net.pore_coords, rtol=1e-12, atol=1e-15)
+    v = cell_volumes(net.particle_coords, net.particle_radius, net.cells, 2 * a)
+    np.testing.assert_allclose(v, net.pore_volume, rtol=1e-12)
+
+
+def test_uniform_pressure_leaves_interior_grains_unloaded_on_a_hexagonal_pack():
+    pack, cells = hexagonal_pack(9, 9, 1e-3, 1.95e-3, "quarter")
+    m = force_map(pack.positions, pack.radii, cells, pack.thickness_m)
+    f = (m @ np.full(cells.n_pores, 1e3)).reshape(2, -1).T
+    interior = pack.walls == 0
+    assert np.abs(f[interior]).max() < 1e-12 * 1e3 * pack.thickness_m * 1e-3
+    assert np.abs(f[~interior]).max() > 1e-4
