@@ -329,6 +329,11 @@ class SpringBackend(Backend):
     option_names = frozenset({"tol", "max_iter"})
 
     def build(self, spec: PackSpec) -> None:
+        if not spec.is_lattice:
+            raise BackendError(
+                f"spring: the block-spring chains are the square lattice's rows and columns; "
+                f"a {spec.kind} pack needs backend 'contact' (or yade, liggghts)"
+            )
         self.spec = spec
         tol = float(self.options.get("tol", 1e-10))
         if not tol >= 0:

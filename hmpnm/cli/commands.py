@@ -80,11 +80,17 @@ def cmd_regime_map(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _named_case(args: argparse.Namespace):
+    """The CASE argument with the --set changes applied."""
+    from ..case import apply_keys, resolve
+
+    return apply_keys(resolve(args.case), parse_sets(args.set), "--set")
+
+
 def cmd_run(args: argparse.Namespace) -> int:
-    from ..case import resolve
     from ..jobs import precompile
 
-    case = resolve(args.case)
+    case = _named_case(args)
     if args.seeds:  # a seed ensemble of one case is a sweep
         out = args.out or Path("runs") / f"{case.case_id}-seeds"
         from ..jobs.run import with_overrides
@@ -277,6 +283,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
             conductance_tol=args.conductance_tol,
             seeds=args.seeds,
             beside=None if args.beside == "none" else args.beside,
+            sets=parse_sets(args.set),
             **({"backend": args.backend} if args.backend else {}),
         )
     except SweepInterrupted as stop:
@@ -301,8 +308,9 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 def cmd_render(args: argparse.Namespace) -> int:
     from ..jobs.render import render
 
+    case = _named_case(args)
     folder_target(args.out, "render", overwrite=args.overwrite)
-    paths = render(args.case, backend=args.backend, out=args.out, event=args.event)
+    paths = render(case, backend=args.backend, out=args.out, event=args.event)
     print(f"rendered the {args.backend} input of {args.case}:")
     for key, path in paths.items():
         print(f"  {key:<7} {Path(path).resolve()}")
@@ -312,10 +320,9 @@ def cmd_render(args: argparse.Namespace) -> int:
 def cmd_compare(args: argparse.Namespace) -> int:
     import pandas as pd
 
-    from ..case import resolve
     from ..jobs.compare import compare
 
-    case = resolve(args.case)
+    case = _named_case(args)
     if args.n:
         case = case.replace(**{"network.n": args.n})
     backends = [b.strip() for b in args.backends.split(",") if b.strip()]

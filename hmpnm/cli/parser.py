@@ -111,6 +111,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--no-figures", action="store_true")
     p.add_argument("--no-vtk", action="store_true")
+    p.add_argument(
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        help="change the case, e.g. --set network.pack=random (repeatable)",
+    )
     p.set_defaults(func=c.cmd_run)
 
     p = sub.add_parser("sweep", help="run many cases in parallel, resumably")
@@ -179,6 +185,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="use the fluid forces of this filling event "
         "(default: breakthrough) of the case run on the spring backend",
     )
+    p.add_argument(
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        help="change the case, e.g. --set network.pack=random (repeatable)",
+    )
     p.set_defaults(func=c.cmd_render)
 
     p = sub.add_parser("compare", help="run a case on several backends and compare them")
@@ -197,6 +209,12 @@ def build_parser() -> argparse.ArgumentParser:
         "(default: the largest backend default)",
     )
     p.add_argument("--quiet", action="store_true")
+    p.add_argument(
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        help="change the case, e.g. --set network.pack=random (repeatable)",
+    )
     p.set_defaults(func=c.cmd_compare)
 
     p = sub.add_parser("chart", help="studies drawn as charts: speed-accuracy")
@@ -237,6 +255,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--conductance-tol", type=CONDUCTANCE_TOL, default=0.0, metavar="REL")
     p.add_argument("--quiet", action="store_true")
+    p.add_argument(
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        help="change every case, e.g. --set network.pack=random (repeatable)",
+    )
     p.set_defaults(func=c.cmd_reproduce)
 
     p = sub.add_parser("validate", help="hmpnm against outside references: report + CSV")

@@ -10,6 +10,7 @@ from numpy.typing import NDArray
 
 from ..errors import CaseError
 from ..network import Network, laplacian
+from ..packs.pack import LEFT, RIGHT
 from ..physics.pore import conductance
 
 FloatArray = NDArray[np.float64]
@@ -78,18 +79,44 @@ def permeability(network: Network, radius: FloatArray | None = None) -> float:
     through the top and bottom; k = Q μ L / (A Δp) with L the distance between
     the two columns' centres and A = (n d)·(2a) the cross-section.
     """
-    n, d, a = network.n, network.spacing, network.grain_radius
     mu = 1.0
     r = network.throat_radius if radius is None else radius
     g = conductance(r, network.throat_length, mu)  # whole throats: a slab, not a quadrant
-    cols = np.arange(network.n_pores) % n
-    dirichlet = (cols == 0) | (cols == n - 1)
     dp = 1.0
-    b = np.where(cols == 0, dp, 0.0)
+    if network.is_lattice:
+        n, d, a = network.n, network.spacing, network.grain_radius
+        cols = np.arange(network.n_pores) % n
+        inflow, outflow = cols == 0, cols == n - 1
+        length = (n - 1) * d
+        area = n * d * 2.0 * a
+    else:
+        # Any pack: the pores on the left wall held at Δp, those on the right at 0;
+        # L the distance between the two rows of pore centres, A = height × T.
+        inflow, outflow = _wall_pores(network, LEFT), _wall_pores(network, RIGHT)
+        xs = network.pore_coords[:, 0]
+        length = float(xs[outflow].mean() - xs[inflow].mean())
+        box = network.pack.box
+        area = (box[3] - box[1]) * network.pack.thickness_m
+    dirichlet = inflow | outflow
+    b = np.where(inflow, dp, 0.0)
     p = _solve_held(network.throat_conns, g, dirichlet, b)
     i, j = network.throat_conns.T
-    left = cols[i] == 0
-    q = float(np.sum(g[left] * (p[i[left]] - p[j[left]])))
-    length = (n - 1) * d
-    area = n * d * 2.0 * a
+    if network.is_lattice:
+        left = inflow[i]
+        q = float(np.sum(g[left] * (p[i[left]] - p[j[left]])))
+    else:
+        # the flow out of the held pores, whichever end of a throat they are
+        out_i, out_j = inflow[i] & ~inflow[j], inflow[j] & ~inflow[i]
+        q = float(np.sum(g[out_i] * (p[i[out_i]] - p[j[out_i]])))
+        q += float(np.sum(g[out_j] * (p[j[out_j]] - p[i[out_j]])))
     return q * mu * length / (area * dp)
+
+
+def _wall_pores(network: Network, wall: int) -> np.ndarray:
+    """(Np,) True for the pores with a cell edge whose two grains rest on ``wall``."""
+    cells, tags = network.cells, network.pack.walls
+    g, gn = cells.grains, cells.grains[cells.next_corner]
+    on = ((tags[g] & wall) != 0) & ((tags[gn] & wall) != 0)
+    out = np.zeros(network.n_pores, dtype=bool)
+    out[cells.corner_pore[on]] = True
+    return out

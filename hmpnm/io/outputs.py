@@ -75,8 +75,10 @@ def write_run(
 
 def snapshot_polydata(network: Network, snap: Snapshot, initial_positions: np.ndarray):
     """One step as a pyvista PolyData: pores and grains as points (vertex cells),
-    throats as lines, with their fields (SI units).  ``kind`` is 0 for a pore,
-    1 for a grain; pore fields are NaN on grains and vice versa."""
+    throats as lines and the pore cells as polygons of their grains' current
+    centres, with their fields (SI units).  ``kind`` is 0 for a pore, 1 for a grain;
+    pore fields are NaN on grains and vice versa; the cell data of the polygons
+    (``cell_*``) are their pore's."""
     import pyvista as pv
 
     n_p, n_q = network.n_pores, network.n_particles
@@ -87,7 +89,10 @@ def snapshot_polydata(network: Network, snap: Snapshot, initial_positions: np.nd
     lines = np.column_stack(
         [np.full(network.n_throats, 2, dtype=np.int64), network.throat_conns]
     ).ravel()
-    mesh = pv.PolyData(pts, verts=verts, lines=lines)
+    cells = network.cells
+    sizes = np.diff(cells.indptr)
+    polys = np.insert(n_p + cells.grains, cells.indptr[:-1], sizes)
+    mesh = pv.PolyData(pts, verts=verts, lines=lines, faces=polys)
     nan_q = np.full(n_q, np.nan)
     nan_p = np.full(n_p, np.nan)
     mesh.point_data["kind"] = np.r_[np.zeros(n_p, dtype=np.int8), np.ones(n_q, dtype=np.int8)]
@@ -98,13 +103,24 @@ def snapshot_polydata(network: Network, snap: Snapshot, initial_positions: np.nd
     disp[n_p:, :2] = snap.positions - initial_positions
     mesh.point_data["displacement_m"] = disp
     mesh.point_data["displacement_magnitude_m"] = np.r_[nan_p, np.hypot(*disp[n_p:, :2].T)]
-    n_cells = n_p + n_q + network.n_throats  # vertex cells first, then lines
-    radius = np.full(n_cells, np.nan)
-    radius[n_p + n_q :] = snap.throat_radius
-    mesh.cell_data["throat_radius_m"] = radius
-    r0 = np.full(n_cells, np.nan)
-    r0[n_p + n_q :] = network.throat_radius
-    mesh.cell_data["throat_radius_initial_m"] = r0
+    mesh.point_data["grain_radius_m"] = np.r_[nan_p, network.particle_radius]
+    # vertex cells first, then lines, then polygons (VTK's order)
+    n_lead, n_t = n_p + n_q, network.n_throats
+    n_cells = n_lead + n_t + n_p
+    throats = slice(n_lead, n_lead + n_t)
+    pores = slice(n_lead + n_t, n_cells)
+    for name, values, where in (
+        ("throat_radius_m", snap.throat_radius, throats),
+        ("throat_radius_initial_m", network.throat_radius, throats),
+        ("cell_pressure_Pa", snap.pressure, pores),
+        ("cell_saturation", snap.saturation, pores),
+    ):
+        full = np.full(n_cells, np.nan)
+        full[where] = values
+        mesh.cell_data[name] = full
+    status = np.full(n_cells, -1, dtype=np.int8)
+    status[pores] = snap.status
+    mesh.cell_data["cell_status"] = status
     return mesh
 
 

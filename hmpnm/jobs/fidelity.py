@@ -44,7 +44,6 @@ from ..case import Case
 from ..case.resources import data_path
 from ..network import Network
 from ..physics import dimensionless as dl
-from ..physics import force_matrix
 
 #: The ladder below DEM, cheapest first.
 RUNGS = ("rigid", "spring", "contact")
@@ -319,12 +318,13 @@ def choose(
 
 
 def rigid_check(network: Network, case: Case, pressures: Iterable[np.ndarray]) -> float:
-    """The largest grain displacement (m) of a one-way spring solve under each of
-    the pore-pressure fields (Pa) of a rigid run: the check of a rigid choice."""
+    """The largest grain displacement (m) of a one-way spring solve (contact off the
+    square lattice) under each of the pore-pressure fields (Pa) of a rigid run: the
+    check of a rigid choice."""
     spec = pack_spec(network, case)
-    fmat = force_matrix(network.pore_particles, network.grain_radius, network.n_particles)
+    fmat = network.force_map
     u_est = 0.0
-    with get_backend("spring")() as be:
+    with get_backend("spring" if spec.is_lattice else "contact")() as be:
         be.build(spec)
         for p in pressures:
             be.apply_forces((fmat @ p).reshape(2, -1).T)

@@ -15,22 +15,23 @@ from ..errors import CaseError
 from ..io.atomic import write_text
 from ..io.outdir import check_target, replacing
 from ..network import from_case
-from ..physics import pore_forces
 from .run import run
 
 
 def fluid_forces_at(case: Case, event: int | None = None) -> tuple[np.ndarray, str]:
     """Fluid forces on the grains (N, (Nq, 2)) of ``case`` run on the spring backend
-    to filling event ``event`` (None: to breakthrough), and a note saying so."""
-    result = run(case, backend="spring", max_events=event)
+    (contact off the square lattice) to filling event ``event`` (None: to
+    breakthrough), and a note saying so."""
+    mech = "spring" if case.network.pack == "square" else "contact"
+    result = run(case, backend=mech, max_events=event)
     net = result.network
     p = result.outcome.final.pressure
-    forces = pore_forces(p, net.pore_particles, net.grain_radius, net.n_particles)
+    forces = (net.force_map @ p).reshape(2, -1).T
     last = result.summary["events"]
     note = (
         f"the pore pressures of {case.case_id} at filling event {last}"
         + (" (breakthrough)" if result.summary["breakthrough"] else "")
-        + ", computed by hmpnm on the spring backend"
+        + f", computed by hmpnm on the {mech} backend"
     )
     return forces, note
 

@@ -227,6 +227,9 @@ def final_fields(network: Network, outcome: CoupledOutcome) -> dict[str, np.ndar
         "pore_volume_m3": outcome.pore_volume
         if outcome.pore_volume is not None
         else network.pore_volume,
+        "grain_radius_m": network.particle_radius,
+        "cell_indptr": network.cells.indptr,
+        "cell_grains": network.cells.grains,
     }
 
 

@@ -19,7 +19,7 @@ import pandas as pd
 
 from ..backends import get as get_backend
 from ..backends import options_for
-from ..case import experiments, paper, paper_ids, paper_table
+from ..case import apply_keys, experiments, paper, paper_ids, paper_table
 from ..io import figures as figs
 from ..io.atomic import write_text
 from ..io.outdir import check_target, claim
@@ -58,6 +58,7 @@ def reproduce(
     beside: str | None = "default",
     beside_every: int = BESIDE_EVERY,
     progress: Callable[[int, int, dict[str, Any]], None] | None = None,
+    sets: dict[str, Any] | None = None,
     **run_options: Any,
 ) -> dict[str, Any]:
     """Run S1–S50 (spring backend, the paper's n = 50 unless ``n``) and write the report.
@@ -68,8 +69,11 @@ def reproduce(
     ``beside`` names a second backend whose verdicts the report puts beside the
     study's and the paper's (run on the same cases, coupled every ``beside_every``
     events, in ``out/sweep-NAME``): "default" is contact beside a spring study and
-    none otherwise; None runs none."""
+    none otherwise; None runs none.  ``sets`` changes every case (``{"network.pack":
+    "random"}``), as a sweep's ``--set``."""
     out = Path(out)
+    sets = dict(sets or {})
+    apply_keys(paper("S1"), sets, "--set")  # a bad change is refused before the folder is claimed
     study_backend = run_options.get("backend") or "spring"
     if beside == "default":
         beside = "contact" if study_backend == "spring" else None
@@ -86,7 +90,7 @@ def reproduce(
     with folder_lock(out, "reproduce"):  # and the sweep holds out/sweep
         claim(out, "reproduce")
         t0 = time.perf_counter()
-        case_list = [paper(i) for i in paper_ids()]
+        case_list = [apply_keys(paper(i), sets, "--set") for i in paper_ids()]
         if n is not None:
             case_list = [c.replace(**{"network.n": n}) for c in case_list]
         ids = [c.case_id for c in case_list]

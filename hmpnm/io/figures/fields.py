@@ -11,10 +11,30 @@ if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
 
-def _pore_grid(network, values):
+def _cell_polygons(positions, indptr, grains):
+    """The pore cells as polygons (mm) of the grain centres, for a PolyCollection."""
     import numpy as np
 
-    return np.asarray(values, dtype=float).reshape(network.n, network.n)
+    x = np.asarray(positions, dtype=float) * 1e3
+    return [x[grains[indptr[k] : indptr[k + 1]]] for k in range(len(indptr) - 1)]
+
+
+def _cell_map(ax, polygons, values, **kw):
+    """Pore cells filled by ``values`` (NaN: not drawn); returns the collection."""
+    import numpy as np
+    from matplotlib.collections import PolyCollection
+
+    v = np.asarray(values, dtype=float)
+    keep = np.isfinite(v)
+    coll = PolyCollection(
+        [p for p, k in zip(polygons, keep, strict=True) if k],
+        array=v[keep],
+        edgecolors="none",
+        **kw,
+    )
+    ax.add_collection(coll)
+    ax.autoscale_view()
+    return coll
 
 
 def _field_axes(plt, ax):
@@ -46,25 +66,11 @@ def invasion_map(result, ax=None, title=None):
     ev = fields["pore_invasion_event"]
     t_inv = np.where(ev >= 0, times[np.clip(ev, 0, len(times) - 1)], np.nan)
     fig, ax = _field_axes(plt, ax)
-    d = net.spacing * 1e3
-    extent = (0, net.n * d, 0, net.n * d)
-    trapped = _pore_grid(net, fields["pore_trapped"])
-    ax.imshow(
-        np.where(trapped > 0, 1.0, np.nan),
-        origin="lower",
-        extent=extent,
-        cmap="Greys",
-        vmin=0,
-        vmax=2.5,
-        interpolation="nearest",
-    )
-    im = ax.imshow(
-        _pore_grid(net, t_inv),
-        origin="lower",
-        extent=extent,
-        cmap="viridis",
-        interpolation="nearest",
-    )
+    # the cells of the pack as it stands at the end (its real, deformed geometry)
+    polys = _cell_polygons(fields["grain_positions_m"], net.cells.indptr, net.cells.grains)
+    trapped = np.asarray(fields["pore_trapped"], dtype=float)
+    _cell_map(ax, polys, np.where(trapped > 0, 1.0, np.nan), cmap="Greys", clim=(0, 2.5))
+    im = _cell_map(ax, polys, t_inv, cmap="viridis")
     x = fields["grain_positions_m"] * 1e3
     ax.plot(x[:, 0], x[:, 1], ".", ms=1.0, color="k", alpha=0.6)
     s = result.summary
@@ -85,8 +91,12 @@ def displacement_map(result, ax=None, title=None):
     sc = ax.scatter(x0[:, 0], x0[:, 1], c=mag, s=6, cmap="magma_r", vmin=0)
     if mag.max() > 0:
         step = max(1, int(np.sqrt(len(mag)) // 25))
-        m = result.network.n + 1
-        pick = np.arange(len(mag)).reshape(m, m)[::step, ::step].ravel()
+        net = result.network
+        if net.is_lattice:
+            m = net.n + 1
+            pick = np.arange(len(mag)).reshape(m, m)[::step, ::step].ravel()
+        else:
+            pick = np.arange(0, len(mag), step * step)
         ax.quiver(
             x0[pick, 0],
             x0[pick, 1],
@@ -169,12 +179,13 @@ def field_panels(runs_dir, case_ids, table, folders: dict | None = None) -> Figu
     fig, axes = plt.subplots(2, len(ids), figsize=(2.6 * len(ids), 5.4), squeeze=False)
     for col, cid in enumerate(ids):
         f = np.load(Path(runs_dir) / (folders or {}).get(cid, cid) / "fields.npz")
-        n = round(np.sqrt(f["pore_status"].size))
-        status = f["pore_status"].reshape(n, n).astype(float)
+        status = f["pore_status"].astype(float)
         img = np.where(status == 2, 1.0, np.where(status == 1, 0.5, 0.0))
         img = np.where(status == 3, 0.25, img)
         ax = axes[0, col]
-        ax.imshow(img, origin="lower", cmap="Blues", vmin=0, vmax=1.2, interpolation="nearest")
+        polys = _cell_polygons(f["grain_positions_m"], f["cell_indptr"], f["cell_grains"])
+        _cell_map(ax, polys, img, cmap="Blues", clim=(0, 1.2))
+        ax.set_aspect("equal")
         s = table.loc[cid]
         ax.set_title(f"{cid}  S = {float(s['saturation_at_breakthrough']):.2f}", fontsize=8)
         ax.set_xticks([])
