@@ -15,7 +15,7 @@ from .schema import (
     NetworkSpec,
     RunSettings,
 )
-from .specs import collect_cases, grid_cases
+from .specs import collect_cases, grid_cases, on_seed
 
 __all__ = [
     "SECTIONS",
@@ -33,6 +33,7 @@ __all__ = [
     "experiments",
     "grid_cases",
     "load_case",
+    "on_seed",
     "paper",
     "paper_ids",
     "paper_table",

@@ -84,3 +84,12 @@ def collect_cases(specs: Sequence[str]) -> list[tuple[Case, dict[str, Any]]]:
     if dupes:
         raise CaseError(f"sweep: case ids must be unique; repeated: {', '.join(dupes)}")
     return out
+
+
+def on_seed(case: Case, seed: int) -> Case:
+    """``case`` on network seed ``seed``, id ``CASE-sK``: the throat radii's seed, and on
+    a random pack its pack's seed too (a seed ensemble of random packs)."""
+    changes: dict[str, Any] = {"network.seed": seed, "case_id": f"{case.case_id}-s{seed}"}
+    if case.network.pack == "random":
+        changes["network.pack_seed"] = seed
+    return case.replace(**changes)

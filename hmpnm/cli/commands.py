@@ -181,18 +181,13 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def _with_seeds(pairs: list, seeds: list[int] | None) -> list:
-    """Each (case, grid parameters) once per network seed, ids ``CASE-sK`` and the seed
-    among the parameters (as is without seeds)."""
+    """Each (case, grid parameters) once per network seed (and pack seed on a random
+    pack), ids ``CASE-sK`` and the seed among the parameters (as is without seeds)."""
     if not seeds:
         return pairs
-    return [
-        (
-            c.replace(**{"network.seed": k, "case_id": f"{c.case_id}-s{k}"}),
-            {**params, "network.seed": k},
-        )
-        for c, params in pairs
-        for k in seeds
-    ]
+    from ..case import on_seed
+
+    return [(on_seed(c, k), {**params, "network.seed": k}) for c, params in pairs for k in seeds]
 
 
 def _report_seeds(table, pairs: list, seeds: list[int], out: Path) -> None:

@@ -45,6 +45,7 @@ NUMBER_FIELDS = (
     "Fc_over_Fsk",
     "Pc_over_Pfrac",
     "Pv_over_Pfrac",
+    "Pfrac_Pa",
     "Ca",
     "M",
     "tau1",

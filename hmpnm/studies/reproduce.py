@@ -19,7 +19,7 @@ import pandas as pd
 
 from ..backends import get as get_backend
 from ..backends import options_for
-from ..case import apply_keys, experiments, paper, paper_ids, paper_table
+from ..case import apply_keys, experiments, on_seed, paper, paper_ids, paper_table
 from ..io import figures as figs
 from ..io.atomic import write_text
 from ..io.outdir import check_target, claim
@@ -96,11 +96,7 @@ def reproduce(
         ids = [c.case_id for c in case_list]
         seeds = list(seeds) if seeds else []
         if seeds:
-            case_list = [
-                c.replace(**{"network.seed": k, "case_id": f"{c.case_id}-s{k}"})
-                for c in case_list
-                for k in seeds
-            ]
+            case_list = [on_seed(c, k) for c in case_list for k in seeds]
         run_options.setdefault("backend", "spring")
         n_runs = len(case_list)
         n_all = n_runs * (2 if beside else 1)

@@ -148,3 +148,46 @@ def regime_map_displacement(sims: pd.DataFrame, title: str | None = None) -> Fig
     cb = fig.colorbar(sc, ax=ax, shrink=0.8)
     cb.set_label("max |u| (mm)")
     return fig
+
+
+def regime_bounds_figure(
+    tables: Mapping[str, pd.DataFrame],
+    capillary_bound: float = dl.CAPILLARY_BOUND,
+    drag_bound: float = dl.DRAG_BOUND,
+) -> Figure:
+    """One pressure-ratio panel per labelled sweep ("random/contact", …): valid deformed
+    cases filled, valid undeformed hollow, outside validity as crosses; the paper's
+    bounds dashed and the theoretical value 1 dotted."""
+    import numpy as np
+
+    plt = pyplot()
+    labels = list(tables)
+    fig, axes = plt.subplots(
+        1, len(labels), figsize=(3.3 * len(labels), 3.4), squeeze=False, sharey=True
+    )
+    for ax, label in zip(axes[0], labels, strict=True):
+        t = tables[label]
+        t = t[t["status"] == "ok"]
+        x = np.asarray(t["Pv_over_Pfrac"], dtype=float)
+        y = np.asarray(t["Pc_over_Pfrac"], dtype=float)
+        valid = np.asarray(t["valid"], dtype=bool)
+        deformed = np.asarray(t["deformed"], dtype=bool)
+        ax.scatter(x[valid & deformed], y[valid & deformed], s=18, c="tab:red", label="deformed")
+        ax.scatter(
+            x[valid & ~deformed], y[valid & ~deformed], s=18, facecolors="none",
+            edgecolors="tab:blue", label="not deformed",
+        )  # fmt: skip
+        ax.scatter(x[~valid], y[~valid], s=18, marker="x", c="0.4", label="outside validity")
+        ax.axvline(drag_bound, color="k", lw=0.8, ls="--")
+        ax.axhline(capillary_bound, color="k", lw=0.8, ls="--")
+        ax.axvline(1.0, color="k", lw=0.8, ls=":")
+        ax.axhline(1.0, color="k", lw=0.8, ls=":")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("Pv / Pfrac")
+        ax.set_title(label, fontsize=9)
+        ax.grid(True, which="both", lw=0.3, alpha=0.4)
+    axes[0, 0].set_ylabel("Pc / Pfrac")
+    axes[0, -1].legend(fontsize=7, frameon=False, loc="lower right")
+    fig.suptitle("Deformation on the pressure-ratio map by pack and backend", fontsize=10)
+    return fig
