@@ -932,25 +932,28 @@ def invade(pore, net, fac, sol, st, fs, meta, m_coef, field, have_field):  # pra
     invaded[pore] = True
     # Trapping first, while the interval's pressures can still be read.
     n_trapped = 0
-    free = np.empty(4, dtype=np.int64)
+    # Every free neighbour, however many the pore has: a cluster behind any of them
+    # may be the one cut off.
+    k0 = indptr[pore]
+    deg = indptr[pore + 1] - k0
+    free = np.empty(deg, dtype=np.int64)
     nfree = 0
-    for k in range(indptr[pore], indptr[pore + 1]):
+    for k in range(k0, k0 + deg):
         q = nbrs[k]
         if not invaded[q] and not trapped[q]:
-            if nfree < 4:
-                free[nfree] = q
+            free[nfree] = q
             nfree += 1
     new_trapped = np.empty(0, dtype=np.int64)
     # The defending cluster the pore belonged to had an outlet other than the pore
     # (else it would be trapped already, or this is breakthrough): if its free
     # neighbours stay joined, nothing is cut off.  A small local search settles
     # that for most events; the full searches below decide the rest.
-    if 2 <= nfree <= 4 and not outlets[pore] and _locally_joined(free, nfree, net, st, meta, LOCAL):
+    if nfree >= 2 and not outlets[pore] and _locally_joined(free, nfree, net, st, meta, LOCAL):
         nfree = 0
     if nfree >= 2:
         found = np.empty(n, dtype=np.int64)
         nfound = 0
-        for f in range(min(nfree, 4)):
+        for f in range(nfree):
             q0 = free[f]
             if trapped[q0]:
                 continue
@@ -1001,21 +1004,19 @@ def invade(pore, net, fac, sol, st, fs, meta, m_coef, field, have_field):  # pra
         if invaded[q] and q != pore:
             pq = field[q] if have_field else pressure_at(q, sol, coef, m_coef, st.yl)
             p_here = max(p_here, pq)
-    guess = np.zeros(4, dtype=np.bool_)
-    g_k = 0
-    for k in range(indptr[pore], indptr[pore + 1]):
+    # Every free neighbour joins the front: the solve reads its row of W.
+    guess = np.zeros(deg, dtype=np.bool_)
+    for k in range(k0, k0 + deg):
         q = nbrs[k]
-        if not invaded[q] and not trapped[q] and g_k < 4:
+        if not invaded[q] and not trapped[q]:
             if have_field:
                 front_later(q, net, fac, st, meta)
                 pq = field[q]
             else:
                 ensure_front(q, net, fac, sol, st, meta)
                 pq = pressure_at(q, sol, coef, m_coef, st.yl)
-            guess[g_k] = p_here - pq > entry[thr[k]]
-            g_k += 1
-    g_k = 0
-    for k in range(indptr[pore], indptr[pore + 1]):
+            guess[k - k0] = p_here - pq > entry[thr[k]]
+    for k in range(k0, k0 + deg):
         t = thr[k]
         q = nbrs[k]
         if invaded[q]:
@@ -1027,8 +1028,7 @@ def invade(pore, net, fac, sol, st, fs, meta, m_coef, field, have_field):  # pra
                     return False, n_trapped
         elif not trapped[q]:
             _cand_add(t, cand, cand_pos, meta)
-            opened = guess[g_k] if g_k < 4 else False
-            g_k += 1
+            opened = guess[k - k0]
             is_open[t] = opened
             target = g_in[t] if opened else 0.0
             if g_now[t] != target:
