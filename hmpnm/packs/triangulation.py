@@ -19,6 +19,10 @@ triangles; collinear grains on the hull lift to vertical facets, which are not
 cells and are left out; a grain that Qhull finds exactly on a lower facet (a tie:
 its power cell is a single point) is kept as a vertex, as CGAL keeps it.
 
+benchmarks/bench_triangulation.py checks the regular triangles (and hidden
+grains) against CGAL's ``Regular_triangulation_2`` up to 100 000 grains: the same
+sets, at scipy Delaunay's cost, with no dependency beyond scipy.
+
 Lengths in any one unit (m in hmpnm); every function is scale- and
 translation-free.
 """
@@ -54,7 +58,8 @@ class Triangulation:
     """Triangles of grain indices, each counter-clockwise, in canonical order.
 
     ``triangles`` (Nt, 3) int64; ``hidden`` (N,) bool: grains in no triangle (in a
-    regular triangulation a grain whose power cell is empty); ``kind`` says which
+    regular triangulation a grain whose power cell is empty; in a Delaunay one
+    only a centre Qhull cannot tell from another's); ``kind`` says which
     triangulation it is.
     """
 
@@ -211,7 +216,12 @@ def boundary_slivers(
 
 
 def _lower_hull(xy: FloatArray, w: FloatArray) -> IntArray:
-    """Lower-hull triangles of (x, y, |x|² − w), ties kept as vertices."""
+    """Lower-hull triangles of (x, y, |x|² − w), ties kept as vertices.
+
+    A grain Qhull leaves off a lower facet as coplanar is pushed below it by
+    ``_TIE_PUSH`` and the hull rebuilt (at most ``_MAX_TIE_ROUNDS`` times; one is
+    enough in every case met); a grain still tied after that stays hidden.
+    """
     z = (xy**2).sum(axis=1) - w
     for _ in range(_MAX_TIE_ROUNDS + 1):
         # A point above the middle of the box makes the lifted set 3-D even when
@@ -237,8 +247,8 @@ def _canonical(xy: FloatArray, tri: IntArray) -> IntArray:
     """Counter-clockwise, degenerate ones dropped, each from its least index, sorted."""
     d1, d2 = xy[tri[:, 1]] - xy[tri[:, 0]], xy[tri[:, 2]] - xy[tri[:, 0]]
     area2 = d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]
-    tri = tri[np.abs(area2) > 2.0 * _MIN_AREA]
-    flip = area2[np.abs(area2) > 2.0 * _MIN_AREA] < 0
+    keep = np.abs(area2) > 2.0 * _MIN_AREA
+    tri, flip = tri[keep], area2[keep] < 0
     tri[flip] = tri[flip][:, [0, 2, 1]]
     roll = np.argmin(tri, axis=1)
     tri = np.take_along_axis(tri, (roll[:, None] + np.arange(3)) % 3, axis=1)
