@@ -57,21 +57,14 @@ class Cells:
 def cells_from_triangles(triangles: IntArray) -> Cells:
     """Cells of a triangulation ((Nc, 3) counter-clockwise grain triples): one pore per
     triangle, one throat per edge two triangles share, ordered by grain pair."""
+    from .triangulation import cell_edges
+
     tri = np.asarray(triangles, dtype=np.int64)
-    nc = tri.shape[0]
-    a = tri.ravel()
-    b = np.roll(tri, -1, axis=1).ravel()
-    lo, hi = np.minimum(a, b), np.maximum(a, b)
-    owner = np.repeat(np.arange(nc, dtype=np.int64), 3)
-    order = np.lexsort((owner, hi, lo))
-    lo, hi, owner = lo[order], hi[order], owner[order]
-    same = (lo[1:] == lo[:-1]) & (hi[1:] == hi[:-1])
-    k = np.flatnonzero(same)
-    throat_pores = np.column_stack([owner[k], owner[k + 1]])
-    throat_grains = np.column_stack([lo[k], hi[k]])
+    e = cell_edges(tri)
+    inner = (e.cells >= 0).all(axis=1)
     return Cells(
-        indptr=np.arange(0, 3 * nc + 1, 3, dtype=np.int64),
-        grains=a.copy(),
-        throat_pores=throat_pores,
-        throat_grains=throat_grains,
+        indptr=np.arange(0, 3 * tri.shape[0] + 1, 3, dtype=np.int64),
+        grains=tri.ravel().copy(),
+        throat_pores=e.cells[inner],
+        throat_grains=e.edges[inner],
     )

@@ -12,6 +12,7 @@ import numpy as np
 
 from .cells import Cells, cells_from_triangles
 from .pack import BOTTOM, LEFT, RIGHT, TOP, Pack, frozen_info
+from .triangulation import triangulate
 
 
 def hexagonal_pack(
@@ -19,8 +20,6 @@ def hexagonal_pack(
 ) -> tuple[Pack, Cells]:
     """A hexagonal pack of ``rows`` rows (odd ``rows`` ≥ 3), centre spacing d (m), and
     its triangular cells."""
-    import scipy.spatial as ss
-
     a, d = float(radius), float(spacing)
     h = d * np.sqrt(3.0) / 2.0
     xs, ys, walls = [], [], []
@@ -39,15 +38,9 @@ def hexagonal_pack(
             w |= TOP
         walls.append(w)
     positions = np.column_stack([np.concatenate(xs), np.concatenate(ys)])
-    # A perfect triangular lattice has no four cocircular centres: Delaunay is unique.
-    tri = ss.Delaunay(positions).simplices.astype(np.int64)
-    p = positions[tri]
-    signed = (p[:, 1, 0] - p[:, 0, 0]) * (p[:, 2, 1] - p[:, 0, 1]) - (p[:, 1, 1] - p[:, 0, 1]) * (
-        p[:, 2, 0] - p[:, 0, 0]
-    )
-    tri[signed < 0] = tri[signed < 0][:, [0, 2, 1]]
-    tri = tri[np.lexsort((tri[:, 2], tri[:, 1], tri[:, 0]))]
-    cells = cells_from_triangles(tri)
+    # A perfect triangular lattice has no four cocircular centres: Delaunay is unique;
+    # the 120° triangles of the zigzag sides are pores between wall grains, kept.
+    cells = cells_from_triangles(triangulate(positions).triangles)
     nq = positions.shape[0]
     pack = Pack(
         kind="hexagonal",
