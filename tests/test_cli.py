@@ -9,8 +9,10 @@ from conftest import assert_png_not_blank
 def test_cases_lists_all_fifty(cli):
     res = cli("cases")
     assert res.returncode == 0, res.stderr
-    ids = [line.split()[0] for line in res.stdout.splitlines()[2:]]
+    table, footer = res.stdout.split("\n\n", 1)
+    ids = [line.split()[0] for line in table.splitlines()[2:]]
     assert ids == [f"S{i}" for i in range(1, 51)]
+    assert "--set network.pack=random" in footer
 
 
 def test_dimensionless_prints_and_writes_csv(cli, tmp_path):

@@ -32,6 +32,11 @@ def cmd_cases(args: argparse.Namespace) -> int:
         for a, b in zip(paper["Pc_over_Pfrac"], paper["Pv_over_Pfrac"], strict=True)
     ]
     print(table.to_string())
+    print(
+        "\nEach case runs on the paper's square lattice; on another pack with e.g. "
+        "'hmpnm run S17 --backend contact --set network.pack=random' (or hexagonal; "
+        "network.n sets the size, network.pack_seed the random pack): docs/packs.md"
+    )
     return EXIT_OK
 
 
