@@ -61,6 +61,65 @@ def test_liggghts_deck_and_data_match_golden_files(mode):
     _check_golden("liggghts_lattice_S17_n2.data.golden", files["data"])
 
 
+def _assigned(text: str, name: str):
+    """The literal value a Python file assigns to ``name`` at top level."""
+    import ast
+
+    for node in ast.parse(text).body:
+        if isinstance(node, ast.Assign) and ast.unparse(node.targets[0]) == name:
+            return ast.literal_eval(node.value)
+    raise AssertionError(f"no {name} = ...")
+
+
+def _hexagonal_spec(n=3):
+    from conftest import scene_of
+
+    return scene_of(paper("S17").replace(**{"network.pack": "hexagonal", "network.n": n}))[1]
+
+
+@pytest.mark.parametrize("mode", ["worker", "standalone"])
+def test_hexagonal_pack_renders_per_grain_rows_matching_golden_files(mode):
+    """Off the lattice both engines get one row per grain (centre, radius, support;
+    LIGGGHTS also one mass per atom) and a box from the grain centres."""
+    spec = _hexagonal_spec()
+    extra = STANDALONE if mode == "standalone" else {"case_id": "S17"}
+    text = templates.render_yade(spec, mode, **extra)
+    _check_golden(f"yade_scene_S17_hex_n3_{mode}.py.golden", text)
+    compile(text, "scene.py", "exec")
+    grains = _assigned(text, "GRAINS")
+    assert [g[:3] for g in grains] == [
+        [*x, r] for x, r in zip(spec.positions.tolist(), spec.grain_radii.tolist(), strict=True)
+    ]
+    extra = {"case_id": "S17"}
+    if mode == "standalone":
+        extra.update(
+            deck_name="deck.in",
+            forces_file="forces.in",
+            forces_note="golden-file forces",
+            positions_file="positions.dump",
+            standalone_steps=20000,
+        )
+    files = templates.render_liggghts(spec, mode, **extra)
+    _check_golden(f"liggghts_deck_S17_hex_n3_{mode}.in.golden", files["deck"])
+    _check_golden("liggghts_pack_S17_hex_n3.data.golden", files["data"])
+    assert files["deck"].count("\nset atom ") == spec.n_particles
+    assert "read_data pack.data" in files["deck"]
+
+
+def test_pack_geometry_reduces_to_n_and_the_old_box_on_the_lattice():
+    """What replaced n: the longer side in contact spacings is n on the lattice (and
+    on the hexagonal pack, whose x side spans n spacings); the box is centres ± 3a,
+    i.e. the lattice's −3a … n·spacing + 3a."""
+    for n in (2, 5, 8):
+        spec = _spec(n)
+        geo = templates.pack_geometry(spec)
+        a, s = spec.radius, geo["spacing"]
+        assert geo["chains"] == n
+        assert (geo["xlo"], geo["ylo"]) == (-3.0 * a, -3.0 * a)
+        assert geo["xhi"] == geo["yhi"] == pytest.approx(n * s + 3.0 * a, rel=1e-15)
+        assert templates.pack_geometry(_hexagonal_spec(n))["chains"] == n
+
+
 def test_liggghts_deck_lifts_the_young_modulus_checks_only_where_needed():
     """LIGGGHTS 3.8 stops on Young's modulus < 5e6 or > 1e9 Pa (SI) unless told
     soft_particles / hard_particles yes; S17 (E* = 500 kPa) needs the first, S48

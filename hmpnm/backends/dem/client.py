@@ -63,7 +63,11 @@ class DemBackend(Backend):
             x0, spec.positions, rtol=0, atol=1e-9 * spec.radius
         ):  # pos0 is read before any jitter
             self.close()
-            raise BackendError(f"{self.name}: the scene's grains are not the pack's lattice")
+            raise BackendError(f"{self.name}: the scene's grains are not the pack's grains")
+        r0 = info.get("radii")
+        if r0 is None or not np.allclose(r0, spec.grain_radii, rtol=1e-12, atol=0):
+            self.close()
+            raise BackendError(f"{self.name}: the scene's grain radii are not the pack's radii")
         self._x = x0.copy()
         self._first = True
 
@@ -105,7 +109,7 @@ class DemBackend(Backend):
                 f"{dem.unbalanced_tol:g} after {r['steps']} steps ({why}){hint}"
             )
         self._x = r["pos"]
-        jump = r["max_jump_m"] > JUMP_RADII * spec.radius
+        jump = r["max_jump_m"] > JUMP_RADII * float(spec.grain_radii.min())
         rearranged = bool(r["gained"] > 0 or jump)
         details: dict[str, Any] = {
             "steps": r["steps"],

@@ -24,6 +24,8 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from ...errors import BackendError
 from ..base import FloatArray, InputFile, PackSpec
 from ._pipe import PipeWorker
@@ -180,22 +182,21 @@ class LiggghtsBackend(DemBackend):
         return LiggghtsWorker(start_timeout=float(self.options.get("start_timeout", 60.0)))
 
     def _build_request(self, spec: PackSpec) -> tuple[dict[str, Any], dict | None]:
-        from ...physics import hertz_force
-        from .templates import liggghts_context, liggghts_files
+        from .templates import grain_masses, liggghts_context, liggghts_files
 
         ctx = liggghts_context(spec, "worker")
         text = liggghts_files(ctx)
         fields = {
             "deck": text["deck"],
             "data": text["data"],
+            "data_file": ctx["data_file"],
             "types": [atom["type"] for atom in ctx["atoms"]],
             "f0": spec.confining_force,
-            "radius": spec.radius,
-            "hertz_c": float(hertz_force(1.0, spec.effective_modulus, spec.radius)),
+            "effective_modulus": spec.effective_modulus,
             "gamma": ctx["gamma"],
-            "mass": ctx["mass"],
         }
-        return fields, None
+        arrays = {"radii": np.asarray(spec.grain_radii, float), "masses": grain_masses(spec)}
+        return fields, arrays
 
     @classmethod
     def standalone_files(
@@ -207,15 +208,17 @@ class LiggghtsBackend(DemBackend):
         forces_note: str,
         steps: int,
     ) -> list[InputFile]:
-        """deck.in (run it with ``liggghts -in deck.in``), its lattice.data and the
-        forces.in it includes; the deck runs ``steps`` DEM steps."""
-        from .templates import comment_text, lmp_value, render_liggghts
+        """deck.in (run it with ``liggghts -in deck.in``), its data file (lattice.data,
+        or pack.data off the lattice) and the forces.in it includes; the deck runs
+        ``steps`` DEM steps."""
+        from .templates import comment_text, liggghts_context, liggghts_files, lmp_value
 
-        files = render_liggghts(
+        ctx = liggghts_context(
             spec, "standalone", case_id=case_id, deck_name="deck.in",
             forces_file="forces.in", forces_note=forces_note, positions_file="positions.dump",
             standalone_steps=steps,
         )  # fmt: skip
+        files = liggghts_files(ctx)
         f = cls._check_forces(forces, spec)
         lines = [f"# fluid forces, N: {comment_text(forces_note, 'lmp', 'forces_note')}"]
         lines += [
@@ -224,7 +227,7 @@ class LiggghtsBackend(DemBackend):
         ]
         return [
             InputFile(role="forces", name="forces.in", text="\n".join(lines) + "\n"),
-            InputFile(role="data", name="lattice.data", text=files["data"]),
+            InputFile(role="data", name=ctx["data_file"], text=files["data"]),
             InputFile(role="deck", name="deck.in", text=files["deck"]),
         ]
 

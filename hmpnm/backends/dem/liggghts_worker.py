@@ -9,7 +9,9 @@ lives in.  The client reads that line back from the log and raises it.
 
 Requests (header "cmd"), replies {"ok": true, ...}:
 
-- build {deck, data, types, f0, radius, hertz_c, gamma, mass} → {n, contacts}, array "pos0"
+- build {deck, data, data_file, types, f0, effective_modulus, gamma} + arrays "radii",
+  "masses" (N,) → {n, contacts}, arrays "pos0" (N, 2), "radii", "masses" (N,) read
+  back from LIGGGHTS
 - set_forces + array "F" (N, 2) → {}
 - relax {tol, load_tol, max_steps, check_every, min_steps} → {steps, ratio, …}
   + arrays "pos", "lost_pairs", "gained_pairs"
@@ -90,6 +92,15 @@ class Lammps:
             - 1
         )
 
+    def atom_vector(self, name, nlocal):
+        """A copy of a per-atom scalar (radius, rmass), (nlocal,)."""
+        p = self.lib.lammps_extract_atom(self.h, name.encode())
+        if not p:
+            raise KeyError(name)
+        return np.ctypeslib.as_array(
+            ctypes.cast(p, ctypes.POINTER(ctypes.c_double)), shape=(nlocal,)
+        ).copy()
+
     def fix_array(self, fix_id, ncol, nlocal):
         p = self.lib.lammps_extract_fix(self.h, fix_id.encode(), 1, 2, 0, 0)
         if not p:
@@ -109,14 +120,15 @@ def _pair_set(pairs):
 
 
 class Scene:
-    def __init__(self, workdir, header):
-        with open(os.path.join(workdir, "lattice.data"), "w") as fh:
+    def __init__(self, workdir, header, arrays):
+        name = os.path.basename(header["data_file"])  # the name the deck reads, no path
+        with open(os.path.join(workdir, name), "w") as fh:
             fh.write(header["data"])
-        self.radius = float(header["radius"])
+        self.radii = np.asarray(arrays["radii"], dtype=float)
+        self.masses = np.asarray(arrays["masses"], dtype=float)
         self.f0 = float(header["f0"])
-        self.hertz_c = float(header["hertz_c"])
+        self.e_star = float(header["effective_modulus"])
         self.gamma = float(header["gamma"])
-        self.mass = float(header["mass"])
         self.lmp = Lammps(os.path.join(workdir, "log.liggghts"))
         for line in header["deck"].splitlines():
             line = line.split("#", 1)[0].strip()
@@ -130,12 +142,14 @@ class Scene:
         self.n = len(types)
         if self.lmp.nlocal() != self.n:
             raise RuntimeError(f"{self.lmp.nlocal()} atoms in LIGGGHTS, {self.n} expected")
+        if self.radii.shape != (self.n,) or self.masses.shape != (self.n,):
+            raise RuntimeError(f"radii and masses must be ({self.n},) arrays")
         self.fext_max = 0.0
         self.total_steps = 0
         pos, _ = self.state()
         self.pos0 = pos
         self.lattice = _pair_set(self.contacts(pos)[0])
-        jitter = header.get("_jitter")
+        jitter = arrays.get("jitter")
         if jitter is not None:  # an imperfection, moved in place
             nl = self.lmp.nlocal()
             x = self.lmp.atom_array("x", 3, nl)
@@ -162,16 +176,26 @@ class Scene:
         res = np.empty((self.n, 3))
         # atom->f is after every fix, fix viscous included: add its −γv back.
         res[tag, :2] = f[:, :2] + self.gamma * v[:, :2]
-        res[tag, 2] = tq[:, 2] / self.radius
+        res[tag, 2] = tq[:, 2] / self.radii[tag]
         return pos, res
 
+    def engine_vector(self, name):
+        """(N,) a per-atom scalar as LIGGGHTS holds it (radius, rmass), in grain order."""
+        nl = self.lmp.nlocal()
+        out = np.empty(self.n)
+        out[self.lmp.tags(nl)] = self.lmp.atom_vector(name, nl)
+        return out
+
     def contacts(self, pos):
+        """The overlapping pairs (i < j) and their overlaps, m."""
         from scipy.spatial import cKDTree
 
-        pairs = cKDTree(pos).query_pairs(2.0 * self.radius, output_type="ndarray")
+        r = self.radii
+        pairs = cKDTree(pos).query_pairs(2.0 * r.max(), output_type="ndarray")
         pairs = np.sort(pairs.reshape(-1, 2), axis=1)
-        d = np.linalg.norm(pos[pairs[:, 1]] - pos[pairs[:, 0]], axis=1)
-        return pairs, 2.0 * self.radius - d
+        i, j = pairs[:, 0], pairs[:, 1]
+        h = r[i] + r[j] - np.linalg.norm(pos[j] - pos[i], axis=1)
+        return pairs[h > 0], h[h > 0]
 
     def residual(self, pos, res):
         r = np.sqrt(
@@ -180,7 +204,8 @@ class Scene:
             + (res[:, 2] * self.free_r) ** 2
         )[self.any_free]
         pairs, h = self.contacts(pos)
-        fn = self.hertz_c * np.maximum(h, 0.0) ** 1.5
+        ri, rj = self.radii[pairs[:, 0]], self.radii[pairs[:, 1]]
+        fn = 4.0 / 3.0 * self.e_star * np.sqrt(ri * rj / (ri + rj)) * h**1.5
         mean_fn = float(fn.mean()) if len(fn) else self.f0
         return float(r.mean() / mean_fn), float(r.max()), pairs, h
 
@@ -232,7 +257,8 @@ class Scene:
         _, _, pairs, h, pos = run["last"]
         prev, self.prev = self.prev, pos
         v = self.lmp.atom_array("v", 3, self.lmp.nlocal())
-        kinetic = 0.5 * self.mass * np.sum(v[:, :2] ** 2)
+        tag = self.lmp.tags(self.lmp.nlocal())
+        kinetic = 0.5 * np.sum(self.masses[tag] * np.sum(v[:, :2] ** 2, axis=1))
         overlap = h.max() if len(h) else 0.0
         return _worker_io.relax_reply(
             run, t0, pos, prev, _pair_set(pairs), self.lattice, kinetic, overlap, self.total_steps
@@ -243,12 +269,15 @@ def main(workdir):
     os.chdir(workdir)  # LIGGGHTS writes files into the working directory
 
     def build(header, arrays):
-        if arrays and "jitter" in arrays:
-            header["_jitter"] = arrays["jitter"]
         t0 = time.time()
-        scene = Scene(workdir, header)
+        scene = Scene(workdir, header, arrays or {})
         fields = {"n": scene.n, "contacts": len(scene.lattice), "build_s": time.time() - t0}
-        return scene, fields, {"pos0": scene.pos0}
+        arrays = {
+            "pos0": scene.pos0,
+            "radii": scene.engine_vector("radius"),
+            "masses": scene.engine_vector("rmass"),
+        }
+        return scene, fields, arrays
 
     extra = {"command": lambda scene, header: scene.lmp.command(header["text"])}
     try:

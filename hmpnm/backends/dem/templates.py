@@ -215,36 +215,92 @@ def render(name: str, **context: Any) -> str:
         raise BackendError(f"template {name}: {exc}") from None
 
 
+def support_code(fixed: np.ndarray) -> np.ndarray:
+    """One code per grain of an (Nq, 2) held-x / held-y array: F held, X / Y held in
+    x / y only, . free."""
+    fx, fy = fixed[:, 0], fixed[:, 1]
+    return np.where(fx & fy, "F", np.where(fx, "X", np.where(fy, "Y", ".")))
+
+
 def support_codes(spec: PackSpec) -> list[str]:
-    """One string per grain row: F held, X / Y held in x / y only, . free."""
+    """One string per grain row of the square lattice (see :func:`support_code`)."""
     m = spec.n + 1
-    fx, fy = spec.fixed[:, 0], spec.fixed[:, 1]
-    codes = np.where(fx & fy, "F", np.where(fx, "X", np.where(fy, "Y", ".")))
+    codes = support_code(spec.fixed)
     return ["".join(codes[j * m : (j + 1) * m]) for j in range(m)]
 
 
 def check_lattice(spec: PackSpec) -> float:
-    """The lattice spacing; the templates rebuild the grains from it."""
+    """The lattice spacing; the lattice templates rebuild the grains from it."""
     m = spec.n + 1
     spacing = float(spec.positions[1, 0] - spec.positions[0, 0])
     jj, ii = np.divmod(np.arange(m * m), m)
     expect = np.column_stack([ii * spacing, jj * spacing])
-    if not np.allclose(spec.positions, expect, rtol=0, atol=1e-12 * spacing):
+    if spec.positions.shape != expect.shape or not np.allclose(
+        spec.positions, expect, rtol=0, atol=1e-12 * spacing
+    ):
         raise BackendError("DEM templates need the undeformed square lattice as positions")
     return spacing
 
 
+#: Margin of the LIGGGHTS box beyond the outermost grain centres, in largest radii
+#: (a grain and two more radii of room).
+BOX_MARGIN_RADII = 3.0
+
+
+def pack_geometry(spec: PackSpec) -> dict[str, Any]:
+    """What the templates derive from the pack's arrays instead of its size n.
+
+    ``spacing``: the lattice spacing, or off the lattice the mean centre distance
+    of the initial contacts; ``chains``: the pack's longer side in such spacings
+    (centre extent / spacing, rounded; n on the lattice), for the damping;
+    ``xlo`` … ``yhi``: a box around the grain centres ± :data:`BOX_MARGIN_RADII`
+    largest radii; ``r_min``, ``r_max``: the smallest and largest radius."""
+    x, r = spec.positions, spec.grain_radii
+    if spec.is_lattice:
+        spacing = check_lattice(spec)
+    else:
+        c = spec.contacts
+        if len(c) == 0:
+            raise BackendError("DEM templates: the pack has no grain in contact")
+        spacing = float(np.mean(np.hypot(*(x[c[:, 1]] - x[c[:, 0]]).T)))
+    extent = float(np.ptp(x, axis=0).max()) if len(x) > 1 else 0.0
+    r_max = float(r.max())
+    margin = BOX_MARGIN_RADII * r_max
+    lo, hi = x.min(axis=0) - margin, x.max(axis=0) + margin
+    return {
+        "spacing": spacing,
+        "chains": max(1, round(extent / spacing)),
+        "xlo": float(lo[0]),
+        "xhi": float(hi[0]),
+        "ylo": float(lo[1]),
+        "yhi": float(hi[1]),
+        "r_min": float(r.min()),
+        "r_max": r_max,
+    }
+
+
+def grain_masses(spec: PackSpec) -> np.ndarray:
+    """(Nq,) grain masses, kg: :data:`DENSITY` × the volume of each sphere."""
+    return 4.0 / 3.0 * math.pi * spec.grain_radii**3 * DENSITY
+
+
 def _common_context(spec: PackSpec, mode: str, extra: dict[str, Any]) -> dict[str, Any]:
-    """The variables every DEM template shares (SI units): the lattice, the
-    contact material (Young's modulus 2(1 − ν²)E* of the engines' Hertz laws)."""
+    """The variables every DEM template shares (SI units): the pack, the contact
+    material (Young's modulus 2(1 − ν²)E* of the engines' Hertz laws)."""
     nu = spec.poisson_ratio
+    geo = pack_geometry(spec)
     return {
         "version": __version__,
         "mode": mode,
         "case_id": extra.pop("case_id", "custom"),
+        "lattice": spec.is_lattice,
+        "kind": spec.kind,
         "n": spec.n,
         "radius": spec.radius,
-        "spacing": check_lattice(spec),
+        "spacing": geo["spacing"],
+        "r_min": geo["r_min"],
+        "r_max": geo["r_max"],
+        "n_contacts": len(spec.contacts),
         "h0": spec.initial_overlap,
         "f0": spec.confining_force,
         "young": 2.0 * (1.0 - nu**2) * spec.effective_modulus,
@@ -264,8 +320,15 @@ def yade_context(spec: PackSpec, mode: str = "worker", **extra: Any) -> dict[str
         timestep_safety=dem.timestep_safety,
         unbalanced_tol=dem.unbalanced_tol,
         max_steps=dem.max_steps,
-        supports=support_codes(spec),
     )
+    if spec.is_lattice:
+        ctx["supports"] = support_codes(spec)
+    else:
+        codes = support_code(spec.fixed)
+        ctx["grains"] = [
+            [float(x), float(y), float(r), str(c)]
+            for (x, y), r, c in zip(spec.positions, spec.grain_radii, codes, strict=True)
+        ]
     ctx.update(extra)
     return ctx
 
@@ -293,11 +356,12 @@ def liggghts_atom_types(spec: PackSpec) -> np.ndarray:
 
 def liggghts_context(spec: PackSpec, mode: str = "worker", **extra: Any) -> dict[str, Any]:
     """The variables of dem_templates/liggghts_*.j2 for a pack (SI units)."""
-    import math
-
-    a = spec.radius
+    geo = pack_geometry(spec)
+    a, r_min = spec.radius, geo["r_min"]
     ctx = _common_context(spec, mode, extra)
     young = ctx["young"]
+    masses = grain_masses(spec)
+    # the grain of the mean radius (every grain on the lattice)
     mass = 4.0 / 3.0 * math.pi * a**3 * DENSITY
     k0 = 2.0 * spec.effective_modulus * math.sqrt(a * spec.initial_overlap / 2.0)
     types = liggghts_atom_types(spec)
@@ -306,19 +370,34 @@ def liggghts_context(spec: PackSpec, mode: str = "worker", **extra: Any) -> dict
         restitution=RESTITUTION,
         soft_particles=young < LIGGGHTS_SOFT_LIMIT,
         hard_particles=young > LIGGGHTS_HARD_LIMIT,
-        skin=0.2 * a,
+        skin=0.2 * r_min,
         # the same fraction of the P-wave step as YADE's utils.PWaveTimeStep()
-        timestep=spec.dem.timestep_safety * a * math.sqrt(DENSITY / young),
+        # (which takes the smallest grain)
+        timestep=spec.dem.timestep_safety * r_min * math.sqrt(DENSITY / young),
         mass=mass,
-        # Critical viscous damping of the lowest axial chain mode, ω1 = √(K0/m)·π/n.
-        gamma=2.0 * mass * math.sqrt(k0 / mass) * math.pi / max(spec.n, 1),
-        data_file="lattice.data",
+        # Critical viscous damping of the lowest axial chain mode, ω1 = √(K0/m)·π/N,
+        # N the pack's longer side in contact spacings (n on the lattice).
+        gamma=2.0 * mass * math.sqrt(k0 / mass) * math.pi / geo["chains"],
+        data_file="lattice.data" if spec.is_lattice else "pack.data",
         atoms=[
-            {"id": k + 1, "type": int(types[k]), "x": float(x), "y": float(y)}
-            for k, (x, y) in enumerate(spec.positions)
+            {
+                "id": k + 1,
+                "type": int(types[k]),
+                "x": float(x),
+                "y": float(y),
+                "d": 2.0 * float(r),
+                "mass": float(m),
+            }
+            for k, ((x, y), r, m) in enumerate(
+                zip(spec.positions, spec.grain_radii, masses, strict=True)
+            )
         ],
-        lo=-3.0 * a,
-        hi=spec.n * ctx["spacing"] + 3.0 * a,
+        xlo=geo["xlo"],
+        xhi=geo["xhi"],
+        ylo=geo["ylo"],
+        yhi=geo["yhi"],
+        zlo=-2.0 * geo["r_max"],
+        zhi=2.0 * geo["r_max"],
     )
     ctx.update(extra)
     return ctx

@@ -97,9 +97,10 @@ class YadeBackend(DemBackend):
             yade_py_dir=yade_py_dir() or "/usr/lib/x86_64-linux-gnu/yade-double/py",
         )  # fmt: skip
         note = comment_text(forces_note, "py", "forces_note")
+        order = "J*(n+1)+I" if spec.is_lattice else "the pack's order"
         buf = io.StringIO()
         np.savetxt(
-            buf, cls._check_forces(forces, spec), header=f"fx_N fy_N per grain (J*(n+1)+I): {note}"
+            buf, cls._check_forces(forces, spec), header=f"fx_N fy_N per grain ({order}): {note}"
         )
         return [
             InputFile(role="forces", name="forces.csv", text=buf.getvalue()),

@@ -9,6 +9,7 @@ opens no socket.
 Requests (header "cmd"), replies {"ok": true, ...} or {"ok": false, "error"}:
 
 - build {scene: rendered yade_scene.py.j2 text, f0} → {n, dt, dt_pwave, contacts}
+  + arrays "pos0" (N, 2), "radii" (N,) as the engine holds them
 - set_forces {} + array "F" (N, 2), N → {}
 - relax {tol, load_tol, max_steps, check_every} → {steps, ratio, converged, ...}
   + arrays "pos" (N, 2), "lost_pairs" (k, 2), "gained_pairs" (k, 2)
@@ -84,11 +85,9 @@ class Scene:
         ns = dict(SCENE_NAMES)
         exec(compile(text, "yade_scene.py", "exec"), ns)  # the rendered hmpnm template
         self.newton = ns["NEWTON"]
-        self.radius = float(ns["RADIUS"])
-        n_side = int(ns["N_SIDE"])
-        blocked = [
-            ns["BLOCKED"][ns["SUPPORTS"][k // n_side][k % n_side]] for k in range(n_side * n_side)
-        ]
+        # Read back from the bodies, whichever way the scene laid the pack out.
+        self.radii = np.array([b.shape.radius for b in O.bodies])
+        blocked = [b.state.blockedDOFs for b in O.bodies]
         self.n = len(O.bodies)
         self.free_x = np.array(["x" not in b for b in blocked], dtype=float)
         self.free_y = np.array(["y" not in b for b in blocked], dtype=float)
@@ -98,9 +97,9 @@ class Scene:
         self.dt_pwave = utils.PWaveTimeStep()
         self.fext_max = 0.0
         self.total_steps = 0
-        self.evaluate()  # creates the lattice's interactions
+        self.evaluate()  # creates the initial contacts' interactions
         self.pos0 = self.positions()
-        if jitter is not None:  # an imperfection, after the lattice contacts exist
+        if jitter is not None:  # an imperfection, after the initial contacts exist
             for k in range(self.n):
                 p = O.bodies[k].state.pos
                 O.bodies[k].state.pos = Vector3(
@@ -140,7 +139,7 @@ class Scene:
         support reactions, which never vanish on this scene."""
         f, t = O.forces.f, O.forces.t
         ff = np.array([tuple(f(k)) for k in range(self.n)])
-        tz = np.array([t(k)[2] for k in range(self.n)]) / self.radius
+        tz = np.array([t(k)[2] for k in range(self.n)]) / self.radii
         r = np.sqrt(
             (ff[:, 0] * self.free_x) ** 2 + (ff[:, 1] * self.free_y) ** 2 + (tz * self.free_r) ** 2
         )[self.any_free]
@@ -198,7 +197,7 @@ def main():
             "contacts": len(scene.lattice),
             "build_s": time.time() - t0,
         }
-        return scene, fields, {"pos0": scene.pos0}
+        return scene, fields, {"pos0": scene.pos0, "radii": scene.radii}
 
     ready = {"import_s": IMPORT_S, "yade_version": str(getattr(yade.config, "version", "?"))}
     return _worker_io.serve("yade", _REPLY, _REQUESTS, build, ready)
