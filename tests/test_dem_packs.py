@@ -127,6 +127,24 @@ def test_pack_in_equilibrium_settles_in_place_under_zero_load(engine, pack):
     assert not info.rearranged
 
 
+@pytest.mark.parametrize("engine", ENGINES)
+def test_perturbed_radii_at_hexagonal_positions_move_grains_past_the_settle_bound(engine):
+    """The control of the settle test: the same radii at the unrelaxed hexagonal
+    positions are out of balance, and the engine moves a grain by more than 1 % of
+    the smallest radius (measured: 2.0 % on both engines)."""
+    spec = settle_spec("polydisperse")
+    hexa = scene_of(hexagonal_case(6))[1]
+    start = dataclasses.replace(
+        spec, positions=hexa.positions, contacts=overlapping_pairs(hexa.positions, spec.radii)
+    )
+    with get(engine)() as be:
+        be.build(start)
+        be.apply_forces(np.zeros_like(start.positions))
+        assert be.solve().converged
+        moved = float(np.hypot(*(be.positions() - start.positions).T).max())
+    assert moved > 0.01 * float(spec.grain_radii.min())
+
+
 def corner_push(spec: PackSpec, fraction: float = 0.5) -> np.ndarray:
     """Forces (N) pushing the free grains away from the corner, largest
     ``fraction``·F0, decaying over four mean radii."""

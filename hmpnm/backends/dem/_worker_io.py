@@ -88,8 +88,9 @@ def relax_loop(advance, measure, tol, limit, max_steps, check_every, min_steps, 
 
 def relax_reply(run, t0, pos, prev, pairs, lattice, kinetic, max_overlap, total_steps):
     """The "relax" reply (header, arrays) of a finished :func:`relax_loop` ``run``:
-    convergence, energy, and the contacts lost and gained against the lattice
-    (``pairs`` now, ``lattice`` at build; both sets of sorted index pairs)."""
+    convergence, energy, and the contacts lost and gained against the initial ones
+    (``pairs`` now, ``lattice`` at build, the pack's overlapping pairs; both sets of
+    sorted index pairs)."""
     now = set(pairs)
     lost = sorted(lattice - now)
     gained = sorted(now - lattice)
