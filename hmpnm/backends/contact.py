@@ -1,17 +1,21 @@
 """Backend "contact": the DEM engines' Hertz–Mindlin pack solved quasi-statically
 (MODEL.md §11).
 
-Unknowns: x, y and the rotation θ of every grain, the rotation scaled as φ = a·θ
-(m) so that all unknowns and all residuals share units (m, N).  Contacts: the
-lattice pairs plus any pair whose centres come closer than 2a (a new contact:
-``rearranged``).  Per contact, with d = x_j − x_i, L = |d|, n = d/L, t = (−n_y, n_x),
-δ = 2a − L:
+Unknowns: x, y and the rotation θ of every grain, the rotation scaled as φ = ā·θ
+(m, ā the pack's mean radius: the lattice's a) so that all unknowns and all
+residuals share units (m, N).  Contacts: the pack's initial pairs (the lattice's)
+plus any pair whose centres come closer than a_i + a_j (a new contact:
+``rearranged``).  Per contact, with grain radii a_i, a_j, R* = a_i a_j / (a_i + a_j)
+(a/2 on equal grains), d = x_j − x_i, L = |d|, n = d/L, t = (−n_y, n_x),
+δ = a_i + a_j − L (polydisperse Hertz–Mindlin as LIGGGHTS and YADE):
 
-* Fn = (4/3) E* √(a/2) δ^{3/2} (Hertz, δ > 0; open otherwise, no tension);
-* s = s_ref + (d − d_ref)·t − (φ_i + φ_j − φ_i,ref − φ_j,ref), the tangential
-  displacement history since the last committed state (LIGGGHTS ``tangential
-  history``); Ft = −kt s with kt = 8 G* √(a δ / 2), capped at μ Fn with s rescaled;
-* force Fn n + Ft t on j, the opposite on i, torque −a·Ft on both (φ-residual −Ft).
+* Fn = (4/3) E* √R* δ^{3/2} (Hertz, δ > 0; open otherwise, no tension);
+* s = s_ref + (d − d_ref)·t − (a_i(θ_i − θ_i,ref) + a_j(θ_j − θ_j,ref)), the
+  tangential displacement history since the last committed state (LIGGGHTS
+  ``tangential history``, lever arms a_i and a_j to the contact point);
+  Ft = −kt s with kt = 8 G* √(R* δ), capped at μ Fn with s rescaled;
+* force Fn n + Ft t on j, the opposite on i, torque −a_i·Ft on i and −a_j·Ft on j
+  (φ-residuals −(a_i/ā)Ft and −(a_j/ā)Ft).
 
 Material constants as the DEM templates: Y = 2(1 − ν²)E*, ν and μ of the case.
 Supports as the DEM scenes: a grain held in x and y is held in θ too (YADE
@@ -50,6 +54,8 @@ from .contact_law import (
     OPEN,
     SLIDE,
     contact_state,
+    lever_sum,
+    pair_constants,
     residual_kernel,
 )
 from .contact_solve import ContactSolver
@@ -77,8 +83,9 @@ class ContactBackend(ContactSolver, Backend):
     pivot below this fraction of the largest counts as non-positive, default 1e-10),
     ``relax_steps``, ``relax_move``, ``relax_below`` (the relaxation fallback: at most
     400 pseudo-time steps, stopped when a grain has moved 3 radii, tried once Newton
-    fails on a quarter of the load step or less), ``skin`` (neighbour-list skin for new contacts, in
-    radii, default 0.2).
+    fails on a quarter of the load step or less), ``skin`` (neighbour-list skin for new
+    contacts, in radii, default 0.2).  Lengths in radii: the skin in the largest
+    grain radius, the relaxation's travel and Newton's step bound in the smallest.
     """
 
     name = "contact"
@@ -131,12 +138,13 @@ class ContactBackend(ContactSolver, Backend):
                 )
             self._cholmod = _cholmod.SymmetricFactorizer()
         a = spec.radius
-        self.a = a
-        self.skin = float(o.get("skin", 0.2)) * a
+        self.a = a  # the φ length ā
+        self._radii = np.asarray(spec.grain_radii, dtype=float)
+        self.a_max = float(self._radii.max())
+        self.a_min = float(self._radii.min())
+        self.skin = float(o.get("skin", 0.2)) * self.a_max
         self.mu = float(spec.friction_coefficient)
         self.gstar = mindlin_shear_modulus(spec.effective_modulus, spec.poisson_ratio)
-        self.c_hertz = 4.0 / 3.0 * spec.effective_modulus * np.sqrt(a / 2.0)
-        self.c_mindlin = 8.0 * self.gstar * np.sqrt(a / 2.0)
         nq = spec.n_particles
         self.nq = nq
         x = spec.positions.copy()
@@ -155,6 +163,7 @@ class ContactBackend(ContactSolver, Backend):
         self._free = free.ravel()
         ci, cj = spec.contacts[:, 0].copy(), spec.contacts[:, 1].copy()
         self._ci, self._cj = ci, cj
+        self._update_pairs()
         if self.stale_changes < 0:
             self.stale_changes = max(8, len(ci) // 100)
         self._lattice = np.ones(len(ci), dtype=bool)
@@ -175,21 +184,31 @@ class ContactBackend(ContactSolver, Backend):
         _, self._status, _, _ = self._eval(self._x, self._phi, self._refs(), self._f_old)
 
     # -- helpers ---------------------------------------------------------------------
+    def _update_pairs(self) -> None:
+        """The law's per-contact constants for the current contact list."""
+        self._pairs = pair_constants(
+            self._radii, self._ci, self._cj, length=self.a,
+            modulus=self.spec.effective_modulus, shear_modulus=self.gstar,
+        )  # fmt: skip
+
+    def _lever_sum(self, phi):
+        return lever_sum(phi, self._ci, self._cj, self._pairs)
+
     def _refs(self):
         d = self._x[self._cj] - self._x[self._ci]
-        return d, self._phi[self._ci] + self._phi[self._cj], self._s.copy()
+        return d, self._lever_sum(self._phi), self._s.copy()
 
     def _refs_at(self, x, phi, s):
         """References at (x, phi) with history s (new contacts appended with s = 0)."""
         s_full = np.r_[s, np.zeros(len(self._ci) - len(s))]
-        return x[self._cj] - x[self._ci], phi[self._ci] + phi[self._cj], s_full
+        return x[self._cj] - x[self._ci], self._lever_sum(phi), s_full
 
     def _state(self, x, phi, refs, tangent, elastic=False):
         d_ref, phi_ref, s_ref = refs
         return contact_state(
             x, phi, self._ci, self._cj, d_ref, phi_ref, s_ref,
             radius=self.a, modulus=self.spec.effective_modulus, shear_modulus=self.gstar,
-            friction=self.mu, tangent=tangent, elastic=elastic,
+            friction=self.mu, tangent=tangent, elastic=elastic, pairs=self._pairs,
         )  # fmt: skip
 
     def _eval(self, x, phi, refs, load):
@@ -198,9 +217,10 @@ class ContactBackend(ContactSolver, Backend):
         r = np.empty(3 * self.nq)
         s_out = np.empty(len(self._ci))
         status = np.empty(len(self._ci), dtype=np.int64)
+        pc = self._pairs
         hmax = residual_kernel(
-            x, phi, self._ci, self._cj, d_ref, phi_ref, s_ref, load, self.a, self.c_hertz,
-            self.c_mindlin, self.mu, r, s_out, status,
+            x, phi, self._ci, self._cj, d_ref, phi_ref, s_ref, load, pc.reach, pc.lever_i,
+            pc.lever_j, pc.c_hertz, pc.c_mindlin, self.mu, r, s_out, status,
         )  # fmt: skip
         return r, status, s_out, hmax
 
@@ -269,8 +289,8 @@ class ContactBackend(ContactSolver, Backend):
             step = float(np.abs(dq).max())
             if not np.isfinite(step):
                 return False, x, phi, status, s_new, hmax, it, res
-            if step > 0.5 * self.a:  # a step of half a radius is no Newton step
-                dq *= 0.5 * self.a / step
+            if step > 0.5 * self.a_min:  # a step of half a radius is no Newton step
+                dq *= 0.5 * self.a_min / step
             dq = dq.reshape(-1, 3)
             x = x + dq[:, 0:2]
             phi = phi + dq[:, 2]
@@ -279,18 +299,21 @@ class ContactBackend(ContactSolver, Backend):
         return res < self.tol, x, phi, status, s_new, hmax, self.max_newton, res
 
     def _rebuild_candidates(self):
-        """Pairs that are no contact yet but within 2a + 2·skin: only they can close
-        before some grain has moved a skin."""
-        pairs = cKDTree(self._x).query_pairs(2.0 * self.a + 2.0 * self.skin, output_type="ndarray")
+        """Pairs that are no contact yet but within 2·a_max + 2·skin: only they can
+        close before some grain has moved a skin."""
+        reach = 2.0 * self.a_max + 2.0 * self.skin
+        pairs = cKDTree(self._x).query_pairs(reach, output_type="ndarray")
         pairs = pairs.astype(np.int64).reshape(-1, 2)
         keys = pairs[:, 0] * self.nq + pairs[:, 1]
         self._cand = pairs[~np.isin(keys, self._keys)]
         self._x_cand = self._x.copy()
 
     def _add_new_contacts(self, x) -> int:
-        """Contacts that closed (centres nearer than 2a) and are not in the list yet."""
+        """Contacts that closed (centres nearer than a_i + a_j) and are not in the list
+        yet."""
         if float(np.abs(x - self._x_cand).max()) > self.skin:
-            pairs = cKDTree(x).query_pairs(2.0 * self.a + 2.0 * self.skin, output_type="ndarray")
+            reach = 2.0 * self.a_max + 2.0 * self.skin
+            pairs = cKDTree(x).query_pairs(reach, output_type="ndarray")
             pairs = pairs.astype(np.int64).reshape(-1, 2)
             keys = pairs[:, 0] * self.nq + pairs[:, 1]
             self._cand = pairs[~np.isin(keys, self._keys)]
@@ -299,13 +322,14 @@ class ContactBackend(ContactSolver, Backend):
         if len(c) == 0:
             return 0
         d = x[c[:, 1]] - x[c[:, 0]]
-        close = np.hypot(d[:, 0], d[:, 1]) < 2.0 * self.a
+        close = np.hypot(d[:, 0], d[:, 1]) < self._radii[c[:, 0]] + self._radii[c[:, 1]]
         if not close.any():
             return 0
         arr = c[close]
         self._cand = c[~close]
         self._ci = np.r_[self._ci, arr[:, 0]]
         self._cj = np.r_[self._cj, arr[:, 1]]
+        self._update_pairs()
         self._lattice = np.r_[self._lattice, np.zeros(len(arr), dtype=bool)]
         self._status = np.r_[self._status, np.full(len(arr), OPEN)]
         self._keys = np.sort(np.r_[self._keys, arr[:, 0] * self.nq + arr[:, 1]])
@@ -317,6 +341,7 @@ class ContactBackend(ContactSolver, Backend):
         """Forget the contacts added after the first ``n_keep`` (a relaxation that
         did not settle: the state goes back to the last equilibrium)."""
         self._ci, self._cj = self._ci[:n_keep], self._cj[:n_keep]
+        self._update_pairs()
         self._lattice, self._status = self._lattice[:n_keep], self._status[:n_keep]
         self._s = self._s[:n_keep]
         self._keys = np.sort(self._ci * self.nq + self._cj)
@@ -359,7 +384,7 @@ class ContactBackend(ContactSolver, Backend):
                     # the new contacts start with no history at the state they closed in
                     refs = (
                         np.r_[refs[0], x[self._cj[-n_new:]] - x[self._ci[-n_new:]]],
-                        np.r_[refs[1], phi[self._ci[-n_new:]] + phi[self._cj[-n_new:]]],
+                        np.r_[refs[1], self._lever_sum(phi)[-n_new:]],
                         np.r_[refs[2], np.zeros(n_new)],
                     )
                     self._s = refs[2].copy()
@@ -403,7 +428,7 @@ class ContactBackend(ContactSolver, Backend):
                     return self._info(
                         t0, x0_solve, gained_before, iters, substeps, halvings, res, hmax,
                         converged=False, unstable=True, load_fraction=lam, non_positive=0,
-                        relaxed=relaxed, flowed=moved / self.a,
+                        relaxed=relaxed, flowed=moved / self.a_min,
                     )  # fmt: skip
             halvings += 1
             self._lu = None

@@ -1,8 +1,10 @@
 """The contact backend's law over arrays: every contact's Hertz–Mindlin forces,
-their tangent and the generalized forces on the grains (MODEL.md §11), SI units."""
+their tangent and the generalized forces on the grains (MODEL.md §11, per-grain
+radii as LIGGGHTS and YADE do for polydisperse packs), SI units."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -12,6 +14,56 @@ from ..physics.contact import hertz_force, hertz_stiffness
 from .base import FloatArray
 
 OPEN, STICK, SLIDE = 0, 1, 2
+
+
+@dataclass(frozen=True)
+class PairConstants:
+    """Per-contact constants of the law for contacts (ci, cj), SI units."""
+
+    reach: FloatArray
+    """a_i + a_j, m: the centre distance below which the pair overlaps."""
+    radius_eq: FloatArray
+    """2R* = 2 a_i a_j / (a_i + a_j), m: the radius of the equal-grain pair with the
+    same R* (exactly a_i where a_i == a_j)."""
+    lever_i: FloatArray
+    """a_i / ā: grain i's contact-point lever arm in units of the φ length ā."""
+    lever_j: FloatArray
+    """a_j / ā."""
+    c_hertz: FloatArray
+    """(4/3) E* √R*, Pa·m^½: Fn = c_hertz δ^{3/2}."""
+    c_mindlin: FloatArray
+    """8 G* √R*, Pa·m^½: kt = c_mindlin √δ."""
+
+
+def pair_constants(
+    radii: FloatArray,
+    ci: np.ndarray,
+    cj: np.ndarray,
+    *,
+    length: float,
+    modulus: float,
+    shear_modulus: float,
+) -> PairConstants:
+    """The law's constants of every contact from the grain radii (m); ``length`` ā
+    (m) is the one length φ = ā·θ is scaled by."""
+    ai, aj = radii[ci], radii[cj]
+    reach = ai + aj
+    # where the radii are equal, R* = a/2 exactly: the equal-grain law's arithmetic
+    with np.errstate(divide="ignore", invalid="ignore"):
+        radius_eq = np.where(ai == aj, ai, 2.0 * ai * aj / reach)
+    return PairConstants(
+        reach=reach,
+        radius_eq=radius_eq,
+        lever_i=ai / length,
+        lever_j=aj / length,
+        c_hertz=4.0 / 3.0 * modulus * np.sqrt(radius_eq / 2.0),
+        c_mindlin=8.0 * shear_modulus * np.sqrt(radius_eq / 2.0),
+    )
+
+
+def lever_sum(phi: FloatArray, ci: np.ndarray, cj: np.ndarray, pc: PairConstants) -> FloatArray:
+    """(a_i θ_i + a_j θ_j) / ā of every contact from φ = ā·θ (m)."""
+    return pc.lever_i * phi[ci] + pc.lever_j * phi[cj]
 
 
 def contact_state(
@@ -29,28 +81,38 @@ def contact_state(
     friction: float,
     tangent: bool,
     elastic: bool = False,
+    radii: FloatArray | None = None,
+    pairs: PairConstants | None = None,
 ) -> dict[str, Any]:
     """Forces (and optionally the 6×6 tangent blocks) of every contact.
 
-    x (Nq, 2) m, phi (Nq,) m (a·θ); ci, cj (Nc,) grain indices; d_ref (Nc, 2) m,
-    phi_ref (Nc,) m (φ_i + φ_j at the reference state) and s_ref (Nc,) m the
-    committed state.  Returns Fn, Ft (N), s (the history to commit), status
-    (OPEN/STICK/SLIDE), overlap (m), n, t, and with ``tangent`` J (Nc, 6, 6): the
-    derivative of the generalized contact forces (f_i, −Ft, f_j, −Ft) on DOFs
-    (x_i, y_i, φ_i, x_j, y_j, φ_j); with ``elastic`` sliding contacts take the
-    sticking tangent (kt at their capped history) instead."""
-    a = radius
+    x (Nq, 2) m, phi (Nq,) m (ā·θ, ā = ``radius``); ci, cj (Nc,) grain indices;
+    d_ref (Nc, 2) m, phi_ref (Nc,) m (:func:`lever_sum` at the reference state) and
+    s_ref (Nc,) m the committed state; ``radii`` (Nq,) m the grain radii (None: all
+    ``radius``) or their ``pairs`` constants.  Returns Fn, Ft (N), s (the history to
+    commit), status (OPEN/STICK/SLIDE), overlap (m), n, t, the lever arms a_i/ā and
+    a_j/ā, and with ``tangent`` J (Nc, 6, 6): the derivative of the generalized
+    contact forces (f_i, −(a_i/ā)Ft, f_j, −(a_j/ā)Ft) on DOFs (x_i, y_i, φ_i, x_j,
+    y_j, φ_j); with ``elastic`` sliding contacts take the sticking tangent (kt at
+    their capped history) instead."""
+    if pairs is None:
+        r = np.full(x.shape[0], float(radius)) if radii is None else np.asarray(radii, float)
+        pairs = pair_constants(
+            r, ci, cj, length=radius, modulus=modulus, shear_modulus=shear_modulus
+        )
+    ae, li, lj = pairs.radius_eq, pairs.lever_i, pairs.lever_j
     d = x[cj] - x[ci]
     length = np.hypot(d[:, 0], d[:, 1])
     nrm = d / length[:, None]
     tng = np.column_stack([-nrm[:, 1], nrm[:, 0]])
-    delta = 2.0 * a - length
+    delta = pairs.reach - length
     closed = delta > 0.0
     dd = d - d_ref
-    s_trial = s_ref + np.einsum("ij,ij->i", dd, tng) - (phi[ci] + phi[cj] - phi_ref)
-    fn = np.where(closed, hertz_force(delta, modulus, a), 0.0)
-    kn = np.where(closed, hertz_stiffness(delta, modulus, a), 0.0)
-    kt = np.where(closed, 8.0 * shear_modulus * np.sqrt(a / 2.0 * np.maximum(delta, 0.0)), 0.0)
+    s_trial = s_ref + np.einsum("ij,ij->i", dd, tng) - (li * phi[ci] + lj * phi[cj] - phi_ref)
+    # hertz_force(δ, E*, 2R*) is Hertz with R* (its radius argument is an equal pair's)
+    fn = np.where(closed, hertz_force(delta, modulus, ae), 0.0)
+    kn = np.where(closed, hertz_stiffness(delta, modulus, ae), 0.0)
+    kt = np.where(closed, 8.0 * shear_modulus * np.sqrt(ae / 2.0 * np.maximum(delta, 0.0)), 0.0)
     if friction > 0.0:
         cap = friction * fn
         ft = -kt * s_trial
@@ -75,6 +137,8 @@ def contact_state(
         "overlap": delta,
         "n": nrm,
         "t": tng,
+        "lever_i": li,
+        "lever_j": lj,
     }
     if not tangent:
         return out
@@ -99,45 +163,66 @@ def contact_state(
         + tng[:, :, None] * g[:, None, :]
         - (ft / length)[:, None, None] * nt
     )
-    b = h_phi[:, None] * tng  # d(Ft t)/dφ_i = d(Ft t)/dφ_j
+    b = h_phi[:, None] * tng  # d(Ft t)/dφ_i = (a_i/ā)·b, d(Ft t)/dφ_j = (a_j/ā)·b
+    bi, bj = li[:, None] * b, lj[:, None] * b
     nc = len(ci)
     jac = np.zeros((nc, 6, 6))
     # rows f_i (0,1), m_i (2), f_j (3,4), m_j (5); cols x_i, y_i, φ_i, x_j, y_j, φ_j
     jac[:, 3:5, 0:2] = -amat
     jac[:, 3:5, 3:5] = amat
-    jac[:, 3:5, 2] = b
-    jac[:, 3:5, 5] = b
+    jac[:, 3:5, 2] = bi
+    jac[:, 3:5, 5] = bj
     jac[:, 0:2, 0:2] = amat
     jac[:, 0:2, 3:5] = -amat
-    jac[:, 0:2, 2] = -b
-    jac[:, 0:2, 5] = -b
-    for row in (2, 5):
-        jac[:, row, 0:2] = g
-        jac[:, row, 3:5] = -g
-        jac[:, row, 2] = -h_phi
-        jac[:, row, 5] = -h_phi
+    jac[:, 0:2, 2] = -bi
+    jac[:, 0:2, 5] = -bj
+    for row, lev in ((2, li), (5, lj)):
+        jac[:, row, 0:2] = lev[:, None] * g
+        jac[:, row, 3:5] = -(lev[:, None] * g)
+        jac[:, row, 2] = -(lev * li * h_phi)
+        jac[:, row, 5] = -(lev * lj * h_phi)
     out["J"] = jac
     return out
 
 
-def generalized_forces(state: dict[str, Any], ci: np.ndarray, cj: np.ndarray, nq: int):
-    """The contact forces on every grain as (Nq, 3): fx, fy and torque / a (N)."""
+def generalized_forces(
+    state: dict[str, Any], ci: np.ndarray, cj: np.ndarray, nq: int
+) -> FloatArray:
+    """The contact forces on every grain as (Nq, 3): fx, fy and torque / ā (N); the
+    torque of a contact is −a_i·Ft on i and −a_j·Ft on j."""
     fj = state["fn"][:, None] * state["n"] + state["ft"][:, None] * state["t"]
     out = np.zeros((nq, 3))
     np.add.at(out[:, 0:2], cj, fj)
     np.add.at(out[:, 0:2], ci, -fj)
-    np.add.at(out[:, 2], ci, -state["ft"])
-    np.add.at(out[:, 2], cj, -state["ft"])
+    np.add.at(out[:, 2], ci, -(state["lever_i"] * state["ft"]))
+    np.add.at(out[:, 2], cj, -(state["lever_j"] * state["ft"]))
     return out
 
 
 @njit(cache=True)
 def residual_kernel(
-    x, phi, ci, cj, d_ref, phi_ref, s_ref, load, a, c_hertz, c_mindlin, mu, r, s_out, status
+    x,
+    phi,
+    ci,
+    cj,
+    d_ref,
+    phi_ref,
+    s_ref,
+    load,
+    reach,
+    lever_i,
+    lever_j,
+    c_hertz,
+    c_mindlin,
+    mu,
+    r,
+    s_out,
+    status,
 ):  # pragma: no cover
     """Compiled twin of :func:`contact_state` + :func:`generalized_forces` without the
-    tangent: fills r (3·Nq: load + contact forces, torque / a), the history s_out and
-    status; returns the largest overlap."""
+    tangent: fills r (3·Nq: load + contact forces, torque / ā), the history s_out and
+    status; returns the largest overlap.  reach, lever_i, lever_j, c_hertz, c_mindlin:
+    the contacts' :class:`PairConstants`."""
     nq = x.shape[0]
     for k in range(nq):
         r[3 * k] = load[k, 0]
@@ -152,14 +237,14 @@ def residual_kernel(
         length = np.sqrt(dx * dx + dy * dy)
         nx = dx / length
         ny = dy / length
-        delta = 2.0 * a - length
+        delta = reach[c] - length
         hmax = max(hmax, delta)
         if delta <= 0.0:
             s_out[c] = 0.0
             status[c] = OPEN
             continue
         sq = np.sqrt(delta)
-        fn = c_hertz * delta * sq
+        fn = c_hertz[c] * delta * sq
         ft = 0.0
         st = STICK
         if mu > 0.0:
@@ -169,9 +254,9 @@ def residual_kernel(
                 s_ref[c]
                 + (dx - d_ref[c, 0]) * tx
                 + (dy - d_ref[c, 1]) * ty
-                - (phi[i] + phi[j] - phi_ref[c])
+                - (lever_i[c] * phi[i] + lever_j[c] * phi[j] - phi_ref[c])
             )
-            kt = c_mindlin * sq
+            kt = c_mindlin[c] * sq
             ft = -kt * s
             cap = mu * fn
             if abs(ft) > cap:
@@ -188,6 +273,6 @@ def residual_kernel(
         r[3 * j + 1] += fy
         r[3 * i] -= fx
         r[3 * i + 1] -= fy
-        r[3 * i + 2] -= ft
-        r[3 * j + 2] -= ft
+        r[3 * i + 2] -= lever_i[c] * ft
+        r[3 * j + 2] -= lever_j[c] * ft
     return hmax

@@ -167,8 +167,8 @@ class ContactSolver:
         in Newton near the equilibrium.  The fallback where Newton stalls at a tiny
         load step (stick/slide/open flipping, a grain held by nothing but the fluid):
         it follows the way the pack yields to the first state in equilibrium, or stops
-        when a grain has moved ``relax_move`` radii (the pack flows: no equilibrium
-        near).  Returns what :meth:`_newton` does."""
+        when a grain has moved ``relax_move`` radii of the smallest grain (the pack
+        flows: no equilibrium near).  Returns what :meth:`_newton` does."""
         free = self._free
         c, res_prev = 1.0, np.inf
         lu, c_f, age, nc, dofs = None, 1.0, 0, len(self._ci), self._lu_dofs
@@ -216,8 +216,8 @@ class ContactSolver:
             step = float(np.abs(dq).max())
             if not np.isfinite(step):
                 break
-            if step > 0.05 * self.a:
-                dq *= 0.05 * self.a / step
+            if step > 0.05 * self.a_min:
+                dq *= 0.05 * self.a_min / step
             dq = dq.reshape(-1, 3)
             x = x + dq[:, 0:2]
             phi = phi + dq[:, 2]
@@ -227,9 +227,9 @@ class ContactSolver:
             if self._add_new_contacts(x):  # a grain met a new neighbour on its way
                 self._s = np.r_[self._s, np.zeros(len(self._ci) - len(self._s))]
                 r, status, s_new, hmax = self._eval(x, phi, self._refs_at(x, phi, s_new), load)
-            refs = (x[self._cj] - x[self._ci], phi[self._ci] + phi[self._cj], s_new.copy())
+            refs = (x[self._cj] - x[self._ci], self._lever_sum(phi), s_new.copy())
             res = float(np.abs(r[free]).max())
-            if float(np.hypot(*(x - x0).T).max()) > self.relax_move * self.a:
+            if float(np.hypot(*(x - x0).T).max()) > self.relax_move * self.a_min:
                 break
         self._lu = None
         return False, x, phi, status, s_new, hmax, self.relax_steps, res
