@@ -332,6 +332,22 @@ def _radial_load(net, spec, fraction: float):
     return f / dist[:, None] * ~spec.fixed
 
 
+def test_hexagonal_pack_comes_in_confined_equilibrium_zero_load_moves_nothing():
+    """S17's hexagonal pack at n = 8 as built (held boundary grains take the
+    reactions): every free DOF is balanced within the tolerance 1e-6·F0 before any
+    load, so a zero-load solve takes no Newton step and moves no grain."""
+    _, spec = _hex_scene()
+    assert not spec.is_lattice and len(spec.contacts) > 2 * spec.n_particles
+    with get("contact")() as be:
+        be.build(spec)
+        be.apply_forces(np.zeros((spec.n_particles, 2)))
+        info = be.solve()
+        x = be.positions()
+    assert info.converged and not info.unstable and info.iterations == 0
+    assert info.residual <= 1e-6 * spec.confining_force
+    assert np.array_equal(x, spec.positions)
+
+
 def test_hexagonal_equal_radii_reused_factor_agrees_with_exact_newton_within_1e_8():
     """S17's hexagonal pack at n = 8 through four loads (0.05–0.4·F0, friction
     carrying them): the reused-factor solver and exact Newton (hmpnm.testing.
