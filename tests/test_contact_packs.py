@@ -96,6 +96,27 @@ def test_new_contact_closes_at_the_sum_of_radii_and_balances_hertz_within_1e_9()
     assert f01 == pytest.approx(f12, rel=1e-9)
 
 
+def test_new_contact_found_when_grains_move_under_a_skin_per_axis_but_more_in_all():
+    """Two grains 2a + 2·skin + 1 nm apart along the diagonal (no candidate pair at
+    build) each moved 0.95 skin along x and y towards the other (1.34 skin in all):
+    they overlap and the pair is found (the skin bound is on the distance moved, not
+    on each axis)."""
+    a = A
+    x = np.array([[0.0, 0.0], [2 * a - H0, 0.0], [0.0, 10 * a], [0.0, 10 * a]])
+    with get("contact")() as be:
+        skin = 0.2 * a
+        gap = (2 * a + 2 * skin + 1e-9) / np.sqrt(2.0)
+        x[3] += gap
+        be.build(_spec(x, [a, a, a, a], np.zeros((4, 2), dtype=bool)))
+        assert be.skin == pytest.approx(skin, rel=1e-15)
+        moved = x.copy()
+        moved[2] += 0.95 * skin
+        moved[3] -= 0.95 * skin
+        assert np.hypot(*(moved[3] - moved[2])) < 2 * a
+        assert be._add_new_contacts(moved) == 1
+        assert be._gained == [(2, 3)]
+
+
 def _sheared_pair(ai, aj, *, shift, theta, angle=0.3, delta=H0):
     """Grains 0 (radius ai) and 1 (aj) at overlap ``delta`` along ``angle``, then
     grain 1 moved by ``shift`` (m) along the tangent and the grains turned by

@@ -308,16 +308,33 @@ class ContactBackend(ContactSolver, Backend):
         self._cand = pairs[~np.isin(keys, self._keys)]
         self._x_cand = self._x.copy()
 
+    def _closed_outside(self, x) -> np.ndarray:
+        """(k, 2) pairs closed at x (centres nearer than a_i + a_j) that are neither
+        contacts nor candidates."""
+        pairs = cKDTree(x).query_pairs(2.0 * self.a_max, output_type="ndarray")
+        pairs = pairs.astype(np.int64).reshape(-1, 2)
+        d = x[pairs[:, 1]] - x[pairs[:, 0]]
+        pairs = pairs[np.hypot(d[:, 0], d[:, 1]) < self._radii[pairs].sum(axis=1)]
+        keys = pairs[:, 0] * self.nq + pairs[:, 1]
+        known = np.r_[self._keys, self._cand[:, 0] * self.nq + self._cand[:, 1]]
+        return pairs[~np.isin(keys, known)]
+
     def _add_new_contacts(self, x) -> int:
         """Contacts that closed (centres nearer than a_i + a_j) and are not in the list
         yet."""
-        if float(np.abs(x - self._x_cand).max()) > self.skin:
+        moved = x - self._x_cand
+        if float(np.abs(moved).max()) > self.skin:
             reach = 2.0 * self.a_max + 2.0 * self.skin
             pairs = cKDTree(x).query_pairs(reach, output_type="ndarray")
             pairs = pairs.astype(np.int64).reshape(-1, 2)
             keys = pairs[:, 0] * self.nq + pairs[:, 1]
             self._cand = pairs[~np.isin(keys, self._keys)]
             self._x_cand = x.copy()
+        elif float(np.hypot(*moved.T).max()) > self.skin:
+            # under a skin along each axis but more in all: a pair outside the
+            # candidates may have closed.  Those are appended (the candidates' order,
+            # hence the contacts', stays the one the lattice's results were pinned on)
+            self._cand = np.r_[self._cand, self._closed_outside(x)]
         c = self._cand
         if len(c) == 0:
             return 0
