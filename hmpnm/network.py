@@ -341,7 +341,7 @@ def from_pack(
     return Network(
         n=_size(pack) if n is None else int(n),
         domain=pack.domain,
-        grain_radius=pack.mean_radius if pack.kind != "square" else float(rad[0]),
+        grain_radius=pack.mean_radius,
         spacing=spacing if pack.kind != "square" else float(x[1, 0] - x[0, 0]),
         pore_coords=centres,
         throat_conns=tp.astype(np.int64),

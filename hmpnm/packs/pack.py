@@ -52,8 +52,9 @@ class Pack:
 
     @property
     def mean_radius(self) -> float:
-        """ā, m."""
-        return float(self.radii.mean())
+        """ā, m (exactly the radius where every grain has the same)."""
+        r = self.radii
+        return float(r[0]) if np.all(r == r[0]) else float(r.mean())
 
     @property
     def held(self) -> BoolArray:
