@@ -311,8 +311,17 @@ def _common_context(spec: PackSpec, mode: str, extra: dict[str, Any]) -> dict[st
 
 
 def yade_context(spec: PackSpec, mode: str = "worker", **extra: Any) -> dict[str, Any]:
-    """The variables of dem_templates/yade_scene.py.j2 for a pack."""
+    """The variables of dem_templates/yade_scene.py.j2 for a pack.
+
+    ``avoid_granular_ratcheting`` (extra, default None): None leaves
+    ``Ig2_Sphere_Sphere_ScGeom()`` at YADE's own default (True); a bool is written
+    into the scene as ``avoidGranularRatcheting=...``."""
     dem = spec.dem
+    agr = extra.pop("avoid_granular_ratcheting", None)
+    if agr is not None and not isinstance(agr, (bool, np.bool_)):
+        raise BackendError(
+            f"avoid_granular_ratcheting: must be true or false, not {type(agr).__name__} {agr!r}"
+        )
     ctx = _common_context(spec, mode, extra)
     ctx.update(
         domain=spec.domain,
@@ -320,6 +329,7 @@ def yade_context(spec: PackSpec, mode: str = "worker", **extra: Any) -> dict[str
         timestep_safety=dem.timestep_safety,
         unbalanced_tol=dem.unbalanced_tol,
         max_steps=dem.max_steps,
+        avoid_granular_ratcheting=None if agr is None else bool(agr),
     )
     if spec.is_lattice:
         ctx["supports"] = support_codes(spec)

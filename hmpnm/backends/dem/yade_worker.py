@@ -8,7 +8,8 @@ opens no socket.
 
 Requests (header "cmd"), replies {"ok": true, ...} or {"ok": false, "error"}:
 
-- build {scene: rendered yade_scene.py.j2 text, f0} → {n, dt, dt_pwave, contacts}
+- build {scene: rendered yade_scene.py.j2 text, f0} → {n, dt, dt_pwave, contacts,
+  avoid_granular_ratcheting: [the flag of each Ig2_Sphere_Sphere_ScGeom]}
   + arrays "pos0" (N, 2), "radii" (N,) as the engine holds them
 - set_forces {} + array "F" (N, 2), N → {}
 - relax {tol, load_tol, max_steps, check_every} → {steps, ratio, converged, ...}
@@ -85,6 +86,14 @@ class Scene:
         ns = dict(SCENE_NAMES)
         exec(compile(text, "yade_scene.py", "exec"), ns)  # the rendered hmpnm template
         self.newton = ns["NEWTON"]
+        # The shear-increment law the engine holds (the scene may leave YADE's default).
+        self.avoid_granular_ratcheting = [
+            bool(f.avoidGranularRatcheting)
+            for e in O.engines
+            if isinstance(e, InteractionLoop)
+            for f in e.geomDispatcher.functors
+            if isinstance(f, Ig2_Sphere_Sphere_ScGeom)
+        ]
         # Read back from the bodies, whichever way the scene laid the pack out.
         self.radii = np.array([b.shape.radius for b in O.bodies])
         blocked = [b.state.blockedDOFs for b in O.bodies]
@@ -195,6 +204,7 @@ def main():
             "dt": O.dt,
             "dt_pwave": scene.dt_pwave,
             "contacts": len(scene.lattice),
+            "avoid_granular_ratcheting": scene.avoid_granular_ratcheting,
             "build_s": time.time() - t0,
         }
         return scene, fields, {"pos0": scene.pos0, "radii": scene.radii}
