@@ -163,3 +163,195 @@ def test_hung_worker_times_out():
         with pytest.raises(BackendError, match="timeout"):
             be.solve()
         assert time.time() - t0 < 10
+
+
+# --- avoid_granular_ratcheting: Ig2_Sphere_Sphere_ScGeom's shear-increment law ---
+
+GOLDEN = os.path.join(os.path.dirname(__file__), "golden")
+IG2_NAME = "Ig2_Sphere_Sphere_ScGeom"
+IG2_DEFAULT = f"        [{IG2_NAME}()],\n"
+
+
+def _golden(name):
+    with open(os.path.join(GOLDEN, name)) as fh:
+        return fh.read()
+
+
+def test_avoid_granular_ratcheting_reaches_worker_and_standalone_scenes():
+    """Unset, the scene is the golden one (YADE's default, True); set, the flag is
+    written typed into Ig2_Sphere_Sphere_ScGeom of both scenes, with a comment line,
+    and nothing else changes; a non-bool is refused before anything is rendered."""
+    from test_templates import STANDALONE, _spec
+
+    from hmpnm.backends import options_for
+    from hmpnm.backends.dem import templates
+    from hmpnm.backends.dem.yade import YadeBackend
+
+    spec = _spec()
+    for mode, extra in (("worker", {"case_id": "S17"}), ("standalone", STANDALONE)):
+        gold = _golden(f"yade_scene_S17_n2_{mode}.py.golden")
+        assert IG2_DEFAULT in gold
+        assert templates.render_yade(spec, mode, **extra) == gold
+        assert templates.render_yade(spec, mode, avoid_granular_ratcheting=None, **extra) == gold
+        for flag in (False, True):
+            text = templates.render_yade(spec, mode, avoid_granular_ratcheting=flag, **extra)
+            line = f"        [Ig2_Sphere_Sphere_ScGeom(avoidGranularRatcheting={flag})],\n"
+            note = f"# Shear increment: {IG2_NAME}.avoidGranularRatcheting = {flag}.\n"
+            assert text.count(line) == 1 and text.count(note) == 1
+            assert text.replace(line, IG2_DEFAULT).replace(note, "") == gold
+            compile(text, "scene.py", "exec")
+    files = YadeBackend.standalone_files(
+        spec, case_id="S17", forces=np.zeros((9, 2)), forces_note="zero", steps=10,
+        avoid_granular_ratcheting=False,
+    )  # fmt: skip
+    script = next(f.text for f in files if f.role == "script")
+    assert "Ig2_Sphere_Sphere_ScGeom(avoidGranularRatcheting=False)" in script
+    plain = YadeBackend.standalone_files(
+        spec, case_id="S17", forces=np.zeros((9, 2)), forces_note="zero", steps=10
+    )
+    assert IG2_DEFAULT in next(f.text for f in plain if f.role == "script")
+    # routed to yade only; typed
+    mixed = {"avoid_granular_ratcheting": False, "factorization": "superlu"}
+    assert options_for(YadeBackend, mixed) == {"avoid_granular_ratcheting": False}
+    for bad in ("false", 0, 1.0):
+        with pytest.raises(BackendError, match="avoid_granular_ratcheting"):
+            YadeBackend(avoid_granular_ratcheting=bad)
+        with pytest.raises(BackendError, match="avoid_granular_ratcheting"):
+            templates.render_yade(spec, "worker", case_id="S17", avoid_granular_ratcheting=bad)
+
+
+def test_avoid_granular_ratcheting_is_what_the_engine_holds_and_is_reported():
+    """The worker reads the flag back from the built scene's functor; solver_settings
+    (summary.json's ``solver``) reports it, YADE's True when the option is unset."""
+    _net, spec = scene(4)
+    for opts, held in (({}, True), ({"avoid_granular_ratcheting": False}, False)):
+        with get("yade")(**opts) as be:
+            be.build(spec)
+            assert be.build_info["avoid_granular_ratcheting"] == [held]
+            assert be.solver_settings() == {"yade_avoid_granular_ratcheting": held}
+
+
+TWO_SPHERES = r"""
+import json, sys, types
+sys.path.insert(0, sys.argv[1])
+sys.modules.setdefault("IPython", types.SimpleNamespace(__version__="8.5.0"))
+from yade import O, utils
+from yade.minieigenHP import Vector3
+from yade.wrapper import (Bo1_Sphere_Aabb, ForceResetter, FrictMat, Ig2_Sphere_Sphere_ScGeom,
+    InsertionSortCollider, InteractionLoop, Ip2_FrictMat_FrictMat_MindlinPhys,
+    Law2_ScGeom_MindlinPhys_Mindlin, NewtonIntegrator)
+a, d, dt = float(sys.argv[2]), float(sys.argv[3]), 1e-7
+res = {}
+for flag in (True, False):
+    O.reset()
+    mat = O.materials.append(FrictMat(young=1e6, poisson=0.3, density=2650, frictionAngle=0.46))
+    b1 = utils.sphere((0, 0, 0), a, material=mat)
+    b2 = utils.sphere((2 * a - d, 0, 0), a, material=mat)
+    for b in (b1, b2):
+        b.state.blockedDOFs = "xyzXYZ"
+        O.bodies.append(b)
+    O.engines = [ForceResetter(), InsertionSortCollider([Bo1_Sphere_Aabb()]),
+        InteractionLoop([Ig2_Sphere_Sphere_ScGeom(avoidGranularRatcheting=flag)],
+            [Ip2_FrictMat_FrictMat_MindlinPhys()], [Law2_ScGeom_MindlinPhys_Mindlin()]),
+        NewtonIntegrator(damping=0.0)]
+    O.dt = dt
+    O.step()  # the contact exists, no shear yet
+    b2.state.vel = Vector3(0, 0.01, 0)  # normal along x: a tangential velocity
+    b1.state.angVel = Vector3(0, 0, 3.0)
+    b2.state.angVel = Vector3(0, 0, 5.0)
+    O.step()
+    i = O.interactions[0, 1]
+    res[str(flag)] = [float(i.geom.shearInc[1]), float(i.phys.shearForce[1])]
+print(json.dumps(res))
+"""
+
+
+def test_the_flag_is_a_tangential_stiffness_factor_alpha_on_equal_spheres():
+    """What avoidGranularRatcheting does to the shear increment (YADE's
+    ScGeom::getIncidentVel, which Law2_ScGeom_MindlinPhys_Mindlin takes through
+    ScGeom::shearIncrement()): True gives α(Δu_j − Δu_i)·t − a(Δθ_i + Δθ_j) with
+    α = 2a/(2a − δ); False the contact points' relative displacement,
+    (Δu_j − Δu_i)·t − (a − δ/2)(Δθ_i + Δθ_j), as LIGGGHTS' default surface model
+    (lever arm radius − δ/2).  On equal spheres the first is α × the second: the
+    flag scales the tangential stiffness by α (1.040 at S17's h0/a = 0.077)."""
+    import json
+    import subprocess
+
+    from hmpnm.backends.dem.yade import yade_py_dir, yade_python
+
+    a, d, dt = 1e-3, 7.663e-5, 1e-7
+    res = subprocess.run(
+        [yade_python(), "-c", TWO_SPHERES, yade_py_dir(), repr(a), repr(d)],
+        capture_output=True, text=True, timeout=120,
+        env=dict(os.environ, OMP_NUM_THREADS="1", HOME=os.environ.get("HOME", "/tmp")),
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr[-2000:]
+    got = json.loads(res.stdout.strip().splitlines()[-1])
+    alpha = 2 * a / (2 * a - d)
+    du, dth = 0.01 * dt, (3.0 + 5.0) * dt
+    assert got["True"][0] == pytest.approx(alpha * du - a * dth, rel=1e-9)
+    assert got["False"][0] == pytest.approx(du - (a - d / 2) * dth, rel=1e-9)
+    assert got["True"][0] / got["False"][0] == pytest.approx(alpha, rel=1e-9)
+    assert got["True"][1] / got["False"][1] == pytest.approx(alpha, rel=1e-9)  # shear force
+
+
+def _max_u(case, runs):
+    """max |u| (m) and summary.json's ``solver`` of one run per (backend, options)."""
+    import hmpnm
+
+    m, solver = {}, {}
+    for key, (backend, opts) in runs.items():
+        r = hmpnm.run(case, backend=backend, backend_options=opts)
+        m[key], solver[key] = r.summary["max_displacement_m"], r.summary["solver"]
+    print(case.case_id, {k: f"{v * 1e3:.5f} mm" for k, v in m.items()})
+    return m, solver
+
+
+@pytest.mark.slow
+@pytest.mark.requires_liggghts
+def test_s17_n20_flag_off_and_on_against_liggghts_and_contact():
+    """S17, n = 20, DEM relaxed to 1e-5, coupled every 25 events.  Measured (max |u|
+    mm): contact 0.13257, LIGGGHTS 0.13251, YADE on (default) 0.13268 (+0.12 % vs
+    LIGGGHTS), YADE off 0.13318 (+0.50 %).  Off is the softer law (its tangential
+    stiffness is 1/α = 1/1.040 of on's), by 0.38 %; it does not bring YADE closer
+    to LIGGGHTS on S17, where the two already agree.  Asserted with about twice the
+    measured margins: off within 1 % of LIGGGHTS, off 0.1–1 % softer than on."""
+    from hmpnm.case import paper
+
+    case = paper("S17").replace(**{"network.n": 20, "dem.unbalanced_tol": 1e-5})
+    runs = {
+        "contact": ("contact", None),
+        "liggghts": ("liggghts", None),
+        "on": ("yade", None),
+        "off": ("yade", {"avoid_granular_ratcheting": False}),
+    }
+    m, solver = _max_u(case, runs)
+    assert solver["on"]["yade_avoid_granular_ratcheting"] is True
+    assert solver["off"]["yade_avoid_granular_ratcheting"] is False
+    assert abs(m["off"] / m["liggghts"] - 1) < 0.01, m
+    assert 0.001 < m["off"] / m["on"] - 1 < 0.01, m
+    assert abs(m["contact"] / m["liggghts"] - 1) < 0.005, m
+
+
+@pytest.mark.slow
+@pytest.mark.requires_liggghts
+def test_s3_n20_flag_off_closes_the_gap_to_liggghts():
+    """S3 (σ' 25 kPa: h0/a = 0.36, α = 1.216), n = 20, DEM relaxed to 1e-5, every
+    25 events, where YADE's default was the outlier.  Measured (max |u| mm):
+    contact 0.052474, LIGGGHTS 0.052464, YADE on 0.051008 (−2.78 % vs LIGGGHTS),
+    YADE off 0.052454 (−0.02 %).  Asserted: off within 0.5 % of LIGGGHTS (25× the
+    measured gap; going from tolerance 1e-3 to 1e-5 moved YADE's S3 value by 0.6 %,
+    so a tighter bound would test the relaxation, not the law), on more than 2 %
+    below."""
+    from hmpnm.case import paper
+
+    case = paper("S3").replace(**{"network.n": 20, "dem.unbalanced_tol": 1e-5})
+    runs = {
+        "liggghts": ("liggghts", None),
+        "on": ("yade", None),
+        "off": ("yade", {"avoid_granular_ratcheting": False}),
+    }
+    m, solver = _max_u(case, runs)
+    assert solver["off"]["yade_avoid_granular_ratcheting"] is False
+    assert abs(m["off"] / m["liggghts"] - 1) < 0.005, m
+    assert m["on"] / m["liggghts"] - 1 < -0.02, m
