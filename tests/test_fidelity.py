@@ -4,6 +4,7 @@ it keeps the DEM reference's answer."""
 from __future__ import annotations
 
 import json
+import re
 
 import pytest
 
@@ -249,9 +250,12 @@ def test_model_errors_flag_a_run_whose_mechanics_stopped_past_validity():
 @pytest.mark.slow
 @pytest.mark.requires_liggghts
 def test_contact_stopped_past_validity_climbs_to_dem(monkeypatch):
-    """S16 at n = 20 on contact every 25 events stops its mechanics past the model's
-    validity (docs/speed_accuracy.md); auto, given a table that picks that
-    configuration, does not return it: it climbs to LIGGGHTS, whose run is valid."""
+    """S16 at n = 20 on contact every 25 events leaves the model's validity
+    (docs/speed_accuracy.md); auto, given a table that picks that configuration, does
+    not return it: it climbs to LIGGGHTS, whose run is valid.  Which flag the contact
+    run raises first depends on round-off at S16's limit point (the landed CI run:
+    its mechanics stopped past validity; on this machine, the same code: a limit
+    point at event 100), so either escalation reason is the claim."""
     table = [
         _row("S17", "mixed", "contact", 0.001, method="contact, every 25"),
         _row("S16", "mixed", "contact", 0.17, flagged=True, method="contact, every 25"),
@@ -262,5 +266,9 @@ def test_contact_stopped_past_validity_climbs_to_dem(monkeypatch):
     s = hmpnm.run(paper("S16").replace(**{"network.n": 20}), fidelity="auto").summary
     f = s["fidelity"]
     assert f["backend"] == "liggghts" and f["rung"] == "dem" and f["coupling_every"] == 6
-    assert "stopped past the model's validity" in f["escalated"]
+    assert re.fullmatch(
+        r"contact (stopped past the model's validity|turned unstable \(a limit point, "
+        r"event \d+\)).*: rerun on liggghts",
+        f["escalated"],
+    ), f["escalated"]
     assert s["valid"] is True and s["mechanics_stopped_at_event"] is None
