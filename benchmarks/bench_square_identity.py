@@ -5,8 +5,12 @@ contact (every 25 events) with whichever hmpnm is imported, and writes their
 summary numbers to a CSV; with ``--against CSV`` (the same script's output from
 the landed code) it prints every difference and the largest relative one.
 
-    python benchmarks/bench_square_identity.py --out docs/data/square_identity_new.csv \
+    python benchmarks/bench_square_identity.py --out docs/data/square_identity.csv \
         --against docs/data/square_identity_landed.csv
+
+docs/data/square_identity_landed.csv is this script run on the commit before the
+packs (71482b6); docs/data/square_identity.csv on the pack-derived network
+(printed: "100 runs, 0 differing values, largest relative difference 0").
 """
 
 from __future__ import annotations
