@@ -1,0 +1,644 @@
+"""Numerics of ``random_pack``: Hertz disk-pack enthalpy, its gradient and Hessian,
+a neighbour list, rattler pruning, and the minimiser (L-BFGS, then Newton).
+
+Everything here is dimensionless: lengths in the mean radius a_ref, forces in
+F_ref = σ'·T·a_ref (so the enthalpy's pressure term is Lx·Ly exactly), and the Hertz
+law F = c √R* δ^{3/2} with c = (4/3) E* a_ref² / F_ref.  Walls sit at 0 and L.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.optimize
+import scipy.sparse
+import scipy.sparse.linalg
+from numba import njit
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+BoolArray = NDArray[np.bool_]
+
+WALLS = ("left", "right", "bottom", "top")
+
+
+@njit(cache=True)
+def _cell_pairs(x, radii, skin, cell):  # pragma: no cover - compiled
+    """Pairs (i < j) with |x_j − x_i| < a_i + a_j + skin, by a cell list of size ``cell``."""
+    n = x.shape[0]
+    x0 = x[:, 0].min()
+    y0 = x[:, 1].min()
+    nx = int((x[:, 0].max() - x0) / cell) + 1
+    ny = int((x[:, 1].max() - y0) / cell) + 1
+    cid = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        cx = int((x[i, 0] - x0) / cell)
+        cy = int((x[i, 1] - y0) / cell)
+        cid[i] = cy * nx + cx
+    order = np.argsort(cid, kind="mergesort")
+    start = np.zeros(nx * ny + 1, dtype=np.int64)
+    for i in range(n):
+        start[cid[i] + 1] += 1
+    for k in range(nx * ny):
+        start[k + 1] += start[k]
+    cap = 8 * n + 16
+    out = np.empty((cap, 2), dtype=np.int64)
+    m = 0
+    for i in range(n):
+        cx = cid[i] % nx
+        cy = cid[i] // nx
+        for oy in range(max(cy - 1, 0), min(cy + 2, ny)):
+            for ox in range(max(cx - 1, 0), min(cx + 2, nx)):
+                c = oy * nx + ox
+                for q in range(start[c], start[c + 1]):
+                    j = order[q]
+                    if j <= i:
+                        continue
+                    dx = x[j, 0] - x[i, 0]
+                    dy = x[j, 1] - x[i, 1]
+                    cut = radii[i] + radii[j] + skin
+                    if dx * dx + dy * dy < cut * cut:
+                        if m == cap:
+                            bigger = np.empty((2 * cap, 2), dtype=np.int64)
+                            bigger[:m] = out[:m]
+                            out = bigger
+                            cap *= 2
+                        out[m, 0] = i
+                        out[m, 1] = j
+                        m += 1
+    return out[:m].copy()
+
+
+def candidate_pairs(x: FloatArray, radii: FloatArray, skin: float) -> IntArray:
+    """Grain pairs (i < j, by i then as found) whose surfaces are closer than ``skin``."""
+    return _cell_pairs(
+        np.ascontiguousarray(x, dtype=np.float64),
+        radii,
+        float(skin),
+        2.0 * float(radii.max()) + skin,
+    )
+
+
+def pair_overlaps(x: FloatArray, radii: FloatArray, pairs: IntArray) -> FloatArray:
+    """Overlap δ = a_i + a_j − |x_j − x_i| of each pair (negative: a gap)."""
+    d = np.linalg.norm(x[pairs[:, 1]] - x[pairs[:, 0]], axis=1)
+    return radii[pairs[:, 0]] + radii[pairs[:, 1]] - d
+
+
+def wall_overlaps(x: FloatArray, radii: FloatArray, box: FloatArray) -> FloatArray:
+    """Overlap of every grain with the walls left, right, bottom, top, (N, 4)."""
+    return np.stack(
+        [radii - x[:, 0], radii - (box[0] - x[:, 0]), radii - x[:, 1], radii - (box[1] - x[:, 1])],
+        axis=1,
+    )
+
+
+@njit(cache=True)
+def _hertz_pairs(x, radii, pairs, rstar, c, gx):  # pragma: no cover - compiled
+    """Σ (2/5) c √R* δ^{5/2} over overlapping pairs; adds ∂U/∂x into gx (zeroed here)."""
+    gx[:] = 0.0
+    energy = 0.0
+    for k in range(pairs.shape[0]):
+        i, j = pairs[k, 0], pairs[k, 1]
+        dx = x[j, 0] - x[i, 0]
+        dy = x[j, 1] - x[i, 1]
+        r = np.sqrt(dx * dx + dy * dy)
+        delta = radii[i] + radii[j] - r
+        if delta > 0.0:
+            f = c * np.sqrt(rstar[k] * delta) * delta
+            energy += 0.4 * f * delta
+            fr = f / r
+            gx[i, 0] += fr * dx
+            gx[i, 1] += fr * dy
+            gx[j, 0] -= fr * dx
+            gx[j, 1] -= fr * dy
+    return energy
+
+
+@dataclass
+class State:
+    """What one evaluation of the enthalpy found (dimensionless)."""
+
+    enthalpy: float
+    grad_x: FloatArray  # ∂H/∂x, (N, 2)
+    grad_box: FloatArray  # ∂H/∂(Lx, Ly), (2,)
+
+
+class Enthalpy:
+    """H(x, L) = Σ_contacts (2/5) c √R* δ^{5/2} + Lx·Ly over grain centres and box.
+
+    Keeps a neighbour list built with a skin and rebuilds it whenever the grains have
+    moved so far since the last build that a pair outside the list could touch, so
+    every evaluation is exact whatever point a line search asks for."""
+
+    def __init__(self, radii: FloatArray, c: float, skin: float) -> None:
+        self.radii = radii
+        self.c = c
+        self.skin = skin
+        self.x_ref: FloatArray | None = None
+        self.pairs = np.zeros((0, 2), dtype=np.int64)
+        self.rstar = np.zeros(0)
+        self.builds = 0
+
+    def _moved(self, x: FloatArray) -> float:
+        """Sum of the two largest displacements since the last build: a pair's surface
+        gap has shrunk by at most this much."""
+        if x.shape[0] < 2:
+            return 0.0
+        d2 = np.sum((x - self.x_ref) ** 2, axis=1)
+        top = np.partition(d2, d2.size - 2)[-2:]
+        return float(np.sqrt(top[0]) + np.sqrt(top[1]))
+
+    def neighbours(self, x: FloatArray) -> IntArray:
+        """The current candidate pairs for positions x (rebuilt if stale)."""
+        if self.x_ref is None or self._moved(x) > self.skin:
+            self.pairs = candidate_pairs(x, self.radii, self.skin)
+            ai, aj = self.radii[self.pairs[:, 0]], self.radii[self.pairs[:, 1]]
+            self.rstar = ai * aj / (ai + aj)
+            self.x_ref = x.copy()
+            self.builds += 1
+        return self.pairs
+
+    def evaluate(self, x: FloatArray, box: FloatArray) -> State:
+        """Enthalpy and its gradient at grain centres x (N, 2) and box (Lx, Ly)."""
+        pairs = self.neighbours(x)
+        a, c = self.radii, self.c
+        gx = np.empty_like(x)
+        energy = _hertz_pairs(x, a, pairs, self.rstar, c, gx)
+        w = wall_overlaps(x, a, box)
+        w = np.maximum(w, 0.0)
+        fw = c * np.sqrt(a[:, None] * w) * w
+        energy += 0.4 * float(np.sum(fw * w))
+        gx[:, 0] += -fw[:, 0] + fw[:, 1]
+        gx[:, 1] += -fw[:, 2] + fw[:, 3]
+        gbox = np.array([-fw[:, 1].sum() + box[1], -fw[:, 3].sum() + box[0]])
+        return State(energy + float(box[0] * box[1]), gx, gbox)
+
+    def hessian(self, x: FloatArray, box: FloatArray) -> scipy.sparse.csr_matrix:
+        """Sparse Hessian of H over (x_0, y_0, …, x_{N−1}, y_{N−1}, Lx, Ly)."""
+        pairs = self.neighbours(x)
+        a, c, n = self.radii, self.c, x.shape[0]
+        d = x[pairs[:, 1]] - x[pairs[:, 0]]
+        r = np.sqrt(np.einsum("ij,ij->i", d, d))
+        delta = a[pairs[:, 0]] + a[pairs[:, 1]] - r
+        on = delta > 0
+        p, d, r, delta, rs = pairs[on], d[on], r[on], delta[on], self.rstar[on]
+        sq = c * np.sqrt(rs * delta)
+        f, k = sq * delta, 1.5 * sq
+        nv = d / r[:, None]
+        # k n nᵀ − (F/r)(I − n nᵀ): normal stiffness and the rotating normal's term
+        nn = nv[:, :, None] * nv[:, None, :]
+        blk = (k + f / r)[:, None, None] * nn - (f / r)[:, None, None] * np.eye(2)[None]
+        rows, cols, vals = [], [], []
+        for s_i, s_j, sign in ((0, 0, 1.0), (1, 1, 1.0), (0, 1, -1.0), (1, 0, -1.0)):
+            gi, gj = p[:, s_i], p[:, s_j]
+            for u in range(2):
+                for v in range(2):
+                    rows.append(2 * gi + u)
+                    cols.append(2 * gj + v)
+                    vals.append(sign * blk[:, u, v])
+        w = np.maximum(wall_overlaps(x, a, box), 0.0)
+        kw = 1.5 * c * np.sqrt(a[:, None] * w)
+        idx = np.arange(n)
+        lx, ly = 2 * n, 2 * n + 1
+        # left/bottom: k on the grain's coordinate; right/top: k [[1, −1], [−1, 1]] with L
+        rows += [2 * idx, 2 * idx + 1, 2 * idx, 2 * idx, np.full(n, lx)]
+        cols += [2 * idx, 2 * idx + 1, 2 * idx, np.full(n, lx), 2 * idx]
+        vals += [kw[:, 0], kw[:, 2], kw[:, 1], -kw[:, 1], -kw[:, 1]]
+        rows += [np.full(n, lx), 2 * idx + 1, 2 * idx + 1, np.full(n, ly), np.full(n, ly)]
+        cols += [np.full(n, lx), 2 * idx + 1, np.full(n, ly), 2 * idx + 1, np.full(n, ly)]
+        vals += [kw[:, 1], kw[:, 3], -kw[:, 3], -kw[:, 3], kw[:, 3]]
+        rows += [np.array([lx, ly])]
+        cols += [np.array([ly, lx])]
+        vals += [np.ones(2)]
+        m = 2 * n + 2
+        h = scipy.sparse.coo_matrix(
+            (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(m, m)
+        )
+        return h.tocsr()
+
+
+@njit(cache=True)
+def _rsa(radii, box, draws, x, placed, cursor):  # pragma: no cover - compiled
+    """Random sequential addition: place grains ``placed``, ``placed`` + 1, … at the next
+    draw (uniform in [0, 1)², mapped to [a, L − a]) that overlaps no placed grain.
+    Returns (grains placed, draws used) when done or the draws run out."""
+    n = radii.shape[0]
+    cell = 2.0 * radii.max()
+    nx = int(box[0] / cell) + 1
+    ny = int(box[1] / cell) + 1
+    cap = 16
+    grid = np.full((nx * ny, cap), -1, dtype=np.int64)
+    fill = np.zeros(nx * ny, dtype=np.int64)
+    for k in range(placed):
+        c = int(x[k, 1] / cell) * nx + int(x[k, 0] / cell)
+        grid[c, fill[c]] = k
+        fill[c] += 1
+    while placed < n and cursor < draws.shape[0]:
+        a = radii[placed]
+        px = a + draws[cursor, 0] * (box[0] - 2.0 * a)
+        py = a + draws[cursor, 1] * (box[1] - 2.0 * a)
+        cursor += 1
+        cx = int(px / cell)
+        cy = int(py / cell)
+        ok = True
+        for oy in range(max(cy - 1, 0), min(cy + 2, ny)):
+            for ox in range(max(cx - 1, 0), min(cx + 2, nx)):
+                c = oy * nx + ox
+                for q in range(fill[c]):
+                    j = grid[c, q]
+                    dx = x[j, 0] - px
+                    dy = x[j, 1] - py
+                    cut = radii[j] + a
+                    if dx * dx + dy * dy < cut * cut:
+                        ok = False
+                        break
+                if not ok:
+                    break
+            if not ok:
+                break
+        c = cy * nx + cx
+        if ok and fill[c] < cap:
+            x[placed, 0] = px
+            x[placed, 1] = py
+            grid[c, fill[c]] = placed
+            fill[c] += 1
+            placed += 1
+    return placed, cursor
+
+
+def loose_placement(
+    rng: np.random.Generator, radii: FloatArray, box: FloatArray, max_draws_per_grain: int = 2000
+) -> FloatArray:
+    """Random sequential addition of the grains, in index order, into the box: each
+    centre is the first uniform draw in [a_i, L − a_i] that overlaps no placed grain.
+
+    The draws come from ``rng`` in batches, so the result depends only on its state.
+    Raises RuntimeError if a grain finds no room in ``max_draws_per_grain`` × N draws."""
+    n = radii.shape[0]
+    x = np.zeros((n, 2))
+    placed, total = 0, 0
+    while placed < n:
+        if total > max_draws_per_grain * n:
+            raise RuntimeError(f"random sequential addition placed {placed} of {n} grains")
+        draws = rng.random((4 * n, 2))
+        total += draws.shape[0]
+        placed, _ = _rsa(radii, np.asarray(box, dtype=float), draws, x, placed, 0)
+    return x
+
+
+@dataclass
+class LbfgsResult:
+    """Where :func:`lbfgs` stopped and why."""
+
+    z: FloatArray
+    f: float
+    g: FloatArray
+    iterations: int
+    evaluations: int
+    converged: bool
+
+
+def lbfgs(
+    fun,
+    z0: FloatArray,
+    done,
+    *,
+    max_iter: int,
+    memory: int = 10,
+    max_step: float = 0.1,
+) -> LbfgsResult:
+    """Minimise ``fun(z) -> (f, g)`` by L-BFGS (two-loop recursion, Armijo backtracking).
+
+    Stops when ``done(z, g)`` is true or after ``max_iter`` iterations.  A step moves no
+    variable by more than ``max_step`` (the line search starts there at most), so no
+    grain jumps across a neighbour in one step; pairs with s·y ≤ 0 are not stored."""
+    z = z0.copy()
+    f, g = fun(z)
+    evals = 1
+    s_hist: list[FloatArray] = []
+    y_hist: list[FloatArray] = []
+    rho_hist: list[float] = []
+    stall = 0
+    for it in range(max_iter):
+        if done(z, g):
+            return LbfgsResult(z, f, g, it, evals, True)
+        q = g.copy()
+        alpha = []
+        for s, y, rho in zip(reversed(s_hist), reversed(y_hist), reversed(rho_hist), strict=True):
+            a_k = rho * float(s @ q)
+            alpha.append(a_k)
+            q -= a_k * y
+        if s_hist:
+            q *= float(s_hist[-1] @ y_hist[-1]) / float(y_hist[-1] @ y_hist[-1])
+        for (s, y, rho), a_k in zip(
+            zip(s_hist, y_hist, rho_hist, strict=True), reversed(alpha), strict=True
+        ):
+            q += s * (a_k - rho * float(y @ q))
+        p = -q
+        slope = float(p @ g)
+        if slope >= 0.0:  # not a descent direction: restart from steepest descent
+            s_hist.clear(), y_hist.clear(), rho_hist.clear()
+            p = -g
+            slope = -float(g @ g)
+        big = float(np.max(np.abs(p)))
+        t = min(1.0, max_step / big) if big > 0 else 1.0
+        if not s_hist:
+            t = min(t, max_step / big) if big > 0 else t
+        for _ in range(60):
+            z_new = z + t * p
+            f_new, g_new = fun(z_new)
+            evals += 1
+            if f_new <= f + 1e-4 * t * slope:
+                break
+            t *= 0.5
+        else:
+            return LbfgsResult(z, f, g, it, evals, False)
+        if f - f_new <= 1e-15 * abs(f):
+            stall += 1
+            if stall >= 20:  # at round-off: no further progress is measurable
+                z, f, g = z_new, f_new, g_new
+                return LbfgsResult(z, f, g, it + 1, evals, done(z, g))
+        else:
+            stall = 0
+        s_k, y_k = z_new - z, g_new - g
+        sy = float(s_k @ y_k)
+        if sy > 1e-12 * float(np.sqrt((s_k @ s_k) * (y_k @ y_k))):
+            s_hist.append(s_k)
+            y_hist.append(y_k)
+            rho_hist.append(1.0 / sy)
+            if len(s_hist) > memory:
+                s_hist.pop(0), y_hist.pop(0), rho_hist.pop(0)
+        z, f, g = z_new, f_new, g_new
+    return LbfgsResult(z, f, g, max_iter, evals, done(z, g))
+
+
+def contact_counts(
+    x: FloatArray, radii: FloatArray, box: FloatArray, pairs: IntArray
+) -> tuple[IntArray, FloatArray, FloatArray]:
+    """Pairs with δ > 0, their overlaps, and every grain's wall overlaps (N, 4)."""
+    delta = pair_overlaps(x, radii, pairs)
+    on = delta > 0
+    return pairs[on], delta[on], wall_overlaps(x, radii, box)
+
+
+def find_rattlers(n: int, contacts: IntArray, wall_delta: FloatArray) -> BoolArray:
+    """Rattlers: grains outside the 3-core of the contact graph (walls count as contacts).
+
+    A frictionless disk needs at least d + 1 = 3 contacts to be in stable equilibrium;
+    grains with fewer are pruned, their contacts removed from their neighbours' counts,
+    until every grain left has 3 or more."""
+    rattler = np.zeros(n, dtype=bool)
+    walls = np.count_nonzero(wall_delta > 0, axis=1)
+    while True:
+        live = ~(rattler[contacts[:, 0]] | rattler[contacts[:, 1]])
+        c = contacts[live]
+        count = walls + np.bincount(c[:, 0], minlength=n) + np.bincount(c[:, 1], minlength=n)
+        new = (count < 3) & ~rattler
+        if not new.any():
+            return rattler
+        rattler |= new
+
+
+def clear_rattlers(
+    x: FloatArray,
+    radii: FloatArray,
+    box: FloatArray,
+    rattler: BoolArray,
+    pairs: IntArray,
+    gap: float,
+    max_sweeps: int = 200,
+) -> tuple[FloatArray, bool]:
+    """Move rattlers out of every overlap, backbone fixed.
+
+    Each sweep moves every overlapping rattler by the sum of its overlaps plus ``gap``
+    along their normals (half each for a rattler–rattler pair), and off the walls to
+    ``gap``; it stops when no rattler overlaps anything.  Returns (positions, success)."""
+    x = x.copy()
+    idx = np.flatnonzero(rattler)
+    if idx.size == 0:
+        return x, True
+    mine = pairs[rattler[pairs[:, 0]] | rattler[pairs[:, 1]]]
+    lo, hi = radii[idx, None] + gap, box[None, :] - radii[idx, None] - gap
+    for _ in range(max_sweeps):
+        d = x[mine[:, 1]] - x[mine[:, 0]]
+        r = np.sqrt(np.sum(d**2, axis=1))
+        delta = radii[mine[:, 0]] + radii[mine[:, 1]] - r
+        bad = delta > 0
+        walls_bad = (x[idx] < lo - gap) | (x[idx] > hi + gap)
+        if not bad.any() and not walls_bad.any():
+            return x, True
+        p, nv, dl = mine[bad], d[bad] / r[bad, None], delta[bad] + gap
+        both = rattler[p[:, 0]] & rattler[p[:, 1]]
+        share = np.where(both, 0.5, 1.0) * dl
+        move = np.zeros_like(x)
+        for k in range(2):
+            move[:, k] += np.bincount(p[:, 1], share * nv[:, k], x.shape[0])
+            move[:, k] -= np.bincount(p[:, 0], share * nv[:, k], x.shape[0])
+        move[~rattler] = 0.0
+        x += move
+        x[idx] = np.clip(x[idx], lo, hi)
+    return x, False
+
+
+def newton(
+    ent: Enthalpy,
+    x: FloatArray,
+    box: FloatArray,
+    free: BoolArray,
+    tol: float,
+    max_iter: int = 25,
+) -> tuple[FloatArray, FloatArray, int, bool]:
+    """Newton on ∇H = 0 over the free grains and the box (others held), sparse LU.
+
+    Stops when every free grain's unbalanced force and both box residuals are below
+    ``tol``.  A step is halved until the residual norm drops (at most 30 times).
+    Returns (x, box, iterations, converged)."""
+    n = x.shape[0]
+    grains = (2 * np.flatnonzero(free)[:, None] + np.arange(2)[None, :]).ravel()
+    dof = np.concatenate([grains, [2 * n, 2 * n + 1]])
+
+    def residual(xx: FloatArray, bb: FloatArray) -> FloatArray:
+        st = ent.evaluate(xx, bb)
+        return np.concatenate([st.grad_x.ravel(), st.grad_box])[dof]
+
+    r = residual(x, box)
+    for it in range(max_iter):
+        if np.max(np.abs(r)) < tol:
+            return x, box, it, True
+        k = ent.hessian(x, box)[dof][:, dof].tocsc()
+        diag = k.diagonal()
+        # a tiny diagonal shift keeps grains that lost their contacts from a singular solve
+        shift = 1e-12 * float(np.max(np.abs(diag)))
+        k = k + scipy.sparse.diags(np.full(dof.size, shift), format="csc")
+        try:
+            step = scipy.sparse.linalg.spsolve(k, -r)
+        except RuntimeError:
+            return x, box, it, False
+        if not np.all(np.isfinite(step)) or float(step @ r) >= 0.0:
+            return x, box, it, False
+        norm0 = float(np.linalg.norm(r))
+        t = 1.0
+        for _ in range(30):
+            z = np.concatenate([x.ravel(), box])
+            z[dof] += t * step
+            x_new, box_new = z[:-2].reshape(-1, 2), z[-2:]
+            r_new = residual(x_new, box_new)
+            if float(np.linalg.norm(r_new)) < norm0:
+                break
+            t *= 0.5
+        else:
+            return x, box, it, False
+        x, box, r = x_new, box_new, r_new
+    return x, box, max_iter, bool(np.max(np.abs(r)) < tol)
+
+
+@dataclass
+class Relaxed:
+    """A relaxed pack (dimensionless) and what it took."""
+
+    x: FloatArray
+    box: FloatArray
+    rattler: BoolArray
+    max_unbalanced: float  # largest |net force| on a non-rattler, F_ref units
+    mean_force: float  # mean grain–grain contact force, F_ref units
+    lbfgs_iterations: int
+    newton_iterations: int
+    neighbour_builds: int
+
+
+def mean_contact_force(x: FloatArray, radii: FloatArray, pairs: IntArray, c: float) -> float:
+    """Mean Hertz force c √R* δ^{3/2} over the pairs with δ > 0 (0 if none)."""
+    delta = pair_overlaps(x, radii, pairs)
+    on = delta > 0
+    if not on.any():
+        return 0.0
+    p = pairs[on]
+    rs = radii[p[:, 0]] * radii[p[:, 1]] / (radii[p[:, 0]] + radii[p[:, 1]])
+    return float(np.mean(c * np.sqrt(rs) * delta[on] ** 1.5))
+
+
+def unbalanced(ent: Enthalpy, x: FloatArray, box: FloatArray, free: BoolArray) -> float:
+    """Largest |∂H/∂q| over the free grains' coordinates and the two box lengths."""
+    st = ent.evaluate(x, box)
+    return max(float(np.max(np.abs(st.grad_x[free]), initial=0.0)), *np.abs(st.grad_box))
+
+
+def polish(
+    ent: Enthalpy, x: FloatArray, box: FloatArray, tol: float, max_rounds: int = 6
+) -> tuple[FloatArray, FloatArray, BoolArray, int, bool]:
+    """Rounds of: rattlers (outside the contacts' 3-core) moved out of every overlap,
+    then Newton on the other grains and the box to ``tol`` × the mean contact force.
+    Done when the rattlers found after Newton are the ones held, and moving them off
+    the grains Newton pushed onto them (by round-off) leaves the rest in tolerance.
+
+    Returns (x, box, rattler, Newton iterations, converged)."""
+    n, radii = x.shape[0], ent.radii
+
+    def rattlers(xx: FloatArray, bb: FloatArray) -> BoolArray:
+        contacts, _, wd = contact_counts(xx, radii, bb, ent.neighbours(xx))
+        return find_rattlers(n, contacts, wd)
+
+    its = 0
+    rattler = rattlers(x, box)
+    for _ in range(max_rounds):
+        x, cleared = clear_rattlers(x, radii, box, rattler, ent.neighbours(x), gap=1e-12)
+        if not cleared:
+            break
+        f_tol = tol * mean_contact_force(x, radii, ent.neighbours(x), ent.c)
+        x, box, k, converged = newton(ent, x, box, ~rattler, f_tol)
+        its += k
+        if not converged:
+            break
+        found = rattlers(x, box)
+        if np.array_equal(found, rattler):
+            x, cleared = clear_rattlers(x, radii, box, rattler, ent.neighbours(x), gap=1e-12)
+            if (
+                cleared
+                and np.array_equal(rattlers(x, box), rattler)
+                and unbalanced(ent, x, box, ~rattler) < f_tol
+            ):
+                return x, box, rattler, its, True
+        rattler = found
+    return x, box, np.zeros(n, dtype=bool), its, False
+
+
+def relax(
+    radii: FloatArray,
+    c: float,
+    box0: FloatArray,
+    x0: FloatArray,
+    *,
+    tol: float,
+    skin: float = 0.4,
+    max_iter: int = 200_000,
+    max_rounds: int = 4,
+) -> Relaxed:
+    """Minimise H = U + Lx·Ly from centres x0 in box0 (dimensionless, F_ref = σ'·T·a_ref).
+
+    1. L-BFGS over the centres in box units and one log-scale of the box (aspect
+       held) to |∇H| < 1e-3: the walls compress the gas until it jams, without the
+       box drifting in shape while nothing resists it.
+    2. L-BFGS with both box lengths free to 1e-4 (the four wall stresses equalise).
+    3. :func:`polish`: rattlers apart, Newton on the rest to ``tol`` × the mean
+       contact force.  If that fails, back to 2 with a tenfold tighter gradient,
+       ``max_rounds`` times at most.
+    Raises RuntimeError (the caller names it) if that does not converge."""
+    n = radii.shape[0]
+    ent = Enthalpy(radii, c, skin)
+    w = np.sqrt(n)  # the box variable's gradient is a sum over N grains: rescale it
+    iters = {"lbfgs": 0, "newton": 0}
+
+    def reduced(iso: bool, b0: FloatArray):
+        def fun(z: FloatArray) -> tuple[float, FloatArray]:
+            e = z[2 * n :] / w
+            s = np.exp(np.array([e[0], e[0]]) if iso else e)
+            x, box = z[: 2 * n].reshape(n, 2) * s, b0 * s
+            st = ent.evaluate(x, box)
+            ge = (np.sum(x * st.grad_x, axis=0) + box * st.grad_box) / w
+            gb = ge[:1] + ge[1:] if iso else ge
+            return st.enthalpy, np.concatenate([(st.grad_x * s).ravel(), gb])
+
+        return fun
+
+    def below(g_tol: float, b0: FloatArray):
+        # grains: the force gradient in box units; box: the relative wall-stress error
+        # (∂H/∂ε_k = L_k ∂H/∂L_k at balance, the pressure term being Lx·Ly)
+        def done(z: FloatArray, g: FloatArray) -> bool:
+            if float(np.max(np.abs(g[: 2 * n]))) >= g_tol:
+                return False
+            s = np.exp(z[2 * n :] / w)
+            area = float(np.prod(b0 * (s if s.size == 2 else s[0])))
+            return float(np.max(np.abs(g[2 * n :]))) * w / area < g_tol
+
+        return done
+
+    def minimise(x: FloatArray, box: FloatArray, g_tol: float, iso: bool) -> tuple:
+        z0 = np.concatenate([x.ravel(), np.zeros(1 if iso else 2)])
+        res = lbfgs(reduced(iso, box), z0, below(g_tol, box), max_iter=max_iter)
+        iters["lbfgs"] += res.iterations
+        e = res.z[2 * n :] / w
+        s = np.exp(np.array([e[0], e[0]]) if iso else e)
+        return res.z[: 2 * n].reshape(n, 2) * s, box * s
+
+    def settle(x: FloatArray, box: FloatArray) -> tuple:
+        g_tol = 1e-4
+        for _ in range(max_rounds):
+            x, box = minimise(x, box, g_tol, iso=False)
+            x, box, rattler, k, ok = polish(ent, x, box, tol)
+            iters["newton"] += k
+            if ok:
+                return x, box, rattler
+            g_tol *= 0.1
+        raise RuntimeError(
+            f"no equilibrium within {tol:g} of the mean contact force after {max_rounds} rounds"
+        )
+
+    x, box = minimise(x0, box0, 1e-3, iso=True)
+    x, box, rattler = settle(x, box)
+    st = ent.evaluate(x, box)
+    unbalanced = float(np.max(np.linalg.norm(st.grad_x[~rattler], axis=1)))
+    f_mean = mean_contact_force(x, radii, ent.neighbours(x), ent.c)
+    return Relaxed(x, box, rattler, unbalanced, f_mean, iters["lbfgs"], iters["newton"], ent.builds)
