@@ -270,23 +270,32 @@ def _rsa(radii, box, draws, x, placed, cursor):  # pragma: no cover - compiled
 
 
 def loose_placement(
-    rng: np.random.Generator, radii: FloatArray, box: FloatArray, max_draws_per_grain: int = 2000
-) -> FloatArray:
+    rng: np.random.Generator,
+    radii: FloatArray,
+    box: FloatArray,
+    draws_per_grain: int = 200,
+    max_tries: int = 20,
+) -> tuple[FloatArray, FloatArray]:
     """Random sequential addition of the grains, in index order, into the box: each
     centre is the first uniform draw in [a_i, L − a_i] that overlaps no placed grain.
 
-    The draws come from ``rng`` in batches, so the result depends only on its state.
-    Raises RuntimeError if a grain finds no room in ``max_draws_per_grain`` × N draws."""
+    If ``draws_per_grain`` × N draws leave a grain without room (a small box, where
+    the walls take much of the area, can block early), the box grows by 10 % and the
+    addition starts again.  The draws come from ``rng`` in batches, so the result
+    depends only on its state.  Returns (centres (N, 2), box)."""
     n = radii.shape[0]
-    x = np.zeros((n, 2))
-    placed, total = 0, 0
-    while placed < n:
-        if total > max_draws_per_grain * n:
-            raise RuntimeError(f"random sequential addition placed {placed} of {n} grains")
-        draws = rng.random((4 * n, 2))
-        total += draws.shape[0]
-        placed, _ = _rsa(radii, np.asarray(box, dtype=float), draws, x, placed, 0)
-    return x
+    box = np.asarray(box, dtype=float).copy()
+    for _ in range(max_tries):
+        x = np.zeros((n, 2))
+        placed, total = 0, 0
+        while placed < n and total < draws_per_grain * n:
+            draws = rng.random((4 * n, 2))
+            total += draws.shape[0]
+            placed, _ = _rsa(radii, box, draws, x, placed, 0)
+        if placed == n:
+            return x, box
+        box *= 1.1
+    raise RuntimeError(f"random sequential addition found no room for {n} grains")
 
 
 @dataclass
@@ -453,8 +462,8 @@ def newton(
 ) -> tuple[FloatArray, FloatArray, int, bool]:
     """Newton on ∇H = 0 over the free grains and the box (others held), sparse LU.
 
-    Stops when every free grain's unbalanced force and both box residuals are below
-    ``tol``.  A step is halved until the residual norm drops (at most 30 times).
+    Stops when every free grain's unbalanced force (|∂H/∂x_i|) and both box
+    residuals are below ``tol``.  A step is halved until the residual norm drops (at most 30 times).
     Returns (x, box, iterations, converged)."""
     n = x.shape[0]
     grains = (2 * np.flatnonzero(free)[:, None] + np.arange(2)[None, :]).ravel()
@@ -464,9 +473,13 @@ def newton(
         st = ent.evaluate(xx, bb)
         return np.concatenate([st.grad_x.ravel(), st.grad_box])[dof]
 
+    def worst(rr: FloatArray) -> float:
+        # a grain's unbalanced force is the norm of its two components
+        return max(float(np.max(np.hypot(rr[:-2:2], rr[1:-2:2]), initial=0.0)), *np.abs(rr[-2:]))
+
     r = residual(x, box)
     for it in range(max_iter):
-        if np.max(np.abs(r)) < tol:
+        if worst(r) < tol:
             return x, box, it, True
         k = ent.hessian(x, box)[dof][:, dof].tocsc()
         diag = k.diagonal()
@@ -492,7 +505,7 @@ def newton(
         else:
             return x, box, it, False
         x, box, r = x_new, box_new, r_new
-    return x, box, max_iter, bool(np.max(np.abs(r)) < tol)
+    return x, box, max_iter, worst(r) < tol
 
 
 @dataclass
@@ -521,9 +534,10 @@ def mean_contact_force(x: FloatArray, radii: FloatArray, pairs: IntArray, c: flo
 
 
 def unbalanced(ent: Enthalpy, x: FloatArray, box: FloatArray, free: BoolArray) -> float:
-    """Largest |∂H/∂q| over the free grains' coordinates and the two box lengths."""
+    """Largest |∂H/∂x_i| over the free grains and |∂H/∂L| over the two box lengths."""
     st = ent.evaluate(x, box)
-    return max(float(np.max(np.abs(st.grad_x[free]), initial=0.0)), *np.abs(st.grad_box))
+    g = st.grad_x[free]
+    return max(float(np.max(np.hypot(g[:, 0], g[:, 1]), initial=0.0)), *np.abs(st.grad_box))
 
 
 def polish(
@@ -627,7 +641,8 @@ def relax(
         g_tol = 1e-4
         for _ in range(max_rounds):
             x, box = minimise(x, box, g_tol, iso=False)
-            x, box, rattler, k, ok = polish(ent, x, box, tol)
+            # half the tolerance: the caller checks the SI pack against the final mean
+            x, box, rattler, k, ok = polish(ent, x, box, 0.5 * tol)
             iters["newton"] += k
             if ok:
                 return x, box, rattler

@@ -1,7 +1,8 @@
 """Random polydisperse disk packs made by a packing procedure (MODEL.md §12).
 
 ``random_pack`` draws radii uniform in [a_min, a_max], places the disks by random
-sequential addition at a loose packing fraction (0.45) in a box with four rigid
+sequential addition at a loose packing fraction (0.45, less in a box too small for
+it) in a box with four rigid
 frictionless walls, and compresses them with the walls under the frictionless Hertz
 normal law until every wall carries σ' and every grain that carries load is in
 equilibrium.  The compression minimises the enthalpy H = U_elastic + σ'·T·Lx·Ly over
@@ -225,7 +226,7 @@ def random_pack(
     area = float(np.pi * np.sum(r_dl**2)) / LOOSE_PACKING_FRACTION
     box0 = np.array([math.sqrt(area * aspect), math.sqrt(area / aspect)])
     try:
-        x0 = _relax.loose_placement(rng, r_dl, box0)
+        x0, box0 = _relax.loose_placement(rng, r_dl, box0)
         relaxed = _relax.relax(r_dl, c, box0, x0, tol=float(force_tol))
     except RuntimeError as err:
         raise MechanicsDidNotConverge(f"random_pack (seed {seed}, {n} grains): {err}") from err
