@@ -40,6 +40,7 @@ from .packs.cells import Cells
 from .packs.geometry import cell_volumes, force_map, polygon_centroids
 from .packs.hexagonal import hexagonal_pack
 from .packs.pack import BOTTOM, LEFT, RIGHT, TOP, Pack
+from .packs.random import random_pack, random_pack_cells
 from .packs.square import square_pack
 from .physics.contact import hertz_overlap, initial_contraction
 from .physics.pore import pore_volume
@@ -387,7 +388,17 @@ def from_case(case) -> Network:
             net.n + 1, _odd(net.n + 1), a, hexagonal_spacing(case), net.domain
         )
     else:
-        raise CaseError(f"network.pack = {net.pack!r}: not available yet")
+        pack, cells = random_pack_cells(
+            random_pack(
+                n_grains=(net.n + 1) ** 2,
+                radius_min_m=net.radius_min_fraction * a,
+                radius_max_m=net.radius_max_fraction * a,
+                confining_stress_Pa=g.confining_stress_Pa,
+                effective_modulus_Pa=g.effective_modulus_Pa,
+                seed=net.pack_seed,
+            ),
+            net.domain,
+        )
     return from_pack(pack, cells, disorder=net.disorder, seed=net.seed, n=net.n)
 
 

@@ -87,6 +87,9 @@ def polydisperse_spec(n: int = 6, spread: float = 0.03, seed: int = 3) -> PackSp
 def settle_spec(pack: str) -> PackSpec:
     if pack == "hexagonal n=8":
         spec = scene_of(hexagonal_case(8))[1]
+    elif pack == "random n=19":
+        case = paper("S17").replace(**{"network.pack": "random", "network.n": 19})
+        spec = scene_of(case)[1]
     else:
         spec = polydisperse_spec()
     return dataclasses.replace(spec, dem=dataclasses.replace(spec.dem, settle_steps=SETTLE_STEPS))
@@ -103,7 +106,7 @@ def test_polydisperse_pack_is_polydisperse_and_in_contact():
     assert np.abs(spec.positions - hexa.positions).max() > 0.01 * r.min()
 
 
-@pytest.mark.parametrize("pack", ["hexagonal n=8", "polydisperse"])
+@pytest.mark.parametrize("pack", ["hexagonal n=8", "polydisperse", "random n=19"])
 @pytest.mark.parametrize("engine", ENGINES)
 def test_pack_in_equilibrium_settles_in_place_under_zero_load(engine, pack):
     """Built from the pack's positions and radii and relaxed for 20 000 steps with no

@@ -14,7 +14,7 @@ from hmpnm.network import from_case
 
 GAMMA = 0.045
 
-PACKS = [("hexagonal", 0)]
+PACKS = [("hexagonal", 0), ("random", 0), ("random", 1), ("random", 2)]
 
 
 def _net(pack: str, pack_seed: int, n: int = 20, seed: int = 3):

@@ -43,6 +43,9 @@ class Pack:
     """(x_min, y_min, x_max, y_max), m: the box the grains fill."""
     lattice_n: int | None = None
     """n of the square lattice ((n + 1)² grains), None for any other pack."""
+    held_extra: BoolArray | None = None
+    """(N,) grains held in x and y besides the walls' supports (a random pack's
+    rattlers), or None."""
     info: MappingProxyType = field(default_factory=lambda: MappingProxyType({}))
     """What the generator reports: packing fraction, coordination number, …"""
 
@@ -58,8 +61,12 @@ class Pack:
 
     @property
     def held(self) -> BoolArray:
-        """(N, 2) True where a grain's x / y is held (:func:`supports`)."""
-        return supports(self.walls, self.domain)
+        """(N, 2) True where a grain's x / y is held (:func:`supports`, and
+        :attr:`held_extra`)."""
+        fixed = supports(self.walls, self.domain)
+        if self.held_extra is not None:
+            fixed[self.held_extra, :] = True
+        return fixed
 
 
 def supports(walls: IntArray, domain: str) -> BoolArray:

@@ -298,3 +298,40 @@ def _packing(
         newton_iterations=relaxed.newton_iterations,
         **inputs,
     )
+
+
+def random_pack_cells(packing: RandomPacking, domain: str):
+    """The :class:`~hmpnm.packs.pack.Pack` of a random packing and its cells: the
+    regular (radius-weighted) triangulation of the centres, boundary slivers peeled.
+    Rattlers carry no load and are held where they are (a free grain with no contact
+    has no equilibrium under a fluid force)."""
+    from .cells import cells_from_triangles
+    from .pack import BOTTOM, LEFT, RIGHT, TOP, Pack, frozen_info
+    from .triangulation import boundary_slivers, triangulate
+
+    x, r = packing.positions, packing.radii
+    tri = triangulate(x, r, weighted=True).triangles
+    tri = tri[~boundary_slivers(x, tri, radii=r)]
+    walls = np.zeros(x.shape[0], dtype=np.int64)
+    for name, tag in (("left", LEFT), ("right", RIGHT), ("bottom", BOTTOM), ("top", TOP)):
+        walls[packing.wall_contacts[name].grains] |= tag
+    pack = Pack(
+        kind="random",
+        domain=domain,
+        positions=x,
+        radii=r,
+        walls=walls,
+        thickness_m=packing.thickness_m,
+        box=(0.0, 0.0, float(packing.box[0]), float(packing.box[1])),
+        held_extra=packing.rattlers.copy(),
+        info=frozen_info(
+            packing_fraction=packing.packing_fraction,
+            coordination=packing.coordination,
+            coordination_with_walls=packing.coordination_with_walls,
+            rattlers=int(packing.rattlers.sum()),
+            wall_stress_Pa=dict(packing.wall_stress_Pa),
+            max_unbalanced_N=packing.max_unbalanced_N,
+            mean_contact_force_N=packing.mean_contact_force_N,
+        ),
+    )
+    return pack, cells_from_triangles(tri)
