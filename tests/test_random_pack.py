@@ -171,7 +171,7 @@ BAD = [
     ({"confining_stress_Pa": 0.0}, "confining_stress_Pa"),
     ({"confining_stress_Pa": -1.0}, "confining_stress_Pa"),
     ({"confining_stress_Pa": math.nan}, "confining_stress_Pa"),
-    ({"confining_stress_Pa": 1e5}, "confining_stress_Pa"),  # σ'/E* = 0.2: not Hertz
+    ({"confining_stress_Pa": 1e6}, "confining_stress_Pa"),  # σ'/E* = 2: no packing forms
     ({"effective_modulus_Pa": 0.0}, "effective_modulus_Pa"),
     ({"effective_modulus_Pa": math.nan}, "effective_modulus_Pa"),
     ({"seed": -1}, "seed"),

@@ -3,13 +3,14 @@
     python workflows/regime_bounds.py [--out regime_bounds] [--n 50] [--seeds 0-4]
         [--configs square/spring,square/contact,hexagonal/contact,random/contact]
 
-Runs the paper's S1–S50 and four cases beyond its bounds (BC1, BC2 past
-Pc/Pfrac = 0.1; BV1, BV2 past Pv/Pfrac = 0.01) on each pack/backend (a random
-pack on every seed of ``--seeds``: radii and placement and throat radii; the
-other packs on seed 0), then writes OUT/regime_bounds.csv (per configuration:
-the smallest Pc/Pfrac, Pv/Pfrac and P_max/Pfrac among the valid deformed cases
-and the largest among the valid undeformed ones), OUT/regime_bounds.png and
-each configuration's sweep folder (results.csv).
+Per pack/backend: ``hmpnm reproduce`` of the paper's S1–S50 (its report in
+OUT/PACK-BACKEND/report.md; a random pack on every seed of ``--seeds``, radii,
+placement and throat radii, so the verdicts read "k of N seeds") and a sweep of
+four cases beyond the paper's bounds (BC1, BC2 past Pc/Pfrac = 0.1; BV1, BV2
+past Pv/Pfrac = 0.01) in OUT/PACK-BACKEND/beyond; then OUT/regime_bounds.csv
+(per configuration, over every run: the smallest Pc/Pfrac, Pv/Pfrac and
+P_max/Pfrac among the valid deformed runs and the largest among the valid
+undeformed ones) and OUT/regime_bounds.png.
 """
 
 from __future__ import annotations
@@ -22,12 +23,14 @@ from pathlib import Path
 
 import pandas as pd
 
-from hmpnm.case import on_seed, paper, paper_ids
+from hmpnm.case import on_seed, paper
 from hmpnm.cli.options import seed_list
 from hmpnm.io.figures.regime import regime_bounds_figure
 from hmpnm.io.figures.style import save
+from hmpnm.jobs.rows import load_rows
 from hmpnm.jobs.sweep import sweep
 from hmpnm.studies.regime_bounds import bounds_table
+from hmpnm.studies.reproduce import reproduce
 
 #: Cases beyond the paper's bounds (none of S1–S50 reaches Pc/Pfrac = 0.1, and the
 #: two past Pv/Pfrac = 0.01, S8 and S16, fracture): S17 with these changes.
@@ -61,14 +64,18 @@ BEYOND = {
 }
 
 
-def cases(pack: str, n: int, seeds: list[int]) -> list:
-    """S1–S50 and the beyond-bound cases on ``pack`` at size n (random: every seed)."""
-    base = [paper(i) for i in paper_ids()]
-    base += [paper("S17").replace(**ch, case_id=cid) for cid, ch in BEYOND.items()]
+def beyond_cases(pack: str, n: int, seeds: list[int]) -> list:
+    """The beyond-bound cases on ``pack`` at size n (random: on every seed)."""
+    base = [paper("S17").replace(**ch, case_id=cid) for cid, ch in BEYOND.items()]
     base = [c.replace(**{"network.pack": pack, "network.n": n}) for c in base]
     if pack != "random":
         return base
     return [on_seed(c, k) for c in base for k in seeds]
+
+
+def _runs(folder: Path) -> pd.DataFrame:
+    """Every run's row of a sweep folder (not seed means)."""
+    return pd.DataFrame.from_dict(load_rows(folder), orient="index")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -85,15 +92,23 @@ def main(argv: list[str] | None = None) -> int:
     for config in a.configs.split(","):
         pack, backend = config.split("/")
         t0 = time.perf_counter()
-        res = sweep(
-            cases(pack, a.n, a.seeds),
-            a.out / config.replace("/", "-"),
-            workers=a.workers,
-            backend=backend,
-            save_runs=False,
+        folder = a.out / config.replace("/", "-")
+        seeds = a.seeds if pack == "random" else None
+        info = reproduce(
+            folder, workers=a.workers, n=a.n, seeds=seeds, beside=None,
+            sets={"network.pack": pack}, backend=backend,
+        )  # fmt: skip
+        sweep(
+            beyond_cases(pack, a.n, a.seeds), folder / "beyond", workers=a.workers,
+            backend=backend, save_runs=False,
+        )  # fmt: skip
+        tables[config] = pd.concat([_runs(folder / "sweep"), _runs(folder / "beyond")])
+        print(
+            f"{config}: {len(tables[config])} runs in {time.perf_counter() - t0:.1f} s; "
+            f"{info['agree']} statements agree, {info['disagree']} disagree, "
+            f"{info['not_checked']} not checked, {info['invalid']} outside validity",
+            flush=True,
         )
-        tables[config] = res.table
-        print(f"{config}: {len(res.table)} runs in {time.perf_counter() - t0:.1f} s", flush=True)
     table = bounds_table(tables)
     table["n"] = a.n
     table["seeds"] = [len(a.seeds) if c.startswith("random") else 1 for c in table.index]

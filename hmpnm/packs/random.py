@@ -38,8 +38,10 @@ WALLS = _relax.WALLS  # ("left", "right", "bottom", "top"): x = 0, x = Lx, y = 0
 LOOSE_PACKING_FRACTION = 0.45  # of the random sequential addition (its jamming limit ≈ 0.55)
 MAX_GRAINS = 1_000_000
 ASPECT_RANGE = (0.05, 20.0)
-# σ'/E* above this gives mean overlaps beyond ~20 % of the radius: Hertz no longer applies
-MAX_STRESS_RATIO = 2e-2
+# The paper's cases reach σ'/E* = 0.5 (S36), where the lattice's grains overlap
+# 0.5 of a radius and beyond: past Hertz's range, which the runs' validity limits
+# flag (as on the lattice), not the pack; above 1 the packing does not form.
+MAX_STRESS_RATIO = 1.0
 FORCE_TOL_RANGE = (1e-12, 1e-2)
 STRESS_TOL = 1e-2  # each wall's stress within 1 % of σ'
 
