@@ -78,3 +78,43 @@ def test_uniform_pressure_leaves_interior_grains_unloaded_on_a_hexagonal_pack():
     interior = pack.walls == 0
     assert np.abs(f[interior]).max() < 1e-12 * 1e3 * pack.thickness_m * 1e-3
     assert np.abs(f[~interior]).max() > 1e-4
+
+
+def _random_net(pack_seed: int, n: int = 12, **changes):
+    from hmpnm.case import paper
+    from hmpnm.network import from_case
+
+    case = paper("S17").replace(
+        **{"network.pack": "random", "network.n": n, "network.pack_seed": pack_seed, **changes}
+    )
+    return from_case(case)
+
+
+def test_random_pack_network_is_deterministic_per_seed_and_seeds_differ():
+    a, b, c = _random_net(4), _random_net(4), _random_net(5)
+    for name in ("particle_coords", "throat_conns", "throat_radius", "pore_volume", "outlets"):
+        assert np.array_equal(getattr(a, name), getattr(b, name)), name
+    assert a.n_particles == c.n_particles == 13**2
+    assert not np.array_equal(a.particle_coords, c.particle_coords)
+
+
+def test_random_pack_network_has_its_outlets_on_the_outlet_walls_and_inlet_at_the_corner():
+    from hmpnm.packs.pack import BOTTOM, LEFT
+
+    net = _random_net(1)
+    pack, cells = net.pack, net.cells
+    x0, y0, x1, y1 = pack.box
+    # every outlet pore has an edge of two grains on the left or the bottom wall
+    g, gn = cells.grains, cells.grains[cells.next_corner]
+    for wall in (LEFT, BOTTOM):
+        on = ((pack.walls[g] & wall) != 0) & ((pack.walls[gn] & wall) != 0)
+        assert set(cells.corner_pore[on]) <= set(np.flatnonzero(net.outlets))
+    assert net.outlets.sum() > 0 and not net.outlets[net.inlet]
+    d = np.hypot(net.pore_coords[:, 0] - x1, net.pore_coords[:, 1] - y1)
+    assert net.inlet == int(np.argmin(d))
+    # supports: grains on the left or bottom wall held, the rest free or rolling
+    held = net.particle_fixed
+    on_lb = (pack.walls & (LEFT | BOTTOM)) != 0
+    assert held[on_lb].all() and not held[pack.walls == 0].any()
+    assert np.all(net.pore_volume > 0)
+    assert pack.info["coordination"] > 3.5 and 0.8 < pack.info["packing_fraction"] < 1.0

@@ -207,6 +207,23 @@ def hold_reason(case: Case) -> str | None:
     return None
 
 
+def _pack_summary(network: Network) -> dict[str, Any]:
+    """What summary.json says of the pack: its kind, the box, the generator's report
+    (packing fraction, coordination number, rattlers, wall stresses)."""
+    pack = network.pack
+    if pack is None:
+        return {}
+    r = pack.radii
+    return {
+        "kind": pack.kind,
+        "box_m": list(pack.box),
+        "thickness_m": pack.thickness_m,
+        "radius_min_m": float(r.min()),
+        "radius_max_m": float(r.max()),
+        **{k: v for k, v in pack.info.items()},
+    }
+
+
 def final_fields(network: Network, outcome: CoupledOutcome) -> dict[str, np.ndarray]:
     """The arrays of fields.npz (SI units)."""
     f = outcome.final
@@ -293,6 +310,7 @@ def summarize(
             "grains": network.n_particles,
             "spacing_m": network.spacing,
             "permeability_m2": k,
+            "pack": _pack_summary(network),
         },
         "dimensionless": numbers,
         "breakthrough": outcome.breakthrough,
