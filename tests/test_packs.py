@@ -103,7 +103,7 @@ def test_random_pack_network_has_its_outlets_on_the_outlet_walls_and_inlet_at_th
 
     net = _random_net(1)
     pack, cells = net.pack, net.cells
-    x0, y0, x1, y1 = pack.box
+    x1, y1 = pack.box[2], pack.box[3]
     # every outlet pore has an edge of two grains on the left or the bottom wall
     g, gn = cells.grains, cells.grains[cells.next_corner]
     for wall in (LEFT, BOTTOM):
