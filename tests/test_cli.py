@@ -48,3 +48,31 @@ def test_python_m_and_version(cli):
     res = cli("--version")
     assert res.returncode == 0
     assert res.stdout.startswith("hmpnm ")
+
+
+def test_run_on_a_random_pack_through_set_writes_its_pack(cli, tmp_path):
+    """`hmpnm run S17 --backend contact --set network.pack=random`: the run's summary
+    names the pack it ran on."""
+    import json
+
+    out = tmp_path / "r"
+    res = cli(
+        "run", "S17", "--backend", "contact", "--set", "network.pack=random",
+        "--set", "network.n=6", "--out", str(out), "--quiet", "--no-vtk", "--no-figures",
+    )  # fmt: skip
+    assert res.returncode in (0, 3), res.stderr
+    s = json.loads((out / "summary.json").read_text())
+    assert s["inputs"]["network"]["pack"] == "random"
+    assert s["network"]["pack"]["kind"] == "random" and s["network"]["grains"] == 49
+
+
+def test_spring_refuses_a_random_pack_in_one_line_naming_contact(cli, tmp_path):
+    out = tmp_path / "r"
+    res = cli(
+        "run", "S17", "--backend", "spring", "--set", "network.pack=hexagonal",
+        "--set", "network.n=6", "--out", str(out), "--quiet",
+    )  # fmt: skip
+    assert res.returncode == 2, res.stderr
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and "backend 'contact'" in lines[0] and "hexagonal" in lines[0]
+    assert not out.exists()

@@ -152,6 +152,12 @@ class Backend(abc.ABC):
         return True
 
     @classmethod
+    def refuses_pack(cls, kind: str) -> str | None:
+        """Why this backend cannot run on a pack of generator ``kind`` (one line), or
+        None: every pack by default."""
+        return None
+
+    @classmethod
     def unavailable_reason(cls) -> str:
         return ""
 

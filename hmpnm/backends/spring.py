@@ -328,12 +328,18 @@ class SpringBackend(Backend):
     name = "spring"
     option_names = frozenset({"tol", "max_iter"})
 
+    @classmethod
+    def refuses_pack(cls, kind: str) -> str | None:
+        if kind == "square":
+            return None
+        return (
+            f"spring: the block-spring chains are the square lattice's rows and columns; "
+            f"a {kind} pack needs backend 'contact' (or yade, liggghts)"
+        )
+
     def build(self, spec: PackSpec) -> None:
         if not spec.is_lattice:
-            raise BackendError(
-                f"spring: the block-spring chains are the square lattice's rows and columns; "
-                f"a {spec.kind} pack needs backend 'contact' (or yade, liggghts)"
-            )
+            raise BackendError(self.refuses_pack(spec.kind))
         self.spec = spec
         tol = float(self.options.get("tol", 1e-10))
         if not tol >= 0:

@@ -17,7 +17,7 @@ from ..backends import options_for
 from ..backends.base import pack_spec
 from ..case import Case, resolve
 from ..coupling import CoupledOutcome, CouplingPolicy, couple
-from ..errors import BackendUnavailable, MechanicsDidNotConverge
+from ..errors import BackendUnavailable, CaseError, MechanicsDidNotConverge
 from ..flow import DynamicDrainage, QuasiStaticDrainage, permeability
 from ..io.outdir import check_target
 from ..network import Network, from_case
@@ -153,6 +153,9 @@ def run(
         raise BackendUnavailable(
             f"backend {case.run.backend!r} is not available here: {cls.unavailable_reason()}"
         )
+    refusal = cls.refuses_pack(case.network.pack)
+    if refusal:
+        raise CaseError(refusal)
     if case.run.coupling_every is None:
         case = case.replace(**{"run.coupling_every": cls.default_coupling_every})
     policy = CouplingPolicy(
