@@ -2,10 +2,9 @@
 
 A network is built from a :class:`~hmpnm.packs.pack.Pack` and its cells
 (:func:`from_pack`); :func:`lattice` is the paper's square lattice through that
-path, :func:`from_case` any case's pack.  On the square lattice the indexing is
-(the same everywhere in hmpnm, never renumbered by a backend):
-
-Indexing (the same everywhere in hmpnm, never renumbered by a backend):
+path, :func:`from_case` any case's pack.  Indices are the network's pore, throat
+and grain indices everywhere in hmpnm, never renumbered by a backend; on the
+square lattice they are:
 
 - pore ``(i, j)`` (column i, row j, 0-based, x to the right, y up) has index
   ``j * n + i`` and sits at ``((i + ½) d, (j + ½) d)``, d the lattice spacing;
@@ -39,8 +38,7 @@ from .errors import CaseError
 from .packs.cells import Cells
 from .packs.geometry import cell_volumes, force_map, polygon_centroids
 from .packs.hexagonal import hexagonal_pack
-from .packs.pack import BOTTOM, LEFT, RIGHT, TOP, Pack
-from .packs.random import random_pack, random_pack_cells
+from .packs.pack import BOTTOM, LEFT, RIGHT, TOP, Pack, wall_pores
 from .packs.square import square_pack
 from .physics.contact import hertz_overlap, initial_contraction
 from .physics.pore import pore_volume
@@ -68,7 +66,7 @@ class Network:
     pore_coords: FloatArray
     """(Np, 2) pore centres, m."""
     throat_conns: IntArray
-    """(Nt, 2) pore indices; the first is the lower-left one."""
+    """(Nt, 2) pore indices (on the square lattice the lower-left one first)."""
     throat_radius: FloatArray
     """(Nt,) initial throat radius r0, m."""
     throat_length: FloatArray
@@ -84,7 +82,8 @@ class Network:
     particle_coords: FloatArray
     """(Nq, 2) initial grain centres, m."""
     throat_particles: IntArray
-    """(Nt, 2) the grain pair flanking each throat (lower/left grain first)."""
+    """(Nt, 2) the grain pair flanking each throat (on the square lattice the lower/left
+    grain first, on any pack the smaller index)."""
     throat_axis: IntArray | None
     """(Nt,) 0 if the flanking pair lies along x (x-separation), 1 along y; square lattice only."""
     pore_particles: IntArray | None
@@ -166,7 +165,7 @@ class Network:
         """The quarter domain's mirror lines as (axis, pores they halve, line, m):
         the vertical one through the right column's pore centres (axis 0), the
         horizontal one through the top row's (axis 1); none on the full domain."""
-        if self.domain != "quarter":
+        if self.domain != "quarter" or not self.is_lattice:
             return ()
         col = np.arange(self.n_pores) % self.n
         row = np.arange(self.n_pores) // self.n
@@ -296,7 +295,8 @@ def from_pack(
     two pore centres; pore volumes :func:`~hmpnm.packs.geometry.cell_volumes`.  The
     inlet is the pore nearest the box's top-right corner (quarter) or its centre
     (full); outlets are the pores with an edge whose two grains rest on an outlet
-    wall (left and bottom on the quarter domain, any on the full one).  The keyword
+    wall (left and bottom on the quarter domain, any on the full one), or a boundary
+    edge of two grains within a_max of it (:func:`~hmpnm.packs.pack.wall_pores`).  The keyword
     arrays replace a general rule by a generator's closed form of it.
     """
     x = pack.positions
@@ -325,17 +325,12 @@ def from_pack(
                 f"network: {int(np.sum(pore_volume <= 0))} pore cell(s) of the {pack.kind} "
                 "pack have no void volume"
             )
-    # Outlets: a cell edge whose two grains rest on one outlet wall.
-    g, gn = cells.grains, cells.grains[cells.next_corner]
-    on_outlet = np.zeros(g.size, dtype=bool)
-    for wall in OUTLET_WALLS[pack.domain]:
-        on_outlet |= ((pack.walls[g] & wall) != 0) & ((pack.walls[gn] & wall) != 0)
     outlets = np.zeros(npores, dtype=bool)
-    outlets[cells.corner_pore[on_outlet]] = True
+    for wall in OUTLET_WALLS[pack.domain]:
+        outlets |= wall_pores(pack, cells, wall)
     x0, y0, x1, y1 = pack.box
     target = (x1, y1) if pack.domain == "quarter" else (0.5 * (x0 + x1), 0.5 * (y0 + y1))
     inlet = int(np.argmin(np.hypot(centres[:, 0] - target[0], centres[:, 1] - target[1])))
-    lo_first = tg.copy()
     spacing = (
         float(np.mean(np.hypot(*(x[tg[:, 1]] - x[tg[:, 0]]).T))) if nt else 2.0 * pack.mean_radius
     )
@@ -353,7 +348,7 @@ def from_pack(
         inlet=inlet,
         outlets=outlets,
         particle_coords=x.copy(),
-        throat_particles=lo_first.astype(np.int64),
+        throat_particles=tg.astype(np.int64),
         throat_axis=None,
         pore_particles=None,
         particle_fixed=pack.held,
@@ -388,6 +383,8 @@ def from_case(case) -> Network:
             net.n + 1, _odd(net.n + 1), a, hexagonal_spacing(case), net.domain
         )
     else:
+        from .packs.random import random_pack, random_pack_cells  # numba: on first use
+
         pack, cells = random_pack_cells(
             random_pack(
                 n_grains=(net.n + 1) ** 2,

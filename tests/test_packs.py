@@ -118,3 +118,27 @@ def test_random_pack_network_has_its_outlets_on_the_outlet_walls_and_inlet_at_th
     assert held[on_lb].all() and not held[pack.walls == 0].any()
     assert np.all(net.pore_volume > 0)
     assert pack.info["coordination"] > 3.5 and 0.8 < pack.info["packing_fraction"] < 1.0
+
+
+@pytest.mark.parametrize("pack_seed", [0, 1, 2])
+def test_every_boundary_pore_along_an_outlet_wall_is_an_outlet(pack_seed):
+    """A boundary cell edge (one pore only) whose two grains stand within a grain
+    diameter of the left or bottom wall (centre to wall) makes its pore an outlet:
+    no stretch of an outlet wall is sealed off (the peeled slivers set some grains
+    back from the wall)."""
+    net = _random_net(pack_seed)
+    pack, cells = net.pack, net.cells
+    x = pack.positions
+    d = 2.0 * pack.radii.max()
+    edges = {}
+    for k in range(cells.n_pores):
+        ring = cells.grains[cells.indptr[k] : cells.indptr[k + 1]]
+        for a, b in zip(ring, np.roll(ring, -1), strict=True):
+            edges.setdefault((min(a, b), max(a, b)), []).append(k)
+    for (a, b), pores in edges.items():
+        if len(pores) != 1:
+            continue
+        by_left = x[a, 0] - pack.box[0] < d and x[b, 0] - pack.box[0] < d
+        by_bottom = x[a, 1] - pack.box[1] < d and x[b, 1] - pack.box[1] < d
+        if by_left or by_bottom:
+            assert net.outlets[pores[0]], (a, b, pores)

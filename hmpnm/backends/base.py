@@ -222,7 +222,7 @@ def pack_spec(network, case) -> PackSpec:
 
     g = case.grains
     pack = getattr(network, "pack", None)
-    if pack is None or pack.kind == "square":
+    if pack is None or getattr(network, "is_lattice", True):
         m = network.n + 1
         gidx = np.arange(m * m).reshape(m, m)
         pairs_x = np.column_stack([gidx[:, :-1].ravel(), gidx[:, 1:].ravel()])

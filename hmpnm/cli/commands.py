@@ -108,6 +108,10 @@ def cmd_run(args: argparse.Namespace) -> int:
         )
         return _sweep_and_report(args, [(case, {})], out, {})
     out = args.out or Path("runs") / case.case_id
+    if (args.fidelity or case.run.fidelity) != "auto":  # before the first compile
+        from ..jobs.run import check_backend_pack
+
+        check_backend_pack(case, args.backend)
     folder_target(out, "run", overwrite=args.overwrite)
     # With an empty numba cache, a child compiles the drainage step meanwhile.
     dynamic = (args.flow_mode or case.run.flow_mode) == "dynamic"
@@ -192,7 +196,19 @@ def _with_seeds(pairs: list, seeds: list[int] | None) -> list:
         return pairs
     from ..case import on_seed
 
-    return [(on_seed(c, k), {**params, "network.seed": k}) for c, params in pairs for k in seeds]
+    return [
+        (on_seed(c, k), {**params, **_seed_keys(on_seed(c, k))})
+        for c, params in pairs
+        for k in seeds
+    ]
+
+
+def _seed_keys(case) -> dict:
+    """The seeds a seed ensemble set on ``case`` (its grid parameters)."""
+    keys = {"network.seed": case.network.seed}
+    if case.network.pack == "random":
+        keys["network.pack_seed"] = case.network.pack_seed
+    return keys
 
 
 def _report_seeds(table, pairs: list, seeds: list[int], out: Path) -> None:

@@ -10,7 +10,7 @@ from numpy.typing import NDArray
 
 from ..errors import CaseError
 from ..network import Network, laplacian
-from ..packs.pack import LEFT, RIGHT
+from ..packs.pack import LEFT, RIGHT, wall_pores
 from ..physics.pore import conductance
 
 FloatArray = NDArray[np.float64]
@@ -92,7 +92,8 @@ def permeability(network: Network, radius: FloatArray | None = None) -> float:
     else:
         # Any pack: the pores on the left wall held at Δp, those on the right at 0;
         # L the distance between the two rows of pore centres, A = height × T.
-        inflow, outflow = _wall_pores(network, LEFT), _wall_pores(network, RIGHT)
+        inflow = wall_pores(network.pack, network.cells, LEFT)
+        outflow = wall_pores(network.pack, network.cells, RIGHT)
         xs = network.pore_coords[:, 0]
         length = float(xs[outflow].mean() - xs[inflow].mean())
         box = network.pack.box
@@ -110,13 +111,3 @@ def permeability(network: Network, radius: FloatArray | None = None) -> float:
         q = float(np.sum(g[out_i] * (p[i[out_i]] - p[j[out_i]])))
         q += float(np.sum(g[out_j] * (p[j[out_j]] - p[i[out_j]])))
     return q * mu * length / (area * dp)
-
-
-def _wall_pores(network: Network, wall: int) -> np.ndarray:
-    """(Np,) True for the pores with a cell edge whose two grains rest on ``wall``."""
-    cells, tags = network.cells, network.pack.walls
-    g, gn = cells.grains, cells.grains[cells.next_corner]
-    on = ((tags[g] & wall) != 0) & ((tags[gn] & wall) != 0)
-    out = np.zeros(network.n_pores, dtype=bool)
-    out[cells.corner_pore[on]] = True
-    return out

@@ -153,9 +153,7 @@ def run(
         raise BackendUnavailable(
             f"backend {case.run.backend!r} is not available here: {cls.unavailable_reason()}"
         )
-    refusal = cls.refuses_pack(case.network.pack)
-    if refusal:
-        raise CaseError(refusal)
+    check_backend_pack(case, case.run.backend)
     if case.run.coupling_every is None:
         case = case.replace(**{"run.coupling_every": cls.default_coupling_every})
     policy = CouplingPolicy(
@@ -208,6 +206,13 @@ def hold_reason(case: Case) -> str | None:
             f"(Hertz's range: ≤ {limit:g}): the grains are held, the flow runs alone"
         )
     return None
+
+
+def check_backend_pack(case: Case, backend: str | None) -> None:
+    """Refuse (CaseError, one line) a backend that cannot run on the case's pack."""
+    refusal = get_backend(backend or case.run.backend).refuses_pack(case.network.pack)
+    if refusal:
+        raise CaseError(refusal)
 
 
 def _pack_summary(network: Network) -> dict[str, Any]:

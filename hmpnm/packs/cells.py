@@ -54,6 +54,17 @@ class Cells:
         return start + (k - start - 1) % size
 
 
+def boundary_corners(cells: Cells) -> NDArray[np.bool_]:
+    """(len(grains),) True where the edge leaving a corner bounds one pore only (the
+    network's outer boundary)."""
+    a = cells.grains
+    b = cells.grains[cells.next_corner]
+    n = int(a.max()) + 1 if a.size else 1
+    key = np.minimum(a, b) * n + np.maximum(a, b)
+    _, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
+    return counts[inverse] == 1
+
+
 def cells_from_triangles(triangles: IntArray) -> Cells:
     """Cells of a triangulation ((Nc, 3) counter-clockwise grain triples): one pore per
     triangle, one throat per edge two triangles share, ordered by grain pair."""

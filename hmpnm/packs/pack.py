@@ -92,3 +92,24 @@ def supports(walls: IntArray, domain: str) -> BoolArray:
 def frozen_info(**values: Any) -> MappingProxyType:
     """A read-only mapping for :attr:`Pack.info`."""
     return MappingProxyType(dict(values))
+
+
+def wall_pores(pack: Pack, cells, wall: int) -> BoolArray:
+    """(Np,) True for the pores on ``wall``: a cell edge whose two grains rest on it, or
+    a boundary edge whose two grains stand within a_max of it (surface to wall: a
+    grain a peeled sliver left set back from the wall).  On the square lattice, its
+    first column or row of cells."""
+    from .cells import boundary_corners
+
+    x, r = pack.positions, pack.radii
+    x0, y0, x1, y1 = pack.box
+    gap = {LEFT: x[:, 0] - x0, RIGHT: x1 - x[:, 0], BOTTOM: x[:, 1] - y0, TOP: y1 - x[:, 1]}[
+        wall
+    ] - r
+    near = gap < r.max()
+    tagged = (pack.walls & wall) != 0
+    g, gn = cells.grains, cells.grains[cells.next_corner]
+    on = (tagged[g] & tagged[gn]) | (boundary_corners(cells) & near[g] & near[gn])
+    out = np.zeros(cells.n_pores, dtype=bool)
+    out[cells.corner_pore[on]] = True
+    return out

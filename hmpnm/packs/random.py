@@ -334,6 +334,9 @@ def random_pack_cells(packing: RandomPacking, domain: str):
             wall_stress_Pa=dict(packing.wall_stress_Pa),
             max_unbalanced_N=packing.max_unbalanced_N,
             mean_contact_force_N=packing.mean_contact_force_N,
+            # grains in no pore cell (hidden by the regular triangulation, or left
+            # outside by the peeled slivers): no fluid force reaches them
+            grains_outside_cells=int(x.shape[0] - np.unique(tri).size),
         ),
     )
     return pack, cells_from_triangles(tri)
