@@ -27,14 +27,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hmpnm.errors import CaseError, MechanicsDidNotConverge
-from hmpnm.packs import _relax
+from hmpnm.packs import _enthalpy, _relax
 from hmpnm.physics.contact import hertz_force
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 BoolArray = NDArray[np.bool_]
 
-WALLS = _relax.WALLS  # ("left", "right", "bottom", "top"): x = 0, x = Lx, y = 0, y = Ly
+WALLS = _enthalpy.WALLS  # ("left", "right", "bottom", "top"): x = 0, x = Lx, y = 0, y = Ly
 LOOSE_PACKING_FRACTION = 0.45  # of the random sequential addition (its jamming limit ≈ 0.55)
 MAX_GRAINS = 1_000_000
 ASPECT_RANGE = (0.05, 20.0)
@@ -186,7 +186,7 @@ def net_forces(
         net[:, k] = np.bincount(contacts[:, 1], fv[:, k], n) - np.bincount(
             contacts[:, 0], fv[:, k], n
         )
-    w = _relax.wall_overlaps(x, a, np.asarray(box_m, dtype=float))
+    w = _enthalpy.wall_overlaps(x, a, np.asarray(box_m, dtype=float))
     fw = hertz_wall_forces(np.maximum(w, 0.0), a[:, None], effective_modulus_Pa)
     net[:, 0] += fw[:, 0] - fw[:, 1]
     net[:, 1] += fw[:, 2] - fw[:, 3]
@@ -260,13 +260,13 @@ def _packing(
     x = relaxed.x * a_ref
     lx, ly = (float(v) for v in relaxed.box * a_ref)
     n = radii.shape[0]
-    pairs = _relax.candidate_pairs(x, radii, 0.0)
+    pairs = _enthalpy.candidate_pairs(x, radii, 0.0)
     pairs = pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
-    delta = _relax.pair_overlaps(x, radii, pairs)
+    delta = _enthalpy.pair_overlaps(x, radii, pairs)
     on = delta > 0
     contacts, overlaps = pairs[on], delta[on]
     forces = hertz_pair_forces(overlaps, radii[contacts[:, 0]], radii[contacts[:, 1]], e_star)
-    w = _relax.wall_overlaps(x, radii, np.array([lx, ly]))
+    w = _enthalpy.wall_overlaps(x, radii, np.array([lx, ly]))
     walls: dict[str, WallContacts] = {}
     stress: dict[str, float] = {}
     for k, name in enumerate(WALLS):
