@@ -17,7 +17,7 @@ from ..backends import options_for
 from ..backends.base import pack_spec
 from ..case import Case, resolve
 from ..coupling import CoupledOutcome, CouplingPolicy, couple
-from ..errors import BackendUnavailable, CaseError, MechanicsDidNotConverge
+from ..errors import BackendError, BackendUnavailable, CaseError, MechanicsDidNotConverge
 from ..flow import DynamicDrainage, QuasiStaticDrainage, permeability
 from ..io.outdir import check_target
 from ..network import Network, from_case
@@ -209,8 +209,13 @@ def hold_reason(case: Case) -> str | None:
 
 
 def check_backend_pack(case: Case, backend: str | None) -> None:
-    """Refuse (CaseError, one line) a backend that cannot run on the case's pack."""
-    refusal = get_backend(backend or case.run.backend).refuses_pack(case.network.pack)
+    """Refuse (CaseError, one line) a backend that cannot run on the case's pack; a name
+    that is no backend is left to the check of the run's options, which names them."""
+    try:
+        cls = get_backend(backend or case.run.backend)
+    except BackendError:
+        return
+    refusal = cls.refuses_pack(case.network.pack)
     if refusal:
         raise CaseError(refusal)
 
