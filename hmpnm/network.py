@@ -207,7 +207,10 @@ def lattice(
     """
     if n < 2:
         raise CaseError(f"n = {n}: allowed range is [2, 2000]")
-    _check_domain(domain, n, odd_needed=True)
+    if domain not in ("quarter", "full"):
+        raise CaseError(f"domain = {domain!r}: must be 'quarter' or 'full'")
+    if domain == "full" and n % 2 == 0:
+        raise CaseError(f"n = {n}: the full domain needs an odd n (centre pore)")
     a = float(grain_radius)
     d = 2.0 * a if spacing is None else float(spacing)
     if not (0 < d <= 2.0 * a):
@@ -252,13 +255,6 @@ def lattice(
     ).astype(np.int64)
     axis = np.r_[np.ones(nh, dtype=np.int64), np.zeros(nt - nh, dtype=np.int64)]
     return replace(net, throat_axis=axis, pore_particles=pore_particles)
-
-
-def _check_domain(domain: str, n: int, odd_needed: bool) -> None:
-    if domain not in ("quarter", "full"):
-        raise CaseError(f"domain = {domain!r}: must be 'quarter' or 'full'")
-    if odd_needed and domain == "full" and n % 2 == 0:
-        raise CaseError(f"n = {n}: the full domain needs an odd n (centre pore)")
 
 
 def _size(pack: Pack) -> int:
