@@ -95,3 +95,61 @@ def test_mechanics_rows_of_an_engine_not_installed_say_not_run(monkeypatch):
         mr.seed_spread("yade", 50, 5, never),
     ):
         assert row.status == "not run" and "no such engine here" in row.note
+
+
+TINY = v.Sizes(
+    fractal_n=(9, 11), fractal_seeds=1, pack_fractal_n=(9, 11), pack_fractal_seeds=1,
+    fingering_n=9, fingering_seeds=1, lenormand_n=7, openpnm_n=8, dem_n=4,
+    convergence_n=(6, 8), contact_convergence_n=(6, 8), dem_convergence_n=(4, 6),
+    mechanics_backends=("spring", "contact"), seed_n=6, seeds=2, pore_volume_n=6,
+    pore_volume_backends=("spring", "contact"),
+)  # fmt: skip
+
+
+def test_validate_runs_every_network_row_on_the_pack_it_is_given(tmp_path, monkeypatch):
+    # Every network a row builds goes through network.from_pack: with --set
+    # network.pack=random only the two closed forms that need the lattice (the uniform
+    # lattice's permeability at n = 20, Hertz in series at n = 2) build a square one
+    # (of 21² and 3² grains).
+    import hmpnm.network as nw
+    from hmpnm.studies.on_pack import OnPack
+
+    built, real = [], nw.from_pack
+
+    def recording(pack, cells, **kw):
+        built.append((pack.kind, len(pack.radii)))
+        return real(pack, cells, **kw)
+
+    monkeypatch.setattr(nw, "from_pack", recording)
+    on = OnPack.from_sets({"network.pack": "random"})
+    table = v.validate(tmp_path / "val", sizes=TINY, on=on)
+    square = [b for b in built if b[0] != "random"]
+    assert sorted(square) == [("square", 9), ("square", 441)]
+    assert sum(k == "random" for k, _ in built) > 20
+    rows = table.set_index("check")
+    spring = rows[rows.index.str.contains("on spring")]
+    assert len(spring) == 2 and (spring["status"] == "not run").all()
+    assert spring["note"].str.contains("contact").all()  # spring's refusal names contact
+    ran = rows[rows.index.str.endswith(" on random packs")]
+    assert len(ran) == 14  # every row that builds a network, spring's two not run
+    assert rows.loc[
+        "mass balance of the dynamic engine (S17, n = 20, to breakthrough) on random packs",
+        "status",
+    ] == "pass"  # fmt: skip
+    report = (tmp_path / "val" / "report.md").read_text()
+    assert "Rows that build a network run on: network.pack = 'random'." in report
+    volumes = pd.read_csv(tmp_path / "val" / "pore_volumes.csv")
+    assert list(volumes["backend"]) == ["contact", "contact"]  # spring left out
+
+
+def test_validate_set_takes_only_the_pack_keys_and_refuses_before_writing(tmp_path, cli):
+    out = tmp_path / "val"
+    for bad, says in (
+        ("network.n=8", "'network.n' cannot be changed here; allowed: network.pack"),
+        ("network.pack=triangle", "must be one of 'square', 'hexagonal', 'random'"),
+        ("network.radius_min_fraction=0", "radius_min_fraction = 0: allowed range"),
+    ):
+        res = cli("validate", "--quick", "--out", str(out), "--set", bad)
+        assert res.returncode == 2, res.stderr
+        assert res.stderr.count("\n") == 1 and says in res.stderr, res.stderr
+        assert not out.exists()

@@ -383,8 +383,10 @@ def cmd_chart(args: argparse.Namespace) -> int:
 
 
 def cmd_validate(args: argparse.Namespace) -> int:
+    from ..studies.on_pack import OnPack
     from ..studies.validate import QUICK, steps, validate
 
+    on = OnPack.from_sets(parse_sets(args.set))
     folder_target(args.out, "validate", overwrite=args.overwrite)
     sizes = QUICK if args.quick else None
     bar = progress_bar(args, "validation rows", "row", total=steps(sizes))
@@ -396,7 +398,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
     try:
         table = validate(
             args.out, sizes=sizes, overwrite=args.overwrite,
-            progress=progress,
+            progress=progress, on=on,
         )  # fmt: skip
     finally:
         bar.close()

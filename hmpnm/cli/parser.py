@@ -270,6 +270,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--quick", action="store_true", help="small sizes (seconds, not minutes)")
     p.add_argument("--quiet", action="store_true")
+    p.add_argument(
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        help="the pack the network rows run on, e.g. --set network.pack=random "
+        "(network.pack, radius_min_fraction, radius_max_fraction, pack_seed; repeatable)",
+    )
     p.set_defaults(func=c.cmd_validate)
 
     return parser

@@ -11,15 +11,18 @@ from ..backends import get as get_backend
 from ..case import paper
 from ..jobs.run import run
 from .checks import Row, not_run, verdict
+from .on_pack import SQUARE, OnPack
 
 #: (backend, n, seed) → (S17's max |u| in m, whether the run is within validity).
 MaxU = Callable[[str, int, int], tuple[float, bool]]
 
 
-def s17_max_u(backend: str, n: int, seed: int = 0) -> tuple[float, bool]:
-    """S17's max |u| (m) on ``backend`` (its default coupling) at lattice size ``n``,
-    and whether the run is within the model's validity."""
+def s17_max_u(backend: str, n: int, seed: int = 0, on: OnPack = SQUARE) -> tuple[float, bool]:
+    """S17's max |u| (m) on ``backend`` (its default coupling) at size ``n`` on the pack
+    ``on`` (seed ``seed``), and whether the run is within the model's validity."""
     case = paper("S17").replace(**{"network.n": n, "network.seed": seed})
+    if not on.is_square:
+        case = on.case(case, seed=seed)
     s = run(case, backend=backend).summary
     return float(s["max_displacement_m"]), bool(s["valid"])
 
@@ -30,21 +33,25 @@ def _outside(valid: list[bool], what: list[str]) -> str:
     return f"; outside validity: {', '.join(bad)}" if bad else ""
 
 
-def not_installed(what: str, backend: str) -> Row | None:
-    """A "not run" row for ``backend`` if it is not installed here, else None."""
+def not_installed(what: str, backend: str, on: OnPack = SQUARE) -> Row | None:
+    """A "not run" row for ``backend`` if it is not installed here or does not run on
+    the pack ``on``, else None."""
     cls = get_backend(backend)
-    if cls.available():
-        return None
-    return not_run(
-        check=f"{what} of S17's max |u| on {backend}",
-        note=f"{backend} is not installed: {cls.unavailable_reason()}",
-    )
+    if not cls.available():
+        note = f"{backend} is not installed: {cls.unavailable_reason()}"
+    else:
+        note = cls.refuses_pack(on.kind)
+        if note is None:
+            return None
+    return not_run(check=f"{what} of S17's max |u| on {backend}{on.label}", note=note)
 
 
-def lattice_convergence(backend: str, ns: tuple[int, ...], max_u: MaxU = s17_max_u) -> Row:
+def lattice_convergence(
+    backend: str, ns: tuple[int, ...], max_u: MaxU = s17_max_u, on: OnPack = SQUARE
+) -> Row:
     """S17's max |u| at each lattice size ``ns`` on ``backend``; passes if the last
-    doubling moves it by ≤ 10 %."""
-    skipped = not_installed("lattice-size convergence", backend)
+    doubling moves it by ≤ 10 %.  ``max_u`` runs on the pack ``on`` (its label)."""
+    skipped = not_installed("lattice-size convergence", backend, on)
     if skipped:
         return skipped
     got = [max_u(backend, n, 0) for n in ns]
@@ -52,7 +59,7 @@ def lattice_convergence(backend: str, ns: tuple[int, ...], max_u: MaxU = s17_max
     change = abs(u[-1] / u[-2] - 1)
     outside = _outside([ok for _, ok in got], [f"n = {n}" for n in ns])
     return Row(
-        check=f"lattice-size convergence of S17's max |u| on {backend}",
+        check=f"lattice-size convergence of S17's max |u| on {backend}{on.label}",
         measured=", ".join(f"{x * 1e3:.3f} mm (n = {n})" for n, x in zip(ns, u, strict=True)),
         reference="a continuum answer independent of the lattice size",
         source="mesh convergence",
@@ -62,9 +69,12 @@ def lattice_convergence(backend: str, ns: tuple[int, ...], max_u: MaxU = s17_max
     )
 
 
-def seed_spread(backend: str, n: int, seeds: int, max_u: MaxU = s17_max_u) -> Row:
-    """S17's max |u| over network seeds 0 … seeds − 1: what a single-seed label means."""
-    skipped = not_installed("seed spread", backend)
+def seed_spread(
+    backend: str, n: int, seeds: int, max_u: MaxU = s17_max_u, on: OnPack = SQUARE
+) -> Row:
+    """S17's max |u| over network seeds 0 … seeds − 1: what a single-seed label means
+    (on a random pack each seed is a new pack)."""
+    skipped = not_installed("seed spread", backend, on)
     if skipped:
         return skipped
     got = [max_u(backend, n, k) for k in range(seeds)]
@@ -72,7 +82,7 @@ def seed_spread(backend: str, n: int, seeds: int, max_u: MaxU = s17_max_u) -> Ro
     cv = float(u.std() / u.mean())  # population sd over the seeds
     outside = _outside([ok for _, ok in got], [f"seed {k}" for k in range(seeds)])
     return Row(
-        check=f"seed spread of S17's max |u| on {backend} (n = {n}, seeds 0–{seeds - 1})",
+        check=f"seed spread of S17's max |u| on {backend} (n = {n}, seeds 0–{seeds - 1}){on.label}",
         measured=f"{1e3 * u.mean():.4f} ± {1e3 * u.std():.4f} mm (sd/mean {cv:.1%}; "
         f"{1e3 * u.min():.4f}–{1e3 * u.max():.4f} mm)",
         reference="an answer that does not depend on the network's random throat radii",

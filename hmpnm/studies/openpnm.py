@@ -16,7 +16,8 @@ from ..network import Network
 def openpnm_network(op: Any, net: Network) -> Any:
     """An OpenPNM network with our pores and throats (same indices)."""
     coords = np.column_stack([net.pore_coords, np.zeros(net.n_pores)])
-    return op.network.Network(coords=coords, conns=net.throat_conns.copy())
+    # (each throat's pores in ascending order, as OpenPNM keeps them: the same throats)
+    return op.network.Network(coords=coords, conns=np.sort(net.throat_conns, axis=1))
 
 
 def openpnm_invasion(

@@ -15,6 +15,7 @@ from ..backends import get as get_backend
 from ..case import paper
 from ..jobs.run import run
 from .checks import Row, verdict
+from .on_pack import SQUARE, OnPack
 
 #: The cases the effect is measured on (issue 15): S17 deforms, S16 deforms most.
 CASES = ("S17", "S16")
@@ -30,11 +31,13 @@ def _change(new: float, old: float) -> float:
     return new / old - 1.0
 
 
-def mass_balance_row(n: int = 20) -> Row:
-    """Q·t against the invaded volume at breakthrough of a coupled run (S17, spring,
-    every event) whose pore volumes follow the grains: a validation row."""
-    case = paper("S17").replace(**{"network.n": n})
-    res = run(case, backend="spring", coupling_every=1, pore_volumes="moving")
+def mass_balance_row(n: int = 20, on: OnPack = SQUARE) -> Row:
+    """Q·t against the invaded volume at breakthrough of a coupled run (S17, every
+    event; spring on the lattice, contact on other packs) whose pore volumes follow
+    the grains: a validation row."""
+    case = on.case(paper("S17").replace(**{"network.n": n}))
+    backend = "spring" if on.is_square else "contact"
+    res = run(case, backend=backend, coupling_every=1, pore_volumes="moving")
     f, net = res.fields, res.network
     invaded = float(np.sum(f["pore_saturation"] * f["pore_volume_m3"]))
     invaded -= float(net.pore_volume[net.inlet])
@@ -42,7 +45,8 @@ def mass_balance_row(n: int = 20) -> Row:
     err = abs(invaded / injected - 1)
     change = res.summary["max_pore_volume_change"]
     return Row(
-        check=f"mass balance with pore volumes that follow the grains (S17, n = {n}, spring)",
+        check=f"mass balance with pore volumes that follow the grains (S17, n = {n}, "
+        f"{backend}){on.label}",
         measured=f"invaded − inlet = {invaded:.9e} m³ vs Q·t = {injected:.9e} m³ ({err:.1e})",
         reference="equal (incompressible fluids; pore dilation in storage)",
         source="conservation of volume",
@@ -53,16 +57,21 @@ def mass_balance_row(n: int = 20) -> Row:
 
 
 def effect(
-    n: int = 50, backends: Sequence[str] = ("spring",), cases: Sequence[str] = CASES
+    n: int = 50,
+    backends: Sequence[str] = ("spring",),
+    cases: Sequence[str] = CASES,
+    on: OnPack = SQUARE,
 ) -> pd.DataFrame:
     """Each case on each backend (every-event coupling) with fixed and with moving
-    pore volumes: breakthrough saturation, max |u|, P_max and their relative change."""
+    pore volumes: breakthrough saturation, max |u|, P_max and their relative change
+    (a backend not installed, or not running on the pack ``on``, is left out)."""
     rows: list[dict[str, Any]] = []
     for backend in backends:
-        if not get_backend(backend).available():
+        cls = get_backend(backend)
+        if not cls.available() or cls.refuses_pack(on.kind):
             continue
         for cid in cases:
-            case = paper(cid).replace(**{"network.n": n})
+            case = on.case(paper(cid).replace(**{"network.n": n}))
             got = {}
             for mode in ("fixed", "moving"):
                 t0 = time.perf_counter()
@@ -87,8 +96,14 @@ def effect(
     return pd.DataFrame(rows)
 
 
-def section(table: pd.DataFrame, threshold: float = DEFAULT_THRESHOLD) -> str:
-    """The report's markdown section on ``table`` (from :func:`effect`)."""
+def section(table: pd.DataFrame, threshold: float = DEFAULT_THRESHOLD, on: OnPack = SQUARE) -> str:
+    """The report's markdown section on ``table`` (from :func:`effect` on ``on``)."""
+    if not len(table):
+        return (
+            "## Pore volumes that follow the grains\n\nNot measured"
+            f"{on.label}: none of the backends asked for is installed here and runs on "
+            "that pack (spring runs on the square lattice only).\n"
+        )
     lines = [
         "## Pore volumes that follow the grains",
         "",

@@ -33,6 +33,7 @@ from . import closed_forms as cf
 from . import pore_volumes as pv
 from .checks import Row, not_run, verdict
 from .mechanics_rows import lattice_convergence, s17_max_u, seed_spread
+from .on_pack import SQUARE, OnPack
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -41,6 +42,10 @@ class Sizes:
 
     fractal_n: tuple[int, ...] = (101, 201, 401)
     fractal_seeds: int = 10
+    pack_fractal_n: tuple[int, ...] = (51, 101, 201)
+    pack_fractal_seeds: int = 5
+    """Off the square lattice (``--set network.pack=…``): making a random pack of
+    160 000 grains (n = 401) takes about 10 min, so the fractal rows stop at n = 201."""
     fingering_n: int = 51
     fingering_seeds: int = 5
     lenormand_n: int = 31
@@ -62,6 +67,8 @@ class Sizes:
 QUICK = Sizes(
     fractal_n=(41, 61),
     fractal_seeds=3,
+    pack_fractal_n=(21, 31),
+    pack_fractal_seeds=2,
     fingering_n=21,
     fingering_seeds=2,
     lenormand_n=11,
@@ -79,9 +86,9 @@ QUICK = Sizes(
 
 
 # --- laws with closed forms ---
-def mass_balance() -> Row:
+def mass_balance(on: OnPack = SQUARE) -> Row:
     """Injected volume Q·t against the invaded pore volume at breakthrough."""
-    case = paper("S17").replace(**{"network.n": 20})
+    case = on.case(paper("S17").replace(**{"network.n": 20}))
     net = nw.from_case(case)
     eng = DynamicDrainage(net, **drainage_inputs(case))
     eng.run()
@@ -89,7 +96,7 @@ def mass_balance() -> Row:
     invaded = eng.invaded_volume - float(net.pore_volume[net.inlet])
     err = abs(invaded / injected - 1)
     return Row(
-        check="mass balance of the dynamic engine (S17, n = 20, to breakthrough)",
+        check=f"mass balance of the dynamic engine (S17, n = 20, to breakthrough){on.label}",
         measured=f"invaded − inlet = {invaded:.9e} m³ vs Q·t = {injected:.9e} m³ ({err:.1e})",
         reference="equal (incompressible fluids)",
         source="conservation of volume",
@@ -99,7 +106,16 @@ def mass_balance() -> Row:
 
 
 # --- invasion percolation ---
-def openpnm_order(n: int) -> Row:
+def _ip_network(on: OnPack, n: int, seed: int, domain: str = "quarter") -> nw.Network:
+    """The network of a flow-only row: the lattice of grain radius 1 mm and spacing 2a,
+    or S17's pack (its grains, E* and σ') off the lattice, on ``seed``."""
+    if on.is_square:
+        return nw.lattice(n=n, domain=domain, seed=seed)
+    case = paper("S17").replace(**{"network.n": n, "network.domain": domain})
+    return nw.from_case(on.case(case, seed=seed))
+
+
+def openpnm_order(n: int, on: OnPack = SQUARE) -> Row:
     try:
         import openpnm as op
     except ImportError:
@@ -115,7 +131,7 @@ def openpnm_order(n: int) -> Row:
     same = 0
     seeds = (0, 1, 2)
     for seed in seeds:
-        net = nw.lattice(n=n, seed=seed)
+        net = _ip_network(on, n, seed)
         ours = invasion_percolation(net, interfacial_tension=0.072)
         seq, trapped = openpnm_invasion(op, net, 2 * 0.072 / net.throat_radius)
         theirs = np.argsort(seq, kind="stable")
@@ -124,7 +140,7 @@ def openpnm_order(n: int) -> Row:
             theirs.tolist() == ours.order.tolist() and np.array_equal(ours.trapped, trapped)
         )
     return Row(
-        check=f"IP order and trapped set identical to OpenPNM's (n = {n}, seeds 0–2)",
+        check=f"IP order and trapped set identical to OpenPNM's (n = {n}, seeds 0–2){on.label}",
         measured=f"{same} of {len(seeds)} identical",
         reference="OpenPNM InvasionPercolation + apply_trapping",
         source="OpenPNM (Gostick et al. 2016)",
@@ -142,13 +158,15 @@ def mass_dimension(coords: np.ndarray, centre: np.ndarray, spacing: float, side:
     return float(np.polyfit(np.log(radii), np.log(m), 1)[0])
 
 
-def fractal_dimension(ns: tuple[int, ...], seeds: int, trapping: bool) -> tuple[Row, dict]:
+def fractal_dimension(
+    ns: tuple[int, ...], seeds: int, trapping: bool, on: OnPack = SQUARE
+) -> tuple[Row, dict]:
     """IP cluster at breakthrough, full domain; D∞ from D(n) = D∞ + c/n."""
     means, sds = [], []
     for n in ns:
         ds = []
         for seed in range(seeds):
-            net = nw.lattice(n=n, domain="full", seed=seed)
+            net = _ip_network(on, n, seed, domain="full")
             ip = invasion_percolation(net, trapping=trapping)
             cl = net.pore_coords[ip.pores_until_breakthrough()]
             ds.append(mass_dimension(cl, net.pore_coords[net.inlet], net.spacing, n))
@@ -164,7 +182,7 @@ def fractal_dimension(ns: tuple[int, ...], seeds: int, trapping: bool) -> tuple[
         f"{m:.3f} ± {s:.3f} (n = {n})" for n, m, s in zip(ns, means, sds, strict=True)
     )
     row = Row(
-        check=f"IP cluster mass dimension, {'with' if trapping else 'without'} trapping",
+        check=f"IP cluster mass dimension, {'with' if trapping else 'without'} trapping{on.label}",
         measured=f"D∞ = {d_inf:.3f}; {per_n}",
         reference=f"{ref:.3f}",
         source=src,
@@ -176,16 +194,18 @@ def fractal_dimension(ns: tuple[int, ...], seeds: int, trapping: bool) -> tuple[
 
 
 # --- dynamic drainage: Lenormand's regimes, viscous fingering ---
-def _dynamic_case(n: int, ca: float, m: float, seed: int = 0, domain: str = "quarter"):
+def _dynamic_case(
+    n: int, ca: float, m: float, seed: int = 0, domain: str = "quarter", on: OnPack = SQUARE
+):
     """A case with capillary number ``ca`` and viscosity ratio ``m`` (S17's fluids
-    and grains otherwise), rigid grains."""
+    and grains otherwise), rigid grains, on the pack ``on``."""
     base = paper("S17")
     mu_def = base.fluids.defending_viscosity_Pa_s
     mu_in = m * mu_def
     gamma = base.fluids.interfacial_tension_N_per_m
     a = base.grains.radius_m
     rate = ca * gamma / mu_in * math.pi * a**2  # Ca = μ_in V / γ with V = Q / (π a²)
-    return base.replace(
+    case = base.replace(
         **{
             "network.n": n,
             "network.seed": seed,
@@ -195,27 +215,28 @@ def _dynamic_case(n: int, ca: float, m: float, seed: int = 0, domain: str = "qua
             "run.backend": "rigid",
         }
     )
+    return case if on.is_square else on.case(case, seed=seed)
 
 
-def lenormand(n: int) -> tuple[list[Row], pd.DataFrame]:
+def lenormand(n: int, on: OnPack = SQUARE) -> tuple[list[Row], pd.DataFrame]:
     """Breakthrough saturation over log Ca × log M, and the three regimes' trends.
     Ca = μ_in V / γ; the defending fluid's own capillary number is Ca / M, so the
     capillary limit needs both small: Ca · max(1, 1/M) ≤ 1e-5."""
     grid = []
     for m in (1e-3, 1e-1, 1e1, 1e3):
         for ca in (1e-8, 1e-6, 1e-4, 1e-2, 1e-1):
-            s = run(_dynamic_case(n, ca, m)).summary
+            s = run(_dynamic_case(n, ca, m, on=on)).summary
             grid.append({"M": m, "Ca": ca, "saturation": s["saturation_at_breakthrough"]})
     table = pd.DataFrame(grid)
     sat = table.set_index(["M", "Ca"])["saturation"]
-    net = nw.lattice(n=n)
+    net = nw.lattice(n=n) if on.is_square else nw.from_case(_dynamic_case(n, 1.0, 1.0, on=on))
     gamma = paper("S17").fluids.interfacial_tension_N_per_m
     s_ip = invasion_percolation(net, interfacial_tension=gamma).breakthrough_saturation
     capillary = table[table["Ca"] * np.maximum(1.0, 1.0 / table["M"]) <= 1e-5]
     cap = float(np.max(np.abs(capillary["saturation"] / s_ip - 1)))
     rows = [
         Row(
-            check="Lenormand: capillary fingering where Ca·max(1, 1/M) ≤ 1e-5",
+            check=f"Lenormand: capillary fingering where Ca·max(1, 1/M) ≤ 1e-5{on.label}",
             measured=f"saturation {capillary['saturation'].min():.3f}–"
             f"{capillary['saturation'].max():.3f} ({len(capillary)} points), IP {s_ip:.3f}",
             reference="invasion percolation's saturation",
@@ -224,7 +245,7 @@ def lenormand(n: int) -> tuple[list[Row], pd.DataFrame]:
             status=verdict(cap <= 0.05),
         ),
         Row(
-            check="Lenormand: stable displacement (M = 1e3) fills more as Ca grows",
+            check=f"Lenormand: stable displacement (M = 1e3) fills more as Ca grows{on.label}",
             measured=f"{sat[1e3, 1e-6]:.3f} → {sat[1e3, 1e-1]:.3f} (Ca 1e-6 → 1e-1)",
             reference="rising",
             source="Lenormand, Touboul & Zarcone 1988",
@@ -232,7 +253,7 @@ def lenormand(n: int) -> tuple[list[Row], pd.DataFrame]:
             status=verdict(sat[1e3, 1e-1] > sat[1e3, 1e-6]),
         ),
         Row(
-            check="Lenormand: viscous fingering (M = 1e-3) fills less as Ca grows",
+            check=f"Lenormand: viscous fingering (M = 1e-3) fills less as Ca grows{on.label}",
             measured=f"{sat[1e-3, 1e-8]:.3f} → {sat[1e-3, 1e-1]:.3f} (Ca 1e-8 → 1e-1)",
             reference="falling",
             source="Lenormand, Touboul & Zarcone 1988",
@@ -243,11 +264,11 @@ def lenormand(n: int) -> tuple[list[Row], pd.DataFrame]:
     return rows, table
 
 
-def viscous_fingering(n: int, seeds: int) -> Row:
+def viscous_fingering(n: int, seeds: int, on: OnPack = SQUARE) -> Row:
     """Mass dimension of the invading cluster at M = 1e-3, Ca = 0.1 (full domain)."""
     ds = []
     for seed in range(seeds):
-        res = run(_dynamic_case(n, 0.1, 1e-3, seed=seed, domain="full"))
+        res = run(_dynamic_case(n, 0.1, 1e-3, seed=seed, domain="full", on=on))
         net = res.network
         invaded = res.fields["pore_status"] == 2
         ds.append(
@@ -255,7 +276,7 @@ def viscous_fingering(n: int, seeds: int) -> Row:
         )
     d, sd = float(np.mean(ds)), float(np.std(ds))
     return Row(
-        check=f"viscous-fingering mass dimension (M = 1e-3, Ca = 0.1, n = {n})",
+        check=f"viscous-fingering mass dimension (M = 1e-3, Ca = 0.1, n = {n}){on.label}",
         measured=f"{d:.3f} ± {sd:.3f} over {seeds} seeds",
         reference="1.62 ± 0.04",
         source="Måløy, Feder & Jøssang 1985",
@@ -265,23 +286,23 @@ def viscous_fingering(n: int, seeds: int) -> Row:
 
 
 # --- mechanics and the paper's experiments ---
-def dem_cross_engine(n: int) -> Row:
+def dem_cross_engine(n: int, on: OnPack = SQUARE) -> Row:
     names = [b for b in ("yade", "liggghts") if get_backend(b).available()]
     if len(names) < 2:
         return not_run(
-            check="DEM cross-engine agreement (YADE vs LIGGGHTS)",
+            check=f"DEM cross-engine agreement (YADE vs LIGGGHTS){on.label}",
             reference="each other",
             source="YADE (Šmilauer et al.), LIGGGHTS (Kloss et al. 2012)",
             tolerance="max |u| within 1 %",
             note=f"installed here: {', '.join(names) or 'none'}",
         )
-    case = paper("S17").replace(**{"network.n": n})
+    case = on.case(paper("S17").replace(**{"network.n": n}))
     res = {b: run(case, backend=b, coupling_every=25, refine_coupling=False) for b in names}
     uy, ul = (res[b].summary["max_displacement_m"] for b in names)
     err = abs(ul / uy - 1)
     rmsd = displacement_rmsd(*(res[b].fields["grain_displacement_m"] for b in names))
     return Row(
-        check=f"DEM cross-engine agreement on S17 (n = {n}, coupled every 25 events)",
+        check=f"DEM cross-engine agreement on S17 (n = {n}, coupled every 25 events){on.label}",
         measured=f"max |u| YADE {uy * 1e3:.4f} mm, LIGGGHTS {ul * 1e3:.4f} mm ({err:.2%}); "
         f"RMSD {rmsd / uy:.2%} of YADE's max |u|",
         reference="each other",
@@ -323,9 +344,12 @@ def validate(
     sizes: Sizes | None = None,
     overwrite: bool = False,
     progress: Callable[[str], None] | None = None,
+    on: OnPack = SQUARE,
 ) -> pd.DataFrame:
     """Run every validation row and write validate.csv, report.md and figures into
-    ``out`` (new, empty, or an earlier validate output replaced with ``overwrite``)."""
+    ``out`` (new, empty, or an earlier validate output replaced with ``overwrite``).
+    The rows that build a network run on the pack ``on``; the closed forms, Hertz's
+    law and the experiments' bounds do not depend on it."""
     sizes = sizes or Sizes()
     out = Path(out)
     check_target(out, "validate", overwrite=overwrite)
@@ -341,26 +365,32 @@ def validate(
     rows.append(step("Poiseuille throat", cf.poiseuille_single_throat))
     rows.append(step("Poiseuille permeability", cf.poiseuille_permeability))
     rows.append(step("Hertz contacts", cf.hertz_two_contacts))
-    rows.append(step("mass balance", mass_balance))
-    rows.append(step("mass balance, moving volumes", pv.mass_balance_row))
-    rows.append(step("OpenPNM order", lambda: openpnm_order(sizes.openpnm_n)))
+    rows.append(step("mass balance", lambda: mass_balance(on)))
+    rows.append(step("mass balance, moving volumes", lambda: pv.mass_balance_row(on=on)))
+    rows.append(step("OpenPNM order", lambda: openpnm_order(sizes.openpnm_n, on)))
+    fractal_n, fractal_seeds = (
+        (sizes.fractal_n, sizes.fractal_seeds)
+        if on.is_square
+        else (sizes.pack_fractal_n, sizes.pack_fractal_seeds)
+    )
     for trapping in (True, False):
         row, extra[f"fractal_{trapping}"] = step(
             f"IP fractal dimension (trapping={trapping})",
-            lambda t=trapping: fractal_dimension(sizes.fractal_n, sizes.fractal_seeds, t),
+            lambda t=trapping: fractal_dimension(fractal_n, fractal_seeds, t, on),
         )
         rows.append(row)
-    len_rows, phase = step("Lenormand phase diagram", lambda: lenormand(sizes.lenormand_n))
+    len_rows, phase = step("Lenormand phase diagram", lambda: lenormand(sizes.lenormand_n, on))
     rows += len_rows
     rows.append(
         step(
             "viscous fingering",
-            lambda: viscous_fingering(sizes.fingering_n, sizes.fingering_seeds),
+            lambda: viscous_fingering(sizes.fingering_n, sizes.fingering_seeds, on),
         )
     )
-    rows.append(step("DEM cross-engine", lambda: dem_cross_engine(sizes.dem_n)))
+    rows.append(step("DEM cross-engine", lambda: dem_cross_engine(sizes.dem_n, on)))
     rows.append(step("E1–E8", experiments_classification))
-    max_u = functools.cache(s17_max_u)  # n = seed_n, seed 0 is in both rows
+    # n = seed_n, seed 0 is in both rows
+    max_u = functools.cache(functools.partial(s17_max_u, on=on))
     for backend in sizes.mechanics_backends:
         ns = {"spring": sizes.convergence_n, "contact": sizes.contact_convergence_n}.get(
             backend, sizes.dem_convergence_n
@@ -368,18 +398,18 @@ def validate(
         rows.append(
             step(
                 f"convergence ({backend})",
-                lambda b=backend, ns=ns: lattice_convergence(b, ns, max_u),
+                lambda b=backend, ns=ns: lattice_convergence(b, ns, max_u, on),
             )
         )
         rows.append(
             step(
                 f"seed spread ({backend})",
-                lambda b=backend: seed_spread(b, sizes.seed_n, sizes.seeds, max_u),
+                lambda b=backend: seed_spread(b, sizes.seed_n, sizes.seeds, max_u, on),
             )
         )
     volumes = step(
         "pore volumes that follow the grains",
-        lambda: pv.effect(sizes.pore_volume_n, sizes.pore_volume_backends),
+        lambda: pv.effect(sizes.pore_volume_n, sizes.pore_volume_backends, on=on),
     )
     table = pd.DataFrame([asdict(r) for r in rows])
     wall = time.perf_counter() - t0
@@ -393,11 +423,11 @@ def validate(
             figs.fractal_dimension_plot(extra["fractal_True"], extra["fractal_False"]),
             tmp / "figures" / "fractal_dimension.png",
         )
-        (tmp / "report.md").write_text(_report(table, wall) + "\n" + pv.section(volumes))
+        (tmp / "report.md").write_text(_report(table, wall, on) + "\n" + pv.section(volumes, on=on))
     return table
 
 
-def _report(table: pd.DataFrame, wall: float) -> str:
+def _report(table: pd.DataFrame, wall: float, on: OnPack = SQUARE) -> str:
     counts = table["status"].value_counts()
     lines = [
         "# hmpnm against outside references",
@@ -406,6 +436,11 @@ def _report(table: pd.DataFrame, wall: float) -> str:
         f"{counts.get('not run', 0)} not run ({wall:.0f} s). Every row is measured here; "
         "a failing row is a finding, not tuned away.",
         "",
+        *(
+            []
+            if on.is_square and not on.changes
+            else [f"Rows that build a network run on: {on.describe()}.", ""]
+        ),
         "| check | measured | reference | source | tolerance | result |",
         "|---|---|---|---|---|---|",
     ]

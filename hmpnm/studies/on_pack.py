@@ -1,0 +1,65 @@
+"""The pack a study's rows run on (``hmpnm validate --set network.pack=random``): the
+``[network]`` pack keys, applied to every case a row builds."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from ..case import Case, apply_keys, on_seed, paper
+from ..errors import CaseError
+
+#: The ``[network]`` keys that choose the pack (the rest of a row's case is the row's).
+PACK_FIELDS = ("pack", "radius_min_fraction", "radius_max_fraction", "pack_seed")
+
+
+@dataclass(frozen=True)
+class OnPack:
+    """The pack keys ("network.pack", …) and values; none: the square lattice."""
+
+    changes: tuple[tuple[str, Any], ...] = ()
+
+    @classmethod
+    def from_sets(cls, sets: Mapping[str, Any], where: str = "--set") -> OnPack:
+        """From ``--set`` pairs; a key other than the pack's, or a value out of its
+        range, is a :class:`~hmpnm.errors.CaseError` naming it."""
+        allowed = ", ".join(f"network.{f}" for f in PACK_FIELDS)
+        for key in sets:
+            section, _, name = key.partition(".")
+            if section != "network" or name not in PACK_FIELDS:
+                raise CaseError(f"{where}: {key!r} cannot be changed here; allowed: {allowed}")
+        on = cls(tuple(sorted(sets.items())))
+        on.case(paper("S17"))  # the values' types and ranges, checked before any work
+        return on
+
+    @property
+    def kind(self) -> str:
+        """The pack generator: "square", "hexagonal" or "random"."""
+        return str(dict(self.changes).get("network.pack", "square"))
+
+    @property
+    def is_square(self) -> bool:
+        return self.kind == "square"
+
+    @property
+    def label(self) -> str:
+        """Appended to a row's name off the square lattice ("" on it)."""
+        return "" if self.is_square else f" on {self.kind} packs"
+
+    def case(self, case: Case, seed: int | None = None) -> Case:
+        """``case`` on this pack; with ``seed``, on network seed ``seed`` (and on a
+        random pack the pack's seed too, :func:`~hmpnm.case.on_seed`)."""
+        if self.changes:
+            case = apply_keys(case, dict(self.changes), "--set")
+        return case if seed is None else on_seed(case, seed)
+
+    def describe(self) -> str:
+        """One line for a report: the pack and its keys."""
+        if not self.changes:
+            return "the square lattice"
+        return ", ".join(f"{k} = {v!r}" for k, v in self.changes)
+
+
+#: The square lattice, every study's default pack.
+SQUARE = OnPack()
