@@ -111,3 +111,25 @@ def test_paper_map_regimes_of_known_cases(ours):
     assert ours.loc["S8", "regime"] == "drag-driven"
     assert ours.loc["S16", "regime"] == "drag-driven"
     assert ours.loc["S47", "regime"] == "none"
+
+
+def test_dimensionless_numbers_use_the_packs_mean_grain_radius():
+    # Pc = 4γ/a and Pv = 6μV/a with V = Q/(πa²): on a random pack of radii uniform in
+    # [0.5a, 1.0a] the mean radius is 0.75a; on equal grains (and the default
+    # symmetric range [0.8a, 1.2a]) it is a, and the numbers are the lattice's exactly.
+    base = paper("S17")
+    square = dl.numbers(base)
+    for pack in ("hexagonal", "random"):
+        assert dl.numbers(base.replace(**{"network.pack": pack})) == square
+    small = base.replace(
+        **{"network.pack": "random", "network.radius_min_fraction": 0.5,
+           "network.radius_max_fraction": 1.0}
+    )  # fmt: skip
+    got = dl.numbers(small)
+    a = 0.75 * base.grains.radius_m
+    gamma = base.fluids.interfacial_tension_N_per_m
+    mu = base.fluids.invading_viscosity_Pa_s
+    v = base.injection.rate_m3_per_s / (math.pi * a**2)
+    assert got["Pc_Pa"] == pytest.approx(4 * gamma / a, rel=1e-14)
+    assert got["Pv_Pa"] == pytest.approx(6 * mu * v / a, rel=1e-14)
+    assert got["V_m_per_s"] == pytest.approx(v, rel=1e-14)

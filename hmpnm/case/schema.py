@@ -174,6 +174,14 @@ class NetworkSpec:
     pack_seed: int = field(default=0, metadata={**_rng(0, 2**63 - 1), "int": True})
     """Seed of a random pack's radii and placement."""
 
+    @property
+    def mean_radius_fraction(self) -> float:
+        """The pack's mean grain radius as a fraction of grains.radius_m: the mean of
+        the random pack's uniform radii, 1 on the equal grains of the other packs."""
+        if self.pack != "random":
+            return 1.0
+        return 0.5 * (self.radius_min_fraction + self.radius_max_fraction)
+
     def __post_init__(self) -> None:
         _validate(self)
         if self.domain == "full" and self.n % 2 == 0:

@@ -150,9 +150,10 @@ def numbers(
     permeability: float | None = None,
     stiffness_convention: Stiffness = "grain",
 ) -> dict[str, float | str]:
-    """Every number of MODEL.md §8 for one case (τ1 only when k is given, m²)."""
+    """Every number of MODEL.md §8 for one case (τ1 only when k is given, m²), with
+    a the mean grain radius of the case's pack (grains.radius_m on equal grains)."""
     f, g, inj = case.fluids, case.grains, case.injection
-    a = g.radius_m
+    a = g.radius_m * case.network.mean_radius_fraction
     mu = f.invading_viscosity_Pa_s
     gamma = f.interfacial_tension_N_per_m
     v = seepage_velocity(inj.rate_m3_per_s, a)
