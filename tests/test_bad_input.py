@@ -123,6 +123,15 @@ TOML_CASES = [
         lambda t: t.replace("effective_modulus_kPa = 500.0", "effective_modulus_kPa = true"),
         "effective_modulus_kPa",
     ),
+    # the value shown whole (it was "n = {'a': 1}: 1}: must be an integer")
+    (lambda t: t.replace("n = 50", "n = {a=1}"), "[network] n = {'a': 1}: must be an integer"),
+    # NaN against the range in the unit it was given in (it said "(0, 10] N_per_m")
+    (
+        lambda t: t.replace(
+            "interfacial_tension_mN_per_m = 45.0", "interfacial_tension_mN_per_m = nan"
+        ),
+        "interfacial_tension_mN_per_m = nan: must be a number in (0, 10000] mN_per_m",
+    ),
 ]
 
 
@@ -133,6 +142,26 @@ def test_toml_loader_rejects_bad_file_naming_key(tmp_path, edit, needle):
     with pytest.raises(CaseError) as info:
         load_case(_write(tmp_path, text))
     assert needle in str(info.value)
+
+
+@pytest.mark.parametrize(
+    ("key", "value", "needle"),
+    [
+        (
+            "fluids.interfacial_tension_mN_per_m",
+            math.nan,
+            "must be a number in (0, 10000] mN_per_m",
+        ),
+        ("fluids.interfacial_tension_mN_per_m", -1.0, "allowed range is (0, 10000] mN_per_m"),
+        ("grains.radius_mm", 5000.0, "allowed range is [0.001, 1000] mm"),
+    ],
+)
+def test_set_in_another_unit_is_refused_against_the_range_in_that_unit(key, value, needle):
+    from hmpnm.case import apply_keys
+
+    with pytest.raises(CaseError) as info:
+        apply_keys(paper("S17"), {key: value}, "--set")
+    assert str(info.value) == f"--set: {key} = {value!r}: {needle}"
 
 
 def test_toml_missing_section(tmp_path):

@@ -119,6 +119,19 @@ def test_out_path_problems_are_one_line_exit_2(tmp_path, cli, argv, needle):
     assert _tree(tmp_path) == before
 
 
+@pytest.mark.parametrize("out", [".", "", "..", "sub/.."])
+def test_out_that_names_no_folder_of_its_own_is_refused_before_the_run(tmp_path, cli, out):
+    # In an empty folder `--out .` passed the checks, ran, then failed at the rename
+    # with a traceback ("PosixPath('.') has an empty name") and the work was lost.
+    case = _case_file(tmp_path)
+    cwd = tmp_path / "empty"
+    (cwd / "sub").mkdir(parents=True)
+    res = cli("run", str(case), "--out", out, cwd=cwd)
+    assert res.returncode == 2, res.stderr
+    assert "name the output folder itself" in _one_line(res)
+    assert [p.name for p in cwd.iterdir()] == ["sub"] and not any((cwd / "sub").iterdir())
+
+
 def test_out_read_only_folder_is_one_line_exit_2(tmp_path, cli):
     if os.geteuid() == 0:
         # root writes through mode bits; a read-only bind mount would be needed.
@@ -384,6 +397,13 @@ def test_compare_runs_every_backend_at_exactly_the_requested_interval():
         (["reproduce", "--n", "4", "--backend", "abaqus", "--out", "rp"], "abaqus"),
         (["sweep", "CASE", "--backend", "abaqus", "--out", "sw"], "abaqus"),
         (["sweep", "CASE", "--scheduler", "foo", "--out", "sw"], "--scheduler"),
+        (["sweep", "CASE", "--scheduler", "tcp://localhost:99999", "--out", "sw"], "port 99999"),
+        # refused before the list is built (it was a MemoryError after 7.8 GB)
+        (["sweep", "CASE", "--seeds", "0-99999999999", "--out", "sw"], "1 to 100 distinct"),
+        (["run", "CASE", "--set", "network.n=8\n[x]\ny=1"], "the value is one line"),
+        (["run", "CASE", "--set", "network.n=8", "--set", "network.n=9"], "given twice"),
+        (["compare", "CASE", "--backends", "spring,spring"], "spring named twice"),
+        (["run", "CASE", "--out", "x" * 300], "300 bytes long; at most 241"),
     ],
 )
 def test_cli_option_out_of_range_is_one_line_exit_2(tmp_path, cli, argv, needle):

@@ -1,7 +1,7 @@
 """Regime bounds by pack and backend: the paper's open question (§4).
 
     python workflows/regime_bounds.py [--out regime_bounds] [--n 50] [--seeds 0-4]
-        [--configs square/spring,square/contact,hexagonal/contact,random/contact]
+        [--configs square/spring,square/contact,hexagonal/contact,random/contact] [--reuse]
 
 Per pack/backend: ``hmpnm reproduce`` of the paper's S1–S50 (its report in
 OUT/PACK-BACKEND/report.md; a random pack on every seed of ``--seeds``, radii,
@@ -87,12 +87,21 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--configs", default="square/spring,square/contact,hexagonal/contact,random/contact"
     )
+    ap.add_argument(
+        "--reuse",
+        action="store_true",
+        help="read back a configuration whose sweeps an earlier run of this script finished",
+    )
     a = ap.parse_args(argv)
     tables = {}
     for config in a.configs.split(","):
         pack, backend = config.split("/")
         t0 = time.perf_counter()
         folder = a.out / config.replace("/", "-")
+        if a.reuse and (folder / "beyond" / "results.csv").exists():
+            tables[config] = pd.concat([_runs(folder / "sweep"), _runs(folder / "beyond")])
+            print(f"{config}: {len(tables[config])} runs read back from {folder}", flush=True)
+            continue
         seeds = a.seeds if pack == "random" else None
         info = reproduce(
             folder, workers=a.workers, n=a.n, seeds=seeds, beside=None,

@@ -78,7 +78,8 @@ def _section_from_dict(cls: type, raw: dict[str, Any], where: str) -> Any:
         for name, key in given_as.items():
             if msg.startswith(owner_prefix + name + " "):
                 shown = raw[key]
-                rest = msg.split(": ", 1)[1] if ": " in msg else msg
+                # (the last ": ": the value shown before it may hold one, {'a': 1})
+                rest = msg.rsplit(": ", 1)[1] if ": " in msg else msg
                 if "range" in fields[name].metadata and key != name:
                     rest = _range_in_unit(fields[name], key, rest)
                 raise CaseError(f"{where} {key} = {shown!r}: {rest}") from None
@@ -96,7 +97,11 @@ def _range_in_unit(f: dataclasses.Field, key: str, rest: str) -> str:
         return f"{round(v / factor, 10):g}"
 
     rng = f"{'(' if lo_open else '['}{show(lo)}, {show(hi)}{')' if hi_open else ']'}"
-    return f"allowed range is {rng} {unit}" if "allowed range" in rest else rest
+    if "allowed range" in rest:
+        return f"allowed range is {rng} {unit}"
+    if rest.startswith("must be a number in"):  # NaN
+        return f"must be a number in {rng} {unit}"
+    return rest
 
 
 def _match_field(key: str, fields: dict[str, Any]) -> tuple[str | None, float]:
@@ -219,6 +224,7 @@ def _toml_value(value: Any) -> str:
 def apply_keys(case: Case, changes: dict[str, Any], where: str = "changes") -> Case:
     """``case`` with "section.key" changes, keys in any unit a case file accepts."""
     replaced: dict[str, Any] = {}
+    given: dict[str, tuple[str, Any, dataclasses.Field]] = {}  # SI key → as given
     for key, value in changes.items():
         if "." not in key:
             raise CaseError(f"{where}: key {key!r} must be 'section.key'")
@@ -232,6 +238,16 @@ def apply_keys(case: Case, changes: dict[str, Any], where: str = "changes") -> C
         if factor != 1.0:
             if isinstance(value, bool) or not isinstance(value, int | float):
                 raise CaseError(f"{where}: {key} = {value!r}: must be a number")
+            given[f"{SECTIONS[section].__name__}.{target}"] = (key, value, fields[target])
             value = value * factor
         replaced[f"{section}.{target}"] = value
-    return case.replace(**replaced)
+    try:
+        return case.replace(**replaced)
+    except CaseError as exc:
+        # A value given in another unit is refused against the range in that unit.
+        msg = str(exc)
+        for si, (key, value, f) in given.items():
+            if msg.startswith(si + " ") and "range" in f.metadata:
+                rest = _range_in_unit(f, key.split(".", 1)[1], msg.rsplit(": ", 1)[1])
+                raise CaseError(f"{where}: {key} = {value!r}: {rest}") from None
+        raise

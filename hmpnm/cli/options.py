@@ -85,6 +85,10 @@ def seed_list(text: str) -> list[int]:
     try:
         if "-" in text.strip("-"):
             lo, hi = (int(x) for x in text.split("-", 1))
+            if hi - lo >= 100:  # before the list is built (0-99999999999 is 1e11 seeds)
+                raise argparse.ArgumentTypeError(
+                    f"{text}: 1 to 100 distinct seeds, each ≥ 0 (e.g. 0-4)"
+                )
             seeds = list(range(lo, hi + 1))
         else:
             seeds = [int(x) for x in text.split(",")]
@@ -149,9 +153,14 @@ def parse_sets(items: Sequence[str] | None) -> dict:
         if "=" not in item:
             raise CaseError(f"--set {item!r}: expected section.key=VALUE")
         key, raw = item.split("=", 1)
+        if "\n" in raw or "\r" in raw:
+            raise CaseError(f"--set {item!r}: the value is one line")
         try:
             value = tomllib.loads(f"v = {raw}")["v"]
         except tomllib.TOMLDecodeError:
             value = raw
-        out[key.strip()] = value
+        key = key.strip()
+        if key in out:
+            raise CaseError(f"--set {key}: given twice ({out[key]!r} and {value!r}); give it once")
+        out[key] = value
     return out

@@ -91,6 +91,28 @@ def probe(folder: Path, what: str) -> None:
         raise CaseError(f"{what}: cannot write in {folder} ({_describe(exc)})") from None
 
 
+#: What the temporary siblings add to a target's name: ".", ".tmp-" and mkdtemp's 8.
+_SIBLING_EXTRA = 1 + 5 + 8
+
+
+def check_name(path: Path, what: str) -> None:
+    """A target needs a name of its own (not '.', '..' or empty: its temporary sibling
+    and the final rename are named after it) short enough for that sibling."""
+    if path.name in ("", ".", ".."):
+        raise CaseError(f"{what}: name the output folder itself (not '.', '..' or empty)")
+    parent = path.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    try:
+        name_max = os.pathconf(parent, "PC_NAME_MAX")
+    except (OSError, ValueError):
+        name_max = 255
+    limit = name_max - _SIBLING_EXTRA
+    size = len(os.fsencode(path.name))
+    if size > limit:
+        raise CaseError(f"{what}: the name is {size} bytes long; at most {limit} here")
+
+
 def _check_parent(path: Path, what: str) -> None:
     """The nearest existing folder above ``path`` must take new files."""
     parent = path.parent
@@ -108,6 +130,7 @@ def check_file_target(path: str | Path, *, overwrite: bool = False) -> Path:
     what = f"--out {path}"
     if path.is_dir():
         raise CaseError(f"{what}: is a folder; name a file")
+    check_name(path, what)
     if path.exists() and not overwrite:
         raise CaseError(f"{what}: exists; add --overwrite to replace it")
     _check_parent(path, what)
@@ -122,6 +145,7 @@ def check_target(
     ``overwrite``).  Raises CaseError (one line) and touches nothing."""
     path = Path(path)
     what = f"--out {path}"
+    check_name(path, what)
     if path.is_symlink() and not path.exists():
         raise CaseError(f"{what}: is a dangling link")
     _check_parent(path, what)

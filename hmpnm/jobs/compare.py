@@ -40,6 +40,9 @@ def compare(
     case = resolve(case)
     if not backends:
         raise CaseError("compare: name at least one backend")
+    twice = sorted({b for b in backends if list(backends).count(b) > 1})
+    if twice:
+        raise CaseError(f"compare: {', '.join(twice)} named twice; name each backend once")
     unknown = [b for b in backends if b not in backend_names()]
     if unknown:
         raise CaseError(

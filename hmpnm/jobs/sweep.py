@@ -285,6 +285,9 @@ def check_scheduler_address(address: str) -> str:
 
     if not re.fullmatch(r"[a-z][a-z0-9+.-]*://[^\s/]+:\d{1,5}", address):
         raise CaseError(f"--scheduler {address!r}: expected an address like tcp://host:8786")
+    port = int(address.rsplit(":", 1)[1])
+    if not 1 <= port <= 65535:
+        raise CaseError(f"--scheduler {address!r}: port {port}: allowed range is [1, 65535]")
     return address
 
 
