@@ -132,6 +132,40 @@ def test_out_that_names_no_folder_of_its_own_is_refused_before_the_run(tmp_path,
     assert [p.name for p in cwd.iterdir()] == ["sub"] and not any((cwd / "sub").iterdir())
 
 
+@pytest.mark.parametrize(
+    ("make", "needle"),
+    [
+        (lambda d: Path("/dev/zero"), "not a regular file"),  # an unbounded read once
+        (lambda d: (os.mkfifo(d / "f.toml"), d / "f.toml")[1], "not a regular file"),  # hung
+        (lambda d: _write(d / "big.toml", "x = '" + "a" * 2**20 + "'\n"), "over 1 MiB"),
+        (
+            lambda d: _write(d / "g.toml", 'base = "S17"\nset = 3\n[grid]\n"network.seed" = [0]\n'),
+            "[set] must be a table",  # a traceback once
+        ),
+        (
+            lambda d: _write(
+                d / "g.toml",
+                f'base = "S17"\n[grid]\n"network.seed" = {list(range(1000))}\n'
+                f'"network.disorder" = {[k / 1000 for k in range(1000)]}\n',
+            ),
+            "makes 1000000 cases; at most 10000",  # still building cases after 90 s once
+        ),
+    ],
+)
+def test_case_and_grid_files_are_read_bounded_and_refused_in_one_line(tmp_path, cli, make, needle):
+    spec = make(tmp_path)
+    before = sorted(p.name for p in tmp_path.iterdir())  # (reading a FIFO would hang)
+    res = cli("sweep", str(spec), "--out", str(tmp_path / "sw"), timeout=60)
+    assert res.returncode == 2, res.stderr
+    assert needle in _one_line(res)
+    assert sorted(p.name for p in tmp_path.iterdir()) == before
+
+
+def _write(path: Path, text: str) -> Path:
+    path.write_text(text)
+    return path
+
+
 def test_out_read_only_folder_is_one_line_exit_2(tmp_path, cli):
     if os.geteuid() == 0:
         # root writes through mode bits; a read-only bind mount would be needed.

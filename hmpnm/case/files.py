@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import stat
 import tomllib
 from pathlib import Path
 from typing import Any
@@ -130,16 +131,25 @@ def _accepted_keys(fields: dict[str, Any]) -> list[str]:
     return keys
 
 
+#: A case or grid file is a few hundred bytes; this bounds the read.
+MAX_FILE_BYTES = 2**20
+
+
 def read_toml(path: str | Path, what: str = "case file") -> dict[str, Any]:
     """The parsed TOML file at ``path``; a missing, unreadable or malformed file is a
     one-line CaseError naming it (``what`` says what it should have been)."""
     path = Path(path)
     try:
-        text = path.read_bytes()
+        if not stat.S_ISREG(path.stat().st_mode):  # a FIFO would hang, /dev/zero never end
+            raise CaseError(f"{path}: not a regular file; a {what} is a TOML file")
+        with path.open("rb") as fh:
+            text = fh.read(MAX_FILE_BYTES + 1)
     except FileNotFoundError:
         raise CaseError(f"{path}: no such {what}") from None
     except OSError as exc:
         raise CaseError(f"{path}: cannot read {what} ({exc.strerror})") from None
+    if len(text) > MAX_FILE_BYTES:
+        raise CaseError(f"{path}: over {MAX_FILE_BYTES // 2**20} MiB; a {what} is short TOML")
     try:
         return tomllib.loads(text.decode("utf-8"))
     except UnicodeDecodeError:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from itertools import product
 from pathlib import Path
@@ -11,6 +12,9 @@ from ..errors import CaseError
 from .files import apply_keys, case_from_file_data, load_case, read_toml
 from .paper import paper, paper_ids, resolve
 from .schema import Case
+
+#: The most cases a grid spec may make (checked before any is built).
+MAX_GRID_CASES = 10_000
 
 
 def grid_cases(spec: str | Path | dict) -> list[tuple[Case, dict[str, Any]]]:
@@ -51,8 +55,15 @@ def _grid_from_data(
     for key, values in grid.items():
         if not isinstance(values, list) or not values:
             raise CaseError(f"{where}: [grid] {key} must be a non-empty list")
+    size = math.prod(len(v) for v in grid.values())
+    if size > MAX_GRID_CASES:
+        raise CaseError(
+            f"{where}: [grid] makes {size} cases; at most {MAX_GRID_CASES} (split the grid)"
+        )
     prefix = str(data.get("id", base.case_id))
     fixed = data.get("set", {})
+    if not isinstance(fixed, dict):
+        raise CaseError(f'{where}: [set] must be a table of "section.key" = value')
     base = apply_keys(base, fixed, f"{where}: [set]")
     keys = list(grid)
     out = []
