@@ -70,7 +70,10 @@ def test_report_numbers_come_from_the_run(report):
     # the regime map CSV is the sweep's numbers
     rm = pd.read_csv(out / "figures" / "regime_map.csv", index_col=0)
     assert np.allclose(rm["max_displacement_m"], table.loc[rm.index, "max_displacement_m"])
-    assert f"{int(table['deformed'].sum())} deformed" in md
+    # the deformed count is of the valid cases: a flagged case is no answer
+    ok = table["valid"].astype(bool)
+    n_def = int((table["deformed"].astype(bool) & ok).sum())
+    assert f"{n_def} of the {int(ok.sum())} valid cases deformed" in md
 
 
 def _words(r) -> str:
@@ -271,3 +274,27 @@ def test_beside_verdicts_read_flags_from_csv_text_and_nan():
     row = {"status": "ok", "deformed": "True", "unstable": "True", "valid": "False"}
     assert verdict(row) == "deformed, unstable, outside validity"
     assert verdict({"status": "failed"}) == "failed"
+
+
+def test_regime_map_draws_a_case_outside_validity_as_no_answer():
+    # S8 outside validity (it deformed, but a grain moved a diameter): a grey cross,
+    # in neither the deformed nor the undeformed markers (once drawn as deformed).
+    import numpy as np
+    import pandas as pd
+
+    from hmpnm.io import figures as figs
+
+    sims = pd.DataFrame(
+        {"Pc_over_Pfrac": [1e-3, 2e-3, 3e-3], "Pv_over_Pfrac": [1e-4, 2e-2, 1e-5]},
+        index=["S17", "S8", "S3"],
+    )
+    outcomes = {
+        "S17": {"deformed": True, "valid": True},
+        "S8": {"deformed": True, "valid": False},
+        "S3": {"deformed": False, "valid": True},
+    }
+    ax = figs.regime_map(sims, None, outcomes=outcomes).axes[0]
+    drawn = {c.get_label(): c.get_offsets() for c in ax.collections if c.get_label()[0] != "_"}
+    assert np.allclose(drawn["simulation: deformed"], [[1e-3, 1e-4]])
+    assert np.allclose(drawn["simulation: not deformed"], [[3e-3, 1e-5]])
+    assert np.allclose(drawn["simulation outside the model's validity"], [[2e-3, 2e-2]])

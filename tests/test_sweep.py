@@ -437,3 +437,45 @@ def test_cli_run_seeds_is_a_sweep_of_one_case(cli, tmp_path):
     assert res.returncode == 0, res.stderr
     assert (out / "results.csv").is_file() and (out / "seeds.csv").is_file()
     assert "S15 over 2 seeds: deformed 0 of 2" in res.stdout
+
+
+def test_a_seed_outside_validity_is_no_answer_and_is_counted_apart(capsys, tmp_path):
+    # Five seeds, three flagged (they moved a grain a diameter): the counts, the mean
+    # and the sd are those of the two valid seeds, the flagged ones said apart (the
+    # line once read "deformed 5 of 5 … 1.895 ± 0.54 mm, some seeds outside validity").
+    from types import SimpleNamespace
+
+    import pandas as pd
+
+    from hmpnm.cli.commands import _report_seeds
+    from hmpnm.studies.reproduce import aggregate_seeds
+
+    u = [1.30e-3, 1.42e-3, 2.2e-3, 2.4e-3, 2.16e-3]
+    valid = [True, True, False, False, False]
+    table = pd.DataFrame(
+        {
+            "status": "ok", "error": "", "max_displacement_m": u,
+            "deformed": [False, True, True, True, True], "fractured": False,
+            "valid": valid, "validity_reasons": ["", "", "moved", "moved", "moved"],
+            "overlap_beyond_radius": False,
+        },
+        index=[f"S16-s{k}" for k in range(5)],
+    )  # fmt: skip
+    agg = aggregate_seeds(table, ["S16"], range(5)).loc["S16"]
+    assert agg["valid_seeds"] == 2 and not agg["valid"]
+    assert agg["deformed_seeds"] == 1 and not agg["deformed"]  # 1 of 2, not 4 of 5
+    assert agg["max_displacement_m"] == pytest.approx(1.36e-3, rel=1e-12)
+    assert agg["max_displacement_sd_m"] == pytest.approx(0.12e-3 / 2**0.5, rel=1e-12)
+    pairs = [(SimpleNamespace(case_id="S16"), {})]
+    _report_seeds(table, pairs, list(range(5)), tmp_path)
+    line = capsys.readouterr().out.splitlines()[0]
+    assert line == (
+        "  S16 over 5 seeds: deformed 1 of 2 valid seeds, fractured 0 of 2 valid seeds, "
+        "max |u| 1.36 ± 0.085 mm (mean ± sd of those; 3 of 5 seeds outside validity, "
+        "no answer)"
+    )
+    table["valid"] = False
+    _report_seeds(table, pairs, list(range(5)), tmp_path)
+    assert capsys.readouterr().out.splitlines()[0] == (
+        "  S16 over 5 seeds: every seed outside the model's validity (seeds.csv)"
+    )

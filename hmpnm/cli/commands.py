@@ -226,11 +226,17 @@ def _report_seeds(table, pairs: list, seeds: list[int], out: Path) -> None:
         if r.get("status") != "ok":
             print(f"  {cid}: a seed failed ({r.get('error', '')})")
             continue
+        v = int(r["valid_seeds"])
+        if v == 0:
+            print(f"  {cid} over {n} seeds: every seed outside the model's validity (seeds.csv)")
+            continue
+        of = f"{n}" if v == n else f"{v} valid seeds"
         print(
-            f"  {cid} over {n} seeds: deformed {int(r['deformed_seeds'])} of {n}, fractured "
-            f"{int(r['fractured_seeds'])} of {n}, max |u| {1e3 * r['max_displacement_m']:.4g} "
-            f"± {1e3 * r['max_displacement_sd_m']:.2g} mm (mean ± sd)"
-            f"{'' if r['valid'] else ', some seeds outside validity'}"
+            f"  {cid} over {n} seeds: deformed {int(r['deformed_seeds'])} of {of}, fractured "
+            f"{int(r['fractured_seeds'])} of {of}, max |u| {1e3 * r['max_displacement_m']:.4g} "
+            f"± {1e3 * r['max_displacement_sd_m']:.2g} mm (mean ± sd"
+            + ("" if v == n else f" of those; {n - v} of {n} seeds outside validity, no answer")
+            + ")"
         )
     print(f"seeds: {(Path(out) / 'seeds.csv').resolve()}")
 

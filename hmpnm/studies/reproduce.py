@@ -158,9 +158,10 @@ def reproduce(
 
 def aggregate_seeds(table: pd.DataFrame, ids: Sequence[str], seeds: Sequence[int]) -> pd.DataFrame:
     """One row per paper case from its runs ``ID-sK``: numbers as the mean over the
-    seeds (``max_displacement_sd_m`` the sample sd), ``deformed_seeds`` /
-    ``fractured_seeds`` the counts and ``deformed`` / ``fractured`` the majority;
-    valid only if every seed is; a case with a failed seed is failed."""
+    seeds within the model's validity (``max_displacement_sd_m`` the sample sd),
+    ``deformed_seeds`` / ``fractured_seeds`` their counts and ``deformed`` /
+    ``fractured`` their majority, ``valid_seeds`` how many they are (with none, all
+    seeds); valid only if every seed is; a case with a failed seed is failed."""
     rows = {}
     for cid in ids:
         runs = table.loc[[f"{cid}-s{k}" for k in seeds if f"{cid}-s{k}" in table.index]]
@@ -171,18 +172,20 @@ def aggregate_seeds(table: pd.DataFrame, ids: Sequence[str], seeds: Sequence[int
             row["error"] = "; ".join(f"{i}: {e}" for i, e in errs.items()) or "a seed is missing"
             rows[cid] = row
             continue
+        valid = runs["valid"].astype(bool)
+        answers = runs[valid] if valid.any() else runs  # a flagged seed is no answer
         for col in runs.columns:
             if col in ("deformed", "fractured", "valid", "overlap_beyond_radius", "rearranged"):
                 continue
-            values = pd.to_numeric(runs[col], errors="coerce")
+            values = pd.to_numeric(answers[col], errors="coerce")
             if values.notna().all() and runs[col].dtype != bool:
                 row[col] = float(values.mean())
         for flag in ("deformed", "fractured"):
-            k = int(runs[flag].astype(bool).sum())
+            k = int(answers[flag].astype(bool).sum())
             row[f"{flag}_seeds"] = k
-            row[flag] = 2 * k > len(runs)
-        row["max_displacement_sd_m"] = float(runs["max_displacement_m"].std(ddof=1))
-        valid = runs["valid"].astype(bool)
+            row[flag] = 2 * k > len(answers)
+        row["max_displacement_sd_m"] = float(answers["max_displacement_m"].std(ddof=1))
+        row["valid_seeds"] = int(valid.sum())
         row["valid"] = bool(valid.all())
         row["validity_reasons"] = "; ".join(
             f"{i}: {r}" for i, r in runs.loc[~valid, "validity_reasons"].items()
@@ -266,9 +269,9 @@ def write_report(
 
     # 2. Regime map, Fig. 6 style: (a) deformed or not, (b) max |u|.
     exp = experiments()
-    rm = t[["Pc_over_Pfrac", "Pv_over_Pfrac", "regime", "deformed", "max_displacement_m"]]
+    rm = t[["Pc_over_Pfrac", "Pv_over_Pfrac", "regime", "deformed", "max_displacement_m", "valid"]]
     rm.to_csv(fdir / "regime_map.csv")
-    outcomes = {c: {"deformed": bool(r.deformed)} for c, r in rm.iterrows()}
+    outcomes = {c: {"deformed": bool(r.deformed), "valid": bool(r.valid)} for c, r in rm.iterrows()}
     fig = figs.regime_map(
         rm,
         exp,
@@ -349,7 +352,7 @@ def write_report(
     written["agreement"] = out / "agreement.csv"
 
     # The report.
-    n_def = int(t["deformed"].sum())
+    n_def = int(tv["deformed"].sum())  # a flagged case is no answer: counted apart
     md = [
         "# Reproduction of the paper's parametric study with hmpnm",
         "",
@@ -366,7 +369,8 @@ def write_report(
         f"{sweep_s:.1f} s. {len(t)} cases ran"
         + (f"; failed: {failed}" if failed else "")
         + (f"; {len(outside)} outside the model's validity (listed below)" if len(outside) else "")
-        + f". {n_def} deformed (max |u| ≥ {mm_range(t['deformation_threshold_m'])} mm). "
+        + f". {n_def} of the {len(tv)} valid cases deformed "
+        f"(max |u| ≥ {mm_range(t['deformation_threshold_m'])} mm). "
         "How to read this: docs/report.md.",
         "",
         "## 1. Dimensionless numbers (Tables 1–2)",

@@ -35,8 +35,9 @@ def regime_map(
 
     ``simulations`` needs columns Pc_over_Pfrac and Pv_over_Pfrac indexed by
     case id; ``experiments`` the same plus ``deformation_observed`` (yes/no).
-    ``outcomes`` (case id → {"deformed": bool, "max_u_m": float}) colours the
-    simulated cases by their outcome; without it they are drawn hollow.
+    ``outcomes`` (case id → {"deformed": bool, "valid": bool}) colours the simulated
+    cases by their outcome, a case outside the model's validity (``valid`` False) a
+    grey cross, no answer; without it they are drawn hollow.
     """
     plt = pyplot()
     import numpy as np
@@ -79,11 +80,17 @@ def regime_map(
         deformed = np.array(
             [bool(outcomes.get(c, {}).get("deformed", False)) for c in simulations.index]
         )
+        ok = np.array([bool(outcomes.get(c, {}).get("valid", True)) for c in simulations.index])
         _scatter_yes_no(
-            ax, x, y, deformed, "simulation", s=28, marker="o", zorder=3,
+            ax, x[ok], y[ok], deformed[ok], "simulation", s=28, marker="o", zorder=3,
             yes={"c": "tab:red", "edgecolors": "k", "linewidths": 0.5},
             no={"c": "white", "edgecolors": "k", "linewidths": 0.7},
         )  # fmt: skip
+        if not ok.all():
+            ax.scatter(
+                x[~ok], y[~ok], s=30, marker="x", c="0.45", linewidths=1.0, zorder=3,
+                label="simulation outside the model's validity",
+            )  # fmt: skip
     else:
         ax.scatter(
             x,
