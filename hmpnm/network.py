@@ -395,6 +395,52 @@ def from_case(case) -> Network:
     return from_pack(pack, cells, disorder=net.disorder, seed=net.seed, n=net.n)
 
 
+def rebuild(
+    network: Network, positions: FloatArray, throat_radius: FloatArray, *, disorder: float, seed
+) -> Network:
+    """The network of ``network``'s pack with its grains at ``positions`` (issue 22).
+
+    Cells: :func:`~hmpnm.packs.retriangulate.current_cells`.  A throat whose grain
+    pair flanked one before keeps that throat's current radius ``throat_radius`` as
+    its r0 (the reference state is now ``positions``); a new one takes §12's rule on
+    the pair's current gap, ξ drawn from ``seed`` (e.g. [case seed, rebuild count]).
+    A pore whose ring and corner grains are unchanged keeps its centre, volume and
+    share (the lattice's closed forms), a throat between two such pores its length
+    and share: a rebuild of an unchanged pack gives the same network, bit for bit."""
+    from .packs.retriangulate import current_cells
+
+    old, x = network.pack, np.asarray(positions, dtype=float)
+    cells = current_cells(old, x, network.cells if old.kind == "square" else None)
+    net = from_pack(replace(old, positions=x.copy()), cells, disorder=disorder, seed=seed)
+    key = lambda c, k: tuple(c.grains[c.indptr[k] : c.indptr[k + 1]].tolist())  # noqa: E731
+    was = {key(network.cells, k): k for k in range(network.n_pores)}
+    still = np.all(x == network.particle_coords, axis=1)
+    keep = np.array([was.get(key(cells, k), -1) for k in range(cells.n_pores)], dtype=np.int64)
+    share = np.where(keep >= 0, network.pore_share[keep], 1.0)
+    vol = net.pore_volume * share
+    coords = net.pore_coords.copy()
+    same = keep >= 0
+    same[same] = [bool(np.all(still[cells.grains[cells.indptr[k] : cells.indptr[k + 1]]]))
+                  for k in np.flatnonzero(same)]  # fmt: skip
+    vol[same], coords[same] = network.pore_volume[keep[same]], network.pore_coords[keep[same]]
+    pair = {tuple(sorted(p)): t for t, p in enumerate(network.throat_particles.tolist())}
+    t_old = np.array([pair.get(tuple(sorted(p)), -1) for p in cells.throat_grains.tolist()])
+    t_old = t_old.astype(np.int64)
+    r0 = np.where(t_old >= 0, np.asarray(throat_radius, dtype=float)[t_old], net.throat_radius)
+    tp = cells.throat_pores
+    t_keep = (t_old >= 0) & same[tp[:, 0]] & same[tp[:, 1]]
+    length, tshare = net.throat_length.copy(), np.ones(cells.n_throats)
+    length[t_keep] = network.throat_length[t_old[t_keep]]
+    tshare[t_old >= 0] = network.throat_share[t_old[t_old >= 0]]
+    lat = old.kind == "square"
+    return replace(
+        net, pore_coords=coords, pore_volume=vol, pore_share=share, throat_radius=r0,
+        throat_length=length, throat_share=tshare, n=network.n, spacing=network.spacing,
+        throat_axis=network.throat_axis if lat else None,
+        pore_particles=network.pore_particles if lat else None,
+    )  # fmt: skip
+
+
 def _odd(k: int) -> int:
     return k if k % 2 else k + 1
 
