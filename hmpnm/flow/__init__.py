@@ -20,6 +20,8 @@ _LAZY = {
     "permeability": "steady",
     "single_phase": "steady",
     "throat_conductance": "steady",
+    "transfer_state": "transfer",
+    "DrainageState": "stepper",
     "FlowEvent": "stepper",
     "Stepper": "stepper",
 }

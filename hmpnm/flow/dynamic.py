@@ -12,7 +12,7 @@ from numpy.typing import NDArray
 from ..errors import CaseError, FlowDidNotConverge
 from ..network import Network
 from ..physics.pore import entry_pressure
-from .stepper import FlowEvent, Stepper
+from .stepper import DrainageState, FlowEvent, Stepper
 
 FloatArray = NDArray[np.float64]
 
@@ -190,6 +190,59 @@ class DynamicDrainage(Stepper):
                 f"round-off of the capillary ones (~{pc:.3g} Pa); use flow_mode = "
                 "'quasi-static' (invasion percolation, the limit this rate tends to)"
             )
+        self._refactor()
+
+    @classmethod
+    def from_state(cls, network: Network, state: DrainageState, **options) -> DynamicDrainage:
+        """An engine on ``network`` that continues from ``state`` (its pores' and throats'
+        invading volumes, trapped set, menisci, time and event count; ``options`` as
+        the constructor's).  From an engine's own :meth:`state` it continues as that
+        engine does after a refactorization (:meth:`update_radii` of its radii)."""
+        eng = cls(network, **options)
+        eng._resume(state)
+        return eng
+
+    def state(self) -> DrainageState:
+        """The flow state to continue from (copies)."""
+        nc = int(self._meta[self._core.M_NCAND])
+        return DrainageState(
+            invaded=self.invaded.copy(), trapped=self.trapped.copy(),
+            invader_volume=self.invader_volume.copy(), frozen=self._frozen.copy(),
+            pressure=self.pressure.copy(), candidates=self._cand[:nc].copy(),
+            is_open=self._is_open.copy(), time=self.time, events=self.events,
+            storage_owed=self._owed,
+        )  # fmt: skip
+
+    def _resume(self, s: DrainageState) -> None:
+        core, net = self._core, self.network
+        n, nt = net.n_pores, net.n_throats
+        inv, trp = np.asarray(s.invaded, dtype=bool), np.asarray(s.trapped, dtype=bool)
+        vol = np.asarray(s.invader_volume, dtype=float)
+        if inv.shape != (n,) or trp.shape != (n,) or vol.shape != (n,) or s.is_open.shape != (nt,):
+            raise CaseError("flow state: its arrays do not match the network's pores and throats")
+        if not inv[net.inlet] or np.any(inv & trp) or np.any(vol[inv] != self.volume[inv]):
+            raise CaseError("flow state: the inlet must be invaded, invaded pores full and free")
+        if np.any(vol < 0) or np.any(vol > self.volume):
+            raise CaseError("flow state: an invading volume outside [0, the pore volume]")
+        c = np.asarray(s.candidates, dtype=np.int64)
+        ends = net.throat_conns[c]
+        if np.any(inv[ends[:, 0]] == inv[ends[:, 1]]) or np.any(trp[ends[:, 0]] | trp[ends[:, 1]]):
+            raise CaseError("flow state: a candidate meniscus not between invaded and free pores")
+        self.invaded[:], self.trapped[:], self.invader_volume[:] = inv, trp, vol
+        self._frozen[:] = np.where(trp, s.frozen, 0.0)
+        self._ground[:] = np.where(trp, self._fs[core.F_STAB], 0.0)
+        self._cand_pos[:] = -1
+        self._meta[core.M_NCAND] = 0
+        for t in np.asarray(s.candidates, dtype=np.int64):
+            core._cand_add(int(t), self._cand, self._cand_pos, self._meta)
+        self._is_open[:] = False
+        cand = self._cand[: self._meta[core.M_NCAND]]
+        self._is_open[cand] = np.asarray(s.is_open, dtype=bool)[cand]
+        self.pressure = np.asarray(s.pressure, dtype=float).copy()
+        self._fs[core.F_TIME] = float(s.time)
+        self._meta[core.M_EVENTS] = int(s.events)
+        self._owed = float(s.storage_owed)
+        self._set_geometry(self.radius)
         self._refactor()
 
     # -- geometry --------------------------------------------------------------------

@@ -40,6 +40,33 @@ class FlowEvent:
     """The filled pore is an outlet: the invading fluid has percolated."""
 
 
+@dataclass(frozen=True, kw_only=True, eq=False)
+class DrainageState:
+    """What a drainage run carries from one network to the next (issue 22): the
+    state a stepper continues from, per pore and throat of its network, SI."""
+
+    invaded: NDArray[np.bool_]
+    """(Np,) pores full of invading fluid (the inlet's cluster)."""
+    trapped: NDArray[np.bool_]
+    """(Np,) defending pores cut off from every outlet."""
+    invader_volume: FloatArray
+    """(Np,) invading fluid per pore, m³ (the pore volume where invaded)."""
+    frozen: FloatArray
+    """(Np,) the pressure each trapped pore keeps, Pa."""
+    pressure: FloatArray
+    """(Np,) the last pressure field, Pa (trapped pores: their frozen pressure)."""
+    candidates: NDArray[np.int64]
+    """The meniscus throats (invaded to free defending pore), in the engine's order."""
+    is_open: NDArray[np.bool_]
+    """(Nt,) menisci that moved in the last interval (the active set's first guess)."""
+    time: float
+    """s since injection started."""
+    events: int
+    """Filling events so far."""
+    storage_owed: float = 0.0
+    """:attr:`Stepper.storage_owed`, m³."""
+
+
 class Stepper:
     """Views shared by the drainage steppers (they keep invader_volume, volume,
     invaded, trapped, rate and network; the Python ones also the adjacency _indptr,
