@@ -70,13 +70,21 @@ def _rings(positions: FloatArray, cells: Cells) -> list[FloatArray]:
     return out
 
 
+#: Common areas below this fraction of the smaller cell are the round-off of two
+#: cells that only touch (a shared edge or corner) and are left out.
+TOUCH = 1e-12
+
+
 def overlap_areas(
     positions: ArrayLike, old: Cells, new: Cells
 ) -> tuple[IntArray, IntArray, FloatArray]:
     """The pairs (old pore, new pore) whose polygons at ``positions`` (N, 2) overlap,
-    and each pair's common area: (i_old, j_new, area), areas > 0, m²."""
+    and each pair's common area: (i_old, j_new, area), m², pairs that only touch
+    (:data:`TOUCH`) left out; in (old, new) order."""
     x = np.asarray(positions, dtype=float)
     ra, rb = _rings(x, old), _rings(x, new)
+    area_a = np.array([polygon_area(r) for r in ra])
+    area_b = np.array([polygon_area(r) for r in rb])
     lo_a = np.array([r.min(axis=0) for r in ra])
     hi_a = np.array([r.max(axis=0) for r in ra])
     lo_b = np.array([r.min(axis=0) for r in rb])
@@ -95,7 +103,7 @@ def overlap_areas(
         ]
         for j in np.sort(cand):
             area = polygon_area(clip_convex(ra[i], rb[j]))
-            if area > 0.0:
+            if area > TOUCH * min(area_a[i], area_b[j]):
                 ii.append(i)
                 jj.append(int(j))
                 aa.append(area)

@@ -6,7 +6,7 @@ the regular triangulation with the boundary slivers peeled on a random pack (as
 :func:`~hmpnm.packs.random.random_pack_cells`), Delaunay on a hexagonal one (as
 :func:`~hmpnm.packs.hexagonal.hexagonal_pack`).  The square lattice's cells are
 its squares, each a cocircular pair of Delaunay triangles: they stay the cells
-while every square is still the union of two triangles of the Delaunay
+while every square is still convex and the union of two triangles of the Delaunay
 triangulation of the current centres (either diagonal; the squares' order is
 the lattice's), and a lattice whose squares are no longer its triangulation's
 cells has no cells of this kind — a network of squares and triangles is not
@@ -51,7 +51,7 @@ def current_cells(pack: Pack, positions: ArrayLike, lattice_cells: Cells | None 
         return cells_from_triangles(tri)
     if lattice_cells is None:
         raise CaseError("current_cells: a square pack needs its lattice cells")
-    if not squares_hold(tri, lattice_cells):
+    if not squares_hold(x, tri, lattice_cells):
         raise CaseError(
             "the square lattice's grains moved so that its squares are no longer the cells "
             "of their triangulation: rebuilding a lattice into squares and triangles is not "
@@ -60,10 +60,15 @@ def current_cells(pack: Pack, positions: ArrayLike, lattice_cells: Cells | None 
     return lattice_cells
 
 
-def squares_hold(triangles: NDArray[np.int64], cells: Cells) -> bool:
-    """Whether every square of ``cells`` (4 corners each) is the union of two of
-    ``triangles`` (either diagonal) and no triangle lies outside the squares."""
+def squares_hold(x: FloatArray, triangles: NDArray[np.int64], cells: Cells) -> bool:
+    """Whether every square of ``cells`` (4 corners each) is convex at ``x`` and the
+    union of two of ``triangles`` (either diagonal), and no triangle lies outside
+    the squares."""
     sq = cells.grains.reshape(-1, 4)
+    e = x[np.roll(sq, -1, axis=1)] - x[sq]  # each corner's outgoing edge
+    f = np.roll(e, 1, axis=1)  # its incoming edge
+    if np.any(f[..., 0] * e[..., 1] - f[..., 1] * e[..., 0] <= 0.0):
+        return False
     have = {tuple(sorted(t)) for t in np.asarray(triangles).tolist()}
     if len(have) != 2 * len(sq):
         return False
@@ -96,13 +101,13 @@ def rebuild_reason(
 
     "triangulation": the cells at ``positions`` are not ``cells`` (an inverted
     cell, a flipped edge, a grain hidden or uncovered; on the lattice a square
-    that is no longer two Delaunay triangles); "strain": some cell's area changed
+    that is no longer convex or two Delaunay triangles); "strain": some cell's area changed
     by more than ``strain`` (relative) since ``reference`` (None: never)."""
     x = np.asarray(positions, dtype=float)
     if np.any(polygon_areas(x, cells) <= 0.0):
         return "triangulation"
     if pack.kind == "square":
-        if not squares_hold(triangulate(x).triangles, cells):
+        if not squares_hold(x, triangulate(x).triangles, cells):
             return "triangulation"
     elif not same_cells(current_cells(pack, x), cells):
         return "triangulation"
