@@ -6,7 +6,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import CaseError, FlowDidNotConverge
-from ..flow.stepper import FlowEvent, Stepper
+from ..flow.stepper import DrainageState, FlowEvent, Stepper
 from ..network import Network
 from ..physics.pore import conductance, entry_pressure
 from .solvers import DirectSolver, LowRankSolver
@@ -102,6 +102,36 @@ class ReferenceDrainage(Stepper):
             if not self.invaded[q]:
                 self.candidates.add(t)
         self._refactor()
+
+    @classmethod
+    def from_state(cls, network: Network, state: DrainageState, **options) -> ReferenceDrainage:
+        """The oracle of :meth:`DynamicDrainage.from_state`: an engine on ``network``
+        continued from ``state``."""
+        eng = cls(network, **options)
+        trapped = np.asarray(state.trapped, dtype=bool)
+        eng.invaded[:] = state.invaded
+        eng.trapped[:] = trapped
+        eng.invader_volume[:] = state.invader_volume
+        eng._frozen = np.where(trapped, state.frozen, 0.0)
+        eng._ground_value = np.where(trapped, eng._ground_scale, 0.0)
+        eng.candidates = {int(t) for t in state.candidates}
+        eng.open = {t for t in eng.candidates if state.is_open[t]}
+        eng.pressure = np.asarray(state.pressure, dtype=float).copy()
+        eng.time, eng.events, eng._owed = float(state.time), int(state.events), state.storage_owed
+        eng._refactor()
+        return eng
+
+    def state(self) -> DrainageState:
+        """The flow state to continue from (copies)."""
+        cand = np.array(sorted(self.candidates), dtype=np.int64)
+        is_open = np.zeros(self.network.n_throats, dtype=bool)
+        is_open[list(self.open)] = True
+        return DrainageState(
+            invaded=self.invaded.copy(), trapped=self.trapped.copy(),
+            invader_volume=self.invader_volume.copy(), frozen=self._frozen.copy(),
+            pressure=self.pressure.copy(), candidates=cand, is_open=is_open,
+            time=self.time, events=self.events, storage_owed=self._owed,
+        )  # fmt: skip
 
     # -- geometry ------------------------------------------------------------
     def _set_radii(self, radius: FloatArray) -> None:
