@@ -1,0 +1,284 @@
+"""Following the grains (issue 22): the network rebuilt from the grains' current
+positions mid-run, the flow state carried over, the run continued.
+
+The Must-show line: a test that rebuilds the network mid-run (forced by a small
+threshold) and checks the invaded volume against Q·t to 1e-9, and that a rebuild
+of an unchanged pack changes nothing."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from functools import cache
+
+import numpy as np
+import pytest
+
+from hmpnm import flow
+from hmpnm.case import paper
+from hmpnm.errors import CaseError
+from hmpnm.flow.transfer import transfer_state, transferred_volumes
+from hmpnm.network import from_case, rebuild
+from hmpnm.packs.cells import Cells, cells_from_triangles
+from hmpnm.packs.geometry import polygon_areas
+from hmpnm.packs.overlap import clip_convex, overlap_areas, polygon_area
+from hmpnm.packs.retriangulate import current_cells, rebuild_reason
+from hmpnm.packs.triangulation import triangulate
+from hmpnm.testing import ReferenceDrainage
+
+GAMMA = 0.045
+MU_IN = 0.028
+PACKS = ["square", "hexagonal", "random"]
+ARRAYS = [
+    "pore_coords", "throat_conns", "throat_radius", "throat_length", "throat_share",
+    "pore_volume", "outlets", "particle_coords", "throat_particles", "particle_fixed",
+    "pore_share",
+]  # fmt: skip
+STATE = ["invaded", "trapped", "invader_volume", "frozen", "pressure", "candidates", "is_open"]
+
+
+@cache
+def _case(pack: str, n: int = 12):
+    return paper("S17").replace(**{"network.pack": pack, "network.n": n, "network.seed": 3})
+
+
+@cache
+def _net(pack: str, n: int = 12):
+    return from_case(_case(pack, n))
+
+
+def _opts(ca: float = 1e-4) -> dict:
+    q = ca * GAMMA / MU_IN * math.pi * 1e-6
+    return dict(
+        interfacial_tension=GAMMA, invading_viscosity=MU_IN, defending_viscosity=1e-3, rate=q
+    )
+
+
+def _rebuild(net, positions, radius):
+    return rebuild(net, positions, radius, disorder=0.3, seed=[3, 1])
+
+
+# -- geometry -------------------------------------------------------------------------
+def test_convex_clip_against_closed_forms():
+    """Sutherland–Hodgman: a square and itself rotated 45° share the regular octagon
+    2√2 − 2; a polygon clipped by itself is itself; disjoint polygons share nothing;
+    a triangle inside a square is all shared."""
+    sq = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+    c, h = np.array([0.5, 0.5]), 0.5 * math.sqrt(2.0)
+    diamond = c + h * np.array([[0.0, -1.0], [1.0, 0.0], [0.0, 1.0], [-1.0, 0.0]])
+    assert polygon_area(clip_convex(sq, diamond)) == pytest.approx(2 * math.sqrt(2) - 2, 1e-14)
+    assert polygon_area(clip_convex(diamond, sq)) == pytest.approx(2 * math.sqrt(2) - 2, 1e-14)
+    assert polygon_area(clip_convex(sq, sq)) == pytest.approx(1.0, 1e-15)
+    assert clip_convex(sq, sq + 2.0).shape == (0, 2)
+    tri = np.array([[0.2, 0.2], [0.7, 0.3], [0.4, 0.8]])
+    assert polygon_area(clip_convex(tri, sq)) == pytest.approx(polygon_area(tri), 1e-15)
+
+
+def test_overlap_transfer_conserves_volume_on_two_triangulations_of_one_box():
+    """Two triangulations of the unit box over different interior points: every old
+    cell's overlaps sum to its area and every new cell's to its own (1e-12), and
+    volumes handed from one to the other sum to what was handed (1e-14)."""
+    rng = np.random.default_rng(5)
+    edge = np.linspace(0.0, 1.0, 6)
+    ring = np.unique(
+        np.vstack([np.column_stack([edge, 0 * edge]), np.column_stack([edge, 0 * edge + 1]),
+                   np.column_stack([0 * edge, edge]), np.column_stack([0 * edge + 1, edge])]),
+        axis=0,
+    )  # fmt: skip
+    a_in, b_in = rng.uniform(0.05, 0.95, (40, 2)), rng.uniform(0.05, 0.95, (55, 2))
+    x = np.vstack([ring, a_in, b_in])
+    ia = np.r_[np.arange(len(ring)), len(ring) + np.arange(40)]
+    ib = np.r_[np.arange(len(ring)), len(ring) + 40 + np.arange(55)]
+    cells = [cells_from_triangles(ids[triangulate(x[ids]).triangles]) for ids in (ia, ib)]
+    old, new = cells
+    i, j, area = overlap_areas(x, old, new)
+    a_old, a_new = polygon_areas(x, old), polygon_areas(x, new)
+    assert a_old.sum() == pytest.approx(1.0, 1e-14) and a_new.sum() == pytest.approx(1.0, 1e-14)
+    assert np.abs(np.bincount(i, area, old.n_pores) - a_old).max() <= 1e-12 * a_old.max()
+    assert np.abs(np.bincount(j, area, new.n_pores) - a_new).max() <= 1e-12 * a_new.max()
+
+    class _Net:  # the two fields transferred_volumes reads
+        def __init__(self, c: Cells):
+            self.cells, self.n_pores, self.particle_coords = c, c.n_pores, x
+
+    values = rng.uniform(0.0, 1.0, old.n_pores)
+    moved = transferred_volumes(_Net(old), _Net(new), values)
+    assert math.fsum(moved) == pytest.approx(math.fsum(values), rel=1e-14)
+
+
+# -- the rebuilt network ----------------------------------------------------------------
+@pytest.mark.parametrize("pack", PACKS)
+def test_rebuild_of_unchanged_pack_is_the_same_network_bit_for_bit(pack):
+    """Every array of the network, its cells, inlet and sizes, exactly; no trigger even
+    at a zero strain threshold."""
+    net = _net(pack)
+    new = _rebuild(net, net.particle_coords.copy(), net.throat_radius)
+    for f in ARRAYS:
+        assert np.array_equal(getattr(new, f), getattr(net, f)), f
+    for f in ("indptr", "grains", "throat_pores", "throat_grains"):
+        assert np.array_equal(getattr(new.cells, f), getattr(net.cells, f)), f
+    for f in ("inlet", "n", "spacing", "grain_radius", "domain"):
+        assert getattr(new, f) == getattr(net, f), f
+    for f in ("throat_axis", "pore_particles"):
+        a, b = getattr(net, f), getattr(new, f)
+        assert (a is None and b is None) or np.array_equal(a, b), f
+    x = net.particle_coords
+    assert rebuild_reason(net.pack, net.cells, x, x.copy(), strain=0.0) is None
+
+
+def _flip_pair(net):
+    """An interior throat (i, j) and the two grains (k, m) opposite it."""
+    c = net.cells
+    tri = c.grains.reshape(-1, 3)
+    centre = net.particle_coords.mean(axis=0)
+    mid = net.particle_coords[c.throat_grains].mean(axis=1)
+    t = int(np.argmin(np.hypot(*(mid - centre).T)))
+    i, j = c.throat_grains[t]
+    k, m = (int(np.setdiff1d(tri[p], [i, j])[0]) for p in c.throat_pores[t])
+    return int(i), int(j), k, m
+
+
+@pytest.mark.parametrize("pack", ["hexagonal", "random"])
+def test_trigger_detects_an_edge_flip(pack):
+    """Grains k, m opposite an edge (i, j) pushed towards it until k–m is shorter
+    than i–j: the trigger says "triangulation" and the rebuilt cells have the edge
+    k–m instead of i–j; no triangle inverted."""
+    net = _net(pack)
+    i, j, k, m = _flip_pair(net)
+    x = net.particle_coords.copy()
+    mid = 0.5 * (x[i] + x[j])
+    half = 0.5 * np.hypot(*(x[j] - x[i]))
+    for g in (k, m):
+        x[g] = mid + 0.8 * half * (x[g] - mid) / np.hypot(*(x[g] - mid))
+    assert np.all(polygon_areas(x, net.cells) > 0)
+    assert rebuild_reason(net.pack, net.cells, net.particle_coords, x) == "triangulation"
+    edges = {tuple(e) for e in current_cells(net.pack, x).throat_grains.tolist()}
+    assert (min(k, m), max(k, m)) in edges and (min(i, j), max(i, j)) not in edges
+
+
+def test_trigger_on_a_stated_strain():
+    """A uniform stretch of 1e-6 changes no cell but every cell's area by 2e-6: a
+    threshold of 1e-6 fires ("strain"), 1e-5 and None do not."""
+    net = _net("random")
+    x0 = net.particle_coords
+    x = x0 + 1e-6 * (x0 - x0.mean(axis=0))
+    assert rebuild_reason(net.pack, net.cells, x0, x, strain=1e-6) == "strain"
+    assert rebuild_reason(net.pack, net.cells, x0, x, strain=1e-5) is None
+    assert rebuild_reason(net.pack, net.cells, x0, x) is None
+
+
+def test_lattice_keeps_its_squares_and_refuses_to_lose_them():
+    """A slightly moved lattice keeps its squares (a lattice network, spring's chains);
+    a grain pushed into its neighbour's square (no longer convex) triggers and the
+    rebuild refuses."""
+    net = _net("square")
+    rng = np.random.default_rng(2)
+    free = ~net.particle_fixed.any(axis=1)
+    x = net.particle_coords.copy()
+    x[free] += 0.02 * net.spacing * rng.standard_normal((int(free.sum()), 2))
+    assert rebuild_reason(net.pack, net.cells, net.particle_coords, x) is None
+    new = _rebuild(net, x, net.throat_radius)
+    assert new.is_lattice and np.array_equal(new.throat_conns, net.throat_conns)
+    assert np.array_equal(new.particle_coords, x)
+    g = int(np.argmin(np.hypot(*(net.particle_coords - net.particle_coords.mean(axis=0)).T)))
+    x[g] += 0.6 * net.spacing  # into its upper-right square: that square is not convex
+    assert rebuild_reason(net.pack, net.cells, net.particle_coords, x) == "triangulation"
+    with pytest.raises(CaseError, match="squares"):
+        _rebuild(net, x, net.throat_radius)
+
+
+# -- the flow state -------------------------------------------------------------------
+@pytest.mark.parametrize("pack", PACKS)
+def test_noop_rebuild_midrun_changes_nothing(pack):
+    """Rebuilt on unchanged grains at event 25, the state comes back bit for bit, the
+    continued run is the original engine's after a refactorization bit for bit, and
+    the run without any rebuild to 1e-10 (the same pores, times, inlet pressures,
+    saturations)."""
+    net = _net(pack)
+    eng, plain = flow.DynamicDrainage(net, **_opts()), flow.DynamicDrainage(net, **_opts())
+    for _ in range(25):
+        eng.step(), plain.step()
+    st = eng.state()
+    new = _rebuild(net, net.particle_coords.copy(), eng.radius)
+    moved = transfer_state(net, st, new)
+    for f in STATE:
+        assert np.array_equal(getattr(moved, f), getattr(st, f)), f
+    assert (moved.time, moved.events) == (st.time, st.events)
+    resumed = flow.DynamicDrainage.from_state(new, moved, **_opts())
+    eng.update_radii(eng.radius)
+    a, b, c = eng.run(), resumed.run(), plain.run()
+    assert a == b and resumed.breakthrough
+    assert [e.pore for e in b] == [e.pore for e in c]
+    for name in ("time", "inlet_pressure", "saturation"):
+        u, w = np.array([getattr(e, name) for e in b]), np.array([getattr(e, name) for e in c])
+        assert np.abs(u - w).max() <= 1e-10 * np.abs(w).max(), name
+
+
+def test_resumed_engine_follows_the_oracle_resumed():
+    """DynamicDrainage.from_state and ReferenceDrainage.from_state, from the same state
+    mid-run, continue to the same pores with times and inlet pressures within 1e-10."""
+    net = _net("hexagonal")
+    eng = flow.DynamicDrainage(net, **_opts())
+    for _ in range(20):
+        eng.step()
+    st = eng.state()
+    fast = flow.DynamicDrainage.from_state(net, st, **_opts()).run()
+    slow = ReferenceDrainage.from_state(net, st, **_opts()).run()
+    assert [e.pore for e in fast] == [e.pore for e in slow]
+    for name in ("time", "inlet_pressure"):
+        u = np.array([getattr(e, name) for e in fast])
+        w = np.array([getattr(e, name) for e in slow])
+        assert np.abs(u - w).max() <= 1e-10 * np.abs(w).max(), name
+
+
+def test_rebuild_on_moved_grains_conserves_the_invaded_volume_1e9():
+    """A random pack of 225 grains, run 40 events, its free grains displaced (a
+    random field of 0.2 a): the triangulation changed (forced also by a strain
+    threshold of 1e-12), the network is rebuilt and the state carried over; Σ
+    invading volume less the initial inlet pore's is Q·t within 1e-9 at the rebuild
+    (the transfer itself changes Σ by at most 1e-15 of it) and at breakthrough, and
+    the oracle resumed from the same state fills the same pores."""
+    net = _net("random", 14)
+    opts = _opts()
+    q, v0 = opts["rate"], net.pore_volume[net.inlet]
+    eng = flow.DynamicDrainage(net, **opts)
+    for _ in range(40):
+        eng.step()
+    x = net.particle_coords.copy()
+    free = ~net.particle_fixed.any(axis=1)
+    x[free] += 0.2 * net.grain_radius * np.random.default_rng(1).standard_normal((free.sum(), 2))
+    assert rebuild_reason(net.pack, net.cells, net.particle_coords, x, strain=1e-12)
+    new = _rebuild(net, x, eng.radius)
+    assert not np.array_equal(new.throat_particles, net.throat_particles)
+    st = eng.state()
+    moved = transfer_state(net, st, new)
+    inj = q * moved.time
+    assert abs(moved.invader_volume.sum() - st.invader_volume.sum()) <= 1e-15 * inj
+    assert abs(moved.invader_volume.sum() - v0 - inj) <= 1e-9 * inj
+    assert np.all(moved.invader_volume[moved.invaded] == new.pore_volume[moved.invaded])
+    partial = (moved.invader_volume > 0) & ~moved.invaded & ~moved.trapped
+    c = new.throat_conns
+    next_to = np.zeros(new.n_pores, dtype=bool)
+    for a_, b_ in ((0, 1), (1, 0)):
+        next_to[c[moved.invaded[c[:, a_]], b_]] = True
+    assert np.all(next_to[partial])  # only the front is partly filled
+    resumed = flow.DynamicDrainage.from_state(new, moved, **opts)
+    worst = 0.0
+    events = []
+    while not resumed.done:
+        events.append(resumed.step())
+        inj = q * resumed.time
+        worst = max(worst, abs(resumed.invader_volume.sum() - v0 - inj) / inj)
+    assert resumed.breakthrough and worst <= 1e-9
+    slow = ReferenceDrainage.from_state(new, moved, **opts).run()
+    assert [e.pore for e in events] == [e.pore for e in slow]
+
+
+def test_from_state_refuses_an_inconsistent_state():
+    """A state whose inlet is not invaded, or whose invaded pore is not full, is refused."""
+    net = _net("hexagonal")
+    st = flow.DynamicDrainage(net, **_opts()).state()
+    bad = st.invaded.copy()
+    bad[net.inlet] = False
+    with pytest.raises(CaseError, match="inlet"):
+        flow.DynamicDrainage.from_state(net, replace(st, invaded=bad), **_opts())
