@@ -21,29 +21,30 @@ IntArray = NDArray[np.int64]
 def clip_convex(subject: ArrayLike, clip: ArrayLike) -> FloatArray:
     """The polygon ``subject`` (k, 2) cut to the convex, counter-clockwise ``clip``
     (m, 2) (Sutherland–Hodgman); (0, 2) if they do not overlap."""
-    out = [tuple(p) for p in np.asarray(subject, dtype=float)]
-    c = np.asarray(clip, dtype=float)
+    pts = _clip([tuple(p) for p in np.asarray(subject, dtype=float).tolist()],
+                [tuple(p) for p in np.asarray(clip, dtype=float).tolist()])  # fmt: skip
+    return np.array(pts, dtype=float).reshape(-1, 2)
+
+
+def _clip(out: list, c: list) -> list:
+    """Sutherland–Hodgman on lists of (x, y) (plain floats: small polygons, many calls)."""
     for k in range(len(c)):
         if not out:
             break
         ax, ay = c[k]
         bx, by = c[(k + 1) % len(c)]
         ex, ey = bx - ax, by - ay
-
-        def side(p, ax=ax, ay=ay, ex=ex, ey=ey):
-            return ex * (p[1] - ay) - ey * (p[0] - ax)  # > 0: inside (left of a → b)
-
+        side = [ex * (p[1] - ay) - ey * (p[0] - ax) for p in out]  # > 0: left of a → b
         src, out = out, []
         for i, p in enumerate(src):
-            q = src[i - 1]
-            sp, sq = side(p), side(q)
+            sp, sq = side[i], side[i - 1]
             if sp >= 0.0:
                 if sq < 0.0:
-                    out.append(_cut(q, p, sq, sp))
+                    out.append(_cut(src[i - 1], p, sq, sp))
                 out.append(p)
             elif sq >= 0.0:
-                out.append(_cut(q, p, sq, sp))
-    return np.array(out, dtype=float).reshape(-1, 2)
+                out.append(_cut(src[i - 1], p, sq, sp))
+    return out
 
 
 def _cut(q, p, sq, sp):
@@ -51,22 +52,29 @@ def _cut(q, p, sq, sp):
     return (q[0] + t * (p[0] - q[0]), q[1] + t * (p[1] - q[1]))
 
 
+def _area(p: list) -> float:
+    """Signed shoelace area of a list of (x, y)."""
+    acc = 0.0
+    for i in range(len(p)):
+        x0, y0 = p[i - 1]
+        x1, y1 = p[i]
+        acc += x0 * y1 - x1 * y0
+    return 0.5 * acc
+
+
 def polygon_area(poly: ArrayLike) -> float:
     """Signed area (positive counter-clockwise) of a polygon (k, 2)."""
     p = np.asarray(poly, dtype=float).reshape(-1, 2)
-    if len(p) < 3:
-        return 0.0
-    q = np.roll(p, -1, axis=0)
-    return 0.5 * float(np.sum(p[:, 0] * q[:, 1] - q[:, 0] * p[:, 1]))
+    return 0.0 if len(p) < 3 else _area([tuple(q) for q in p.tolist()])
 
 
-def _rings(positions: FloatArray, cells: Cells) -> list[FloatArray]:
+def _rings(positions: FloatArray, cells: Cells) -> list[list]:
     """Every cell's polygon at ``positions``, made counter-clockwise (an inverted
     cell — grains that crossed — is taken as the region it covers now)."""
     out = []
     for k in range(cells.n_pores):
-        ring = positions[cells.grains[cells.indptr[k] : cells.indptr[k + 1]]]
-        out.append(ring[::-1] if polygon_area(ring) < 0.0 else ring)
+        ring = [tuple(p) for p in positions[cells.grains[cells.indptr[k] : cells.indptr[k + 1]]]]
+        out.append(ring[::-1] if _area(ring) < 0.0 else ring)
     return out
 
 
@@ -83,12 +91,10 @@ def overlap_areas(
     (:data:`TOUCH`) left out; in (old, new) order."""
     x = np.asarray(positions, dtype=float)
     ra, rb = _rings(x, old), _rings(x, new)
-    area_a = np.array([polygon_area(r) for r in ra])
-    area_b = np.array([polygon_area(r) for r in rb])
-    lo_a = np.array([r.min(axis=0) for r in ra])
-    hi_a = np.array([r.max(axis=0) for r in ra])
-    lo_b = np.array([r.min(axis=0) for r in rb])
-    hi_b = np.array([r.max(axis=0) for r in rb])
+    area_a = np.array([_area(r) for r in ra])
+    area_b = np.array([_area(r) for r in rb])
+    lo_a, hi_a = _bounds(x, old)
+    lo_b, hi_b = _bounds(x, new)
     ii, jj, aa = [], [], []
     # Candidates by bounding box, the new cells sorted along x.
     order = np.argsort(lo_b[:, 0], kind="stable")
@@ -102,7 +108,7 @@ def overlap_areas(
             & (lo_b[cand, 1] <= hi_a[i, 1])
         ]
         for j in np.sort(cand):
-            area = polygon_area(clip_convex(ra[i], rb[j]))
+            area = _area(_clip(ra[i], rb[j]))
             if area > TOUCH * min(area_a[i], area_b[j]):
                 ii.append(i)
                 jj.append(int(j))
@@ -112,3 +118,14 @@ def overlap_areas(
         np.array(jj, dtype=np.int64),
         np.array(aa, dtype=float),
     )
+
+
+def _bounds(x: FloatArray, cells: Cells) -> tuple[FloatArray, FloatArray]:
+    """Each cell's bounding box (lower, upper corners), (Np, 2) each."""
+    p = x[cells.grains]
+    pore = cells.corner_pore
+    lo = np.full((cells.n_pores, 2), np.inf)
+    hi = np.full((cells.n_pores, 2), -np.inf)
+    np.minimum.at(lo, pore, p)
+    np.maximum.at(hi, pore, p)
+    return lo, hi
