@@ -20,7 +20,9 @@ from numpy.typing import NDArray
 from .backends.base import Backend, PackSpec
 from .errors import CaseError, MechanicsDidNotConverge
 from .network import Network
+from .network import rebuild as rebuild_network
 from .packs.geometry import cell_volumes
+from .packs.retriangulate import rebuild_reason
 from .physics.forces import throat_radii
 from .physics.pore import (
     MIN_VOLUME_FRACTION,
@@ -88,6 +90,22 @@ class CouplingPolicy:
         return self.pressure_tol is not None or self.track_peak_pressure
 
 
+@dataclass(frozen=True, kw_only=True)
+class RebuildPolicy:
+    """Follow the grains (issue 22): after a mechanics solve, rebuild the network from
+    the grains' current positions where the triangulation changed, or some cell's
+    area strained by more than ``strain`` since the last rebuild (None: only on a
+    changed triangulation), and carry the flow state over
+    (:func:`~hmpnm.flow.transfer.transfer_state`).  New throats draw their ξ from
+    [``seed``, rebuild count] with ``disorder`` (the case's λ).  Off unless given:
+    without it the loop is the one every landed result comes from."""
+
+    disorder: float
+    seed: int
+    strain: float | None = None
+    invaded_fraction: float = 0.5
+
+
 @dataclass
 class Snapshot:
     """The state after one event, for the VTK series and figures."""
@@ -142,6 +160,11 @@ class CoupledOutcome:
     """The pore volumes at the end, m³ (the initial ones unless moving_volumes)."""
     max_volume_change: float = 0.0
     """The largest |V/V0 − 1| of any pore over the run (moving_volumes)."""
+    rebuilds: list[dict[str, Any]] = field(default_factory=list)
+    """With a :class:`RebuildPolicy`: each rebuild's event, reason, pores and throats."""
+    network: Network | None = None
+    """With a :class:`RebuildPolicy`: the network at the end (the snapshots before a
+    rebuild are on the network of their time); None without one."""
 
 
 def _volume_rule(network: Network, x0: NDArray[np.float64]) -> Callable:
@@ -176,16 +199,23 @@ def couple(
     save_every: int | None = None,
     progress: Callable[[dict[str, Any]], None] | None = None,
     moving_volumes: bool = False,
+    rebuild: RebuildPolicy | None = None,
 ) -> CoupledOutcome:
     """Run ``engine`` (a drainage stepper) to breakthrough with ``backend``'s
     mechanics, coupled by ``policy``.  ``backend`` must be open (context).  With
     ``moving_volumes`` every mechanics solve also gives the engine new pore volumes
-    (:func:`~hmpnm.physics.pore.moving_pore_volumes`: each cell from its grains)."""
+    (:func:`~hmpnm.physics.pore.moving_pore_volumes`: each cell from its grains).
+    With ``rebuild`` (:class:`RebuildPolicy`) the network follows the grains: the
+    loop then runs on the rebuilt networks and their engines (``engine`` must have
+    ``continued_on``, as :class:`~hmpnm.flow.DynamicDrainage` has)."""
+    if rebuild is not None and not hasattr(engine, "continued_on"):
+        raise CaseError("coupling: rebuilding the network needs the dynamic flow engine")
     r0 = network.throat_radius.copy()
     r_min = MIN_RADIUS_FRACTION * 0.5 * network.grain_radius
     backend.build(spec)
     x0 = backend.positions()
     x = x0.copy()
+    x_ref = x0  # the grain positions the network's throat radii are measured from
     radii = r0.copy()
     fmat = network.force_map
     moved_volumes = _volume_rule(network, x0) if moving_volumes else None
@@ -261,7 +291,7 @@ def couple(
                 out.mechanics_s += mech_wall
                 t2 = time.perf_counter()
                 new_radii = throat_radii(
-                    x, x0, network.throat_particles, network.throat_direction, r0, r_min
+                    x, x_ref, network.throat_particles, network.throat_direction, r0, r_min
                 )
                 dr = float(np.abs(new_radii - radii).max())
                 if dr > r_step_bound and policy.pressure_tol is None:
@@ -287,6 +317,40 @@ def couple(
                     out.max_volume_change = max(out.max_volume_change, change)
                 out.flow_s += time.perf_counter() - t2
                 p_last_mech = p.copy()
+                if rebuild is not None and not engine.done:
+                    why = rebuild_reason(
+                        network.pack, network.cells, x_ref, x, strain=rebuild.strain
+                    )
+                    if why is not None:
+                        from .flow.transfer import transfer_state
+
+                        t3 = time.perf_counter()
+                        new = rebuild_network(
+                            network,
+                            x,
+                            radii,
+                            disorder=rebuild.disorder,
+                            seed=[rebuild.seed, len(out.rebuilds) + 1],
+                        )
+                        state = transfer_state(
+                            network,
+                            engine.state(),
+                            new,
+                            invaded_fraction=rebuild.invaded_fraction,
+                        )
+                        invasion_event = _carried_events(network, new, invasion_event, state)
+                        engine = engine.continued_on(new, state)
+                        network, x_ref = new, x.copy()
+                        r0, radii = new.throat_radius.copy(), new.throat_radius.copy()
+                        fmat = network.force_map
+                        if moving_volumes:
+                            moved_volumes = _volume_rule(network, x_ref)
+                        p_last_mech = state.pressure.copy()
+                        out.rebuilds.append(
+                            {"event": ev.index, "reason": why, "pores": network.n_pores,
+                             "throats": network.n_throats}
+                        )  # fmt: skip
+                        out.flow_s += time.perf_counter() - t3
                 since = 0
                 coupled = True
                 out.coupling_steps += 1
@@ -365,4 +429,21 @@ def couple(
     out.invasion_event = invasion_event
     out.final_every = every
     out.pore_volume = np.array(engine.volume, dtype=float)
+    if rebuild is not None:
+        out.network = network
+    return out
+
+
+def _carried_events(old: Network, new: Network, events: NDArray[np.int64], state) -> NDArray:
+    """Each invaded new pore's invasion event: that of the old pore it overlaps most
+    (−1 elsewhere)."""
+    from .packs.overlap import overlap_areas
+
+    ii, jj, aa = overlap_areas(new.particle_coords, old.cells, new.cells)
+    out = np.full(new.n_pores, -1, dtype=np.int64)
+    best = np.zeros(new.n_pores)
+    for i, j, a in zip(ii.tolist(), jj.tolist(), aa.tolist(), strict=True):
+        if a > best[j]:
+            best[j], out[j] = a, events[i]
+    out[~state.invaded] = -1
     return out

@@ -282,3 +282,99 @@ def test_from_state_refuses_an_inconsistent_state():
     bad[net.inlet] = False
     with pytest.raises(CaseError, match="inlet"):
         flow.DynamicDrainage.from_state(net, replace(st, invaded=bad), **_opts())
+
+
+# -- the coupling loop ------------------------------------------------------------------
+class _Drift:
+    """A stub backend: each solve moves the free grains by a seeded random field of
+    ``step`` grain radii (no force balance: geometry only)."""
+
+    name = "drift-test"
+    deformable = True
+
+    def __init__(self, step: float):
+        self.step, self.rng = step, np.random.default_rng(4)
+
+    def build(self, spec):
+        self.x, self.free = spec.positions.copy(), ~spec.fixed.any(axis=1)
+        self.a = float(np.mean(spec.grain_radii))
+
+    def apply_forces(self, forces):
+        pass
+
+    def solve(self):
+        from hmpnm.backends.base import SolveInfo
+
+        k = int(self.free.sum())
+        self.x[self.free] += self.step * self.a * self.rng.standard_normal((k, 2))
+        return SolveInfo(
+            converged=True, iterations=1, residual=0.0, open_contacts=0, fractured=False
+        )
+
+    def positions(self):
+        return self.x.copy()
+
+
+def _couple_drift(step, rebuild, monkeypatch=None, record=None):
+    from hmpnm.backends.base import pack_spec
+    from hmpnm.coupling import CouplingPolicy, couple
+    from hmpnm.jobs.run import make_engine
+
+    case = _case("random")
+    net = _net("random")
+    if record is not None:
+        import hmpnm.flow.transfer as tr
+
+        original = tr.transfer_state
+
+        def spy(old, state, new, **kw):
+            moved = original(old, state, new, **kw)
+            record.append((state, moved))
+            return moved
+
+        monkeypatch.setattr(tr, "transfer_state", spy)
+    policy = CouplingPolicy(every=25, refine=False, stop_outside_validity=None)
+    engine = make_engine(case, net)
+    out = couple(
+        net, engine, _Drift(step), pack_spec(net, case), policy=policy, max_events=10**6,
+        rebuild=rebuild,
+    )  # fmt: skip
+    return out, engine
+
+
+def test_coupled_run_rebuilds_and_conserves_the_invaded_volume_1e9(monkeypatch):
+    """Coupled every 25 events to grains drifting 0.05 a per solve, the network rebuilt
+    at every solve (strain threshold 1e-12): Σ invading − initial inlet volume is Q·t
+    within 1e-9 at every rebuild and at breakthrough; some rebuilds changed the
+    triangulation."""
+    from hmpnm.coupling import RebuildPolicy
+
+    rec: list = []
+    policy = RebuildPolicy(disorder=0.3, seed=3, strain=1e-12)
+    out, engine = _couple_drift(0.05, policy, monkeypatch, rec)
+    net = _net("random")
+    q, v0 = engine.rate, net.pore_volume[net.inlet]
+    assert out.breakthrough and len(out.rebuilds) == len(rec) >= 3
+    for before, after in rec:
+        inj = q * after.time
+        assert abs(after.invader_volume.sum() - v0 - inj) <= 1e-9 * inj
+        assert abs(after.invader_volume.sum() - before.invader_volume.sum()) <= 1e-15 * inj
+    final = out.final.saturation * out.pore_volume
+    inj = q * out.final.time
+    assert abs(final.sum() - v0 - inj) <= 1e-9 * inj
+    assert out.network is not None and out.network.n_pores == out.final.saturation.size
+    assert not np.array_equal(out.network.throat_particles, net.throat_particles)
+
+
+def test_coupled_run_with_rebuild_and_no_trigger_is_the_run_without():
+    """Grains drifting 1e-6 a per solve change no triangulation: with a rebuild policy
+    on the triangulation only, no rebuild happens and the history is the run's
+    without a policy, row for row (wall times aside)."""
+    from hmpnm.coupling import RebuildPolicy
+
+    with_policy, _ = _couple_drift(1e-6, RebuildPolicy(disorder=0.3, seed=3))
+    without, _ = _couple_drift(1e-6, None)
+    assert with_policy.rebuilds == [] and without.network is None
+    timing = ("mechanics_wall_s",)
+    rows = lambda out: [{k: v for k, v in r.items() if k not in timing} for r in out.history]  # noqa: E731
+    assert rows(with_policy) == rows(without)

@@ -70,6 +70,13 @@ class DynamicDrainage(Stepper):
                 f"factorization = {factorization!r}: allowed are 'supernodal', 'left-looking'"
             )
         self._core = core
+        # What an engine on a rebuilt network is made with (continued_on).
+        self._options = dict(
+            interfacial_tension=interfacial_tension, invading_viscosity=invading_viscosity,
+            defending_viscosity=defending_viscosity, rate=rate, contact_angle=contact_angle,
+            max_rank=max_rank, max_iterations=max_iterations, conductance_tol=conductance_tol,
+            factorization=factorization,
+        )  # fmt: skip
         self.conductance_tol = float(conductance_tol)
         self.lagged_updates = 0
         self.network = network
@@ -201,6 +208,11 @@ class DynamicDrainage(Stepper):
         eng = cls(network, **options)
         eng._resume(state)
         return eng
+
+    def continued_on(self, network: Network, state: DrainageState) -> DynamicDrainage:
+        """An engine with this one's fluids, rate and solver options on ``network`` (a
+        rebuilt one), continued from ``state`` (:meth:`from_state`)."""
+        return type(self).from_state(network, state, **self._options)
 
     def state(self) -> DrainageState:
         """The flow state to continue from (copies)."""
