@@ -332,3 +332,22 @@ def test_core_structs_share_the_arrays_they_write():
     bad = eng._st._replace(vol_in=eng._st.vol_in.astype(np.float32))
     with pytest.raises(ValueError, match="vol_in"):
         core.struct(bad)
+
+
+def test_radii_changed_after_breakthrough_are_taken_without_a_factorization():
+    # No interval is solved after breakthrough, so nothing is factorized: the last
+    # event's state can leave the matrix singular (a random pack, S13 on contact at
+    # n = 20, pack seed 1, failed with "pressure matrix is not positive definite"
+    # when the last coupling step updated the radii after breakthrough).
+    from hmpnm.physics import entry_pressure
+
+    net = network.lattice(8, seed=2)
+    eng = _engine(net, 1e-2, 1e-3, _rate_for_ca(1e-4, 1e-2))
+    eng.run()
+    assert eng.done
+    before = eng.factorizations
+    r = 0.9 * net.throat_radius
+    eng.update_radii(r)
+    assert eng.factorizations == before
+    np.testing.assert_array_equal(eng.radius, r)
+    np.testing.assert_array_equal(eng.entry, entry_pressure(r, GAMMA, 0.0))

@@ -297,7 +297,10 @@ class DynamicDrainage(Stepper):
                 self.lagged_updates += 1
                 return
         self._set_geometry(r, pr4)
-        self._refactor()
+        if not self.done:
+            # (after breakthrough no interval is solved again; the last event's state,
+            # a defending cluster sealed at breakthrough, can leave the matrix singular)
+            self._refactor()
 
     def _refactor(self) -> None:
         self._g_factorized = self._g_unit
