@@ -111,6 +111,46 @@ def _hertz_pairs(x, radii, pairs, rstar, c, gx):  # pragma: no cover - compiled
     return energy
 
 
+@njit(cache=True)
+def _hertz_walls(x, radii, box, c, gx, gbox):  # pragma: no cover - compiled
+    """Σ (2/5) c √a δ^{5/2} over grain–wall overlaps; adds ∂U/∂x into gx and the walls'
+    pull −Σ F (right, top) into gbox."""
+    energy = 0.0
+    for i in range(x.shape[0]):
+        a = radii[i]
+        sa = c * np.sqrt(a)
+        for k in range(2):
+            lo = a - x[i, k]
+            hi = a - (box[k] - x[i, k])
+            if lo > 0.0:
+                f = sa * lo * np.sqrt(lo)
+                energy += 0.4 * f * lo
+                gx[i, k] -= f
+            if hi > 0.0:
+                f = sa * hi * np.sqrt(hi)
+                energy += 0.4 * f * hi
+                gx[i, k] += f
+                gbox[k] -= f
+    return energy
+
+
+@njit(cache=True)
+def _two_largest_moves(x, x_ref):  # pragma: no cover - compiled
+    """Sum of the two largest |x_i − x_ref_i|."""
+    m1 = 0.0
+    m2 = 0.0
+    for i in range(x.shape[0]):
+        dx = x[i, 0] - x_ref[i, 0]
+        dy = x[i, 1] - x_ref[i, 1]
+        d = np.sqrt(dx * dx + dy * dy)
+        if d > m1:
+            m2 = m1
+            m1 = d
+        elif d > m2:
+            m2 = d
+    return m1 + m2
+
+
 @dataclass
 class State:
     """What one evaluation of the enthalpy found (dimensionless)."""
@@ -139,11 +179,7 @@ class Enthalpy:
     def _moved(self, x: FloatArray) -> float:
         """Sum of the two largest displacements since the last build: a pair's surface
         gap has shrunk by at most this much."""
-        if x.shape[0] < 2:
-            return 0.0
-        d2 = np.sum((x - self.x_ref) ** 2, axis=1)
-        top = np.partition(d2, d2.size - 2)[-2:]
-        return float(np.sqrt(top[0]) + np.sqrt(top[1]))
+        return float(_two_largest_moves(x, self.x_ref))
 
     def neighbours(self, x: FloatArray) -> IntArray:
         """The current candidate pairs for positions x (rebuilt if stale)."""
@@ -161,13 +197,8 @@ class Enthalpy:
         a, c = self.radii, self.c
         gx = np.empty_like(x)
         energy = _hertz_pairs(x, a, pairs, self.rstar, c, gx)
-        w = wall_overlaps(x, a, box)
-        w = np.maximum(w, 0.0)
-        fw = c * np.sqrt(a[:, None] * w) * w
-        energy += 0.4 * float(np.sum(fw * w))
-        gx[:, 0] += -fw[:, 0] + fw[:, 1]
-        gx[:, 1] += -fw[:, 2] + fw[:, 3]
-        gbox = np.array([-fw[:, 1].sum() + box[1], -fw[:, 3].sum() + box[0]])
+        gbox = np.array([box[1], box[0]])  # the pressure term's ∂(Lx·Ly)/∂L
+        energy += _hertz_walls(x, a, np.asarray(box, dtype=np.float64), c, gx, gbox)
         return State(energy + float(box[0] * box[1]), gx, gbox)
 
     def hessian(self, x: FloatArray, box: FloatArray) -> scipy.sparse.csr_matrix:

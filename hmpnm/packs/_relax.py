@@ -114,6 +114,36 @@ class LbfgsResult:
     converged: bool
 
 
+@njit(cache=True)
+def _dot(a, b):  # pragma: no cover - compiled
+    """a·b by a plain loop: no threaded BLAS (slow on a busy machine, and its
+    summation order may depend on the thread count)."""
+    acc = 0.0
+    for k in range(a.shape[0]):
+        acc += a[k] * b[k]
+    return acc
+
+
+@njit(cache=True)
+def _direction(s_hist, y_hist, rho, order, g):  # pragma: no cover - compiled
+    """L-BFGS two-loop recursion: −H·g from the stored pairs, ``order`` oldest first."""
+    q = g.copy()
+    m = order.shape[0]
+    alpha = np.empty(m)
+    for k in range(m - 1, -1, -1):
+        i = order[k]
+        alpha[k] = rho[i] * _dot(s_hist[i], q)
+        q -= alpha[k] * y_hist[i]
+    if m > 0:
+        last = order[m - 1]
+        q *= 1.0 / (rho[last] * _dot(y_hist[last], y_hist[last]))
+    for k in range(m):
+        i = order[k]
+        beta = rho[i] * _dot(y_hist[i], q)
+        q += (alpha[k] - beta) * s_hist[i]
+    return -q
+
+
 def lbfgs(
     fun,
     z0: FloatArray,
@@ -131,35 +161,22 @@ def lbfgs(
     z = z0.copy()
     f, g = fun(z)
     evals = 1
-    s_hist: list[FloatArray] = []
-    y_hist: list[FloatArray] = []
-    rho_hist: list[float] = []
+    s_hist = np.zeros((memory, z.size))
+    y_hist = np.zeros((memory, z.size))
+    rho = np.zeros(memory)
+    order: list[int] = []  # slots of the stored pairs, oldest first
     stall = 0
     for it in range(max_iter):
         if done(z, g):
             return LbfgsResult(z, f, g, it, evals, True)
-        q = g.copy()
-        alpha = []
-        for s, y, rho in zip(reversed(s_hist), reversed(y_hist), reversed(rho_hist), strict=True):
-            a_k = rho * float(s @ q)
-            alpha.append(a_k)
-            q -= a_k * y
-        if s_hist:
-            q *= float(s_hist[-1] @ y_hist[-1]) / float(y_hist[-1] @ y_hist[-1])
-        for (s, y, rho), a_k in zip(
-            zip(s_hist, y_hist, rho_hist, strict=True), reversed(alpha), strict=True
-        ):
-            q += s * (a_k - rho * float(y @ q))
-        p = -q
-        slope = float(p @ g)
+        p = _direction(s_hist, y_hist, rho, np.array(order, dtype=np.int64), g)
+        slope = _dot(p, g)
         if slope >= 0.0:  # not a descent direction: restart from steepest descent
-            s_hist.clear(), y_hist.clear(), rho_hist.clear()
+            order.clear()
             p = -g
-            slope = -float(g @ g)
+            slope = -_dot(g, g)
         big = float(np.max(np.abs(p)))
         t = min(1.0, max_step / big) if big > 0 else 1.0
-        if not s_hist:
-            t = min(t, max_step / big) if big > 0 else t
         for _ in range(60):
             z_new = z + t * p
             f_new, g_new = fun(z_new)
@@ -177,13 +194,11 @@ def lbfgs(
         else:
             stall = 0
         s_k, y_k = z_new - z, g_new - g
-        sy = float(s_k @ y_k)
-        if sy > 1e-12 * float(np.sqrt((s_k @ s_k) * (y_k @ y_k))):
-            s_hist.append(s_k)
-            y_hist.append(y_k)
-            rho_hist.append(1.0 / sy)
-            if len(s_hist) > memory:
-                s_hist.pop(0), y_hist.pop(0), rho_hist.pop(0)
+        sy = _dot(s_k, y_k)
+        if sy > 1e-12 * np.sqrt(_dot(s_k, s_k) * _dot(y_k, y_k)):
+            slot = order.pop(0) if len(order) == memory else len(order)
+            s_hist[slot], y_hist[slot], rho[slot] = s_k, y_k, 1.0 / sy
+            order.append(slot)
         z, f, g = z_new, f_new, g_new
     return LbfgsResult(z, f, g, max_iter, evals, done(z, g))
 
