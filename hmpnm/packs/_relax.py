@@ -11,7 +11,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.optimize
 import scipy.sparse
 import scipy.sparse.linalg
 from numba import njit
@@ -282,8 +281,8 @@ def newton(
     """Newton on ∇H = 0 over the free grains and the box (others held), sparse LU.
 
     Stops when every free grain's unbalanced force (|∂H/∂x_i|) and both box
-    residuals are below ``tol``.  A step is halved until the residual norm drops (at most 30 times).
-    Returns (x, box, iterations, converged)."""
+    residuals are below ``tol``.  A step is halved until the residual norm drops (at
+    most 30 times).  Returns (x, box, iterations, converged)."""
     n = x.shape[0]
     grains = (2 * np.flatnonzero(free)[:, None] + np.arange(2)[None, :]).ravel()
     dof = np.concatenate([grains, [2 * n, 2 * n + 1]])
@@ -359,6 +358,11 @@ def unbalanced(ent: Enthalpy, x: FloatArray, box: FloatArray, free: BoolArray) -
     return max(float(np.max(np.hypot(g[:, 0], g[:, 1]), initial=0.0)), *np.abs(st.grad_box))
 
 
+# rattlers are left this far (in a_ref) off what they touched: zero force, and a margin
+# of ~10³ round-offs when the positions are scaled to metres and overlaps recomputed
+RATTLER_GAP = 1e-10
+
+
 def polish(
     ent: Enthalpy, x: FloatArray, box: FloatArray, tol: float, max_rounds: int = 6
 ) -> tuple[FloatArray, FloatArray, BoolArray, int, bool]:
@@ -377,7 +381,7 @@ def polish(
     its = 0
     rattler = rattlers(x, box)
     for _ in range(max_rounds):
-        x, cleared = clear_rattlers(x, radii, box, rattler, ent.neighbours(x), gap=1e-12)
+        x, cleared = clear_rattlers(x, radii, box, rattler, ent.neighbours(x), gap=RATTLER_GAP)
         if not cleared:
             break
         f_tol = tol * mean_contact_force(x, radii, ent.neighbours(x), ent.c)
@@ -387,7 +391,7 @@ def polish(
             break
         found = rattlers(x, box)
         if np.array_equal(found, rattler):
-            x, cleared = clear_rattlers(x, radii, box, rattler, ent.neighbours(x), gap=1e-12)
+            x, cleared = clear_rattlers(x, radii, box, rattler, ent.neighbours(x), gap=RATTLER_GAP)
             if (
                 cleared
                 and np.array_equal(rattlers(x, box), rattler)
