@@ -16,7 +16,7 @@ import scipy.sparse.linalg
 from numba import njit
 from numpy.typing import NDArray
 
-from ._enthalpy import Enthalpy, pair_overlaps, wall_overlaps
+from ._enthalpy import Enthalpy, candidate_pairs, pair_overlaps, wall_overlaps
 from ._lbfgs import lbfgs
 
 FloatArray = NDArray[np.float64]
@@ -134,19 +134,23 @@ def clear_rattlers(
     radii: FloatArray,
     box: FloatArray,
     rattler: BoolArray,
-    pairs: IntArray,
     gap: float,
+    max_move: float,
     max_sweeps: int = 200,
 ) -> tuple[FloatArray, bool]:
     """Move rattlers out of every overlap, backbone fixed.
 
     Each sweep moves every overlapping rattler by the sum of its overlaps plus ``gap``
     along their normals (half each for a rattler–rattler pair), and off the walls to
-    ``gap``; it stops when no rattler overlaps anything.  Returns (positions, success)."""
+    ``gap``; it stops when no rattler overlaps anything.  A rattler the sweeps leave
+    overlapping moves to the nearest free point within ``max_move``.  The pairs are
+    found afresh with a skin of 2 × ``max_move``, more than any rattler moves here.
+    Returns (positions, success)."""
     x = x.copy()
     idx = np.flatnonzero(rattler)
     if idx.size == 0:
         return x, True
+    pairs = candidate_pairs(x, radii, 2.0 * max_move)
     mine = pairs[rattler[pairs[:, 0]] | rattler[pairs[:, 1]]]
     lo, hi = radii[idx, None] + gap, box[None, :] - radii[idx, None] - gap
     for _ in range(max_sweeps):
@@ -167,7 +171,42 @@ def clear_rattlers(
         move[~rattler] = 0.0
         x += move
         x[idx] = np.clip(x[idx], lo, hi)
-    return x, False
+    # what the sweeps leave is a rattler pressed between two near-opposite neighbours
+    # (an unstable strut: the pushes cancel); look for room beside it instead
+    for i in idx:
+        if not _escape(x, radii, box, int(i), mine, gap, max_move):
+            return x, False
+    return x, True
+
+
+def _escape(
+    x: FloatArray,
+    radii: FloatArray,
+    box: FloatArray,
+    i: int,
+    pairs: IntArray,
+    gap: float,
+    max_move: float,
+    rings: int = 40,
+    angles: int = 64,
+) -> bool:
+    """Move grain i (in place) to the nearest point, on rings of radius up to
+    ``max_move`` around it, where it overlaps nothing (to ``gap``); others held."""
+    mine = pairs[(pairs[:, 0] == i) | (pairs[:, 1] == i)]
+    other = np.where(mine[:, 0] == i, mine[:, 1], mine[:, 0])
+    reach = radii[other] + radii[i] + gap
+    rr = np.concatenate([[0.0], np.arange(1, rings + 1) * (max_move / rings)])
+    phi = np.arange(angles) * (2.0 * np.pi / angles)
+    lo, hi = radii[i] + gap, box - radii[i] - gap
+    for r in rr:
+        cand = x[i] + r * np.stack([np.cos(phi), np.sin(phi)], axis=1)
+        d = cand[:, None, :] - x[other][None, :, :]
+        free = np.all(np.sum(d**2, axis=2) >= reach[None, :] ** 2, axis=1)
+        free &= np.all((cand >= lo) & (cand <= hi), axis=1)
+        if free.any():
+            x[i] = cand[np.argmax(free)]
+            return True
+    return False
 
 
 def newton(
@@ -261,6 +300,7 @@ def unbalanced(ent: Enthalpy, x: FloatArray, box: FloatArray, free: BoolArray) -
 # rattlers are left this far (in a_ref) off what they touched: zero force, and a margin
 # of ~10³ round-offs when the positions are scaled to metres and overlaps recomputed
 RATTLER_GAP = 1e-10
+RATTLER_MOVE = 0.4  # the farthest (in a_ref) a rattler is moved to find it room
 
 
 def polish(
@@ -281,7 +321,7 @@ def polish(
     its = 0
     rattler = rattlers(x, box)
     for _ in range(max_rounds):
-        x, cleared = clear_rattlers(x, radii, box, rattler, ent.neighbours(x), gap=RATTLER_GAP)
+        x, cleared = clear_rattlers(x, radii, box, rattler, gap=RATTLER_GAP, max_move=RATTLER_MOVE)
         if not cleared:
             break
         f_tol = tol * mean_contact_force(x, radii, ent.neighbours(x), ent.c)
@@ -291,7 +331,9 @@ def polish(
             break
         found = rattlers(x, box)
         if np.array_equal(found, rattler):
-            x, cleared = clear_rattlers(x, radii, box, rattler, ent.neighbours(x), gap=RATTLER_GAP)
+            x, cleared = clear_rattlers(
+                x, radii, box, rattler, gap=RATTLER_GAP, max_move=RATTLER_MOVE
+            )
             if (
                 cleared
                 and np.array_equal(rattlers(x, box), rattler)
