@@ -196,3 +196,23 @@ def test_no_equilibrium_raises_named_error(monkeypatch):
     monkeypatch.setattr(relax_module, "newton", lambda ent, x, box, *a, **k: (x, box, 0, False))
     with pytest.raises(MechanicsDidNotConverge, match="no equilibrium"):
         random_pack(**{**GOOD, "n_grains": 40})
+
+
+def test_rattler_pressed_between_two_opposite_grains_is_moved_aside():
+    """A grain squeezed between two opposite neighbours (an unstable strut: the overlap
+    pushes cancel) is moved sideways to where it overlaps nothing; the others stay."""
+    x = np.array([[5.0, 5.0], [8.96, 5.0], [6.98, 5.0]])
+    radii = np.ones(3)
+    box = np.array([20.0, 20.0])
+    rattler = np.array([False, False, True])
+    moved, ok = relax_module.clear_rattlers(x, radii, box, rattler, gap=1e-10, max_move=0.4)
+    assert ok
+    assert np.array_equal(moved[:2], x[:2])
+    assert (np.linalg.norm(moved[2] - moved[:2], axis=1) >= 2.0).all()
+    assert np.linalg.norm(moved[2] - x[2]) <= 0.4
+
+
+def test_seed_9_strut_regression_converges():
+    """Seed 9 at 300 grains once ended with such a strut and no equilibrium."""
+    p = random_pack(**{**GOOD, "seed": 9})
+    assert p.max_unbalanced_N < FORCE_TOL * p.mean_contact_force_N
