@@ -12,6 +12,7 @@ import math
 import numpy as np
 import pytest
 
+import hmpnm.packs._rattlers as rattlers_module
 import hmpnm.packs._relax as relax_module
 from hmpnm.errors import CaseError, MechanicsDidNotConverge
 from hmpnm.packs.random import WALLS, random_pack
@@ -205,7 +206,7 @@ def test_rattler_pressed_between_two_opposite_grains_is_moved_aside():
     radii = np.ones(3)
     box = np.array([20.0, 20.0])
     rattler = np.array([False, False, True])
-    moved, ok = relax_module.clear_rattlers(x, radii, box, rattler, gap=1e-10, max_move=0.4)
+    moved, ok = rattlers_module.clear_rattlers(x, radii, box, rattler, gap=1e-10, max_move=0.4)
     assert ok
     assert np.array_equal(moved[:2], x[:2])
     assert (np.linalg.norm(moved[2] - moved[:2], axis=1) >= 2.0).all()
