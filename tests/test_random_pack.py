@@ -217,3 +217,45 @@ def test_seed_9_strut_regression_converges():
     """Seed 9 at 300 grains once ended with such a strut and no equilibrium."""
     p = random_pack(**{**GOOD, "seed": 9})
     assert p.max_unbalanced_N < FORCE_TOL * p.mean_contact_force_N
+
+
+# from 441 grains, seed 0, E*/σ' = 2·10⁴ after the sweeps: grain 0 (a rattler) is a strut
+# between grain 9 and grain 2, a rattler caged by grains 1 and 4
+JAMMED_X = np.array([
+    [7.080945, 5.13373], [3.886983, 7.225342], [5.082503, 5.50017], [6.260551, 3.0],
+    [4.451892, 3.853867], [6.211698, 7.325807], [8.370826, 3.128256], [8.402251, 6.960193],
+    [3.0, 5.132852], [9.299701, 4.97261],
+])  # fmt: skip
+JAMMED_R = np.array([
+    1.125308, 1.192478, 0.906452, 1.152039, 0.856499, 1.14075, 0.969643, 1.0867, 1.086367,
+    1.09929,
+])  # fmt: skip
+
+
+def test_two_rattlers_that_block_each_other_are_moved_together(monkeypatch):
+    """Neither of two jammed rattlers has room while the other is held; both are
+    moved at once (a few 1e-5 a) to where they overlap nothing; the others stay."""
+    box = np.array([13.0, 11.0])
+    rattler = np.isin(np.arange(10), [0, 2])
+    moved, ok = rattlers_module.clear_rattlers(
+        JAMMED_X, JAMMED_R, box, rattler, gap=1e-10, max_move=0.4
+    )
+    assert ok
+    assert np.array_equal(moved[~rattler], JAMMED_X[~rattler])
+    for i in (0, 2):
+        d = np.linalg.norm(moved - moved[i], axis=1)
+        reach = JAMMED_R + JAMMED_R[i]
+        assert (np.delete(d - reach, i) > 0.5e-10).all()
+        assert np.linalg.norm(moved[i] - JAMMED_X[i]) <= 0.4
+    # one grain at a time cannot: that is what the joint move is for
+    monkeypatch.setattr(rattlers_module, "_spread", lambda x, *a, **k: (x, False))
+    assert not rattlers_module.clear_rattlers(
+        JAMMED_X, JAMMED_R, box, rattler, gap=1e-10, max_move=0.4
+    )[1]
+
+
+def test_jammed_rattler_pair_regression_converges():
+    """441 grains, seed 0, E*/σ' = 2·10⁴ (the paper's S19 and S43 at n = 20) ended with
+    that pair and no equilibrium."""
+    p = random_pack(**{**GOOD, "n_grains": 441, "effective_modulus_Pa": 5e7})
+    assert p.max_unbalanced_N < FORCE_TOL * p.mean_contact_force_N

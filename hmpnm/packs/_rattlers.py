@@ -8,6 +8,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ._enthalpy import candidate_pairs, pair_overlaps, wall_overlaps
+from ._lbfgs import lbfgs
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -60,10 +61,11 @@ def clear_rattlers(
     Each sweep moves every overlapping rattler by the sum of its overlaps plus ``gap``
     along their normals (half each for a rattler–rattler pair), and off the walls to
     ``gap``; it stops when no rattler overlaps anything.  A rattler the sweeps leave
-    overlapping moves to the nearest free point within ``max_move``.  The pairs are
+    overlapping moves to the nearest free point within ``max_move``; if one has none,
+    all are placed at once by :func:`_spread`.  The pairs are
     found afresh with a skin of 2 × ``max_move``, more than any rattler moves here.
     Returns (positions, success)."""
-    x = x.copy()
+    x0, x = x, x.copy()
     idx = np.flatnonzero(rattler)
     if idx.size == 0:
         return x, True
@@ -92,8 +94,55 @@ def clear_rattlers(
     # (an unstable strut: the pushes cancel); look for room beside it instead
     for i in idx:
         if not _escape(x, radii, box, int(i), mine, gap, max_move):
-            return x, False
+            # jammed with another rattler that must move too: both at once
+            return _spread(x, x0, radii, box, rattler, mine, gap, max_move)
     return x, True
+
+
+def _spread(
+    x: FloatArray,
+    x0: FloatArray,
+    radii: FloatArray,
+    box: FloatArray,
+    rattler: BoolArray,
+    pairs: IntArray,
+    gap: float,
+    max_move: float,
+    max_iter: int = 2000,
+) -> tuple[FloatArray, bool]:
+    """Minimise ½ Σ (overlap + 2 gap)₊² over ``pairs`` and the walls by L-BFGS over
+    the rattlers' centres, the others held: zero, and then every rattler ``gap`` or
+    more off what it touches, once they are all placed clear.  Fails if that needs a
+    rattler moved more than ``max_move`` from ``x0``.  Returns (positions, success).
+
+    The sweeps and the one-grain escapes cannot free two rattlers that block each
+    other (a strut of one grain pressed against another rattler held in a cage by
+    its other contacts: 441 grains, seed 0, E*/σ' = 2·10⁴)."""
+    idx = np.flatnonzero(rattler)
+    i, j = pairs[:, 0], pairs[:, 1]
+    reach = radii[i] + radii[j] + 2.0 * gap
+    lo, hi = radii[idx, None] + 2.0 * gap, box[None, :] - radii[idx, None] - 2.0 * gap
+    n = x.shape[0]
+
+    def fun(z: FloatArray) -> tuple[float, FloatArray]:
+        xx = x.copy()
+        xx[idx] = z.reshape(-1, 2)
+        d = xx[j] - xx[i]
+        r = np.hypot(d[:, 0], d[:, 1])
+        o = np.maximum(reach - r, 0.0)
+        pull = (o / np.where(r > 0.0, r, 1.0))[:, None] * d  # ∂(½ o²)/∂x_i; minus for j
+        g = np.zeros((n, 2))
+        for k in range(2):
+            g[:, k] = np.bincount(i, pull[:, k], n) - np.bincount(j, pull[:, k], n)
+        wl, wh = np.maximum(lo - xx[idx], 0.0), np.maximum(xx[idx] - hi, 0.0)
+        f = 0.5 * float(o @ o + np.sum(wl**2) + np.sum(wh**2))
+        return f, (g[idx] - wl + wh).ravel()
+
+    res = lbfgs(fun, x[idx].ravel(), lambda z, g: not g.any(), max_iter=max_iter)
+    out = x.copy()
+    out[idx] = res.z.reshape(-1, 2)
+    moved = float(np.max(np.hypot(*(out[idx] - x0[idx]).T)))
+    return out, bool(res.converged and moved <= max_move)
 
 
 def _escape(
