@@ -1,5 +1,6 @@
-"""Numerics of ``random_pack``: Hertz disk-pack enthalpy, its gradient and Hessian,
-a neighbour list, rattler pruning, and the minimiser (L-BFGS, then Newton).
+"""Numerics of ``random_pack``: the loose placement and the minimiser (L-BFGS from
+:mod:`._lbfgs`, then Newton with the rattlers of :mod:`._rattlers` held) over the
+enthalpy of :mod:`._enthalpy`.
 
 Everything here is dimensionless: lengths in the mean radius a_ref, forces in
 F_ref = σ'·T·a_ref (so the enthalpy's pressure term is Lx·Ly exactly), and the Hertz
@@ -11,13 +12,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.optimize
 import scipy.sparse
 import scipy.sparse.linalg
 from numba import njit
 from numpy.typing import NDArray
 
-from ._enthalpy import Enthalpy, pair_overlaps, wall_overlaps
+from ._enthalpy import Enthalpy, pair_overlaps
+from ._lbfgs import lbfgs
+from ._rattlers import RATTLER_GAP, RATTLER_MOVE, clear_rattlers, contact_counts, find_rattlers
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -102,160 +104,6 @@ def loose_placement(
     raise RuntimeError(f"random sequential addition found no room for {n} grains")
 
 
-@dataclass
-class LbfgsResult:
-    """Where :func:`lbfgs` stopped and why."""
-
-    z: FloatArray
-    f: float
-    g: FloatArray
-    iterations: int
-    evaluations: int
-    converged: bool
-
-
-def lbfgs(
-    fun,
-    z0: FloatArray,
-    done,
-    *,
-    max_iter: int,
-    memory: int = 10,
-    max_step: float = 0.1,
-) -> LbfgsResult:
-    """Minimise ``fun(z) -> (f, g)`` by L-BFGS (two-loop recursion, Armijo backtracking).
-
-    Stops when ``done(z, g)`` is true or after ``max_iter`` iterations.  A step moves no
-    variable by more than ``max_step`` (the line search starts there at most), so no
-    grain jumps across a neighbour in one step; pairs with s·y ≤ 0 are not stored."""
-    z = z0.copy()
-    f, g = fun(z)
-    evals = 1
-    s_hist: list[FloatArray] = []
-    y_hist: list[FloatArray] = []
-    rho_hist: list[float] = []
-    stall = 0
-    for it in range(max_iter):
-        if done(z, g):
-            return LbfgsResult(z, f, g, it, evals, True)
-        q = g.copy()
-        alpha = []
-        for s, y, rho in zip(reversed(s_hist), reversed(y_hist), reversed(rho_hist), strict=True):
-            a_k = rho * float(s @ q)
-            alpha.append(a_k)
-            q -= a_k * y
-        if s_hist:
-            q *= float(s_hist[-1] @ y_hist[-1]) / float(y_hist[-1] @ y_hist[-1])
-        for (s, y, rho), a_k in zip(
-            zip(s_hist, y_hist, rho_hist, strict=True), reversed(alpha), strict=True
-        ):
-            q += s * (a_k - rho * float(y @ q))
-        p = -q
-        slope = float(p @ g)
-        if slope >= 0.0:  # not a descent direction: restart from steepest descent
-            s_hist.clear(), y_hist.clear(), rho_hist.clear()
-            p = -g
-            slope = -float(g @ g)
-        big = float(np.max(np.abs(p)))
-        t = min(1.0, max_step / big) if big > 0 else 1.0
-        if not s_hist:
-            t = min(t, max_step / big) if big > 0 else t
-        for _ in range(60):
-            z_new = z + t * p
-            f_new, g_new = fun(z_new)
-            evals += 1
-            if f_new <= f + 1e-4 * t * slope:
-                break
-            t *= 0.5
-        else:
-            return LbfgsResult(z, f, g, it, evals, False)
-        if f - f_new <= 1e-15 * abs(f):
-            stall += 1
-            if stall >= 20:  # at round-off: no further progress is measurable
-                z, f, g = z_new, f_new, g_new
-                return LbfgsResult(z, f, g, it + 1, evals, done(z, g))
-        else:
-            stall = 0
-        s_k, y_k = z_new - z, g_new - g
-        sy = float(s_k @ y_k)
-        if sy > 1e-12 * float(np.sqrt((s_k @ s_k) * (y_k @ y_k))):
-            s_hist.append(s_k)
-            y_hist.append(y_k)
-            rho_hist.append(1.0 / sy)
-            if len(s_hist) > memory:
-                s_hist.pop(0), y_hist.pop(0), rho_hist.pop(0)
-        z, f, g = z_new, f_new, g_new
-    return LbfgsResult(z, f, g, max_iter, evals, done(z, g))
-
-
-def contact_counts(
-    x: FloatArray, radii: FloatArray, box: FloatArray, pairs: IntArray
-) -> tuple[IntArray, FloatArray, FloatArray]:
-    """Pairs with δ > 0, their overlaps, and every grain's wall overlaps (N, 4)."""
-    delta = pair_overlaps(x, radii, pairs)
-    on = delta > 0
-    return pairs[on], delta[on], wall_overlaps(x, radii, box)
-
-
-def find_rattlers(n: int, contacts: IntArray, wall_delta: FloatArray) -> BoolArray:
-    """Rattlers: grains outside the 3-core of the contact graph (walls count as contacts).
-
-    A frictionless disk needs at least d + 1 = 3 contacts to be in stable equilibrium;
-    grains with fewer are pruned, their contacts removed from their neighbours' counts,
-    until every grain left has 3 or more."""
-    rattler = np.zeros(n, dtype=bool)
-    walls = np.count_nonzero(wall_delta > 0, axis=1)
-    while True:
-        live = ~(rattler[contacts[:, 0]] | rattler[contacts[:, 1]])
-        c = contacts[live]
-        count = walls + np.bincount(c[:, 0], minlength=n) + np.bincount(c[:, 1], minlength=n)
-        new = (count < 3) & ~rattler
-        if not new.any():
-            return rattler
-        rattler |= new
-
-
-def clear_rattlers(
-    x: FloatArray,
-    radii: FloatArray,
-    box: FloatArray,
-    rattler: BoolArray,
-    pairs: IntArray,
-    gap: float,
-    max_sweeps: int = 200,
-) -> tuple[FloatArray, bool]:
-    """Move rattlers out of every overlap, backbone fixed.
-
-    Each sweep moves every overlapping rattler by the sum of its overlaps plus ``gap``
-    along their normals (half each for a rattler–rattler pair), and off the walls to
-    ``gap``; it stops when no rattler overlaps anything.  Returns (positions, success)."""
-    x = x.copy()
-    idx = np.flatnonzero(rattler)
-    if idx.size == 0:
-        return x, True
-    mine = pairs[rattler[pairs[:, 0]] | rattler[pairs[:, 1]]]
-    lo, hi = radii[idx, None] + gap, box[None, :] - radii[idx, None] - gap
-    for _ in range(max_sweeps):
-        d = x[mine[:, 1]] - x[mine[:, 0]]
-        r = np.sqrt(np.sum(d**2, axis=1))
-        delta = radii[mine[:, 0]] + radii[mine[:, 1]] - r
-        bad = delta > 0
-        walls_bad = (x[idx] < lo - gap) | (x[idx] > hi + gap)
-        if not bad.any() and not walls_bad.any():
-            return x, True
-        p, nv, dl = mine[bad], d[bad] / r[bad, None], delta[bad] + gap
-        both = rattler[p[:, 0]] & rattler[p[:, 1]]
-        share = np.where(both, 0.5, 1.0) * dl
-        move = np.zeros_like(x)
-        for k in range(2):
-            move[:, k] += np.bincount(p[:, 1], share * nv[:, k], x.shape[0])
-            move[:, k] -= np.bincount(p[:, 0], share * nv[:, k], x.shape[0])
-        move[~rattler] = 0.0
-        x += move
-        x[idx] = np.clip(x[idx], lo, hi)
-    return x, False
-
-
 def newton(
     ent: Enthalpy,
     x: FloatArray,
@@ -267,8 +115,8 @@ def newton(
     """Newton on ∇H = 0 over the free grains and the box (others held), sparse LU.
 
     Stops when every free grain's unbalanced force (|∂H/∂x_i|) and both box
-    residuals are below ``tol``.  A step is halved until the residual norm drops (at most 30 times).
-    Returns (x, box, iterations, converged)."""
+    residuals are below ``tol``.  A step is halved until the residual norm drops (at
+    most 30 times).  Returns (x, box, iterations, converged)."""
     n = x.shape[0]
     grains = (2 * np.flatnonzero(free)[:, None] + np.arange(2)[None, :]).ravel()
     dof = np.concatenate([grains, [2 * n, 2 * n + 1]])
@@ -362,7 +210,7 @@ def polish(
     its = 0
     rattler = rattlers(x, box)
     for _ in range(max_rounds):
-        x, cleared = clear_rattlers(x, radii, box, rattler, ent.neighbours(x), gap=1e-12)
+        x, cleared = clear_rattlers(x, radii, box, rattler, gap=RATTLER_GAP, max_move=RATTLER_MOVE)
         if not cleared:
             break
         f_tol = tol * mean_contact_force(x, radii, ent.neighbours(x), ent.c)
@@ -372,7 +220,9 @@ def polish(
             break
         found = rattlers(x, box)
         if np.array_equal(found, rattler):
-            x, cleared = clear_rattlers(x, radii, box, rattler, ent.neighbours(x), gap=1e-12)
+            x, cleared = clear_rattlers(
+                x, radii, box, rattler, gap=RATTLER_GAP, max_move=RATTLER_MOVE
+            )
             if (
                 cleared
                 and np.array_equal(rattlers(x, box), rattler)
