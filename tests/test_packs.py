@@ -24,6 +24,10 @@ ARRAYS = (
         dict(n=9, domain="full", seed=1, spacing=1.9e-3),
         dict(n=4, disorder=0.0, throat_length="diameter"),
         dict(n=50, seed=0, spacing=2e-3 - 7.7e-5),
+        # S36's spacing (σ'/E* = 0.5, d = 0.35 a): the outlets once took in side
+        # cells near a corner, and S36's run changed (1616 events to 1356)
+        dict(n=12, seed=0, spacing=3.49036375552686e-4),
+        dict(n=13, domain="full", seed=2, spacing=3.49e-4),
     ],
 )
 def test_square_pack_network_equals_the_landed_lattice_bit_for_bit(kw):

@@ -109,7 +109,12 @@ def wall_pores(pack: Pack, cells, wall: int) -> BoolArray:
     near = gap < r.max()
     tagged = (pack.walls & wall) != 0
     g, gn = cells.grains, cells.grains[cells.next_corner]
-    on = (tagged[g] & tagged[gn]) | (boundary_corners(cells) & near[g] & near[gn])
+    on = tagged[g] & tagged[gn]
+    if pack.kind != "square":
+        # (not on the lattice, whose boundary rows are its walls: compressed to
+        # spacings under a (S36), a side's edges near a corner have both grains
+        # within a_max of the other wall)
+        on |= boundary_corners(cells) & near[g] & near[gn]
     out = np.zeros(cells.n_pores, dtype=bool)
     out[cells.corner_pore[on]] = True
     return out
