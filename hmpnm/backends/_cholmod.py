@@ -50,6 +50,45 @@ class LdlFactor:
         return self._factor.solve_A(b)
 
 
+class KrylovSolve:
+    """The SuperLU-like face (``solve``, ``dtype``) of GMRES on a non-symmetric
+    matrix ``a`` preconditioned by an LDLᵀ factor ``prec`` of a nearby symmetric
+    one: the contact tangent with sliding contacts, preconditioned by its elastic
+    comparison pack's symmetric part, which differs from it by a few rows per
+    sliding contact.  Solves to ``rtol`` of the right-hand side (a direct solve's
+    accuracy on these poorly conditioned tangents); a solve that does not get there
+    in ``maxiter`` restarts returns GMRES's last iterate (an inexact Newton step:
+    Newton's convergence check refreshes the tangent)."""
+
+    dtype = np.dtype(np.float64)
+
+    def __init__(self, a: sp.csc_matrix, prec: LdlFactor, rtol: float = 1e-8) -> None:
+        from scipy.sparse.linalg import LinearOperator
+
+        self.a = a.tocsr()
+        self.prec = prec
+        self.rtol = rtol
+        n = a.shape[0]
+        self._m = LinearOperator((n, n), matvec=prec.solve, dtype=np.float64)
+        self.iterations = 0
+
+    def solve(self, b: NDArray[np.float64]) -> NDArray[np.float64]:
+        """a⁻¹ b by preconditioned GMRES, started from the preconditioner's solve."""
+        from scipy.sparse.linalg import gmres
+
+        count = [0]
+
+        def cb(_):
+            count[0] += 1
+
+        x, _ = gmres(
+            self.a, b, x0=self.prec.solve(b), rtol=self.rtol, atol=0.0, restart=60,
+            maxiter=4, M=self._m, callback=cb, callback_type="pr_norm",
+        )  # fmt: skip
+        self.iterations += count[0]
+        return x
+
+
 class SymmetricFactorizer:
     """LDLᵀ factorizations of symmetric matrices, the symbolic analysis (AMD
     ordering) kept while the sparsity pattern stays the same."""

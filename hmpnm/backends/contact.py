@@ -30,7 +30,9 @@ Fn/L·(I − nnᵀ) and Ft's turning tangent included), assembled vectorized and
 factorized by SuperLU.  The symmetric part of the tangent on the free DOFs is
 factorized with diagonal pivots only (an LDLᵀ in effect): a non-positive pivot
 means the second-order work can vanish or turn negative (Hill's criterion),
-i.e. the pack is ``unstable`` (the frictionless lattice's buckling).  Warm
+i.e. the pack is ``unstable`` (the frictionless lattice's buckling).  Off the
+square lattice, where contacts slide, the whole tangent is solved by GMRES
+preconditioned by that LDLᵀ instead (``full_solve``).  Warm
 solves reuse that factorization (modified Newton) until convergence slows,
 the stick/slide/open set changes, or ``refresh_every`` solves have passed, so
 the stability check runs at every refresh and at the end of every solve whose
@@ -48,6 +50,7 @@ import scipy.sparse as sp
 from ..errors import BackendError, MechanicsDidNotConverge
 from ..physics.contact import hertz_stiffness, mindlin_shear_modulus
 from . import _cholmod
+from ._cholmod import KrylovSolve
 from .base import Backend, FloatArray, PackSpec, SolveInfo
 from .contact_law import (
     OPEN,
@@ -78,7 +81,16 @@ class ContactBackend(ContactSolver, Backend):
     ("double", default, or "single") of the factor Newton reuses, ``sticky_full``
     (once a slow refresh needed the full tangent, the next slow one goes to it at
     once; default True), ``factorization`` ("cholmod", CHOLMOD's LDLᵀ of a positive
-    definite tangent, the default where scikit-sparse is installed, or "superlu"), ``pivot_tol`` (a
+    definite tangent, the default where scikit-sparse is installed, or "superlu"),
+    ``full_solve`` ("krylov", default with CHOLMOD off the square lattice: where
+    contacts slide, Newton
+    takes the whole tangent at once and solves it by GMRES preconditioned by the
+    LDLᵀ of the elastic comparison pack's symmetric part — kept over up to 8
+    refreshes while fewer than ``stale_changes`` contacts change — with a
+    backtracking line search on the unbalanced force and twice the slow-refresh
+    budget; the relaxation's shifted tangent likewise; or "direct": SuperLU's
+    factorizations there, the path before it and the square lattice's default,
+    which keeps its landed results bit for bit), ``pivot_tol`` (a
     pivot below this fraction of the largest counts as non-positive, default 1e-10),
     ``relax_steps``, ``relax_move``, ``relax_below`` (the relaxation fallback: at most
     400 pseudo-time steps, stopped when a grain has moved 3 radii, tried once Newton
@@ -95,7 +107,7 @@ class ContactBackend(ContactSolver, Backend):
     option_names = frozenset(
         "tol max_newton max_halvings refresh_every slow stale_changes sticky_full relax_steps "
         "relax_move relax_min_c relax_below newton_tangent newton_precision pivot_tol "
-        "factorization skin max_set_change".split()
+        "factorization skin max_set_change full_solve".split()
     )
 
     def build(self, spec: PackSpec) -> None:
@@ -124,6 +136,15 @@ class ContactBackend(ContactSolver, Backend):
                 f"{self.precision!r}: allowed 'full' | 'sym' and 'single' | 'double'"
             )
         self.pivot_tol = float(o.get("pivot_tol", 1e-10))
+        # the square lattice keeps SuperLU's path by default: its results are pinned
+        # bit for bit to the landed backend's, and GMRES's steps (equal to tolerance)
+        # make its path-sensitive cases (S36, S48) take other sub-steps
+        self.full_solve = str(o.get("full_solve", "direct" if spec.is_lattice else "krylov"))
+        self._krylov = False  # set below: GMRES with CHOLMOD's preconditioner
+        if self.full_solve not in ("krylov", "direct"):
+            raise BackendError(
+                f"contact: full_solve = {self.full_solve!r}: allowed 'krylov' | 'direct'"
+            )
         self.factorization = str(o.get("factorization", _cholmod.default_factorization()))
         if self.factorization not in ("cholmod", "superlu"):
             raise BackendError(
@@ -136,6 +157,13 @@ class ContactBackend(ContactSolver, Backend):
                     "(pip install 'hmpnm[cholmod]', with Debian's libsuitesparse-dev)"
                 )
             self._cholmod = _cholmod.SymmetricFactorizer()
+            self._cholmod_shifted = _cholmod.SymmetricFactorizer()  # the relaxation's
+        self._krylov = (
+            self.full_solve == "krylov"
+            and self.factorization == "cholmod"
+            and self.tangent == "sym"
+            and self.precision == "double"
+        )
         a = spec.radius
         self.a = a  # the φ length ā
         self._radii = np.asarray(spec.grain_radii, dtype=float)
@@ -175,6 +203,11 @@ class ContactBackend(ContactSolver, Backend):
         self._lu_status: np.ndarray | None = None
         self._lu_age = 0
         self._n_neg = 0
+        self._verdict_stale = False  # the last factor's verdict is an older one's
+        self._prec = None  # GMRES's preconditioner (an LDLᵀ), its DOFs, status, uses
+        self._prec_dofs: np.ndarray | None = None
+        self._prec_status: np.ndarray | None = None
+        self._prec_uses = 0
         self.factorizations = 0
         self._gained: list[tuple[int, int]] = []
         self._at_limit = False
@@ -268,14 +301,23 @@ class ContactBackend(ContactSolver, Backend):
             exact = self.refresh_every == 0 and not (slow and fresh)
             if exact or self._lu is None or slow or self._stale(status):
                 n_slow += bool(slow and fresh)
-                if ((n_slow >= 4 or n_fresh >= 15) and not exact) or res > 1e3 * res_first:
+                # (on the whole tangent by GMRES, stick/slide ties at the Coulomb cap
+                # slow Newton down more often before it converges: twice the budget)
+                slow_budget = 8 if isinstance(self._lu, KrylovSolve) else 4
+                if (
+                    (n_slow >= slow_budget or n_fresh >= 15) and not exact
+                ) or res > 1e3 * res_first:
                     # still slow (or diverging) on fresh tangents: let the load step halve
                     return False, x, phi, status, s_new, hmax, it, res
                 # a fresh symmetric factorization; if even that converges slowly, the
                 # full non-symmetric tangent (sliding contacts, large histories) — at
                 # once when the last slow refresh needed it too (``sticky_full``)
                 full = slow and (fresh or (self._full_streak > 0 and self.sticky_full))
-                self._factor(x, phi, refs, full=full)
+                # with sliding contacts the whole tangent at once where GMRES solves it
+                # (the elastic comparison pack's symmetric part converges linearly there)
+                self._factor(
+                    x, phi, refs, full=full or (self._krylov and bool(np.any(status == SLIDE)))
+                )
                 if slow:
                     self._full_streak = self._full_streak + 1 if full else 0
                 fresh = True
@@ -291,9 +333,19 @@ class ContactBackend(ContactSolver, Backend):
             if step > 0.5 * self.a_min:  # a step of half a radius is no Newton step
                 dq *= 0.5 * self.a_min / step
             dq = dq.reshape(-1, 3)
-            x = x + dq[:, 0:2]
-            phi = phi + dq[:, 2]
-            r, status, s_new, hmax = self._eval(x, phi, refs, load)
+            x_try, phi_try = x + dq[:, 0:2], phi + dq[:, 2]
+            r_try, status, s_new, hmax = self._eval(x_try, phi_try, refs, load)
+            if isinstance(self._lu, KrylovSolve):
+                # the whole tangent with sliding contacts: a step that raises the
+                # unbalanced force (2-norm) is cut back, halved up to six times
+                norm0 = float(np.linalg.norm(r[free]))
+                for _ in range(6):
+                    if not float(np.linalg.norm(r_try[free])) > norm0:
+                        break
+                    dq *= 0.5
+                    x_try, phi_try = x + dq[:, 0:2], phi + dq[:, 2]
+                    r_try, status, s_new, hmax = self._eval(x_try, phi_try, refs, load)
+            x, phi, r = x_try, phi_try, r_try
         res = float(np.abs(r[free]).max())
         return res < self.tol, x, phi, status, s_new, hmax, self.max_newton, res
 
@@ -407,7 +459,7 @@ class ContactBackend(ContactSolver, Backend):
         self._at_limit = False
         # Stability of the equilibrium reached: judged on a factorization at this
         # contact set (a fresh one if the set changed since the last).
-        if self._lu is None or self._stale(self._status):
+        if self._lu is None or self._stale(self._status) or self._verdict_stale:
             self._factor(self._x, self._phi, self._refs())
         elif self.factorizations == 0:
             self._lu_age += 1

@@ -14,7 +14,7 @@ import scipy.sparse.linalg as spla
 from scipy.spatial import cKDTree
 
 from . import _cholmod
-from ._cholmod import LdlFactor
+from ._cholmod import KrylovSolve, LdlFactor
 from .contact_law import OPEN, SLIDE
 
 
@@ -74,6 +74,8 @@ class ContactSolver:
         indefinite symmetric part that is no loss of stability) is factorized with
         diagonal pivots only (an LDLᵀ: its pivot signs are the inertia); with ``full``
         the whole tangent is factorized with SuperLU's pivoting."""
+        if full and self._krylov and self._reuse_preconditioner(x, phi, refs):
+            return
         ke, dofs, st = self._assemble(x, phi, refs, elastic=True)
         sliding = bool(np.any(st["status"] == SLIDE))
         k = None  # the actual tangent, assembled only where it is needed
@@ -89,6 +91,20 @@ class ContactSolver:
                 self._keep_factor(chol, dofs, full, st, n_neg=0)
                 return
             # not positive definite (or CHOLMOD refused): SuperLU's verdict and factor
+        if full and sliding and self._krylov:
+            # Sliding contacts make the whole tangent differ from the elastic
+            # comparison pack's symmetric part by a few rows per sliding contact:
+            # GMRES on the whole tangent, preconditioned by that part's LDLᵀ (which
+            # gives the stability verdict too where it is positive definite), in
+            # place of SuperLU's factorizations of both (the lattice's full refreshes
+            # have no sliding contact and keep SuperLU)
+            chol = self._cholmod.factor(sym, self.pivot_tol)
+            if chol is not None:
+                k = self._assemble(x, phi, refs, dofs=dofs)[0]
+                self._keep_factor(KrylovSolve(k, chol), dofs, full, st, n_neg=0)
+                self._prec, self._prec_dofs, self._prec_uses = chol, dofs, 0
+                self._prec_status = st["status"].copy()
+                return
         lu_s = None
         n_neg, diag_ok = 1, True
         try:
@@ -155,12 +171,36 @@ class ContactSolver:
                 lu = spla.splu((k + reg).tocsc(), permc_spec="MMD_AT_PLUS_A")
         self._keep_factor(lu, dofs, full, st, n_neg=n_neg)
 
+    def _reuse_preconditioner(self, x, phi, refs) -> bool:
+        """A refresh of the whole tangent for GMRES that keeps the last LDLᵀ as its
+        preconditioner (the tangent itself is assembled afresh: the same Newton step
+        to GMRES's tolerance) while contacts still slide, at most ``stale_changes``
+        contacts changed between stick, slide and open since that LDLᵀ and it served
+        fewer than 8 refreshes.  Its stability verdict is then the LDLᵀ's: the solve
+        judges its end state on a fresh one."""
+        prec_status = self._prec_status
+        if self._prec is None or prec_status is None or len(prec_status) != len(self._ci):
+            return False
+        if self._prec_uses >= 8:
+            return False
+        k, dofs, st = self._assemble(x, phi, refs, dofs=self._prec_dofs)
+        status = st["status"]
+        if not np.any(status == SLIDE):
+            return False
+        if int(np.count_nonzero(status != prec_status)) > self.stale_changes:
+            return False
+        self._prec_uses += 1
+        self._keep_factor(KrylovSolve(k, self._prec), dofs, True, st, n_neg=self._n_neg)
+        self._verdict_stale = True
+        return True
+
     def _keep_factor(self, lu, dofs, full, st, *, n_neg: int) -> None:
         """Keep ``lu`` (anything with ``solve`` and ``dtype``) as Newton's factor."""
         self._lu, self._lu_dofs, self._lu_age, self._lu_full = lu, dofs, 0, full
-        self._lu_dtype = lu.dtype if isinstance(lu, LdlFactor) else lu.L.dtype
+        self._lu_dtype = lu.dtype if isinstance(lu, (LdlFactor, KrylovSolve)) else lu.L.dtype
         self._lu_status = st["status"].copy()
         self._n_neg = n_neg
+        self._verdict_stale = False
         self.factorizations += 1
 
     def _relax(self, load, refs, x, phi):
@@ -203,15 +243,25 @@ class ContactSolver:
                 k, dofs, _ = self._assemble(x, phi, refs, all_free=True)
                 shift = sp.identity(len(dofs), format="csc") * (c * self._kn0)
                 self.factorizations += 1
-                try:
-                    lu = spla.splu(
-                        (k + shift).tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                        options={"SymmetricMode": True},
-                    )  # fmt: skip
-                except RuntimeError:
-                    lu = None
-                    c *= 10.0
-                    continue
+                ks = (k + shift).tocsc()
+                lu = None
+                if self._krylov:
+                    # GMRES on the shifted tangent, preconditioned by the LDLᵀ of its
+                    # symmetric part where that is positive definite: the same step to
+                    # GMRES's tolerance, without SuperLU's factorization
+                    chol = self._cholmod_shifted.factor(((ks + ks.T) * 0.5).tocsc(), self.pivot_tol)
+                    if chol is not None:
+                        lu = KrylovSolve(ks, chol)
+                if lu is None:
+                    try:
+                        lu = spla.splu(
+                            ks, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                            options={"SymmetricMode": True},
+                        )  # fmt: skip
+                    except RuntimeError:
+                        lu = None
+                        c *= 10.0
+                        continue
                 c_f, age, nc = c, 0, len(self._ci)
             age += 1
             dq = np.zeros(3 * self.nq)
