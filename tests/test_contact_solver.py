@@ -250,3 +250,27 @@ def test_coupling_loop_raises_on_an_unconverged_solve_that_is_no_limit_point():
             hmpnm.run(case, backend="unconverged-test", coupling_every=1, refine_coupling=False)
     finally:
         registry._REGISTERED.pop("unconverged-test", None)
+
+
+@pytest.mark.requires_cholmod
+def test_krylov_whole_tangent_agrees_with_superlu_on_a_random_pack_within_1e_5_max_u():
+    """S17 on a random pack (n = 14, coupled every 25 events; contacts slide, so
+    Newton takes the whole tangent): GMRES preconditioned by CHOLMOD's LDLᵀ
+    (``full_solve = "krylov"``, the default off the lattice) against SuperLU's
+    factorizations (``"direct"``): the same events and verdicts, every grain's
+    displacement within 1e-5 of max |u| (measured 2e-7: both stop at a force residual
+    of 1e-6·F0)."""
+    case = paper("S17").replace(**{"network.n": 14, "network.pack": "random"})
+    s, u = [], []
+    for fs in ("direct", "krylov"):
+        r = hmpnm.run(
+            case, backend="contact", coupling_every=25, refine_coupling=False,
+            backend_options={"full_solve": fs},
+        )  # fmt: skip
+        s.append(r.summary)
+        u.append(np.asarray(r.fields["grain_displacement_m"]))
+    for key in ("events", "fractured", "rearranged", "unstable", "valid"):
+        assert s[0][key] == s[1][key], key
+    m = s[0]["max_displacement_m"]
+    assert m > 0
+    assert np.abs(u[1] - u[0]).max() <= 1e-5 * m
