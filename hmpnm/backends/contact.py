@@ -136,15 +136,6 @@ class ContactBackend(ContactSolver, Backend):
                 f"{self.precision!r}: allowed 'full' | 'sym' and 'single' | 'double'"
             )
         self.pivot_tol = float(o.get("pivot_tol", 1e-10))
-        # the square lattice keeps SuperLU's path by default: its results are pinned
-        # bit for bit to the landed backend's, and GMRES's steps (equal to tolerance)
-        # make its path-sensitive cases (S36, S48) take other sub-steps
-        self.full_solve = str(o.get("full_solve", "direct" if spec.is_lattice else "krylov"))
-        self._krylov = False  # set below: GMRES with CHOLMOD's preconditioner
-        if self.full_solve not in ("krylov", "direct"):
-            raise BackendError(
-                f"contact: full_solve = {self.full_solve!r}: allowed 'krylov' | 'direct'"
-            )
         self.factorization = str(o.get("factorization", _cholmod.default_factorization()))
         if self.factorization not in ("cholmod", "superlu"):
             raise BackendError(
@@ -157,13 +148,7 @@ class ContactBackend(ContactSolver, Backend):
                     "(pip install 'hmpnm[cholmod]', with Debian's libsuitesparse-dev)"
                 )
             self._cholmod = _cholmod.SymmetricFactorizer()
-            self._cholmod_shifted = _cholmod.SymmetricFactorizer()  # the relaxation's
-        self._krylov = (
-            self.full_solve == "krylov"
-            and self.factorization == "cholmod"
-            and self.tangent == "sym"
-            and self.precision == "double"
-        )
+        self._setup_krylov(spec)
         a = spec.radius
         self.a = a  # the φ length ā
         self._radii = np.asarray(spec.grain_radii, dtype=float)
@@ -203,11 +188,6 @@ class ContactBackend(ContactSolver, Backend):
         self._lu_status: np.ndarray | None = None
         self._lu_age = 0
         self._n_neg = 0
-        self._verdict_stale = False  # the last factor's verdict is an older one's
-        self._prec = None  # GMRES's preconditioner (an LDLᵀ), its DOFs, status, uses
-        self._prec_dofs: np.ndarray | None = None
-        self._prec_status: np.ndarray | None = None
-        self._prec_uses = 0
         self.factorizations = 0
         self._gained: list[tuple[int, int]] = []
         self._at_limit = False
@@ -333,19 +313,7 @@ class ContactBackend(ContactSolver, Backend):
             if step > 0.5 * self.a_min:  # a step of half a radius is no Newton step
                 dq *= 0.5 * self.a_min / step
             dq = dq.reshape(-1, 3)
-            x_try, phi_try = x + dq[:, 0:2], phi + dq[:, 2]
-            r_try, status, s_new, hmax = self._eval(x_try, phi_try, refs, load)
-            if isinstance(self._lu, KrylovSolve):
-                # the whole tangent with sliding contacts: a step that raises the
-                # unbalanced force (2-norm) is cut back, halved up to six times
-                norm0 = float(np.linalg.norm(r[free]))
-                for _ in range(6):
-                    if not float(np.linalg.norm(r_try[free])) > norm0:
-                        break
-                    dq *= 0.5
-                    x_try, phi_try = x + dq[:, 0:2], phi + dq[:, 2]
-                    r_try, status, s_new, hmax = self._eval(x_try, phi_try, refs, load)
-            x, phi, r = x_try, phi_try, r_try
+            x, phi, r, status, s_new, hmax = self._step(x, phi, r, dq, refs, load)
         res = float(np.abs(r[free]).max())
         return res < self.tol, x, phi, status, s_new, hmax, self.max_newton, res
 

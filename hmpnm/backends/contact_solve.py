@@ -13,6 +13,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from scipy.spatial import cKDTree
 
+from ..errors import BackendError
 from . import _cholmod
 from ._cholmod import KrylovSolve, LdlFactor
 from .contact_law import OPEN, SLIDE
@@ -40,6 +41,49 @@ class ContactSolver:
             options.get("newton_tangent", "sym") == "full"
         )
         return "superlu" if keeps_superlu else fac
+
+    def _setup_krylov(self, spec) -> None:
+        """The ``full_solve`` option and GMRES's state.  The square lattice keeps
+        SuperLU's path by default: its results are pinned bit for bit to the landed
+        backend's, and GMRES's steps (equal to tolerance) make its path-sensitive
+        cases (S48) take other sub-steps."""
+        self.full_solve = str(
+            self.options.get("full_solve", "direct" if spec.is_lattice else "krylov")
+        )
+        if self.full_solve not in ("krylov", "direct"):
+            raise BackendError(
+                f"contact: full_solve = {self.full_solve!r}: allowed 'krylov' | 'direct'"
+            )
+        self._krylov = (
+            self.full_solve == "krylov"
+            and self.factorization == "cholmod"
+            and self.tangent == "sym"
+            and self.precision == "double"
+        )
+        if self._krylov:
+            self._cholmod_shifted = _cholmod.SymmetricFactorizer()  # the relaxation's
+        self._verdict_stale = False  # the last factor's verdict is an older one's
+        self._prec = None  # GMRES's preconditioner (an LDLᵀ), its DOFs, status, uses
+        self._prec_dofs: np.ndarray | None = None
+        self._prec_status: np.ndarray | None = None
+        self._prec_uses = 0
+
+    def _step(self, x, phi, r, dq, refs, load):
+        """(x, phi) + dq and the state there; on the whole tangent by GMRES (sliding
+        contacts) a step that raises the unbalanced force (2-norm) is cut back,
+        halved up to six times.  Returns (x, phi, r, status, s, overlap)."""
+        x_try, phi_try = x + dq[:, 0:2], phi + dq[:, 2]
+        r_try, status, s_new, hmax = self._eval(x_try, phi_try, refs, load)
+        if isinstance(self._lu, KrylovSolve):
+            free = self._free
+            norm0 = float(np.linalg.norm(r[free]))
+            for _ in range(6):
+                if not float(np.linalg.norm(r_try[free])) > norm0:
+                    break
+                dq = dq * 0.5
+                x_try, phi_try = x + dq[:, 0:2], phi + dq[:, 2]
+                r_try, status, s_new, hmax = self._eval(x_try, phi_try, refs, load)
+        return x_try, phi_try, r_try, status, s_new, hmax
 
     def _assemble(self, x, phi, refs, elastic: bool = False, all_free: bool = False, dofs=None):
         """The free DOFs' tangent K = −∂f/∂q at (x, phi) as CSC, with the DOFs it
