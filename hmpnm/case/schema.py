@@ -33,6 +33,7 @@ DOMAINS = ("quarter", "full")
 PACK_KINDS = ("square", "hexagonal", "random")
 FIDELITIES = ("fixed", "auto")
 PORE_VOLUMES = ("moving", "fixed")
+REBUILDS = ("off", "triangulation")
 
 
 def _rng(lo: float, hi: float, lo_open: bool = False, hi_open: bool = False) -> dict:
@@ -219,9 +220,30 @@ class RunSettings:
     docs/pore_volumes.md); 'fixed': the initial (8 − 4π/3) a³ throughout, as the
     paper.  'moving' is the default because it moves S40's breakthrough saturation
     by 1.1 % (docs/data/pore_volumes_sweep.csv)."""
+    rebuild: str = field(default="off", metadata={"choices": REBUILDS})
+    """'off' (the default): one network, derived from the initial pack, for the whole
+    run; 'triangulation': follow the grains (issue 22, docs/packs.md) — after a
+    mechanics solve whose grains changed the triangulation, rebuild the network
+    from the current positions and carry the flow state over (dynamic flow only)."""
+    rebuild_strain: float | None = field(
+        default=None, metadata={**_rng(0, 1, lo_open=True, hi_open=True), "optional": True}
+    )
+    """With rebuild 'triangulation': also rebuild when some cell's area changed by
+    more than this fraction since the last rebuild (None: only on a changed
+    triangulation)."""
 
     def __post_init__(self) -> None:
         _validate(self)
+        if self.rebuild == "off" and self.rebuild_strain is not None:
+            raise CaseError(
+                f"RunSettings.rebuild_strain = {self.rebuild_strain!r}: needs "
+                "rebuild = 'triangulation' (with rebuild 'off' it would be ignored)"
+            )
+        if self.rebuild != "off" and self.flow_mode != "dynamic":
+            raise CaseError(
+                f"RunSettings.rebuild = {self.rebuild!r}: carrying the flow state to a "
+                f"rebuilt network needs flow_mode 'dynamic' (not {self.flow_mode!r})"
+            )
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -302,6 +324,11 @@ class Case:
                 net.pop(key)
         if net["pack"] == "square":
             net.pop("pack")
+        # Following the grains is off by default: every case hashed before it was
+        # built keeps its hash.
+        if data["run"]["rebuild"] == "off":
+            data["run"].pop("rebuild")
+            data["run"].pop("rebuild_strain")
         text = json.dumps(data, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
