@@ -117,6 +117,10 @@ class Snapshot:
     status: NDArray[np.int8]
     positions: FloatArray
     throat_radius: FloatArray
+    network: Network | None = None
+    """The network the fields are on (a rebuild changes it mid-run)."""
+    rebuild_count: int = 0
+    """How many rebuilds came before this step."""
 
 
 @dataclass
@@ -246,6 +250,8 @@ def couple(
             status=engine.pore_status(),
             positions=x.copy(),
             throat_radius=radii.copy(),
+            network=network,  # the current one: a rebuild rebinds the name
+            rebuild_count=len(out.rebuilds),
         )
 
     snaps.append(snapshot(0, 0.0))

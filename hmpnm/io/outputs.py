@@ -78,7 +78,12 @@ def snapshot_polydata(network: Network, snap: Snapshot, initial_positions: np.nd
     throats as lines and the pore cells as polygons of their grains' current
     centres, with their fields (SI units).  ``kind`` is 0 for a pore, 1 for a grain;
     pore fields are NaN on grains and vice versa; the cell data of the polygons
-    (``cell_*``) are their pore's."""
+    (``cell_*``) are their pore's.  The mesh is the snapshot's own network where it
+    has one (a run that follows the grains rebuilds it: ``rebuild_count``, on every
+    cell, says how many times before this step; ``throat_new`` marks a throat whose
+    grain pair flanked none on the network ``network``)."""
+    initial = network
+    network = snap.network if snap.network is not None else network
     import pyvista as pv
 
     n_p, n_q = network.n_pores, network.n_particles
@@ -121,7 +126,21 @@ def snapshot_polydata(network: Network, snap: Snapshot, initial_positions: np.nd
     status = np.full(n_cells, -1, dtype=np.int8)
     status[pores] = snap.status
     mesh.cell_data["cell_status"] = status
+    mesh.cell_data["rebuild_count"] = np.full(n_cells, snap.rebuild_count, dtype=np.int32)
+    new = np.full(n_cells, -1, dtype=np.int8)
+    new[throats] = _new_throats(initial, network)
+    mesh.cell_data["throat_new"] = new
     return mesh
+
+
+def _new_throats(initial: Network, network: Network) -> np.ndarray:
+    """1 where a throat of ``network`` has a grain pair that flanked no throat of
+    ``initial`` (opened by a rebuild), else 0."""
+    if network is initial:
+        return np.zeros(network.n_throats, dtype=np.int8)
+    old = {tuple(p) for p in np.sort(initial.throat_particles, axis=1).tolist()}
+    pairs = np.sort(network.throat_particles, axis=1).tolist()
+    return np.array([tuple(p) not in old for p in pairs], dtype=np.int8)
 
 
 def _write_vtp(mesh, path: Path) -> None:
@@ -142,8 +161,12 @@ def _write_vtp(mesh, path: Path) -> None:
 def write_vtk_series(
     folder: Path, network: Network, snapshots: list[Snapshot], initial_positions: np.ndarray
 ) -> Path:
-    """One .vtp per snapshot and a run.pvd collection (time in seconds) for ParaView."""
+    """One .vtp per snapshot and a run.pvd collection (time in seconds) for ParaView;
+    ``network`` is the run's initial one, each snapshot drawn on its own (ParaView
+    takes a mesh that changes from one step to the next)."""
     folder.mkdir(parents=True, exist_ok=True)
+    if snapshots and snapshots[0].network is not None:
+        network = snapshots[0].network  # the initial network, whichever the caller has
     entries = []
     for k, snap in enumerate(snapshots):
         name = f"step_{k:04d}_event_{snap.event:06d}.vtp"

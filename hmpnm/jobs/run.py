@@ -16,7 +16,7 @@ from ..backends import get as get_backend
 from ..backends import options_for
 from ..backends.base import pack_spec
 from ..case import Case, resolve
-from ..coupling import CoupledOutcome, CouplingPolicy, couple
+from ..coupling import CoupledOutcome, CouplingPolicy, RebuildPolicy, couple
 from ..errors import BackendError, BackendUnavailable, CaseError, MechanicsDidNotConverge
 from ..flow import DynamicDrainage, QuasiStaticDrainage, permeability
 from ..io.outdir import check_target
@@ -46,7 +46,8 @@ def with_overrides(case: Case, **run: Any) -> Case:
 
 @dataclass
 class RunResult:
-    """Everything one run produced."""
+    """Everything one run produced.  ``network`` is the one ``fields`` are on: the
+    final network (a run that follows the grains may have rebuilt it, [run] rebuild)."""
 
     case: Case
     network: Network
@@ -180,16 +181,44 @@ def run(
             save_every=save_every,
             progress=progress,
             moving_volumes=case.run.pore_volumes == "moving",
+            rebuild=rebuild_policy(case),
         )
         settings = be.solver_settings()
     wall = time.perf_counter() - t_start
     summary = summarize(case, network, engine, outcome, wall)
     summary["solver"].update(settings)
-    fields = final_fields(network, outcome)
-    result = RunResult(case=case, network=network, summary=summary, outcome=outcome, fields=fields)
+    final = outcome.network or network  # the network the run ended on
+    fields = final_fields(final, outcome)
+    result = RunResult(case=case, network=final, summary=summary, outcome=outcome, fields=fields)
     if out is not None:
         result.write(out, overwrite=overwrite)
     return result
+
+
+def rebuild_policy(case: Case) -> RebuildPolicy | None:
+    """The case's [run] rebuild as the coupling loop's policy (None: off); new throats
+    draw their radii with the case's λ from its network seed."""
+    if case.run.rebuild == "off":
+        return None
+    net = case.network
+    return RebuildPolicy(disorder=net.disorder, seed=net.seed, strain=case.run.rebuild_strain)
+
+
+def _rebuild_summary(case: Case, outcome: CoupledOutcome, radii: np.ndarray) -> dict[str, Any]:
+    """summary.json's "rebuild": the setting, each rebuild, the final network, and the
+    largest grain travel at the end, max |x − x0| (m, and over each grain's diameter)."""
+    travel = np.hypot(*(outcome.final.positions - outcome.initial_positions).T)
+    final = outcome.network
+    return {
+        "mode": case.run.rebuild,
+        "strain": case.run.rebuild_strain,
+        "count": len(outcome.rebuilds),
+        "rebuilds": outcome.rebuilds[:200],
+        "final_pores": None if final is None else final.n_pores,
+        "final_throats": None if final is None else final.n_throats,
+        "max_grain_travel_m": float(travel.max(initial=0.0)),
+        "max_grain_travel_over_diameter": float((travel / (2.0 * radii)).max(initial=0.0)),
+    }
 
 
 def hold_reason(case: Case) -> str | None:
@@ -314,6 +343,7 @@ def summarize(
             "pressure_tol_Pa": case.run.coupling_pressure_tol_Pa,
         },
         "pore_volumes": case.run.pore_volumes,
+        "rebuild": _rebuild_summary(case, outcome, network.particle_radius),
         "max_pore_volume_change": outcome.max_volume_change,
         "network": {
             "n": network.n,
