@@ -120,7 +120,7 @@ class Snapshot:
     network: Network | None = None
     """The network the fields are on (a rebuild changes it mid-run)."""
     rebuild_count: int = 0
-    """How many rebuilds came before this step."""
+    """How many rebuilds the run had made when this step was saved."""
 
 
 @dataclass

@@ -187,7 +187,7 @@ def run(
     wall = time.perf_counter() - t_start
     summary = summarize(case, network, engine, outcome, wall)
     summary["solver"].update(settings)
-    final = outcome.network or network  # the network the run ended on
+    final = network if outcome.network is None else outcome.network  # where it ended
     fields = final_fields(final, outcome)
     result = RunResult(case=case, network=final, summary=summary, outcome=outcome, fields=fields)
     if out is not None:
@@ -205,8 +205,8 @@ def rebuild_policy(case: Case) -> RebuildPolicy | None:
 
 
 def _rebuild_summary(case: Case, outcome: CoupledOutcome, radii: np.ndarray) -> dict[str, Any]:
-    """summary.json's "rebuild": the setting, each rebuild, the final network, and the
-    largest grain travel at the end, max |x − x0| (m, and over each grain's diameter)."""
+    """summary.json's "rebuild": the setting, the first 200 rebuilds, the final network,
+    the largest grain travel at the end, max |x − x0| (m; over each grain's diameter)."""
     travel = np.hypot(*(outcome.final.positions - outcome.initial_positions).T)
     final = outcome.network
     return {
