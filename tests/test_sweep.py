@@ -479,3 +479,32 @@ def test_a_seed_outside_validity_is_no_answer_and_is_counted_apart(capsys, tmp_p
     assert capsys.readouterr().out.splitlines()[0] == (
         "  S16 over 5 seeds: every seed outside the model's validity (seeds.csv)"
     )
+
+
+def test_one_valid_seed_is_reported_without_a_spread_and_flags_come_from_it(capsys, tmp_path):
+    # One valid seed of three: no "± nan"; the flagged seed 0's unstable and overlap
+    # flags are not the case's (its numbers are the valid seed's).
+    from types import SimpleNamespace
+
+    import pandas as pd
+
+    from hmpnm.cli.commands import _report_seeds
+    from hmpnm.studies.reproduce import aggregate_seeds
+
+    table = pd.DataFrame(
+        {
+            "status": "ok", "error": "", "max_displacement_m": [2e-3, 1.3e-3, 2.2e-3],
+            "deformed": [True, True, True], "fractured": False,
+            "valid": [False, True, False], "validity_reasons": ["moved", "", "moved"],
+            "overlap_beyond_radius": [True, False, True], "unstable": [True, False, False],
+        },
+        index=[f"S16-s{k}" for k in range(3)],
+    )  # fmt: skip
+    agg = aggregate_seeds(table, ["S16"], range(3)).loc["S16"]
+    assert agg["valid_seeds"] == 1 and agg["max_displacement_m"] == 1.3e-3
+    assert not agg["overlap_beyond_radius"] and not agg["unstable"]
+    _report_seeds(table, [(SimpleNamespace(case_id="S16"), {})], [0, 1, 2], tmp_path)
+    assert capsys.readouterr().out.splitlines()[0] == (
+        "  S16 over 3 seeds: deformed 1 of 1 valid seed, fractured 0 of 1 valid seed, "
+        "max |u| 1.3 mm (the one valid seed's; 2 of 3 seeds outside validity, no answer)"
+    )

@@ -147,9 +147,29 @@ def test_validate_set_takes_only_the_pack_keys_and_refuses_before_writing(tmp_pa
     for bad, says in (
         ("network.n=8", "'network.n' cannot be changed here; allowed: network.pack"),
         ("network.pack=triangle", "must be one of 'square', 'hexagonal', 'random'"),
-        ("network.radius_min_fraction=0", "radius_min_fraction = 0: allowed range"),
+        ("network.radius_min_fraction=0", "radius_min_fraction is read only on a random pack"),
     ):
         res = cli("validate", "--quick", "--out", str(out), "--set", bad)
         assert res.returncode == 2, res.stderr
         assert res.stderr.count("\n") == 1 and says in res.stderr, res.stderr
         assert not out.exists()
+
+
+def test_a_given_pack_seed_is_where_the_rows_seeds_start_and_unread_keys_are_refused():
+    from hmpnm.case import paper
+    from hmpnm.errors import CaseError
+    from hmpnm.studies.on_pack import OnPack
+
+    on = OnPack.from_sets({"network.pack": "random", "network.pack_seed": 5})
+    assert on.case(paper("S17")).network.pack_seed == 5
+    assert [on.case(paper("S17"), seed=k).network.pack_seed for k in range(3)] == [5, 6, 7]
+    assert (
+        OnPack.from_sets({"network.pack": "random"}).case(paper("S17"), seed=2).network.pack_seed
+        == 2
+    )
+    for sets in (
+        {"network.pack_seed": 5},
+        {"network.pack": "hexagonal", "network.radius_min_fraction": 0.5},
+    ):
+        with pytest.raises(CaseError, match="read only on a random pack"):
+            OnPack.from_sets(sets)

@@ -230,12 +230,21 @@ def _report_seeds(table, pairs: list, seeds: list[int], out: Path) -> None:
         if v == 0:
             print(f"  {cid} over {n} seeds: every seed outside the model's validity (seeds.csv)")
             continue
-        of = f"{n}" if v == n else f"{v} valid seeds"
+        of = f"{n}" if v == n else f"{v} valid seed{'s' if v > 1 else ''}"
         print(
             f"  {cid} over {n} seeds: deformed {int(r['deformed_seeds'])} of {of}, fractured "
             f"{int(r['fractured_seeds'])} of {of}, max |u| {1e3 * r['max_displacement_m']:.4g} "
-            f"± {1e3 * r['max_displacement_sd_m']:.2g} mm (mean ± sd"
-            + ("" if v == n else f" of those; {n - v} of {n} seeds outside validity, no answer")
+            + (
+                f"± {1e3 * r['max_displacement_sd_m']:.2g} mm (mean ± sd"
+                if v > 1
+                else "mm (the one valid seed's"
+            )
+            + (
+                ""
+                if v == n
+                else f"{' of those' if v > 1 else ''}; {n - v} of {n} seeds outside validity, "
+                "no answer"
+            )
             + ")"
         )
     print(f"seeds: {(Path(out) / 'seeds.csv').resolve()}")

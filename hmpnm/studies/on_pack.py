@@ -30,6 +30,9 @@ class OnPack:
             if section != "network" or name not in PACK_FIELDS:
                 raise CaseError(f"{where}: {key!r} cannot be changed here; allowed: {allowed}")
         on = cls(tuple(sorted(sets.items())))
+        unread = [k for k in sets if k != "network.pack" and on.kind != "random"]
+        if unread:
+            raise CaseError(f"{where}: {unread[0]} is read only on a random pack (network.pack)")
         on.case(paper("S17"))  # the values' types and ranges, checked before any work
         return on
 
@@ -49,10 +52,15 @@ class OnPack:
 
     def case(self, case: Case, seed: int | None = None) -> Case:
         """``case`` on this pack; with ``seed``, on network seed ``seed`` (and on a
-        random pack the pack's seed too, :func:`~hmpnm.case.on_seed`)."""
+        random pack the pack's seed too, :func:`~hmpnm.case.on_seed`: the given
+        ``network.pack_seed`` plus ``seed``)."""
         if self.changes:
             case = apply_keys(case, dict(self.changes), "--set")
-        return case if seed is None else on_seed(case, seed)
+        if seed is None:
+            return case
+        first = int(dict(self.changes).get("network.pack_seed", 0))
+        out = on_seed(case, seed)
+        return out.replace(**{"network.pack_seed": first + seed}) if first else out
 
     def describe(self) -> str:
         """One line for a report: the pack and its keys."""

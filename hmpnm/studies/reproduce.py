@@ -190,7 +190,9 @@ def aggregate_seeds(table: pd.DataFrame, ids: Sequence[str], seeds: Sequence[int
         row["validity_reasons"] = "; ".join(
             f"{i}: {r}" for i, r in runs.loc[~valid, "validity_reasons"].items()
         )
-        row["overlap_beyond_radius"] = bool(runs["overlap_beyond_radius"].astype(bool).any())
+        for flag in ("overlap_beyond_radius", "unstable", "rearranged"):
+            if flag in runs:  # of the answers, as the numbers (not seed 0's row)
+                row[flag] = bool(answers[flag].map(lambda v: v is True or str(v) == "True").any())
         row["seeds"] = len(runs)
         rows[cid] = row
     out = pd.DataFrame.from_dict(rows, orient="index")
