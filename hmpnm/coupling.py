@@ -329,6 +329,7 @@ def couple(
                     )
                     if why is not None:
                         from .flow.transfer import transfer_state
+                        from .packs.overlap import overlap_areas
 
                         t3 = time.perf_counter()
                         new = rebuild_network(
@@ -338,13 +339,16 @@ def couple(
                             disorder=rebuild.disorder,
                             seed=[rebuild.seed, len(out.rebuilds) + 1],
                         )
+                        # (one overlap of old and new cells serves the state and the events)
+                        ov = overlap_areas(new.particle_coords, network.cells, new.cells)
                         state = transfer_state(
                             network,
                             engine.state(),
                             new,
                             invaded_fraction=rebuild.invaded_fraction,
+                            overlaps=ov,
                         )
-                        invasion_event = _carried_events(network, new, invasion_event, state)
+                        invasion_event = _carried_events(new, invasion_event, state, ov)
                         engine = engine.continued_on(new, state)
                         network, x_ref = new, x.copy()
                         r0, radii = new.throat_radius.copy(), new.throat_radius.copy()
@@ -440,12 +444,10 @@ def couple(
     return out
 
 
-def _carried_events(old: Network, new: Network, events: NDArray[np.int64], state) -> NDArray:
+def _carried_events(new: Network, events: NDArray[np.int64], state, overlaps: tuple) -> NDArray:
     """Each invaded new pore's invasion event: that of the old pore it overlaps most
-    (−1 elsewhere)."""
-    from .packs.overlap import overlap_areas
-
-    ii, jj, aa = overlap_areas(new.particle_coords, old.cells, new.cells)
+    (−1 elsewhere); ``overlaps`` the old and new cells' overlap areas."""
+    ii, jj, aa = overlaps
     out = np.full(new.n_pores, -1, dtype=np.int64)
     best = np.zeros(new.n_pores)
     for i, j, a in zip(ii.tolist(), jj.tolist(), aa.tolist(), strict=True):

@@ -83,7 +83,12 @@ def _trapped(net: Network, invaded: NDArray[np.bool_]) -> NDArray[np.bool_]:
 
 
 def transfer_state(
-    old: Network, state: DrainageState, new: Network, *, invaded_fraction: float = 0.5
+    old: Network,
+    state: DrainageState,
+    new: Network,
+    *,
+    invaded_fraction: float = 0.5,
+    overlaps: tuple | None = None,
 ) -> DrainageState:
     """``state`` (on ``old``) as a state on the rebuilt ``new`` (same grains, at
     ``new.particle_coords``); Σ invading volume is conserved to round-off.
@@ -91,11 +96,12 @@ def transfer_state(
     A new pore joins the invaded cluster where at least ``invaded_fraction`` of its
     area was invaded (and it is reached from the new inlet through such pores, and
     the fluid lasts).  ``state.pressure`` must be the current field (the last step
-    asked for its pressure).  On an unchanged network the state comes back as it was."""
+    asked for its pressure).  On an unchanged network the state comes back as it was.
+    ``overlaps``: :func:`~hmpnm.packs.overlap.overlap_areas` of the two, if at hand."""
     if not 0.0 < invaded_fraction <= 1.0:
         raise CaseError(f"invaded_fraction = {invaded_fraction!r}: allowed range is (0, 1]")
     vol_old = np.asarray(state.invader_volume, dtype=float)
-    ov = overlap_areas(new.particle_coords, old.cells, new.cells)
+    ov = overlaps or overlap_areas(new.particle_coords, old.cells, new.cells)
     v = transferred_volumes(old, new, vol_old, ov)
     cap = new.pore_volume
     share = _area_mean(new, np.asarray(state.invaded, dtype=float), ov)
