@@ -13,6 +13,7 @@ from .options import (
     case_list,
     file_target,
     folder_target,
+    held_folder,
     parse_sets,
     progress_bar,
     validity_status,
@@ -112,14 +113,14 @@ def cmd_run(args: argparse.Namespace) -> int:
         from ..jobs.run import check_backend_pack
 
         check_backend_pack(case, args.backend)
-    folder_target(out, "run", overwrite=args.overwrite)
-    # With an empty numba cache, a child compiles the drainage step meanwhile.
-    dynamic = (args.flow_mode or case.run.flow_mode) == "dynamic"
-    fixed = (args.fidelity or case.run.fidelity) != "auto"
-    with precompile.start(dynamic=dynamic and fixed) as ahead:
-        if ahead.proc is not None:  # this process's share, before the rest of the imports
-            precompile.compile_here(args.backend or case.run.backend, ahead)
-        return _run_and_report(args, case, out, ahead)
+    with held_folder(out, "run", overwrite=args.overwrite):  # from here to the rename
+        # With an empty numba cache, a child compiles the drainage step meanwhile.
+        dynamic = (args.flow_mode or case.run.flow_mode) == "dynamic"
+        fixed = (args.fidelity or case.run.fidelity) != "auto"
+        with precompile.start(dynamic=dynamic and fixed) as ahead:
+            if ahead.proc is not None:  # this process's share, before the rest of the imports
+                precompile.compile_here(args.backend or case.run.backend, ahead)
+            return _run_and_report(args, case, out, ahead)
 
 
 def _run_and_report(args: argparse.Namespace, case, out: Path, ahead) -> int:

@@ -113,6 +113,14 @@ def folder_target(path: Path, command: str, overwrite: bool = False, resume: boo
     return check_target(path, command, overwrite=overwrite, resume=resume)
 
 
+def held_folder(path: Path, command: str, overwrite: bool = False):
+    """Hold ``path`` as ``command``'s output folder while the block runs (checked, and
+    refused while another hmpnm process holds it)."""
+    from ..io.outdir import holding
+
+    return holding(path, command, overwrite=overwrite)
+
+
 def case_list(specs: Sequence[str]) -> list:
     from ..case import paper, paper_ids, resolve
 

@@ -7,13 +7,20 @@ does not exist, is an empty folder, or holds an earlier output of the same
 command — which is resumed (sweeps) or, only with ``overwrite``, replaced
 (runs).  Anything else is refused with one line naming the path, before
 anything is written or deleted.  Replacing deletes only the files the marker
-lists; a folder holding anything else is refused even with ``overwrite``.
+lists, each with the content it was written with; a folder holding anything else
+(or a listed file since changed) is refused even with ``overwrite``.
+
+Every command holds its target (:func:`holding`, an OS lock, :mod:`hmpnm.io.lock`)
+from before its checks to after its last rename; the checks are repeated under the
+lock and once more at the rename, and nothing outside the target is touched:
+links inside it are never followed.
 """
 
 from __future__ import annotations
 
 import contextlib
 import errno
+import hashlib
 import json
 import os
 import shutil
@@ -23,6 +30,7 @@ from pathlib import Path
 
 from ..errors import CaseError, HmpnmError
 from .atomic import apply_umask
+from .lock import LOCK_NAME, folder_lock, held
 
 MARKER = ".hmpnm-output.json"
 
@@ -36,12 +44,51 @@ def _describe(exc: OSError) -> str:
 
 
 def read_marker(folder: Path) -> dict | None:
-    """The marker of an hmpnm output folder, or None if it has none (or a broken one)."""
+    """The marker of an hmpnm output folder, or None if it has none or a damaged one
+    (not JSON, a link, too large, or fields of the wrong type)."""
+    path = folder / MARKER
     try:
-        data = json.loads((folder / MARKER).read_text())
-    except (OSError, ValueError):
+        if path.is_symlink() or not path.is_file() or path.stat().st_size > 64 << 20:
+            return None
+        data = json.loads(path.read_text())
+    except (OSError, ValueError, UnicodeDecodeError):
         return None
-    return data if isinstance(data, dict) and "command" in data else None
+    if not isinstance(data, dict) or not isinstance(data.get("command"), str):
+        return None
+    files, sums = data.get("files", []), data.get("sha256", {})
+    if not isinstance(files, list) or not all(isinstance(f, str) for f in files):
+        return None
+    if not isinstance(sums, dict) or not all(isinstance(v, str) for v in sums.values()):
+        return None
+    pid = data.get("pid", -1)
+    if isinstance(pid, bool) or not isinstance(pid, int):
+        return None
+    return data
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _entries(folder: Path) -> tuple[list[str], list[str]]:
+    """(files, folders) under ``folder`` as relative paths, links among the files
+    (never followed)."""
+    files, dirs = [], []
+    for root, dnames, fnames in os.walk(folder, followlinks=False):
+        rel = Path(root).relative_to(folder)
+        for d in list(dnames):
+            p = Path(root) / d
+            if p.is_symlink():
+                dnames.remove(d)
+                files.append((rel / d).as_posix())
+            else:
+                dirs.append((rel / d).as_posix())
+        files.extend((rel / f).as_posix() for f in fnames)
+    return files, dirs
 
 
 def _pid_alive(pid: int) -> bool:
@@ -55,31 +102,49 @@ def _pid_alive(pid: int) -> bool:
 
 
 def _remove_stale_temps(target: Path) -> None:
-    """Remove ``.NAME.tmp-*`` / ``.NAME.old-*`` siblings that a killed hmpnm left: only
-    folders with hmpnm's marker whose writing process is gone."""
+    """Remove the ``.NAME.tmp-*`` / ``.NAME.old-*`` folders that a killed hmpnm left
+    beside ``target`` (of any target in that folder): only real folders with a valid
+    hmpnm marker whose writing process is gone."""
     parent = target.parent
     if not parent.is_dir():
         return
-    for prefix in (f".{target.name}.tmp-", f".{target.name}.old-"):
-        for p in parent.glob(prefix + "*"):
-            marker = read_marker(p) if p.is_dir() else None
-            if marker is not None and not _pid_alive(int(marker.get("pid", -1))):
-                shutil.rmtree(p, ignore_errors=True)
+    for p in parent.glob(".*"):
+        if ".tmp-" not in p.name and ".old-" not in p.name:
+            continue
+        if p.is_symlink() or not p.is_dir():
+            continue
+        marker = read_marker(p)
+        if marker is not None and marker["pid"] > 0 and not _pid_alive(marker["pid"]):
+            shutil.rmtree(p, ignore_errors=True)
+
+
+#: What hmpnm itself keeps in a folder besides the listed files.
+_OWN = {MARKER, MARKER + ".tmp", LOCK_NAME}
 
 
 def _foreign(folder: Path, marker: dict) -> list[str]:
-    """Entries of ``folder`` that the marker does not list (not written by hmpnm)."""
-    listed = {MARKER, *marker.get("files", [])}
-    tops = {f.split("/", 1)[0] for f in listed}
+    """Entries of ``folder`` that hmpnm did not write: not listed by the marker, a
+    link, or a listed file whose content is not the one the marker records."""
+    listed = set(marker.get("files", []))
+    sums = marker.get("sha256", {})
+    files, dirs = _entries(folder)
     found = []
-    for p in folder.rglob("*"):
-        rel = p.relative_to(folder).as_posix()
-        if p.is_dir():
-            if rel not in tops and not any(f.startswith(rel + "/") for f in listed):
-                found.append(rel)
-        elif rel not in listed:
+    for rel in files:
+        if rel in _OWN:
+            continue
+        p = folder / rel
+        if rel not in listed or p.is_symlink() or sums.get(rel) != _sha256(p):
+            found.append(rel)
+    for rel in dirs:
+        if rel.startswith(".hmpnm-probe-"):
+            continue
+        if not any(f.startswith(rel + "/") for f in listed):
             found.append(rel)
     return sorted(found)
+
+
+def _is_empty(folder: Path) -> bool:
+    return all(p.name == LOCK_NAME for p in folder.iterdir())
 
 
 def probe(folder: Path, what: str) -> None:
@@ -155,7 +220,7 @@ def check_target(
         raise CaseError(f"{what}: exists and is not a folder; name a new or empty folder")
     probe(path, what)
     try:
-        empty = next(path.iterdir(), None) is None
+        empty = _is_empty(path)
     except OSError as exc:
         raise CaseError(f"{what}: cannot read it ({_describe(exc)})") from None
     if empty:
@@ -176,16 +241,71 @@ def check_target(
     foreign = _foreign(path, marker)
     if foreign:
         raise CaseError(
-            f"{what}: holds {foreign[0]!r}, which hmpnm did not write; "
-            "move it away or name another folder"
+            f"{what}: holds {foreign[0]!r}, which hmpnm did not write (or which changed "
+            "since); move it away or name another folder"
         )
     return path
 
 
-def _write_marker(folder: Path, command: str, files: list[str]) -> None:
+@contextlib.contextmanager
+def holding(
+    target: str | Path | None, command: str, *, overwrite: bool = False, resume: bool = False
+) -> Iterator[Path | None]:
+    """Hold ``target`` as the output of ``hmpnm COMMAND`` while the block runs: create
+    it if new, lock it (:class:`hmpnm.io.lock.FolderBusy` if another process holds
+    it), then check it under the lock as :func:`check_target` does.  A folder this
+    created is removed again if the block fails and it is still empty.  Nested holds
+    of one target in one process do nothing more."""
+    if target is None:  # a job asked for no output folder
+        yield None
+        return
+    target = Path(target)
+    if target.exists() and held(target):
+        with folder_lock(target, command):
+            yield target
+        return
+    check_target(target, command, overwrite=overwrite, resume=resume)  # before creating
+    made = _missing_parents(target)
+    try:
+        try:
+            target.mkdir(parents=True, exist_ok=True)
+            if made:
+                apply_umask(target)
+        except OSError as exc:
+            raise OutputError(f"cannot write {target}: {_describe(exc)}") from None
+        with folder_lock(target, command):
+            check_target(target, command, overwrite=overwrite, resume=resume)
+            yield target
+    except BaseException:
+        for p in made:  # innermost first
+            with contextlib.suppress(OSError):
+                if p.is_dir() and not p.is_symlink() and _is_empty(p):
+                    (p / LOCK_NAME).unlink(missing_ok=True)
+                    p.rmdir()
+        raise
+
+
+def _missing_parents(path: Path) -> list[Path]:
+    """``path`` and those of its parents that do not exist yet, innermost first."""
+    made = []
+    while not path.exists() and not path.is_symlink() and path != path.parent:
+        made.append(path)
+        path = path.parent
+    return made
+
+
+def _write_marker(
+    folder: Path, command: str, files: list[str], sha256: dict[str, str] | None = None
+) -> None:
     from .._version import __version__
 
-    data = {"command": command, "hmpnm_version": __version__, "pid": os.getpid(), "files": files}
+    data = {
+        "command": command,
+        "hmpnm_version": __version__,
+        "pid": os.getpid(),
+        "files": files,
+        "sha256": sha256 or {},
+    }
     tmp = folder / (MARKER + ".tmp")
     tmp.write_text(json.dumps(data, indent=1) + "\n")
     apply_umask(tmp)
@@ -206,53 +326,62 @@ def claim(folder: str | Path, command: str) -> Path:
     return folder
 
 
-def record(folder: str | Path, command: str) -> None:
-    """Update the marker's file list of a claimed folder with what it holds now."""
-    folder = Path(folder)
-    marker = read_marker(folder) or {}
-    files = set(marker.get("files", []))
-    files |= {
-        p.relative_to(folder).as_posix()
-        for p in folder.rglob("*")
-        if p.is_file() and p.name not in (MARKER, MARKER + ".tmp")
-    }
-    _write_marker(folder, command, sorted(files))
-
-
 @contextlib.contextmanager
-def replacing(target: str | Path, command: str) -> Iterator[Path]:
-    """Yield a fresh temporary folder beside ``target``; on success it replaces
-    ``target`` (checked with :func:`check_target` first) in one rename, on any
-    failure it is removed and an OSError becomes a one-line OutputError."""
+def replacing(target: str | Path, command: str, *, overwrite: bool = False) -> Iterator[Path]:
+    """Hold ``target`` (:func:`holding`) and yield a fresh temporary folder beside it;
+    on success that folder replaces ``target`` in one rename, after the target is
+    checked once more: if it now holds anything hmpnm did not write, it is left as it
+    is and the output is put beside it (an OutputError names both).  On any failure
+    the temporary folder is removed and an OSError becomes a one-line OutputError."""
     target = Path(target)
-    _remove_stale_temps(target)
-    tmp: Path | None = None
-    try:
-        target.parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.tmp-", dir=target.parent))
-        apply_umask(tmp)
-        _write_marker(tmp, command, [])
-        yield tmp
-        files = sorted(
-            p.relative_to(tmp).as_posix()
-            for p in tmp.rglob("*")
-            if p.is_file() and p.name != MARKER
+    with holding(target, command, overwrite=overwrite):
+        _remove_stale_temps(target)
+        tmp: Path | None = None
+        try:
+            tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.tmp-", dir=target.parent))
+            apply_umask(tmp)
+            _write_marker(tmp, command, [])
+            yield tmp
+            files = sorted(f for f in _entries(tmp)[0] if f not in _OWN)
+            _write_marker(tmp, command, files, {f: _sha256(tmp / f) for f in files})
+            _swap(tmp, target, command)
+            tmp = None
+        except OSError as exc:
+            where = exc.filename or target
+            raise OutputError(f"cannot write {where}: {_describe(exc)}") from None
+        finally:
+            if tmp is not None:
+                shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _swap(tmp: Path, target: Path, command: str) -> None:
+    """Put the finished ``tmp`` in the place of the held ``target``."""
+    old = target.with_name(f".{target.name}.old-{os.getpid()}")
+    os.replace(target, old)
+    if old.is_symlink():  # --out named a link to a folder: replace the link only
+        os.replace(tmp, target)
+        old.unlink()
+        return
+    marker = read_marker(old)
+    if marker is None or marker["command"] != command:
+        marker = {"files": []}
+    foreign = _foreign(old, marker)
+    if foreign:  # put there while this wrote: put it back and the output beside it
+        os.replace(old, target)
+        aside = _aside(tmp, target)
+        raise OutputError(
+            f"--out {target}: {foreign[0]!r} appeared in it while hmpnm wrote (hmpnm did "
+            f"not write it), so it was left as it is; the output is in {aside}"
         )
-        _write_marker(tmp, command, files)
-        if target.exists() or target.is_symlink():
-            old = target.with_name(f".{target.name}.old-{os.getpid()}")
-            os.replace(target, old)
-            os.replace(tmp, target)
-            if old.is_symlink():  # --out named a link to a folder: drop the link only
-                old.unlink()
-            else:
-                shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(tmp, target)
-        tmp = None
-    except OSError as exc:
-        where = exc.filename or target
-        raise OutputError(f"cannot write {where}: {_describe(exc)}") from None
-    finally:
-        if tmp is not None:
-            shutil.rmtree(tmp, ignore_errors=True)
+    os.replace(tmp, target)
+    shutil.rmtree(old, ignore_errors=True)
+
+
+def _aside(tmp: Path, target: Path) -> Path:
+    """Move the finished ``tmp`` to a new visible name beside ``target``."""
+    for k in range(1, 1000):
+        aside = target.with_name(f"{target.name}.hmpnm-{os.getpid()}" + (f"-{k}" if k > 1 else ""))
+        if not aside.exists() and not aside.is_symlink():
+            os.rename(tmp, aside)
+            return aside
+    raise OutputError(f"--out {target}: no free name beside it for the output")  # pragma: no cover

@@ -13,7 +13,7 @@ from xml.sax.saxutils import quoteattr
 import numpy as np
 
 from .atomic import write_json
-from .outdir import check_target, replacing
+from .outdir import replacing
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -43,10 +43,9 @@ def write_run(
 ) -> dict:
     """Write every output of ``result`` into the folder ``out``, whole or not at all;
     return their paths.  ``out`` must be new, empty, or (with ``overwrite``) an
-    earlier run output (:func:`hmpnm.io.outdir.check_target`)."""
+    earlier run output (:func:`hmpnm.io.outdir.holding`)."""
     out = Path(out)
-    check_target(out, "run", overwrite=overwrite)
-    with replacing(out, "run") as tmp:
+    with replacing(out, "run", overwrite=overwrite) as tmp:
         write_json(tmp / "summary.json", result.summary)
         result.history.to_csv(tmp / "history.csv", index=False)
         np.savez_compressed(tmp / "fields.npz", **result.fields)

@@ -12,7 +12,7 @@ from ..backends import get as get_backend
 from ..backends import names as backend_names
 from ..case import Case, resolve
 from ..errors import CaseError
-from ..io.outdir import check_target, replacing
+from ..io.outdir import holding, replacing
 from ..physics import displacement_rmsd
 from .run import run
 
@@ -48,58 +48,57 @@ def compare(
         raise CaseError(
             f"compare: unknown backend {unknown[0]!r}; known: {', '.join(backend_names())}"
         )
-    if out is not None:
-        check_target(out, "compare", overwrite=overwrite)
-    classes = {b: get_backend(b) for b in backends}
-    every = coupling_every or case.run.coupling_every
-    if every is None:
-        every = max(cls.default_coupling_every for cls in classes.values())
-    results = {}
-    for b in backends:
-        if progress:
-            progress(b)
-        # refine_coupling=False: every backend runs exactly this interval.
-        results[b] = run(
-            case, backend=b, coupling_every=every, refine_coupling=False, **run_options
-        )
-    ref = results[backends[0]]
-    u_ref = ref.fields["grain_displacement_m"]
-    umax_ref = float(np.hypot(*u_ref.T).max())
-    rows = []
-    for b, r in results.items():
-        s = r.summary
-        u = r.fields["grain_displacement_m"]
-        rmsd = displacement_rmsd(u, u_ref)
-        rows.append(
-            {
-                "backend": b,
-                "coupling_every": s["coupling_every_final"],
-                "valid": s["valid"],
-                "max_displacement_m": s["max_displacement_m"],
-                "final_max_displacement_m": float(np.hypot(*u.T).max()),
-                f"rmsd_vs_{backends[0]}_m": rmsd,
-                f"rmsd_over_max_u_{backends[0]}": rmsd / umax_ref if umax_ref > 0 else np.nan,
-                "saturation": s["saturation_at_breakthrough"],
-                "P_max_Pa": s["P_max_Pa"],
-                "deformed": s["deformed"],
-                "fractured": s["fractured"],
-                "rearranged": s["rearranged"],
-                "unstable": s.get("unstable", False),
-                "events": s["events"],
-                "coupling_steps": s["coupling_steps"],
-                "wall_s": s["wall_time_s"]["total"],
-                "mechanics_s": s["wall_time_s"]["mechanics"],
-            }
-        )
-    table = pd.DataFrame(rows).set_index("backend")
-    info: dict[str, Any] = {"table": table, "results": results}
-    if out is not None:
-        from ..io import figures
+    with holding(out, "compare", overwrite=overwrite):
+        classes = {b: get_backend(b) for b in backends}
+        every = coupling_every or case.run.coupling_every
+        if every is None:
+            every = max(cls.default_coupling_every for cls in classes.values())
+        results = {}
+        for b in backends:
+            if progress:
+                progress(b)
+            # refine_coupling=False: every backend runs exactly this interval.
+            results[b] = run(
+                case, backend=b, coupling_every=every, refine_coupling=False, **run_options
+            )
+        ref = results[backends[0]]
+        u_ref = ref.fields["grain_displacement_m"]
+        umax_ref = float(np.hypot(*u_ref.T).max())
+        rows = []
+        for b, r in results.items():
+            s = r.summary
+            u = r.fields["grain_displacement_m"]
+            rmsd = displacement_rmsd(u, u_ref)
+            rows.append(
+                {
+                    "backend": b,
+                    "coupling_every": s["coupling_every_final"],
+                    "valid": s["valid"],
+                    "max_displacement_m": s["max_displacement_m"],
+                    "final_max_displacement_m": float(np.hypot(*u.T).max()),
+                    f"rmsd_vs_{backends[0]}_m": rmsd,
+                    f"rmsd_over_max_u_{backends[0]}": rmsd / umax_ref if umax_ref > 0 else np.nan,
+                    "saturation": s["saturation_at_breakthrough"],
+                    "P_max_Pa": s["P_max_Pa"],
+                    "deformed": s["deformed"],
+                    "fractured": s["fractured"],
+                    "rearranged": s["rearranged"],
+                    "unstable": s.get("unstable", False),
+                    "events": s["events"],
+                    "coupling_steps": s["coupling_steps"],
+                    "wall_s": s["wall_time_s"]["total"],
+                    "mechanics_s": s["wall_time_s"]["mechanics"],
+                }
+            )
+        table = pd.DataFrame(rows).set_index("backend")
+        info: dict[str, Any] = {"table": table, "results": results}
+        if out is not None:
+            from ..io import figures
 
-        out = Path(out)
-        with replacing(out, "compare") as tmp:
-            table.to_csv(tmp / "compare.csv")
-            figures.save(figures.compare_fields(case.case_id, results), tmp / "compare.png")
-        info["figure"] = out / "compare.png"
-        info["csv"] = out / "compare.csv"
-    return info
+            out = Path(out)
+            with replacing(out, "compare", overwrite=overwrite) as tmp:
+                table.to_csv(tmp / "compare.csv")
+                figures.save(figures.compare_fields(case.case_id, results), tmp / "compare.png")
+            info["figure"] = out / "compare.png"
+            info["csv"] = out / "compare.csv"
+        return info

@@ -1,20 +1,19 @@
-"""Holding a sweep folder: its lock, what interrupted writes leave, and the signals
-that stop a sweep (and the worker processes' side of them)."""
+"""A sweep folder: what interrupted writes leave in it, and the signals that stop a
+sweep (and the worker processes' side of them)."""
 
 from __future__ import annotations
 
 import contextlib
-import fcntl
 import os
 import shutil
 import signal
 import threading
-import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 from ..errors import CaseError
+from ..io.lock import close_inherited
 
 
 # ---------------------------------------------------------------------------------
@@ -39,62 +38,28 @@ def worker_init() -> None:
     _die_with_parent()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
-    for fd in list(_HELD):
-        with contextlib.suppress(OSError):
-            os.close(fd)
-    _HELD.clear()
+    close_inherited()
 
 
 # ---------------------------------------------------------------------------------
-# holding a folder: the lock, what interrupted writes leave, signals
+# what interrupted writes leave, signals
 # ---------------------------------------------------------------------------------
-#: The lock file of a sweep (or reproduction) folder: flock'ed by the process using
-#: the folder and holding its pid.  The OS drops a flock when its process ends, however
-#: it ends, so a crashed sweep leaves no lock that blocks.
-LOCK_NAME = ".hmpnm.lock"
-#: Lock files this process holds (their descriptors; a forked worker closes them).
-_HELD: set[int] = set()
+#: What a sweep writes at its folder's top level; never a link hmpnm would follow.
+SWEEP_ENTRIES = ("rows", "runs", "results.csv")
 
 
-class FolderBusy(CaseError):
-    """Another live hmpnm process is using the folder."""
-
-
-def _holder(fd: int) -> str:
-    """Who holds the lock of ``fd``: "sweep (pid N)" from the lock file."""
-    for _ in range(50):  # the holder writes its pid just after taking the lock
-        words = os.pread(fd, 200, 0).decode(errors="replace").split()
-        if words:
-            what = words[1] if len(words) > 1 else "process"
-            return f"{what} (pid {words[0]})"
-        time.sleep(0.01)
-    return "process (pid unknown)"  # pragma: no cover
-
-
-@contextlib.contextmanager
-def folder_lock(folder: str | Path, what: str = "sweep") -> Iterator[Path]:
-    """Hold ``folder`` for this process while the block runs (an exclusive flock on
-    its lock file, which then holds this pid); raise :class:`FolderBusy` naming the
-    holder's pid when another process holds it."""
-    folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
-    path = folder / LOCK_NAME
-    fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
-    try:
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            raise FolderBusy(
-                f"{folder} is in use by another hmpnm {_holder(fd)}; "
-                "wait for it to end or choose another --out"
-            ) from None
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, f"{os.getpid()} {what}\n".encode(), 0)
-        _HELD.add(fd)
-        yield path
-    finally:
-        _HELD.discard(fd)
-        os.close(fd)
+def check_no_links(out: Path) -> None:
+    """Refuse a sweep folder in which one of hmpnm's entries (or a run folder) is a
+    link: writing or cleaning through it would touch files outside the folder."""
+    links = [out / e for e in SWEEP_ENTRIES if (out / e).is_symlink()]
+    runs = out / "runs"
+    if not links and runs.is_dir():
+        links = [p for p in runs.iterdir() if p.is_symlink()]
+    if links:
+        raise CaseError(
+            f"--out {out}: {links[0].relative_to(out)} is a link; hmpnm does not follow "
+            "links inside its folders (replace it by a folder or name another --out)"
+        )
 
 
 def staged_dir(out: Path, case_id: str, digest: str) -> Path:

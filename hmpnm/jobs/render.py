@@ -13,7 +13,7 @@ from ..backends.base import Backend, pack_spec
 from ..case import Case, resolve
 from ..errors import CaseError
 from ..io.atomic import write_text
-from ..io.outdir import check_target, replacing
+from ..io.outdir import holding, replacing
 from ..network import from_case
 from .run import run
 
@@ -63,15 +63,15 @@ def render(
     if cls is None or not _has_standalone(cls):
         known = ", ".join(renderable_backends())
         raise CaseError(f"render: backend {backend!r} has no DEM input; known: {known}")
-    check_target(out, "render", overwrite=overwrite)
-    network = from_case(case)
-    spec = pack_spec(network, case)
-    forces, note = fluid_forces_at(case, event)
-    files = cls.standalone_files(
-        spec, case_id=case.case_id, forces=forces, forces_note=note, steps=standalone_steps
-    )
-    out = Path(out)
-    with replacing(out, "render") as tmp:
-        for f in files:
-            write_text(tmp / f.name, f.text)
-    return {f.role: out / f.name for f in files}
+    with holding(out, "render", overwrite=overwrite):
+        network = from_case(case)
+        spec = pack_spec(network, case)
+        forces, note = fluid_forces_at(case, event)
+        files = cls.standalone_files(
+            spec, case_id=case.case_id, forces=forces, forces_note=note, steps=standalone_steps
+        )
+        out = Path(out)
+        with replacing(out, "render", overwrite=overwrite) as tmp:
+            for f in files:
+                write_text(tmp / f.name, f.text)
+        return {f.role: out / f.name for f in files}

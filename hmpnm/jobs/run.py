@@ -19,7 +19,7 @@ from ..case import Case, resolve
 from ..coupling import CoupledOutcome, CouplingPolicy, RebuildPolicy, couple
 from ..errors import BackendError, BackendUnavailable, CaseError, MechanicsDidNotConverge
 from ..flow import DynamicDrainage, QuasiStaticDrainage, permeability
-from ..io.outdir import check_target
+from ..io.outdir import holding
 from ..network import Network, from_case
 from ..physics import deformation_threshold, initial_contraction
 from ..physics import dimensionless as dl
@@ -136,63 +136,61 @@ def run(
         fidelity=fidelity,
         pore_volumes=pore_volumes,
     )
-    if out is not None:
-        check_target(out, "run", overwrite=overwrite)
-    if case.run.fidelity == "auto":
-        return _run_auto(
-            case,
-            progress=progress,
-            save_every=save_every,
-            backend_options=backend_options,
-            conductance_tol=conductance_tol,
-            out=out,
-            overwrite=overwrite,
+    with holding(out, "run", overwrite=overwrite):
+        if case.run.fidelity == "auto":
+            return _run_auto(
+                case,
+                progress=progress,
+                save_every=save_every,
+                backend_options=backend_options,
+                conductance_tol=conductance_tol,
+                out=out,
+                overwrite=overwrite,
+            )
+        t_start = time.perf_counter()
+        cls = get_backend(case.run.backend)
+        if not cls.available():  # before any numerics (the first flow engine compiles kernels)
+            raise BackendUnavailable(
+                f"backend {case.run.backend!r} is not available here: {cls.unavailable_reason()}"
+            )
+        check_backend_pack(case, case.run.backend)
+        if case.run.coupling_every is None:
+            case = case.replace(**{"run.coupling_every": cls.default_coupling_every})
+        policy = CouplingPolicy(
+            every=case.run.coupling_every,
+            pressure_tol=case.run.coupling_pressure_tol_Pa,
+            refine=refine_coupling,
+            track_peak_pressure=track_peak_pressure,
+            hold_grains=hold_reason(case),
         )
-    t_start = time.perf_counter()
-    cls = get_backend(case.run.backend)
-    if not cls.available():  # before any numerics (the first flow engine compiles kernels)
-        raise BackendUnavailable(
-            f"backend {case.run.backend!r} is not available here: {cls.unavailable_reason()}"
-        )
-    check_backend_pack(case, case.run.backend)
-    if case.run.coupling_every is None:
-        case = case.replace(**{"run.coupling_every": cls.default_coupling_every})
-    policy = CouplingPolicy(
-        every=case.run.coupling_every,
-        pressure_tol=case.run.coupling_pressure_tol_Pa,
-        refine=refine_coupling,
-        track_peak_pressure=track_peak_pressure,
-        hold_grains=hold_reason(case),
-    )
-    network = from_case(case)
-    engine = make_engine(case, network, conductance_tol)
-    spec = pack_spec(network, case)
-    if ready is not None:
-        ready()
-    # a sweep's or a comparison's options may be meant for another backend too
-    with cls(**options_for(cls, backend_options)) as be:
-        outcome = couple(
-            network,
-            engine,
-            be,
-            spec,
-            policy=policy,
-            max_events=case.run.max_events,
-            save_every=save_every,
-            progress=progress,
-            moving_volumes=case.run.pore_volumes == "moving",
-            rebuild=rebuild_policy(case),
-        )
-        settings = be.solver_settings()
-    wall = time.perf_counter() - t_start
-    summary = summarize(case, network, engine, outcome, wall)
-    summary["solver"].update(settings)
-    final = network if outcome.network is None else outcome.network  # where it ended
-    fields = final_fields(final, outcome)
-    result = RunResult(case=case, network=final, summary=summary, outcome=outcome, fields=fields)
-    if out is not None:
-        result.write(out, overwrite=overwrite)
-    return result
+        network = from_case(case)
+        engine = make_engine(case, network, conductance_tol)
+        spec = pack_spec(network, case)
+        if ready is not None:
+            ready()
+        # a sweep's or a comparison's options may be meant for another backend too
+        with cls(**options_for(cls, backend_options)) as be:
+            outcome = couple(
+                network,
+                engine,
+                be,
+                spec,
+                policy=policy,
+                max_events=case.run.max_events,
+                save_every=save_every,
+                progress=progress,
+                moving_volumes=case.run.pore_volumes == "moving",
+                rebuild=rebuild_policy(case),
+            )
+            settings = be.solver_settings()
+        wall = time.perf_counter() - t_start
+        summary = summarize(case, network, engine, outcome, wall)
+        summary["solver"].update(settings)
+        final = network if outcome.network is None else outcome.network  # where it ended
+        result = RunResult(case, final, summary, outcome, final_fields(final, outcome))
+        if out is not None:
+            result.write(out, overwrite=overwrite)
+        return result
 
 
 def rebuild_policy(case: Case) -> RebuildPolicy | None:

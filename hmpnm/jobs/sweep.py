@@ -7,7 +7,7 @@ cases it finds rows for (same id and same input hash), reruns a case whose
 inputs changed, and never leaves a half row: a killed sweep loses at most the
 cases that were still running.
 
-A sweep holds its folder while it runs (an OS lock, :func:`folder_lock`): a
+A sweep holds its folder while it runs (an OS lock, :func:`holding`): a
 second sweep on the same folder is refused, and a crashed one leaves no lock.
 SIGINT or SIGTERM stops a sweep at once: queued cases are cancelled, running
 workers terminated, every finished row kept and folded into results.csv, and
@@ -43,12 +43,12 @@ from typing import Any
 from ..case import Case
 from ..errors import CaseError, HmpnmError
 from ..io.atomic import write_json
-from ..io.outdir import check_target, claim
+from ..io.lock import FolderBusy, folder_lock
+from ..io.outdir import claim, holding
 from .folder import (
-    FolderBusy,
     Stop,
     SweepSignals,
-    folder_lock,
+    check_no_links,
     move_into_place,
     remove_leftovers,
     staged_dir,
@@ -152,11 +152,11 @@ def sweep(
     # the folder untouched)
     digests = {cid: row_hash(c, run_options) for cid, c in effective.items()}
     # A new or empty folder, or an earlier sweep's (resumed); never a folder of
-    # anything else.
-    check_target(out, "sweep", resume=True)
+    # anything else; held by this sweep from here on.
     order = [c.case_id for c, _ in pairs]
     t0 = time.perf_counter()
-    with folder_lock(out, "sweep"), SweepSignals() as signals:
+    with holding(out, "sweep", resume=True), SweepSignals() as signals:
+        check_no_links(out)
         claim(out, "sweep")
         (out / "rows").mkdir(parents=True, exist_ok=True)  # once held: rows/ means "in use"
         remove_leftovers(out)  # of a sweep killed here before

@@ -22,9 +22,9 @@ from ..backends import options_for
 from ..case import apply_keys, experiments, on_seed, paper, paper_ids, paper_table
 from ..io import figures as figs
 from ..io.atomic import write_text
-from ..io.outdir import check_target, claim
+from ..io.outdir import claim, holding
 from ..jobs.run import RUN_OVERRIDES, with_overrides
-from ..jobs.sweep import folder_lock, sweep
+from ..jobs.sweep import sweep
 from ..physics import DEFORMATION_FRACTION
 from ..physics import dimensionless as dl
 from .beside import section as beside_section
@@ -86,8 +86,8 @@ def reproduce(
     options_for(get_backend(study_backend), run_options.get("backend_options"))
     if beside:
         with_overrides(paper("S1"), backend=beside, coupling_every=beside_every)
-    check_target(out, "reproduce", resume=True)  # new, empty, or an earlier report's
-    with folder_lock(out, "reproduce"):  # and the sweep holds out/sweep
+    # new, empty, or an earlier report's, held from here on (and the sweep holds out/sweep)
+    with holding(out, "reproduce", resume=True):
         claim(out, "reproduce")
         t0 = time.perf_counter()
         case_list = [apply_keys(paper(i), sets, "--set") for i in paper_ids()]

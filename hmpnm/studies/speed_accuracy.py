@@ -41,7 +41,7 @@ from ..backends import get as get_backend
 from ..case import paper
 from ..io import figures
 from ..io.figures import ERROR_FLOOR
-from ..io.outdir import check_target, replacing
+from ..io.outdir import holding, replacing
 from ..jobs import fidelity as fid
 from ..jobs.run import run
 from ..physics import dimensionless as dl
@@ -346,37 +346,37 @@ def study(
     outside the model's validity is kept with ``valid`` False and its reasons, drawn
     apart and never on a Pareto front or chosen as best."""
     out = Path(out)
-    check_target(out, "chart", overwrite=overwrite)
-    engine = reference_engine()
-    if engine is None:
-        raise RuntimeError("the speed–accuracy chart needs a DEM engine (LIGGGHTS or YADE)")
-    mlist = method_list if method_list is not None else methods(engine)
-    mlist = [m for m in mlist if m.fidelity == "auto" or get_backend(m.backend).available()]
-    rows = []
-    for cid, regime in cases:
-        case = paper(cid).replace(**{"network.n": n})
-        ref = converged_reference(case, engine, progress=progress, dem_tol=reference_dem_tol)
-        for m, res, wall in ref["runs"]:
-            rows.append(_row(cid, regime, ref["case"], m, res, None, wall, ref))
-        for m in mlist:
-            if progress:
-                progress(f"{cid} n={n}: {m.label}")
-            res, err, wall = _timed(case, m)
-            rows.append(_row(cid, regime, case, m, res, err, wall, ref))
-    table = pd.DataFrame(rows)
-    if "valid" not in table:
-        table["valid"] = False
-    table["valid"] = table["valid"].fillna(False).astype(bool)
-    table["err_max_u_coupling"] = _coupling_errors(table)
-    table["pareto"] = False
-    for _, grp in table[(table["failed"] == "") & table["valid"]].groupby("case"):
-        pts = np.column_stack([grp["wall_s"], np.maximum(grp["error"], ERROR_FLOOR)])
-        table.loc[grp.index[pareto(pts)], "pareto"] = True
-    with replacing(out, "chart") as tmp:
-        table.to_csv(tmp / "speed_accuracy.csv", index=False)
-        model_errors(table).to_csv(tmp / "model_errors.csv", index=False)
-        figures.save(figures.speed_accuracy_chart(table), tmp / "speed_accuracy.png")
-    return table
+    with holding(out, "chart", overwrite=overwrite):
+        engine = reference_engine()
+        if engine is None:
+            raise RuntimeError("the speed–accuracy chart needs a DEM engine (LIGGGHTS or YADE)")
+        mlist = method_list if method_list is not None else methods(engine)
+        mlist = [m for m in mlist if m.fidelity == "auto" or get_backend(m.backend).available()]
+        rows = []
+        for cid, regime in cases:
+            case = paper(cid).replace(**{"network.n": n})
+            ref = converged_reference(case, engine, progress=progress, dem_tol=reference_dem_tol)
+            for m, res, wall in ref["runs"]:
+                rows.append(_row(cid, regime, ref["case"], m, res, None, wall, ref))
+            for m in mlist:
+                if progress:
+                    progress(f"{cid} n={n}: {m.label}")
+                res, err, wall = _timed(case, m)
+                rows.append(_row(cid, regime, case, m, res, err, wall, ref))
+        table = pd.DataFrame(rows)
+        if "valid" not in table:
+            table["valid"] = False
+        table["valid"] = table["valid"].fillna(False).astype(bool)
+        table["err_max_u_coupling"] = _coupling_errors(table)
+        table["pareto"] = False
+        for _, grp in table[(table["failed"] == "") & table["valid"]].groupby("case"):
+            pts = np.column_stack([grp["wall_s"], np.maximum(grp["error"], ERROR_FLOOR)])
+            table.loc[grp.index[pareto(pts)], "pareto"] = True
+        with replacing(out, "chart", overwrite=overwrite) as tmp:
+            table.to_csv(tmp / "speed_accuracy.csv", index=False)
+            model_errors(table).to_csv(tmp / "model_errors.csv", index=False)
+            figures.save(figures.speed_accuracy_chart(table), tmp / "speed_accuracy.png")
+        return table
 
 
 def model_errors(table: pd.DataFrame) -> pd.DataFrame:

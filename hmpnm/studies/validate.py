@@ -25,7 +25,7 @@ from ..backends import get as get_backend
 from ..case import experiments, paper
 from ..flow import DynamicDrainage, invasion_percolation
 from ..io import figures as figs
-from ..io.outdir import check_target, replacing
+from ..io.outdir import holding, replacing
 from ..jobs.run import drainage_inputs, run
 from ..physics import dimensionless as dl
 from ..physics import displacement_rmsd
@@ -352,79 +352,81 @@ def validate(
     law and the experiments' bounds do not depend on it."""
     sizes = sizes or Sizes()
     out = Path(out)
-    check_target(out, "validate", overwrite=overwrite)
-    rows: list[Row] = []
-    extra: dict[str, Any] = {}
-    t0 = time.perf_counter()
+    with holding(out, "validate", overwrite=overwrite):
+        rows: list[Row] = []
+        extra: dict[str, Any] = {}
+        t0 = time.perf_counter()
 
-    def step(label: str, fn: Callable[[], Any]) -> Any:
-        if progress:
-            progress(label)
-        return fn()
+        def step(label: str, fn: Callable[[], Any]) -> Any:
+            if progress:
+                progress(label)
+            return fn()
 
-    rows.append(step("Poiseuille throat", cf.poiseuille_single_throat))
-    rows.append(step("Poiseuille permeability", cf.poiseuille_permeability))
-    rows.append(step("Hertz contacts", cf.hertz_two_contacts))
-    rows.append(step("mass balance", lambda: mass_balance(on)))
-    rows.append(step("mass balance, moving volumes", lambda: pv.mass_balance_row(on=on)))
-    rows.append(step("OpenPNM order", lambda: openpnm_order(sizes.openpnm_n, on)))
-    fractal_n, fractal_seeds = (
-        (sizes.fractal_n, sizes.fractal_seeds)
-        if on.is_square
-        else (sizes.pack_fractal_n, sizes.pack_fractal_seeds)
-    )
-    for trapping in (True, False):
-        row, extra[f"fractal_{trapping}"] = step(
-            f"IP fractal dimension (trapping={trapping})",
-            lambda t=trapping: fractal_dimension(fractal_n, fractal_seeds, t, on),
+        rows.append(step("Poiseuille throat", cf.poiseuille_single_throat))
+        rows.append(step("Poiseuille permeability", cf.poiseuille_permeability))
+        rows.append(step("Hertz contacts", cf.hertz_two_contacts))
+        rows.append(step("mass balance", lambda: mass_balance(on)))
+        rows.append(step("mass balance, moving volumes", lambda: pv.mass_balance_row(on=on)))
+        rows.append(step("OpenPNM order", lambda: openpnm_order(sizes.openpnm_n, on)))
+        fractal_n, fractal_seeds = (
+            (sizes.fractal_n, sizes.fractal_seeds)
+            if on.is_square
+            else (sizes.pack_fractal_n, sizes.pack_fractal_seeds)
         )
-        rows.append(row)
-    len_rows, phase = step("Lenormand phase diagram", lambda: lenormand(sizes.lenormand_n, on))
-    rows += len_rows
-    rows.append(
-        step(
-            "viscous fingering",
-            lambda: viscous_fingering(sizes.fingering_n, sizes.fingering_seeds, on),
-        )
-    )
-    rows.append(step("DEM cross-engine", lambda: dem_cross_engine(sizes.dem_n, on)))
-    rows.append(step("E1–E8", experiments_classification))
-    # n = seed_n, seed 0 is in both rows
-    max_u = functools.cache(functools.partial(s17_max_u, on=on))
-    for backend in sizes.mechanics_backends:
-        ns = {"spring": sizes.convergence_n, "contact": sizes.contact_convergence_n}.get(
-            backend, sizes.dem_convergence_n
-        )
+        for trapping in (True, False):
+            row, extra[f"fractal_{trapping}"] = step(
+                f"IP fractal dimension (trapping={trapping})",
+                lambda t=trapping: fractal_dimension(fractal_n, fractal_seeds, t, on),
+            )
+            rows.append(row)
+        len_rows, phase = step("Lenormand phase diagram", lambda: lenormand(sizes.lenormand_n, on))
+        rows += len_rows
         rows.append(
             step(
-                f"convergence ({backend})",
-                lambda b=backend, ns=ns: lattice_convergence(b, ns, max_u, on),
+                "viscous fingering",
+                lambda: viscous_fingering(sizes.fingering_n, sizes.fingering_seeds, on),
             )
         )
-        rows.append(
-            step(
-                f"seed spread ({backend})",
-                lambda b=backend: seed_spread(b, sizes.seed_n, sizes.seeds, max_u, on),
+        rows.append(step("DEM cross-engine", lambda: dem_cross_engine(sizes.dem_n, on)))
+        rows.append(step("E1–E8", experiments_classification))
+        # n = seed_n, seed 0 is in both rows
+        max_u = functools.cache(functools.partial(s17_max_u, on=on))
+        for backend in sizes.mechanics_backends:
+            ns = {"spring": sizes.convergence_n, "contact": sizes.contact_convergence_n}.get(
+                backend, sizes.dem_convergence_n
             )
+            rows.append(
+                step(
+                    f"convergence ({backend})",
+                    lambda b=backend, ns=ns: lattice_convergence(b, ns, max_u, on),
+                )
+            )
+            rows.append(
+                step(
+                    f"seed spread ({backend})",
+                    lambda b=backend: seed_spread(b, sizes.seed_n, sizes.seeds, max_u, on),
+                )
+            )
+        volumes = step(
+            "pore volumes that follow the grains",
+            lambda: pv.effect(sizes.pore_volume_n, sizes.pore_volume_backends, on=on),
         )
-    volumes = step(
-        "pore volumes that follow the grains",
-        lambda: pv.effect(sizes.pore_volume_n, sizes.pore_volume_backends, on=on),
-    )
-    table = pd.DataFrame([asdict(r) for r in rows])
-    wall = time.perf_counter() - t0
-    with replacing(out, "validate") as tmp:
-        table.to_csv(tmp / "validate.csv", index=False)
-        phase.to_csv(tmp / "lenormand.csv", index=False)
-        volumes.to_csv(tmp / "pore_volumes.csv", index=False)
-        (tmp / "figures").mkdir()
-        figs.save(figs.lenormand_diagram(phase), tmp / "figures" / "lenormand.png")
-        figs.save(
-            figs.fractal_dimension_plot(extra["fractal_True"], extra["fractal_False"]),
-            tmp / "figures" / "fractal_dimension.png",
-        )
-        (tmp / "report.md").write_text(_report(table, wall, on) + "\n" + pv.section(volumes, on=on))
-    return table
+        table = pd.DataFrame([asdict(r) for r in rows])
+        wall = time.perf_counter() - t0
+        with replacing(out, "validate", overwrite=overwrite) as tmp:
+            table.to_csv(tmp / "validate.csv", index=False)
+            phase.to_csv(tmp / "lenormand.csv", index=False)
+            volumes.to_csv(tmp / "pore_volumes.csv", index=False)
+            (tmp / "figures").mkdir()
+            figs.save(figs.lenormand_diagram(phase), tmp / "figures" / "lenormand.png")
+            figs.save(
+                figs.fractal_dimension_plot(extra["fractal_True"], extra["fractal_False"]),
+                tmp / "figures" / "fractal_dimension.png",
+            )
+            (tmp / "report.md").write_text(
+                _report(table, wall, on) + "\n" + pv.section(volumes, on=on)
+            )
+        return table
 
 
 def _report(table: pd.DataFrame, wall: float, on: OnPack = SQUARE) -> str:

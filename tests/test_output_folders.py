@@ -1,0 +1,153 @@
+"""What an output folder's marker and links can and cannot make hmpnm do: a forged or
+damaged marker deletes nothing, a link inside a sweep folder is never followed, a
+stale temporary folder that is not provably hmpnm's is left alone, and a run that
+fails leaves neither its folder nor its lock behind."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from hmpnm.case import case_to_toml, paper
+from hmpnm.cli import main
+from hmpnm.io.lock import LOCK_NAME
+from hmpnm.io.outdir import MARKER
+
+
+def _case(tmp_path: Path) -> Path:
+    path = tmp_path / "small.toml"
+    path.write_text(case_to_toml(paper("S17").replace(**{"network.n": 5, "case_id": "small"})))
+    return path
+
+
+def _tree(root: Path) -> dict[str, bytes | None]:
+    return {
+        p.relative_to(root).as_posix(): (None if p.is_dir() else p.read_bytes())
+        for p in sorted(root.rglob("*"))
+    }
+
+
+def _refused(capsys, argv: list[str], needle: str) -> None:
+    code = main([*argv, "--quiet"])
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(lines) == 1, lines
+    assert needle in lines[0], lines[0]
+
+
+@pytest.fixture(scope="module")
+def earlier_run(tmp_path_factory) -> Path:
+    """A real run output (n = 5, rigid grains), to copy from."""
+    root = tmp_path_factory.mktemp("earlier")
+    assert main(["run", str(_case(root)), "--backend", "rigid", "--out", str(root / "T"),
+                 "--quiet", "--no-figures"]) == 0  # fmt: skip
+    return root / "T"
+
+
+def test_overwrite_keeps_a_listed_file_whose_content_changed_since_hmpnm_wrote_it(
+    tmp_path, capsys, earlier_run
+):
+    out = tmp_path / "T"
+    _copy(earlier_run, out)
+    (out / "summary.json").write_text("my own notes, saved over the summary")
+    before = _tree(tmp_path)
+    _refused(capsys, ["run", str(_case(tmp_path)), "--out", str(out), "--overwrite"],
+             "holds 'summary.json', which hmpnm did not write (or which changed since)")  # fmt: skip
+    assert _tree(tmp_path) == {**before, "small.toml": (tmp_path / "small.toml").read_bytes()}
+
+
+def test_a_forged_marker_that_lists_a_users_file_does_not_let_overwrite_delete_it(
+    tmp_path, capsys, earlier_run
+):
+    out = tmp_path / "T"
+    out.mkdir()
+    (out / "thesis.tex").write_text("three years of work")
+    marker = json.loads((earlier_run / MARKER).read_text())
+    marker["files"].append("thesis.tex")  # a marker copied in and edited by hand
+    (out / MARKER).write_text(json.dumps(marker))
+    case = _case(tmp_path)
+    before = _tree(tmp_path)
+    _refused(capsys, ["run", str(case), "--out", str(out), "--overwrite"], "'thesis.tex'")
+    assert _tree(tmp_path) == before
+
+
+@pytest.mark.parametrize(
+    "marker",
+    [
+        {"command": "run", "files": 5},
+        {"command": "run", "files": ["a", 3]},
+        {"command": "run", "files": [], "pid": "abc"},
+        {"command": 7, "files": []},
+        ["run"],
+    ],
+    ids=["files=5", "files mixed", "pid=abc", "command=7", "a list"],
+)
+def test_a_damaged_marker_is_no_hmpnm_output_refused_in_one_line(tmp_path, capsys, marker):
+    out = tmp_path / "T"
+    out.mkdir()
+    (out / MARKER).write_text(json.dumps(marker))
+    (out / "summary.json").write_text("{}")
+    case = _case(tmp_path)
+    before = _tree(tmp_path)
+    _refused(capsys, ["run", str(case), "--out", str(out), "--overwrite"],
+             "holds no earlier `hmpnm run` output")  # fmt: skip
+    assert _tree(tmp_path) == before
+
+
+def test_a_stale_temporary_folder_whose_marker_pid_is_no_pid_is_left_alone(
+    tmp_path, capsys, earlier_run
+):
+    stale = tmp_path / ".T.tmp-abcdefgh"
+    stale.mkdir()
+    (stale / MARKER).write_text(json.dumps({"command": "run", "files": [], "pid": "abc"}))
+    (stale / "data.csv").write_text("not provably hmpnm's")
+    dead = tmp_path / ".U.tmp-12345678"  # a killed hmpnm's: a valid marker, a gone pid
+    _copy(earlier_run, dead)
+    marker = json.loads((dead / MARKER).read_text())
+    (dead / MARKER).write_text(json.dumps({**marker, "pid": 2**22 + 1}))  # above pid_max
+    code = main(["run", str(_case(tmp_path)), "--backend", "rigid", "--out",
+                 str(tmp_path / "T"), "--quiet", "--no-figures", "--no-vtk"])  # fmt: skip
+    assert code == 0, capsys.readouterr().err
+    assert (stale / "data.csv").read_text() == "not provably hmpnm's"
+    assert not dead.exists()
+
+
+def test_a_resumed_sweep_whose_runs_folder_is_a_link_touches_nothing_outside(tmp_path, capsys):
+    case = _case(tmp_path)
+    out = tmp_path / "S"
+    assert main(["sweep", str(case), "--backend", "rigid", "--out", str(out), "--quiet"]) == 0
+    capsys.readouterr()
+    outside = tmp_path / "elsewhere"
+    (outside / ".small.old-99").mkdir(parents=True)  # looks like a run caught mid-rename
+    (outside / ".small.tmp-run-1").write_text("mine")  # looks like a leftover
+    (outside / "keep.txt").write_text("mine")
+    import shutil
+
+    shutil.rmtree(out / "runs")
+    (out / "runs").symlink_to(outside, target_is_directory=True)
+    before = _tree(tmp_path)
+    _refused(capsys, ["sweep", str(case), "--backend", "spring", "--out", str(out)],
+             "runs is a link; hmpnm does not follow links inside its folders")  # fmt: skip
+    assert _tree(tmp_path) == before
+
+
+def test_a_run_refused_after_its_folder_was_created_leaves_no_folder_and_no_lock(tmp_path, capsys):
+    import hmpnm
+
+    out = tmp_path / "new" / "T"
+    case = paper("S17").replace(**{"network.n": 5, "network.pack": "random"})
+    with pytest.raises(hmpnm.errors.CaseError, match="contact"):  # spring: the lattice only
+        hmpnm.run(case, backend="spring", out=out)  # refused once the folder is held
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_finished_run_leaves_no_lock_file(tmp_path, earlier_run):
+    assert not (earlier_run / LOCK_NAME).exists()
+    assert not list(earlier_run.parent.glob(".*"))
+
+
+def _copy(src: Path, dst: Path) -> None:
+    import shutil
+
+    shutil.copytree(src, dst)
