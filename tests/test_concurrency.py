@@ -190,3 +190,37 @@ def test_every_command_that_writes_a_folder_is_refused_while_another_holds_it(tm
     assert f"in use by another hmpnm holder (pid {holder.pid})" in _one_line(res.stderr)
     assert sorted(p.name for p in out.iterdir()) == []  # the holder's lock went with it
     assert sorted(p.name for p in tmp_path.iterdir()) == ["T", "small.toml"]
+
+
+def _gone(paths: Callable[[], list[Path]], what: str) -> None:
+    deadline = time.monotonic() + 30
+    while paths():
+        assert time.monotonic() < deadline, f"{what} still there: {paths()}"
+        time.sleep(0.005)
+
+
+@pytest.mark.slow
+def test_a_run_killed_in_its_write_phase_leaves_no_temporary_folder_and_no_target(tmp_path):
+    case, out = _case(tmp_path), tmp_path / "new" / "T"
+    first = _start("run", str(case), "--out", str(out), cwd=tmp_path)
+    _poll(first, _writing(out), "the run's write phase")
+    assert out.is_dir()  # held: created with its lock
+    os.kill(first.pid, signal.SIGKILL)
+    first.communicate(timeout=60)
+    _gone(lambda: list((tmp_path / "new").glob(".T.tmp-*")), "the temporary folder")
+    _gone(lambda: [p for p in (out, out.parent) if p.exists()], "the folders the run made")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["small.toml"]
+
+
+@pytest.mark.slow
+def test_a_run_killed_over_an_earlier_output_keeps_that_output_whole(tmp_path):
+    case, out = _case(tmp_path), tmp_path / "T"
+    assert _run("run", str(case), "--out", str(out), "--no-vtk", cwd=tmp_path).returncode == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
+    second = _start("run", str(case), "--out", str(out), "--overwrite", cwd=tmp_path)
+    _poll(second, _writing(out), "the second run's write phase")
+    os.kill(second.pid, signal.SIGKILL)
+    second.communicate(timeout=60)
+    _gone(lambda: list(tmp_path.glob(".T.*")), "the temporary folder")
+    _gone(lambda: [p for p in [out / LOCK_NAME] if p.exists()], "the killed run's lock file")
+    assert {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()} == before

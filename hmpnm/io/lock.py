@@ -16,6 +16,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from ..errors import CaseError
+from .reaper import Reaper
 
 #: The lock file: flock'ed by the process using the folder, holding its pid and
 #: command; removed when that process lets the folder go.
@@ -81,6 +82,7 @@ def folder_lock(folder: str | Path, what: str = "sweep") -> Iterator[Path]:
         finally:
             _MINE[real] -= 1
         return
+    Reaper.watch_lock(Path(path))  # removed if this process dies holding it
     while True:
         # O_NOFOLLOW: a link planted as the lock file is refused, never written through
         fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC | os.O_NOFOLLOW, 0o644)
@@ -109,3 +111,4 @@ def folder_lock(folder: str | Path, what: str = "sweep") -> Iterator[Path]:
             with contextlib.suppress(OSError):
                 os.unlink(path)
         os.close(fd)
+        Reaper.release(Path(path))

@@ -23,6 +23,7 @@ import errno
 import hashlib
 import json
 import os
+import secrets
 import shutil
 import tempfile
 from collections.abc import Iterator
@@ -31,6 +32,7 @@ from pathlib import Path
 from ..errors import CaseError, HmpnmError
 from .atomic import apply_umask
 from .lock import LOCK_NAME, folder_lock, held
+from .reaper import Reaper
 
 MARKER = ".hmpnm-output.json"
 
@@ -266,6 +268,8 @@ def holding(
         return
     check_target(target, command, overwrite=overwrite, resume=resume)  # before creating
     made = _missing_parents(target)
+    for p in made:  # removed, if this process dies, while they hold nothing of its
+        Reaper.watch(p, only_if_empty=True)
     try:
         try:
             target.mkdir(parents=True, exist_ok=True)
@@ -283,6 +287,9 @@ def holding(
                     (p / LOCK_NAME).unlink(missing_ok=True)
                     p.rmdir()
         raise
+    finally:
+        for p in made:
+            Reaper.release(p)
 
 
 def _missing_parents(path: Path) -> list[Path]:
@@ -338,13 +345,14 @@ def replacing(target: str | Path, command: str, *, overwrite: bool = False) -> I
         _remove_stale_temps(target)
         tmp: Path | None = None
         try:
-            tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.tmp-", dir=target.parent))
+            tmp = _fresh_sibling(target)
             apply_umask(tmp)
             _write_marker(tmp, command, [])
             yield tmp
             files = sorted(f for f in _entries(tmp)[0] if f not in _OWN)
             _write_marker(tmp, command, files, {f: _sha256(tmp / f) for f in files})
             _swap(tmp, target, command)
+            Reaper.release(tmp)
             tmp = None
         except OSError as exc:
             where = exc.filename or target
@@ -352,6 +360,21 @@ def replacing(target: str | Path, command: str, *, overwrite: bool = False) -> I
         finally:
             if tmp is not None:
                 shutil.rmtree(tmp, ignore_errors=True)
+                Reaper.release(tmp)
+
+
+def _fresh_sibling(target: Path) -> Path:
+    """A new private folder ``.NAME.tmp-XXXXXXXX`` beside ``target``, made only once the
+    watcher knows it (so that a kill at any instant leaves none)."""
+    for _ in range(100):
+        tmp = target.with_name(f".{target.name}.tmp-{secrets.token_hex(4)}")
+        Reaper.watch(tmp)
+        try:
+            tmp.mkdir(mode=0o700)
+            return tmp
+        except FileExistsError:
+            Reaper.release(tmp)
+    raise OutputError(f"cannot write beside {target}: no free temporary name")  # pragma: no cover
 
 
 def _swap(tmp: Path, target: Path, command: str) -> None:
