@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import signal
 import threading
 import time
@@ -135,6 +136,21 @@ def test_no_listening_socket_during_a_yade_run():
         stop.set()
         t.join()
     assert before == [] and seen == [], seen
+
+
+def test_a_yade_run_leaves_no_tmp_yade_folder():
+    # libyade makes an empty /tmp/yade-XXXXXX when the worker imports it; the worker
+    # names it in its hello and removes it (other processes' such folders may come and
+    # go meanwhile, so the test follows this worker's own folder)
+    net, spec = scene(8)
+    with get("yade")() as be:
+        be.build(spec)
+        made = be.worker.ready.get("yade_tmp_dir")
+        be.apply_forces(inlet_load(net, spec, 0.1))
+        be.solve()
+        assert made is not None and re.fullmatch(r"/tmp/yade-\w{6}", made), made
+        assert not os.path.lexists(made)
+    assert not os.path.lexists(made)
 
 
 def test_killed_worker_is_a_clear_backend_error_within_the_timeout():

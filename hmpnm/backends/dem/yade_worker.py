@@ -63,6 +63,14 @@ from yade.wrapper import (  # noqa: E402
 )
 
 IMPORT_S = time.time() - _t0
+# libyade makes an empty /tmp/yade-XXXXXX at import (Omega::initTemps) and removes it
+# only on the launcher's exit path, which this worker never takes; nothing here uses
+# it (it holds O.tmpFilename()'s files), so it goes now, even if the worker is killed.
+TMP_DIR = os.path.dirname(O.tmpFilename())
+try:
+    os.rmdir(TMP_DIR)
+except OSError:  # not empty or already gone: not ours to clear
+    pass
 SCENE_NAMES = {
     "O": O,
     "utils": utils,
@@ -209,7 +217,11 @@ def main():
         }
         return scene, fields, {"pos0": scene.pos0, "radii": scene.radii}
 
-    ready = {"import_s": IMPORT_S, "yade_version": str(getattr(yade.config, "version", "?"))}
+    ready = {
+        "import_s": IMPORT_S,
+        "yade_version": str(getattr(yade.config, "version", "?")),
+        "yade_tmp_dir": TMP_DIR,
+    }
     return _worker_io.serve("yade", _REPLY, _REQUESTS, build, ready)
 
 
