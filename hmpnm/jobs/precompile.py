@@ -100,11 +100,16 @@ def start(dynamic: bool = True, timeout: float = 600.0) -> Ahead:
 
     if all(_cached(kernel, sig) for kernel, sig in _core.ahead_of_time().child_last):
         return Ahead(None, timeout)
+    from .folder import _die_with_parent
+
+    # The child dies with this process (PR_SET_PDEATHSIG, set between fork and exec):
+    # a killed run leaves no compile going on.
     proc = subprocess.Popen(
         [sys.executable, "-m", "hmpnm.jobs.precompile"],
         stdin=subprocess.PIPE,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
+        preexec_fn=_die_with_parent,
     )
     return Ahead(proc, timeout)
 
