@@ -3,6 +3,7 @@ work that can go on going on, nothing left behind (issue 26)."""
 
 from __future__ import annotations
 
+import errno
 import os
 import signal
 import subprocess
@@ -98,3 +99,134 @@ def test_a_killed_run_takes_its_compile_child_with_it(tmp_path):
             if pid is not None and _alive(pid):
                 os.kill(pid, signal.SIGKILL)
         run.communicate()
+
+
+# ---------------------------------------------------------------------------------
+# item 2: a full disk while a sweep writes a row, or while regime-map writes
+# ---------------------------------------------------------------------------------
+def _full_disk(monkeypatch, hit) -> None:
+    """Writes to a path for which ``hit(path)`` holds write half their text and then
+    fail as on a full disk (ENOSPC), the way a real full disk cuts a write short."""
+    real = Path.write_text
+
+    def write_text(self, data, *args, **kwargs):
+        if hit(self):
+            real(self, data[: len(data) // 2], *args, **kwargs)
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(self))
+        return real(self, data, *args, **kwargs)
+
+    monkeypatch.setattr(Path, "write_text", write_text)
+
+
+def _tree(folder: Path) -> dict[str, bytes | None]:
+    """Every entry under ``folder`` with a file's bytes (None for a folder)."""
+    return {
+        p.relative_to(folder).as_posix(): (None if p.is_dir() else p.read_bytes())
+        for p in sorted(folder.rglob("*"))
+    }
+
+
+def _sweep_argv(out: Path, *cases: str) -> list[str]:
+    return ["sweep", *cases, "--set", "network.n=8", "--executor", "serial",
+            "--out", str(out), "--quiet"]  # fmt: skip
+
+
+def test_a_full_disk_at_a_new_sweeps_first_row_is_one_line_and_leaves_no_folder(
+    tmp_path, monkeypatch, capsys
+):
+    from hmpnm.cli import main
+
+    _full_disk(monkeypatch, lambda p: p.parent.name == "rows")
+    out = tmp_path / "sweep"
+    code = main(_sweep_argv(out, "S17"))
+    line = _one_line(capsys.readouterr().err)
+    assert code == 1
+    assert "No space left on device" in line and str(out / "rows") in line, line
+    assert list(tmp_path.iterdir()) == []  # no skeleton, no temporary file
+
+
+def test_a_full_disk_while_a_resumed_sweep_writes_keeps_its_rows_whole(
+    tmp_path, monkeypatch, capsys
+):
+    from hmpnm.cli import main
+
+    out = tmp_path / "sweep"
+    assert main(_sweep_argv(out, "S17")) == 0
+    before = _tree(out)
+    capsys.readouterr()
+    _full_disk(monkeypatch, lambda p: p.parent.name == "rows")
+    code = main(_sweep_argv(out, "S17", "S3"))
+    line = _one_line(capsys.readouterr().err)
+    assert code == 1 and "No space left on device" in line, line
+    # the earlier row, its run and results.csv as they were; no half row, no staged run
+    assert _tree(out) == before
+
+
+def test_a_full_disk_while_regime_map_writes_is_one_line_and_no_file(
+    tmp_path, monkeypatch, capsys
+):
+    from matplotlib.figure import Figure
+
+    from hmpnm.cli import main
+
+    real = Figure.savefig
+
+    def savefig(self, fname, *args, **kwargs):
+        real(self, fname, *args, **kwargs)
+        with open(fname, "r+b") as f:  # cut short, as a full disk does
+            f.truncate(100)
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(fname))
+
+    monkeypatch.setattr(Figure, "savefig", savefig)
+    code = main(["regime-map", "S1", "S17", "--out", str(tmp_path / "map.png")])
+    line = _one_line(capsys.readouterr().err)
+    assert code == 1 and "No space left on device" in line, line
+    assert list(tmp_path.iterdir()) == []
+
+
+# ---------------------------------------------------------------------------------
+# item 5: damaged sweep folders on resume
+# ---------------------------------------------------------------------------------
+@pytest.mark.parametrize("part", ["rows", "runs", "results.csv"])
+def test_a_damaged_sweep_folder_is_refused_in_one_line_and_nothing_is_deleted(
+    tmp_path, capsys, part
+):
+    from hmpnm.cli import main
+
+    out = tmp_path / "sweep"
+    assert main(_sweep_argv(out, "S17")) == 0
+    capsys.readouterr()
+    damaged = out / part
+    if damaged.is_dir():  # a folder of the sweep's becomes a file of the user's
+        os.rename(damaged, tmp_path / "moved")
+        damaged.write_text("not a folder\n")
+    else:  # results.csv becomes a folder holding a user's file
+        damaged.unlink()
+        damaged.mkdir()
+        (damaged / "mine.txt").write_text("keep me\n")
+    before = _tree(tmp_path)
+    code = main(_sweep_argv(out, "S17", "S3"))
+    line = _one_line(capsys.readouterr().err)
+    assert code == 2 and part in line and str(out) in line, line
+    assert _tree(tmp_path) == before
+
+
+# ---------------------------------------------------------------------------------
+# item 8: an unreachable scheduler is refused before the folder is made
+# ---------------------------------------------------------------------------------
+def test_an_unreachable_scheduler_leaves_no_folder(tmp_path, capsys):
+    import socket
+
+    from hmpnm.cli import main
+
+    pytest.importorskip("dask.distributed")
+    # a port bound on the loopback and never listened on: every connect is refused
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as held:
+        held.bind(("127.0.0.1", 0))
+        port = held.getsockname()[1]
+        out = tmp_path / "sweep"
+        code = main(["sweep", "S17", "--set", "network.n=8", "--out", str(out), "--quiet",
+                     "--scheduler", f"tcp://127.0.0.1:{port}"])  # fmt: skip
+    line = _one_line(capsys.readouterr().err)
+    assert code == 1 and "cannot reach the dask scheduler" in line, line
+    assert list(tmp_path.iterdir()) == []

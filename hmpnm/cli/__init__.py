@@ -8,6 +8,7 @@ cases failed (k capped at 99), 130 / 143 interrupted, 141 output pipe closed.
 
 from __future__ import annotations
 
+import errno
 import os
 import sys
 from collections.abc import Sequence
@@ -22,6 +23,13 @@ from .options import (
     UsageError,
 )
 from .parser import build_parser
+
+#: OSErrors that are the machine's, not hmpnm's: out of space or quota, no
+#: permission, a read-only or failing file system, too many open files.
+ENVIRONMENT_ERRNOS = frozenset(
+    (errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EACCES, errno.EPERM, errno.EROFS,
+     errno.EIO, errno.EMFILE, errno.ENFILE, errno.ENOMEM)
+)  # fmt: skip
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -47,6 +55,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
         return EXIT_BROKEN_PIPE
+    except OSError as exc:  # the machine's fault (full disk, no permission): one line
+        if exc.errno not in ENVIRONMENT_ERRNOS:
+            raise
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"hmpnm: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        return EXIT_FAILED
 
 
 def entry() -> None:

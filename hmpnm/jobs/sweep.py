@@ -44,6 +44,7 @@ from ..case import Case
 from ..errors import CaseError, HmpnmError
 from ..io.atomic import write_json
 from ..io.outdir import check_target, claim
+from .faults import check_layout, drop_skeleton, write_error
 from .folder import (
     FolderBusy,
     Stop,
@@ -154,6 +155,10 @@ def sweep(
     # A new or empty folder, or an earlier sweep's (resumed); never a folder of
     # anything else.
     check_target(out, "sweep", resume=True)
+    check_layout(out)
+    fresh = not os.path.lexists(out)  # this sweep makes the folder
+    # a scheduler out of reach is refused before the folder is touched
+    client = connect(scheduler) if executor == "dask" and scheduler is not None else None
     order = [c.case_id for c, _ in pairs]
     t0 = time.perf_counter()
     with folder_lock(out, "sweep"), SweepSignals() as signals:
@@ -174,18 +179,21 @@ def sweep(
         skipped = len(mine)
         result = SweepResult(out=out, table=None, skipped=skipped)
         total = len(todo)
-        # fold what is there: results.csv is the folder's rows from the start (and
-        # pandas is imported before a signal might need a quick fold)
-        result.table = write_table(out, order, done)
 
         def finish(row: dict[str, Any]) -> None:
             cid, digest = row["case_id"], row["input_hash"]
             staged = staged_dir(out, cid, digest)
-            if staged.is_dir():  # the run folder appears with its row
+            moved = staged.is_dir()
+            if moved:  # the run folder appears with its row
                 move_into_place(staged, out / "runs" / cid)
             path = row_path(out, cid, digest)
             stale = [p for p in (out / "rows").glob(f"{cid}@*.json") if p != path]
-            write_json(path, row)
+            try:
+                write_json(path, row)
+            except OSError:  # no row (a full disk): its run goes back to be cleaned up
+                if moved:
+                    os.replace(out / "runs" / cid, staged)
+                raise
             for p in stale:
                 p.unlink(missing_ok=True)
             done[cid] = mine[cid] = row
@@ -202,8 +210,12 @@ def sweep(
             run_dir = str(staged_dir(out, case.case_id, digest)) if save_runs else None
             return (case, params, run_dir, run_options, write_vtk, write_figures, digest)
 
+        failed = False  # a write failed (full disk, lost permission)
         try:
             try:
+                # fold what is there: results.csv is the folder's rows from the start
+                # (and pandas is imported before a signal might need a quick fold)
+                result.table = write_table(out, order, done)
                 with signals.armed():
                     if total and executor == "serial":
                         for case, params in todo:
@@ -214,12 +226,25 @@ def sweep(
                         n = min(workers or os.cpu_count() or 1, total)
                         _run_pool(todo, job, finish, n, signals)
                     elif total:
-                        _run_dask(todo, job, finish, scheduler, workers, signals)
+                        _run_dask(todo, job, finish, client, workers, signals)
             except Stop:
                 pass
+        except OSError as exc:
+            failed = True
+            raise write_error(exc, out) from None
         finally:  # signals are only noted from here on
-            result.table = write_table(out, order)  # every row in the folder
-            remove_leftovers(out)
+            if client is not None:
+                client.close()
+            try:
+                result.table = write_table(out, order)  # every row in the folder
+            except OSError as exc:
+                if not failed:  # else the first error is the one to report
+                    failed = True
+                    raise write_error(exc, out) from None
+            finally:
+                remove_leftovers(out)
+                if failed and fresh:
+                    drop_skeleton(out)
             result.outside_validity = [
                 (cid, str(r.get("validity_reasons", "")))
                 for cid, r in mine.items()
@@ -291,15 +316,36 @@ def check_scheduler_address(address: str) -> str:
     return address
 
 
-def _run_dask(todo, job, finish, scheduler: str | None, workers: int | None, signals) -> None:
+def _dask():
     try:
-        from dask.distributed import Client, LocalCluster, as_completed
+        import dask.distributed
     except ImportError:
         raise HmpnmError(
             "the dask executor needs dask.distributed: pip install 'hmpnm[dask]'"
         ) from None
+    return dask.distributed
+
+
+def connect(scheduler: str):
+    """A dask client of the scheduler at ``scheduler`` (HmpnmError, one line, when it
+    cannot be reached within 10 s)."""
+    try:
+        return _dask().Client(scheduler, timeout="10s")
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise HmpnmError(f"cannot reach the dask scheduler at {scheduler}: {exc}") from None
+
+
+def _run_dask(todo, job, finish, client, workers: int | None, signals) -> None:
+    """The cases on ``client``'s cluster (closed by the caller), or on a local cluster
+    started and stopped here when ``client`` is None."""
+    distributed = _dask()
+    LocalCluster, Client, as_completed = (
+        distributed.LocalCluster,
+        distributed.Client,
+        distributed.as_completed,
+    )
     cluster = None
-    if scheduler is None:
+    if client is None:
         cluster = LocalCluster(
             n_workers=workers or os.cpu_count() or 1,
             threads_per_worker=1,
@@ -308,11 +354,6 @@ def _run_dask(todo, job, finish, scheduler: str | None, workers: int | None, sig
             dashboard_address=None,
         )
         client = Client(cluster)
-    else:
-        try:
-            client = Client(scheduler, timeout="10s")
-        except (OSError, TimeoutError, ValueError) as exc:
-            raise HmpnmError(f"cannot reach the dask scheduler at {scheduler}: {exc}") from None
     futures = []
     try:
         futures = [client.submit(run_case_row, *job(c, p), pure=False) for c, p in todo]
@@ -326,8 +367,8 @@ def _run_dask(todo, job, finish, scheduler: str | None, workers: int | None, sig
         raise
     finally:
         with signals.critical():
-            client.close()
             if cluster is not None:
+                client.close()
                 cluster.close()
 
 
