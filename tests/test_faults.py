@@ -162,9 +162,7 @@ def test_a_full_disk_while_a_resumed_sweep_writes_keeps_its_rows_whole(
     assert _tree(out) == before
 
 
-def test_a_full_disk_while_regime_map_writes_is_one_line_and_no_file(
-    tmp_path, monkeypatch, capsys
-):
+def test_a_full_disk_while_regime_map_writes_is_one_line_and_no_file(tmp_path, monkeypatch, capsys):
     from matplotlib.figure import Figure
 
     from hmpnm.cli import main
