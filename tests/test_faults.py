@@ -228,3 +228,54 @@ def test_an_unreachable_scheduler_leaves_no_folder(tmp_path, capsys):
     line = _one_line(capsys.readouterr().err)
     assert code == 1 and "cannot reach the dask scheduler" in line, line
     assert list(tmp_path.iterdir()) == []
+
+
+# ---------------------------------------------------------------------------------
+# item 4: a killed sweep worker fails its case; the sweep goes on
+# ---------------------------------------------------------------------------------
+def _cpu_s(pid: int) -> float:
+    """CPU time (user + system, s) a process has used, from /proc."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def test_a_killed_sweep_worker_fails_its_case_and_the_sweep_goes_on(tmp_path):
+    import pandas as pd
+
+    out = tmp_path / "sweep"
+    sweep = _hmpnm("sweep", "S17", "S3", "--set", "network.n=30", "--workers", "1",
+                   "--out", str(out), "--quiet")  # fmt: skip
+    try:
+
+        def busy_worker():
+            table = _proc_table()
+            mine = table.get(sweep.pid)
+            for pid, (ppid, state, cmd) in table.items():
+                # a forked worker has its sweep's command line; CPU time it has used
+                # is the case's (it does nothing else)
+                if ppid == sweep.pid and state != "Z" and mine and cmd == mine[2]:
+                    if _cpu_s(pid) > 0.5:
+                        return pid
+            return None
+
+        worker = _poll("a sweep worker inside its case", busy_worker, timeout=300)
+        os.kill(worker, signal.SIGKILL)
+        stdout, stderr = sweep.communicate(timeout=900)
+    finally:
+        if sweep.poll() is None:
+            sweep.kill()
+            sweep.communicate()
+    assert "Traceback" not in stderr, stderr[-3000:]
+    assert sweep.returncode == 11, (sweep.returncode, stdout[-2000:], stderr[-2000:])
+    table = pd.read_csv(out / "results.csv", index_col="case_id")
+    assert set(table.index) == {"S17", "S3"}
+    # one worker: the first case (S17) is the one it ran
+    assert table.loc["S17", "status"] == "failed"
+    assert table.loc["S17", "error"] == "worker killed by signal 9 (SIGKILL)"
+    assert table.loc["S3", "status"] == "ok"
+    assert "failed S17: worker killed by signal 9" in stdout
+    assert sorted(p.name for p in (out / "runs").iterdir()) == ["S3"]  # no run, no temp
+    assert not [p for p in (out / "rows").iterdir() if p.name.startswith(".")]

@@ -135,14 +135,7 @@ def run_case_row(
     ``digest`` is its :func:`row_hash`, as the sweep computed it (a remote worker's
     install may differ)."""
     t0 = time.perf_counter()
-    row: dict[str, Any] = {
-        "case_id": case.case_id,
-        "input_hash": digest,
-        "case_hash": case.input_hash(),
-        "valid": True,
-        "validity_reasons": "",
-    }
-    row.update({f"param:{k}": v for k, v in params.items()})
+    row = _row_head(case, params, digest)
     try:
         result = run(case, **run_options)
         if run_dir is not None:
@@ -171,6 +164,27 @@ def run_case_row(
         row["status"] = "failed"
         row["error"] = f"{type(exc).__name__}: {exc}".replace("\n", " ")[:500]
         row["wall_s"] = time.perf_counter() - t0
+    return row
+
+
+def _row_head(case: Case, params: dict[str, Any], digest: str) -> dict[str, Any]:
+    row: dict[str, Any] = {
+        "case_id": case.case_id,
+        "input_hash": digest,
+        "case_hash": case.input_hash(),
+        "valid": True,
+        "validity_reasons": "",
+    }
+    row.update({f"param:{k}": v for k, v in params.items()})
+    return row
+
+
+def failed_row(
+    case: Case, params: dict[str, Any], digest: str, error: str, wall_s: float
+) -> dict[str, Any]:
+    """The row of a case that failed outside :func:`run_case_row` (its worker died)."""
+    row = _row_head(case, params, digest)
+    row.update(status="failed", error=error[:500], wall_s=wall_s)
     return row
 
 

@@ -11,7 +11,9 @@ A sweep holds its folder while it runs (an OS lock, :func:`folder_lock`): a
 second sweep on the same folder is refused, and a crashed one leaves no lock.
 SIGINT or SIGTERM stops a sweep at once: queued cases are cancelled, running
 workers terminated, every finished row kept and folded into results.csv, and
-:class:`SweepInterrupted` raised.  Run folders are written beside their final
+:class:`SweepInterrupted` raised.  A worker process that dies (killed, crashed)
+fails only the case it ran, a row naming the signal, and the sweep goes on in a new
+pool (:mod:`hmpnm.jobs.pool`).  Run folders are written beside their final
 place and moved there together with their row, so ``runs/`` holds a folder
 for a case only once its row is written.
 
@@ -30,7 +32,6 @@ keeps — ``save_runs``, ``write_vtk``, ``write_figures`` — ``retry_failed`` a
 
 from __future__ import annotations
 
-import concurrent.futures as cf
 import contextlib
 import os
 import signal
@@ -53,8 +54,8 @@ from .folder import (
     move_into_place,
     remove_leftovers,
     staged_dir,
-    worker_init,
 )
+from .pool import run_pool
 from .rows import check_run_options, load_rows, row_hash, row_path, run_case_row, write_table
 from .run import RUN_OVERRIDES, with_overrides
 
@@ -224,7 +225,7 @@ def sweep(
                                 finish(row)
                     elif total and executor == "process":
                         n = min(workers or os.cpu_count() or 1, total)
-                        _run_pool(todo, job, finish, n, signals)
+                        run_pool(todo, job, finish, n, signals)
                     elif total:
                         _run_dask(todo, job, finish, client, workers, signals)
             except Stop:
@@ -255,53 +256,6 @@ def sweep(
     if signals.signum is not None:
         raise SweepInterrupted(signals.signum, result, len(order))
     return result
-
-
-def _stop_pool(pool: cf.ProcessPoolExecutor) -> None:
-    """Stop ``pool`` now: its own thread cancels the queued cases; the workers are
-    terminated (SIGTERM, SIGKILL after 1 s); that thread then marks the running cases
-    broken and ends.  (Cancelling futures here instead races with it.)"""
-    procs = list((getattr(pool, "_processes", None) or {}).values())
-    manager = getattr(pool, "_executor_manager_thread", None)
-    pool.shutdown(wait=False, cancel_futures=True)  # forgets the processes and thread
-    for p in procs:
-        with contextlib.suppress(Exception):
-            p.terminate()
-    deadline = time.monotonic() + 1.0
-    for p in procs:
-        with contextlib.suppress(Exception):
-            p.join(max(0.0, deadline - time.monotonic()))
-            if p.is_alive():
-                p.kill()
-                p.join(0.5)
-    if manager is not None:
-        manager.join(max(0.1, deadline - time.monotonic()))
-
-
-def _run_pool(todo, job, finish, n: int, signals: SweepSignals) -> None:
-    """The cases on ``n`` worker processes.  On a stop (or a broken pool): cancel the
-    queued cases, terminate the running ones, record the rows that had finished."""
-    pool = cf.ProcessPoolExecutor(max_workers=n, initializer=worker_init)
-    futures: list[cf.Future] = []
-    recorded: set[cf.Future] = set()
-    try:
-        futures = [pool.submit(run_case_row, *job(c, p)) for c, p in todo]
-        for fut in cf.as_completed(futures):
-            row = fut.result()
-            with signals.critical():
-                finish(row)
-                recorded.add(fut)
-    except BaseException:
-        with signals.critical():
-            _stop_pool(pool)
-            for fut in futures:
-                if fut in recorded or not fut.done() or fut.cancelled():
-                    continue
-                if fut.exception() is None:
-                    finish(fut.result())
-        raise
-    finally:
-        pool.shutdown(wait=True, cancel_futures=True)
 
 
 def check_scheduler_address(address: str) -> str:
