@@ -28,3 +28,8 @@ class BackendError(HmpnmError):
 
 class BackendUnavailable(BackendError):
     """A backend's engine is not installed on this machine."""
+
+
+class OutOfMemory(HmpnmError):
+    """The machine has too little memory for the run (a limit, or an allocation that
+    failed); nothing was written."""

@@ -279,3 +279,59 @@ def test_a_killed_sweep_worker_fails_its_case_and_the_sweep_goes_on(tmp_path):
     assert "failed S17: worker killed by signal 9" in stdout
     assert sorted(p.name for p in (out / "runs").iterdir()) == ["S3"]  # no run, no temp
     assert not [p for p in (out / "rows").iterdir() if p.name.startswith(".")]
+
+
+# ---------------------------------------------------------------------------------
+# item 3: too little memory for the network
+# ---------------------------------------------------------------------------------
+def _limit_memory(gigabytes: float):
+    import resource
+
+    def limit():
+        size = int(gigabytes * 2**30)
+        resource.setrlimit(resource.RLIMIT_AS, (size, size))
+
+    return limit
+
+
+def test_n_2000_under_a_4_gb_limit_is_one_line_naming_memory_and_nothing_left(tmp_path):
+    out = tmp_path / "run"
+    run = _hmpnm("run", "S17", "--set", "network.n=2000", "--out", str(out), "--quiet",
+                 preexec_fn=_limit_memory(4))  # fmt: skip
+    try:
+        _, stderr = run.communicate(timeout=900)
+    finally:
+        if run.poll() is None:
+            run.kill()
+            run.communicate()
+    line = _one_line(stderr)
+    assert run.returncode == 1, (run.returncode, stderr[-2000:])
+    assert "OutOfMemory" in line and "memory" in line and "RLIMIT_AS" in line, line
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize(
+    "failure",
+    [
+        SystemError("gstrf was called with invalid arguments"),
+        RuntimeError("SUPERLU_MALLOC fails for buf in intCalloc() at line 173"),
+        MemoryError(),
+    ],
+    ids=["gstrf", "superlu-malloc", "MemoryError"],
+)
+def test_a_failed_allocation_in_the_factorization_is_one_line_and_nothing_left(
+    tmp_path, monkeypatch, capsys, failure
+):
+    import scipy.sparse.linalg as spla
+
+    from hmpnm.cli import main
+
+    def splu(*args, **kwargs):  # what SuperLU raises when it cannot allocate
+        raise failure
+
+    monkeypatch.setattr(spla, "splu", splu)
+    monkeypatch.setenv("HMPNM_COMPILE_AHEAD", "0")
+    code = main(["run", "S17", "--set", "network.n=8", "--out", str(tmp_path / "run"), "--quiet"])
+    line = _one_line(capsys.readouterr().err)
+    assert code == 1 and "OutOfMemory" in line and "out of memory" in line, line
+    assert list(tmp_path.iterdir()) == []

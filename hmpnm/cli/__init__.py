@@ -47,6 +47,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except HmpnmError as exc:
         print(f"hmpnm: error: {type(exc).__name__}: {exc}", file=sys.stderr)
         return EXIT_FAILED
+    except MemoryError:
+        print("hmpnm: error: out of memory", file=sys.stderr)
+        return EXIT_FAILED
     except KeyboardInterrupt:
         print("hmpnm: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED

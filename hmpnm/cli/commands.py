@@ -94,6 +94,7 @@ def _named_case(args: argparse.Namespace):
 
 def cmd_run(args: argparse.Namespace) -> int:
     from ..jobs import precompile
+    from ..jobs.faults import memory_guard
 
     case = _named_case(args)
     if args.seeds:  # a seed ensemble of one case is a sweep
@@ -109,9 +110,11 @@ def cmd_run(args: argparse.Namespace) -> int:
         return _sweep_and_report(args, [(case, {})], out, {})
     out = args.out or Path("runs") / case.case_id
     if (args.fidelity or case.run.fidelity) != "auto":  # before the first compile
+        from ..jobs.faults import check_memory
         from ..jobs.run import check_backend_pack
 
         check_backend_pack(case, args.backend)
+        check_memory(case, args.flow_mode)
     folder_target(out, "run", overwrite=args.overwrite)
     # With an empty numba cache, a child compiles the drainage step meanwhile.
     dynamic = (args.flow_mode or case.run.flow_mode) == "dynamic"
@@ -119,7 +122,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     with precompile.start(dynamic=dynamic and fixed) as ahead:
         if ahead.proc is not None:  # this process's share, before the rest of the imports
             precompile.compile_here(args.backend or case.run.backend, ahead)
-        return _run_and_report(args, case, out, ahead)
+        with memory_guard(case.case_id):
+            return _run_and_report(args, case, out, ahead)
 
 
 def _run_and_report(args: argparse.Namespace, case, out: Path, ahead) -> int:

@@ -58,3 +58,92 @@ def drop_skeleton(out: Path) -> None:
         out.rmdir()
     except OSError:  # a part it cannot remove stays; the error reported is the write's
         pass
+
+
+# ---------------------------------------------------------------------------------
+# memory
+# ---------------------------------------------------------------------------------
+#: Address space a dynamic-drainage run needs per pore beyond the interpreter's,
+#: at least (its fill-reducing ordering and factorization): measured 4.0–4.4 kB at
+#: n = 250 and 500 on the square lattice (VmPeak), taken lower to refuse only a run
+#: that cannot fit.
+BYTES_PER_PORE = 3000.0
+
+#: What SuperLU says when an allocation fails inside it (scipy raises these, not
+#: MemoryError).
+_SUPERLU_ALLOCATION = ("SUPERLU_MALLOC", "gstrf was called with invalid arguments")
+
+
+def memory_limit() -> tuple[float, str] | None:
+    """The memory this process may use (bytes) and what sets it: RLIMIT_AS, or the
+    cgroup's memory.max, whichever is lower; None without either."""
+    import resource
+
+    limits = []
+    soft = resource.getrlimit(resource.RLIMIT_AS)[0]
+    if soft != resource.RLIM_INFINITY:
+        limits.append((float(soft), "RLIMIT_AS"))
+    try:
+        text = Path("/sys/fs/cgroup/memory.max").read_text().strip()
+        if text.isdigit():
+            limits.append((float(text), "the cgroup's memory.max"))
+    except OSError:
+        pass
+    return min(limits) if limits else None
+
+
+def _in_use() -> float:
+    """This process's address space now (bytes; 0 where /proc cannot say)."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmSize:"):
+                return float(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return 0.0
+
+
+def _gb(b: float) -> str:
+    return f"{b / 2**30:.1f} GiB"
+
+
+def check_memory(case, flow_mode: str | None = None) -> None:
+    """Refuse (OutOfMemory, one line, before anything is allocated) a dynamic-drainage
+    run whose network cannot fit in the memory this process may use."""
+    from ..errors import OutOfMemory
+
+    limit = memory_limit()
+    if limit is None or (flow_mode or case.run.flow_mode) != "dynamic":
+        return
+    n = case.network.n
+    need = BYTES_PER_PORE * n * n
+    free = limit[0] - _in_use()
+    if need > free:
+        raise OutOfMemory(
+            f"network.n = {n}: the run needs at least {_gb(need)} of memory ({n * n} pores "
+            f"x {BYTES_PER_PORE / 1e3:g} kB) and this process may use {_gb(free)} more "
+            f"({limit[1]} {_gb(limit[0])}); choose a smaller n or raise the limit"
+        )
+
+
+@contextlib.contextmanager
+def memory_guard(what: str):
+    """Turn a failed allocation inside ``what`` (MemoryError, or SuperLU's errors of one)
+    into OutOfMemory, one line naming memory and the limit."""
+    from ..errors import OutOfMemory
+
+    try:
+        yield
+    except MemoryError:
+        raise OutOfMemory(f"{what}: out of memory{_limit_note()}") from None
+    except (SystemError, RuntimeError) as exc:
+        if not any(s in str(exc) for s in _SUPERLU_ALLOCATION):
+            raise
+        raise OutOfMemory(
+            f"{what}: out of memory in the sparse factorization ({exc}){_limit_note()}"
+        ) from None
+
+
+def _limit_note() -> str:
+    limit = memory_limit()
+    return "" if limit is None else f"; this process may use {_gb(limit[0])} ({limit[1]})"

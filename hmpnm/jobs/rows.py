@@ -19,6 +19,7 @@ from ..backends import options_for
 from ..case import Case
 from ..errors import CaseError
 from ..io.atomic import write_text
+from .faults import check_memory, memory_guard
 from .run import RUN_OVERRIDES, run
 
 #: Summary fields copied into each row of results.csv.
@@ -137,7 +138,9 @@ def run_case_row(
     t0 = time.perf_counter()
     row = _row_head(case, params, digest)
     try:
-        result = run(case, **run_options)
+        check_memory(case, run_options.get("flow_mode"))
+        with memory_guard(case.case_id):
+            result = run(case, **run_options)
         if run_dir is not None:
             # The sweep owns runs/: a changed case replaces its earlier run folder.
             result.write(run_dir, figures=write_figures, vtk=write_vtk, overwrite=True)
