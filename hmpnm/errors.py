@@ -33,3 +33,7 @@ class BackendUnavailable(BackendError):
 class OutOfMemory(HmpnmError):
     """The machine has too little memory for the run (a limit, or an allocation that
     failed); nothing was written."""
+
+
+class CacheUnavailable(HmpnmError):
+    """numba cannot cache hmpnm's compiled kernels where it is asked to (or anywhere)."""

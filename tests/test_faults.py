@@ -335,3 +335,39 @@ def test_a_failed_allocation_in_the_factorization_is_one_line_and_nothing_left(
     line = _one_line(capsys.readouterr().err)
     assert code == 1 and "OutOfMemory" in line and "out of memory" in line, line
     assert list(tmp_path.iterdir()) == []
+
+
+# ---------------------------------------------------------------------------------
+# item 1: numba's cache cannot be written where it is asked to be, or anywhere
+# ---------------------------------------------------------------------------------
+def test_a_numba_cache_dir_that_cannot_be_written_is_one_line_not_a_silent_fallback(tmp_path):
+    blocker = tmp_path / "a-file"
+    blocker.write_text("a file, so no folder can be made under it (even by root)\n")
+    cache = blocker / "numba-cache"
+    out = tmp_path / "run"
+    run = _hmpnm("run", "S17", "--set", "network.n=8", "--out", str(out), "--quiet",
+                 env=_env(NUMBA_CACHE_DIR=str(cache)))  # fmt: skip
+    _, stderr = run.communicate(timeout=600)
+    line = _one_line(stderr)
+    # numba itself would cache beside the package instead and say nothing
+    assert run.returncode == 1, (run.returncode, stderr[-2000:])
+    assert f"NUMBA_CACHE_DIR={cache}" in line and "instead" in line, line
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a-file"]
+
+
+def test_no_writable_numba_cache_anywhere_is_one_line_not_a_traceback(tmp_path):
+    blocker = tmp_path / "a-file"
+    blocker.write_text("no folder under this\n")
+    # numba's own locator list, down to the user-wide cache, which cannot be made
+    env = _env(
+        NUMBA_CACHE_LOCATOR_CLASSES="UserWideCacheLocator",
+        XDG_CACHE_HOME=str(blocker / "cache"),
+    )
+    env.pop("NUMBA_CACHE_DIR", None)
+    run = _hmpnm("sweep", "S17", "--set", "network.n=8", "--out", str(tmp_path / "sweep"),
+                 "--quiet", env=env)  # fmt: skip
+    _, stderr = run.communicate(timeout=600)
+    line = _one_line(stderr)  # numba: RuntimeError: cannot cache function '_symbolic'
+    assert run.returncode == 1, (run.returncode, stderr[-2000:])
+    assert "CacheUnavailable" in line and str(blocker / "cache") in line, line
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a-file"]

@@ -19,6 +19,14 @@ from .options import (
 )
 
 
+def _compiles() -> None:
+    """Before a command that compiles numba kernels: their cache must be writable where
+    numba is asked to keep it (one line, exit 1, before anything is written)."""
+    from ..jobs.faults import check_numba_cache
+
+    check_numba_cache()
+
+
 def cmd_cases(args: argparse.Namespace) -> int:
     from ..case import paper_table
     from ..physics import dimensionless as dl
@@ -93,6 +101,7 @@ def _named_case(args: argparse.Namespace):
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    _compiles()
     from ..jobs import precompile
     from ..jobs.faults import memory_guard
 
@@ -177,6 +186,7 @@ def _run_and_report(args: argparse.Namespace, case, out: Path, ahead) -> int:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
+    _compiles()
     from ..case import apply_keys, collect_cases
 
     sets = parse_sets(args.set)
@@ -300,6 +310,7 @@ def _sweep_and_report(args: argparse.Namespace, base_pairs: list, out: Path, opt
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
+    _compiles()
     from ..jobs.sweep import SweepInterrupted
     from ..studies.reproduce import reproduce
 
@@ -341,6 +352,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def cmd_render(args: argparse.Namespace) -> int:
+    _compiles()
     from ..jobs.render import render
 
     case = _named_case(args)
@@ -353,6 +365,7 @@ def cmd_render(args: argparse.Namespace) -> int:
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
+    _compiles()
     import pandas as pd
 
     from ..jobs.compare import compare
@@ -383,6 +396,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 
 def cmd_chart(args: argparse.Namespace) -> int:
+    _compiles()
     from ..studies.speed_accuracy import best_per_regime, study
 
     folder_target(args.out, "chart", overwrite=args.overwrite)
@@ -402,6 +416,7 @@ def cmd_chart(args: argparse.Namespace) -> int:
 
 
 def cmd_validate(args: argparse.Namespace) -> int:
+    _compiles()
     from ..studies.on_pack import OnPack
     from ..studies.validate import QUICK, steps, validate
 

@@ -147,3 +147,59 @@ def memory_guard(what: str):
 def _limit_note() -> str:
     limit = memory_limit()
     return "" if limit is None else f"; this process may use {_gb(limit[0])} ({limit[1]})"
+
+
+# ---------------------------------------------------------------------------------
+# numba's cache
+# ---------------------------------------------------------------------------------
+def _probe(src: Path):
+    """A function numba would see as defined in ``src`` (a file holding kernels)."""
+    ns: dict = {}
+    exec(compile("def probe():\n    pass\n", str(src), "exec"), ns)
+    return ns["probe"]
+
+
+def check_numba_cache() -> str:
+    """Where numba will cache hmpnm's compiled kernels (``cache=True``); raise
+    CacheUnavailable (one line) when NUMBA_CACHE_DIR is set but cannot be written
+    (numba would silently cache elsewhere) or when no cache folder can be written
+    (numba would raise "cannot cache function" at import)."""
+    from numba.core import caching, config
+
+    from ..errors import CacheUnavailable
+
+    src = Path(__file__).resolve().parent.parent / "flow" / "_core.py"
+    probe = _probe(src)
+
+    def problem(cls) -> str | None:
+        try:
+            cls(probe, str(src)).ensure_cache_path()
+        except OSError as exc:
+            return exc.strerror or str(exc)
+        return None
+
+    try:
+        locator = caching.FunctionCache._impl_class(probe).locator
+    except RuntimeError:
+        tried = [(caching.InTreeCacheLocator, "beside the package")]
+        tried.append((caching.UserWideCacheLocator, "the user cache"))
+        if config.CACHE_DIR:
+            tried.insert(0, (caching.UserProvidedCacheLocator, "NUMBA_CACHE_DIR"))
+        said = "; ".join(
+            f"{what} {cls(probe, str(src)).get_cache_path()}: {problem(cls)}"
+            for cls, what in tried
+            if problem(cls)
+        )
+        said = said or "NUMBA_CACHE_LOCATOR_CLASSES leaves no locator"
+        raise CacheUnavailable(
+            f"numba can write its cache of hmpnm's compiled kernels nowhere ({said}); "
+            "set NUMBA_CACHE_DIR to a writable folder"
+        ) from None
+    if config.CACHE_DIR and not isinstance(locator, caching.UserProvidedCacheLocator):
+        why = problem(caching.UserProvidedCacheLocator) or "not used"
+        raise CacheUnavailable(
+            f"NUMBA_CACHE_DIR={config.CACHE_DIR}: numba cannot write there ({why}) and "
+            f"would cache hmpnm's compiled kernels in {locator.get_cache_path()} instead; "
+            "make it writable, or unset NUMBA_CACHE_DIR to use that cache"
+        )
+    return locator.get_cache_path()
