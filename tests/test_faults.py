@@ -73,7 +73,7 @@ def _one_line(stderr: str) -> str:
 
 
 # ---------------------------------------------------------------------------------
-# item 6: the compile child dies with its run
+# the compile child dies with its run
 # ---------------------------------------------------------------------------------
 def test_a_killed_run_takes_its_compile_child_with_it(tmp_path):
     # a cold numba cache: `hmpnm run` starts `python -m hmpnm.jobs.precompile`
@@ -102,7 +102,7 @@ def test_a_killed_run_takes_its_compile_child_with_it(tmp_path):
 
 
 # ---------------------------------------------------------------------------------
-# item 2: a full disk while a sweep writes a row, or while regime-map writes
+# a full disk while a sweep writes a row, or while regime-map writes
 # ---------------------------------------------------------------------------------
 def _full_disk(monkeypatch, hit) -> None:
     """Writes to a path for which ``hit(path)`` holds write half their text and then
@@ -183,7 +183,7 @@ def test_a_full_disk_while_regime_map_writes_is_one_line_and_no_file(tmp_path, m
 
 
 # ---------------------------------------------------------------------------------
-# item 5: damaged sweep folders on resume
+# damaged sweep folders on resume
 # ---------------------------------------------------------------------------------
 @pytest.mark.parametrize("part", ["rows", "runs", "results.csv"])
 def test_a_damaged_sweep_folder_is_refused_in_one_line_and_nothing_is_deleted(
@@ -210,7 +210,7 @@ def test_a_damaged_sweep_folder_is_refused_in_one_line_and_nothing_is_deleted(
 
 
 # ---------------------------------------------------------------------------------
-# item 8: an unreachable scheduler is refused before the folder is made
+# an unreachable scheduler is refused before the folder is made
 # ---------------------------------------------------------------------------------
 def test_an_unreachable_scheduler_leaves_no_folder(tmp_path, capsys):
     import socket
@@ -231,7 +231,7 @@ def test_an_unreachable_scheduler_leaves_no_folder(tmp_path, capsys):
 
 
 # ---------------------------------------------------------------------------------
-# item 4: a killed sweep worker fails its case; the sweep goes on
+# a killed sweep worker fails its case; the sweep goes on
 # ---------------------------------------------------------------------------------
 def _cpu_s(pid: int) -> float:
     """CPU time (user + system, s) a process has used, from /proc."""
@@ -282,7 +282,7 @@ def test_a_killed_sweep_worker_fails_its_case_and_the_sweep_goes_on(tmp_path):
 
 
 # ---------------------------------------------------------------------------------
-# item 3: too little memory for the network
+# too little memory for the network
 # ---------------------------------------------------------------------------------
 def _limit_memory(gigabytes: float):
     import resource
@@ -338,7 +338,7 @@ def test_a_failed_allocation_in_the_factorization_is_one_line_and_nothing_left(
 
 
 # ---------------------------------------------------------------------------------
-# item 1: numba's cache cannot be written where it is asked to be, or anywhere
+# numba's cache cannot be written where it is asked to be, or anywhere
 # ---------------------------------------------------------------------------------
 def test_a_numba_cache_dir_that_cannot_be_written_is_one_line_not_a_silent_fallback(tmp_path):
     blocker = tmp_path / "a-file"
