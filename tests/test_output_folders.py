@@ -51,10 +51,11 @@ def test_overwrite_keeps_a_listed_file_whose_content_changed_since_hmpnm_wrote_i
     out = tmp_path / "T"
     _copy(earlier_run, out)
     (out / "summary.json").write_text("my own notes, saved over the summary")
+    case = _case(tmp_path)
     before = _tree(tmp_path)
-    _refused(capsys, ["run", str(_case(tmp_path)), "--out", str(out), "--overwrite"],
-             "holds 'summary.json', which hmpnm did not write (or which changed since)")  # fmt: skip
-    assert _tree(tmp_path) == {**before, "small.toml": (tmp_path / "small.toml").read_bytes()}
+    needle = "holds 'summary.json', which hmpnm did not write (or which changed since)"
+    _refused(capsys, ["run", str(case), "--out", str(out), "--overwrite"], needle)
+    assert _tree(tmp_path) == before
 
 
 def test_a_forged_marker_that_lists_a_users_file_does_not_let_overwrite_delete_it(

@@ -182,7 +182,30 @@ def test_cases_outside_the_validity_are_left_out_of_every_statement(patched_repo
     table = pd.read_csv(out / "sweep" / "results.csv", index_col=0)
     valid = table[(table["status"] == "ok") & table["valid"]]
     inside = int((valid["regime"] != "none").sum())
-    assert f"of {inside} cases beyond a regime bound" in a.loc["regime_bounds", "hmpnm"]
+    if inside:
+        assert f"of {inside} cases beyond a regime bound" in a.loc["regime_bounds", "hmpnm"]
+    else:  # no valid case can test it: never "agree"
+        assert a.loc["regime_bounds", "agrees"] == "not checked"
+
+
+def test_a_regime_statement_no_valid_case_can_test_is_not_checked_never_agree():
+    from hmpnm.studies.statements import NotCheckable, statements
+
+    (st,) = [s for s in statements() if s.key == "regime_bounds"]
+    t = pd.DataFrame(
+        {
+            "regime": ["none", "none"],
+            "deformed": [True, False],
+            "Pc_over_Pfrac": [0.042, 0.01],
+            "Pv_over_Pfrac": [0.002, 0.004],
+        },
+        index=["S1", "S2"],
+    )
+    with pytest.raises(NotCheckable, match=r"largest Pc/Pfrac is 0\.042"):
+        st.check(t)
+    t.loc["S2", "regime"] = "capillary"  # one valid case beyond a bound, not deformed
+    ok, text = st.check(t)
+    assert not ok and text.startswith("0 of 1 cases beyond a regime bound deformed")
 
 
 MARKER = "Hypothesis, not measured here:"

@@ -20,6 +20,14 @@ from .options import (
 )
 
 
+def _compiles() -> None:
+    """Before a command that compiles numba kernels: their cache must be writable where
+    numba is asked to keep it (one line, exit 1, before anything is written)."""
+    from ..jobs.faults import check_numba_cache
+
+    check_numba_cache()
+
+
 def cmd_cases(args: argparse.Namespace) -> int:
     from ..case import paper_table
     from ..physics import dimensionless as dl
@@ -94,7 +102,9 @@ def _named_case(args: argparse.Namespace):
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    _compiles()
     from ..jobs import precompile
+    from ..jobs.faults import memory_guard
 
     case = _named_case(args)
     if args.seeds:  # a seed ensemble of one case is a sweep
@@ -110,9 +120,11 @@ def cmd_run(args: argparse.Namespace) -> int:
         return _sweep_and_report(args, [(case, {})], out, {})
     out = args.out or Path("runs") / case.case_id
     if (args.fidelity or case.run.fidelity) != "auto":  # before the first compile
+        from ..jobs.faults import check_memory
         from ..jobs.run import check_backend_pack
 
         check_backend_pack(case, args.backend)
+        check_memory(case, args.flow_mode)
     with held_folder(out, "run", overwrite=args.overwrite):  # from here to the rename
         # With an empty numba cache, a child compiles the drainage step meanwhile.
         dynamic = (args.flow_mode or case.run.flow_mode) == "dynamic"
@@ -120,7 +132,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         with precompile.start(dynamic=dynamic and fixed) as ahead:
             if ahead.proc is not None:  # this process's share, before the rest of the imports
                 precompile.compile_here(args.backend or case.run.backend, ahead)
-            return _run_and_report(args, case, out, ahead)
+            with memory_guard(case.case_id):
+                return _run_and_report(args, case, out, ahead)
 
 
 def _run_and_report(args: argparse.Namespace, case, out: Path, ahead) -> int:
@@ -174,6 +187,7 @@ def _run_and_report(args: argparse.Namespace, case, out: Path, ahead) -> int:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
+    _compiles()
     from ..case import apply_keys, collect_cases
 
     sets = parse_sets(args.set)
@@ -297,6 +311,7 @@ def _sweep_and_report(args: argparse.Namespace, base_pairs: list, out: Path, opt
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
+    _compiles()
     from ..jobs.sweep import SweepInterrupted
     from ..studies.reproduce import reproduce
 
@@ -338,6 +353,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def cmd_render(args: argparse.Namespace) -> int:
+    _compiles()
     from ..jobs.render import render
 
     case = _named_case(args)
@@ -350,6 +366,7 @@ def cmd_render(args: argparse.Namespace) -> int:
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
+    _compiles()
     import pandas as pd
 
     from ..jobs.compare import compare
@@ -380,6 +397,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 
 def cmd_chart(args: argparse.Namespace) -> int:
+    _compiles()
     from ..studies.speed_accuracy import best_per_regime, study
 
     folder_target(args.out, "chart", overwrite=args.overwrite)
@@ -399,6 +417,7 @@ def cmd_chart(args: argparse.Namespace) -> int:
 
 
 def cmd_validate(args: argparse.Namespace) -> int:
+    _compiles()
     from ..studies.on_pack import OnPack
     from ..studies.validate import QUICK, steps, validate
 

@@ -15,7 +15,7 @@ import time
 from collections.abc import Iterator
 from pathlib import Path
 
-from ..errors import CaseError
+from ..errors import CaseError, HmpnmError
 from .reaper import Reaper
 
 #: The lock file: flock'ed by the process using the folder, holding its pid and
@@ -26,6 +26,10 @@ HELD: set[int] = set()
 #: Folders this process holds (real path → how many nested holds), so that a job
 #: holding its folder can call a writer that holds it too.
 _MINE: dict[str, int] = {}
+
+
+class OutputError(HmpnmError):
+    """An output could not be written (full disk, no permission): nothing was left."""
 
 
 class FolderBusy(CaseError):
@@ -85,7 +89,10 @@ def folder_lock(folder: str | Path, what: str = "sweep") -> Iterator[Path]:
     Reaper.watch_lock(Path(path))  # removed if this process dies holding it
     while True:
         # O_NOFOLLOW: a link planted as the lock file is refused, never written through
-        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC | os.O_NOFOLLOW, 0o644)
+        try:
+            fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC | os.O_NOFOLLOW, 0o644)
+        except OSError as exc:
+            raise OutputError(f"cannot write {path}: {exc.strerror or exc}") from None
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
@@ -99,8 +106,11 @@ def folder_lock(folder: str | Path, what: str = "sweep") -> Iterator[Path]:
             break
         os.close(fd)  # the holder removed that file as it let go: lock the new one
     try:
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, f"{os.getpid()} {what}\n".encode(), 0)
+        try:
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, f"{os.getpid()} {what}\n".encode(), 0)
+        except OSError as exc:  # a full disk: the lock file goes again (below)
+            raise OutputError(f"cannot write {path}: {exc.strerror or exc}") from None
         HELD.add(fd)
         _MINE[real] = 1
         yield Path(path)

@@ -29,16 +29,12 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
-from ..errors import CaseError, HmpnmError
+from ..errors import CaseError
 from .atomic import apply_umask
-from .lock import LOCK_NAME, folder_lock, held
+from .lock import LOCK_NAME, OutputError, folder_lock, held
 from .reaper import Reaper
 
 MARKER = ".hmpnm-output.json"
-
-
-class OutputError(HmpnmError):
-    """An output could not be written (full disk, no permission): nothing was left."""
 
 
 def _describe(exc: OSError) -> str:
@@ -262,6 +258,7 @@ def holding(
         yield None
         return
     target = Path(target)
+    check_name(target, f"--out {target}")  # before any look at it (too long a name)
     if target.exists() and held(target):
         with folder_lock(target, command):
             yield target

@@ -18,12 +18,12 @@ from pathlib import Path
 
 #: The watcher: Python without site packages, stdlib only.  "+ PATH" lists a folder
 #: to remove, "? PATH" a folder to remove only if it holds nothing but a free lock
-#: file, "L PATH" a lock file to remove if nobody holds it, "- PATH" withdraws any,
+#: file named by "L", "L PATH" a lock file to remove if nobody holds it, "- PATH" withdraws any,
 #: "done" ends the watch with nothing removed (paths as the hex of their bytes: any
 #: byte may be in a file name).
 _WATCHER = r"""
 import fcntl, os, shutil, sys, time
-remove, if_empty, locks = set(), set(), set()
+remove, if_empty, locks, lock_files = set(), set(), set(), set()
 def take(fd):
     # the dead process's files close one by one: its lock may outlive the pipe's end
     for _ in range(200):
@@ -44,6 +44,7 @@ for line in sys.stdin.buffer:
         if_empty.add(path)
     elif op == "L":
         locks.add(path)
+        lock_files.add(path)
     elif op == "-":
         remove.discard(path)
         if_empty.discard(path)
@@ -65,12 +66,13 @@ for path in remove:
     if os.path.isdir(path) and not os.path.islink(path):
         shutil.rmtree(path, ignore_errors=True)
 for path in sorted(if_empty, key=len, reverse=True):
-    lock = os.path.join(path, sys.argv[1])
     try:
         names = os.listdir(path)
-        if set(names) - {sys.argv[1]} or os.path.islink(path):
+        mine = {n for n in names if os.path.join(path, n) in lock_files}
+        if set(names) - mine or len(mine) > 1 or os.path.islink(path):
             continue
-        if names:
+        for name in mine:
+            lock = os.path.join(path, name)
             fd = os.open(lock, os.O_RDWR | os.O_NOFOLLOW)
             try:
                 if not take(fd):  # somebody holds it now
@@ -93,11 +95,9 @@ class Reaper:
 
     @classmethod
     def _send(cls, line: str) -> None:
-        from .lock import LOCK_NAME
-
         if cls._proc is None or cls._pid != os.getpid():
             cls._proc = subprocess.Popen(
-                [sys.executable, "-S", "-c", _WATCHER, LOCK_NAME],
+                [sys.executable, "-S", "-c", _WATCHER],
                 stdin=subprocess.PIPE,
                 stdout=subprocess.DEVNULL,
                 stderr=subprocess.DEVNULL,
@@ -129,4 +129,4 @@ class Reaper:
 
 
 def _hex(path: Path) -> str:
-    return os.fsencode(os.path.abspath(path)).hex()
+    return os.fsencode(os.path.realpath(path)).hex()

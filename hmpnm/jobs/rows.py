@@ -19,6 +19,7 @@ from ..backends import options_for
 from ..case import Case
 from ..errors import CaseError
 from ..io.atomic import write_text
+from .faults import check_memory, memory_guard
 from .run import RUN_OVERRIDES, run
 
 #: Summary fields copied into each row of results.csv.
@@ -135,16 +136,11 @@ def run_case_row(
     ``digest`` is its :func:`row_hash`, as the sweep computed it (a remote worker's
     install may differ)."""
     t0 = time.perf_counter()
-    row: dict[str, Any] = {
-        "case_id": case.case_id,
-        "input_hash": digest,
-        "case_hash": case.input_hash(),
-        "valid": True,
-        "validity_reasons": "",
-    }
-    row.update({f"param:{k}": v for k, v in params.items()})
+    row = _row_head(case, params, digest)
     try:
-        result = run(case, **run_options)
+        check_memory(case, run_options.get("flow_mode"))
+        with memory_guard(case.case_id):
+            result = run(case, **run_options)
         if run_dir is not None:
             # The sweep owns runs/: a changed case replaces its earlier run folder.
             result.write(run_dir, figures=write_figures, vtk=write_vtk, overwrite=True)
@@ -171,6 +167,27 @@ def run_case_row(
         row["status"] = "failed"
         row["error"] = f"{type(exc).__name__}: {exc}".replace("\n", " ")[:500]
         row["wall_s"] = time.perf_counter() - t0
+    return row
+
+
+def _row_head(case: Case, params: dict[str, Any], digest: str) -> dict[str, Any]:
+    row: dict[str, Any] = {
+        "case_id": case.case_id,
+        "input_hash": digest,
+        "case_hash": case.input_hash(),
+        "valid": True,
+        "validity_reasons": "",
+    }
+    row.update({f"param:{k}": v for k, v in params.items()})
+    return row
+
+
+def failed_row(
+    case: Case, params: dict[str, Any], digest: str, error: str, wall_s: float
+) -> dict[str, Any]:
+    """The row of a case that failed outside :func:`run_case_row` (its worker died)."""
+    row = _row_head(case, params, digest)
+    row.update(status="failed", error=error[:500], wall_s=wall_s)
     return row
 
 

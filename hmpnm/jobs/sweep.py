@@ -11,7 +11,9 @@ A sweep holds its folder while it runs (an OS lock, :func:`holding`): a
 second sweep on the same folder is refused, and a crashed one leaves no lock.
 SIGINT or SIGTERM stops a sweep at once: queued cases are cancelled, running
 workers terminated, every finished row kept and folded into results.csv, and
-:class:`SweepInterrupted` raised.  Run folders are written beside their final
+:class:`SweepInterrupted` raised.  A worker process that dies (killed, crashed)
+fails only the case it ran, a row naming the signal, and the sweep goes on in a new
+pool (:mod:`hmpnm.jobs.pool`).  Run folders are written beside their final
 place and moved there together with their row, so ``runs/`` holds a folder
 for a case only once its row is written.
 
@@ -30,7 +32,6 @@ keeps — ``save_runs``, ``write_vtk``, ``write_figures`` — ``retry_failed`` a
 
 from __future__ import annotations
 
-import concurrent.futures as cf
 import contextlib
 import os
 import signal
@@ -44,7 +45,8 @@ from ..case import Case
 from ..errors import CaseError, HmpnmError
 from ..io.atomic import write_json
 from ..io.lock import FolderBusy, folder_lock
-from ..io.outdir import claim, holding
+from ..io.outdir import check_target, claim, holding
+from .faults import check_layout, drop_skeleton, write_error
 from .folder import (
     Stop,
     SweepSignals,
@@ -52,8 +54,8 @@ from .folder import (
     move_into_place,
     remove_leftovers,
     staged_dir,
-    worker_init,
 )
+from .pool import run_pool
 from .rows import check_run_options, load_rows, row_hash, row_path, run_case_row, write_table
 from .run import RUN_OVERRIDES, with_overrides
 
@@ -152,13 +154,27 @@ def sweep(
     # the folder untouched)
     digests = {cid: row_hash(c, run_options) for cid, c in effective.items()}
     # A new or empty folder, or an earlier sweep's (resumed); never a folder of
-    # anything else; held by this sweep from here on.
+    # anything else (checked again, and held, once the scheduler answered).
+    check_target(out, "sweep", resume=True)
+    check_layout(out)
+    fresh = not os.path.lexists(out)  # this sweep makes the folder
+    # a scheduler out of reach is refused before the folder is touched
+    client = connect(scheduler) if executor == "dask" and scheduler is not None else None
     order = [c.case_id for c, _ in pairs]
     t0 = time.perf_counter()
     with holding(out, "sweep", resume=True), SweepSignals() as signals:
         check_no_links(out)
-        claim(out, "sweep")
-        (out / "rows").mkdir(parents=True, exist_ok=True)  # once held: rows/ means "in use"
+        try:
+            claim(out, "sweep")
+            (out / "rows").mkdir(parents=True, exist_ok=True)  # held: rows/ means "in use"
+        except OSError as exc:  # a full disk: nothing of this sweep stays
+            if fresh:
+                drop_skeleton(out)
+            raise write_error(exc, out) from None
+        except HmpnmError:
+            if fresh:
+                drop_skeleton(out)
+            raise
         remove_leftovers(out)  # of a sweep killed here before
         done = load_rows(out)  # mirrors rows/ while this sweep holds the folder
         todo = []
@@ -174,18 +190,21 @@ def sweep(
         skipped = len(mine)
         result = SweepResult(out=out, table=None, skipped=skipped)
         total = len(todo)
-        # fold what is there: results.csv is the folder's rows from the start (and
-        # pandas is imported before a signal might need a quick fold)
-        result.table = write_table(out, order, done)
 
         def finish(row: dict[str, Any]) -> None:
             cid, digest = row["case_id"], row["input_hash"]
             staged = staged_dir(out, cid, digest)
-            if staged.is_dir():  # the run folder appears with its row
+            moved = staged.is_dir()
+            if moved:  # the run folder appears with its row
                 move_into_place(staged, out / "runs" / cid)
             path = row_path(out, cid, digest)
             stale = [p for p in (out / "rows").glob(f"{cid}@*.json") if p != path]
-            write_json(path, row)
+            try:
+                write_json(path, row)
+            except OSError:  # no row (a full disk): its run goes back to be cleaned up
+                if moved:
+                    os.replace(out / "runs" / cid, staged)
+                raise
             for p in stale:
                 p.unlink(missing_ok=True)
             done[cid] = mine[cid] = row
@@ -202,8 +221,12 @@ def sweep(
             run_dir = str(staged_dir(out, case.case_id, digest)) if save_runs else None
             return (case, params, run_dir, run_options, write_vtk, write_figures, digest)
 
+        failed = False  # a write failed (full disk, lost permission)
         try:
             try:
+                # fold what is there: results.csv is the folder's rows from the start
+                # (and pandas is imported before a signal might need a quick fold)
+                result.table = write_table(out, order, done)
                 with signals.armed():
                     if total and executor == "serial":
                         for case, params in todo:
@@ -212,14 +235,27 @@ def sweep(
                                 finish(row)
                     elif total and executor == "process":
                         n = min(workers or os.cpu_count() or 1, total)
-                        _run_pool(todo, job, finish, n, signals)
+                        run_pool(todo, job, finish, n, signals)
                     elif total:
-                        _run_dask(todo, job, finish, scheduler, workers, signals)
+                        _run_dask(todo, job, finish, client, workers, signals)
             except Stop:
                 pass
+        except OSError as exc:
+            failed = True
+            raise write_error(exc, out) from None
         finally:  # signals are only noted from here on
-            result.table = write_table(out, order)  # every row in the folder
-            remove_leftovers(out)
+            if client is not None:
+                client.close()
+            try:
+                result.table = write_table(out, order)  # every row in the folder
+            except OSError as exc:
+                if not failed:  # else the first error is the one to report
+                    failed = True
+                    raise write_error(exc, out) from None
+            finally:
+                remove_leftovers(out)
+                if failed and fresh:
+                    drop_skeleton(out)
             result.outside_validity = [
                 (cid, str(r.get("validity_reasons", "")))
                 for cid, r in mine.items()
@@ -230,53 +266,6 @@ def sweep(
     if signals.signum is not None:
         raise SweepInterrupted(signals.signum, result, len(order))
     return result
-
-
-def _stop_pool(pool: cf.ProcessPoolExecutor) -> None:
-    """Stop ``pool`` now: its own thread cancels the queued cases; the workers are
-    terminated (SIGTERM, SIGKILL after 1 s); that thread then marks the running cases
-    broken and ends.  (Cancelling futures here instead races with it.)"""
-    procs = list((getattr(pool, "_processes", None) or {}).values())
-    manager = getattr(pool, "_executor_manager_thread", None)
-    pool.shutdown(wait=False, cancel_futures=True)  # forgets the processes and thread
-    for p in procs:
-        with contextlib.suppress(Exception):
-            p.terminate()
-    deadline = time.monotonic() + 1.0
-    for p in procs:
-        with contextlib.suppress(Exception):
-            p.join(max(0.0, deadline - time.monotonic()))
-            if p.is_alive():
-                p.kill()
-                p.join(0.5)
-    if manager is not None:
-        manager.join(max(0.1, deadline - time.monotonic()))
-
-
-def _run_pool(todo, job, finish, n: int, signals: SweepSignals) -> None:
-    """The cases on ``n`` worker processes.  On a stop (or a broken pool): cancel the
-    queued cases, terminate the running ones, record the rows that had finished."""
-    pool = cf.ProcessPoolExecutor(max_workers=n, initializer=worker_init)
-    futures: list[cf.Future] = []
-    recorded: set[cf.Future] = set()
-    try:
-        futures = [pool.submit(run_case_row, *job(c, p)) for c, p in todo]
-        for fut in cf.as_completed(futures):
-            row = fut.result()
-            with signals.critical():
-                finish(row)
-                recorded.add(fut)
-    except BaseException:
-        with signals.critical():
-            _stop_pool(pool)
-            for fut in futures:
-                if fut in recorded or not fut.done() or fut.cancelled():
-                    continue
-                if fut.exception() is None:
-                    finish(fut.result())
-        raise
-    finally:
-        pool.shutdown(wait=True, cancel_futures=True)
 
 
 def check_scheduler_address(address: str) -> str:
@@ -291,15 +280,36 @@ def check_scheduler_address(address: str) -> str:
     return address
 
 
-def _run_dask(todo, job, finish, scheduler: str | None, workers: int | None, signals) -> None:
+def _dask():
     try:
-        from dask.distributed import Client, LocalCluster, as_completed
+        import dask.distributed
     except ImportError:
         raise HmpnmError(
             "the dask executor needs dask.distributed: pip install 'hmpnm[dask]'"
         ) from None
+    return dask.distributed
+
+
+def connect(scheduler: str):
+    """A dask client of the scheduler at ``scheduler`` (HmpnmError, one line, when it
+    cannot be reached within 10 s)."""
+    try:
+        return _dask().Client(scheduler, timeout="10s")
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise HmpnmError(f"cannot reach the dask scheduler at {scheduler}: {exc}") from None
+
+
+def _run_dask(todo, job, finish, client, workers: int | None, signals) -> None:
+    """The cases on ``client``'s cluster (closed by the caller), or on a local cluster
+    started and stopped here when ``client`` is None."""
+    distributed = _dask()
+    LocalCluster, Client, as_completed = (
+        distributed.LocalCluster,
+        distributed.Client,
+        distributed.as_completed,
+    )
     cluster = None
-    if scheduler is None:
+    if client is None:
         cluster = LocalCluster(
             n_workers=workers or os.cpu_count() or 1,
             threads_per_worker=1,
@@ -308,11 +318,6 @@ def _run_dask(todo, job, finish, scheduler: str | None, workers: int | None, sig
             dashboard_address=None,
         )
         client = Client(cluster)
-    else:
-        try:
-            client = Client(scheduler, timeout="10s")
-        except (OSError, TimeoutError, ValueError) as exc:
-            raise HmpnmError(f"cannot reach the dask scheduler at {scheduler}: {exc}") from None
     futures = []
     try:
         futures = [client.submit(run_case_row, *job(c, p), pure=False) for c, p in todo]
@@ -326,8 +331,8 @@ def _run_dask(todo, job, finish, scheduler: str | None, workers: int | None, sig
         raise
     finally:
         with signals.critical():
-            client.close()
             if cluster is not None:
+                client.close()
                 cluster.close()
 
 

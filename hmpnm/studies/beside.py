@@ -14,7 +14,7 @@ from pathlib import Path
 import pandas as pd
 
 from .markdown import md_table, phrase_every
-from .statements import PAPER_VERDICTS, statements
+from .statements import PAPER_VERDICTS, NotCheckable, statements
 
 
 def verdict(row: Mapping) -> str:
@@ -111,7 +111,7 @@ def statement_columns(tables: Mapping[str, pd.DataFrame]) -> pd.DataFrame:
         for st in statements():
             try:
                 col[st.key] = "agree" if st.check(ok)[0] else "disagree"
-            except KeyError:
+            except (KeyError, NotCheckable):
                 col[st.key] = "not checked"
         cols[name] = col
     out = pd.DataFrame(cols)

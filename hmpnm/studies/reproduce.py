@@ -29,7 +29,7 @@ from ..physics import DEFORMATION_FRACTION
 from ..physics import dimensionless as dl
 from .beside import section as beside_section
 from .markdown import md_table, mm_range, phrase_every
-from .statements import statements
+from .statements import NotCheckable, statements
 
 #: The coupling interval of the second backend beside the study (the DEM engines'
 #: default; for contact it moves S17's max |u| 0.03 % from every event).
@@ -329,6 +329,8 @@ def write_report(
             verdict = "agree" if ok else "disagree"
             if not ok:
                 explanation = st.explain(tv)
+        except NotCheckable as exc:
+            ours_txt, verdict = str(exc), "not checked"
         except KeyError as exc:
             cid = exc.args[0] if exc.args else None
             if cid in outside.index:

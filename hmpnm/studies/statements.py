@@ -87,8 +87,21 @@ def _saturation_values(pairs: tuple[tuple[str, float], ...], tol: float):
     return check
 
 
+class NotCheckable(Exception):
+    """No valid case of the table can test the statement; the message says why."""
+
+
 def _regime_check(t: pd.DataFrame) -> tuple[bool, str]:
     inside = t["regime"] != "none"
+    if not inside.any():  # "0 of 0 deformed" would read as agreement
+        largest = "; ".join(
+            f"the largest {col.replace('_over_', '/')} is {float(t[col].max()):.3g}"
+            for col in ("Pc_over_Pfrac", "Pv_over_Pfrac")
+            if col in t and len(t)
+        )
+        raise NotCheckable(
+            f"no valid case lies beyond either regime bound{'; ' + largest if largest else ''}"
+        )
     deformed = t["deformed"].astype(bool)
     hits = int((inside & deformed).sum())
     miss = int((inside & ~deformed).sum())
