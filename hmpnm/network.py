@@ -405,18 +405,20 @@ def rebuild(
     its r0 (the reference state is now ``positions``); a new one takes §12's rule on
     the pair's current gap, ξ drawn from ``seed`` (e.g. [case seed, rebuild count]).
     A pore whose ring and corner grains are unchanged keeps its centre, volume and
-    share (the lattice's closed forms), a throat between two such pores its length
+    share (new: ``mirror_shares``, ``rebuilt_volumes``), a throat between two such pores its length
     and share: a rebuild of an unchanged pack gives the same network, bit for bit."""
-    from .packs.retriangulate import current_cells
+    from .packs import retriangulate as rt
 
     old, x = network.pack, np.asarray(positions, dtype=float)
-    cells = current_cells(old, x, network.cells if old.kind == "square" else None)
-    net = from_pack(replace(old, positions=x.copy()), cells, disorder=disorder, seed=seed)
+    cells = rt.current_cells(old, x, network.cells if old.kind == "square" else None)
+    kw = dict(disorder=disorder, seed=seed, pore_volume=rt.rebuilt_volumes(old, cells, x))
+    net = from_pack(replace(old, positions=x.copy()), cells, **kw)
     key = lambda c, k: tuple(c.grains[c.indptr[k] : c.indptr[k + 1]].tolist())  # noqa: E731
     was = {key(network.cells, k): k for k in range(network.n_pores)}
     still = np.all(x == network.particle_coords, axis=1)
     keep = np.array([was.get(key(cells, k), -1) for k in range(cells.n_pores)], dtype=np.int64)
-    share = np.where(keep >= 0, network.pore_share[keep], 1.0)
+    pshare, tshare = rt.mirror_shares(old, cells, x)  # a new cell's or throat's share
+    share = np.where(keep >= 0, network.pore_share[keep], pshare)
     vol = net.pore_volume * share
     coords = net.pore_coords.copy()
     same = keep >= 0
@@ -424,20 +426,18 @@ def rebuild(
                   for k in np.flatnonzero(same)]  # fmt: skip
     vol[same], coords[same] = network.pore_volume[keep[same]], network.pore_coords[keep[same]]
     pair = {tuple(sorted(p)): t for t, p in enumerate(network.throat_particles.tolist())}
-    t_old = np.array([pair.get(tuple(sorted(p)), -1) for p in cells.throat_grains.tolist()])
-    t_old = t_old.astype(np.int64)
+    t_old = np.array([pair.get(tuple(sorted(p)), -1) for p in cells.throat_grains.tolist()], int)
     r0 = np.where(t_old >= 0, np.asarray(throat_radius, dtype=float)[t_old], net.throat_radius)
     tp = cells.throat_pores
     t_keep = (t_old >= 0) & same[tp[:, 0]] & same[tp[:, 1]]
-    length, tshare = net.throat_length.copy(), np.ones(cells.n_throats)
+    length = net.throat_length.copy()
     length[t_keep] = network.throat_length[t_old[t_keep]]
     tshare[t_old >= 0] = network.throat_share[t_old[t_old >= 0]]
-    lat = old.kind == "square"
+    axis, corners = rt.lattice_arrays(cells, network.n) if old.kind == "square" else (None, None)
     return replace(
         net, pore_coords=coords, pore_volume=vol, pore_share=share, throat_radius=r0,
         throat_length=length, throat_share=tshare, n=network.n, spacing=network.spacing,
-        throat_axis=network.throat_axis if lat else None,
-        pore_particles=network.pore_particles if lat else None,
+        throat_axis=axis, pore_particles=corners,
     )  # fmt: skip
 
 

@@ -167,10 +167,19 @@ def test_trigger_on_a_stated_strain():
     assert rebuild_reason(net.pack, net.cells, x0, x) is None
 
 
-def test_lattice_keeps_its_squares_and_refuses_to_lose_them():
-    """A slightly moved lattice keeps its squares (a lattice network, spring's chains);
-    a grain pushed into its neighbour's square (no longer convex) triggers and the
-    rebuild refuses."""
+def _pushed_lattice(shift: float = 0.6):
+    """The n = 12 lattice and its grains with the one nearest the centre pushed
+    ``shift`` spacings into its upper-right square (that square no longer convex)."""
+    net = _net("square")
+    x = net.particle_coords.copy()
+    g = int(np.argmin(np.hypot(*(x - x.mean(axis=0)).T)))
+    x[g] += shift * net.spacing
+    return net, x, g
+
+
+def test_lattice_keeps_its_squares_while_they_hold():
+    """A slightly moved lattice (0.02 d) keeps its squares: no trigger, the rebuilt
+    network is the lattice (spring's chains) with the same throats."""
     net = _net("square")
     rng = np.random.default_rng(2)
     free = ~net.particle_fixed.any(axis=1)
@@ -180,11 +189,72 @@ def test_lattice_keeps_its_squares_and_refuses_to_lose_them():
     new = _rebuild(net, x, net.throat_radius)
     assert new.is_lattice and np.array_equal(new.throat_conns, net.throat_conns)
     assert np.array_equal(new.particle_coords, x)
-    g = int(np.argmin(np.hypot(*(net.particle_coords - net.particle_coords.mean(axis=0)).T)))
-    x[g] += 0.6 * net.spacing  # into its upper-right square: that square is not convex
+
+
+def test_lattice_past_its_squares_becomes_squares_and_triangles():
+    """A grain pushed 0.6 d into its neighbour's square triggers; the rebuilt cells are
+    the squares that still hold (all but the one it was pushed into, in the
+    lattice's order) and two Delaunay triangles in that one, which tile the box: Σ
+    cell areas is the box's to 1e-12, every cell is convex and counter-clockwise, and
+    the network is no lattice (no spring chains)."""
+    net, x, g = _pushed_lattice()
     assert rebuild_reason(net.pack, net.cells, net.particle_coords, x) == "triangulation"
-    with pytest.raises(CaseError, match="squares"):
-        _rebuild(net, x, net.throat_radius)
+    new = _rebuild(net, x, net.throat_radius)
+    sizes = np.diff(new.cells.indptr)
+    assert not new.is_lattice and set(sizes.tolist()) == {3, 4}
+    sq = net.cells.grains.reshape(-1, 4)
+    away = sq[:, 0] != g  # all but the square whose lower-left grain it is
+    kept = new.cells.grains[: 4 * int(np.sum(sizes == 4))].reshape(-1, 4)
+    assert np.all(sizes[: len(kept)] == 4) and np.array_equal(kept, sq[away])
+    tri = new.cells.grains[4 * len(kept) :].reshape(-1, 3)
+    assert len(tri) == 2 and np.all(np.isin(tri, sq[~away][0])) and np.all(np.any(tri == g, 1))
+    areas = polygon_areas(x, new.cells)
+    x0, y0, x1, y1 = net.pack.box
+    assert np.all(areas > 0) and abs(areas.sum() - (x1 - x0) * (y1 - y0)) <= 1e-12 * x1 * y1
+    assert rebuild_reason(new.pack, new.cells, x, x.copy()) is None  # built on these
+
+
+def test_rebuilt_lattice_turns_back_into_the_lattice():
+    """Rebuilt on squares and triangles, then again at the lattice's own positions: the
+    network is the lattice again — its cells, throats, axes and corner grains exactly,
+    its pore volumes and shares to 1e-12 (new squares measured as the lattice's
+    (8 − 4π/3)a³)."""
+    net, x, _ = _pushed_lattice()
+    mixed = _rebuild(net, x, net.throat_radius)
+    back = _rebuild(mixed, net.particle_coords.copy(), mixed.throat_radius)
+    assert back.is_lattice
+    for f in ("indptr", "grains", "throat_pores", "throat_grains"):
+        assert np.array_equal(getattr(back.cells, f), getattr(net.cells, f)), f
+    for f in ("throat_conns", "throat_particles", "throat_axis", "pore_particles", "outlets"):
+        assert np.array_equal(getattr(back, f), getattr(net, f)), f
+    assert back.inlet == net.inlet
+    for f in ("pore_volume", "pore_share", "throat_share"):
+        a, b = getattr(back, f), getattr(net, f)
+        assert np.abs(a - b).max() <= 1e-12 * np.abs(b).max(), f
+
+
+def test_rebuilt_lattice_shares_are_the_quarter_domains_area():
+    """On the quarter domain the new cells' shares are the fraction of their area below
+    and left of the mirror lines: on the lattice itself that gives its ½ and ¼ (to
+    1e-12), and on the pushed lattice Σ share·area is the quarter box (n − ½)² d²
+    to 1e-12; a grain pushed across a mirror line leaves cells beyond it with
+    MIN_SHARE, never 0."""
+    from hmpnm.packs.retriangulate import MIN_SHARE, mirror_shares
+
+    net, x, _ = _pushed_lattice()
+    ps, ts = mirror_shares(net.pack, net.cells, net.particle_coords)
+    assert np.abs(ps - net.pore_share).max() <= 1e-12
+    assert np.abs(ts - net.throat_share).max() <= 1e-12
+    new = _rebuild(net, x, net.throat_radius)
+    d, n = net.spacing, net.n
+    quarter = ((n - 0.5) * d) ** 2
+    assert abs(np.sum(new.pore_share * polygon_areas(x, new.cells)) - quarter) <= 1e-12 * quarter
+    corner = n * (n + 1) - 2  # grain (n − 1, n − 1): pushed across both mirror lines
+    x2 = net.particle_coords.copy()
+    x2[corner] += 0.6 * d
+    beyond = _rebuild(net, x2, net.throat_radius)
+    assert beyond.pore_share.min() == MIN_SHARE and beyond.throat_share.min() == MIN_SHARE
+    assert np.all(beyond.pore_volume > 0)
 
 
 # -- the flow state -------------------------------------------------------------------
@@ -231,25 +301,30 @@ def test_resumed_engine_follows_the_oracle_resumed():
         assert np.abs(u - w).max() <= 1e-10 * np.abs(w).max(), name
 
 
-def test_rebuild_on_moved_grains_conserves_the_invaded_volume_1e9():
-    """A random pack of 225 grains, run 40 events, its free grains displaced (a
-    random field of 0.2 a): the triangulation changed (forced also by a strain
-    threshold of 1e-12), the network is rebuilt and the state carried over; Σ
-    invading volume less the initial inlet pore's is Q·t within 1e-9 at the rebuild
-    (the transfer itself changes Σ by at most 1e-15 of it) and at breakthrough, and
-    the oracle resumed from the same state fills the same pores."""
-    net = _net("random", 14)
+@pytest.mark.parametrize("pack", ["random", "square"])
+def test_rebuild_on_moved_grains_conserves_the_invaded_volume_1e9(pack):
+    """A random pack of 225 grains, or the 14 × 14 lattice, run 40 events (12 on the
+    lattice, which breaks through at 35), its free grains displaced (a random field
+    of 0.2 a; on the lattice 0.35 a, which folds some of its squares into
+    triangles): the triangulation changed (forced also by a strain threshold of
+    1e-12), the network is rebuilt and the state carried over; Σ invading volume
+    less the initial inlet pore's is Q·t within 1e-9 at the rebuild (the transfer
+    itself changes Σ by at most 1e-15 of it) and at breakthrough, and the oracle
+    resumed from the same state fills the same pores."""
+    net = _net(pack, 14)
     opts = _opts()
     q, v0 = opts["rate"], net.pore_volume[net.inlet]
     eng = flow.DynamicDrainage(net, **opts)
-    for _ in range(40):
+    for _ in range(40 if pack == "random" else 12):
         eng.step()
     x = net.particle_coords.copy()
     free = ~net.particle_fixed.any(axis=1)
-    x[free] += 0.2 * net.grain_radius * np.random.default_rng(1).standard_normal((free.sum(), 2))
+    amp = (0.2 if pack == "random" else 0.35) * net.grain_radius
+    x[free] += amp * np.random.default_rng(1).standard_normal((free.sum(), 2))
     assert rebuild_reason(net.pack, net.cells, net.particle_coords, x, strain=1e-12)
     new = _rebuild(net, x, eng.radius)
     assert not np.array_equal(new.throat_particles, net.throat_particles)
+    assert not new.is_lattice
     st = eng.state()
     moved = transfer_state(net, st, new)
     inj = q * moved.time
@@ -315,13 +390,13 @@ class _Drift:
         return self.x.copy()
 
 
-def _couple_drift(step, rebuild, monkeypatch=None, record=None):
+def _couple_drift(step, rebuild, monkeypatch=None, record=None, pack="random", n=12):
     from hmpnm.backends.base import pack_spec
     from hmpnm.coupling import CouplingPolicy, couple
     from hmpnm.jobs.run import make_engine
 
-    case = _case("random")
-    net = _net("random")
+    case = _case(pack, n)
+    net = _net(pack, n)
     if record is not None:
         import hmpnm.flow.transfer as tr
 
@@ -378,3 +453,27 @@ def test_coupled_run_with_rebuild_and_no_trigger_is_the_run_without():
     timing = ("mechanics_wall_s",)
     rows = lambda out: [{k: v for k, v in r.items() if k not in timing} for r in out.history]  # noqa: E731
     assert rows(with_policy) == rows(without)
+
+
+def test_coupled_lattice_run_follows_the_grains_past_its_squares(monkeypatch):
+    """The 20 × 20 lattice coupled every 25 events to grains drifting 0.15 a per solve:
+    its squares fold, the rebuilds turn it into squares and triangles (no rebuild is
+    refused), and Σ invading − initial inlet volume is Q·t within 1e-9 at every
+    rebuild and at breakthrough."""
+    from hmpnm.coupling import RebuildPolicy
+
+    rec: list = []
+    out, engine = _couple_drift(
+        0.15, RebuildPolicy(disorder=0.3, seed=3), monkeypatch, rec, pack="square", n=20
+    )
+    net = _net("square", 20)
+    q, v0 = engine.rate, net.pore_volume[net.inlet]
+    assert out.breakthrough and len(out.rebuilds) == len(rec) >= 1
+    assert {r["reason"] for r in out.rebuilds} == {"triangulation"}
+    for _, after in rec:
+        inj = q * after.time
+        assert abs(after.invader_volume.sum() - v0 - inj) <= 1e-9 * inj
+    final = out.final.saturation * out.pore_volume
+    inj = q * out.final.time
+    assert abs(final.sum() - v0 - inj) <= 1e-9 * inj
+    assert not out.network.is_lattice and 3 in np.diff(out.network.cells.indptr)
