@@ -31,7 +31,13 @@ from .physics.pore import (
     mirrored_corners,
     moving_pore_volumes,
 )
-from .physics.validity import DEFAULT_LIMITS, ValidityLimits, mechanics_reasons, unstable_kind
+from .physics.validity import (
+    DEFAULT_LIMITS,
+    ValidityLimits,
+    following_limits,
+    mechanics_reasons,
+    unstable_kind,
+)
 
 FloatArray = NDArray[np.float64]
 
@@ -65,8 +71,10 @@ class CouplingPolicy:
     solve (the first state outside validity, which the run is flagged for) and
     the flow runs on alone to breakthrough.  Solving on would read radii off
     throats that a grain which left its neighbours no longer flanks, and the
-    linear spring chains would carry the grains on without bound.  None: solve
-    to the end regardless.
+    linear spring chains would carry the grains on without bound.  With a
+    :class:`RebuildPolicy` the network follows the grains and these limits lose
+    their grain-travel ones (:func:`~hmpnm.physics.validity.following_limits`).
+    None: solve to the end regardless.
     """
 
     every: int = 1
@@ -174,7 +182,8 @@ class CoupledOutcome:
 def _volume_rule(network: Network, x0: NDArray[np.float64]) -> Callable:
     """Pore volumes that follow the grains, x (Nq, 2) m → (Np,) m³: the lattice's mirrored
     quadrilaterals (:func:`~hmpnm.physics.pore.moving_pore_volumes`), or on any pack
-    V = max(V0 + Vc(x) − Vc(x0), floor·V0) with Vc the cells' void volumes."""
+    V = max(V0 + s·(Vc(x) − Vc(x0)), floor·V0) with Vc the cells' void volumes and s
+    the pores' shares (1 but on a rebuilt lattice's mirror lines)."""
     a = network.grain_radius
     if network.is_lattice:
         mirrors = network.mirror_lines
@@ -184,11 +193,12 @@ def _volume_rule(network: Network, x0: NDArray[np.float64]) -> Callable:
             x, x0, network.pore_particles, network.pore_volume,
             network.pore_share, a, initial_cell_volume=vc0, corners=corners,
         )  # fmt: skip
-    pack, cells = network.pack, network.cells
+    pack, cells, share = network.pack, network.cells, network.pore_share
     vc0 = cell_volumes(x0, pack.radii, cells, pack.thickness_m)
     v0 = network.pore_volume
     return lambda x: np.maximum(
-        v0 + cell_volumes(x, pack.radii, cells, pack.thickness_m) - vc0, MIN_VOLUME_FRACTION * v0
+        v0 + share * (cell_volumes(x, pack.radii, cells, pack.thickness_m) - vc0),
+        MIN_VOLUME_FRACTION * v0,
     )
 
 
@@ -214,6 +224,9 @@ def couple(
     ``continued_on``, as :class:`~hmpnm.flow.DynamicDrainage` has)."""
     if rebuild is not None and not hasattr(engine, "continued_on"):
         raise CaseError("coupling: rebuilding the network needs the dynamic flow engine")
+    limits = policy.stop_outside_validity
+    if rebuild is not None and limits is not None:
+        limits = following_limits(limits)  # the network follows: no grain-travel limit
     r0 = network.throat_radius.copy()
     r_min = MIN_RADIUS_FRACTION * 0.5 * network.grain_radius
     backend.build(spec)
@@ -394,14 +407,14 @@ def couple(
                         if how == "no_equilibrium"
                         else "the pack lost stability"
                     )
-                elif policy.stop_outside_validity is not None:
+                elif limits is not None:
                     why = mechanics_reasons(
                         radius=network.grain_radius,
                         domain_size=network.side,
                         max_overlap=out.max_overlap,
                         max_displacement=out.max_displacement,
                         fractured=out.fractured,
-                        limits=policy.stop_outside_validity,
+                        limits=limits,
                     )
                     if why:
                         out.mechanics_stopped_at = int(ev.index)

@@ -89,7 +89,7 @@ class _Walker:
         return self.x.copy()
 
 
-def _couple_walker(stop):
+def _couple_walker(stop, rebuild=None, backend=None):
     from hmpnm.backends.base import pack_spec
     from hmpnm.coupling import CouplingPolicy, couple
     from hmpnm.jobs.run import make_engine
@@ -98,11 +98,12 @@ def _couple_walker(stop):
     case = paper("S17").replace(**{"network.n": 8})
     assert case.grains.radius_m == 1e-3
     net = from_case(case)
-    be = _Walker()
+    be = backend or _Walker()
     policy = CouplingPolicy(every=3, refine=False, stop_outside_validity=stop)
     out = couple(
-        net, make_engine(case, net), be, pack_spec(net, case), policy=policy, max_events=10**6
-    )
+        net, make_engine(case, net), be, pack_spec(net, case), policy=policy, max_events=10**6,
+        rebuild=rebuild,
+    )  # fmt: skip
     return out, be
 
 
@@ -189,3 +190,39 @@ def test_a_relaxation_that_flowed_is_named_lost_stability():
     )  # fmt: skip
     assert out.mechanics_stopped_at == 6
     assert out.mechanics_stopped_reason == "the pack lost stability"
+
+
+def test_with_the_network_following_no_grain_travel_stops_the_mechanics():
+    """With a rebuild policy (the network follows the grains) the default limits lose
+    their grain-travel ones: the walker's grain goes 0.5 mm a solve through its
+    lattice neighbours' squares, the network is rebuilt, and the mechanics is solved
+    at every coupled event to breakthrough (max |u| = 0.5 mm × solves, to 1e-12)."""
+    from hmpnm.coupling import RebuildPolicy
+    from hmpnm.physics.validity import DEFAULT_LIMITS
+
+    out, be = _couple_walker(DEFAULT_LIMITS, RebuildPolicy(disorder=0.3, seed=0))
+    coupled = [r["event"] for r in out.history if r["coupled"]]
+    assert out.mechanics_stopped_at is None and be.solves == len(coupled) > 5
+    assert out.max_displacement == pytest.approx(0.5e-3 * be.solves, rel=1e-12)
+    assert out.max_displacement > 2 * 2e-3 and len(out.rebuilds) >= 1 and out.breakthrough
+
+
+class _Overlapping(_Walker):
+    """The walker, reporting a contact overlap of 0.6 radii from its 3rd solve on."""
+
+    def solve(self):
+        info = super().solve()
+        info.details["max_overlap_m"] = 0.6e-3 if self.solves >= 3 else 1e-5
+        return info
+
+
+def test_with_the_network_following_an_overlap_past_hertz_still_stops_it():
+    """Rebuilding keeps the limits the model needs: an overlap of 0.6 radii (Hertz's
+    range: 0.5) stops the mechanics at the 3rd solve (event 9), as without rebuild."""
+    from hmpnm.coupling import RebuildPolicy
+    from hmpnm.physics.validity import DEFAULT_LIMITS
+
+    out, be = _couple_walker(DEFAULT_LIMITS, RebuildPolicy(disorder=0.3, seed=0), _Overlapping())
+    assert out.mechanics_stopped_at == 9 and be.solves == 3
+    assert "Hertz" in out.mechanics_stopped_reason
+    assert "grain diameters" not in out.mechanics_stopped_reason

@@ -238,3 +238,32 @@ def test_outside_validity_line_names_how_the_pack_lost_stability():
     assert budget.startswith("no equilibrium found at event 225")
     assert "0.000986 radii" in budget and "lost stability" not in budget
     assert "tangent stiffness not positive definite" in line(None)  # no account given
+
+
+def test_following_limits_keep_all_but_the_grain_travel_limits():
+    """A run whose network follows the grains ([run] rebuild) is judged without the two
+    grain-travel limits: a fractured pack that moved a grain 5 diameters and 0.4 of the
+    domain is inside validity (outside with the defaults, for both reasons); an
+    overlap of 0.6 radii and a see-saw inlet pressure are outside either way."""
+    from hmpnm.physics.validity import (
+        DEFAULT_LIMITS,
+        following_limits,
+        limits_for,
+        validity_reasons,
+    )
+
+    def reasons(limits, **kw):
+        args = dict(
+            radius=1e-3, domain_size=0.025, max_overlap=1e-5, max_displacement=1e-2,
+            fractured=True, inlet_pressure=[1.0, 2.0], arrays={},
+        )  # fmt: skip
+        args.update(kw)
+        return validity_reasons(limits=limits, **args)
+
+    follow = following_limits()
+    assert limits_for("off") is DEFAULT_LIMITS and limits_for("triangulation") == follow
+    assert reasons(follow) == []
+    default = reasons(DEFAULT_LIMITS)
+    assert len(default) == 2 and "grain diameters" in default[1] and "domain" in default[0]
+    assert len(reasons(follow, max_overlap=0.6e-3)) == 1
+    assert "oscillates" in reasons(follow, inlet_pressure=[1.0, 10.0] * 8)[0]

@@ -20,12 +20,22 @@ chart) when any of these holds:
 
 The limits are parameters; their defaults and the measurements behind them are
 in docs/stability.md.
+
+A run whose network follows the grains (``[run] rebuild``, issue 22) has the
+limits of :func:`following_limits`: the two grain-travel limits go, because they
+stood for a network that could not follow — its throats read off grain pairs
+that a travelled grain no longer flanks, its pores the cells of the initial
+positions — and a rebuilt network's throats and pores are those of the current
+positions, whatever the travel.  What the rebuilt model still needs stays: the
+overlap limit (Hertz's law, the contact model itself), finite values, no
+see-saw, and a pack that keeps flowing under a fixed load (no equilibrium: the
+relaxation moved its grains without settling) reported unstable with its event.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -37,13 +47,27 @@ class ValidityLimits:
     """Where the model's answer stops meaning anything (see the module docstring)."""
 
     overlap_over_radius: float = 0.5
-    displacement_over_domain: float = 0.25
-    displacement_over_diameter_open: float = 1.0
+    displacement_over_domain: float | None = 0.25
+    """None: no limit (a network that follows the grains)."""
+    displacement_over_diameter_open: float | None = 1.0
+    """None: no limit (a network that follows the grains)."""
     oscillation_factor: float = 3.0
     oscillation_events: int = 5
 
 
 DEFAULT_LIMITS = ValidityLimits()
+
+
+def following_limits(limits: ValidityLimits = DEFAULT_LIMITS) -> ValidityLimits:
+    """``limits`` for a run whose network is rebuilt from the grains' current positions:
+    without the two grain-travel limits (see the module docstring)."""
+    return replace(limits, displacement_over_domain=None, displacement_over_diameter_open=None)
+
+
+def limits_for(rebuild: str) -> ValidityLimits:
+    """The validity limits of a run with ``[run] rebuild`` = ``rebuild`` ("off": the
+    defaults; any other mode: :func:`following_limits`)."""
+    return DEFAULT_LIMITS if rebuild == "off" else following_limits()
 
 
 def oscillations(inlet_pressure: ArrayLike, factor: float) -> int:
@@ -81,16 +105,18 @@ def mechanics_reasons(
             f"contact overlap {max_overlap / radius:.3g} grain radii exceeds Hertz's range "
             f"(≤ {limits.overlap_over_radius:g} radii)"
         )
-    if max_displacement > limits.displacement_over_domain * domain_size:
+    on_domain = limits.displacement_over_domain
+    if on_domain is not None and max_displacement > on_domain * domain_size:
         reasons.append(
             f"max |u| {max_displacement * 1e3:.4g} mm is {max_displacement / domain_size:.3g} "
-            f"of the domain (≤ {limits.displacement_over_domain:g} for a small-strain pack)"
+            f"of the domain (≤ {on_domain:g} for a small-strain pack)"
         )
     d = 2.0 * radius
-    if fractured and max_displacement > limits.displacement_over_diameter_open * d:
+    open_ = limits.displacement_over_diameter_open
+    if fractured and open_ is not None and max_displacement > open_ * d:
         reasons.append(
             f"a fractured pack moved a grain {max_displacement / d:.3g} grain diameters "
-            f"(≤ {limits.displacement_over_diameter_open:g} once contacts open)"
+            f"(≤ {open_:g} once contacts open)"
         )
     return reasons
 
