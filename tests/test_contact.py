@@ -192,8 +192,8 @@ def test_frictionless_n8_stiff_grains_stay_stable():
 @pytest.mark.parametrize(("friction", "expect"), [(0.0, True), (0.5, False)])
 def test_jittered_frictionless_n12_is_unstable_frictional_is_not(friction, expect):
     """Where both DEM engines rearrange (frictionless, n = 12, jitter 1e-4·a) the
-    tangent's symmetric part has non-positive pivots: outcome ``unstable``, and the
-    run summary says so with its event; μ = 0.5 holds the same pack."""
+    tangent's symmetric part has non-positive pivots: outcome ``unstable``; μ = 0.5
+    holds the same pack, and its run is solved to the end inside validity."""
     changes = {"grains.friction_coefficient": friction, "dem.jitter": 1e-4}
     net, spec = scene(12, **changes)
     with get("contact")() as be:
@@ -202,24 +202,60 @@ def test_jittered_frictionless_n12_is_unstable_frictional_is_not(friction, expec
         info = be.solve()
     assert info.unstable is expect
     assert (info.details["non_positive_pivots"] > 0) is expect
-    res = hmpnm.run(
-        paper("S17").replace(**{"network.n": 12, **changes}), backend="contact",
-        coupling_every=25, refine_coupling=False,
+    if not expect:
+        s = _buckling_run(friction).summary
+        assert not s["unstable"] and s["valid"] and s["mechanics_stopped_at_event"] is None
+
+
+def _buckling_run(friction=0.0, rebuild="off", **options):
+    case = paper("S17").replace(
+        **{"network.n": 12, "grains.friction_coefficient": friction, "dem.jitter": 1e-4,
+           "run.rebuild": rebuild}
     )  # fmt: skip
-    s = res.summary
-    assert s["unstable"] is expect
-    assert bool(s["unstable_at"]) is expect
-    # past a lost stability the result is not an answer: outside the model's validity
-    assert s["valid"] is not expect
-    assert any("lost stability" in r for r in s["validity_reasons"]) is expect
-    # ... and the grains stay at the last equilibrium: no mechanics solve after it
-    coupled = [r["event"] for r in res.outcome.history if r["coupled"]]
-    if expect:
-        at = s["unstable_at"][0]["event"]
-        assert s["mechanics_stopped_at_event"] == at and max(coupled) == at
-        assert res.outcome.history[-1]["event"] > at  # the flow ran on
-    else:
-        assert s["mechanics_stopped_at_event"] is None and len(coupled) > 1
+    return hmpnm.run(
+        case, backend="contact", coupling_every=25, refine_coupling=False,
+        backend_options=options,
+    )  # fmt: skip
+
+
+def test_buckling_pack_relaxes_past_its_travel_mark_to_a_new_equilibrium():
+    """The frictionless jittered n = 12 lattice (unstable, above) under S17's fluid load
+    at event 25: the relaxation goes on past relax_move = 3 radii — its unbalanced
+    force falling — to a new equilibrium a grain more than 3 diameters away:
+    rearranged and fractured, not unstable.  Stopped at the fixed travel instead
+    (relax_progress = 1e-12: no relaxation passes its first mark, the stop before
+    issue 22) the same solve is reported unstable at event 25, its grains held."""
+    s = _buckling_run().summary
+    assert not s["unstable"] and s["rearranged"] and s["fractured"]
+    assert s["max_displacement_m"] > 3 * 2e-3
+    assert s["mechanics_stopped_at_event"] == 25  # without rebuild: past the travel limits
+    assert "grain diameters" in s["mechanics_stopped_reason"]
+    fixed = _buckling_run(relax_progress=1e-12).summary
+    assert fixed["unstable"] and fixed["unstable_at"][0]["event"] == 25
+    assert fixed["unstable_at"][0]["relaxation_moved_radii"] > 3.0
+    assert not fixed["unstable_at"][0]["relaxation_out_of_steps"]
+    assert fixed["max_displacement_m"] == 0.0 and fixed["mechanics_stopped_at_event"] == 25
+
+
+def test_buckling_pack_followed_by_the_network_runs_to_breakthrough():
+    """The same run with [run] rebuild = "triangulation": the lattice's squares fold,
+    the network is rebuilt into squares and triangles (≥ 1 rebuild), the mechanics is
+    solved at every coupled event to breakthrough, and the only validity reasons left
+    are the two grain-travel ones, which a following network does not have
+    (:func:`~hmpnm.physics.validity.following_limits`)."""
+    from hmpnm.physics.validity import following_limits, mechanics_reasons
+
+    r = _buckling_run(rebuild="triangulation")
+    s, out = r.summary, r.outcome
+    assert s["rebuild"]["count"] >= 1 and not out.network.is_lattice
+    assert s["mechanics_stopped_at_event"] is None and not s["unstable"]
+    assert all(("grain diameters" in w) or ("of the domain" in w) for w in s["validity_reasons"])
+    follow = mechanics_reasons(
+        radius=r.case.grains.radius_m, domain_size=r.network.side,
+        max_overlap=out.max_overlap, max_displacement=out.max_displacement,
+        fractured=out.fractured, limits=following_limits(),
+    )  # fmt: skip
+    assert follow == [] and out.breakthrough
 
 
 def test_starved_newton_raises_mechanics_did_not_converge():

@@ -92,9 +92,12 @@ class ContactBackend(ContactSolver, Backend):
     factorizations there, the path before it and the square lattice's default,
     which keeps its landed results bit for bit), ``pivot_tol`` (a
     pivot below this fraction of the largest counts as non-positive, default 1e-10),
-    ``relax_steps``, ``relax_move``, ``relax_below`` (the relaxation fallback: at most
-    400 pseudo-time steps, stopped when a grain has moved 3 radii, tried once Newton
-    fails on a quarter of the load step or less), ``skin`` (neighbour-list skin for new
+    ``relax_steps``, ``relax_move``, ``relax_progress``, ``relax_below`` (the
+    relaxation fallback, tried once Newton fails on a quarter of the load step or
+    less: 400 pseudo-time steps, 400 more each time a grain has gone another 3 radii
+    or the steps are spent while the unbalanced force halved since the last such
+    mark, up to 4 000; where it did not halve over 3 radii the pack flows: ``unstable``),
+    ``skin`` (neighbour-list skin for new
     contacts, in radii, default 0.2).  Lengths in radii: the skin in the largest
     grain radius, the relaxation's travel and Newton's step bound in the smallest.
     """
@@ -106,7 +109,8 @@ class ContactBackend(ContactSolver, Backend):
     default_coupling_every = 25
     option_names = frozenset(
         "tol max_newton max_halvings refresh_every slow stale_changes sticky_full relax_steps "
-        "relax_move relax_min_c relax_below newton_tangent newton_precision pivot_tol "
+        "relax_move relax_progress relax_min_c relax_below newton_tangent newton_precision "
+        "pivot_tol "
         "factorization skin max_set_change full_solve".split()
     )
 
@@ -126,6 +130,9 @@ class ContactBackend(ContactSolver, Backend):
         self._full_streak = 0
         self.relax_steps = int(o.get("relax_steps", 400))
         self.relax_move = float(o.get("relax_move", 3.0))
+        self.relax_progress, self._relax_flowed = float(o.get("relax_progress", 0.5)), False
+        if not (self.relax_move > 0 and 0 < self.relax_progress <= 1):
+            raise BackendError("contact: relax_move > 0 radii and relax_progress in (0, 1]")
         self.relax_min_c = float(o.get("relax_min_c", 1e-6))
         self.relax_below = float(o.get("relax_below", 0.25))
         self.tangent = str(o.get("newton_tangent", "sym"))
@@ -386,13 +393,14 @@ class ContactBackend(ContactSolver, Backend):
                     continue
                 moved = float(np.hypot(*(x - self._x).T).max())
                 if np.isfinite(res) and np.isfinite(moved):
-                    # the relaxation did not settle (relax_steps pseudo-time steps, or a
-                    # grain went relax_move radii): under this load the pack keeps
-                    # moving, as DEM's rearranging packs do: a limit point; the state
-                    # kept is the last equilibrium reached
+                    # the relaxation did not settle (out of steps, or a grain went
+                    # relax_move radii with the unbalanced force not falling: under
+                    # this load the pack keeps moving, as DEM's rearranging packs do): a
+                    # limit point; the state kept, and its overlap, the last equilibrium
                     limit = f_old + lam * (f_new - f_old)
                     self._f_old = limit
                     self._at_limit = True
+                    hmax = self._eval(self._x, self._phi, self._refs(), limit)[3]
                     return self._info(
                         t0, x0_solve, gained_before, iters, substeps, halvings, res, hmax,
                         converged=False, unstable=True, load_fraction=lam, non_positive=0,
@@ -467,7 +475,7 @@ class ContactBackend(ContactSolver, Backend):
                 "load_fraction": load_fraction,
                 "limit_point": not converged,
                 "relaxation_moved_radii": flowed,
-                "relaxation_out_of_steps": bool(relaxed and flowed <= self.relax_move),
+                "relaxation_out_of_steps": bool(relaxed and not self._relax_flowed),
             }
         return SolveInfo(
             converged=converged,

@@ -253,9 +253,14 @@ class ContactSolver:
         the residual (switched evolution relaxation, c ← c·res/res_prev), so it ends
         in Newton near the equilibrium.  The fallback where Newton stalls at a tiny
         load step (stick/slide/open flipping, a grain held by nothing but the fluid):
-        it follows the way the pack yields to the first state in equilibrium, or stops
-        when a grain has moved ``relax_move`` radii of the smallest grain (the pack
-        flows: no equilibrium near).  Returns what :meth:`_newton` does."""
+        it follows the way the pack yields to the first state in equilibrium, its
+        contacts re-detected on the way.  At each mark — a grain has gone another
+        ``relax_move`` radii of the smallest grain, or the ``relax_steps`` steps are
+        spent — it goes on (``relax_steps`` more steps, ten times them in all) while
+        the unbalanced force fell by the factor ``relax_progress`` since the last
+        mark, and stops where it did not: at a travel mark the pack flows under this
+        load (``_relax_flowed``), at a step mark it settles too slowly (out of
+        steps).  Returns what :meth:`_newton` does."""
         free = self._free
         c, res_prev = 1.0, np.inf
         lu, c_f, age, nc, dofs = None, 1.0, 0, len(self._ci), self._lu_dofs
@@ -263,7 +268,11 @@ class ContactSolver:
         x0 = x
         r, status, s_new, hmax = self._eval(x, phi, refs, load)
         res = float(np.abs(r[free]).max())
-        for it in range(1, self.relax_steps + 1):
+        mark, best, best_mark, budget = self.relax_move * self.a_min, res, res, self.relax_steps
+        self._relax_flowed = False
+        it = 0
+        while it < budget:
+            it += 1
             if not np.isfinite(res):
                 break
             if res < self.tol:
@@ -326,10 +335,17 @@ class ContactSolver:
                 r, status, s_new, hmax = self._eval(x, phi, self._refs_at(x, phi, s_new), load)
             refs = (x[self._cj] - x[self._ci], self._lever_sum(phi), s_new.copy())
             res = float(np.abs(r[free]).max())
-            if float(np.hypot(*(x - x0).T).max()) > self.relax_move * self.a_min:
-                break
+            best = min(best, res)
+            far = float(np.hypot(*(x - x0).T).max()) > mark
+            if far or (it == budget and budget < 10 * self.relax_steps):
+                if not best < self.relax_progress * best_mark:
+                    self._relax_flowed = far  # moved relax_move radii without settling
+                    break
+                mark += self.relax_move * self.a_min if far else 0.0
+                best_mark = best
+                budget = min(budget + self.relax_steps, 10 * self.relax_steps)
         self._lu = None
-        return False, x, phi, status, s_new, hmax, self.relax_steps, res
+        return False, x, phi, status, s_new, hmax, it, res
 
     # -- the contact list ------------------------------------------------------------
     def _rebuild_candidates(self):
