@@ -267,3 +267,22 @@ def test_starved_newton_raises_mechanics_did_not_converge():
         be.apply_forces(inlet_load(net, spec, 0.2))
         with pytest.raises(MechanicsDidNotConverge, match="force tolerance"):
             be.solve()
+
+
+def test_pack_that_keeps_flowing_under_its_load_is_unstable_with_its_event():
+    """S8 at n = 20 with the network following (coupled every 25 events): under the
+    fluid load of event 25 (inlet grains pushed with ~10 F0) the relaxation carries a
+    grain past two 3-radii marks with its unbalanced force still ~F0 (not halving):
+    the pack flows.  Reported, never silent: ``unstable`` at event 25 with the
+    travel (> 3 radii) and not out of steps, the mechanics stopped there ("the pack
+    lost stability"), the grains held at the confined state, the flow run on."""
+    case = paper("S8").replace(**{"network.n": 20, "run.rebuild": "triangulation"})
+    r = hmpnm.run(case, backend="contact", coupling_every=25)
+    s = r.summary
+    at = s["unstable_at"][0]
+    assert s["unstable"] and at["event"] == 25 and not at["relaxation_out_of_steps"]
+    assert at["relaxation_moved_radii"] > 3.0
+    assert s["mechanics_stopped_at_event"] == 25 and not s["valid"]
+    assert any("lost stability at event 25" in w for w in s["validity_reasons"])
+    assert s["max_displacement_m"] == 0.0 and r.outcome.breakthrough
+    assert r.outcome.history[-1]["event"] > 25
