@@ -72,8 +72,9 @@ class CouplingPolicy:
     the flow runs on alone to breakthrough.  Solving on would read radii off
     throats that a grain which left its neighbours no longer flanks, and the
     linear spring chains would carry the grains on without bound.  With a
-    :class:`RebuildPolicy` the network follows the grains and these limits lose
-    their grain-travel ones (:func:`~hmpnm.physics.validity.following_limits`).
+    :class:`RebuildPolicy` and a backend whose contacts follow the grains
+    (``follows_grains``: not "spring") these limits lose their grain-travel ones
+    (:func:`~hmpnm.physics.validity.following_limits`).
     None: solve to the end regardless.
     """
 
@@ -225,8 +226,8 @@ def couple(
     if rebuild is not None and not hasattr(engine, "continued_on"):
         raise CaseError("coupling: rebuilding the network needs the dynamic flow engine")
     limits = policy.stop_outside_validity
-    if rebuild is not None and limits is not None:
-        limits = following_limits(limits)  # the network follows: no grain-travel limit
+    if rebuild is not None and limits is not None and getattr(backend, "follows_grains", True):
+        limits = following_limits(limits)  # network and contacts follow: no travel limit
     r0 = network.throat_radius.copy()
     r_min = MIN_RADIUS_FRACTION * 0.5 * network.grain_radius
     backend.build(spec)

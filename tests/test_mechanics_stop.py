@@ -226,3 +226,21 @@ def test_with_the_network_following_an_overlap_past_hertz_still_stops_it():
     assert out.mechanics_stopped_at == 9 and be.solves == 3
     assert "Hertz" in out.mechanics_stopped_reason
     assert "grain diameters" not in out.mechanics_stopped_reason
+
+
+class _SpringWalker(_Walker):
+    """The walker as a backend whose contacts do not follow the grains (as spring)."""
+
+    follows_grains = False
+
+
+def test_on_a_backend_that_does_not_follow_the_travel_limit_stays_with_rebuild():
+    """With a rebuild policy on a backend whose chains are the initial lattice's
+    (``follows_grains`` False, as "spring"), the one-diameter limit still stops the
+    mechanics at the 5th solve (event 15), as without rebuild."""
+    from hmpnm.coupling import RebuildPolicy
+    from hmpnm.physics.validity import DEFAULT_LIMITS
+
+    out, be = _couple_walker(DEFAULT_LIMITS, RebuildPolicy(disorder=0.3, seed=0), _SpringWalker())
+    assert out.mechanics_stopped_at == 15 and be.solves == 5
+    assert "grain diameters" in out.mechanics_stopped_reason

@@ -241,7 +241,8 @@ def test_outside_validity_line_names_how_the_pack_lost_stability():
 
 
 def test_following_limits_keep_all_but_the_grain_travel_limits():
-    """A run whose network follows the grains ([run] rebuild) is judged without the two
+    """A run whose network follows the grains ([run] rebuild) on a backend whose contacts
+    follow them (not spring) is judged without the two
     grain-travel limits: a fractured pack that moved a grain 5 diameters and 0.4 of the
     domain is inside validity (outside with the defaults, for both reasons); an
     overlap of 0.6 radii and a see-saw inlet pressure are outside either way."""
@@ -262,6 +263,7 @@ def test_following_limits_keep_all_but_the_grain_travel_limits():
 
     follow = following_limits()
     assert limits_for("off") is DEFAULT_LIMITS and limits_for("triangulation") == follow
+    assert limits_for("triangulation", follows_grains=False) is DEFAULT_LIMITS  # spring
     assert reasons(follow) == []
     default = reasons(DEFAULT_LIMITS)
     assert len(default) == 2 and "grain diameters" in default[1] and "domain" in default[0]

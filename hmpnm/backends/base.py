@@ -120,6 +120,11 @@ class Backend(abc.ABC):
     deformable: ClassVar[bool] = True
     #: Filling events between mechanics solves when the case does not say.
     default_coupling_every: ClassVar[int] = 1
+    #: Whether its contacts follow grains past their initial neighbours (contact
+    #: re-detects them; the DEM engines do by construction): with a network that
+    #: follows too, a run drops the grain-travel validity limits (False for "spring",
+    #: whose chains are the initial lattice's).
+    follows_grains: ClassVar[bool] = True
     #: The keyword options the backend reads; any other is refused (None: not checked,
     #: for a backend that does not say).
     option_names: ClassVar[frozenset[str] | None] = None

@@ -326,6 +326,7 @@ class SpringBackend(Backend):
     """
 
     name = "spring"
+    follows_grains = False  # its chains are the lattice's, whatever the network
     option_names = frozenset({"tol", "max_iter"})
 
     @classmethod

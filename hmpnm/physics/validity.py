@@ -21,15 +21,18 @@ chart) when any of these holds:
 The limits are parameters; their defaults and the measurements behind them are
 in docs/stability.md.
 
-A run whose network follows the grains (``[run] rebuild``, issue 22) has the
-limits of :func:`following_limits`: the two grain-travel limits go, because they
-stood for a network that could not follow — its throats read off grain pairs
-that a travelled grain no longer flanks, its pores the cells of the initial
-positions — and a rebuilt network's throats and pores are those of the current
-positions, whatever the travel.  What the rebuilt model still needs stays: the
-overlap limit (Hertz's law, the contact model itself), finite values, no
-see-saw, and a pack that keeps flowing under a fixed load (no equilibrium: the
-relaxation moved its grains without settling) reported unstable with its event.
+A run whose network follows the grains (``[run] rebuild``, issue 22) on a
+backend whose contacts follow them too (contact, the DEM engines; not spring,
+whose chains are the initial lattice's) has the limits of
+:func:`following_limits`: the two grain-travel limits go, because they stood
+for a network that could not follow — its throats read off grain pairs that a
+travelled grain no longer flanks, its pores the cells of the initial positions,
+a small-strain lattice — and a rebuilt network's throats and pores are those of
+the current positions, whatever the travel.  What the rebuilt model still needs
+stays: the overlap limit (Hertz's law, the contact model itself), finite
+values, no see-saw, and a pack that keeps flowing under a fixed load (no
+equilibrium: the relaxation moved its grains without settling) reported
+unstable with its event.
 """
 
 from __future__ import annotations
@@ -64,10 +67,12 @@ def following_limits(limits: ValidityLimits = DEFAULT_LIMITS) -> ValidityLimits:
     return replace(limits, displacement_over_domain=None, displacement_over_diameter_open=None)
 
 
-def limits_for(rebuild: str) -> ValidityLimits:
-    """The validity limits of a run with ``[run] rebuild`` = ``rebuild`` ("off": the
-    defaults; any other mode: :func:`following_limits`)."""
-    return DEFAULT_LIMITS if rebuild == "off" else following_limits()
+def limits_for(rebuild: str, follows_grains: bool = True) -> ValidityLimits:
+    """The validity limits of a run with ``[run] rebuild`` = ``rebuild`` on a backend
+    whose contacts do (``follows_grains``) or do not follow the grains: the defaults
+    with rebuild "off" or a backend that does not ("spring"), else
+    :func:`following_limits`."""
+    return following_limits() if rebuild != "off" and follows_grains else DEFAULT_LIMITS
 
 
 def oscillations(inlet_pressure: ArrayLike, factor: float) -> int:
