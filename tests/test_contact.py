@@ -240,16 +240,23 @@ def test_buckling_pack_relaxes_past_its_travel_mark_to_a_new_equilibrium():
 def test_buckling_pack_followed_by_the_network_runs_to_breakthrough():
     """The same run with [run] rebuild = "triangulation": the lattice's squares fold,
     the network is rebuilt into squares and triangles (≥ 1 rebuild), the mechanics is
-    solved at every coupled event to breakthrough, and the only validity reasons left
-    are the two grain-travel ones, which a following network does not have
-    (:func:`~hmpnm.physics.validity.following_limits`)."""
-    from hmpnm.physics.validity import following_limits, mechanics_reasons
+    solved at every coupled event to breakthrough, and the run is valid: the two
+    grain-travel limits, which a following network does not have, are not applied
+    (:func:`~hmpnm.physics.validity.following_limits`), while the same grains held
+    to the default limits would have been outside them."""
+    from hmpnm.physics.validity import DEFAULT_LIMITS, following_limits, mechanics_reasons
 
     r = _buckling_run(rebuild="triangulation")
     s, out = r.summary, r.outcome
     assert s["rebuild"]["count"] >= 1 and not out.network.is_lattice
     assert s["mechanics_stopped_at_event"] is None and not s["unstable"]
-    assert all(("grain diameters" in w) or ("of the domain" in w) for w in s["validity_reasons"])
+    assert s["valid"] and s["validity_reasons"] == []
+    held = mechanics_reasons(
+        radius=r.case.grains.radius_m, domain_size=r.network.side,
+        max_overlap=out.max_overlap, max_displacement=out.max_displacement,
+        fractured=out.fractured, limits=DEFAULT_LIMITS,
+    )  # fmt: skip
+    assert held and all(("grain diameters" in w) or ("of the domain" in w) for w in held)
     follow = mechanics_reasons(
         radius=r.case.grains.radius_m, domain_size=r.network.side,
         max_overlap=out.max_overlap, max_displacement=out.max_displacement,

@@ -23,7 +23,7 @@ from ..io.outdir import holding
 from ..network import Network, from_case
 from ..physics import deformation_threshold, initial_contraction
 from ..physics import dimensionless as dl
-from ..physics.validity import DEFAULT_LIMITS, validity_reasons
+from ..physics.validity import DEFAULT_LIMITS, limits_for, validity_reasons
 from . import fidelity
 
 #: The [run] settings that :func:`run` and :func:`hmpnm.jobs.sweep.sweep` take as keywords.
@@ -319,6 +319,7 @@ def summarize(
         inlet_pressure=[r["inlet_pressure_Pa"] for r in hist],
         unstable_at_event=outcome.unstable_at[0]["event"] if outcome.unstable_at else None,
         unstable_detail=outcome.unstable_at[0] if outcome.unstable_at else None,
+        limits=limits_for(case.run.rebuild, get_backend(case.run.backend).follows_grains),
         arrays={
             "pore pressures": f.pressure,
             "saturation": f.saturation,
