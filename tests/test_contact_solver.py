@@ -274,3 +274,90 @@ def test_krylov_whole_tangent_agrees_with_superlu_on_a_random_pack_within_1e_5_m
     m = s[0]["max_displacement_m"]
     assert m > 0
     assert np.abs(u[1] - u[0]).max() <= 1e-5 * m
+
+
+def test_lean_gmres_agrees_with_scipy_gmres_to_1e_10_of_the_solution():
+    """hmpnm's GMRES (classical Gram–Schmidt twice, left-preconditioned, SciPy's
+    stopping rule) against SciPy's ``gmres`` with the same preconditioner on a
+    non-symmetric matrix near an SPD one (a 2-D Laplacian plus a 3 % skew part,
+    preconditioned by the LDLᵀ-like exact solve of the Laplacian): the same solution
+    to 1e-10 of its size (both stop at a preconditioned residual of 1e-8)."""
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+
+    from hmpnm.backends._cholmod import gmres_left
+    from hmpnm.testing import scipy_krylov_solve
+
+    m = 30
+    lap1 = sp.diags([-1.0, 2.0, -1.0], [-1, 0, 1], shape=(m, m))
+    lap = (sp.kron(lap1, sp.identity(m)) + sp.kron(sp.identity(m), lap1)).tocsc()
+    rng = np.random.default_rng(3)
+    skew = sp.random(m * m, m * m, density=2e-3, random_state=rng)
+    a = (lap + 0.03 * (skew - skew.T) + 0.05 * sp.diags(rng.uniform(0, 1, m * m))).tocsr()
+    prec = spla.factorized(lap)
+    b = rng.standard_normal(m * m)
+    x_ref, it_ref = scipy_krylov_solve(a, prec, b)
+    x, its, ok = gmres_left(a, prec, b, 1e-8, restart=60, maxiter=4)
+    assert ok and its > 3
+    assert abs(its - it_ref) <= 1
+    assert np.abs(x - x_ref).max() <= 1e-10 * np.abs(x_ref).max()
+    assert np.linalg.norm(a @ x - b) <= 1e-6 * np.linalg.norm(b)
+
+
+@pytest.mark.requires_cholmod
+def test_cached_pattern_tangent_equals_the_assembled_one_to_1e_14():
+    """Off the lattice the tangent is assembled into a sparsity pattern kept per
+    contact list: on a random pack (n = 14) pushed outward from its centre by up to
+    0.6·F0 a grain (contacts slide), its whole, elastic, symmetric and shifted
+    matrices equal ``_assemble``'s to 1e-14 of their norm (only the order duplicates
+    are summed in differs), on the same DOFs."""
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+
+    _, spec = scene(14, **{"network.pack": "random"})
+    with get("contact")() as be:
+        be.build(spec)
+        d = spec.positions - spec.positions.mean(axis=0)
+        dist = np.hypot(*d.T)[:, None]
+        push = 0.6 * spec.confining_force * d / dist * np.exp(-dist / (4 * spec.radius))
+        be.apply_forces(push * ~spec.fixed)
+        assert be.solve().converged
+        assert np.any(be._status == 2)  # sliding contacts
+        x, phi, refs = be._x, be._phi, be._refs()
+        for elastic in (True, False):
+            k0, d0, _ = be._assemble(x, phi, refs, elastic=elastic)
+            k1, d1, _ = be._tangent_fast(x, phi, refs, elastic=elastic)
+            assert np.array_equal(d0, d1)
+            assert spla.norm(k1 - k0) <= 1e-14 * spla.norm(k0)
+            assert spla.norm(be._sym_part(k1) - (k0 + k0.T) / 2) <= 1e-14 * spla.norm(k0)
+        k0, d0, _ = be._assemble(x, phi, refs, all_free=True)
+        ks0 = k0 + sp.identity(len(d0)) * (0.3 * be._kn0)
+        ks1, sym1, d1 = be._shifted_fast(x, phi, refs, 0.3 * be._kn0)
+        assert np.array_equal(d0, d1)
+        assert spla.norm(ks1 - ks0) <= 1e-14 * spla.norm(ks0)
+        assert spla.norm(sym1 - (ks0 + ks0.T) / 2) <= 1e-14 * spla.norm(ks0)
+
+
+@pytest.mark.requires_cholmod
+def test_exact_newton_krylov_agrees_with_the_modified_one_within_1e_5_max_u():
+    """S17 on a random pack (n = 14, every 25 events): exact Newton by GMRES with its
+    preconditioner kept over solves (the default) against the reused-tangent Newton
+    before it (:data:`CONTACT_KRYLOV_MODIFIED`): the same events and verdicts, every
+    grain's displacement within 1e-5 of max |u| (measured 1e-9: both stop at a force
+    residual of 1e-6·F0)."""
+    from hmpnm.testing import CONTACT_KRYLOV_MODIFIED
+
+    case = paper("S17").replace(**{"network.n": 14, "network.pack": "random"})
+    s, u = [], []
+    for opts in (CONTACT_KRYLOV_MODIFIED, {}):
+        r = hmpnm.run(
+            case, backend="contact", coupling_every=25, refine_coupling=False,
+            backend_options=opts,
+        )  # fmt: skip
+        s.append(r.summary)
+        u.append(np.asarray(r.fields["grain_displacement_m"]))
+    for key in ("events", "fractured", "rearranged", "unstable", "valid"):
+        assert s[0][key] == s[1][key], key
+    m = s[0]["max_displacement_m"]
+    assert m > 0
+    assert np.abs(u[1] - u[0]).max() <= 1e-5 * m

@@ -58,35 +58,101 @@ class KrylovSolve:
     sliding contact.  Solves to ``rtol`` of the right-hand side (a direct solve's
     accuracy on these poorly conditioned tangents); a solve that does not get there
     in ``maxiter`` restarts returns GMRES's last iterate (an inexact Newton step:
-    Newton's convergence check refreshes the tangent)."""
+    Newton's convergence check refreshes the tangent).  ``last_iterations`` and
+    ``converged`` tell how the last solve went."""
 
     dtype = np.dtype(np.float64)
 
     def __init__(self, a: sp.csc_matrix, prec: LdlFactor, rtol: float = 1e-8) -> None:
-        from scipy.sparse.linalg import LinearOperator
-
         self.a = a.tocsr()
         self.prec = prec
         self.rtol = rtol
-        n = a.shape[0]
-        self._m = LinearOperator((n, n), matvec=prec.solve, dtype=np.float64)
         self.iterations = 0
+        self.last_iterations = 0
+        self.converged = True
 
     def solve(self, b: NDArray[np.float64]) -> NDArray[np.float64]:
         """a⁻¹ b by preconditioned GMRES, started from the preconditioner's solve."""
-        from scipy.sparse.linalg import gmres
-
-        count = [0]
-
-        def cb(_):
-            count[0] += 1
-
-        x, _ = gmres(
-            self.a, b, x0=self.prec.solve(b), rtol=self.rtol, atol=0.0, restart=60,
-            maxiter=4, M=self._m, callback=cb, callback_type="pr_norm",
-        )  # fmt: skip
-        self.iterations += count[0]
+        x, its, ok = gmres_left(self.a, self.prec.solve, b, self.rtol, restart=60, maxiter=4)
+        self.iterations += its
+        self.last_iterations, self.converged = its, ok
         return x
+
+
+def gmres_left(
+    a: sp.csr_matrix, psolve, b: NDArray[np.float64], rtol: float, restart: int, maxiter: int
+) -> tuple[NDArray[np.float64], int, bool]:
+    """Left-preconditioned restarted GMRES from x0 = M⁻¹b, stopped where the
+    preconditioned residual is below ``rtol``·|M⁻¹b| (SciPy's ``gmres`` criterion
+    with atol = 0), at most ``maxiter`` cycles of ``restart`` iterations.
+    Orthogonalization by classical Gram–Schmidt done twice (as stable as modified
+    Gram–Schmidt, in matrix–vector products).  Returns (x, iterations, converged)."""
+    n = b.shape[0]
+    mb = psolve(b)
+    x = mb.copy()
+    ptol = float(np.linalg.norm(mb)) * rtol
+    if not float(np.linalg.norm(b)) > 0.0:
+        return np.zeros(n), 0, True
+    eps = float(np.finfo(np.float64).eps)
+    its = 0
+    v = np.empty((restart + 1, n))
+    for _ in range(maxiter):
+        z = psolve(b - a @ x)
+        beta = float(np.linalg.norm(z))
+        if beta <= ptol:
+            return x, its, True
+        v[0] = z / beta
+        h = np.zeros((restart + 1, restart))
+        g = np.zeros(restart + 1)
+        g[0] = beta
+        cs, sn = np.zeros(restart), np.zeros(restart)
+        done, m = False, 0
+        for j in range(restart):
+            w = psolve(a @ v[j])
+            h0 = float(np.linalg.norm(w))
+            basis = v[: j + 1]
+            hj = basis @ w
+            w -= hj @ basis
+            h2 = basis @ w
+            w -= h2 @ basis
+            hj += h2
+            hn = float(np.linalg.norm(w))
+            col = np.empty(j + 2)
+            col[: j + 1] = hj
+            col[j + 1] = hn
+            breakdown = hn <= eps * h0
+            if not breakdown:
+                v[j + 1] = w / hn
+            for k in range(j):  # the earlier rotations on the new column
+                c, s = cs[k], sn[k]
+                col[k], col[k + 1] = c * col[k] + s * col[k + 1], -s * col[k] + c * col[k + 1]
+            rho = float(np.hypot(col[j], col[j + 1]))
+            c, s = (col[j] / rho, col[j + 1] / rho) if rho > 0.0 else (1.0, 0.0)
+            cs[j], sn[j] = c, s
+            col[j], col[j + 1] = rho, 0.0
+            h[: j + 2, j] = col
+            g[j], g[j + 1] = c * g[j], -s * g[j]
+            its += 1
+            m = j + 1
+            if abs(g[j + 1]) <= ptol or breakdown:
+                done = True
+                break
+        y = _upper_solve(h[:m, :m], g[:m])
+        x += y @ v[:m]
+        if done:
+            return x, its, True
+    z = psolve(b - a @ x)
+    return x, its, bool(float(np.linalg.norm(z)) <= ptol)
+
+
+def _upper_solve(r: NDArray[np.float64], g: NDArray[np.float64]) -> NDArray[np.float64]:
+    """r⁻¹ g for an upper triangular r (a zero pivot's unknown set to 0)."""
+    m = len(g)
+    y = np.zeros(m)
+    for i in range(m - 1, -1, -1):
+        if r[i, i] != 0.0:
+            y[i] = (g[i] - r[i, i + 1 :] @ y[i + 1 :]) / r[i, i]
+    return y
 
 
 class SymmetricFactorizer:

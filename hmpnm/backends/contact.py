@@ -90,7 +90,9 @@ class ContactBackend(ContactSolver, Backend):
     backtracking line search on the unbalanced force and twice the slow-refresh
     budget; the relaxation's shifted tangent likewise; or "direct": SuperLU's
     factorizations there, the path before it and the square lattice's default,
-    which keeps its landed results bit for bit), ``pivot_tol`` (a
+    which keeps its landed results bit for bit), ``krylov_newton`` ("exact", default:
+    GMRES on the tangent at every iteration, its preconditioner kept over solves, or
+    "modified": the reused-tangent Newton above), ``pivot_tol`` (a
     pivot below this fraction of the largest counts as non-positive, default 1e-10),
     ``relax_steps``, ``relax_move``, ``relax_below`` (the relaxation fallback: at most
     400 pseudo-time steps, stopped when a grain has moved 3 radii, tried once Newton
@@ -107,7 +109,7 @@ class ContactBackend(ContactSolver, Backend):
     option_names = frozenset(
         "tol max_newton max_halvings refresh_every slow stale_changes sticky_full relax_steps "
         "relax_move relax_min_c relax_below newton_tangent newton_precision pivot_tol "
-        "factorization skin max_set_change full_solve".split()
+        "factorization skin max_set_change full_solve krylov_newton".split()
     )
 
     def build(self, spec: PackSpec) -> None:
@@ -255,7 +257,7 @@ class ContactBackend(ContactSolver, Backend):
             return True
         return int(np.count_nonzero(status != lu_status)) > self.stale_changes
 
-    def _newton(self, load, refs, x, phi):
+    def _newton(self, load, refs, x, phi, classic: bool = False):
         """Newton to equilibrium under ``load`` from (x, phi); returns (ok, x, phi,
         status, s, overlap, iterations, residual).  A factorization is reused while
         the residual falls by the factor ``slow`` per iteration (modified Newton); with
@@ -263,7 +265,10 @@ class ContactBackend(ContactSolver, Backend):
         A tangent refreshed because contacts changed between stick, slide and open does
         not count as a failure (stick/slide ties at the Coulomb cap flip from one
         iteration to the next while Newton converges); four slow fresh tangents, or 15
-        factorizations in all, do."""
+        factorizations in all, do.  Off the lattice (``full_solve = "krylov"``) exact
+        Newton by GMRES instead (:meth:`_newton_krylov`); ``classic``: this path."""
+        if self._krylov and self.krylov_newton == "exact" and not classic:
+            return self._newton_krylov(load, refs, x, phi)
         res_prev = np.inf
         free = self._free
         fresh = False
@@ -427,7 +432,10 @@ class ContactBackend(ContactSolver, Backend):
         self._at_limit = False
         # Stability of the equilibrium reached: judged on a factorization at this
         # contact set (a fresh one if the set changed since the last).
-        if self._lu is None or self._stale(self._status) or self._verdict_stale:
+        if self._krylov and self.krylov_newton == "exact" and self.krylov_verdict_holds():
+            self._n_neg = 0
+            self._krylov_end_solve()
+        elif self._lu is None or self._stale(self._status) or self._verdict_stale:
             self._factor(self._x, self._phi, self._refs())
         elif self.factorizations == 0:
             self._lu_age += 1

@@ -16,10 +16,11 @@ from scipy.spatial import cKDTree
 from ..errors import BackendError
 from . import _cholmod
 from ._cholmod import KrylovSolve, LdlFactor
+from .contact_krylov import KRYLOV_REFRESH_ITERATIONS, ContactKrylov
 from .contact_law import OPEN, SLIDE
 
 
-class ContactSolver:
+class ContactSolver(ContactKrylov):
     """Tangent assembly, factorization, relaxation and contact list of
     :class:`ContactBackend`."""
 
@@ -67,6 +68,13 @@ class ContactSolver:
         self._prec_dofs: np.ndarray | None = None
         self._prec_status: np.ndarray | None = None
         self._prec_uses = 0
+        self.krylov_newton = str(self.options.get("krylov_newton", "exact"))
+        if self.krylov_newton not in ("exact", "modified"):
+            raise BackendError(
+                f"contact: krylov_newton = {self.krylov_newton!r}: allowed 'exact' | 'modified'"
+            )
+        if self._krylov:
+            self._krylov_setup()
 
     def _step(self, x, phi, r, dq, refs, load):
         """(x, phi) + dq and the state there; on the whole tangent by GMRES (sliding
@@ -261,6 +269,8 @@ class ContactSolver:
         lu, c_f, age, nc, dofs = None, 1.0, 0, len(self._ci), self._lu_dofs
         try_below = 1e-1 * self.spec.confining_force
         x0 = x
+        rising, step, cap = 0, 0.0, 0.05 * self.a_min  # (cap: the largest step)
+        prec, c_p, p_nc = None, 1.0, -1  # GMRES's LDLᵀ, its shift and contact count
         r, status, s_new, hmax = self._eval(x, phi, refs, load)
         res = float(np.abs(r[free]).max())
         for it in range(1, self.relax_steps + 1):
@@ -278,24 +288,43 @@ class ContactSolver:
                 if out[0]:
                     self._lu = None
                     return (*out[:6], it + out[6], out[7])
-            if np.isfinite(res_prev):
+            rising = rising + 1 if res > res_prev else 0
+            if self._krylov and rising >= 5 and step < 0.5 * cap:
+                # The unbalanced force has grown at every step for five: no overshoot
+                # (that alternates) but a grain the fluid pushes off its contacts, its
+                # force growing as they unload.  SER's c·res/res_prev would slow its
+                # travel in step with that force (0.005 radii a step, measured: the
+                # step budget ran out before ``relax_move``); speed it up instead.
+                c = max(0.5 * c, self.relax_min_c)
+            elif np.isfinite(res_prev):
                 c = float(np.clip(c * res / res_prev, self.relax_min_c, 1e3))
             grew = res > res_prev
             res_prev = res
             # a factorization serves a few steps while the shift stays within 2x of it
             if lu is None or grew or age >= 8 or not 0.5 < c / c_f < 2.0 or len(self._ci) != nc:
-                k, dofs, _ = self._assemble(x, phi, refs, all_free=True)
-                shift = sp.identity(len(dofs), format="csc") * (c * self._kn0)
-                self.factorizations += 1
-                ks = (k + shift).tocsc()
+                self.factorizations += not self._krylov
+                fast = self._shifted_fast(x, phi, refs, c * self._kn0) if self._krylov else None
+                if fast is None:
+                    k, dofs, _ = self._assemble(x, phi, refs, all_free=True)
+                    shift = sp.identity(len(dofs), format="csc") * (c * self._kn0)
+                    ks = (k + shift).tocsc()
+                    ks_sym = ((ks + ks.T) * 0.5).tocsc() if self._krylov else None
+                else:
+                    ks, ks_sym, dofs = fast
                 lu = None
                 if self._krylov:
                     # GMRES on the shifted tangent, preconditioned by the LDLᵀ of its
                     # symmetric part where that is positive definite: the same step to
-                    # GMRES's tolerance, without SuperLU's factorization
-                    chol = self._cholmod_shifted.factor(((ks + ks.T) * 0.5).tocsc(), self.pivot_tol)
-                    if chol is not None:
-                        lu = KrylovSolve(ks, chol)
+                    # GMRES's tolerance, without SuperLU's factorization.  That LDLᵀ
+                    # serves later refreshes too while their shift stays within 4x of
+                    # its own and GMRES stays quick (it sets the iterations, not the step)
+                    if prec is not None and p_nc == len(self._ci) and 0.25 < c / c_p < 4.0:
+                        lu = KrylovSolve(ks, prec)
+                    else:
+                        prec = self._cholmod_shifted.factor(ks_sym, self.pivot_tol)
+                        self.factorizations += 1
+                        c_p, p_nc = c, len(self._ci)
+                        lu = None if prec is None else KrylovSolve(ks, prec)
                 if lu is None:
                     try:
                         lu = spla.splu(
@@ -310,11 +339,15 @@ class ContactSolver:
             age += 1
             dq = np.zeros(3 * self.nq)
             dq[dofs] = lu.solve(r[dofs])
+            if isinstance(lu, KrylovSolve) and (
+                not lu.converged or lu.last_iterations > KRYLOV_REFRESH_ITERATIONS
+            ):
+                prec = None  # slow: a fresh LDLᵀ at the next refresh
             step = float(np.abs(dq).max())
             if not np.isfinite(step):
                 break
-            if step > 0.05 * self.a_min:
-                dq *= 0.05 * self.a_min / step
+            if step > cap:
+                dq *= cap / step
             dq = dq.reshape(-1, 3)
             x = x + dq[:, 0:2]
             phi = phi + dq[:, 2]

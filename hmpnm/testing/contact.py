@@ -27,3 +27,29 @@ CONTACT_PREVIOUS: dict[str, Any] = {
 #: SciPy's SuperLU for every factorization (what the backend uses without scikit-sparse;
 #: the default factorizes a positive-definite tangent with CHOLMOD's LDLᵀ).
 CONTACT_SUPERLU: dict[str, Any] = {"factorization": "superlu"}
+
+
+def scipy_krylov_solve(a, prec_solve, b, rtol: float = 1e-8):
+    """The contact backend's GMRES as first landed: SciPy's ``gmres`` (left
+    preconditioned by ``prec_solve``, restart 60, 4 cycles, from x0 = M⁻¹b), the
+    oracle of :func:`hmpnm.backends._cholmod.gmres_left`.  Returns (x, iterations)."""
+    from scipy.sparse.linalg import LinearOperator, gmres
+
+    n = a.shape[0]
+    m = LinearOperator((n, n), matvec=prec_solve, dtype=float)
+    count = [0]
+
+    def cb(_):
+        count[0] += 1
+
+    x, _ = gmres(
+        a, b, x0=prec_solve(b), rtol=rtol, atol=0.0, restart=60, maxiter=4, M=m,
+        callback=cb, callback_type="pr_norm",
+    )  # fmt: skip
+    return x, count[0]
+
+
+#: Off the lattice, the Newton–Krylov path before its preconditioner was kept over
+#: solves: the whole tangent reused over iterations (modified Newton), its LDLᵀ
+#: refactorized at every refresh and for the verdict at the end of most solves.
+CONTACT_KRYLOV_MODIFIED: dict[str, Any] = {"krylov_newton": "modified"}

@@ -1,0 +1,216 @@
+"""The contact backend's Newton off the square lattice (``full_solve = "krylov"``):
+exact Newton on the whole tangent, every step solved by GMRES preconditioned by the
+LDLᵀ of the elastic comparison pack's symmetric part, that LDLᵀ kept over Newton
+iterations and over solves while it serves.  A mixin of
+:class:`~hmpnm.backends.contact.ContactBackend` (it uses that class's state).
+
+Why it is cheap: the preconditioner only sets how many GMRES iterations a step takes,
+never the step (GMRES solves the actual tangent to 1e-8), so an LDLᵀ several solves
+old still gives Newton's quadratic convergence; it is refactorized when GMRES slows
+down, a contact opens or closes, or the contact list changes.  The tangent itself is
+assembled at every iteration into a sparsity pattern computed once per contact list.
+The stability verdict is the LDLᵀ's (its pivots' signs), judged again whenever a
+contact opens or closes: between stick and slide the elastic comparison pack changes
+only through the Coulomb-capped tangential forces, as it does under any load step."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+
+from . import _cholmod
+from ._cholmod import KrylovSolve
+from .contact_law import OPEN
+
+# a GMRES solve taking more iterations than this asks for a fresh preconditioner
+KRYLOV_REFRESH_ITERATIONS = 40
+
+
+class ContactKrylov:
+    """Newton–Krylov of :class:`ContactBackend` off the lattice."""
+
+    def _krylov_setup(self) -> None:
+        self._kpat: dict[str, Any] | None = None  # the tangent's CSC pattern
+        self._kprec = None  # the LDLᵀ GMRES is preconditioned by
+        self._kprec_dofs: np.ndarray | None = None
+        self._kprec_open: np.ndarray | None = None  # which contacts were open at it
+        self._kprec_stale = True
+        self._kprec_age = 0  # solves since it was factorized
+        self._kprec_ci: np.ndarray | None = None  # the contact list it was made for
+        self._cholmod_krylov = _cholmod.SymmetricFactorizer()  # its own symbolic analysis
+
+    # -- assembly -------------------------------------------------------------------
+    def _pattern(self, dofs: np.ndarray) -> dict[str, Any]:
+        """The CSC pattern of the 6×6 contact blocks on ``dofs`` for the current
+        contact list: where each block entry lands in the data array (−1: a held
+        DOF) and, for the symmetric part, every entry's transposed position."""
+        pat = self._kpat
+        if pat is not None and pat["ci"] is self._ci and np.array_equal(pat["dofs"], dofs):
+            return pat
+        ci, cj = self._ci, self._cj
+        cdofs = np.column_stack([3 * ci, 3 * ci + 1, 3 * ci + 2, 3 * cj, 3 * cj + 1, 3 * cj + 2])
+        rows = np.repeat(cdofs, 6, axis=1).ravel()
+        cols = np.tile(cdofs, (1, 6)).ravel()
+        red = np.full(3 * self.nq, -1, dtype=np.int64)
+        red[dofs] = np.arange(len(dofs))
+        rr, cc = red[rows], red[cols]
+        keep = (rr >= 0) & (cc >= 0)
+        nd = len(dofs)
+        lin = cc[keep] * nd + rr[keep]  # column-major: CSC order
+        uniq, inv = np.unique(lin, return_inverse=True)
+        indices = (uniq % nd).astype(np.int32)
+        colnum = uniq // nd
+        indptr = np.zeros(nd + 1, dtype=np.int32)
+        np.cumsum(np.bincount(colnum, minlength=nd), out=indptr[1:])
+        pos = np.full(len(rows), -1, dtype=np.int64)
+        pos[keep] = inv
+        # the blocks' pattern is symmetric: entry (r, c) has a twin (c, r)
+        transpose = np.searchsorted(uniq, indices.astype(np.int64) * nd + colnum)
+        diag_lin = np.arange(nd, dtype=np.int64) * (nd + 1)
+        diag_at = np.minimum(np.searchsorted(uniq, diag_lin), len(uniq) - 1)
+        has_diag = bool(len(uniq)) and bool(np.array_equal(uniq[diag_at], diag_lin))
+        pat = {
+            "ci": self._ci, "dofs": dofs.copy(), "keep": keep, "pos": pos[keep],
+            "indices": indices, "indptr": indptr, "nnz": len(uniq), "transpose": transpose,
+            "diag_at": diag_at if has_diag else None,
+        }  # fmt: skip
+        self._kpat = pat
+        return pat
+
+    def _tangent_fast(self, x, phi, refs, *, elastic: bool, dofs=None):
+        """As :meth:`_assemble` (the same matrix up to the order duplicates are
+        summed in), into the cached pattern.  Returns (K as CSC, dofs, state)."""
+        st = self._state(x, phi, refs, tangent=True, elastic=elastic)
+        jac = st["J"]
+        if dofs is None:
+            idx = np.arange(6)
+            diag = np.bincount(
+                self._kpat_diag_dofs(), weights=-jac[:, idx, idx].ravel(), minlength=3 * self.nq
+            )
+            dofs = np.flatnonzero(self._free & (np.abs(diag) > 1e-12 * self._kn0))
+        pat = self._pattern(dofs)
+        data = np.bincount(pat["pos"], weights=-jac.ravel()[pat["keep"]], minlength=pat["nnz"])
+        nd = len(dofs)
+        k = sp.csc_matrix((data, pat["indices"], pat["indptr"]), shape=(nd, nd))
+        return k, dofs, st
+
+    def _kpat_diag_dofs(self) -> np.ndarray:
+        ci, cj = self._ci, self._cj
+        return np.column_stack(
+            [3 * ci, 3 * ci + 1, 3 * ci + 2, 3 * cj, 3 * cj + 1, 3 * cj + 2]
+        ).ravel()
+
+    def _shifted_fast(self, x, phi, refs, shift: float):
+        """The relaxation's K + shift·I on every free DOF and its symmetric part (CSC),
+        with those DOFs; None where some free DOF has no contact (no diagonal entry
+        in the pattern: the caller assembles the slow way)."""
+        dofs = np.flatnonzero(self._free)
+        k = self._tangent_fast(x, phi, refs, elastic=False, dofs=dofs)[0]
+        at = self._kpat["diag_at"]
+        if at is None:
+            return None
+        k.data[at] += shift
+        return k, self._sym_part(k), dofs
+
+    def _sym_part(self, k: sp.csc_matrix) -> sp.csc_matrix:
+        """(K + Kᵀ)/2 on K's own (symmetric) pattern."""
+        pat = self._kpat
+        data = 0.5 * (k.data + k.data[pat["transpose"]])
+        return sp.csc_matrix((data, pat["indices"], pat["indptr"]), shape=k.shape)
+
+    # -- the preconditioner ---------------------------------------------------------
+    def _krylov_prec(self, x, phi, refs, status) -> str | None:
+        """Keep GMRES's LDLᵀ ("kept"), or factorize it afresh at (x, phi) ("fresh")
+        where it is stale, a contact opened or closed since, or the contact list
+        changed.  None: the elastic comparison pack is not positive definite here (the
+        caller takes the direct path, whose SuperLU gives the verdict)."""
+        if self._kprec is not None and not self._kprec_stale and self._kprec_matches(status):
+            return "kept"
+        ke, dofs, st = self._tangent_fast(x, phi, refs, elastic=True)
+        self.factorizations += 1
+        chol = self._cholmod_krylov.factor(self._sym_part(ke), self.pivot_tol)
+        self._kprec = chol
+        if chol is None:
+            return None
+        self._kprec_dofs, self._kprec_open = dofs, st["status"] == OPEN
+        self._kprec_ci = self._ci
+        self._kprec_stale, self._kprec_age = False, 0
+        self._n_neg = 0
+        return "fresh"
+
+    def _kprec_matches(self, status) -> bool:
+        """The LDLᵀ was made for this contact list with the same contacts open."""
+        op = self._kprec_open
+        return (
+            self._kprec_ci is self._ci
+            and op is not None
+            and len(op) == len(status)
+            and bool(np.array_equal(op, status == OPEN))
+        )
+
+    def krylov_verdict_holds(self) -> bool:
+        """Whether the preconditioner's verdict (positive definite) stands for the
+        state the solve ended in: no contact opened or closed since it."""
+        return self._kprec is not None and self._kprec_matches(self._status)
+
+    def _krylov_end_solve(self) -> None:
+        """After a solve: the LDLᵀ ages; past ``refresh_every`` solves it is redone."""
+        self._kprec_age += 1
+        if self._kprec_age >= max(self.refresh_every, 1):
+            self._kprec_stale = True
+
+    # -- Newton ---------------------------------------------------------------------
+    def _newton_krylov(self, load, refs, x, phi):
+        """Exact Newton to equilibrium under ``load`` from (x, phi), every step by
+        GMRES on the whole tangent, cut back (halved up to six times) where it raises
+        the unbalanced force's 2-norm; returns what :meth:`_newton` does.  Where the
+        elastic comparison pack is not positive definite, the direct path goes on."""
+        free = self._free
+        r, status, s_new, hmax = self._eval(x, phi, refs, load)
+        res_first = float(np.abs(r[free]).max()) if free.any() else 0.0
+        res = res_first
+        for it in range(1, self.max_newton + 1):
+            res = float(np.abs(r[free]).max()) if free.any() else 0.0
+            if not np.isfinite(res) or res > 1e3 * res_first:
+                return False, x, phi, status, s_new, hmax, it, res
+            if res < self.tol:
+                return True, x, phi, status, s_new, hmax, it - 1, res
+            dq_dofs = None
+            for _ in range(2):  # a GMRES solve that does not converge: a fresh LDLᵀ once
+                got = self._krylov_prec(x, phi, refs, status)
+                if got is None:
+                    out = self._newton(load, refs, x, phi, classic=True)
+                    return (*out[:6], it - 1 + out[6], out[7])
+                dofs = self._kprec_dofs
+                k = self._tangent_fast(x, phi, refs, elastic=False, dofs=dofs)[0]
+                # inexact Newton: each step solved only as far as it can serve (to a
+                # tenth of the tolerance were the pack linear, at most 1e-3): early
+                # steps are off by their own nonlinearity far more than that
+                eta = min(1e-3, max(1e-8, 0.1 * self.tol / res))
+                solver = KrylovSolve(k, self._kprec, rtol=eta)
+                dq_dofs = solver.solve(r[dofs])
+                self._kprec_stale = (
+                    not solver.converged or solver.last_iterations > KRYLOV_REFRESH_ITERATIONS
+                )
+                if solver.converged or got == "fresh":
+                    break
+            dq = np.zeros(3 * self.nq)
+            dq[dofs] = dq_dofs
+            step = float(np.abs(dq).max())
+            if not np.isfinite(step):
+                return False, x, phi, status, s_new, hmax, it, res
+            if step > 0.5 * self.a_min:  # a step of half a radius is no Newton step
+                dq *= 0.5 * self.a_min / step
+            dq = dq.reshape(-1, 3)
+            norm0 = float(np.linalg.norm(r[free]))
+            for _ in range(7):
+                x_try, phi_try = x + dq[:, 0:2], phi + dq[:, 2]
+                r_try, st_try, s_try, h_try = self._eval(x_try, phi_try, refs, load)
+                if not float(np.linalg.norm(r_try[free])) > norm0:
+                    break
+                dq = dq * 0.5
+            x, phi, r, status, s_new, hmax = x_try, phi_try, r_try, st_try, s_try, h_try
+        res = float(np.abs(r[free]).max())
+        return res < self.tol, x, phi, status, s_new, hmax, self.max_newton, res
