@@ -435,3 +435,26 @@ def test_pair_constants_on_equal_radii_are_the_equal_grain_law_exactly():
     assert pc.c_hertz[0] == 4.0 / 3.0 * E_STAR * np.sqrt(a / 2.0)
     assert pc.c_mindlin[0] == 8.0 * G_STAR * np.sqrt(a / 2.0)
     assert pc.radius_eq[1] == pytest.approx(2 * _rstar(a, 0.7e-3), rel=1e-15)
+
+
+def test_grain_pulled_off_its_contacts_travels_relax_move_radii_within_the_step_budget():
+    """Grain 2 (free, frictionless) pressed by H0 between held grains 0 and 1 on a
+    line, pulled sideways by 0.5·F0: past a sideways travel of ~0.3 a its contacts open, so no
+    equilibrium exists (the most they hold is below 0.1·F0).  The relaxation follows
+    it: its unbalanced force grows at every step as the contacts unload, which the
+    switched-evolution damping alone answered by slowing it in step (it ran out of
+    its 400 steps short of 3 radii); it now reaches ``relax_move`` = 3 radii, a pack that flows
+    (unstable, a limit point), not a step budget run out."""
+    gap = 2 * A - H0
+    x = np.array([[-gap, 0.0], [gap, 0.0], [0.0, 0.0]])
+    fixed = [[True, True], [True, True], [False, False]]
+    spec = _spec(x, [A, A, A], fixed, mu=0.0, contacts=np.array([[0, 2], [1, 2]]))
+    with get("contact")() as be:
+        be.build(spec)
+        be.apply_forces(np.array([[0.0, 0.0], [0.0, 0.0], [0.0, 0.5 * F0]]))
+        info = be.solve()
+    assert not info.converged and info.unstable
+    detail = info.details["unstable"]
+    assert detail["limit_point"]
+    assert not detail["relaxation_out_of_steps"]
+    assert detail["relaxation_moved_radii"] >= 3.0
