@@ -305,14 +305,18 @@ def test_lean_gmres_agrees_with_scipy_gmres_to_1e_10_of_the_solution():
 
 
 @pytest.mark.requires_cholmod
-def test_cached_pattern_tangent_equals_the_assembled_one_to_1e_14():
+def test_cached_pattern_tangent_equals_the_assembled_one_to_1e_13():
     """Off the lattice the tangent is assembled into a sparsity pattern kept per
     contact list: on a random pack (n = 14) pushed outward from its centre by up to
     0.6·F0 a grain (contacts slide), its whole, elastic, symmetric and shifted
-    matrices equal ``_assemble``'s to 1e-14 of their norm (only the order duplicates
-    are summed in differs), on the same DOFs."""
+    matrices equal ``_assemble``'s to 1e-13 of their norm (the order duplicates are
+    summed in and the compiled law's round-off differ: measured 1e-14), on the same
+    DOFs; the compiled tangent equals :func:`contact_state`'s 6×6 blocks to 1e-13 of
+    the largest entry."""
     import scipy.sparse as sp
     import scipy.sparse.linalg as spla
+
+    from hmpnm.backends.contact_law import tangent_kernel
 
     _, spec = scene(14, **{"network.pack": "random"})
     with get("contact")() as be:
@@ -324,18 +328,26 @@ def test_cached_pattern_tangent_equals_the_assembled_one_to_1e_14():
         assert be.solve().converged
         assert np.any(be._status == 2)  # sliding contacts
         x, phi, refs = be._x, be._phi, be._refs()
+        pc = be._pairs
         for elastic in (True, False):
+            jac = np.empty((len(be._ci), 6, 6))
+            tangent_kernel(
+                x, phi, be._ci, be._cj, *refs, pc.reach, pc.radius_eq, pc.lever_i,
+                pc.lever_j, spec.effective_modulus, be.gstar, be.mu, elastic, jac,
+            )  # fmt: skip
+            ref = be._state(x, phi, refs, tangent=True, elastic=elastic)["J"]
+            assert np.abs(jac - ref).max() <= 1e-13 * np.abs(ref).max()
             k0, d0, _ = be._assemble(x, phi, refs, elastic=elastic)
             k1, d1, _ = be._tangent_fast(x, phi, refs, elastic=elastic)
             assert np.array_equal(d0, d1)
-            assert spla.norm(k1 - k0) <= 1e-14 * spla.norm(k0)
-            assert spla.norm(be._sym_part(k1) - (k0 + k0.T) / 2) <= 1e-14 * spla.norm(k0)
+            assert spla.norm(k1 - k0) <= 1e-13 * spla.norm(k0)
+            assert spla.norm(be._sym_part(k1) - (k0 + k0.T) / 2) <= 1e-13 * spla.norm(k0)
         k0, d0, _ = be._assemble(x, phi, refs, all_free=True)
         ks0 = k0 + sp.identity(len(d0)) * (0.3 * be._kn0)
         ks1, sym1, d1 = be._shifted_fast(x, phi, refs, 0.3 * be._kn0)
         assert np.array_equal(d0, d1)
-        assert spla.norm(ks1 - ks0) <= 1e-14 * spla.norm(ks0)
-        assert spla.norm(sym1 - (ks0 + ks0.T) / 2) <= 1e-14 * spla.norm(ks0)
+        assert spla.norm(ks1 - ks0) <= 1e-13 * spla.norm(ks0)
+        assert spla.norm(sym1 - (ks0 + ks0.T) / 2) <= 1e-13 * spla.norm(ks0)
 
 
 @pytest.mark.requires_cholmod

@@ -22,7 +22,7 @@ import scipy.sparse as sp
 
 from . import _cholmod
 from ._cholmod import KrylovSolve
-from .contact_law import OPEN
+from .contact_law import OPEN, tangent_kernel
 
 # a GMRES solve taking more iterations than this asks for a fresh preconditioner
 KRYLOV_REFRESH_ITERATIONS = 40
@@ -81,9 +81,16 @@ class ContactKrylov:
 
     def _tangent_fast(self, x, phi, refs, *, elastic: bool, dofs=None):
         """As :meth:`_assemble` (the same matrix up to the order duplicates are
-        summed in), into the cached pattern.  Returns (K as CSC, dofs, state)."""
-        st = self._state(x, phi, refs, tangent=True, elastic=elastic)
-        jac = st["J"]
+        summed in and the compiled law's round-off), into the cached pattern.  Returns
+        (K as CSC, dofs, None)."""
+        d_ref, phi_ref, s_ref = refs
+        pc = self._pairs
+        jac = np.empty((len(self._ci), 6, 6))
+        tangent_kernel(
+            x, phi, self._ci, self._cj, d_ref, phi_ref, s_ref, pc.reach, pc.radius_eq,
+            pc.lever_i, pc.lever_j, self.spec.effective_modulus, self.gstar, self.mu,
+            elastic, jac,
+        )  # fmt: skip
         if dofs is None:
             idx = np.arange(6)
             diag = np.bincount(
@@ -94,7 +101,7 @@ class ContactKrylov:
         data = np.bincount(pat["pos"], weights=-jac.ravel()[pat["keep"]], minlength=pat["nnz"])
         nd = len(dofs)
         k = sp.csc_matrix((data, pat["indices"], pat["indptr"]), shape=(nd, nd))
-        return k, dofs, st
+        return k, dofs, None
 
     def _kpat_diag_dofs(self) -> np.ndarray:
         ci, cj = self._ci, self._cj
@@ -128,13 +135,13 @@ class ContactKrylov:
         caller takes the direct path, whose SuperLU gives the verdict)."""
         if self._kprec is not None and not self._kprec_stale and self._kprec_matches(status):
             return "kept"
-        ke, dofs, st = self._tangent_fast(x, phi, refs, elastic=True)
+        ke, dofs, _ = self._tangent_fast(x, phi, refs, elastic=True)
         self.factorizations += 1
         chol = self._cholmod_krylov.factor(self._sym_part(ke), self.pivot_tol)
         self._kprec = chol
         if chol is None:
             return None
-        self._kprec_dofs, self._kprec_open = dofs, st["status"] == OPEN
+        self._kprec_dofs, self._kprec_open = dofs, status == OPEN
         self._kprec_ci = self._ci
         self._kprec_stale, self._kprec_age = False, 0
         self._n_neg = 0

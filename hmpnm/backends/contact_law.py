@@ -276,3 +276,92 @@ def residual_kernel(
         r[3 * i + 2] -= lever_i[c] * ft
         r[3 * j + 2] -= lever_j[c] * ft
     return hmax
+
+
+@njit(cache=True)
+def tangent_kernel(
+    x, phi, ci, cj, d_ref, phi_ref, s_ref, reach, radius_eq, lever_i, lever_j,
+    modulus, shear_modulus, mu, elastic, jac,
+):  # fmt: skip  # pragma: no cover
+    """Compiled twin of :func:`contact_state`'s tangent: fills jac (Nc, 6, 6) with J,
+    the same law, the same branches (its oracle: ``contact_state(..., tangent=True)``)."""
+    for c in range(ci.shape[0]):
+        i = ci[c]
+        j = cj[c]
+        dx = x[j, 0] - x[i, 0]
+        dy = x[j, 1] - x[i, 1]
+        length = np.sqrt(dx * dx + dy * dy)
+        nx = dx / length
+        ny = dy / length
+        tx = -ny
+        ty = nx
+        delta = reach[c] - length
+        li = lever_i[c]
+        lj = lever_j[c]
+        for a in range(6):
+            for b in range(6):
+                jac[c, a, b] = 0.0
+        if not delta > 0.0:
+            continue  # open: no force, no stiffness
+        ae = radius_eq[c]
+        ddx = dx - d_ref[c, 0]
+        ddy = dy - d_ref[c, 1]
+        s_trial = s_ref[c] + ddx * tx + ddy * ty - (li * phi[i] + lj * phi[j] - phi_ref[c])
+        fn = (4.0 / 3.0) * modulus * np.sqrt(ae / 2.0) * delta**1.5
+        kn = 2.0 * modulus * np.sqrt(ae * delta / 2.0)
+        kt = 8.0 * shear_modulus * np.sqrt(ae / 2.0 * delta)
+        slide = False
+        ft = 0.0
+        s_new = 0.0
+        sig = 0.0
+        if mu > 0.0:
+            cap = mu * fn
+            ft = -kt * s_trial
+            slide = abs(ft) > cap
+            sig = np.sign(s_trial)
+            s_new = s_trial
+            if slide:
+                ft = -sig * cap
+                s_new = -ft / kt if kt > 0 else 0.0
+        stick = mu > 0.0 and (not slide or elastic)
+        if elastic:
+            slide = False
+        dkt = 0.5 * kt / max(delta, 1e-300)
+        fac = 1.0 - (ddx * nx + ddy * ny) / length
+        gx = 0.0
+        gy = 0.0
+        if stick:
+            gx = dkt * s_new * nx - kt * fac * tx
+            gy = dkt * s_new * ny - kt * fac * ty
+        elif slide:
+            gx = mu * sig * kn * nx
+            gy = mu * sig * kn * ny
+        h_phi = kt if stick else 0.0
+        fl = fn / length
+        tl = ft / length
+        # A = d(Fn n + Ft t)/dd = −kn nnᵀ + (Fn/L) ttᵀ + t gᵀ − (Ft/L) n tᵀ
+        a00 = -kn * nx * nx + fl * tx * tx + tx * gx - tl * nx * tx
+        a01 = -kn * nx * ny + fl * tx * ty + tx * gy - tl * nx * ty
+        a10 = -kn * ny * nx + fl * ty * tx + ty * gx - tl * ny * tx
+        a11 = -kn * ny * ny + fl * ty * ty + ty * gy - tl * ny * ty
+        bx = h_phi * tx
+        by = h_phi * ty
+        amat = ((a00, a01), (a10, a11))
+        bb = (bx, by)
+        for r in range(2):
+            for q in range(2):
+                jac[c, 3 + r, q] = -amat[r][q]
+                jac[c, 3 + r, 3 + q] = amat[r][q]
+                jac[c, r, q] = amat[r][q]
+                jac[c, r, 3 + q] = -amat[r][q]
+            jac[c, 3 + r, 2] = li * bb[r]
+            jac[c, 3 + r, 5] = lj * bb[r]
+            jac[c, r, 2] = -(li * bb[r])
+            jac[c, r, 5] = -(lj * bb[r])
+        for row, lev in ((2, li), (5, lj)):
+            jac[c, row, 0] = lev * gx
+            jac[c, row, 1] = lev * gy
+            jac[c, row, 3] = -(lev * gx)
+            jac[c, row, 4] = -(lev * gy)
+            jac[c, row, 2] = -(lev * li * h_phi)
+            jac[c, row, 5] = -(lev * lj * h_phi)

@@ -318,7 +318,7 @@ class ContactSolver(ContactKrylov):
                     # GMRES's tolerance, without SuperLU's factorization.  That LDLᵀ
                     # serves later refreshes too while their shift stays within 4x of
                     # its own and GMRES stays quick (it sets the iterations, not the step)
-                    if prec is not None and p_nc == len(self._ci) and 0.25 < c / c_p < 4.0:
+                    if prec is not None and p_nc == len(self._ci) and 0.0625 < c / c_p < 16.0:
                         lu = KrylovSolve(ks, prec)
                     else:
                         prec = self._cholmod_shifted.factor(ks_sym, self.pivot_tol)
