@@ -19,6 +19,10 @@ from ._cholmod import KrylovSolve, LdlFactor
 from .contact_krylov import KRYLOV_REFRESH_ITERATIONS, ContactKrylov
 from .contact_law import OPEN, SLIDE
 
+# the relaxation's pseudo-time steps by GMRES to this: a step of a path, not an answer
+# (the equilibrium it leads to is Newton's, to the force tolerance)
+RELAX_RTOL = 1e-4
+
 
 class ContactSolver(ContactKrylov):
     """Tangent assembly, factorization, relaxation and contact list of
@@ -319,12 +323,12 @@ class ContactSolver(ContactKrylov):
                     # serves later refreshes too while their shift stays within 4x of
                     # its own and GMRES stays quick (it sets the iterations, not the step)
                     if prec is not None and p_nc == len(self._ci) and 0.0625 < c / c_p < 16.0:
-                        lu = KrylovSolve(ks, prec)
+                        lu = KrylovSolve(ks, prec, rtol=RELAX_RTOL)
                     else:
                         prec = self._cholmod_shifted.factor(ks_sym, self.pivot_tol)
                         self.factorizations += 1
                         c_p, p_nc = c, len(self._ci)
-                        lu = None if prec is None else KrylovSolve(ks, prec)
+                        lu = None if prec is None else KrylovSolve(ks, prec, rtol=RELAX_RTOL)
                 if lu is None:
                     try:
                         lu = spla.splu(
