@@ -39,6 +39,7 @@ class ContactKrylov:
         self._kprec_stale = True
         self._kprec_age = 0  # solves since it was factorized
         self._kprec_ci: np.ndarray | None = None  # the contact list it was made for
+        self._kprec_cj: np.ndarray | None = None
         self._cholmod_krylov = _cholmod.SymmetricFactorizer()  # its own symbolic analysis
 
     # -- assembly -------------------------------------------------------------------
@@ -142,20 +143,38 @@ class ContactKrylov:
         if chol is None:
             return None
         self._kprec_dofs, self._kprec_open = dofs, status == OPEN
-        self._kprec_ci = self._ci
+        self._kprec_ci, self._kprec_cj = self._ci, self._cj
         self._kprec_stale, self._kprec_age = False, 0
         self._n_neg = 0
         return "fresh"
 
     def _kprec_matches(self, status) -> bool:
-        """The LDLᵀ was made for this contact list with the same contacts open."""
-        op = self._kprec_open
-        return (
-            self._kprec_ci is self._ci
-            and op is not None
-            and len(op) == len(status)
-            and bool(np.array_equal(op, status == OPEN))
-        )
+        """The LDLᵀ still serves, its verdict included: the contact list is its own
+        or that list with contacts appended, no contact it had closed has opened, and
+        every grain of a contact that closed since has its DOFs in it.  (A contact
+        that closes adds a positive semidefinite stiffness, kn nnᵀ, kt and the
+        pre-stress Fn/L ttᵀ with no history yet: it cannot take a positive definite
+        tangent indefinite; one that opens can.)"""
+        pci, op = self._kprec_ci, self._kprec_open
+        if pci is None or op is None:
+            return False
+        n0, ci, cj = len(pci), self._ci, self._cj
+        if len(ci) < n0 or len(status) != len(ci):
+            return False
+        if pci is not ci and not (
+            np.array_equal(ci[:n0], pci) and np.array_equal(cj[:n0], self._kprec_cj)
+        ):
+            return False
+        closed_now = status != OPEN
+        if np.any(~op & ~closed_now[:n0]):
+            return False
+        new = np.flatnonzero(np.r_[closed_now[:n0] & op, np.ones(len(ci) - n0, bool)])
+        if new.size == 0:
+            return True
+        grains = np.unique(np.r_[ci[new], cj[new]])
+        need = (3 * grains[:, None] + np.arange(3)).ravel()
+        need = need[self._free[need]]
+        return bool(np.isin(need, self._kprec_dofs).all())
 
     def krylov_verdict_holds(self) -> bool:
         """Whether the preconditioner's verdict (positive definite) stands for the
