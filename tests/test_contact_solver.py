@@ -373,3 +373,39 @@ def test_exact_newton_krylov_agrees_with_the_modified_one_within_1e_5_max_u():
     m = s[0]["max_displacement_m"]
     assert m > 0
     assert np.abs(u[1] - u[0]).max() <= 1e-5 * m
+
+
+@pytest.mark.requires_cholmod
+def test_krylov_preconditioner_verdict_kept_only_where_contacts_closed_or_were_appended():
+    """After a solve on a random pack (n = 14) the LDLᵀ's positive-definite verdict
+    stands for the state reached; it still stands when a contact it had open is
+    closed or a contact between grains it holds is appended (stiffness added), and
+    not when a contact it had closed opens or an appended contact reaches a grain
+    whose DOFs it lacks."""
+    _, spec = scene(14, **{"network.pack": "random"})
+    with get("contact")() as be:
+        be.build(spec)
+        d = spec.positions - spec.positions.mean(axis=0)
+        dist = np.hypot(*d.T)[:, None]
+        be.apply_forces(0.3 * spec.confining_force * d / dist * ~spec.fixed)
+        assert be.solve().converged
+        assert be.krylov_verdict_holds()
+        status = be._status.copy()
+        free_i = be._free.reshape(-1, 3)[be._ci].any(axis=1)
+        closed = np.flatnonzero((status != 0) & free_i)  # grain i free
+        opened = status.copy()
+        opened[closed[0]] = 0
+        assert not be._kprec_matches(opened)
+        assert np.any(status == 0)
+        shut = status.copy()
+        shut[np.flatnonzero(status == 0)[0]] = 1
+        assert be._kprec_matches(shut)
+        ci0, cj0 = be._ci, be._cj
+        i, j = int(ci0[closed[0]]), int(cj0[closed[0]])
+        be._ci, be._cj = np.r_[ci0, i], np.r_[cj0, j]  # a second contact, same grains
+        assert be._kprec_matches(np.r_[status, 1])
+        dofs = be._kprec_dofs
+        be._kprec_dofs = dofs[dofs // 3 != i]  # as if grain i had no stiffness in it
+        assert not be._kprec_matches(np.r_[status, 1])
+        be._kprec_dofs = dofs
+        be._ci, be._cj = ci0, cj0
