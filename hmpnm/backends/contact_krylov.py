@@ -212,9 +212,9 @@ class ContactKrylov:
                 dofs = self._kprec_dofs
                 k = self._tangent_fast(x, phi, refs, elastic=False, dofs=dofs)[0]
                 # inexact Newton: each step solved only as far as it can serve (to a
-                # tenth of the tolerance were the pack linear, at most 1e-3): early
+                # tenth of the tolerance were the pack linear, at most 1e-2): early
                 # steps are off by their own nonlinearity far more than that
-                eta = min(1e-3, max(1e-8, 0.1 * self.tol / res))
+                eta = min(1e-2, max(1e-8, 0.1 * self.tol / res))
                 solver = KrylovSolve(k, self._kprec, rtol=eta)
                 dq_dofs = solver.solve(r[dofs])
                 self._kprec_stale = (
