@@ -7,11 +7,13 @@ iterations and over solves while it serves.  A mixin of
 Why it is cheap: the preconditioner only sets how many GMRES iterations a step takes,
 never the step (GMRES solves the actual tangent to 1e-8), so an LDLᵀ several solves
 old still gives Newton's quadratic convergence; it is refactorized when GMRES slows
-down, a contact opens or closes, or the contact list changes.  The tangent itself is
-assembled at every iteration into a sparsity pattern computed once per contact list.
-The stability verdict is the LDLᵀ's (its pivots' signs), judged again whenever a
-contact opens or closes: between stick and slide the elastic comparison pack changes
-only through the Coulomb-capped tangential forces, as it does under any load step."""
+down, a contact it had closed opens, or the contact list changes other than by new
+contacts between grains it holds.  The tangent itself is assembled at every
+iteration, by a compiled kernel, into a sparsity pattern computed once per contact
+list.  The stability verdict is the LDLᵀ's (its pivots' signs), judged again at each
+such refactorization: a contact that closes only adds stiffness, and between stick
+and slide the elastic comparison pack changes only through the Coulomb-capped
+tangential forces, as it does under any load step."""
 
 from __future__ import annotations
 
@@ -131,9 +133,9 @@ class ContactKrylov:
     # -- the preconditioner ---------------------------------------------------------
     def _krylov_prec(self, x, phi, refs, status) -> str | None:
         """Keep GMRES's LDLᵀ ("kept"), or factorize it afresh at (x, phi) ("fresh")
-        where it is stale, a contact opened or closed since, or the contact list
-        changed.  None: the elastic comparison pack is not positive definite here (the
-        caller takes the direct path, whose SuperLU gives the verdict)."""
+        where it is stale or no longer matches (:meth:`_kprec_matches`).  None: the
+        elastic comparison pack is not positive definite here (the caller takes the
+        direct path, whose SuperLU gives the verdict)."""
         if self._kprec is not None and not self._kprec_stale and self._kprec_matches(status):
             return "kept"
         ke, dofs, _ = self._tangent_fast(x, phi, refs, elastic=True)
@@ -178,7 +180,7 @@ class ContactKrylov:
 
     def krylov_verdict_holds(self) -> bool:
         """Whether the preconditioner's verdict (positive definite) stands for the
-        state the solve ended in: no contact opened or closed since it."""
+        state the solve ended in (:meth:`_kprec_matches`)."""
         return self._kprec is not None and self._kprec_matches(self._status)
 
     def _krylov_end_solve(self) -> None:
