@@ -42,7 +42,6 @@ contact set changed.
 from __future__ import annotations
 
 import time
-from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
@@ -53,7 +52,6 @@ from . import _cholmod
 from ._cholmod import KrylovSolve
 from .base import Backend, FloatArray, PackSpec, SolveInfo
 from .contact_law import (
-    OPEN,
     SLIDE,
     contact_state,
     lever_sum,
@@ -83,23 +81,23 @@ class ContactBackend(ContactSolver, Backend):
     once; default True), ``factorization`` ("cholmod", CHOLMOD's LDLᵀ of a positive
     definite tangent, the default where scikit-sparse is installed, or "superlu"),
     ``full_solve`` ("krylov", default with CHOLMOD off the square lattice: where
-    contacts slide, Newton
-    takes the whole tangent at once and solves it by GMRES preconditioned by the
-    LDLᵀ of the elastic comparison pack's symmetric part — kept over up to 8
-    refreshes while fewer than ``stale_changes`` contacts change — with a
-    backtracking line search on the unbalanced force and twice the slow-refresh
-    budget; the relaxation's shifted tangent likewise; or "direct": SuperLU's
-    factorizations there, the path before it and the square lattice's default,
-    which keeps its landed results bit for bit), ``pivot_tol`` (a
-    pivot below this fraction of the largest counts as non-positive, default 1e-10),
-    ``relax_steps``, ``relax_move``, ``relax_progress``, ``relax_below`` (the
-    relaxation fallback, tried once Newton fails on a quarter of the load step or
-    less: 400 pseudo-time steps, 400 more each time a grain has gone another 3 radii
-    or the steps are spent while the unbalanced force halved since the last such
-    mark, up to 4 000; where it did not halve over 3 radii the pack flows: ``unstable``),
-    ``skin`` (neighbour-list skin for new
-    contacts, in radii, default 0.2).  Lengths in radii: the skin in the largest
-    grain radius, the relaxation's travel and Newton's step bound in the smallest.
+    contacts slide, Newton takes the whole tangent at once and solves it by GMRES
+    preconditioned by the LDLᵀ of the elastic comparison pack's symmetric part, kept
+    while fewer than ``stale_changes`` contacts change, with a backtracking line
+    search on the unbalanced force; the relaxation's shifted tangent likewise; or
+    "direct": SuperLU's factorizations, the square lattice's default, which keeps its
+    landed results bit for bit), ``krylov_newton`` ("exact", default: GMRES on the
+    tangent at every iteration, its preconditioner kept over solves, or "modified":
+    the reused-tangent Newton above), ``pivot_tol`` (a pivot below this fraction of
+    the largest counts as non-positive, default 1e-10), ``relax_steps``,
+    ``relax_move``, ``relax_progress``, ``relax_below`` (the relaxation fallback,
+    tried once Newton fails on a quarter of the load step or less: 400 pseudo-time
+    steps, 400 more each time a grain has gone another 3 radii or the steps are spent
+    while the unbalanced force halved since the last such mark, up to 4 000; where it
+    did not halve over 3 radii the pack flows: ``unstable``), ``skin``
+    (neighbour-list skin for new contacts, default 0.2).  Lengths in radii: the skin
+    in the largest grain radius, the relaxation's travel and Newton's step bound in
+    the smallest.
     """
 
     name = "contact"
@@ -110,8 +108,7 @@ class ContactBackend(ContactSolver, Backend):
     option_names = frozenset(
         "tol max_newton max_halvings refresh_every slow stale_changes sticky_full relax_steps "
         "relax_move relax_progress relax_min_c relax_below newton_tangent newton_precision "
-        "pivot_tol "
-        "factorization skin max_set_change full_solve".split()
+        "pivot_tol factorization skin max_set_change full_solve krylov_newton".split()
     )
 
     def build(self, spec: PackSpec) -> None:
@@ -262,7 +259,7 @@ class ContactBackend(ContactSolver, Backend):
             return True
         return int(np.count_nonzero(status != lu_status)) > self.stale_changes
 
-    def _newton(self, load, refs, x, phi):
+    def _newton(self, load, refs, x, phi, classic: bool = False):
         """Newton to equilibrium under ``load`` from (x, phi); returns (ok, x, phi,
         status, s, overlap, iterations, residual).  A factorization is reused while
         the residual falls by the factor ``slow`` per iteration (modified Newton); with
@@ -270,7 +267,10 @@ class ContactBackend(ContactSolver, Backend):
         A tangent refreshed because contacts changed between stick, slide and open does
         not count as a failure (stick/slide ties at the Coulomb cap flip from one
         iteration to the next while Newton converges); four slow fresh tangents, or 15
-        factorizations in all, do."""
+        factorizations in all, do.  Off the lattice (``full_solve = "krylov"``) exact
+        Newton by GMRES instead (:meth:`_newton_krylov`); ``classic``: this path."""
+        if self._krylov and self.krylov_newton == "exact" and not classic:
+            return self._newton_krylov(load, refs, x, phi)
         res_prev = np.inf
         free = self._free
         fresh = False
@@ -435,7 +435,10 @@ class ContactBackend(ContactSolver, Backend):
         self._at_limit = False
         # Stability of the equilibrium reached: judged on a factorization at this
         # contact set (a fresh one if the set changed since the last).
-        if self._lu is None or self._stale(self._status) or self._verdict_stale:
+        if self._krylov and self.krylov_newton == "exact" and self.krylov_verdict_holds():
+            self._n_neg = 0
+            self._krylov_end_solve()
+        elif self._lu is None or self._stale(self._status) or self._verdict_stale:
             self._factor(self._x, self._phi, self._refs())
         elif self.factorizations == 0:
             self._lu_age += 1
@@ -444,50 +447,6 @@ class ContactBackend(ContactSolver, Backend):
             converged=True, unstable=self._n_neg > 0, load_fraction=1.0,
             non_positive=self._n_neg, relaxed=relaxed,
         )  # fmt: skip
-
-    def _info(
-        self, t0, x0_solve, gained_before, iters, substeps, halvings, res, hmax, *,
-        converged, unstable, load_fraction, non_positive, relaxed=0, flowed=0.0,
-    ) -> SolveInfo:  # fmt: skip
-        open_lat = int(np.count_nonzero(self._lattice & (self._status == OPEN)))
-        gained = len(self._gained) - gained_before
-        details: dict[str, Any] = {
-            "substeps": substeps,
-            "halvings": halvings,
-            "factorizations": self.factorizations,
-            "sliding_contacts": int(np.count_nonzero(self._status == SLIDE)),
-            "contacts_gained": gained,
-            "max_overlap_m": float(max(hmax, 0.0)),
-            "max_jump_m": float(np.hypot(*(self._x - x0_solve).T).max()),
-            "non_positive_pivots": non_positive,
-            "load_fraction": load_fraction,
-            "relaxations": relaxed,
-        }
-        if gained:
-            details["rearranged"] = {
-                "contacts_lost": open_lat,
-                "contacts_gained": gained,
-                "first_gained_pairs": [list(p) for p in self._gained[gained_before:][:10]],
-            }
-        if unstable:
-            details["unstable"] = {
-                "non_positive_pivots": non_positive,
-                "load_fraction": load_fraction,
-                "limit_point": not converged,
-                "relaxation_moved_radii": flowed,
-                "relaxation_out_of_steps": bool(relaxed and not self._relax_flowed),
-            }
-        return SolveInfo(
-            converged=converged,
-            iterations=iters,
-            residual=res,
-            open_contacts=open_lat,
-            fractured=open_lat > 0,
-            rearranged=gained > 0,
-            unstable=unstable,
-            wall_s=time.perf_counter() - t0,
-            details=details,
-        )
 
     def positions(self) -> FloatArray:
         self._require_spec()
