@@ -321,3 +321,23 @@ def test_regime_map_draws_a_case_outside_validity_as_no_answer():
     assert np.allclose(drawn["simulation: deformed"], [[1e-3, 1e-4]])
     assert np.allclose(drawn["simulation: not deformed"], [[3e-3, 1e-5]])
     assert np.allclose(drawn["simulation outside the model's validity"], [[2e-3, 2e-2]])
+
+
+def test_a_power_law_with_fewer_than_two_points_is_no_fit_not_a_traceback():
+    from hmpnm.studies.reproduce import power_law_fit
+
+    assert all(np.isnan(v) for v in power_law_fit(np.array([]), np.array([])))
+    assert all(np.isnan(v) for v in power_law_fit(np.array([1e-3]), np.array([0.1])))
+    c, k, r2 = power_law_fit(np.array([1e-3, 1e-2]), np.array([0.1, 1.0]))
+    assert r2 == pytest.approx(1.0, abs=1e-12)
+    assert k == pytest.approx(1.0, rel=1e-12) and c == pytest.approx(100.0, rel=1e-12)
+
+
+@pytest.mark.slow
+def test_reproduce_where_no_grain_moves_reports_no_fit_in_one_line(tmp_path, cli):
+    """Rigid grains at n = 2: no valid case moved a grain, so there is no power law
+    to fit; the report says so (it was a traceback in np.polyfit), nothing on stderr."""
+    res = cli("reproduce", "--n", "2", "--backend", "rigid", "--out", str(tmp_path / "rp"))
+    assert res.returncode == 0 and res.stderr == "", res.stderr
+    assert "no power law (fewer than two valid cases moved a grain)" in res.stdout
+    assert "No power law fitted" in (tmp_path / "rp" / "report.md").read_text()

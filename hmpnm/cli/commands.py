@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
@@ -338,12 +339,16 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         return 128 + stop.signum
     finally:
         bar.close()
+    fit = (
+        f"max|u| ~ (P_max/E)^{info['exponent']:.2f} (R² {info['r2']:.2f})"
+        if math.isfinite(info["exponent"])
+        else "no power law (fewer than two valid cases moved a grain)"
+    )
     print(
         f"reproduce: sweep {info['sweep_s']:.1f} s, total {info['total_s']:.1f} s; "
         f"{info['agree']} statements agree, {info['disagree']} disagree, "
         f"{info['not_checked']} not checked; {info['failed']} cases failed, "
-        f"{info['invalid']} outside the model's validity; "
-        f"max|u| ~ (P_max/E)^{info['exponent']:.2f} (R² {info['r2']:.2f})"
+        f"{info['invalid']} outside the model's validity; {fit}"
     )
     for cid, err in info["failures"]:
         print(f"  failed {cid}: {err}")

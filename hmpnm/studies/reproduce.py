@@ -40,7 +40,10 @@ CONTRASTING = ("S1", "S3", "S10", "S16", "S17", "S48")
 
 
 def power_law_fit(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float]:
-    """Least-squares fit of log y = log c + k log x; returns (c, k, R²)."""
+    """Least-squares fit of log y = log c + k log x; returns (c, k, R²), all NaN where
+    fewer than two distinct x leave nothing to fit."""
+    if len(np.unique(x)) < 2:
+        return math.nan, math.nan, math.nan
     lx, ly = np.log10(x), np.log10(y)
     k, b = np.polyfit(lx, ly, 1)
     pred = k * lx + b
@@ -394,9 +397,14 @@ def write_report(
         "",
         "## 4. Largest displacement against P_max/E (Fig. 7a)",
         "",
-        f"Power law fitted to the {int(valid.sum())} cases whose overlaps stay below a grain "
-        f"radius and whose results are within the model's validity: "
-        f"max |u|/d = {c:.3g} (P_max/E)^{k:.3f}, R² = {r2:.3f}.",
+        (
+            f"Power law fitted to the {int(valid.sum())} cases whose overlaps stay below a "
+            f"grain radius and whose results are within the model's validity: "
+            f"max |u|/d = {c:.3g} (P_max/E)^{k:.3f}, R² = {r2:.3f}."
+            if math.isfinite(k)
+            else f"No power law fitted: {int(valid.sum())} valid cases moved a grain at all "
+            "(at least two at different P_max/E are needed)."
+        ),
         "",
         "![displacement](figures/displacement_vs_pmax_over_e.png)",
         "",

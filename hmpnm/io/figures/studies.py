@@ -178,10 +178,10 @@ def displacement_vs_pressure(
             color="grey",
             label="overlap > a (left out of the fit)",
         )
-    xs = np.logspace(np.log10(pu["P_max_over_E"].min()), np.log10(pu["P_max_over_E"].max()), 50)
-    ax.plot(
-        xs, c * xs**k, "k--", lw=1, label=f"fit: |u|/d = {c:.3g}·(P_max/E)^{k:.2f}, R² = {r2:.2f}"
-    )
+    if np.isfinite(k):  # else too few moved grains to fit (said in the report)
+        xs = np.logspace(*np.log10(pu["P_max_over_E"].agg(["min", "max"]).to_numpy()), 50)
+        label = f"fit: |u|/d = {c:.3g}·(P_max/E)^{k:.2f}, R² = {r2:.2f}"
+        ax.plot(xs, c * xs**k, "k--", lw=1, label=label)
     ax.axhline(deformation_fraction, color="tab:red", lw=0.6, ls=":")
     for cid, r in pu.iterrows():
         ax.annotate(
@@ -192,7 +192,8 @@ def displacement_vs_pressure(
             textcoords="offset points",
         )
     ax.set_xscale("log")
-    ax.set_yscale("log")
+    if (pu["max_displacement_over_diameter"] > 0).any():  # else no grain moved
+        ax.set_yscale("log")
     ax.set_xlabel(r"$P_\mathrm{max}/E$ (E = 2E*)")
     ax.set_ylabel("max |u| / grain diameter")
     ax.legend(frameon=False, fontsize=7, loc="upper left")
@@ -214,7 +215,8 @@ def histories(runs: dict[str, pd.DataFrame], threshold_m: float) -> Figure:
     a1.set_yscale("log")
     a2.set_xlabel("injected volume (ml)")
     a2.set_ylabel("max |u| (mm)")
-    a2.set_yscale("log")
+    if any((h["max_displacement_m"] > 0).any() for h in runs.values()):  # else nothing moved
+        a2.set_yscale("log")
     a2.axhline(threshold_m * 1e3, color="k", ls="--", lw=0.7)
     for a in (a1, a2):
         a.grid(True, lw=0.3, alpha=0.5)
