@@ -294,3 +294,49 @@ def test_sweep_with_a_misspelt_backend_option_writes_nothing(tmp_path):
         sweep([case], out, executor="serial", backend_options={"precison": "single"})
     assert "unknown option 'precison'" in str(info.value) and "\n" not in str(info.value)
     assert not out.exists()
+
+
+# Found by scripts/bad_inputs.py: each refusal names the option the user typed.
+OPTION_CASES = [
+    # a seed past the schema's range was refused later as "NetworkSpec.seed = ..."
+    (["run", "S17", f"--seeds={10**30}"], "argument --seeds"),
+    (["sweep", "S17", f"--seeds=0,{2**63}"], "argument --seeds"),
+    # "render: backend 'nan' has no DEM input" named no option
+    (["render", "S17", "--backend=nan"], "argument --backend: 'nan'"),
+    (["render", "S17", "--backend=spring"], "argument --backend: 'spring'"),
+    # "compare: unknown backend '[1'" named no option and showed a piece of the value
+    (["compare", "S17", "--backends=[1, 2]"], "argument --backends: '[1, 2]'"),
+    # a repeated backend ran twice and showed one row
+    (["compare", "S17", "--backends=spring,spring"], "spring named twice"),
+    # a backend outside the registry is the option's error, not RunSettings.backend's
+    (["run", "S17", "--backend=abaqus"], "argument --backend: 'abaqus'"),
+    (["sweep", "S17", "--backend=abaqus"], "argument --backend: 'abaqus'"),
+    (["reproduce", "--backend=abaqus"], "argument --backend: 'abaqus'"),
+]
+
+
+@pytest.mark.parametrize(("argv", "needle"), OPTION_CASES)
+def test_option_refusal_names_the_option_and_writes_nothing(
+    tmp_path, capsys, monkeypatch, argv, needle
+):
+    from hmpnm.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    code = main([*argv, "--out", str(tmp_path / "out")])
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert code == 2
+    assert len(lines) == 1 and needle in lines[0], lines
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_seed_list_admits_the_schema_s_largest_seed():
+    from hmpnm.cli.options import seed_list
+
+    assert seed_list(f"{2**63 - 1}") == [2**63 - 1]
+    assert seed_list("0-2") == [0, 1, 2]
+
+
+def test_backend_list_keeps_distinct_names_in_order():
+    from hmpnm.cli.options import backend_list
+
+    assert backend_list("spring, rigid") == "spring,rigid"

@@ -4,6 +4,7 @@ ranges, output-target checks, progress bars."""
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import sys
 from collections.abc import Callable, Sequence
@@ -54,6 +55,7 @@ def number(
             raise argparse.ArgumentTypeError(f"{text}: allowed range is {rng}")
         return value
 
+    parse.allowed = (kind, lo, hi, lo_open, hi_open)  # type: ignore[attr-defined]
     return parse
 
 
@@ -68,6 +70,46 @@ DEM_TOL = number(float, 0, 1, lo_open=True, hi_open=True)  # [dem] unbalanced_to
 WORKERS = number(int, 1, 1024)
 
 
+def backend_name(text: str) -> str:
+    """An argparse type: a name in the backend registry."""
+    from ..registry import backend_names
+
+    allowed = backend_names()
+    if text not in allowed:
+        raise argparse.ArgumentTypeError(f"{text!r}: one of {', '.join(allowed)}")
+    return text
+
+
+def dem_backend(text: str) -> str:
+    """An argparse type: a registered backend that writes a standalone DEM input."""
+    from ..jobs.render import renderable_backends
+
+    allowed = renderable_backends()
+    if text not in allowed:
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: a backend with a DEM input, one of {', '.join(allowed)}"
+        )
+    return text
+
+
+def backend_list(text: str) -> str:
+    """An argparse type: distinct registered backend names, comma-separated (returned
+    as given, without blanks)."""
+    from ..registry import backend_names
+
+    allowed = backend_names()
+    names = [b.strip() for b in text.split(",")]
+    bad = [b for b in names if b not in allowed]
+    if bad or not names:
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: comma-separated names among {', '.join(allowed)}"
+        )
+    repeated = sorted({b for b in names if names.count(b) > 1})
+    if repeated:
+        raise argparse.ArgumentTypeError(f"{text!r}: {repeated[0]} named twice; name it once")
+    return ",".join(names)
+
+
 def beside_backend(text: str) -> str:
     """An argparse type: a registered backend's name, "default" or "none"."""
     from ..registry import backend_names
@@ -80,22 +122,36 @@ def beside_backend(text: str) -> str:
     return text
 
 
+def _seed_max() -> int:
+    """The largest network seed the case schema allows."""
+    from ..case.schema import NetworkSpec
+
+    (seed,) = (f for f in dataclasses.fields(NetworkSpec) if f.name == "seed")
+    return int(seed.metadata["range"][1])
+
+
 def seed_list(text: str) -> list[int]:
     """An argparse type: seeds as "0-4" (a range, both ends included) or "0,3,7"."""
+    top = _seed_max()
+    rule = f"1 to 100 distinct seeds, each in [0, {top}] (e.g. 0-4)"
     try:
         if "-" in text.strip("-"):
             lo, hi = (int(x) for x in text.split("-", 1))
             if hi - lo >= 100:  # before the list is built (0-99999999999 is 1e11 seeds)
-                raise argparse.ArgumentTypeError(
-                    f"{text}: 1 to 100 distinct seeds, each ≥ 0 (e.g. 0-4)"
-                )
+                raise argparse.ArgumentTypeError(f"{text}: {rule}")
             seeds = list(range(lo, hi + 1))
         else:
             seeds = [int(x) for x in text.split(",")]
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r}: seeds as A-B or A,B,C") from None
-    if not seeds or len(seeds) > 100 or min(seeds) < 0 or len(set(seeds)) != len(seeds):
-        raise argparse.ArgumentTypeError(f"{text}: 1 to 100 distinct seeds, each ≥ 0 (e.g. 0-4)")
+    if (
+        not seeds
+        or len(seeds) > 100
+        or min(seeds) < 0
+        or max(seeds) > top
+        or len(set(seeds)) != len(seeds)
+    ):
+        raise argparse.ArgumentTypeError(f"{text}: {rule}")
     return seeds
 
 

@@ -16,7 +16,10 @@ from .options import (
     PRESSURE_TOL,
     WORKERS,
     Parser,
+    backend_list,
+    backend_name,
     beside_backend,
+    dem_backend,
     seed_list,
 )
 
@@ -62,7 +65,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("run", help="run one case to breakthrough (coupled flow + mechanics)")
     p.add_argument("case", metavar="CASE", help="a shipped case id (S17) or a TOML case file")
-    p.add_argument("--backend", help="mechanics backend (default: the case's, spring)")
+    p.add_argument(
+        "--backend", type=backend_name, help="mechanics backend (default: the case's, spring)"
+    )
     p.add_argument("--out", type=Path, help="output folder (default runs/CASE)")
     p.add_argument(
         "--overwrite", action="store_true", help="replace an earlier run output in --out"
@@ -134,7 +139,7 @@ def build_parser() -> argparse.ArgumentParser:
         "gives the verdicts as k of N seeds and max |u| mean ± sd",
     )
     p.add_argument("--out", type=Path, help="sweep folder (default ./sweep); rerun to resume")
-    p.add_argument("--backend")
+    p.add_argument("--backend", type=backend_name)
     p.add_argument("--workers", type=WORKERS, help="processes (default: one per core)")
     p.add_argument("--executor", choices=["process", "serial", "dask"], default="process")
     p.add_argument(
@@ -174,7 +179,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("render", help="write a case's standalone DEM input (script + forces)")
     p.add_argument("case", metavar="CASE")
-    p.add_argument("--backend", default="yade", help="DEM engine (yade; liggghts)")
+    p.add_argument(
+        "--backend", type=dem_backend, default="yade", help="DEM engine (yade; liggghts)"
+    )
     p.add_argument("--out", type=Path, default=Path("dem_input"))
     p.add_argument(
         "--overwrite", action="store_true", help="replace an earlier render output in --out"
@@ -195,7 +202,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("compare", help="run a case on several backends and compare them")
     p.add_argument("case", metavar="CASE")
-    p.add_argument("--backends", default="spring,yade", help="comma-separated (first = reference)")
+    p.add_argument(
+        "--backends",
+        type=backend_list,
+        default="spring,yade",
+        help="distinct backends, comma-separated (first = reference)",
+    )
     p.add_argument("--out", type=Path)
     p.add_argument(
         "--overwrite", action="store_true", help="replace an earlier compare output in --out"
@@ -238,7 +250,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=Path("reproduction"), help="report folder")
     p.add_argument("--workers", type=WORKERS)
     p.add_argument("--n", type=LATTICE_N, help="lattice size (default the paper's 50)")
-    p.add_argument("--backend", help="mechanics backend of the study (default spring)")
+    p.add_argument(
+        "--backend", type=backend_name, help="mechanics backend of the study (default spring)"
+    )
     p.add_argument(
         "--seeds",
         type=seed_list,
