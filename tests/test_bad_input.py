@@ -340,3 +340,25 @@ def test_backend_list_keeps_distinct_names_in_order():
     from hmpnm.cli.options import backend_list
 
     assert backend_list("spring, rigid") == "spring,rigid"
+
+
+@pytest.mark.parametrize("name", ["a\nb", "a\rb", "a\u2028b", "tab\there"])
+def test_a_refusal_quoting_a_name_with_a_line_break_stays_one_line(
+    tmp_path, capsys, monkeypatch, name
+):
+    """Found by tests/test_property_outputs.py: an --out file named 'a\\rb' made the
+    refusal two lines ("--out a" and "b: exists and is not a folder")."""
+    from hmpnm.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / name).write_text("a user's file\n")
+    code = main(["run", "S17", f"--out={name}"])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert len(err.splitlines()) == 1, err
+    assert "exists and is not a folder" in err
+    assert repr(name)[1:-1] in err  # the name shown with its escapes
+    code = main(["run", f"{name}.toml"])
+    err = capsys.readouterr().err
+    assert code == 2 and len(err.splitlines()) == 1, err
+    assert [p.name for p in tmp_path.iterdir()] == [name]

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 import sys
+import unicodedata
 from collections.abc import Sequence
 
 from ..errors import CaseError, HmpnmError
@@ -24,6 +25,14 @@ from .options import (
 from .parser import build_parser
 
 
+def one_line(text: str) -> str:
+    """``text`` with its line breaks and other control characters escaped (``\\n``), so a
+    message quoting a path or value the user gave stays one line."""
+    return "".join(
+        repr(ch)[1:-1] if unicodedata.category(ch) in ("Cc", "Zl", "Zp") else ch for ch in text
+    )
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``hmpnm`` command; returns the exit status."""
     try:
@@ -31,13 +40,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = parser.parse_args(argv)
         return int(args.func(args))
     except UsageError as exc:
-        print(f"{exc} (see 'hmpnm --help')", file=sys.stderr)
+        print(one_line(f"{exc} (see 'hmpnm --help')"), file=sys.stderr)
         return EXIT_USAGE
     except CaseError as exc:
-        print(f"hmpnm: error: {exc}", file=sys.stderr)
+        print(one_line(f"hmpnm: error: {exc}"), file=sys.stderr)
         return EXIT_USAGE
     except HmpnmError as exc:
-        print(f"hmpnm: error: {type(exc).__name__}: {exc}", file=sys.stderr)
+        print(one_line(f"hmpnm: error: {type(exc).__name__}: {exc}"), file=sys.stderr)
         return EXIT_FAILED
     except KeyboardInterrupt:
         print("hmpnm: interrupted", file=sys.stderr)
