@@ -360,7 +360,7 @@ def option_accepts(action: argparse.Action, text: str) -> bool | None:
     if kind is None and action.dest in ("case", "cases"):
         from hmpnm.case import paper_ids
 
-        return text.strip().upper() in paper_ids() or Path(text).exists()
+        return text.strip().upper() in paper_ids() or (bool(text) and Path(text).is_file())
     if kind is None and action.dest == "set":
         return False  # every value tried lacks "KEY=VALUE"
     return None
@@ -451,18 +451,21 @@ def _captured(cwd: Path, tmp: Path) -> Iterator[Path]:
     sys.stdout.flush()
     sys.stderr.flush()
     saved = os.dup(1), os.dup(2)
+    saved_streams = sys.stdout, sys.stderr
     old_cwd, old_tmp = os.getcwd(), os.environ.get("TMPDIR")
-    with open(out_path, "wb") as out, open(err_path, "wb") as err:
+    with open(out_path, "w") as out, open(err_path, "w") as err:
         os.dup2(out.fileno(), 1)
         os.dup2(err.fileno(), 2)
+        sys.stdout, sys.stderr = out, err  # (a test runner may have replaced them)
         os.chdir(cwd)
         os.environ["TMPDIR"] = str(tmp)
         tempfile.tempdir = None
         try:
             yield err_path
         finally:
-            sys.stdout.flush()
-            sys.stderr.flush()
+            out.flush()
+            err.flush()
+            sys.stdout, sys.stderr = saved_streams
             os.dup2(saved[0], 1)
             os.dup2(saved[1], 2)
             os.close(saved[0])

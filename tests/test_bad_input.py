@@ -362,3 +362,17 @@ def test_a_refusal_quoting_a_name_with_a_line_break_stays_one_line(
     err = capsys.readouterr().err
     assert code == 2 and len(err.splitlines()) == 1, err
     assert [p.name for p in tmp_path.iterdir()] == [name]
+
+
+@pytest.mark.parametrize("command", ["run", "render", "compare", "dimensionless", "sweep"])
+def test_an_empty_case_argument_is_refused_as_such(tmp_path, capsys, monkeypatch, command):
+    """Found by scripts/bad_inputs.py: an empty CASE was read as the file '.' ("hmpnm:
+    error: .: not a regular file")."""
+    from hmpnm.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    code = main([command, "--", ""])
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert code == 2
+    assert len(lines) == 1 and "case '': empty" in lines[0], lines
+    assert list(tmp_path.iterdir()) == []

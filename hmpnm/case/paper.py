@@ -42,6 +42,8 @@ def resolve(spec: Case | str | Path) -> Case:
     if isinstance(spec, Case):
         return spec
     text = str(spec)
+    if not text.strip():
+        raise CaseError(f"case {text!r}: empty; name a shipped case id (S1 … S50) or a TOML file")
     if _ID.match(text.strip().upper()) and not Path(text).exists():
         return paper(text)
     if text.lower().endswith(".toml") or Path(text).exists():
