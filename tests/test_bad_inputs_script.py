@@ -20,7 +20,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-SCRIPT = ROOT / "scripts" / "bad_inputs.py"
+SCRIPT = ROOT / "scripts" / "bad_inputs.py"  # (and its bad_inputs_sandbox.py)
 
 
 @pytest.fixture(scope="module")
@@ -80,21 +80,23 @@ def test_every_option_of_every_command_is_tried(bad, trials):
 
 
 def test_the_verdicts_are_the_stated_ones(bad):
+    import bad_inputs_sandbox as sandbox  # beside the script, on the path it set
+
     t = bad.Trial("option", "run", "--max-events", "zero", "0", [], False, ("--max-events",))
     line = "hmpnm run: argument --max-events: 0: allowed range is [1, 1e+12]"
-    assert bad.classify(t, 2, line + "\n", []).outcome == "refused"
-    assert bad.classify(t, 2, line + "\nmore\n", []).outcome == "FAIL"  # two lines
-    assert bad.classify(t, 2, line, ["work/out"]).outcome == "FAIL"  # wrote something
-    assert bad.classify(t, 2, "hmpnm: error: no", []).outcome == "FAIL"  # names nothing
-    assert bad.classify(t, 1, "Traceback (most recent call last):\n", []).outcome == "FAIL"
-    assert bad.classify(t, 0, "", ["work/out"]).outcome == "FAIL"  # out of range, accepted
+    assert sandbox.classify(t, 2, line + "\n", []).outcome == "refused"
+    assert sandbox.classify(t, 2, line + "\nmore\n", []).outcome == "FAIL"  # two lines
+    assert sandbox.classify(t, 2, line, ["work/out"]).outcome == "FAIL"  # wrote something
+    assert sandbox.classify(t, 2, "hmpnm: error: no", []).outcome == "FAIL"  # names nothing
+    assert sandbox.classify(t, 1, "Traceback (most recent call last):\n", []).outcome == "FAIL"
+    assert sandbox.classify(t, 0, "", ["work/out"]).outcome == "FAIL"  # out of range, accepted
     ok = dataclasses.replace(t, in_range=True)
-    assert bad.classify(ok, 0, "", ["work/out", "work/out/summary.json"]).outcome == "accepted"
-    assert bad.classify(ok, 3, "outside validity", ["work/out"]).outcome == "accepted"
-    assert bad.classify(ok, 0, "", ["work/elsewhere"]).outcome == "FAIL"
-    assert bad.classify(ok, 0, "", ["tmp/left-behind"]).outcome == "FAIL"
-    assert bad.classify(ok, 2, line, []).outcome == "FAIL"  # refused a value in range
-    assert bad.classify(ok, 11, "", ["work/out"]).outcome == "FAIL"  # a failed sweep row
+    assert sandbox.classify(ok, 0, "", ["work/out", "work/out/summary.json"]).outcome == "accepted"
+    assert sandbox.classify(ok, 3, "outside validity", ["work/out"]).outcome == "accepted"
+    assert sandbox.classify(ok, 0, "", ["work/elsewhere"]).outcome == "FAIL"
+    assert sandbox.classify(ok, 0, "", ["tmp/left-behind"]).outcome == "FAIL"
+    assert sandbox.classify(ok, 2, line, []).outcome == "FAIL"  # refused a value in range
+    assert sandbox.classify(ok, 11, "", ["work/out"]).outcome == "FAIL"  # a failed sweep row
 
 
 def test_the_declared_ranges_decide_in_range(bad):
@@ -143,12 +145,26 @@ def test_a_deterministic_subset_fails_none(bad, trials):
     assert refused + accepted == len(subset) and accepted > 20
 
 
+#: The one defect the full run finds, outside the layers this table guards: a run on
+#: LIGGGHTS (chart and validate include some) leaves Open MPI's session folder
+#: ($TMPDIR/ompi.HOST.UID/...) behind; hmpnm/backends/dem, reported to the lead.
+ENGINE_LEFTOVER = "changed outside the target: ['tmp/ompi."
+
+
 def test_the_committed_table_is_a_full_run_of_the_current_enumeration(bad, trials):
-    """docs/data/bad_inputs.csv holds one row per try of the enumeration, none FAILed
-    except those its report lists (a leftover of an engine outside hmpnm's reach)."""
+    """docs/data/bad_inputs.csv holds one row per try of the enumeration, in order, none
+    skipped; every bad value refused, and no FAIL but the engine's leftover above."""
     with open(bad.OUT_CSV, newline="") as fh:
         rows = list(csv.DictReader(fh))
     assert [(r["route"], r["command"], r["field_or_option"], r["value"]) for r in rows] == [
         (t.route, t.command, t.name, t.value) for t in trials
     ]
-    assert not any(r["outcome"] == "skipped" for r in rows)
+    assert {r["outcome"] for r in rows} <= {"refused", "accepted", "FAIL"}
+    fails = [r for r in rows if r["outcome"] == "FAIL"]
+    assert all(r["stderr_line"].startswith(ENGINE_LEFTOVER) for r in fails), fails[:3]
+    assert all(r["command"] in ("chart", "validate") for r in fails)
+    by_trial = {(t.route, t.command, t.name, t.value): t for t in trials}
+    for r in rows:
+        t = by_trial[(r["route"], r["command"], r["field_or_option"], r["value"])]
+        if t.in_range is False:
+            assert r["outcome"] == "refused" and r["exit_code"] == "2", r
