@@ -294,3 +294,85 @@ def test_sweep_with_a_misspelt_backend_option_writes_nothing(tmp_path):
         sweep([case], out, executor="serial", backend_options={"precison": "single"})
     assert "unknown option 'precison'" in str(info.value) and "\n" not in str(info.value)
     assert not out.exists()
+
+
+# Found by scripts/bad_inputs.py: each refusal names the option the user typed.
+OPTION_CASES = [
+    # a seed past the schema's range was refused later as "NetworkSpec.seed = ..."
+    (["run", "S17", f"--seeds={10**30}"], "argument --seeds"),
+    (["sweep", "S17", f"--seeds=0,{2**63}"], "argument --seeds"),
+    # "render: backend 'nan' has no DEM input" named no option
+    (["render", "S17", "--backend=nan"], "argument --backend: 'nan'"),
+    (["render", "S17", "--backend=spring"], "argument --backend: 'spring'"),
+    # "compare: unknown backend '[1'" named no option and showed a piece of the value
+    (["compare", "S17", "--backends=[1, 2]"], "argument --backends: '[1, 2]'"),
+    # a repeated backend ran twice and showed one row
+    (["compare", "S17", "--backends=spring,spring"], "spring named twice"),
+    # a backend outside the registry is the option's error, not RunSettings.backend's
+    (["run", "S17", "--backend=abaqus"], "argument --backend: 'abaqus'"),
+    (["sweep", "S17", "--backend=abaqus"], "argument --backend: 'abaqus'"),
+    (["reproduce", "--backend=abaqus"], "argument --backend: 'abaqus'"),
+]
+
+
+@pytest.mark.parametrize(("argv", "needle"), OPTION_CASES)
+def test_option_refusal_names_the_option_and_writes_nothing(
+    tmp_path, capsys, monkeypatch, argv, needle
+):
+    from hmpnm.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    code = main([*argv, "--out", str(tmp_path / "out")])
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert code == 2
+    assert len(lines) == 1 and needle in lines[0], lines
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_seed_list_admits_the_schema_s_largest_seed():
+    from hmpnm.cli.options import seed_list
+
+    assert seed_list(f"{2**63 - 1}") == [2**63 - 1]
+    assert seed_list("0-2") == [0, 1, 2]
+
+
+def test_backend_list_keeps_distinct_names_in_order():
+    from hmpnm.cli.options import backend_list
+
+    assert backend_list("spring, rigid") == "spring,rigid"
+
+
+@pytest.mark.parametrize("name", ["a\nb", "a\rb", "a\u2028b", "tab\there"])
+def test_a_refusal_quoting_a_name_with_a_line_break_stays_one_line(
+    tmp_path, capsys, monkeypatch, name
+):
+    """Found by tests/test_property_outputs.py: an --out file named 'a\\rb' made the
+    refusal two lines ("--out a" and "b: exists and is not a folder")."""
+    from hmpnm.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / name).write_text("a user's file\n")
+    code = main(["run", "S17", f"--out={name}"])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert len(err.splitlines()) == 1, err
+    assert "exists and is not a folder" in err
+    assert repr(name)[1:-1] in err  # the name shown with its escapes
+    code = main(["run", f"{name}.toml"])
+    err = capsys.readouterr().err
+    assert code == 2 and len(err.splitlines()) == 1, err
+    assert [p.name for p in tmp_path.iterdir()] == [name]
+
+
+@pytest.mark.parametrize("command", ["run", "render", "compare", "dimensionless", "sweep"])
+def test_an_empty_case_argument_is_refused_as_such(tmp_path, capsys, monkeypatch, command):
+    """Found by scripts/bad_inputs.py: an empty CASE was read as the file '.' ("hmpnm:
+    error: .: not a regular file")."""
+    from hmpnm.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    code = main([command, "--", ""])
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert code == 2
+    assert len(lines) == 1 and "case '': empty" in lines[0], lines
+    assert list(tmp_path.iterdir()) == []
