@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -266,3 +267,18 @@ def test_scratch_folder_of_a_killed_hmpnm_is_removed_by_the_next_start(
         assert not stale.exists()
         assert _tree(tmp_path, but=mine) == before
     assert not mine.exists()
+
+
+def test_a_liggghts_run_leaves_nothing_in_tmpdir(tmp_path):
+    """Open MPI makes a session folder ($TMPDIR/ompi.HOST.UID/...) in the LIGGGHTS
+    worker and leaves it at exit; the worker's TMPDIR is its own folder, which goes
+    with it: after a run the TMPDIR the run was given is as empty as before."""
+    tmpdir = tmp_path / "tmp"
+    tmpdir.mkdir()
+    res = subprocess.run(
+        [sys.executable, "-m", "hmpnm", "run", "S17", "--backend", "liggghts", "--set",
+         "network.n=2", "--max-events", "3", "--out", str(tmp_path / "out"), "--quiet"],
+        env={**os.environ, "TMPDIR": str(tmpdir)}, capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    assert list(tmpdir.iterdir()) == []

@@ -139,6 +139,9 @@ class LiggghtsWorker(PipeWorker):
                 **MPI_ENV,
                 OMP_NUM_THREADS="1",
                 HMPNM_LIGGGHTS_LIB=liggghts_library() or "libliggghts.so.3",
+                # Open MPI makes its session folder under TMPDIR and leaves it: here it
+                # goes with the worker's own folder
+                TMPDIR=self.workdir,
             )
             super().__init__(
                 [sys.executable, "-u", str(WORKER), self.workdir],
