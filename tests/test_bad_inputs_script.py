@@ -145,24 +145,17 @@ def test_a_deterministic_subset_fails_none(bad, trials):
     assert refused + accepted == len(subset) and accepted > 20
 
 
-#: The one defect the full run finds, outside the layers this table guards: a run on
-#: LIGGGHTS (chart and validate include some) leaves Open MPI's session folder
-#: ($TMPDIR/ompi.HOST.UID/...) behind; hmpnm/backends/dem, reported to the lead.
-ENGINE_LEFTOVER = "changed outside the target: ['tmp/ompi."
-
-
 def test_the_committed_table_is_a_full_run_of_the_current_enumeration(bad, trials):
     """docs/data/bad_inputs.csv holds one row per try of the enumeration, in order, none
-    skipped; every bad value refused, and no FAIL but the engine's leftover above."""
+    skipped; every bad value refused, and no FAIL (LIGGGHTS's Open MPI session folder
+    in $TMPDIR was the last, before its worker got a TMPDIR of its own)."""
     with open(bad.OUT_CSV, newline="") as fh:
         rows = list(csv.DictReader(fh))
     assert [(r["route"], r["command"], r["field_or_option"], r["value"]) for r in rows] == [
         (t.route, t.command, t.name, t.value) for t in trials
     ]
     assert {r["outcome"] for r in rows} <= {"refused", "accepted", "FAIL"}
-    fails = [r for r in rows if r["outcome"] == "FAIL"]
-    assert all(r["stderr_line"].startswith(ENGINE_LEFTOVER) for r in fails), fails[:3]
-    assert all(r["command"] in ("chart", "validate") for r in fails)
+    assert [r for r in rows if r["outcome"] == "FAIL"] == []
     by_trial = {(t.route, t.command, t.name, t.value): t for t in trials}
     for r in rows:
         t = by_trial[(r["route"], r["command"], r["field_or_option"], r["value"])]
