@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import hashlib
 import os
 import shutil
 import subprocess
@@ -17,6 +16,8 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
+from hmpnm.testing.files import tree_changes, tree_snapshot
+
 ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -25,29 +26,6 @@ class Outcome:
     code: int | str
     outcome: str  # refused / accepted / skipped / FAIL
     line: str  # the stderr line (or the reason of a FAIL)
-
-
-def snapshot(root: Path) -> dict[str, tuple]:
-    """Every path under ``root``: (kind, size, mtime_ns, sha256 or link text)."""
-    out: dict[str, tuple] = {}
-    for dirpath, dirnames, filenames in os.walk(root):
-        for name in [*dirnames, *filenames]:
-            p = Path(dirpath) / name
-            rel = p.relative_to(root).as_posix()
-            st = p.lstat()
-            if p.is_symlink():
-                out[rel] = ("link", os.readlink(p))
-            elif p.is_dir():
-                out[rel] = ("dir",)
-            else:
-                digest = hashlib.sha256(p.read_bytes()).hexdigest() if p.is_file() else ""
-                out[rel] = ("file", st.st_size, st.st_mtime_ns, digest)
-    return out
-
-
-def changed(before: dict, after: dict) -> list[str]:
-    keys = set(before) | set(after)
-    return sorted(k for k in keys if before.get(k) != after.get(k))
 
 
 @contextlib.contextmanager
@@ -122,13 +100,13 @@ def run_trial(trial: Any, runner: Callable = run_in_process) -> Outcome:
         for name, text in trial.files.items():
             (work / name).write_text(text)
         argv = [w.replace("{T}", trial.target) for w in trial.argv]
-        before = snapshot(box)
+        before = tree_snapshot(box)
         code, err = runner(argv, work, tmp)
-        after = snapshot(box)
+        after = tree_snapshot(box)
         for extra in ("stderr.txt", "stdout.txt"):  # the capture's own files
             before.pop(extra, None)
             after.pop(extra, None)
-        return classify(trial, code, err, changed(before, after))
+        return classify(trial, code, err, tree_changes(before, after))
     finally:
         shutil.rmtree(box, ignore_errors=True)
 

@@ -5,7 +5,6 @@ paths, sizes, mtimes, content hashes, link texts)."""
 
 from __future__ import annotations
 
-import hashlib
 import os
 import shutil
 import tempfile
@@ -17,6 +16,7 @@ from hypothesis import strategies as st
 from test_fuzz import _set_key, _small_case_text, edit
 
 from hmpnm.cli import main
+from hmpnm.testing.files import tree_changes, tree_snapshot
 
 # Per kind of target (each kind is a test of its own, so every one is tried).
 PROPERTY = settings(
@@ -49,31 +49,6 @@ NAMES = st.one_of(
         max_size=40,
     ).filter(lambda s: s not in (".", "..")),
 )
-
-
-def snapshot(root: Path) -> dict[str, tuple]:
-    """Every path under ``root``: its kind and, for a file, size, mtime and hash."""
-    out: dict[str, tuple] = {}
-    for dirpath, dirnames, filenames in os.walk(root):
-        for name in [*dirnames, *filenames]:
-            p = Path(dirpath) / name
-            rel = p.relative_to(root).as_posix()
-            if p.is_symlink():
-                out[rel] = ("link", os.readlink(p))
-            elif p.is_dir():
-                out[rel] = ("dir",)
-            else:
-                st_ = p.lstat()
-                out[rel] = ("file", st_.st_size, st_.st_mtime_ns, _sha(p))
-    return out
-
-
-def _sha(p: Path) -> str:
-    return hashlib.sha256(p.read_bytes()).hexdigest()
-
-
-def _changed(before: dict, after: dict) -> list[str]:
-    return sorted(k for k in set(before) | set(after) if before.get(k) != after.get(k))
 
 
 def _inside(rel: str, target: str, created: list[str]) -> bool:
@@ -160,10 +135,10 @@ def test_run_into_any_target_ends_0_2_or_3_and_changes_nothing_outside(
         if absolute and out:
             out = str(work / out)
         argv = ["run", str(case_file), f"--out={out}", "--quiet", "--no-vtk", "--no-figures"]
-        before = snapshot(box)
+        before = tree_snapshot(box)
         code = main([*argv, "--overwrite"] if overwrite else argv)
         err = capfd.readouterr().err
-        diff = _changed(before, snapshot(box))
+        diff = tree_changes(before, tree_snapshot(box))
         lines = [ln for ln in err.splitlines() if ln.strip()]
         event(f"exit {code}")
         assert code in (0, 2, 3), (code, err[-2000:])
@@ -185,11 +160,11 @@ def test_property_checks_can_fail(tmp_path):
     """The sandbox comparison sees a changed, an added and a removed file."""
     (tmp_path / "a").write_text("1")
     (tmp_path / "b").write_text("2")
-    before = snapshot(tmp_path)
+    before = tree_snapshot(tmp_path)
     (tmp_path / "a").write_text("3")
     (tmp_path / "b").unlink()
     (tmp_path / "c").mkdir()
-    assert _changed(before, snapshot(tmp_path)) == ["a", "b", "c"]
+    assert tree_changes(before, tree_snapshot(tmp_path)) == ["a", "b", "c"]
     assert not _inside("work/outx", "work/out", [])
     assert _inside("work/out/summary.json", "work/out", [])
 

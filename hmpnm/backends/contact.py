@@ -55,6 +55,7 @@ from .contact_law import (
     SLIDE,
     contact_state,
     lever_sum,
+    newton_step,
     pair_constants,
     residual_kernel,
 )
@@ -314,12 +315,9 @@ class ContactBackend(ContactSolver, Backend):
             rhs = r[dofs]
             dq = np.zeros(3 * self.nq)
             dq[dofs] = self._lu.solve(rhs.astype(self._lu_dtype, copy=False))
-            step = float(np.abs(dq).max())
-            if not np.isfinite(step):
+            dq = newton_step(dq, self.a_min)
+            if dq is None:
                 return False, x, phi, status, s_new, hmax, it, res
-            if step > 0.5 * self.a_min:  # a step of half a radius is no Newton step
-                dq *= 0.5 * self.a_min / step
-            dq = dq.reshape(-1, 3)
             x, phi, r, status, s_new, hmax = self._step(x, phi, r, dq, refs, load)
         res = float(np.abs(r[free]).max())
         return res < self.tol, x, phi, status, s_new, hmax, self.max_newton, res

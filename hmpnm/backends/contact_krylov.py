@@ -24,7 +24,7 @@ import scipy.sparse as sp
 
 from . import _cholmod
 from ._cholmod import KrylovSolve
-from .contact_law import OPEN, tangent_kernel
+from .contact_law import OPEN, newton_step, tangent_kernel
 
 # a GMRES solve taking more iterations than this asks for a fresh preconditioner
 KRYLOV_REFRESH_ITERATIONS = 40
@@ -226,12 +226,9 @@ class ContactKrylov:
                     break
             dq = np.zeros(3 * self.nq)
             dq[dofs] = dq_dofs
-            step = float(np.abs(dq).max())
-            if not np.isfinite(step):
+            dq = newton_step(dq, self.a_min)
+            if dq is None:
                 return False, x, phi, status, s_new, hmax, it, res
-            if step > 0.5 * self.a_min:  # a step of half a radius is no Newton step
-                dq *= 0.5 * self.a_min / step
-            dq = dq.reshape(-1, 3)
             norm0 = float(np.linalg.norm(r[free]))
             for _ in range(7):
                 x_try, phi_try = x + dq[:, 0:2], phi + dq[:, 2]

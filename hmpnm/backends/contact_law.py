@@ -365,3 +365,15 @@ def tangent_kernel(
             jac[c, row, 4] = -(lev * gy)
             jac[c, row, 2] = -(lev * li * h_phi)
             jac[c, row, 5] = -(lev * lj * h_phi)
+
+
+def newton_step(dq: np.ndarray, a_min: float) -> np.ndarray | None:
+    """A Newton update (3 per grain, flat) as (N, 3), scaled down to a largest
+    component of half the smallest radius ``a_min`` (m): a longer step is no Newton
+    step; None where it is not finite."""
+    step = float(np.abs(dq).max())
+    if not np.isfinite(step):
+        return None
+    if step > 0.5 * a_min:
+        dq = dq * (0.5 * a_min / step)
+    return dq.reshape(-1, 3)
