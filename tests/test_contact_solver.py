@@ -260,12 +260,19 @@ def test_krylov_whole_tangent_agrees_with_superlu_on_a_random_pack_within_1e_5_m
     factorizations (``"direct"``): the same events and verdicts, every grain's
     displacement within 1e-5 of max |u| (measured 2e-7: both stop at a force residual
     of 1e-6·F0)."""
+    _same_random_pack_run({"full_solve": "direct"}, {"full_solve": "krylov"}, 1e-5)
+
+
+def _same_random_pack_run(options_a: dict, options_b: dict, rel: float) -> None:
+    """S17 on a random pack (n = 14, contact every 25 events) with two sets of backend
+    options: the same events and verdicts, every grain's displacement within ``rel``
+    of max |u|."""
     case = paper("S17").replace(**{"network.n": 14, "network.pack": "random"})
     s, u = [], []
-    for fs in ("direct", "krylov"):
+    for opts in (options_a, options_b):
         r = hmpnm.run(
             case, backend="contact", coupling_every=25, refine_coupling=False,
-            backend_options={"full_solve": fs},
+            backend_options=opts,
         )  # fmt: skip
         s.append(r.summary)
         u.append(np.asarray(r.fields["grain_displacement_m"]))
@@ -273,7 +280,7 @@ def test_krylov_whole_tangent_agrees_with_superlu_on_a_random_pack_within_1e_5_m
         assert s[0][key] == s[1][key], key
     m = s[0]["max_displacement_m"]
     assert m > 0
-    assert np.abs(u[1] - u[0]).max() <= 1e-5 * m
+    assert np.abs(u[1] - u[0]).max() <= rel * m
 
 
 def test_lean_gmres_agrees_with_scipy_gmres_to_1e_10_of_the_solution():
@@ -359,20 +366,7 @@ def test_exact_newton_krylov_agrees_with_the_modified_one_within_1e_5_max_u():
     residual of 1e-6·F0)."""
     from hmpnm.testing import CONTACT_KRYLOV_MODIFIED
 
-    case = paper("S17").replace(**{"network.n": 14, "network.pack": "random"})
-    s, u = [], []
-    for opts in (CONTACT_KRYLOV_MODIFIED, {}):
-        r = hmpnm.run(
-            case, backend="contact", coupling_every=25, refine_coupling=False,
-            backend_options=opts,
-        )  # fmt: skip
-        s.append(r.summary)
-        u.append(np.asarray(r.fields["grain_displacement_m"]))
-    for key in ("events", "fractured", "rearranged", "unstable", "valid"):
-        assert s[0][key] == s[1][key], key
-    m = s[0]["max_displacement_m"]
-    assert m > 0
-    assert np.abs(u[1] - u[0]).max() <= 1e-5 * m
+    _same_random_pack_run(CONTACT_KRYLOV_MODIFIED, {}, 1e-5)
 
 
 @pytest.mark.requires_cholmod
