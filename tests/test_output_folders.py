@@ -103,7 +103,7 @@ def test_a_stale_temporary_folder_whose_marker_pid_is_no_pid_is_left_alone(
     stale.mkdir()
     (stale / MARKER).write_text(json.dumps({"command": "run", "files": [], "pid": "abc"}))
     (stale / "data.csv").write_text("not provably hmpnm's")
-    dead = tmp_path / ".U.tmp-12345678"  # a killed hmpnm's: a valid marker, a gone pid
+    dead = tmp_path / ".T.tmp-12345678"  # a killed hmpnm's: a valid marker, a gone pid
     _copy(earlier_run, dead)
     marker = json.loads((dead / MARKER).read_text())
     (dead / MARKER).write_text(json.dumps({**marker, "pid": 2**22 + 1}))  # above pid_max
@@ -152,3 +152,114 @@ def _copy(src: Path, dst: Path) -> None:
     import shutil
 
     shutil.copytree(src, dst)
+
+
+# ---------------------------------------------------------------------------------
+# races a review found
+# ---------------------------------------------------------------------------------
+_HOLD = """
+import sys
+from pathlib import Path
+from hmpnm.io.lock import folder_lock
+Path(sys.argv[1]).mkdir()
+with folder_lock(sys.argv[1], "holder"):
+    print("held", flush=True)
+    sys.stdin.read()
+"""
+
+
+def test_a_refused_holder_never_removes_the_folder_or_lock_another_process_made(
+    tmp_path, monkeypatch
+):
+    """Two processes start on one new --out: both saw it missing, the other made and
+    locked it.  The refused one (FolderBusy) must not take the empty-looking folder
+    and its lock file for its own leftovers."""
+    import subprocess
+    import sys
+
+    from hmpnm.io import outdir
+    from hmpnm.io.lock import FolderBusy
+
+    out = tmp_path / "T"
+    holder = subprocess.Popen(
+        [sys.executable, "-c", _HOLD, str(out)], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+        text=True,
+    )  # fmt: skip
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        monkeypatch.setattr(outdir, "_missing_parents", lambda path: [out])  # its stale view
+        monkeypatch.setattr(outdir, "check_target", lambda *a, **k: out)
+        with pytest.raises(FolderBusy), outdir.holding(out, "run"):
+            pass
+        assert (out / LOCK_NAME).read_text().split()[0] == str(holder.pid)
+    finally:
+        holder.communicate("", timeout=60)
+
+
+def test_a_replacement_interrupted_after_moving_the_old_output_aside_puts_it_back(
+    tmp_path, monkeypatch, earlier_run
+):
+    from hmpnm.io import outdir
+
+    out = tmp_path / "T"
+    _copy(earlier_run, out)
+    before = _tree(out)
+    calls = {"n": 0}
+    entries = outdir._entries
+
+    def interrupted(folder):
+        calls["n"] += 1
+        if folder.name.startswith(".T.old-"):
+            raise KeyboardInterrupt  # Ctrl-C while the moved-aside output is listed
+        return entries(folder)
+
+    monkeypatch.setattr(outdir, "_entries", interrupted)
+    with pytest.raises(KeyboardInterrupt), outdir.replacing(out, "run", overwrite=True) as tmp:
+        (tmp / "summary.json").write_text("{}")
+    assert _tree(out) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["T"]
+
+
+def test_writing_one_target_leaves_another_targets_moved_aside_output_alone(
+    tmp_path, capsys, earlier_run
+):
+    """A .S1.old-PID beside S2 (S1 being replaced by another process, or cut short)
+    is not S2's to clean: writing S2 leaves it and the user's file in it."""
+    old = tmp_path / ".S1.old-99"
+    _copy(earlier_run, old)
+    marker = json.loads((old / MARKER).read_text())
+    (old / MARKER).write_text(json.dumps({**marker, "pid": 2**22 + 1}))  # a gone pid
+    (old / "users_notes.txt").write_text("mine")
+    code = main(["run", str(_case(tmp_path)), "--backend", "rigid", "--out",
+                 str(tmp_path / "S2"), "--quiet", "--no-figures", "--no-vtk"])  # fmt: skip
+    assert code == 0, capsys.readouterr().err
+    assert (old / "users_notes.txt").read_text() == "mine"
+
+
+def test_one_watcher_per_process_whichever_threads_start_it():
+    """Four threads sending their first line to the watcher at once start one watcher
+    (a second one would remove, at exit, paths released to the first)."""
+    import subprocess
+    import sys
+
+    code = """
+import subprocess, threading
+from hmpnm.io import reaper
+started = []
+real = subprocess.Popen
+def popen(*a, **k):
+    started.append(1)
+    return real(*a, **k)
+reaper.subprocess.Popen = popen
+gate = threading.Barrier(4)
+def go():
+    gate.wait()
+    reaper.Reaper.release(__import__("pathlib").Path("/nonexistent"))
+    reaper.Reaper.watch(__import__("pathlib").Path("/nonexistent"))
+threads = [threading.Thread(target=go) for _ in range(4)]
+[t.start() for t in threads]; [t.join() for t in threads]
+print(len(started))
+"""
+    for _ in range(5):
+        res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+        assert res.stdout.strip() == "1", res.stderr

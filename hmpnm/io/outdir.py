@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import glob
 import hashlib
 import json
 import os
@@ -100,20 +101,25 @@ def _pid_alive(pid: int) -> bool:
 
 
 def _remove_stale_temps(target: Path) -> None:
-    """Remove the ``.NAME.tmp-*`` / ``.NAME.old-*`` folders that a killed hmpnm left
-    beside ``target`` (of any target in that folder): only real folders with a valid
-    hmpnm marker whose writing process is gone."""
+    """Tidy what a killed hmpnm left beside the held ``target``: its own temporary
+    folders (``.NAME.tmp-*``, a valid hmpnm marker whose process is gone) are removed;
+    a ``.NAME.old-*`` (a replacement cut short) is put back if the target is gone, and
+    removed only where it holds nothing hmpnm did not write."""
     parent = target.parent
     if not parent.is_dir():
         return
-    for p in parent.glob(".*"):
-        if ".tmp-" not in p.name and ".old-" not in p.name:
-            continue
-        if p.is_symlink() or not p.is_dir():
+    for p in sorted(parent.glob(f".{glob.escape(target.name)}.*")):
+        kind = p.name[len(target.name) + 1 :][:5]
+        if kind not in (".tmp-", ".old-") or p.is_symlink() or not p.is_dir():
             continue
         marker = read_marker(p)
-        if marker is not None and marker["pid"] > 0 and not _pid_alive(marker["pid"]):
-            shutil.rmtree(p, ignore_errors=True)
+        if marker is None or marker["pid"] == os.getpid() or _pid_alive(marker["pid"]):
+            continue
+        with contextlib.suppress(OSError):
+            if kind == ".old-" and not os.path.lexists(target):
+                os.rename(p, target)
+            elif kind == ".tmp-" or not _foreign(p, marker):
+                shutil.rmtree(p)
 
 
 #: What hmpnm itself keeps in a folder besides the listed files.
@@ -142,7 +148,12 @@ def _foreign(folder: Path, marker: dict) -> list[str]:
 
 
 def _is_empty(folder: Path) -> bool:
-    return all(p.name == LOCK_NAME for p in folder.iterdir())
+    """Nothing in ``folder`` but a lock file or another process's passing probe."""
+    return all(
+        p.name.startswith(".hmpnm-probe-") if p.is_dir() and not p.is_symlink()
+        else p.name == LOCK_NAME and not p.is_symlink()
+        for p in folder.iterdir()
+    )  # fmt: skip
 
 
 def probe(folder: Path, what: str) -> None:
@@ -264,24 +275,27 @@ def holding(
             yield target
         return
     check_target(target, command, overwrite=overwrite, resume=resume)  # before creating
-    made = _missing_parents(target)
-    for p in made:  # removed, if this process dies, while they hold nothing of its
-        Reaper.watch(p, only_if_empty=True)
+    made: list[Path] = []  # the folders this process itself made, innermost first
     try:
         try:
-            target.mkdir(parents=True, exist_ok=True)
-            if made:
-                apply_umask(target)
+            for p in reversed(_missing_parents(target)):
+                Reaper.watch(p, only_if_empty=True)  # removed if this process dies
+                try:
+                    p.mkdir()
+                except FileExistsError:  # another process made it: not ours to remove
+                    Reaper.release(p)
+                    continue
+                apply_umask(p)
+                made.insert(0, p)
         except OSError as exc:
             raise OutputError(f"cannot write {target}: {_describe(exc)}") from None
         with folder_lock(target, command):
             check_target(target, command, overwrite=overwrite, resume=resume)
             yield target
     except BaseException:
-        for p in made:  # innermost first
+        for p in made:  # its own lock file went as it let go; anything else keeps it
             with contextlib.suppress(OSError):
-                if p.is_dir() and not p.is_symlink() and _is_empty(p):
-                    (p / LOCK_NAME).unlink(missing_ok=True)
+                if not p.is_symlink():
                     p.rmdir()
         raise
     finally:
@@ -375,26 +389,46 @@ def _fresh_sibling(target: Path) -> Path:
 
 
 def _swap(tmp: Path, target: Path, command: str) -> None:
-    """Put the finished ``tmp`` in the place of the held ``target``."""
+    """Put the finished ``tmp`` in the place of the held ``target``: checked in place
+    (anything hmpnm did not write keeps the target as it is and puts the output
+    beside it), then moved aside, checked once more for names that appeared
+    meanwhile, and replaced; on any failure, a kill included, the target is put back."""
     old = target.with_name(f".{target.name}.old-{os.getpid()}")
-    os.replace(target, old)
-    if old.is_symlink():  # --out named a link to a folder: replace the link only
+    if target.is_symlink():  # --out named a link to a folder: replace the link only
+        os.replace(target, old)
         os.replace(tmp, target)
         old.unlink()
         return
-    marker = read_marker(old)
+    marker = read_marker(target)
     if marker is None or marker["command"] != command:
         marker = {"files": []}
-    foreign = _foreign(old, marker)
-    if foreign:  # put there while this wrote: put it back and the output beside it
-        os.replace(old, target)
-        aside = _aside(tmp, target)
-        raise OutputError(
-            f"--out {target}: {foreign[0]!r} appeared in it while hmpnm wrote (hmpnm did "
-            f"not write it), so it was left as it is; the output is in {aside}"
-        )
-    os.replace(tmp, target)
+    foreign = _foreign(target, marker)
+    seen = set().union(*_entries(target))
+    if foreign:
+        _refuse_swap(tmp, target, foreign[0])
+    Reaper.watch_restore(old, target)
+    os.replace(target, old)
+    try:
+        appeared = sorted(set().union(*_entries(old)) - seen - _OWN)
+        if appeared:  # between the check and the move
+            os.replace(old, target)
+            _refuse_swap(tmp, target, appeared[0])
+        os.replace(tmp, target)
+    except BaseException:
+        if old.is_dir() and not os.path.lexists(target):
+            os.replace(old, target)
+        raise
+    finally:
+        Reaper.release(old)
     shutil.rmtree(old, ignore_errors=True)
+
+
+def _refuse_swap(tmp: Path, target: Path, name: str) -> None:
+    aside = _aside(tmp, target)
+    raise OutputError(
+        f"--out {target}: {name!r} appeared in it while hmpnm wrote (hmpnm did not write "
+        f"it), so it was left as it is; the output is in {aside}"
+    )
 
 
 def _aside(tmp: Path, target: Path) -> Path:

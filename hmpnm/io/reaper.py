@@ -14,16 +14,20 @@ import contextlib
 import os
 import subprocess
 import sys
+import threading
 from pathlib import Path
+
+_LOCK = threading.Lock()
 
 #: The watcher: Python without site packages, stdlib only.  "+ PATH" lists a folder
 #: to remove, "? PATH" a folder to remove only if it holds nothing but a free lock
-#: file named by "L", "L PATH" a lock file to remove if nobody holds it, "- PATH" withdraws any,
+#: file named by "L", "L PATH" a lock file to remove if nobody holds it, "R OLD\0PATH"
+#: a folder to rename back to PATH if PATH is gone, "- PATH" withdraws any,
 #: "done" ends the watch with nothing removed (paths as the hex of their bytes: any
 #: byte may be in a file name).
 _WATCHER = r"""
 import fcntl, os, shutil, sys, time
-remove, if_empty, locks, lock_files = set(), set(), set(), set()
+remove, if_empty, locks, lock_files, restore = set(), set(), set(), set(), {}
 def take(fd):
     # the dead process's files close one by one: its lock may outlive the pipe's end
     for _ in range(200):
@@ -42,13 +46,23 @@ for line in sys.stdin.buffer:
         remove.add(path)
     elif op == "?":
         if_empty.add(path)
+    elif op == "R":
+        old_path, _, target = path.partition("\0")
+        restore[old_path] = target
     elif op == "L":
         locks.add(path)
         lock_files.add(path)
     elif op == "-":
+        restore.pop(path, None)
         remove.discard(path)
         if_empty.discard(path)
         locks.discard(path)
+for old_path, target in restore.items():  # a replacement cut short: the old back
+    try:
+        if os.path.isdir(old_path) and not os.path.lexists(target):
+            os.rename(old_path, target)
+    except OSError:
+        pass
 for lock in locks:  # a lock file the killed process held and nobody holds now
     try:
         fd = os.open(lock, os.O_RDWR | os.O_NOFOLLOW)
@@ -95,6 +109,11 @@ class Reaper:
 
     @classmethod
     def _send(cls, line: str) -> None:
+        with _LOCK:  # one watcher per process, whichever thread starts it
+            cls._send_locked(line)
+
+    @classmethod
+    def _send_locked(cls, line: str) -> None:
         if cls._proc is None or cls._pid != os.getpid():
             cls._proc = subprocess.Popen(
                 [sys.executable, "-S", "-c", _WATCHER],
@@ -115,6 +134,13 @@ class Reaper:
         """Remove the folder ``path`` if this process dies before :meth:`release`
         (``only_if_empty``: only while it holds nothing but a free lock file)."""
         cls._send(f"{'?' if only_if_empty else '+'} {_hex(path)}")
+
+    @classmethod
+    def watch_restore(cls, old: Path, target: Path) -> None:
+        """Rename ``old`` back to ``target`` if this process dies before :meth:`release`
+        of ``old`` while ``target`` does not exist."""
+        both = os.fsencode(os.path.realpath(old)) + b"\0" + os.fsencode(os.path.abspath(target))
+        cls._send(f"R {both.hex()}")
 
     @classmethod
     def watch_lock(cls, path: Path) -> None:
