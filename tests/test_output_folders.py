@@ -263,3 +263,20 @@ print(len(started))
     for _ in range(5):
         res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
         assert res.stdout.strip() == "1", res.stderr
+
+
+def test_a_sweep_rerunning_a_case_keeps_a_users_file_in_its_run_folder(tmp_path, capsys):
+    """A case whose inputs changed is run again; its earlier run folder holds a file
+    the user put there.  The folder is kept as it is and the case's row is failed with
+    the reason (the sweep goes on, exit 10 + 1); before, the folder was replaced."""
+    case = _case(tmp_path)
+    out = tmp_path / "S"
+    assert main(["sweep", str(case), "--backend", "rigid", "--out", str(out), "--quiet"]) == 0
+    (out / "runs" / "small" / "notes.txt").write_text("mine")
+    before = _tree(out / "runs")
+    code = main(["sweep", str(case), "--backend", "spring", "--out", str(out), "--quiet"])
+    assert code == 11, capsys.readouterr().err
+    assert _tree(out / "runs") == before
+    row = json.loads(next((out / "rows").glob("small@*.json")).read_text())
+    assert row["status"] == "failed" and "'notes.txt', which hmpnm did not write" in row["error"]
+    assert not list((out / "runs").glob(".*"))  # the new run folder went, not left staged

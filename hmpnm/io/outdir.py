@@ -147,6 +147,13 @@ def _foreign(folder: Path, marker: dict) -> list[str]:
     return sorted(found)
 
 
+def foreign_entries(folder: Path) -> list[str]:
+    """What in the hmpnm output ``folder`` hmpnm did not write (all of it without a
+    marker): entries its marker does not list, links, listed files since changed."""
+    marker = read_marker(folder)
+    return _foreign(folder, marker if marker is not None else {"files": []})
+
+
 def _is_empty(folder: Path) -> bool:
     """Nothing in ``folder`` but a lock file or another process's passing probe."""
     return all(

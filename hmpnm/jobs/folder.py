@@ -14,6 +14,7 @@ from typing import Any
 
 from ..errors import CaseError
 from ..io.lock import close_inherited
+from ..io.outdir import foreign_entries
 
 
 # ---------------------------------------------------------------------------------
@@ -69,7 +70,17 @@ def staged_dir(out: Path, case_id: str, digest: str) -> Path:
 
 
 def move_into_place(staged: Path, target: Path) -> None:
+    """Put the staged run folder at ``target``.  An earlier run folder there is replaced
+    only while it holds nothing hmpnm did not write; else CaseError naming what, with
+    both left as they are."""
     if target.exists():
+        foreign = foreign_entries(target)
+        if foreign:
+            raise CaseError(
+                f"{target}: holds {foreign[0]!r}, which hmpnm did not write, so this "
+                "case's new run folder was not put there; move it away and resume with "
+                "--retry-failed"
+            )
         old = target.with_name(f".{target.name}.old-{os.getpid()}")
         if old.exists():
             shutil.rmtree(old)

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import shutil
 import signal
 import time
 from collections.abc import Callable, Sequence
@@ -196,7 +197,11 @@ def sweep(
             staged = staged_dir(out, cid, digest)
             moved = staged.is_dir()
             if moved:  # the run folder appears with its row
-                move_into_place(staged, out / "runs" / cid)
+                try:
+                    move_into_place(staged, out / "runs" / cid)
+                except CaseError as exc:  # a user's file in the earlier one: kept
+                    shutil.rmtree(staged, ignore_errors=True)
+                    row, moved = {**row, "status": "failed", "error": str(exc)}, False
             path = row_path(out, cid, digest)
             stale = [p for p in (out / "rows").glob(f"{cid}@*.json") if p != path]
             try:
