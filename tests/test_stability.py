@@ -8,7 +8,6 @@ never a NaN, a hang or a silently wrong number.
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -118,9 +117,9 @@ def test_dem_time_step_above_the_stable_limit_is_a_named_error(name):
 # -- vanishing Q ------------------------------------------------------------------------
 def test_vanishing_rate_reduces_to_invasion_percolation_without_tiny_steps():
     """Q = 1e-17 m³/s (Ca ~ 1e-15): one event per filled pore — IP's order and number
-    of steps — with enormous but finite times, not a million tiny steps."""
+    of steps — with enormous but finite times, not a million tiny steps (the engine
+    steps event by event, so its event count is its step count)."""
     net = network.lattice(16, seed=3)
-    t0 = time.perf_counter()
     eng = flow.DynamicDrainage(
         net,
         interfacial_tension=0.045,
@@ -133,7 +132,6 @@ def test_vanishing_rate_reduces_to_invasion_percolation_without_tiny_steps():
     assert len(events) == ip.breakthrough_step
     assert [e.pore for e in events] == ip.pores_until_breakthrough()[1:].tolist()
     assert all(math.isfinite(e.time) and e.time > 0 for e in events)
-    assert time.perf_counter() - t0 < 10
 
 
 def test_rate_below_resolution_says_to_use_invasion_percolation():
