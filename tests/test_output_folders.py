@@ -6,6 +6,7 @@ fails leaves neither its folder nor its lock behind."""
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import pytest
@@ -280,3 +281,36 @@ def test_a_sweep_rerunning_a_case_keeps_a_users_file_in_its_run_folder(tmp_path,
     row = json.loads(next((out / "rows").glob("small@*.json")).read_text())
     assert row["status"] == "failed" and "'notes.txt', which hmpnm did not write" in row["error"]
     assert not list((out / "runs").glob(".*"))  # the new run folder went, not left staged
+
+
+def test_the_watcher_puts_back_an_output_moved_aside_when_its_process_dies(tmp_path):
+    """A process killed between moving the old output aside and placing the new one:
+    at the end of its pipe the watcher renames the old output back (only where the
+    target is gone), removes the listed temporary folder, and leaves a released one."""
+    import subprocess
+    import sys
+
+    from hmpnm.io import reaper
+
+    def line(op: str, *paths: Path) -> bytes:
+        raw = b"\0".join(os.fsencode(os.path.realpath(p)) for p in paths)
+        return f"{op} {raw.hex()}\n".encode()
+
+    old, target = tmp_path / ".T.old-1", tmp_path / "T"
+    (old / "summary.json").parent.mkdir()
+    (old / "summary.json").write_text("earlier")
+    kept_old, kept = tmp_path / ".U.old-1", tmp_path / "U"  # its target is there again
+    kept_old.mkdir()
+    kept.mkdir()
+    tmp, released = tmp_path / ".T.tmp-1", tmp_path / ".T.tmp-2"
+    tmp.mkdir()
+    released.mkdir()
+    lines = [line("R", old, target), line("R", kept_old, kept), line("+", tmp),
+             line("+", released), line("-", released)]  # fmt: skip
+    watcher = subprocess.run(
+        [sys.executable, "-S", "-c", reaper._WATCHER], input=b"".join(lines), timeout=60
+    )  # the pipe ends without "done": the process it watched is gone
+    assert watcher.returncode == 0
+    assert (target / "summary.json").read_text() == "earlier" and not old.exists()
+    assert kept_old.is_dir() and kept.is_dir()
+    assert not tmp.exists() and released.is_dir()
