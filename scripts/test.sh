@@ -7,7 +7,7 @@ cd "$(dirname "$0")/.."
 # SuiteSparse, a C compiler and Python's headers to build scikit-sparse's CHOLMOD
 # (the contact backend's factorizations; it has no wheel for this platform).
 apt_install python3-yade liggghts libliggghts3 libsuitesparse-dev gcc python3-dev
-"$PY" -m pip install -q -e ".[test,dask,bench,cholmod]"
+"$PY" -m pip install -q -e ".[test,dask,bench,cholmod,docs]"
 "$PY" -m ruff check .
 "$PY" -m ruff format --check .
 # lint-imports (import-linter's command) through $PY, whichever environment that is.

@@ -81,7 +81,7 @@ def stiffness(
 def fracture_pressure(
     interfacial_tension: float, modulus: float, radius: float, confining_stress: float
 ) -> float:
-    """Pfrac = √(γ E / l) + |σ'| with crack length l = 2a, Pa."""
+    """Pfrac = √(γ E / l) + abs(σ') with crack length l = 2a, Pa."""
     return math.sqrt(interfacial_tension * modulus / (2.0 * radius)) + abs(confining_stress)
 
 
