@@ -54,7 +54,8 @@ def test_every_file_a_page_cites_exists():
 def test_the_user_pages_carry_no_lab_history():
     # Commits, sessions and "measured on <date>" belong to CHANGELOG.md and the CSVs.
     history = re.compile(
-        r"\b(?:session \d+|commit [0-9a-f]{7,40}|main [0-9a-f]{7,40}|20\d\d-\d\d-\d\d)\b",
+        r"\b(?:session \d+|commit [0-9a-f]{7,40}|main [0-9a-f]{7,40}|20\d\d-\d\d-\d\d"
+        r"|\d\d:\d\d(?:–\d\d:\d\d)? UTC|issue \d+)\b",
         re.IGNORECASE,
     )
     found = [
@@ -63,3 +64,22 @@ def test_the_user_pages_carry_no_lab_history():
         for m in history.finditer(page.read_text())
     ]
     assert not found, found
+
+
+def test_the_manual_never_calls_the_spring_model_exact():
+    # spring is the paper's normal-only block-spring model, 35-130 % off the
+    # converged DEM references (data/model_errors.csv): never "exact".
+    exact = re.compile(
+        r"exact[^.;:]{0,40}(?:spring|block-spring|Hertz chains)|spring[^.;:(]{0,30}exact",
+        re.IGNORECASE,
+    )
+    found = [
+        f"{page.name}: {' '.join(m.group(0).split())}"
+        for page in _pages()
+        for m in exact.finditer(page.read_text())
+    ]
+    assert not found, found
+    # ...and the backends page says which backend is the default, and how far spring is.
+    backends = (DOCS / "backends.md").read_text()
+    assert "`contact` (**default** of `run` and `sweep`" in backends
+    assert "35–130 % off" in backends
