@@ -20,7 +20,6 @@ version = __version__
 extensions = [
     "myst_parser",
     "sphinx.ext.autodoc",
-    "sphinx.ext.napoleon",
     "hmpnm_cli",
 ]
 source_suffix = {".md": "markdown"}
@@ -32,7 +31,9 @@ myst_heading_anchors = 3
 
 autodoc_member_order = "bysource"
 autodoc_typehints = "description"
-autodoc_default_options = {"members": True, "show-inheritance": False}
+# types beside the parameters a docstring describes; none listed for the rest
+autodoc_typehints_description_target = "documented"
+autodoc_default_options = {"members": True}
 # numpy and friends appear in signatures; their objects are not documented here.
 nitpicky = False
 
