@@ -40,7 +40,7 @@ def _pages():
 def test_every_file_a_page_cites_exists():
     cited = re.compile(r"((?:docs/)?data/[\w./-]+\.(?:csv|png|md|toml))")
     missing = []
-    for page in _pages():
+    for page in [*_pages(), ROOT / "CHANGELOG.md"]:
         for path in cited.findall(page.read_text()):
             path = path.rstrip(".")
             where = ROOT / path if path.startswith("docs/") else None
