@@ -36,7 +36,6 @@ from .physics.validity import (
     ValidityLimits,
     following_limits,
     mechanics_reasons,
-    unstable_kind,
 )
 
 FloatArray = NDArray[np.float64]
@@ -402,12 +401,7 @@ def couple(
                     # would be a relaxation that does not settle: the grains stay
                     # at the last equilibrium, the flow runs on to breakthrough.
                     out.mechanics_stopped_at = int(ev.index)
-                    how = unstable_kind(out.unstable_at[0] if out.unstable_at else {})
-                    out.mechanics_stopped_reason = (
-                        "no equilibrium found (the relaxation ran out of steps)"
-                        if how == "no_equilibrium"
-                        else "the pack lost stability"
-                    )
+                    out.mechanics_stopped_reason = "the pack lost stability"
                 elif limits is not None:
                     why = mechanics_reasons(
                         radius=network.grain_radius,

@@ -19,7 +19,13 @@ class FlowDidNotConverge(HmpnmError):
 
 
 class MechanicsDidNotConverge(HmpnmError):
-    """A mechanics solve did not reach its force tolerance."""
+    """A mechanics solve did not reach its force tolerance.  ``history``: the solver's
+    own account of how it got there (the contact relaxation's marks as (step,
+    unbalanced force N, largest grain travel m)), empty where it has none."""
+
+    def __init__(self, message: str, *, history: list | None = None) -> None:
+        super().__init__(message)
+        self.history = list(history or [])
 
 
 class BackendError(HmpnmError):

@@ -233,7 +233,7 @@ def test_buckling_pack_relaxes_past_its_travel_mark_to_a_new_equilibrium():
     fixed = _buckling_run(relax_progress=1e-12).summary
     assert fixed["unstable"] and fixed["unstable_at"][0]["event"] == 25
     assert fixed["unstable_at"][0]["relaxation_moved_radii"] > 3.0
-    assert not fixed["unstable_at"][0]["relaxation_out_of_steps"]
+    assert fixed["unstable_at"][0]["relaxation_outcome"] == "flowed"
     assert fixed["max_displacement_m"] == 0.0 and fixed["mechanics_stopped_at_event"] == 25
 
 
@@ -281,13 +281,13 @@ def test_pack_that_keeps_flowing_under_its_load_is_unstable_with_its_event():
     fluid load of event 25 (inlet grains pushed with ~10 F0) the relaxation carries a
     grain past two 3-radii marks with its unbalanced force still ~F0 (not halving):
     the pack flows.  Reported, never silent: ``unstable`` at event 25 with the
-    travel (> 3 radii) and not out of steps, the mechanics stopped there ("the pack
+    travel (> 3 radii), "flowed", the mechanics stopped there ("the pack
     lost stability"), the grains held at the confined state, the flow run on."""
     case = paper("S8").replace(**{"network.n": 20, "run.rebuild": "triangulation"})
     r = hmpnm.run(case, backend="contact", coupling_every=25)
     s = r.summary
     at = s["unstable_at"][0]
-    assert s["unstable"] and at["event"] == 25 and not at["relaxation_out_of_steps"]
+    assert s["unstable"] and at["event"] == 25 and at["relaxation_outcome"] == "flowed"
     assert at["relaxation_moved_radii"] > 3.0
     assert s["mechanics_stopped_at_event"] == 25 and not s["valid"]
     assert any("lost stability at event 25" in w for w in s["validity_reasons"])

@@ -456,5 +456,5 @@ def test_grain_pulled_off_its_contacts_travels_relax_move_radii_within_the_step_
     assert not info.converged and info.unstable
     detail = info.details["unstable"]
     assert detail["limit_point"]
-    assert not detail["relaxation_out_of_steps"]
+    assert detail["relaxation_outcome"] == "flowed"
     assert detail["relaxation_moved_radii"] >= 3.0

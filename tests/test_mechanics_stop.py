@@ -126,11 +126,49 @@ def test_without_the_stop_the_mechanics_is_solved_to_the_end():
     assert out.max_displacement == pytest.approx(0.5e-3 * be.solves, rel=1e-12)
 
 
-class _OutOfSteps(_Walker):
-    """A stub whose 2nd solve is `unstable` the way S48's is at n = 50: a
-    relaxation out of steps with a positive-definite tangent, grains barely moved."""
+class _Stalled(_Walker):
+    """A stub whose 2nd solve stalls the way S48's relaxation did at n = 50 (no
+    equilibrium, grains barely moved, the tangent positive definite), reported as
+    neither converged nor unstable."""
 
-    name = "out-of-steps-test"
+    name = "stalled-test"
+
+    def solve(self):
+        from hmpnm.backends.base import SolveInfo
+
+        self.solves += 1
+        bad = self.solves == 2
+        detail = {"non_positive_pivots": 0, "limit_point": True, "relaxation_moved_radii": 1e-3}
+        return SolveInfo(
+            converged=not bad, iterations=1, residual=0.5 if bad else 0.0, open_contacts=0,
+            fractured=False, unstable=False, details={"unstable": detail} if bad else {},
+        )  # fmt: skip
+
+
+def test_a_solve_neither_converged_nor_unstable_is_raised_not_a_verdict():
+    """A solver limit is never a physical outcome: the coupling raises
+    MechanicsDidNotConverge naming the event and the residual."""
+    from hmpnm.backends.base import pack_spec
+    from hmpnm.coupling import CouplingPolicy, couple
+    from hmpnm.errors import MechanicsDidNotConverge
+    from hmpnm.jobs.run import make_engine
+    from hmpnm.network import from_case
+
+    case = paper("S17").replace(**{"network.n": 8})
+    net = from_case(case)
+    at_6 = r"at event 6 did not converge \(residual 0.5\)"
+    with pytest.raises(MechanicsDidNotConverge, match=at_6):
+        couple(
+            net, make_engine(case, net), _Stalled(), pack_spec(net, case),
+            policy=CouplingPolicy(every=3, refine=False), max_events=10**6,
+        )  # fmt: skip
+
+
+class _Flowed(_Walker):
+    """A stub whose 2nd solve is `unstable` because its relaxation moved a grain 3
+    radii without settling (grains moving without bound under a fixed load)."""
+
+    name = "flowed-test"
 
     def solve(self):
         from hmpnm.backends.base import SolveInfo
@@ -138,42 +176,13 @@ class _OutOfSteps(_Walker):
         self.solves += 1
         bad = self.solves == 2
         detail = {
-            "non_positive_pivots": 0, "limit_point": True, "relaxation_moved_radii": 1e-3,
-            "relaxation_out_of_steps": True,
+            "non_positive_pivots": 0, "limit_point": True, "relaxation_moved_radii": 3.0,
+            "relaxation_outcome": "flowed",
         }  # fmt: skip
         return SolveInfo(
             converged=not bad, iterations=1, residual=0.0, open_contacts=0, fractured=False,
             unstable=bad, details={"unstable": detail} if bad else {},
         )  # fmt: skip
-
-
-def test_a_relaxation_out_of_steps_is_named_no_equilibrium_not_lost_stability():
-    from hmpnm.backends.base import pack_spec
-    from hmpnm.coupling import CouplingPolicy, couple
-    from hmpnm.jobs.run import make_engine
-    from hmpnm.network import from_case
-
-    case = paper("S17").replace(**{"network.n": 8})
-    net = from_case(case)
-    be = _OutOfSteps()
-    out = couple(
-        net, make_engine(case, net), be, pack_spec(net, case),
-        policy=CouplingPolicy(every=3, refine=False), max_events=10**6,
-    )  # fmt: skip
-    assert out.unstable and out.mechanics_stopped_at == 6 and be.solves == 2
-    assert out.mechanics_stopped_reason == "no equilibrium found (the relaxation ran out of steps)"
-
-
-class _Flowed(_OutOfSteps):
-    """The same, but the relaxation stopped because a grain moved its 3 radii."""
-
-    def solve(self):
-        info = super().solve()
-        if info.unstable:
-            info.details["unstable"].update(
-                relaxation_moved_radii=3.0, relaxation_out_of_steps=False
-            )
-        return info
 
 
 def test_a_relaxation_that_flowed_is_named_lost_stability():

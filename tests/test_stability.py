@@ -205,9 +205,8 @@ def test_equal_radii_ties_are_broken_deterministically():
 
 def test_outside_validity_line_names_how_the_pack_lost_stability():
     """The unstable line says what was shown: a tangent that is not positive
-    definite, a relaxation that flowed (a grain moved ≥ 1 radius without settling;
-    S8, S16 on contact move 3 radii), or a relaxation that ran out of steps while
-    the grains barely moved (S48 at n = 50: no equilibrium found, not an instability)."""
+    definite, or a relaxation that flowed (a grain moved its 3 radii without settling;
+    S8 on contact).  A relaxation that did neither is raised, never a line here."""
     from hmpnm.physics.validity import validity_reasons
 
     def line(detail):
@@ -226,15 +225,9 @@ def test_outside_validity_line_names_how_the_pack_lost_stability():
         {
             "non_positive_pivots": 0,
             "relaxation_moved_radii": 3.007,
-            "relaxation_out_of_steps": False,
+            "relaxation_outcome": "flowed",
         }
     )
-    budget = line(
-        {"non_positive_pivots": 0, "relaxation_moved_radii": 0.000986,
-         "relaxation_out_of_steps": True}
-    )  # fmt: skip
-    assert budget.startswith("no equilibrium found at event 225")
-    assert "0.000986 radii" in budget and "lost stability" not in budget
     assert "tangent stiffness not positive definite" in line(None)  # no account given
 
 

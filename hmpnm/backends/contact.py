@@ -91,11 +91,13 @@ class ContactBackend(ContactSolver, Backend):
     tangent at every iteration, its preconditioner kept over solves, or "modified":
     the reused-tangent Newton above), ``pivot_tol`` (a pivot below this fraction of
     the largest counts as non-positive, default 1e-10), ``relax_steps``,
-    ``relax_move``, ``relax_progress``, ``relax_below`` (the relaxation fallback,
-    tried once Newton fails on a quarter of the load step or less: 400 pseudo-time
-    steps, 400 more each time a grain has gone another 3 radii or the steps are spent
-    while the unbalanced force halved since the last such mark, up to 4 000; where it
-    did not halve over 3 radii the pack flows: ``unstable``), ``skin``
+    ``relax_move``, ``relax_progress``, ``relax_windows``, ``relax_below`` (the
+    relaxation fallback, tried once Newton fails on a quarter of the load step or
+    less: it goes on while the unbalanced force halves from one mark to the next, a
+    mark every 400 pseudo-time steps or 3 radii of travel; where it did not halve
+    over 3 radii the pack flows: ``unstable``; where it neither halves nor moves, or
+    after 100 step marks, it raises MechanicsDidNotConverge, unless the tangent
+    there is not positive definite: ``unstable``), ``skin``
     (neighbour-list skin for new contacts, default 0.2).  Lengths in radii: the skin
     in the largest grain radius, the relaxation's travel and Newton's step bound in
     the smallest.
@@ -108,8 +110,9 @@ class ContactBackend(ContactSolver, Backend):
     default_coupling_every = 25
     option_names = frozenset(
         "tol max_newton max_halvings refresh_every slow stale_changes sticky_full relax_steps "
-        "relax_move relax_progress relax_min_c relax_below newton_tangent newton_precision "
-        "pivot_tol factorization skin max_set_change full_solve krylov_newton".split()
+        "relax_move relax_progress relax_windows relax_min_c relax_below newton_tangent "
+        "newton_precision pivot_tol factorization skin max_set_change full_solve "
+        "krylov_newton".split()
     )
 
     def build(self, spec: PackSpec) -> None:
@@ -128,7 +131,9 @@ class ContactBackend(ContactSolver, Backend):
         self._full_streak = 0
         self.relax_steps = int(o.get("relax_steps", 400))
         self.relax_move = float(o.get("relax_move", 3.0))
-        self.relax_progress, self._relax_flowed = float(o.get("relax_progress", 0.5)), False
+        self.relax_progress = float(o.get("relax_progress", 0.5))
+        self.relax_windows = int(o.get("relax_windows", 100))
+        self._relax_outcome, self._relax_history = "", []
         if not (self.relax_move > 0 and 0 < self.relax_progress <= 1):
             raise BackendError("contact: relax_move > 0 radii and relax_progress in (0, 1]")
         self.relax_min_c = float(o.get("relax_min_c", 1e-6))
@@ -382,6 +387,16 @@ class ContactBackend(ContactSolver, Backend):
                 )
                 iters += it
                 relaxed += 1
+                n_neg_end = 0
+                if not ok and self._relax_outcome != "flowed" and np.isfinite(res):
+                    # It stalled, or its marks ran out: lost stability only where the
+                    # tangent where it ended shows it (a pivot not positive), else a
+                    # solver failure, raised with the relaxation's history.
+                    self._factor(x, phi, self._refs_at(x, phi, s_new))
+                    n_neg_end = self._n_neg
+                    self._lu = None
+                    if n_neg_end == 0:
+                        raise self._relax_failure(res)
                 if not ok and len(self._ci) > n_before:
                     self._drop_contacts(n_before, g_before)  # back to the last equilibrium
                 if ok:
@@ -391,18 +406,19 @@ class ContactBackend(ContactSolver, Backend):
                     continue
                 moved = float(np.hypot(*(x - self._x).T).max())
                 if np.isfinite(res) and np.isfinite(moved):
-                    # the relaxation did not settle (out of steps, or a grain went
-                    # relax_move radii with the unbalanced force not falling: under
-                    # this load the pack keeps moving, as DEM's rearranging packs do): a
-                    # limit point; the state kept, and its overlap, the last equilibrium
+                    # The relaxation did not settle: a grain went relax_move radii
+                    # with the unbalanced force not falling (under this load the pack
+                    # keeps moving, as DEM's rearranging packs do), or the tangent
+                    # where it stalled is not positive definite: a limit point.  The
+                    # state kept, and its overlap, are the last equilibrium's.
                     limit = f_old + lam * (f_new - f_old)
                     self._f_old = limit
                     self._at_limit = True
                     hmax = self._eval(self._x, self._phi, self._refs(), limit)[3]
                     return self._info(
                         t0, x0_solve, gained_before, iters, substeps, halvings, res, hmax,
-                        converged=False, unstable=True, load_fraction=lam, non_positive=0,
-                        relaxed=relaxed, flowed=moved / self.a_min,
+                        converged=False, unstable=True, load_fraction=lam,
+                        non_positive=n_neg_end, relaxed=relaxed, flowed=moved / self.a_min,
                     )  # fmt: skip
             halvings += 1
             self._lu = None
@@ -445,6 +461,25 @@ class ContactBackend(ContactSolver, Backend):
             converged=True, unstable=self._n_neg > 0, load_fraction=1.0,
             non_positive=self._n_neg, relaxed=relaxed,
         )  # fmt: skip
+
+    def _relax_failure(self, res: float) -> MechanicsDidNotConverge:
+        """The named error of a relaxation that neither settled nor showed the pack
+        losing stability, with its marks' history."""
+        marks = "; ".join(
+            f"step {k}: {f:.3g} N, {d / self.a_min:.3g} radii"
+            for k, f, d in self._relax_history[-8:]
+        )
+        why = (
+            "it stalled (the unbalanced force did not fall and no grain moved)"
+            if self._relax_outcome == "stalled"
+            else f"its {self.relax_windows} marks of {self.relax_steps} steps ran out"
+        )
+        return MechanicsDidNotConverge(
+            f"contact: no equilibrium found: the relaxation did not settle — {why}, with "
+            f"the tangent positive definite; unbalanced force {res:.3g} N against the "
+            f"tolerance {self.tol:.3g} N (marks: {marks})",
+            history=list(self._relax_history),
+        )
 
     def positions(self) -> FloatArray:
         self._require_spec()

@@ -1,7 +1,6 @@
 """The contact backend's linear algebra (MODEL.md §11): the free DOFs' tangent, its
 factorization for Newton with the stability verdict, the pseudo-transient
-relaxation that takes over where Newton stalls, and the contact list's upkeep (the
-neighbour search for new contacts).  A mixin of
+relaxation that takes over where Newton stalls.  A mixin of
 :class:`~hmpnm.backends.contact.ContactBackend` (it uses that class's state)."""
 
 from __future__ import annotations
@@ -12,21 +11,24 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
-from scipy.spatial import cKDTree
 
-from ..errors import BackendError
+from ..errors import BackendError, MechanicsDidNotConverge
 from . import _cholmod
 from ._cholmod import KrylovSolve, LdlFactor
 from .base import SolveInfo
-from .contact_krylov import KRYLOV_REFRESH_ITERATIONS, ContactKrylov
+from .contact_krylov import KRYLOV_REFRESH_ITERATIONS
 from .contact_law import OPEN, SLIDE
+from .contact_list import ContactList
 
 # the relaxation's pseudo-time steps by GMRES to this: a step of a path, not an answer
 # (the equilibrium it leads to is Newton's, to the force tolerance)
 RELAX_RTOL = 1e-4
+# a step mark with grains that went less than this (radii of the smallest grain) since
+# the last mark and no fall of the unbalanced force: the relaxation has stalled
+RELAX_MOVING = 0.1
 
 
-class ContactSolver(ContactKrylov):
+class ContactSolver(ContactList):
     """Tangent assembly, factorization, relaxation and contact list of
     :class:`ContactBackend`."""
 
@@ -174,15 +176,24 @@ class ContactSolver(ContactKrylov):
             diag_ok = bool(np.array_equal(lu_s.perm_r, lu_s.perm_c))
             scale = float(np.abs(piv).max()) if piv.size else 1.0
             n_neg = int(np.count_nonzero(piv <= self.pivot_tol * scale))
-        except RuntimeError:  # an exactly zero pivot: singular, not positive definite
-            pass
+        except RuntimeError:
+            # an exactly zero pivot: a failure of this factorization, no verdict yet
+            # (the eigenvalues below give it)
+            diag_ok = False
         if not diag_ok:
-            # SuperLU pivoted off the diagonal: count negative eigenvalues instead.
-            # (the 6 eigenvalues nearest a small negative shift: a lower bound on the count)
-            w = spla.eigsh(
-                sym, k=min(6, sym.shape[0] - 1), sigma=-1e-3 * self._kn0, which="LM",
-                return_eigenvectors=False,
-            )  # fmt: skip
+            # SuperLU pivoted off the diagonal or met a zero pivot: count negative
+            # eigenvalues instead (the 6 nearest a small negative shift: a lower bound
+            # on the count)
+            try:
+                w = spla.eigsh(
+                    sym, k=min(6, sym.shape[0] - 1), sigma=-1e-3 * self._kn0, which="LM",
+                    return_eigenvectors=False,
+                )  # fmt: skip
+            except (RuntimeError, spla.ArpackError) as exc:
+                raise MechanicsDidNotConverge(
+                    f"contact: the tangent's stability could not be judged: SuperLU met a "
+                    f"zero pivot and the eigenvalue solve failed ({exc})"
+                ) from exc
             n_neg = int(np.count_nonzero(w <= self.pivot_tol * self._kn0))
         # The factor Newton uses.  Where the pack is positive definite: by default the
         # symmetric part's factorization itself (one factorization per refresh); as
@@ -268,13 +279,20 @@ class ContactSolver(ContactKrylov):
         in Newton near the equilibrium.  The fallback where Newton stalls at a tiny
         load step (stick/slide/open flipping, a grain held by nothing but the fluid):
         it follows the way the pack yields to the first state in equilibrium, its
-        contacts re-detected on the way.  At each mark — a grain has gone another
-        ``relax_move`` radii of the smallest grain, or the ``relax_steps`` steps are
-        spent — it goes on (``relax_steps`` more steps, ten times them in all) while
-        the unbalanced force fell by the factor ``relax_progress`` since the last
-        mark, and stops where it did not: at a travel mark the pack flows under this
-        load (``_relax_flowed``), at a step mark it settles too slowly (out of
-        steps).  Returns what :meth:`_newton` does."""
+        contacts re-detected on the way.  It is judged at marks — a grain has gone
+        another ``relax_move`` radii of the smallest grain (a travel mark), or another
+        ``relax_steps`` steps are spent (a step mark) — by whether the unbalanced force
+        fell by the factor ``relax_progress`` since the last mark where it did: while
+        it does, it goes on (the steps are no budget: the force halves, so it ends);
+        where it did not, at a travel mark the pack flows under this load (grains
+        moving without bound: ``_relax_outcome`` "flowed"), at a step mark with the
+        grains still moving it goes on toward the travel mark, and with them at rest
+        it has stalled ("stalled": no equilibrium found and no motion, a solver
+        failure unless the tangent shows lost stability).  ``relax_windows`` step
+        marks in all (default 100) end it as "budget" (raised as a solver failure).
+        The marks' (step, unbalanced force N, largest travel m) are kept in
+        ``_relax_history``.  Returns what :meth:`_newton` does.
+        """
         free = self._free
         c, res_prev = 1.0, np.inf
         lu, c_f, age, nc, dofs = None, 1.0, 0, len(self._ci), self._lu_dofs
@@ -285,9 +303,11 @@ class ContactSolver(ContactKrylov):
         r, status, s_new, hmax = self._eval(x, phi, refs, load)
         res = float(np.abs(r[free]).max())
         mark, best, best_mark, budget = self.relax_move * self.a_min, res, res, self.relax_steps
-        self._relax_flowed = False
+        travel, travel_mark = 0.0, 0.0  # the largest travel now, and at the last mark
+        self._relax_outcome, self._relax_history = "budget", [(0, res, 0.0)]
+        last_step = self.relax_windows * self.relax_steps
         it = 0
-        while it < budget:
+        while it < last_step:
             it += 1
             if not np.isfinite(res):
                 break
@@ -375,85 +395,24 @@ class ContactSolver(ContactKrylov):
             refs = (x[self._cj] - x[self._ci], self._lever_sum(phi), s_new.copy())
             res = float(np.abs(r[free]).max())
             best = min(best, res)
-            far = float(np.hypot(*(x - x0).T).max()) > mark
-            if far or (it == budget and budget < 10 * self.relax_steps):
-                if not best < self.relax_progress * best_mark:
-                    self._relax_flowed = far  # moved relax_move radii without settling
+            travel = float(np.hypot(*(x - x0).T).max())
+            far = travel > mark
+            if far or it >= budget:
+                self._relax_history.append((it, res, travel))
+                budget = it + self.relax_steps
+                if best < self.relax_progress * best_mark:  # progress: go on
+                    best_mark, travel_mark = best, travel
+                    mark = travel + self.relax_move * self.a_min if far else mark
+                elif far:
+                    self._relax_outcome = "flowed"  # relax_move radii without settling
                     break
-                mark += self.relax_move * self.a_min if far else 0.0
-                best_mark = best
-                budget = min(budget + self.relax_steps, 10 * self.relax_steps)
+                elif travel - travel_mark < RELAX_MOVING * self.a_min:
+                    self._relax_outcome = "stalled"  # neither settling nor moving
+                    break
+                else:
+                    travel_mark = travel  # still moving: on toward the travel mark
         self._lu = None
         return False, x, phi, status, s_new, hmax, it, res
-
-    # -- the contact list ------------------------------------------------------------
-    def _rebuild_candidates(self):
-        """Pairs that are no contact yet but within 2·a_max + 2·skin: only they can
-        close before some grain has moved a skin."""
-        reach = 2.0 * self.a_max + 2.0 * self.skin
-        pairs = cKDTree(self._x).query_pairs(reach, output_type="ndarray")
-        pairs = pairs.astype(np.int64).reshape(-1, 2)
-        keys = pairs[:, 0] * self.nq + pairs[:, 1]
-        self._cand = pairs[~np.isin(keys, self._keys)]
-        self._x_cand = self._x.copy()
-
-    def _closed_outside(self, x) -> np.ndarray:
-        """(k, 2) pairs closed at x (centres nearer than a_i + a_j) that are neither
-        contacts nor candidates."""
-        pairs = cKDTree(x).query_pairs(2.0 * self.a_max, output_type="ndarray")
-        pairs = pairs.astype(np.int64).reshape(-1, 2)
-        d = x[pairs[:, 1]] - x[pairs[:, 0]]
-        pairs = pairs[np.hypot(d[:, 0], d[:, 1]) < self._radii[pairs].sum(axis=1)]
-        keys = pairs[:, 0] * self.nq + pairs[:, 1]
-        known = np.r_[self._keys, self._cand[:, 0] * self.nq + self._cand[:, 1]]
-        return pairs[~np.isin(keys, known)]
-
-    def _add_new_contacts(self, x) -> int:
-        """Contacts that closed (centres nearer than a_i + a_j) and are not in the list
-        yet."""
-        moved = x - self._x_cand
-        if float(np.abs(moved).max()) > self.skin:
-            reach = 2.0 * self.a_max + 2.0 * self.skin
-            pairs = cKDTree(x).query_pairs(reach, output_type="ndarray")
-            pairs = pairs.astype(np.int64).reshape(-1, 2)
-            keys = pairs[:, 0] * self.nq + pairs[:, 1]
-            self._cand = pairs[~np.isin(keys, self._keys)]
-            self._x_cand = x.copy()
-        elif float(np.hypot(*moved.T).max()) > self.skin:
-            # under a skin along each axis but more in all: a pair outside the
-            # candidates may have closed.  Those are appended (the candidates' order,
-            # hence the contacts', stays the one the lattice's results were pinned on)
-            self._cand = np.r_[self._cand, self._closed_outside(x)]
-        c = self._cand
-        if len(c) == 0:
-            return 0
-        d = x[c[:, 1]] - x[c[:, 0]]
-        close = np.hypot(d[:, 0], d[:, 1]) < self._radii[c[:, 0]] + self._radii[c[:, 1]]
-        if not close.any():
-            return 0
-        arr = c[close]
-        self._cand = c[~close]
-        self._ci = np.r_[self._ci, arr[:, 0]]
-        self._cj = np.r_[self._cj, arr[:, 1]]
-        self._update_pairs()
-        self._lattice = np.r_[self._lattice, np.zeros(len(arr), dtype=bool)]
-        self._status = np.r_[self._status, np.full(len(arr), OPEN)]
-        self._keys = np.sort(np.r_[self._keys, arr[:, 0] * self.nq + arr[:, 1]])
-        self._gained.extend((int(i), int(j)) for i, j in arr)
-        self._lu = None
-        return len(arr)
-
-    def _drop_contacts(self, n_keep: int, g_keep: int) -> None:
-        """Forget the contacts added after the first ``n_keep`` (a relaxation that
-        did not settle: the state goes back to the last equilibrium)."""
-        self._ci, self._cj = self._ci[:n_keep], self._cj[:n_keep]
-        self._update_pairs()
-        self._lattice, self._status = self._lattice[:n_keep], self._status[:n_keep]
-        self._s = self._s[:n_keep]
-        self._keys = np.sort(self._ci * self.nq + self._cj)
-        del self._gained[g_keep:]
-        self._lu = None
-        self._rebuild_candidates()
 
     def _info(
         self, t0, x0_solve, gained_before, iters, substeps, halvings, res, hmax, *,
@@ -485,7 +444,7 @@ class ContactSolver(ContactKrylov):
                 "load_fraction": load_fraction,
                 "limit_point": not converged,
                 "relaxation_moved_radii": flowed,
-                "relaxation_out_of_steps": bool(relaxed and not self._relax_flowed),
+                "relaxation_outcome": self._relax_outcome if relaxed else None,
             }
         return SolveInfo(
             converged=converged,

@@ -175,13 +175,13 @@ def validity_reasons(
 
 def unstable_kind(detail: Mapping[str, Any]) -> str:
     """How a pack was judged unstable, from the backend's account of it
-    (``non_positive_pivots``, ``relaxation_out_of_steps``): "pivots" (a tangent not
-    positive definite, or no account given), "flowed" (a relaxation that moved a
-    grain its bound of radii without settling), "no_equilibrium" (a relaxation that
-    ran out of steps with the tangent positive definite: a solver limit)."""
+    (``non_positive_pivots``, ``relaxation_moved_radii``): "pivots" (a tangent not
+    positive definite, or no account given) or "flowed" (a relaxation that moved a
+    grain its bound of radii without settling).  A relaxation that neither settled
+    nor showed either is a solver failure, raised, never a verdict."""
     if int(detail.get("non_positive_pivots") or 0) > 0 or "relaxation_moved_radii" not in detail:
         return "pivots"
-    return "no_equilibrium" if detail.get("relaxation_out_of_steps") else "flowed"
+    return "flowed"
 
 
 def _unstable_reason(event: int, detail: Mapping[str, Any]) -> str:
@@ -194,14 +194,8 @@ def _unstable_reason(event: int, detail: Mapping[str, Any]) -> str:
             "definite): past that point a quasi-static model does not follow the grains, "
             "which rearrange"
         )
-    if kind == "flowed":
-        return (
-            f"the pack lost stability at event {event} (no equilibrium: the relaxation "
-            f"moved a grain {moved:.3g} radii without settling): past that point a "
-            "quasi-static model does not follow the grains, which rearrange"
-        )
     return (
-        f"no equilibrium found at event {event}: the relaxation did not settle within its "
-        f"step budget (the grains moved {moved:.3g} radii; the tangent stiffness "
-        "stayed positive definite), so the grains are held at the last equilibrium"
+        f"the pack lost stability at event {event} (no equilibrium: the relaxation "
+        f"moved a grain {moved:.3g} radii without settling): past that point a "
+        "quasi-static model does not follow the grains, which rearrange"
     )
