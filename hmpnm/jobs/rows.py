@@ -4,22 +4,17 @@ results.csv."""
 
 from __future__ import annotations
 
-import hashlib
-import inspect
 import json
-import numbers
-import os
 import time
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
-from ..backends import get as get_backend
-from ..backends import options_for
 from ..case import Case
 from ..errors import CaseError
 from ..io.atomic import write_text
 from .faults import check_memory, memory_guard
+from .provenance import RESULT_OPTIONS, input_hash
 from .run import RUN_OVERRIDES, run
 
 #: Summary fields copied into each row of results.csv.
@@ -54,64 +49,11 @@ NUMBER_FIELDS = (
 )
 
 
-#: run() keywords that change a result and are passed beside the case; a row's hash
-#: covers them.  (The [run] settings of RUN_OVERRIDES are written into the case, so
-#: its own input hash covers them.)  save_every chooses the steps kept as snapshots:
-#: the fields and VTK series, and fidelity "auto"'s rigid check, are read from them.
-RESULT_OPTIONS = ("conductance_tol", "refine_coupling", "backend_options", "save_every")
-#: run() keywords left out of a row's hash, and why.
-EXCLUDED_OPTIONS = {
-    "progress": "a callback that only watches the run (the sweep reports its own progress)",
-    "out": "where a run writes its files, not what it computes (the sweep sets run folders)",
-    "overwrite": "whether a run may replace an earlier output folder, not what it computes",
-    "track_peak_pressure": "keeps every pore's peak pressure beside the result, changes none",
-    "ready": "a callback before the first event (the CLI waits there for its compile child)",
-}
-
-
-_RUN_PARAMS = inspect.signature(run).parameters
-
-
-def _canonical(value: Any) -> Any:
-    """``value`` as plain JSON, equal for equal options (1 and 1.0, None and {} alike)."""
-    if isinstance(value, Mapping):
-        return {str(k): _canonical(v) for k, v in sorted(value.items(), key=lambda kv: str(kv[0]))}
-    if isinstance(value, list | tuple):
-        return [_canonical(v) for v in value]
-    if value is None or isinstance(value, str | bool):
-        return value
-    if type(value).__name__ == "bool_":  # numpy's bool
-        return bool(value)
-    if isinstance(value, numbers.Real):
-        return float(value)
-    if isinstance(value, os.PathLike):
-        return os.fspath(value)
-    return repr(value)
-
-
-def result_options(run_options: Mapping[str, Any]) -> dict[str, Any]:
-    """The result-changing options of ``run_options`` (:data:`RESULT_OPTIONS`), each
-    given or at :func:`hmpnm.run`'s default, in canonical form."""
-    opts = {k: run_options.get(k, _RUN_PARAMS[k].default) for k in RESULT_OPTIONS}
-    if opts["backend_options"] is None:
-        opts["backend_options"] = {}
-    return _canonical(opts)
-
-
 def row_hash(case: Case, run_options: Mapping[str, Any]) -> str:
     """The input hash of a sweep row: ``case`` (with its [run] overrides applied) and
-    the options beside it that change a result — of the backend options, the share
-    the case's backend reads with the defaults this install decides filled in (the
-    contact backend's factorization).  Equal hashes, equal results."""
-    opts = result_options(run_options)
-    if case.run.fidelity == "fixed":
-        cls = get_backend(case.run.backend)
-        opts["backend_options"] = _canonical(
-            cls.resolved_options(options_for(cls, opts["backend_options"]))
-        )
-    data = {"case": case.input_hash(), "options": opts}
-    text = json.dumps(data, sort_keys=True, separators=(",", ":"))
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
+    the options beside it that change a result (:func:`hmpnm.jobs.provenance.input_hash`,
+    the run's summary.json ``input_hash``).  Equal hashes, equal results."""
+    return input_hash(case, run_options)
 
 
 def check_run_options(run_options: Mapping[str, Any]) -> None:

@@ -24,7 +24,8 @@ from ..network import Network, from_case
 from ..physics import deformation_threshold, initial_contraction
 from ..physics import dimensionless as dl
 from ..physics.validity import DEFAULT_LIMITS, limits_for, validity_reasons
-from . import fidelity
+from . import fidelity, provenance
+from .summary_parts import final_fields, pack_summary, rebuild_summary
 
 #: The [run] settings that :func:`run` and :func:`hmpnm.jobs.sweep.sweep` take as keywords.
 RUN_OVERRIDES = (
@@ -136,10 +137,20 @@ def run(
         fidelity=fidelity,
         pore_volumes=pore_volumes,
     )
+    stamp = provenance.record(
+        case,
+        {
+            "conductance_tol": conductance_tol,
+            "refine_coupling": refine_coupling,
+            "backend_options": backend_options,
+            "save_every": save_every,
+        },
+    )
     with holding(out, "run", overwrite=overwrite):
         if case.run.fidelity == "auto":
             return _run_auto(
                 case,
+                stamp=stamp,
                 progress=progress,
                 save_every=save_every,
                 backend_options=backend_options,
@@ -184,7 +195,7 @@ def run(
             )
             settings = be.solver_settings()
         wall = time.perf_counter() - t_start
-        summary = summarize(case, network, engine, outcome, wall)
+        summary = summarize(case, network, engine, outcome, wall, stamp)
         summary["solver"].update(settings)
         final = network if outcome.network is None else outcome.network  # where it ended
         result = RunResult(case, final, summary, outcome, final_fields(final, outcome))
@@ -200,23 +211,6 @@ def rebuild_policy(case: Case) -> RebuildPolicy | None:
         return None
     net = case.network
     return RebuildPolicy(disorder=net.disorder, seed=net.seed, strain=case.run.rebuild_strain)
-
-
-def _rebuild_summary(case: Case, outcome: CoupledOutcome, radii: np.ndarray) -> dict[str, Any]:
-    """summary.json's "rebuild": the setting, the first 200 rebuilds, the final network,
-    the largest grain travel at the end, max |x − x0| (m; over each grain's diameter)."""
-    travel = np.hypot(*(outcome.final.positions - outcome.initial_positions).T)
-    final = outcome.network
-    return {
-        "mode": case.run.rebuild,
-        "strain": case.run.rebuild_strain,
-        "count": len(outcome.rebuilds),
-        "rebuilds": outcome.rebuilds[:200],
-        "final_pores": None if final is None else final.n_pores,
-        "final_throats": None if final is None else final.n_throats,
-        "max_grain_travel_m": float(travel.max(initial=0.0)),
-        "max_grain_travel_over_diameter": float((travel / (2.0 * radii)).max(initial=0.0)),
-    }
 
 
 def hold_reason(case: Case) -> str | None:
@@ -247,53 +241,16 @@ def check_backend_pack(case: Case, backend: str | None) -> None:
         raise CaseError(refusal)
 
 
-def _pack_summary(network: Network) -> dict[str, Any]:
-    """What summary.json says of the pack: its kind, the box, the generator's report
-    (packing fraction, coordination number, rattlers, wall stresses)."""
-    pack = network.pack
-    if pack is None:
-        return {}
-    r = pack.radii
-    return {
-        "kind": pack.kind,
-        "box_m": list(pack.box),
-        "thickness_m": pack.thickness_m,
-        "radius_min_m": float(r.min()),
-        "radius_max_m": float(r.max()),
-        **{k: v for k, v in pack.info.items()},
-    }
-
-
-def final_fields(network: Network, outcome: CoupledOutcome) -> dict[str, np.ndarray]:
-    """The arrays of fields.npz (SI units)."""
-    f = outcome.final
-    return {
-        "pore_coords_m": network.pore_coords,
-        "throat_conns": network.throat_conns,
-        "grain_positions_initial_m": outcome.initial_positions,
-        "grain_positions_m": f.positions,
-        "grain_displacement_m": f.positions - outcome.initial_positions,
-        "throat_radius_initial_m": network.throat_radius,
-        "throat_radius_m": f.throat_radius,
-        "pore_pressure_Pa": f.pressure,
-        "pore_saturation": f.saturation,
-        "pore_status": f.status,
-        "pore_trapped": f.status == 3,
-        "pore_invasion_event": outcome.invasion_event,
-        "pore_volume_initial_m3": network.pore_volume,
-        "pore_volume_m3": outcome.pore_volume
-        if outcome.pore_volume is not None
-        else network.pore_volume,
-        "grain_radius_m": network.particle_radius,
-        "cell_indptr": network.cells.indptr,
-        "cell_grains": network.cells.grains,
-    }
-
-
 def summarize(
-    case: Case, network: Network, engine: Any, outcome: CoupledOutcome, wall_s: float
+    case: Case,
+    network: Network,
+    engine: Any,
+    outcome: CoupledOutcome,
+    wall_s: float,
+    stamp: dict[str, Any],
 ) -> dict[str, Any]:
-    """summary.json's content: inputs, dimensionless numbers, outcomes, costs."""
+    """summary.json's content: provenance (``stamp``, :func:`provenance.record`),
+    inputs, dimensionless numbers, outcomes, costs."""
     k = permeability(network)
     numbers = dl.numbers(case, permeability=k)
     hist = outcome.history
@@ -333,7 +290,7 @@ def summarize(
         "hmpnm_version": __version__,
         "case_id": case.case_id,
         "description": case.description,
-        "input_hash": case.input_hash(),
+        **stamp,
         "inputs": case.to_dict(),
         "backend": case.run.backend,
         "flow_mode": case.run.flow_mode,
@@ -342,7 +299,7 @@ def summarize(
             "pressure_tol_Pa": case.run.coupling_pressure_tol_Pa,
         },
         "pore_volumes": case.run.pore_volumes,
-        "rebuild": _rebuild_summary(case, outcome, network.particle_radius),
+        "rebuild": rebuild_summary(case, outcome, network.particle_radius),
         "max_pore_volume_change": outcome.max_volume_change,
         "network": {
             "n": network.n,
@@ -352,7 +309,7 @@ def summarize(
             "grains": network.n_particles,
             "spacing_m": network.spacing,
             "permeability_m2": k,
-            "pack": _pack_summary(network),
+            "pack": pack_summary(network),
         },
         "dimensionless": numbers,
         "breakthrough": outcome.breakthrough,
@@ -401,6 +358,8 @@ def summarize(
         "solver": {
             "flow_active_set_iterations": outcome.flow_iterations,
             "flow_factorizations": int(getattr(engine, "factorizations", 0)),
+            # radius updates whose conductances stayed within conductance_tol (kept)
+            "flow_lagged_updates": int(getattr(engine, "lagged_updates", 0)),
             "mechanics_iterations": outcome.mechanics_iterations,
         },
         "wall_time_s": {
@@ -417,7 +376,7 @@ def _run_auto(case: Case, **kw: Any) -> RunResult:
     the run says it left its model: a rigid run whose one-way spring check moves
     grains, a contact run that turned unstable or did not converge, a spring or
     contact run whose mechanics stopped past the model's validity."""
-    out, overwrite = kw.pop("out"), kw.pop("overwrite")
+    out, overwrite, stamp = kw.pop("out"), kw.pop("overwrite"), kw.pop("stamp")
     user_tol = kw.pop("conductance_tol")
     t0 = time.perf_counter()
     chosen, record, tol = fidelity.choose(case)
@@ -452,7 +411,9 @@ def _run_auto(case: Case, **kw: Any) -> RunResult:
     if climbs:
         record["escalated"] = "; ".join(climbs)
     record["wall_s"] = time.perf_counter() - t0
-    result.summary["fidelity"] = record
+    # the run chosen is recorded here; the summary's own hash is of the request
+    record["ran"] = {k: result.summary[k] for k in stamp}
+    result.summary.update(stamp, fidelity=record)
     result.summary["wall_time_s"]["total"] = record["wall_s"]
     if out is not None:
         result.write(out, overwrite=overwrite)
