@@ -216,9 +216,10 @@ def test_sweep_reaches_the_key_through_set(cli, tmp_path):
     assert res.returncode == 0, res.stderr
     s = json.loads((out / "runs" / "S17" / "summary.json").read_text())
     assert s["rebuild"]["count"] > 0
-    ran = _case().replace(**{"run.coupling_every": s["coupling"]["every_events"]})
-    assert s["input_hash"] == ran.input_hash()
+    (row,) = (out / "rows").glob("S17@*.json")
+    assert s["input_hash"] == json.loads(row.read_text())["input_hash"]
+    assert s["case_hash"] == _case().input_hash()
     assert (
-        s["input_hash"]
-        != ran.replace(**{"run.rebuild": "off", "run.rebuild_strain": None}).input_hash()
+        s["case_hash"]
+        != _case().replace(**{"run.rebuild": "off", "run.rebuild_strain": None}).input_hash()
     )

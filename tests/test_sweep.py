@@ -251,7 +251,7 @@ def test_resume_reruns_a_case_whose_options_changed(tmp_path, option, value):
 def test_every_run_keyword_is_in_the_row_hash_or_excluded_with_a_reason():
     import inspect
 
-    from hmpnm.jobs import rows as sw
+    from hmpnm.jobs import provenance as sw
     from hmpnm.jobs.run import RUN_OVERRIDES, run
 
     keywords = set(inspect.signature(run).parameters) - {"case"}

@@ -413,6 +413,7 @@ def _run_auto(case: Case, **kw: Any) -> RunResult:
     record["wall_s"] = time.perf_counter() - t0
     # the run chosen is recorded here; the summary's own hash is of the request
     record["ran"] = {k: result.summary[k] for k in stamp}
+    record["requested_run"] = case.to_dict()["run"]
     result.summary.update(stamp, fidelity=record)
     result.summary["wall_time_s"]["total"] = record["wall_s"]
     if out is not None:

@@ -17,10 +17,10 @@ pool (:mod:`hmpnm.jobs.pool`).  Run folders are written beside their final
 place and moved there together with their row, so ``runs/`` holds a folder
 for a case only once its row is written.
 
-A row's ``input_hash`` is :func:`row_hash`: the case's own hash
-(:meth:`Case.input_hash`, kept in the row as ``case_hash`` and in the run's
-summary.json as ``input_hash``) and the run options that change a result but are
-passed beside the case (:data:`RESULT_OPTIONS`; of the backend options, the share
+A row's ``input_hash`` is :func:`row_hash`, the run's summary.json ``input_hash``
+(:mod:`hmpnm.jobs.provenance`): the case's own hash (:meth:`Case.input_hash`, kept
+as ``case_hash`` in the row and the summary) and the run options that change a
+result but are passed beside the case (:data:`RESULT_OPTIONS`; of the backend options, the share
 the case's backend reads, with the defaults this install decides filled in — the
 contact backend's factorization — for a case of fixed fidelity; an ``auto`` case
 hashes the options as given).  Options that cannot change a
