@@ -1,6 +1,7 @@
 #!/bin/sh
 # Install hmpnm and run the main job: paper case S17 coupled to the default
-# (spring) mechanics backend.  Usage: sh scripts/quickstart.sh [CASE] [OUTDIR]
+# mechanics backend, contact (the DEM engines' Hertz-Mindlin contact law, solved
+# quasi-statically every 25 filling events).  Usage: sh scripts/quickstart.sh [CASE] [OUTDIR]
 cd "$(dirname "$0")/.."
 . scripts/pyenv.sh
 case_id=${1:-S17}
@@ -11,4 +12,4 @@ out=${2:-runs/$case_id}
 "$PY" -m pip install -q -e .
 # -P: find hmpnm through its installation, as a user's own scripts would.
 # --overwrite: running this again replaces its own earlier output (never other files).
-"$PY" -P -m hmpnm run "$case_id" --backend spring --out "$out" --overwrite
+"$PY" -P -m hmpnm run "$case_id" --out "$out" --overwrite

@@ -195,16 +195,18 @@ class NetworkSpec:
 class RunSettings:
     """How to run: backend, flow mode, coupling, limits."""
 
-    backend: str = field(default="spring", metadata={"choices": backend_names})
-    """Mechanics backend: a name in the backend registry (rigid, spring, yade,
-    liggghts, or one a package adds)."""
+    backend: str = field(default="contact", metadata={"choices": backend_names})
+    """Mechanics backend: a name in the backend registry — contact (the default: the
+    DEM engines' Hertz–Mindlin contact law, solved quasi-statically), spring (the
+    paper's normal-only block-spring model, 35–129 % off the DEM references' max |u|,
+    data/model_errors.csv), rigid, yade, liggghts, or one a package adds."""
     flow_mode: str = field(default="dynamic", metadata={"choices": FLOW_MODES})
     """'dynamic' (constant-rate two-phase drainage) or 'quasi-static' (invasion percolation)."""
     coupling_every: int | None = field(
         default=None, metadata={**_rng(1, 10**9), "int": True, "optional": True}
     )
     """Solve the mechanics every this many filling events (None: the backend's
-    default, 1 for spring, more for the DEM engines)."""
+    default, 25 for contact and the DEM engines, 1 for spring)."""
     coupling_pressure_tol_Pa: float | None = field(
         default=None, metadata={**_rng(0, INF, lo_open=True, hi_open=True), "optional": True}
     )

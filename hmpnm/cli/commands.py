@@ -44,7 +44,7 @@ def cmd_cases(args: argparse.Namespace) -> int:
     print(table.to_string())
     print(
         "\nEach case runs on the paper's square lattice; on another pack with e.g. "
-        "'hmpnm run S17 --backend contact --set network.pack=random' (or hexagonal; "
+        "'hmpnm run S17 --set network.pack=random' (or hexagonal; "
         "network.n sets the size, network.pack_seed the random pack): docs/packs.md"
     )
     return EXIT_OK

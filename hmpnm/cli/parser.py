@@ -66,7 +66,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("run", help="run one case to breakthrough (coupled flow + mechanics)")
     p.add_argument("case", metavar="CASE", help="a shipped case id (S17) or a TOML case file")
     p.add_argument(
-        "--backend", type=backend_name, help="mechanics backend (default: the case's, spring)"
+        "--backend",
+        type=backend_name,
+        help="mechanics backend (default: the case's, contact; spring is the paper's "
+        "normal-only block-spring model, 35-129 %% off DEM in max |u|)",
     )
     p.add_argument("--out", type=Path, help="output folder (default runs/CASE)")
     p.add_argument(
@@ -78,7 +81,7 @@ def build_parser() -> argparse.ArgumentParser:
         type=COUPLING_EVERY,
         metavar="K",
         help="solve the mechanics every K filling events "
-        "(default: the backend's, 1 for spring, 25 for yade and liggghts)",
+        "(default: the backend's, 25 for contact, yade and liggghts, 1 for spring)",
     )
     p.add_argument(
         "--coupling-pressure-tol",
@@ -139,7 +142,9 @@ def build_parser() -> argparse.ArgumentParser:
         "gives the verdicts as k of N seeds and max |u| mean ± sd",
     )
     p.add_argument("--out", type=Path, help="sweep folder (default ./sweep); rerun to resume")
-    p.add_argument("--backend", type=backend_name)
+    p.add_argument(
+        "--backend", type=backend_name, help="mechanics backend (default: each case's, contact)"
+    )
     p.add_argument("--workers", type=WORKERS, help="processes (default: one per core)")
     p.add_argument("--executor", choices=["process", "serial", "dask"], default="process")
     p.add_argument(
@@ -251,7 +256,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=WORKERS)
     p.add_argument("--n", type=LATTICE_N, help="lattice size (default the paper's 50)")
     p.add_argument(
-        "--backend", type=backend_name, help="mechanics backend of the study (default spring)"
+        "--backend",
+        type=backend_name,
+        help="mechanics backend of the study (default spring: the paper's model)",
     )
     p.add_argument(
         "--seeds",

@@ -115,7 +115,7 @@ def run(
     pore_volumes: str | None = None,
 ) -> RunResult:
     """Run one case to breakthrough on a mechanics backend (default: the case's,
-    "spring" unless it says otherwise) and return its :class:`RunResult`.
+    "contact" unless it says otherwise) and return its :class:`RunResult`.
 
     Keyword arguments override the case's [run] settings.  With ``out`` the
     outputs are also written there (checked before the run: a new or empty folder,
