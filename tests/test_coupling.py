@@ -16,7 +16,9 @@ N = 20
 
 
 def _case(**changes):
-    return paper("S17").replace(**{"network.n": N, **changes})
+    """S17 on spring (the paper's model; its default interval, every event, is the
+    reference of the coupling tests)."""
+    return paper("S17").replace(**{"network.n": N, "run.backend": "spring", **changes})
 
 
 def _max_u(**changes) -> float:

@@ -40,7 +40,7 @@ def test_the_mechanics_stops_at_the_first_coupled_event_past_one_grain_diameter_
     """S16, n = 50, spring: the stop event is the first coupled event whose largest
     displacement so far exceeds one grain diameter (2 mm) with a contact open so
     far, read off the history rows, not off the loop's own bookkeeping."""
-    r = hmpnm.run(paper("S16"))
+    r = hmpnm.run(paper("S16"), backend="spring")
     s = r.summary
     d = 2.0 * r.case.grains.radius_m
     coupled = r.history[r.history["coupled"]]

@@ -68,7 +68,13 @@ def test_history_csv_is_one_row_per_event(small_run):
     assert len(h) == result.summary["events"]
     assert h["event"].tolist() == list(range(1, len(h) + 1))
     assert (np.diff(h["time_s"]) >= 0).all()
-    assert h["coupled"].all()  # every-event coupling by default
+    # the default backend, contact, first solves at event 25 (its interval, halved
+    # where a step moved a throat radius too far) and last at breakthrough
+    s = result.summary
+    assert s["backend"] == "contact" and s["coupling"]["every_events"] == 25
+    coupled = h.loc[h["coupled"], "event"].tolist()
+    assert coupled[0] == 25 and coupled[-1] == len(h)
+    assert len(coupled) == s["coupling_steps"] < len(h)
     assert h["max_displacement_m"].max() == pytest.approx(result.summary["max_displacement_m"])
 
 

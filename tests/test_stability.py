@@ -45,7 +45,7 @@ def test_fracture_past_pc_over_pfrac_1_spring_reports_it_with_finite_positions()
         },
     )
     assert dl.numbers(case)["Pc_over_Pfrac"] > 1.0
-    r = hmpnm.run(case)
+    r = hmpnm.run(case, backend="spring")
     s = r.summary
     assert s["fractured"] is True
     assert np.all(np.isfinite(r.fields["grain_positions_m"]))
