@@ -22,7 +22,7 @@ def _after(hist, event):
 
 @pytest.mark.slow
 def test_s8_with_moving_volumes_reaches_breakthrough_with_the_grains_held_after_event_1():
-    r = hmpnm.run(paper("S8"), pore_volumes="moving")
+    r = hmpnm.run(paper("S8"), backend="spring", pore_volumes="moving")
     s = r.summary
     assert s["breakthrough"] and s["pore_volumes"] == "moving"
     assert s["valid"] is False

@@ -296,8 +296,8 @@ def test_validity_each_limit_trips_alone_and_only_past_its_bound():
 
 def test_result_outside_validity_keeps_outputs_says_so_and_exits_3(tmp_path, cli):
     # γ = 10 N/m on grains of E* = 5 kPa (σ' = 250 Pa: the pre-stress overlap is
-    # S1's 0.36 radii; past 0.5 the grains would be held): the first mechanics solve
-    # is past every grain limit, so the grains are held from there on.
+    # S1's 0.36 radii; past 0.5 the grains would be held): on spring the first
+    # mechanics solve is past every grain limit, so the grains are held from there on.
     case = _case_file(
         tmp_path,
         "soft",
@@ -308,7 +308,7 @@ def test_result_outside_validity_keeps_outputs_says_so_and_exits_3(tmp_path, cli
         },
     )
     out = tmp_path / "out"
-    res = cli("run", str(case), "--out", str(out), "--quiet")
+    res = cli("run", str(case), "--backend", "spring", "--out", str(out), "--quiet")
     assert res.returncode == 3, res.stderr
     line = _one_line(res)
     assert line.startswith("outside the model's validity: ")
