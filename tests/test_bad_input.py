@@ -115,7 +115,7 @@ TOML_CASES = [
     (lambda t: t.replace("radius_mm = 1.0", "radius_mm = 1.0\nradius_inch = 1.0"), "radius_inch"),
     (lambda t: t.replace("radius_mm = 1.0", "radius_mm = 1.0\nradius_m = 0.001"), "radius_m"),
     (lambda t: t.replace("[injection]", "[injektion]"), "injektion"),
-    (lambda t: t.replace('backend = "spring"', 'backend = "fem"'), "backend = 'fem'"),
+    (lambda t: t.replace('backend = "contact"', 'backend = "fem"'), "backend = 'fem'"),
     (lambda t: t.replace("[grains]", "grains = 3\n[grainz]"), "grains"),
     (lambda t: t.replace("disorder = 0.3", "disorder = 1.3"), "disorder = 1.3"),
     (lambda t: t + "\ncolour = 'red'\n", "colour"),

@@ -187,7 +187,9 @@ def test_coupled_spring_run_equals_tree_before_1e9():
     from hmpnm.case import paper
 
     gold = json.loads((Path(__file__).parent / "golden" / "coupled_S17_n24_main.json").read_text())
-    res = hmpnm.run(paper("S17").replace(**{"network.n": 24, "run.pore_volumes": "fixed"}))
+    res = hmpnm.run(
+        paper("S17").replace(**{"network.n": 24, "run.pore_volumes": "fixed"}), backend="spring"
+    )
     assert res.summary["events"] == gold["events"]
     for key in ("max_displacement_m", "saturation_at_breakthrough", "P_max_Pa"):
         assert res.summary[key] == pytest.approx(gold[key], rel=1e-9, abs=0), key
