@@ -106,7 +106,7 @@ def test_dask_local_cluster_gives_the_local_table(tmp_path):
 
 def test_failed_case_is_recorded_and_the_sweep_goes_on(tmp_path):
     ok = paper("S1").replace(**{"network.n": 8, "run.backend": "rigid", "case_id": "ok"})
-    bad = paper("S17").replace(**{"network.n": 8, "case_id": "bad"})
+    bad = paper("S17").replace(**{"network.n": 8, "run.backend": "spring", "case_id": "bad"})
     # An impossible mechanics tolerance makes the spring case fail; rigid has none.
     res = sweep(
         [ok, bad], tmp_path / "s", executor="serial", save_runs=False, backend_options={"tol": 0.0}
