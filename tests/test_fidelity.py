@@ -14,7 +14,20 @@ from hmpnm.jobs import fidelity
 from hmpnm.jobs.fidelity import choose, load_regime, measured_rung
 
 
-def _row(case, regime, rung, err, same=True, flagged=False, model=None, method=None, wall=1.0):
+def _row(
+    case,
+    regime,
+    rung,
+    err,
+    same=True,
+    flagged=False,
+    model=None,
+    method=None,
+    wall=1.0,
+    converged=True,
+    failed="",
+    interval=12,
+):
     return {
         "case": case,
         "load_regime": regime,
@@ -28,7 +41,9 @@ def _row(case, regime, rung, err, same=True, flagged=False, model=None, method=N
         "same_deformed": same,
         "flagged": flagged,
         "wall_s": wall,
-        "reference_interval": 12,
+        "reference_interval": interval,
+        "reference_converged": converged,
+        "failed": failed,
     }
 
 
@@ -82,6 +97,81 @@ def test_rule_needs_the_models_own_error_small_not_a_lucky_coupling():
     assert measured_rung("none", all_flagged)[0] == "dem"  # no evidence it ever works
 
 
+def test_an_unconverged_reference_never_supports_a_rung():
+    """S1's reference is flagged unconverged in the chart: its rows count neither
+    for nor against a rung (nor for DEM's interval); the regime is judged on the
+    converged rows instead."""
+    table = [
+        _row("S1", "none", "spring", 0.01, converged=False, interval=1),
+        _row("S1", "none", "contact", 0.01, converged=False, interval=1),
+        _row("B", "mixed", "spring", 0.5),
+        _row("B", "mixed", "contact", 0.002),
+    ]
+    rung, _, used = measured_rung("none", table)
+    assert rung == "contact" and [r["case"] for r in used] == ["B"]
+    assert fidelity.dem_interval("none", table) == 12
+    converged = [{**r, "reference_converged": True} for r in table]
+    assert measured_rung("none", converged)[0] == "spring"  # what S1 alone would say
+    assert fidelity.dem_interval("none", converged) == 1
+    # the shipped chart: S1's reference is the unconverged one, and S1 is left out
+    rows = fidelity.model_errors()
+    assert {r["case"] for r in rows if not r["reference_converged"]} == {"S1"}
+    _, rec, _ = choose(paper("S1"))
+    assert "S1 left out: its DEM reference is not converged" in rec["reason"]
+    assert rec["measured"] and all(r["case"] != "S1" for r in rec["measured"])
+
+
+def test_a_failed_measurement_never_supports_a_rung():
+    """A chart row whose measurement raised is flagged, but unlike a run that said it
+    left its model it is no answer: its configuration is not supported."""
+    flagged = [
+        _row("A", "mixed", "contact", 9.0, flagged=True),
+        _row("B", "mixed", "contact", 0.01),
+    ]
+    assert measured_rung("mixed", flagged)[0] == "contact"
+    failed = [{**flagged[0], "failed": "RuntimeError: factor is exactly singular"}, flagged[1]]
+    assert measured_rung("mixed", failed)[0] == "dem"
+
+
+def _no_dem_engine(monkeypatch):
+    from hmpnm.backends import get
+
+    for name in fidelity.DEM_ENGINES:
+        cls = get(name)
+        monkeypatch.setattr(cls, "available", classmethod(lambda c: False))
+        monkeypatch.setattr(cls, "unavailable_reason", classmethod(lambda c: f"no {c.name} here"))
+    assert fidelity.dem_engine() is None
+
+
+def test_without_a_dem_engine_the_reason_says_contact_ran_in_its_place(monkeypatch):
+    _no_dem_engine(monkeypatch)
+    table = [_row("B", "mixed", "spring", 0.5), _row("B", "mixed", "contact", 0.5)]
+    monkeypatch.setattr(fidelity, "model_errors", lambda: table)
+    chosen, rec, _ = choose(paper("S17"))
+    assert rec["rung"] == "contact" and rec["backend"] == "contact"
+    assert chosen.run.backend == "contact"
+    assert (
+        "no DEM engine is installed (liggghts: no liggghts here; yade: no yade here), "
+        "so contact ran in its place" in rec["reason"]
+    )
+    assert "is dem" not in rec["reason"] and "DEM (" not in rec["reason"]
+
+
+def test_a_climb_without_a_dem_engine_says_contact_ran_in_its_place(monkeypatch):
+    """A rigid choice whose spring check fails climbs; with nothing measured above
+    rigid the next rung is DEM, and with no DEM engine contact runs, said so."""
+    _no_dem_engine(monkeypatch)
+    monkeypatch.setattr(fidelity, "model_errors", lambda: [_row("B", "mixed", "rigid", 0.0)])
+    s = hmpnm.run(paper("S17").replace(**{"network.n": 12}), fidelity="auto").summary
+    f = s["fidelity"]
+    assert f["rung"] == "contact" and f["backend"] == s["backend"] == "contact"
+    assert "one-way spring estimate" in f["escalated"]
+    assert (
+        "no DEM engine is installed (liggghts: no liggghts here; yade: no yade here), "
+        "so contact runs in its place: rerun on contact" in f["escalated"]
+    )
+
+
 def test_shipped_table_choice_follows_its_measurements():
     rows = fidelity.model_errors()
     assert {r["rung"] for r in rows} == set(fidelity.RUNGS)
@@ -103,7 +193,11 @@ def test_shipped_table_choice_follows_its_measurements():
                     if r["method"] == method
                 ), (cid, method)
         assert rec["measured"]
-        assert all(r["load_regime"] == rec["load_regime"] for r in rec["measured"])
+        # judged on its regime's rows, or every row where the regime has none with a
+        # converged reference (S1's "none": its one reference is not converged)
+        assert all(r["reference_converged"] and not r["failed"] for r in rec["measured"])
+        own = [r for r in rec["measured"] if r["load_regime"] == rec["load_regime"]]
+        assert own == rec["measured"] or (cid == "S1" and not own), cid
 
 
 def test_choice_records_flow_mode_and_kept_dem():
@@ -164,7 +258,8 @@ def test_shipped_table_is_the_committed_charts_measurement():
     table["failed"] = table["failed"].fillna("")
     table["rung"] = table["rung"].fillna("")
     derived = model_errors(table)
-    shipped = pd.read_csv(data_path("model_errors.csv"))
+    shipped = pd.read_csv(data_path("model_errors.csv"), dtype={"failed": str})
+    shipped["failed"] = shipped["failed"].fillna("")
     pd.testing.assert_frame_equal(
         derived.reset_index(drop=True), shipped, check_dtype=False, rtol=1e-12
     )

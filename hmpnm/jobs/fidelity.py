@@ -114,7 +114,10 @@ def model_errors() -> list[dict[str, Any]]:
     the DEM reference), model_err_max_u (the backend's every-event run's),
     same_deformed, flagged (the run said it left its model: unstable, did not
     converge, or its mechanics stopped past the model's validity), wall_s,
-    reference_interval (the reference's coupling interval)."""
+    reference_interval (the reference's coupling interval), reference_converged
+    (False: the reference changed more than the chart's tolerance from the next
+    coarser interval, or its ladder stopped short) and failed (the exception the
+    measurement raised, "" if none)."""
     out = []
     for r in _shipped_table():
         ptol = _num(r["pressure_tol_pc"], float("nan"))
@@ -133,14 +136,34 @@ def model_errors() -> list[dict[str, Any]]:
                 "flagged": r["flagged"] == "True",
                 "wall_s": _num(r["wall_s"]),
                 "reference_interval": int(float(r["reference_interval"])),
+                "reference_converged": r.get("reference_converged", "True") == "True",
+                "failed": r.get("failed") or "",
             }
         )
     return out
 
 
+def left_out(r: dict[str, Any]) -> str | None:
+    """Why a measured row is no evidence for or against a rung (None: it is): its
+    DEM reference did not converge, so its error is against an unknown answer."""
+    if not r.get("reference_converged", True):
+        return f"{r['case']} left out: its DEM reference is not converged"
+    return None
+
+
+def _judged(regime: str, table: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The rows a regime is judged on: its own with a converged reference, or, with
+    none, every such row."""
+    usable = [r for r in table if left_out(r) is None]
+    return [r for r in usable if r["load_regime"] == regime] or usable
+
+
 def _row_ok(r: dict[str, Any], t: AutoThresholds) -> bool:
     """A measured run kept the verdict with its own and its model's max |u| error
-    within ``max_u_error`` — or said it left its model (the run then climbs)."""
+    within ``max_u_error`` — or said it left its model (the run then climbs).  A
+    measurement that raised is no answer: it never supports its configuration."""
+    if r.get("failed"):
+        return False
     return r["flagged"] or (
         r["same_deformed"]
         and r["err_max_u"] <= t.max_u_error
@@ -155,10 +178,11 @@ def measured_rung(
     above: str | None = None,
 ) -> tuple[str, dict[str, Any] | None, list[dict[str, Any]]]:
     """The lowest rung (above ``above`` if given) with a configuration whose every
-    measured run in ``regime`` (every regime's if it has none) is within the error
+    measured run in ``regime`` (every regime's if it has none; rows with an
+    unconverged reference left out, :func:`left_out`) is within the error
     (:func:`_row_ok`, at least one not flagged); of those, the least measured wall
     time.  Returns (rung or "dem", its configuration row or None, the rows judged)."""
-    rows = [r for r in table if r["load_regime"] == regime] or list(table)
+    rows = _judged(regime, table)
     start = RUNGS.index(above) + 1 if above else 0
     for rung in RUNGS[start:]:
         configs: dict[str, list[dict[str, Any]]] = {}
@@ -180,7 +204,7 @@ def dem_interval(regime: str, table: Sequence[dict[str, Any]], t: AutoThresholds
     """DEM's coupling interval (events): the finest interval at which the measured
     references of ``regime`` (all rows if it has none) converged; ``dem_every``
     without measurements."""
-    rows = [r for r in table if r["load_regime"] == regime] or list(table)
+    rows = _judged(regime, table)
     return min((int(r["reference_interval"]) for r in rows), default=t.dem_every)
 
 
@@ -190,6 +214,15 @@ def dem_engine() -> str | None:
         if get_backend(name).available():
             return name
     return None
+
+
+def missing_dem() -> str:
+    """Why no DEM engine runs here: each engine's reason, in one line."""
+    return (
+        "no DEM engine is installed ("
+        + "; ".join(f"{name}: {get_backend(name).unavailable_reason()}" for name in DEM_ENGINES)
+        + ")"
+    )
 
 
 def rung_changes(
@@ -291,14 +324,20 @@ def choose(
     else:
         table = model_errors() if table is None else table
         rung, config, used = measured_rung(regime, table, t)
+        ignored = [why for r in table if r["load_regime"] == regime and (why := left_out(r))]
+        evidence = _evidence(used) + "".join(f"; {why}" for why in dict.fromkeys(ignored))
+        measured = f"{rung} ({config['method']}: {evidence})" if config else ""
+        measured = measured or f"DEM, none below it ({evidence})"
+        if rung == "dem" and dem_engine() is None:
+            rung = RUNGS[-1]  # the top rung installed here runs in DEM's place
+            measured += f"; {missing_dem()}, so {rung} ran in its place"
         changes.update(rung_changes(case, rung, config, t, dem_interval(regime, table, t)))
         tol = conductance_tol(rung, config, t)
-        what = f"{config['method']}" if config else "none below DEM"
         reasons.append(
             f"load regime {regime} (Pc/Pfrac = {float(n['Pc_over_Pfrac']):.3g}, "
             f"Pv/Pfrac = {float(n['Pv_over_Pfrac']):.3g}): the lowest rung within "
             f"{100 * t.max_u_error:g} % of the DEM reference in max |u| on the measured "
-            f"cases is {rung} ({what}: {_evidence(used)}): " + _describe(rung, changes, tol)
+            f"cases is {measured}: " + _describe(rung, changes, tol)
         )
     changes["run.fidelity"] = "fixed"
     record = {

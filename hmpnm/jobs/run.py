@@ -394,6 +394,7 @@ def _run_auto(case: Case, **kw: Any) -> RunResult:
         backend = changes["run.backend"]
         if rung == "dem" and backend not in fidelity.DEM_ENGINES:
             rung = backend  # no DEM engine installed
+            why += f"; {fidelity.missing_dem()}, so {backend} runs in its place"
         tol = fidelity.conductance_tol(rung, config)
         climbs.append(f"{why}: rerun on {backend}")
         record.update(

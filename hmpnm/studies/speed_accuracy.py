@@ -384,7 +384,8 @@ def model_errors(table: pd.DataFrame) -> pd.DataFrame:
     configuration, max |u| error and verdict against the reference, the
     backend's own model error (its every-event run's max |u| error), and whether
     the run flagged itself (unstable, failed to converge, or its mechanics
-    stopped past the model's validity)."""
+    stopped past the model's validity), and the exception a measurement raised
+    (``failed``; auto never counts such a row as support)."""
     t = table[table["rung"].fillna("") != ""].copy()
     failed = t["failed"].fillna("") != ""
     every = t[(t["coupling_every"] == 1) & t["pressure_tol_pc"].isna()]
@@ -424,7 +425,9 @@ def model_errors(table: pd.DataFrame) -> pd.DataFrame:
         "reference_dem_tol",
         "reference_max_displacement_m",
         "reference_deformed",
+        "failed",
     ]
+    t["failed"] = t["failed"].fillna("")
     return t[cols].reset_index(drop=True)
 
 
