@@ -16,15 +16,16 @@ def ours():
     return dl.table([paper(i) for i in paper_ids()])
 
 
-def test_printed_ratios_match_paper_within_1pct(ours):
-    """All 200 printed ratios (4 per case, S1–S50) within 1 % of the paper's."""
+def test_printed_ratios_match_paper_within_half_a_percent(ours):
+    """All 200 printed ratios (4 per case, S1–S50) within 0.5 % of the paper's (the
+    README's and docs/report.md's claim)."""
     ref = paper_table()
     assert list(ours.index) == paper_ids()
     checked = 0
     for name in dl.PRINTED_RATIOS:
         rel = np.abs(ours[name].to_numpy() / ref.loc[ours.index, name].to_numpy() - 1.0)
         worst = ours.index[int(np.argmax(rel))]
-        assert rel.max() < 0.01, f"{name}: {worst} off by {100 * rel.max():.2f}%"
+        assert rel.max() < 0.005, f"{name}: {worst} off by {100 * rel.max():.2f}%"
         checked += rel.size
     assert checked == 200
 

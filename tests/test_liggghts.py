@@ -34,8 +34,9 @@ def test_frictionless_n8_small_load_agrees_with_spring_within_5pct():
 
 
 @pytest.mark.requires_yade
-def test_frictional_n20_agrees_with_yade_within_10pct():
-    """Same Hertz contact law and friction in both engines: max |u| within 10 %."""
+def test_frictional_n20_agrees_with_yade_within_1pct():
+    """Same Hertz contact law and friction in both engines: max |u| within 1 % (the
+    cross-engine claim of docs/data/validate/validate.csv; measured here 0.66 %)."""
     net, spec = scene(20)
     r = relaxed(("yade", "liggghts"), spec, inlet_load(net, spec, 0.1))
     assert not any(info.rearranged for _, info in r.values())
@@ -43,14 +44,16 @@ def test_frictional_n20_agrees_with_yade_within_10pct():
     m_y = np.hypot(*u["yade"].T).max()
     m_l = np.hypot(*u["liggghts"].T).max()
     print(f"n=20 mu=0.5: max|u| yade {m_y:.4g} m, liggghts {m_l:.4g} m")
-    assert abs(m_l / m_y - 1) < 0.10, (m_y, m_l)
+    assert abs(m_l / m_y - 1) < 0.01, (m_y, m_l)
 
 
 def test_bad_command_is_a_backend_error_with_liggghts_message_and_we_carry_on():
     net, spec = scene(4)
     with get("liggghts")() as be:
         be.build(spec)
-        with pytest.raises(BackendError, match=r"ERROR.*[Uu]nknown|ERROR"):
+        # LIGGGHTS's own message (the source location after it is the build's)
+        message = r'^liggghts: ERROR: Invalid fix style: "no_such_style" '
+        with pytest.raises(BackendError, match=message):
             be.command("fix broken all no_such_style 1.0")
     # the next case runs normally
     with get("liggghts")() as be:

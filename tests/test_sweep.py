@@ -309,16 +309,16 @@ def test_a_signal_stops_the_sweep_keeps_rows_and_leaves_no_temp(tmp_path, sig, g
     proc = _popen(["sweep", str(grid), "--out", str(out), "--workers", "2", "--quiet"], tmp_path)
     rows = out / "rows"
     assert _wait_for(lambda: rows.is_dir() and any(rows.glob("*@*.json")), proc), proc.stderr
-    t_signal = time.monotonic()
+    finished = set(load_rows(out))
     if group:
         os.killpg(proc.pid, sig)
     else:
         proc.send_signal(sig)
     _, stderr = proc.communicate(timeout=60)
-    elapsed = time.monotonic() - t_signal
     assert proc.returncode == code, stderr
-    assert elapsed < 2.0, f"{elapsed:.2f} s from the signal to the exit"
     kept = load_rows(out)
+    # at once: the cases running at the signal were stopped, not waited for
+    assert set(kept) == finished, (finished, set(kept))
     assert 1 <= len(kept) < 6
     lines = [line for line in stderr.splitlines() if "interrupted" in line]
     assert len(lines) == 1 and f"{len(kept)} of 6 cases finished" in lines[0], stderr
