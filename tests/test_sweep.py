@@ -308,7 +308,7 @@ def test_a_signal_stops_the_sweep_keeps_rows_and_leaves_no_temp(tmp_path, sig, g
     out = tmp_path / "o"
     proc = _popen(["sweep", str(grid), "--out", str(out), "--workers", "2", "--quiet"], tmp_path)
     rows = out / "rows"
-    assert _wait_for(lambda: rows.is_dir() and any(rows.glob("*@*.json")), proc), proc.stderr
+    assert _wait_for(lambda: rows.is_dir() and load_rows(out), proc), proc.stderr
     finished = set(load_rows(out))
     if group:
         os.killpg(proc.pid, sig)
