@@ -162,15 +162,19 @@ def test_default_hash_is_mains_and_rebuild_changes_it():
     """With rebuild off (default or given) a case's hash and its sweep row's hash are
     the ones main computed before the keys existed (S17, S2 on a hexagonal pack, S40
     on a random pack: the values main gave at 92b72b0, Case.input_hash and
-    hmpnm.jobs.rows.row_hash); turning it on changes both, and so does the strain."""
+    hmpnm.jobs.rows.row_hash, on spring, main's default backend then); turning it
+    on changes both, and so does the strain."""
     from hmpnm.jobs.rows import row_hash
 
-    s17 = paper("S17")
+    def on_spring(cid, **changes):
+        return paper(cid).replace(**{"run.backend": "spring", **changes})
+
+    s17 = on_spring("S17")
     main = {
         "S17": (s17, "7067d80318d405e1", "81208386ce3da4e3"),
-        "S2": (paper("S2").replace(**{"network.pack": "hexagonal"}), "2306e5e2e41aef6f", None),
+        "S2": (on_spring("S2", **{"network.pack": "hexagonal"}), "2306e5e2e41aef6f", None),
         "S40": (
-            paper("S40").replace(**{"network.pack": "random", "network.n": 10}),
+            on_spring("S40", **{"network.pack": "random", "network.n": 10}),
             "713f8bc9348427bb",
             None,
         ),
