@@ -106,7 +106,7 @@ def test_dask_local_cluster_gives_the_local_table(tmp_path):
 
 def test_failed_case_is_recorded_and_the_sweep_goes_on(tmp_path):
     ok = paper("S1").replace(**{"network.n": 8, "run.backend": "rigid", "case_id": "ok"})
-    bad = paper("S17").replace(**{"network.n": 8, "case_id": "bad"})
+    bad = paper("S17").replace(**{"network.n": 8, "run.backend": "spring", "case_id": "bad"})
     # An impossible mechanics tolerance makes the spring case fail; rigid has none.
     res = sweep(
         [ok, bad], tmp_path / "s", executor="serial", save_runs=False, backend_options={"tol": 0.0}
@@ -251,7 +251,7 @@ def test_resume_reruns_a_case_whose_options_changed(tmp_path, option, value):
 def test_every_run_keyword_is_in_the_row_hash_or_excluded_with_a_reason():
     import inspect
 
-    from hmpnm.jobs import rows as sw
+    from hmpnm.jobs import provenance as sw
     from hmpnm.jobs.run import RUN_OVERRIDES, run
 
     keywords = set(inspect.signature(run).parameters) - {"case"}
@@ -308,17 +308,17 @@ def test_a_signal_stops_the_sweep_keeps_rows_and_leaves_no_temp(tmp_path, sig, g
     out = tmp_path / "o"
     proc = _popen(["sweep", str(grid), "--out", str(out), "--workers", "2", "--quiet"], tmp_path)
     rows = out / "rows"
-    assert _wait_for(lambda: rows.is_dir() and any(rows.glob("*@*.json")), proc), proc.stderr
-    t_signal = time.monotonic()
+    assert _wait_for(lambda: rows.is_dir() and load_rows(out), proc), proc.stderr
+    finished = set(load_rows(out))
     if group:
         os.killpg(proc.pid, sig)
     else:
         proc.send_signal(sig)
     _, stderr = proc.communicate(timeout=60)
-    elapsed = time.monotonic() - t_signal
     assert proc.returncode == code, stderr
-    assert elapsed < 2.0, f"{elapsed:.2f} s from the signal to the exit"
     kept = load_rows(out)
+    # at once: the cases running at the signal were stopped, not waited for
+    assert set(kept) == finished, (finished, set(kept))
     assert 1 <= len(kept) < 6
     lines = [line for line in stderr.splitlines() if "interrupted" in line]
     assert len(lines) == 1 and f"{len(kept)} of 6 cases finished" in lines[0], stderr
