@@ -198,7 +198,7 @@ class RunSettings:
     backend: str = field(default="contact", metadata={"choices": backend_names})
     """Mechanics backend: a name in the backend registry — contact (the default: the
     DEM engines' Hertz–Mindlin contact law, solved quasi-statically), spring (the
-    paper's normal-only block-spring model, 35–130 % off the DEM references' max |u|,
+    paper's normal-only block-spring model, 35–130 % off the DEM references' max abs(u),
     data/model_errors.csv), rigid, yade, liggghts, or one a package adds."""
     flow_mode: str = field(default="dynamic", metadata={"choices": FLOW_MODES})
     """'dynamic' (constant-rate two-phase drainage) or 'quasi-static' (invasion percolation)."""
