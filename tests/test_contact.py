@@ -293,3 +293,24 @@ def test_pack_that_keeps_flowing_under_its_load_is_unstable_with_its_event():
     assert any("lost stability at event 25" in w for w in s["validity_reasons"])
     assert s["max_displacement_m"] == 0.0 and r.outcome.breakthrough
     assert r.outcome.history[-1]["event"] > 25
+
+
+@pytest.mark.parametrize("factorization", ["cholmod", "superlu"])
+def test_a_stalled_relaxation_raises_with_its_history_never_a_verdict(factorization):
+    """A solver limit is never a physical outcome.  The n = 8 scene under 0.2·F0 with
+    a force tolerance no arithmetic reaches (1e-300·F0) and marks every 50 steps: the
+    relaxation brings the unbalanced force from ~1e-3 N to round-off (~1e-15 N) by
+    its first mark, then it neither falls nor moves (the tangent positive definite):
+    MechanicsDidNotConverge naming the stall, with the marks (step, force N, travel m)
+    as its history, not ``unstable``."""
+    net, spec = scene(8)
+    options = dict(max_newton=1, max_halvings=0, tol=1e-300, relax_steps=50)
+    with get("contact")(factorization=factorization, **options) as be:
+        be.build(spec)
+        be.apply_forces(inlet_load(net, spec, 0.2))
+        with pytest.raises(MechanicsDidNotConverge, match="it stalled") as err:
+            be.solve()
+    hist = err.value.history
+    assert [h[0] for h in hist] == [0, 50, 100]
+    assert hist[0][1] > 1e-4 and hist[1][1] < 1e-12  # it fell by its first mark
+    assert hist[2][1] >= 0.5 * hist[1][1] and hist[2][2] - hist[1][2] < 0.1 * spec.radius

@@ -176,14 +176,18 @@ class ContactSolver(ContactList):
             diag_ok = bool(np.array_equal(lu_s.perm_r, lu_s.perm_c))
             scale = float(np.abs(piv).max()) if piv.size else 1.0
             n_neg = int(np.count_nonzero(piv <= self.pivot_tol * scale))
+            # A pivot at or below pivot_tol of the largest depends on the ordering
+            # (the inertia does not): SuperLU's and CHOLMOD's orderings judged S48's
+            # nearly singular pack at n = 50 differently.  Its eigenvalues decide.
+            diag_ok = diag_ok and n_neg == 0
         except RuntimeError:
             # an exactly zero pivot: a failure of this factorization, no verdict yet
             # (the eigenvalues below give it)
             diag_ok = False
         if not diag_ok:
-            # SuperLU pivoted off the diagonal or met a zero pivot: count negative
-            # eigenvalues instead (the 6 nearest a small negative shift: a lower bound
-            # on the count)
+            # SuperLU pivoted off the diagonal, met a zero pivot or one at or below
+            # pivot_tol: count the eigenvalues at or below pivot_tol·kn0 instead (of
+            # the 6 nearest a small negative shift: a lower bound on the count)
             try:
                 w = spla.eigsh(
                     sym, k=min(6, sym.shape[0] - 1), sigma=-1e-3 * self._kn0, which="LM",
@@ -191,8 +195,8 @@ class ContactSolver(ContactList):
                 )  # fmt: skip
             except (RuntimeError, spla.ArpackError) as exc:
                 raise MechanicsDidNotConverge(
-                    f"contact: the tangent's stability could not be judged: SuperLU met a "
-                    f"zero pivot and the eigenvalue solve failed ({exc})"
+                    "contact: the tangent's stability could not be judged: its LDLᵀ has a "
+                    f"pivot at or below zero and the eigenvalue solve failed ({exc})"
                 ) from exc
             n_neg = int(np.count_nonzero(w <= self.pivot_tol * self._kn0))
         # The factor Newton uses.  Where the pack is positive definite: by default the
@@ -313,6 +317,7 @@ class ContactSolver(ContactList):
                 break
             if res < self.tol:
                 self._lu = None
+                self._relax_outcome = "settled"
                 return True, x, phi, status, s_new, hmax, it - 1, res
             if res < 0.1 * try_below:
                 # near an equilibrium stick/slide chatter can stall the path-following
@@ -322,6 +327,7 @@ class ContactSolver(ContactList):
                 out = self._newton(load, refs, x, phi)
                 if out[0]:
                     self._lu = None
+                    self._relax_outcome = "settled"
                     return (*out[:6], it + out[6], out[7])
             rising = rising + 1 if res > res_prev else 0
             if self._krylov and rising >= 5 and step < 0.5 * cap:
