@@ -205,8 +205,10 @@ def lattice(
     (the paper's (8 − 4π/3) a³: the cell of the unstrained lattice) and the
     quarter domain's mirror lines halve the pores and throats on them.
     """
-    if n < 2:
-        raise CaseError(f"n = {n}: allowed range is [2, 2000]")
+    from .case.schema import number_field  # n's range is the case schema's
+
+    if n < (n_range := number_field("network", "n")[1]).lo:
+        raise CaseError(f"n = {n}: allowed range is {n_range}")
     if domain not in ("quarter", "full"):
         raise CaseError(f"domain = {domain!r}: must be 'quarter' or 'full'")
     if domain == "full" and n % 2 == 0:
@@ -225,8 +227,7 @@ def lattice(
         raise CaseError(f"throat_length = {throat_length!r}: must be 'spacing' or 'diameter'")
     ii, jj = np.meshgrid(np.arange(n), np.arange(n))  # jj: row, ii: column
     pore_coords = np.column_stack([(ii.ravel() + 0.5) * d, (jj.ravel() + 0.5) * d])
-    share = np.ones(nt)
-    pshare = np.ones(n * n)
+    share, pshare = np.ones(nt), np.ones(n * n)
     if domain == "quarter":
         # Throats along the mirror lines: horizontal ones in the top row, vertical
         # ones in the right column; the pores on them are halves (the corner a quarter).
@@ -355,8 +356,7 @@ def from_pack(
 
 
 def from_case(case) -> Network:
-    """The network of a case: its pack (``[network] pack``) in the confined state and the
-    seeded throat radii."""
+    """A case's network: its pack (``[network] pack``) confined, the seeded throat radii."""
     g, net = case.grains, case.network
     a = g.radius_m
     h0 = initial_contraction(a, g.effective_modulus_Pa, g.confining_stress_Pa)

@@ -16,7 +16,7 @@ import json
 import math
 import re
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 from ..errors import CaseError
 from ..registry import backend_names
@@ -36,34 +36,51 @@ PORE_VOLUMES = ("moving", "fixed")
 REBUILDS = ("off", "triangulation")
 
 
+class Range(NamedTuple):
+    """A numeric field's allowed interval; an end is included unless it is open."""
+
+    lo: float
+    hi: float
+    lo_open: bool = False
+    hi_open: bool = False
+
+    def admits(self, value: float) -> bool:
+        """Whether ``value`` (not NaN) lies in the interval."""
+        below = value <= self.lo if self.lo_open else value < self.lo
+        above = value >= self.hi if self.hi_open else value > self.hi
+        return not (below or above)
+
+    def __str__(self) -> str:
+        """``[lo, hi]``, ``(lo, hi)`` …, the ends as ``{:g}`` (``1e+12``, ``inf``)."""
+        left = "(" if self.lo_open else "["
+        right = ")" if self.hi_open else "]"
+        return f"{left}{self.lo:g}, {self.hi:g}{right}"
+
+
 def _rng(lo: float, hi: float, lo_open: bool = False, hi_open: bool = False) -> dict:
-    return {"range": (lo, hi, lo_open, hi_open)}
+    return {"range": Range(lo, hi, lo_open, hi_open)}
 
 
-def _describe_range(lo: float, hi: float, lo_open: bool, hi_open: bool) -> str:
-    left = "(" if lo_open else "["
-    right = ")" if hi_open else "]"
-    fmt = "{:g}".format
-    return f"{left}{fmt(lo)}, {fmt(hi)}{right}"
+def number_field(section: str, name: str) -> tuple[type, Range]:
+    """The type (int or float) and the allowed range of the numeric case field
+    ``section.name`` (``"run", "max_events"``): the one place the ranges are written."""
+    (f,) = (f for f in dataclasses.fields(SECTIONS[section]) if f.name == name)
+    return (int if f.metadata.get("int", False) else float), f.metadata["range"]
 
 
-def _check_number(owner: str, name: str, value: Any, spec: tuple, integer: bool) -> None:
+def _check_number(owner: str, name: str, value: Any, spec: Range, integer: bool) -> None:
     where = f"{owner}.{name}"
     if isinstance(value, bool) or not isinstance(value, int | float):
         kind = "an integer" if integer else "a number"
         raise CaseError(f"{where} = {value!r}: must be {kind}")
     if integer and not isinstance(value, int):
         raise CaseError(f"{where} = {value!r}: must be an integer")
-    lo, hi, lo_open, hi_open = spec
-    rng = _describe_range(lo, hi, lo_open, hi_open)
     unit = si_suffix(name)
     unit_txt = f" {unit}" if unit else ""
     if isinstance(value, float) and math.isnan(value):
-        raise CaseError(f"{where} = nan: must be a number in {rng}{unit_txt}")
-    below = value <= lo if lo_open else value < lo
-    above = value >= hi if hi_open else value > hi
-    if below or above:
-        raise CaseError(f"{where} = {value!r}: allowed range is {rng}{unit_txt}")
+        raise CaseError(f"{where} = nan: must be a number in {spec}{unit_txt}")
+    if not spec.admits(value):
+        raise CaseError(f"{where} = {value!r}: allowed range is {spec}{unit_txt}")
 
 
 def _check_choice(owner: str, name: str, value: Any, choices: Any) -> None:

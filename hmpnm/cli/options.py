@@ -4,13 +4,16 @@ ranges, output-target checks, progress bars."""
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import math
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from ..errors import CaseError
+
+if TYPE_CHECKING:
+    from ..case.schema import Range
 
 EXIT_OK = 0
 EXIT_FAILED = 1
@@ -35,38 +38,64 @@ class Parser(argparse.ArgumentParser):
         raise UsageError(f"{self.prog}: {message}")
 
 
-def number(
-    kind: type, lo: float, hi: float, lo_open: bool = False, hi_open: bool = False
-) -> Callable[[str], float]:
-    """An argparse type: a finite ``kind`` (int or float) in the given range; its
-    error reads like a case field's ("-1: allowed range is [0, 0.5]")."""
-    rng = f"{'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}"
+class Number:
+    """An argparse type: a finite int or float in a range, which ``allowed()`` gives as
+    (kind, lo, hi, lo_open, hi_open) when first needed (the case schema loads only
+    then); its error reads like a case field's ("-1: allowed range is [0, 0.5]")."""
 
-    def parse(text: str) -> float:
+    def __init__(self, allowed: Callable[[], tuple[type, Range]]) -> None:
+        self._allowed = allowed
+
+    @property
+    def allowed(self) -> tuple[type, float, float, bool, bool]:
+        kind, rng = self._allowed()
+        return (kind, *rng)
+
+    def __call__(self, text: str) -> float:
+        kind, rng = self._allowed()
         try:
             value = kind(text)
         except ValueError:
             raise argparse.ArgumentTypeError(
                 f"{text!r}: must be {'an integer' if kind is int else 'a number'} in {rng}"
             ) from None
-        below = value <= lo if lo_open else value < lo
-        above = value >= hi if hi_open else value > hi
-        if not math.isfinite(value) or below or above:
+        if not math.isfinite(value) or not rng.admits(value):
             raise argparse.ArgumentTypeError(f"{text}: allowed range is {rng}")
         return value
 
-    parse.allowed = (kind, lo, hi, lo_open, hi_open)  # type: ignore[attr-defined]
-    return parse
+
+def number(
+    kind: type, lo: float, hi: float, lo_open: bool = False, hi_open: bool = False
+) -> Number:
+    """A :class:`Number` of an option that is no case field."""
+
+    def allowed() -> tuple[type, Range]:
+        from ..case.schema import Range
+
+        return kind, Range(lo, hi, lo_open, hi_open)
+
+    return Number(allowed)
 
 
-#: The option ranges, the same as the case fields they override.
-COUPLING_EVERY = number(int, 1, 10**9)
-PRESSURE_TOL = number(float, 0, math.inf, lo_open=True, hi_open=True)
+def case_field(section: str, name: str) -> Number:
+    """A :class:`Number` in the range the case schema gives field ``section.name``."""
+
+    def allowed() -> tuple[type, Range]:
+        from ..case.schema import number_field
+
+        return number_field(section, name)
+
+    return Number(allowed)
+
+
+#: The options that override a case field take its range from the schema.
+COUPLING_EVERY = case_field("run", "coupling_every")
+PRESSURE_TOL = case_field("run", "coupling_pressure_tol_Pa")
+MAX_EVENTS = case_field("run", "max_events")
+LATTICE_N = case_field("network", "n")
+EVENT = case_field("run", "max_events")  # a filling event of a run: 1 to max_events' top
+DEM_TOL = case_field("dem", "unbalanced_tol")  # [dem] unbalanced_tol
 CONDUCTANCE_TOL = number(float, 0, 0.5)
-MAX_EVENTS = number(int, 1, 10**12)
-LATTICE_N = number(int, 2, 2000)
-EVENT = number(int, 1, 10**12)
-DEM_TOL = number(float, 0, 1, lo_open=True, hi_open=True)  # [dem] unbalanced_tol
 WORKERS = number(int, 1, 1024)
 
 
@@ -124,10 +153,9 @@ def beside_backend(text: str) -> str:
 
 def _seed_max() -> int:
     """The largest network seed the case schema allows."""
-    from ..case.schema import NetworkSpec
+    from ..case.schema import number_field
 
-    (seed,) = (f for f in dataclasses.fields(NetworkSpec) if f.name == "seed")
-    return int(seed.metadata["range"][1])
+    return int(number_field("network", "seed")[1].hi)
 
 
 def seed_list(text: str) -> list[int]:
