@@ -8,48 +8,29 @@ run; the paper's own values come from its tables (data/).
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pandas as pd
 
 from ..backends import get as get_backend
 from ..backends import options_for
-from ..case import apply_keys, experiments, on_seed, paper, paper_ids, paper_table
-from ..io import figures as figs
+from ..case import apply_keys, on_seed, paper, paper_ids
 from ..io.atomic import write_text
 from ..io.outdir import claim, holding
 from ..jobs.run import RUN_OVERRIDES, with_overrides
 from ..jobs.sweep import sweep
-from ..physics import DEFORMATION_FRACTION
-from ..physics import dimensionless as dl
+from . import report_sections as rs
 from .beside import section as beside_section
-from .markdown import md_table, mm_range, phrase_every
-from .statements import NotCheckable, statements
+from .markdown import phrase_every
+from .report_sections import CONTRASTING as CONTRASTING  # (re-exported)
+from .report_sections import power_law_fit as power_law_fit  # (re-exported)
 
 #: The coupling interval of the second backend beside the study (the DEM engines'
 #: default; for contact it moves S17's max |u| 0.03 % from every event).
 BESIDE_EVERY = 25
-
-#: Cases shown in the history and field figures (the paper's Fig. 2 groups draw from these).
-CONTRASTING = ("S1", "S3", "S10", "S16", "S17", "S48")
-
-
-def power_law_fit(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float]:
-    """Least-squares fit of log y = log c + k log x; returns (c, k, R²), all NaN where
-    fewer than two distinct x leave nothing to fit."""
-    if len(np.unique(x)) < 2:
-        return math.nan, math.nan, math.nan
-    lx, ly = np.log10(x), np.log10(y)
-    k, b = np.polyfit(lx, ly, 1)
-    pred = k * lx + b
-    ss_res = float(np.sum((ly - pred) ** 2))
-    ss_tot = float(np.sum((ly - ly.mean()) ** 2))
-    return 10**b, float(k), 1.0 - ss_res / ss_tot if ss_tot > 0 else math.nan
 
 
 def reproduce(
@@ -247,245 +228,46 @@ def write_report(
     paper case; ``run_ids`` names the run folder drawn for each, ``seeds`` the
     seeds a seed-ensemble table was aggregated over; ``beside`` a second backend's
     (name, results table of every case that ran, coupling interval, sweep seconds))."""
-    run_ids = run_ids or {}
     fdir = out / "figures"
     fdir.mkdir(parents=True, exist_ok=True)
-    t = table.copy()
-    t["deformed"] = t["deformed"].astype(bool)
-    if "valid" not in t:  # rows from before the validity fields
-        t["valid"] = True
-    t["valid"] = t["valid"].fillna(True).astype(bool)
-    if "validity_reasons" not in t:
-        t["validity_reasons"] = ""
-    t["validity_reasons"] = t["validity_reasons"].fillna("").astype(str)
+    t = rs.with_validity(table)
     # cases whose result is outside the model's validity: in no statement check and
     # not in the power-law fit, listed apart
     outside = t[~t["valid"]]
     tv = t[t["valid"]]
     backend, coupling = what_ran(t)
     written: dict[str, Path] = {}
-
-    # 1. Dimensionless numbers beside the paper's Tables 1–2.
-    ours = dl.table([paper(i) for i in t.index])
-    cmp = dl.compare_with_reference(ours, paper_table())
-    cmp.to_csv(out / "dimensionless_vs_paper.csv")
-    worst = float(cmp[[f"{k}_rel_err" for k in dl.PRINTED_RATIOS]].max().max())
-    written["dimensionless"] = out / "dimensionless_vs_paper.csv"
-
-    # 2. Regime map, Fig. 6 style: (a) deformed or not, (b) max |u|.
-    exp = experiments()
-    rm = t[["Pc_over_Pfrac", "Pv_over_Pfrac", "regime", "deformed", "max_displacement_m", "valid"]]
-    rm.to_csv(fdir / "regime_map.csv")
-    outcomes = {c: {"deformed": bool(r.deformed), "valid": bool(r.valid)} for c, r in rm.iterrows()}
-    fig = figs.regime_map(
-        rm,
-        exp,
-        outcomes=outcomes,
-        title=f"Regime map with hmpnm's outcomes ({backend.removeprefix('the ')})",
+    numbers, worst = rs.dimensionless_section(out, t, written)
+    regime = rs.regime_map_section(fdir, t, backend, written)
+    saturation = rs.saturation_section(fdir, t, written)
+    displacement, (k, r2) = rs.displacement_section(fdir, t, written)
+    contrasting = rs.contrasting_section(out, fdir, t, run_ids or {}, written)
+    agreement, agree = rs.statements_section(out, tv, outside, written)
+    md = rs.opening(
+        t,
+        tv,
+        outside,
+        n=n,
+        backend=backend,
+        coupling=coupling,
+        seeds=seeds,
+        sweep_s=sweep_s,
+        failed=failed,
     )
-    written["regime_map"] = figs.save(fig, fdir / "regime_map.png")
-    fig = figs.regime_map_displacement(rm)
-    written["regime_map_displacement"] = figs.save(fig, fdir / "regime_map_displacement.png")
-
-    # 3. Breakthrough saturation against Ca by viscosity ratio (Fig. 5 style).
-    sc = t[["Ca", "M", "saturation_at_breakthrough", "deformed"]].sort_values(["M", "Ca"])
-    sc.to_csv(fdir / "saturation_vs_ca.csv")
-    fig = figs.saturation_vs_ca(sc)
-    written["saturation_vs_ca"] = figs.save(fig, fdir / "saturation_vs_ca.png")
-
-    # 4. max |u| against P_max/E with a power-law fit (Fig. 7a style).
-    cols = ["P_max_over_E", "max_displacement_m", "max_displacement_over_diameter"]
-    pu = t[[*cols, "deformed", "overlap_beyond_radius", "valid"]].copy()
-    valid = (pu["max_displacement_m"] > 0) & ~pu["overlap_beyond_radius"].astype(bool) & pu["valid"]
-    c, k, r2 = power_law_fit(
-        pu.loc[valid, "P_max_over_E"].to_numpy(),
-        pu.loc[valid, "max_displacement_over_diameter"].to_numpy(),
-    )
-    pu["fit"] = c * pu["P_max_over_E"] ** k
-    pu["in_fit"] = valid
-    pu.to_csv(fdir / "displacement_vs_pmax_over_e.csv")
-    fig = figs.displacement_vs_pressure(pu, (c, k, r2), DEFORMATION_FRACTION)
-    written["displacement_vs_pmax"] = figs.save(fig, fdir / "displacement_vs_pmax_over_e.png")
-
-    # 5. Histories and fields of contrasting cases (Fig. 2–4 style).
-    shown = [cid for cid in CONTRASTING if cid in t.index]
-    runs = out / "sweep" / "runs"
-    hist = {cid: pd.read_csv(runs / run_ids.get(cid, cid) / "history.csv") for cid in shown}
-    if hist:
-        cols = ["event", "injected_volume_m3", "inlet_pressure_Pa", "max_displacement_m"]
-        frames = [h[[*cols, "saturation"]].assign(case=cid) for cid, h in hist.items()]
-        pd.concat(frames)[["case", *cols, "saturation"]].to_csv(fdir / "histories.csv", index=False)
-    fig = figs.histories(hist, float(t["deformation_threshold_m"].median()))
-    written["histories"] = figs.save(fig, fdir / "histories.png")
-    written["fields"] = figs.save(
-        figs.field_panels(runs, shown, t, folders=run_ids), fdir / "fields.png"
-    )
-
-    # 6. The paper's statements against ours.
-    # Checked on the valid cases only; a statement that needs a case outside the
-    # model's validity, or one that failed, is "not checked" (never "agree").
-    rows = []
-    for st in statements():
-        explanation = ""
-        try:
-            ok, ours_txt = st.check(tv)
-            verdict = "agree" if ok else "disagree"
-            if not ok:
-                explanation = st.explain(tv)
-        except NotCheckable as exc:
-            ours_txt, verdict = str(exc), "not checked"
-        except KeyError as exc:
-            cid = exc.args[0] if exc.args else None
-            if cid in outside.index:
-                why = outside.loc[cid, "validity_reasons"] or "no reason given"
-                ours_txt = f"{cid} is outside the model's validity ({why})"
-            elif isinstance(cid, str) and cid in paper_ids():
-                ours_txt = f"{cid} failed or did not run"
-            else:
-                raise
-            verdict = "not checked"
-        rows.append(
-            {
-                "key": st.key,
-                "statement": st.paper,
-                "where": st.where,
-                "hmpnm": ours_txt,
-                "agrees": verdict,
-                "explanation": explanation,
-            }
-        )
-    agree = pd.DataFrame(rows)
-    agree.to_csv(out / "agreement.csv", index=False)
-    written["agreement"] = out / "agreement.csv"
-
-    # The report.
-    n_def = int(tv["deformed"].sum())  # a flagged case is no answer: counted apart
-    md = [
-        "# Reproduction of the paper's parametric study with hmpnm",
-        "",
-        f"S1–S50 at n = {n} on {backend}, {coupling}"
-        + (
-            f", each on seeds {', '.join(map(str, seeds))} (verdicts as k of {len(seeds)} "
-            "seeds, max |u| as mean ± sd; the statements below are checked on the seed "
-            "means and the majority verdicts; figures 5 show seed "
-            f"{seeds[0]})"
-            if seeds
-            else ""
-        )
-        + "; sweep wall time "
-        f"{sweep_s:.1f} s. {len(t)} cases ran"
-        + (f"; failed: {failed}" if failed else "")
-        + (f"; {len(outside)} outside the model's validity (listed below)" if len(outside) else "")
-        + f". {n_def} of the {len(tv)} valid cases deformed "
-        f"(max |u| ≥ {mm_range(t['deformation_threshold_m'])} mm). "
-        "How to read this: docs/report.md.",
-        "",
-        "## 1. Dimensionless numbers (Tables 1–2)",
-        "",
-        f"All four printed ratios of every case within {100 * worst:.2f} % of the paper's "
-        "(`dimensionless_vs_paper.csv`).",
-        "",
-        "## 2. Regime map (Fig. 6)",
-        "",
-        "![regime map](figures/regime_map.png)",
-        "",
-        "![regime map, max |u|](figures/regime_map_displacement.png)",
-        "",
-        "## 3. Breakthrough saturation against Ca (Fig. 5 style)",
-        "",
-        "![saturation](figures/saturation_vs_ca.png)",
-        "",
-        "## 4. Largest displacement against P_max/E (Fig. 7a)",
-        "",
-        (
-            f"Power law fitted to the {int(valid.sum())} cases whose overlaps stay below a "
-            f"grain radius and whose results are within the model's validity: "
-            f"max |u|/d = {c:.3g} (P_max/E)^{k:.3f}, R² = {r2:.3f}."
-            if math.isfinite(k)
-            else f"No power law fitted: {int(valid.sum())} valid cases moved a grain at all "
-            "(at least two at different P_max/E are needed)."
-        ),
-        "",
-        "![displacement](figures/displacement_vs_pmax_over_e.png)",
-        "",
-        "## 5. Histories and fields of contrasting cases (Figs. 2–4)",
-        "",
-        "![histories](figures/histories.png)",
-        "",
-        "![fields](figures/fields.png)",
-        "",
-        "## 6. The paper's statements and ours",
-        "",
-        md_table(agree.set_index("where")[["statement", "hmpnm", "agrees"]]),
-        "",
-        "### Disagreements",
-        "",
-    ]
-    dis = agree[agree["agrees"] == "disagree"]
-    if len(dis) == 0:
-        md.append("None.")
-    for _, r in dis.iterrows():
-        md += [
-            f"- **{r['where']}: {r['statement']}** — hmpnm: {r['hmpnm']}. {r['explanation']}",
-            "",
-        ]
-    unchecked = agree[agree["agrees"] == "not checked"]
-    if len(unchecked):
-        md += ["### Not checked", ""]
-        for _, r in unchecked.iterrows():
-            md += [f"- **{r['where']}: {r['statement']}** — {r['hmpnm']}.", ""]
-    md += [
-        "",
-        "## 7. Outside the model's validity",
-        "",
-    ]
-    if len(outside) == 0:
-        md.append("None: every case that ran is within the model's validity.")
-    else:
-        md += [
-            (
-                "This case ran, but its result is"
-                if len(outside) == 1
-                else f"These {len(outside)} cases ran, but their results are"
-            )
-            + " outside the model's validity: left out of every statement check (§6) and "
-            "of the power-law fit (§4), never counted as agreeing with the paper.",
-            "",
-        ]
-        for cid, r in outside.iterrows():
-            md.append(f"- {cid}: {r['validity_reasons'] or 'no reason given'}")
+    md += [*numbers, *regime, *saturation, *displacement, *contrasting, *agreement]
+    md += rs.outside_section(outside)
     if beside is not None:
         md += beside_section(out, t, backend, beside, written)
-    md += [
-        "",
-        "## Results table",
-        "",
-        md_table(
-            t[
-                [
-                    "events",
-                    "saturation_at_breakthrough",
-                    "P_max_Pa",
-                    "max_displacement_m",
-                    "deformed",
-                    "fractured",
-                    "regime",
-                    "valid",
-                    *(["deformed_seeds", "max_displacement_sd_m"] if seeds else []),
-                ]
-            ]
-        ),
-        "",
-    ]
+    md += rs.results_section(t, seeds)
     write_text(out / "report.md", "\n".join(md))
     written["report"] = out / "report.md"
     return {
         "written": written,
         "exponent": k,
         "r2": r2,
-        "agree": int((agree["agrees"] == "agree").sum()),
-        "disagree": len(dis),
-        "not_checked": len(unchecked),
+        "agree": int((agree == "agree").sum()),
+        "disagree": int((agree == "disagree").sum()),
+        "not_checked": int((agree == "not checked").sum()),
         "invalid": len(outside),
         "worst_ratio_error": worst,
     }
