@@ -207,7 +207,7 @@ def lattice(
     """
     from .case.schema import number_field  # n's range is the case schema's
 
-    if n < (n_range := number_field("network", "n")[1]).lo:
+    if n < (n_range := number_field("network", "n").range).lo:
         raise CaseError(f"n = {n}: allowed range is {n_range}")
     if domain not in ("quarter", "full"):
         raise CaseError(f"domain = {domain!r}: must be 'quarter' or 'full'")

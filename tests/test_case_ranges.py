@@ -76,7 +76,7 @@ def test_an_option_refuses_where_its_case_field_refuses(command, flag, section, 
 def test_the_lattice_refuses_the_n_the_case_refuses():
     from hmpnm.network import lattice
 
-    lo = number_field("network", "n")[1].lo
+    lo = number_field("network", "n").range.lo
     with pytest.raises(CaseError) as exc:
         lattice(lo - 1)
     assert str(exc.value) == f"n = {lo - 1}: allowed range is [2, 2000]"

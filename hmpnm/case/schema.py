@@ -61,11 +61,19 @@ def _rng(lo: float, hi: float, lo_open: bool = False, hi_open: bool = False) -> 
     return {"range": Range(lo, hi, lo_open, hi_open)}
 
 
-def number_field(section: str, name: str) -> tuple[type, Range]:
-    """The type (int or float) and the allowed range of the numeric case field
-    ``section.name`` (``"run", "max_events"``): the one place the ranges are written."""
+class NumberField(NamedTuple):
+    """What the schema allows a numeric case field."""
+
+    kind: type
+    """int or float."""
+    range: Range
+
+
+def number_field(section: str, name: str) -> NumberField:
+    """The type and the allowed range of the numeric case field ``section.name``
+    (``"run", "max_events"``): the one place the ranges are written."""
     (f,) = (f for f in dataclasses.fields(SECTIONS[section]) if f.name == name)
-    return (int if f.metadata.get("int", False) else float), f.metadata["range"]
+    return NumberField(int if f.metadata.get("int", False) else float, f.metadata["range"])
 
 
 def _check_number(owner: str, name: str, value: Any, spec: Range, integer: bool) -> None:

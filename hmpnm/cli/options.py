@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING
 from ..errors import CaseError
 
 if TYPE_CHECKING:
-    from ..case.schema import Range
+    from ..case.schema import NumberField
 
 EXIT_OK = 0
 EXIT_FAILED = 1
@@ -43,7 +43,7 @@ class Number:
     (kind, lo, hi, lo_open, hi_open) when first needed (the case schema loads only
     then); its error reads like a case field's ("-1: allowed range is [0, 0.5]")."""
 
-    def __init__(self, allowed: Callable[[], tuple[type, Range]]) -> None:
+    def __init__(self, allowed: Callable[[], NumberField]) -> None:
         self._allowed = allowed
 
     @property
@@ -69,10 +69,10 @@ def number(
 ) -> Number:
     """A :class:`Number` of an option that is no case field."""
 
-    def allowed() -> tuple[type, Range]:
-        from ..case.schema import Range
+    def allowed() -> NumberField:
+        from ..case.schema import NumberField, Range
 
-        return kind, Range(lo, hi, lo_open, hi_open)
+        return NumberField(kind, Range(lo, hi, lo_open, hi_open))
 
     return Number(allowed)
 
@@ -80,7 +80,7 @@ def number(
 def case_field(section: str, name: str) -> Number:
     """A :class:`Number` in the range the case schema gives field ``section.name``."""
 
-    def allowed() -> tuple[type, Range]:
+    def allowed() -> NumberField:
         from ..case.schema import number_field
 
         return number_field(section, name)
@@ -155,7 +155,7 @@ def _seed_max() -> int:
     """The largest network seed the case schema allows."""
     from ..case.schema import number_field
 
-    return int(number_field("network", "seed")[1].hi)
+    return int(number_field("network", "seed").range.hi)
 
 
 def seed_list(text: str) -> list[int]:
