@@ -34,7 +34,7 @@ import csv
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from functools import cache
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -171,17 +171,28 @@ def _row_ok(r: dict[str, Any], t: AutoThresholds) -> bool:
     )
 
 
+class Rung(NamedTuple):
+    """A rung chosen from the measured table (:func:`measured_rung`)."""
+
+    rung: str
+    """The rung's name, or "dem"."""
+    config: dict[str, Any] | None
+    """Its configuration row (None for "dem")."""
+    rows: list[dict[str, Any]]
+    """The measured rows judged."""
+
+
 def measured_rung(
     regime: str,
     table: Sequence[dict[str, Any]],
     t: AutoThresholds = DEFAULT,
     above: str | None = None,
-) -> tuple[str, dict[str, Any] | None, list[dict[str, Any]]]:
+) -> Rung:
     """The lowest rung (above ``above`` if given) with a configuration whose every
     measured run in ``regime`` (every regime's if it has none; rows with an
     unconverged reference left out, :func:`left_out`) is within the error
     (:func:`_row_ok`, at least one not flagged); of those, the least measured wall
-    time.  Returns (rung or "dem", its configuration row or None, the rows judged)."""
+    time.  Returns the :class:`Rung` (its name or "dem", its configuration row, the rows judged)."""
     rows = _judged(regime, table)
     start = RUNGS.index(above) + 1 if above else 0
     for rung in RUNGS[start:]:
@@ -196,8 +207,8 @@ def measured_rung(
         ]
         if good:
             best = min(good, key=lambda rs: sum(r["wall_s"] for r in rs))
-            return rung, best[0], best
-    return "dem", None, [r for r in rows if r["rung"] == RUNGS[-1]]
+            return Rung(rung, best[0], best)
+    return Rung("dem", None, [r for r in rows if r["rung"] == RUNGS[-1]])
 
 
 def dem_interval(regime: str, table: Sequence[dict[str, Any]], t: AutoThresholds = DEFAULT) -> int:
@@ -296,11 +307,22 @@ def _evidence(rows: Iterable[dict[str, Any]]) -> str:
     return ", ".join(parts) or "no measured case"
 
 
+class Choice(NamedTuple):
+    """What fidelity "auto" runs (:func:`choose`)."""
+
+    case: Case
+    """The case to run."""
+    record: dict[str, Any]
+    """The record of the choice (summary.json's ``fidelity``)."""
+    conductance_tol: float
+    """The conductance tolerance to run it with."""
+
+
 def choose(
     case: Case,
     t: AutoThresholds = DEFAULT,
     table: Sequence[dict[str, Any]] | None = None,
-) -> tuple[Case, dict[str, Any], float]:
+) -> Choice:
     """The case to run under fidelity "auto", the record of the choice, and the
     conductance tolerance to run it with (``table``: measured rows, default the
     shipped data/model_errors.csv)."""
@@ -353,7 +375,7 @@ def choose(
         "measured": [dict(r) for r in used],
         "thresholds": t.__dict__.copy(),
     }
-    return case.replace(**changes), record, tol
+    return Choice(case.replace(**changes), record, tol)
 
 
 def rigid_check(network: Network, case: Case, pressures: Iterable[np.ndarray]) -> float:
