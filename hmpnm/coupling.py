@@ -297,7 +297,12 @@ def couple(
                 p = engine.pressure
                 forces = (fmat @ p).reshape(2, -1).T
                 backend.apply_forces(forces)
-                info = backend.solve()
+                try:
+                    info = backend.solve()
+                except MechanicsDidNotConverge as exc:
+                    raise MechanicsDidNotConverge(
+                        f"at event {ev.index}: {exc}", history=exc.history
+                    ) from exc
                 if not info.converged:
                     if not info.unstable:  # never a silent non-equilibrium state
                         raise MechanicsDidNotConverge(

@@ -164,6 +164,36 @@ def test_a_solve_neither_converged_nor_unstable_is_raised_not_a_verdict():
         )  # fmt: skip
 
 
+class _Raises(_Walker):
+    """A stub whose 2nd solve raises the backend's own MechanicsDidNotConverge."""
+
+    name = "raises-test"
+
+    def solve(self):
+        from hmpnm.errors import MechanicsDidNotConverge
+
+        if self.solves == 1:  # the 2nd solve
+            raise MechanicsDidNotConverge("stub: it stalled", history=[(0, 1.0, 0.0)])
+        return super().solve()
+
+
+def test_a_backends_solver_failure_names_the_event_and_keeps_its_history():
+    from hmpnm.backends.base import pack_spec
+    from hmpnm.coupling import CouplingPolicy, couple
+    from hmpnm.errors import MechanicsDidNotConverge
+    from hmpnm.jobs.run import make_engine
+    from hmpnm.network import from_case
+
+    case = paper("S17").replace(**{"network.n": 8})
+    net = from_case(case)
+    with pytest.raises(MechanicsDidNotConverge, match=r"^at event 6: stub: it stalled$") as err:
+        couple(
+            net, make_engine(case, net), _Raises(), pack_spec(net, case),
+            policy=CouplingPolicy(every=3, refine=False), max_events=10**6,
+        )  # fmt: skip
+    assert err.value.history == [(0, 1.0, 0.0)]
+
+
 class _Flowed(_Walker):
     """A stub whose 2nd solve is `unstable` because its relaxation moved a grain 3
     radii without settling (grains moving without bound under a fixed load)."""
