@@ -20,6 +20,8 @@ from numpy.typing import NDArray
 from .. import network as nw
 from ..errors import CaseError
 from ..flow import invasion_percolation
+from .checks import Row, verdict
+from .on_pack import SQUARE, OnPack
 
 FloatArray = NDArray[np.float64]
 
@@ -125,3 +127,83 @@ def breakthrough_masses(
     return BreakthroughMasses(
         total=np.asarray(total, dtype=np.int64), within=np.asarray(within, dtype=np.int64)
     )
+
+
+def dimension_rows(
+    ns: tuple[int, ...],
+    seeds: tuple[int, ...],
+    on: OnPack = SQUARE,
+    radii_seeds: int = 1,
+    smoke: bool = False,
+) -> tuple[list[Row], list[dict]]:
+    """IP cluster at breakthrough (full domain, centre injection) at each size n, with
+    and without trapping: D from M(L) and from M(L/4; L) (above).  On the
+    lattice, ``seeds[i]`` throat-radius seeds at ``ns[i]``; on a random pack
+    ``seeds[i]`` packs, each sample the mean ln M of ``radii_seeds`` radius draws on it."""
+    logs: dict[tuple[str, bool], list[list[float]]] = {}
+    sides = []
+    for n, k in zip(ns, seeds, strict=True):
+        nets = [on.ip_network(n, 0, "full")] if on.is_square else None
+        per: dict[tuple[str, bool], list[float]] = {}
+        side = []
+        for p in range(1 if on.is_square else k):
+            net = nets[0] if nets else on.ip_network(n, p, "full")
+            side.append(net.side / net.spacing)
+            draws = range(k) if on.is_square else range(p * radii_seeds, (p + 1) * radii_seeds)
+            for trapping in (True, False):
+                m = breakthrough_masses(net, draws, trapping)
+                for est, values in (("M(L)", m.total), ("M(r ≤ L/4)", m.within)):
+                    lm = np.log(values)
+                    per.setdefault((est, trapping), []).extend(
+                        lm.tolist() if on.is_square else [float(lm.mean())]
+                    )
+        sides.append(float(np.mean(side)))
+        for key, v in per.items():
+            logs.setdefault(key, []).append(v)
+    rows, data = [], []
+    unit = (
+        f"{'/'.join(map(str, seeds))} throat-radius seeds per n"
+        if on.is_square
+        else f"{'/'.join(map(str, seeds))} packs per n, each sample the mean ln M of "
+        f"{radii_seeds} throat-radius draws on one pack"
+    )
+    smoke_note = "smoke check at small sizes (its ± is wider than the full run's); " * smoke
+    for (est, trapping), samples in logs.items():
+        fit = fit_exponent(sides, samples)
+        ref, src = (
+            (1.82, "Wilkinson & Willemsen 1983 (IP with trapping)")
+            if trapping
+            else (91 / 48, "91/48, percolation cluster (IP without trapping)")
+        )
+        local = ", ".join(f"{d:.3f}" for d in fit.local_exponents())
+        rows.append(
+            Row(
+                check=f"IP cluster mass dimension from {est} at breakthrough, "
+                f"{'with' if trapping else 'without'} trapping{on.label}",
+                measured=f"D = {fit.exponent:.3f} ± {fit.stderr:.3f} over L = "
+                f"{sides[0]:.0f}–{sides[-1]:.0f} (n = {', '.join(map(str, ns))}); "
+                f"local slopes {local}",
+                reference=f"{ref:.3f}",
+                source=src,
+                tolerance="± 0.03",
+                status=verdict(abs(fit.exponent - ref) <= 0.03),
+                note=smoke_note
+                + f"slope of the per-size mean ln M against ln L, ± its weighted fit's "
+                f"standard error (weights: the seeds' standard error of each mean; "
+                f"χ²/dof = {fit.chi2_per_dof:.2f}); {unit}; full domain, centre injection",
+            )
+        )
+        data.append(
+            {
+                "estimator": est,
+                "trapping": trapping,
+                "L": list(fit.sizes),
+                "mean": list(fit.mean_log_mass),
+                "se": list(fit.se_log_mass),
+                "D": fit.exponent,
+                "stderr": fit.stderr,
+                "reference": ref,
+                "local": fit.local_exponents(),
+            }
+        )
+    return rows, data

@@ -7,6 +7,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
+from .. import network as nw
 from ..case import Case, apply_keys, on_seed, paper
 from ..errors import CaseError
 
@@ -61,6 +62,14 @@ class OnPack:
         first = int(dict(self.changes).get("network.pack_seed", 0))
         out = on_seed(case, seed)
         return out.replace(**{"network.pack_seed": first + seed}) if first else out
+
+    def ip_network(self, n: int, seed: int, domain: str = "quarter") -> nw.Network:
+        """The network of a flow-only row: the lattice of grain radius 1 mm and spacing
+        2a, or S17's pack (its grains, E* and σ') off the lattice, on ``seed``."""
+        if self.is_square:
+            return nw.lattice(n=n, domain=domain, seed=seed)
+        case = paper("S17").replace(**{"network.n": n, "network.domain": domain})
+        return nw.from_case(self.case(case, seed=seed))
 
     def describe(self) -> str:
         """One line for a report: the pack and its keys."""

@@ -30,6 +30,7 @@ from ..jobs.run import drainage_inputs, run
 from ..physics import dimensionless as dl
 from ..physics import displacement_rmsd
 from . import closed_forms as cf
+from . import fractal
 from . import pore_volumes as pv
 from .checks import Row, not_run, verdict
 from .mechanics_rows import lattice_convergence, s17_max_u, seed_spread
@@ -40,12 +41,18 @@ from .on_pack import SQUARE, OnPack
 class Sizes:
     """How big the measurements are (``quick`` for tests, the default for the report)."""
 
-    fractal_n: tuple[int, ...] = (101, 201, 401)
-    fractal_seeds: int = 10
-    pack_fractal_n: tuple[int, ...] = (51, 101, 201)
-    pack_fractal_seeds: int = 5
-    """Off the square lattice (``--set network.pack=…``): making a random pack of
-    160 000 grains (n = 401) takes about 10 min, so the fractal rows stop at n = 201."""
+    fractal_n: tuple[int, ...] = (65, 129, 257, 513, 1025)
+    fractal_seeds: tuple[int, ...] = (400, 300, 200, 100, 40)
+    """Throat-radius seeds per n: ln M spreads ≈ 0.4 between seeds at every n, and a
+    seed at n = 1025 costs what 300 at n = 65 do; these give D ± 0.02 in about 3 min."""
+    pack_fractal_n: tuple[int, ...] = (33, 65, 129)
+    pack_fractal_seeds: tuple[int, ...] = (12, 6, 3)
+    """Packs per n off the square lattice (``--set network.pack=…``): a random pack of
+    17 000 grains (n = 129) takes over a minute to make, so the fractal rows stop there."""
+    pack_fractal_radii_seeds: int = 20
+    """Throat-radius draws per pack (a pack's mean ln M is one sample: packs are the
+    independent unit)."""
+    fractal_smoke: bool = False
     fingering_n: int = 51
     fingering_seeds: int = 5
     lenormand_n: int = 31
@@ -65,10 +72,12 @@ class Sizes:
 
 
 QUICK = Sizes(
-    fractal_n=(41, 61),
-    fractal_seeds=3,
-    pack_fractal_n=(21, 31),
-    pack_fractal_seeds=2,
+    fractal_n=(33, 65, 129, 257),
+    fractal_seeds=(40, 40, 40, 40),
+    pack_fractal_n=(17, 33),
+    pack_fractal_seeds=(3, 3),
+    pack_fractal_radii_seeds=5,
+    fractal_smoke=True,
     fingering_n=21,
     fingering_seeds=2,
     lenormand_n=11,
@@ -106,15 +115,6 @@ def mass_balance(on: OnPack = SQUARE) -> Row:
 
 
 # --- invasion percolation ---
-def _ip_network(on: OnPack, n: int, seed: int, domain: str = "quarter") -> nw.Network:
-    """The network of a flow-only row: the lattice of grain radius 1 mm and spacing 2a,
-    or S17's pack (its grains, E* and σ') off the lattice, on ``seed``."""
-    if on.is_square:
-        return nw.lattice(n=n, domain=domain, seed=seed)
-    case = paper("S17").replace(**{"network.n": n, "network.domain": domain})
-    return nw.from_case(on.case(case, seed=seed))
-
-
 def openpnm_order(n: int, on: OnPack = SQUARE) -> Row:
     try:
         import openpnm as op
@@ -131,7 +131,7 @@ def openpnm_order(n: int, on: OnPack = SQUARE) -> Row:
     same = 0
     seeds = (0, 1, 2)
     for seed in seeds:
-        net = _ip_network(on, n, seed)
+        net = on.ip_network(n, seed)
         ours = invasion_percolation(net, interfacial_tension=0.072)
         seq, trapped = openpnm_invasion(op, net, 2 * 0.072 / net.throat_radius)
         theirs = np.argsort(seq, kind="stable")
@@ -156,41 +156,6 @@ def mass_dimension(coords: np.ndarray, centre: np.ndarray, spacing: float, side:
     radii = np.logspace(math.log10(3.0), math.log10(side / 4.0), 12)
     m = np.array([(r <= x).sum() for x in radii], dtype=float)
     return float(np.polyfit(np.log(radii), np.log(m), 1)[0])
-
-
-def fractal_dimension(
-    ns: tuple[int, ...], seeds: int, trapping: bool, on: OnPack = SQUARE
-) -> tuple[Row, dict]:
-    """IP cluster at breakthrough, full domain; D∞ from D(n) = D∞ + c/n."""
-    means, sds = [], []
-    for n in ns:
-        ds = []
-        for seed in range(seeds):
-            net = _ip_network(on, n, seed, domain="full")
-            ip = invasion_percolation(net, trapping=trapping)
-            cl = net.pore_coords[ip.pores_until_breakthrough()]
-            ds.append(mass_dimension(cl, net.pore_coords[net.inlet], net.spacing, n))
-        means.append(float(np.mean(ds)))
-        sds.append(float(np.std(ds)))
-    _, d_inf = np.polyfit(1.0 / np.asarray(ns, float), means, 1)
-    ref, src = (
-        (1.82, "Wilkinson & Willemsen 1983 (IP with trapping)")
-        if trapping
-        else (91 / 48, "91/48, percolation cluster (IP without trapping)")
-    )
-    per_n = ", ".join(
-        f"{m:.3f} ± {s:.3f} (n = {n})" for n, m, s in zip(ns, means, sds, strict=True)
-    )
-    row = Row(
-        check=f"IP cluster mass dimension, {'with' if trapping else 'without'} trapping{on.label}",
-        measured=f"D∞ = {d_inf:.3f}; {per_n}",
-        reference=f"{ref:.3f}",
-        source=src,
-        tolerance="± 0.05",
-        status=verdict(abs(d_inf - ref) <= 0.05),
-        note=f"{seeds} seeds per n, full domain; D∞ from a fit D(n) = D∞ + c/n",
-    )
-    return row, {"n": list(ns), "mean": means, "sd": sds, "d_inf": float(d_inf)}
 
 
 # --- dynamic drainage: Lenormand's regimes, viscous fingering ---
@@ -334,7 +299,7 @@ def experiments_classification() -> Row:
 
 def steps(sizes: Sizes | None = None) -> int:
     """Progress steps of :func:`validate` with ``sizes`` (the CLI's bar)."""
-    return 13 + 2 * len((sizes or Sizes()).mechanics_backends)
+    return 12 + 2 * len((sizes or Sizes()).mechanics_backends)
 
 
 # --- the study ---
@@ -373,12 +338,13 @@ def validate(
             if on.is_square
             else (sizes.pack_fractal_n, sizes.pack_fractal_seeds)
         )
-        for trapping in (True, False):
-            row, extra[f"fractal_{trapping}"] = step(
-                f"IP fractal dimension (trapping={trapping})",
-                lambda t=trapping: fractal_dimension(fractal_n, fractal_seeds, t, on),
-            )
-            rows.append(row)
+        fractal_rows, extra["fractal"] = step(
+            "IP fractal dimensions",
+            lambda: fractal.dimension_rows(
+                fractal_n, fractal_seeds, on, sizes.pack_fractal_radii_seeds, sizes.fractal_smoke
+            ),
+        )
+        rows += fractal_rows
         len_rows, phase = step("Lenormand phase diagram", lambda: lenormand(sizes.lenormand_n, on))
         rows += len_rows
         rows.append(
@@ -420,7 +386,7 @@ def validate(
             (tmp / "figures").mkdir()
             figs.save(figs.lenormand_diagram(phase), tmp / "figures" / "lenormand.png")
             figs.save(
-                figs.fractal_dimension_plot(extra["fractal_True"], extra["fractal_False"]),
+                figs.fractal_dimension_plot(extra["fractal"]),
                 tmp / "figures" / "fractal_dimension.png",
             )
             (tmp / "report.md").write_text(

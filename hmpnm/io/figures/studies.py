@@ -262,25 +262,30 @@ def lenormand_diagram(table: pd.DataFrame) -> Figure:
     return fig
 
 
-def fractal_dimension_plot(with_trapping: dict, without_trapping: dict) -> Figure:
-    """IP cluster mass dimension against 1/n with the D(n) = D∞ + c/n fits and the
-    literature values.  Each dict: n, mean, sd, d_inf."""
+def fractal_dimension_plot(fits: list[dict]) -> Figure:
+    """IP cluster mass at breakthrough against the domain size L (log–log), the mean
+    ln M per size with its standard error and each fitted line M ∝ L^D.  Each dict:
+    estimator, trapping, L, mean, se (of ln M), D, stderr, reference."""
     import numpy as np
 
     plt = pyplot()
-    fig, ax = plt.subplots(figsize=(5.6, 4.0))
-    for data, ref, label, colour in (
-        (with_trapping, 1.82, "with trapping (ref. 1.82)", "tab:blue"),
-        (without_trapping, 91 / 48, "without trapping (ref. 91/48)", "tab:orange"),
-    ):
-        x = 1.0 / np.asarray(data["n"], dtype=float)
-        ax.errorbar(x, data["mean"], yerr=data["sd"], fmt="o", color=colour, label=label)
-        k, b = np.polyfit(x, data["mean"], 1)
-        xs = np.linspace(0, x.max(), 20)
-        ax.plot(xs, k * xs + b, "--", color=colour, lw=0.8)
-        ax.axhline(ref, color=colour, lw=0.6, ls=":")
-    ax.set_xlabel("1 / n")
-    ax.set_ylabel("mass dimension D")
-    ax.legend(frameon=False, fontsize=7)
+    fig, ax = plt.subplots(figsize=(5.6, 4.2))
+    colours = {True: "tab:blue", False: "tab:orange"}
+    for f in fits:
+        x = np.log(np.asarray(f["L"], dtype=float))
+        y = np.asarray(f["mean"], dtype=float)
+        marker = "o" if f["estimator"] == "M(L)" else "s"
+        label = (
+            f"{f['estimator']}, {'with' if f['trapping'] else 'without'} trapping: "
+            f"D = {f['D']:.3f} ± {f['stderr']:.3f} (ref. {f['reference']:.3f})"
+        )
+        c = colours[f["trapping"]]
+        ax.errorbar(x, y, yerr=f["se"], fmt=marker, color=c, ms=4, label=label)
+        w = 1.0 / np.maximum(np.asarray(f["se"], dtype=float), 1e-12) ** 2
+        xm, ym = np.average(x, weights=w), np.average(y, weights=w)  # the fit's centre
+        ax.plot(x, ym + f["D"] * (x - xm), "-", color=c, lw=0.7)
+    ax.set_xlabel("ln L (L: domain side in pore spacings)")
+    ax.set_ylabel("mean ln M (pores)")
+    ax.legend(frameon=False, fontsize=6)
     ax.set_title("Invasion-percolation cluster at breakthrough (full domain)")
     return fig

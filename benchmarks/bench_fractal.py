@@ -1,0 +1,84 @@
+"""Invasion percolation's cluster mass dimension at ``hmpnm validate``'s sizes: the
+estimators of :mod:`hmpnm.studies.fractal` (M(L) and M(r ≤ L/4) at breakthrough,
+full domain, centre injection), with and without trapping, on the square lattice
+and on random packs, next to validate's former estimator (one breakthrough
+cluster's M(r) over r = 3 … L/4, D∞ from D(n) = D∞ + c/n) as committed.
+
+Prints a table and writes docs/data/fractal_dimension.csv (one row per estimator,
+trapping and pack; wall: the whole pack's measurement, both trappings, and the
+machine's 1-min load average at its end).
+
+    python benchmarks/bench_fractal.py [--quick] [--packs square random]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import time
+from pathlib import Path
+
+from _common import write_rows
+
+ROOT = Path(__file__).resolve().parents[1]
+#: validate's former rows (docs/data/validate/validate.csv before this estimator).
+FORMER = {True: 1.741, False: 1.792}
+
+
+def main() -> None:
+    from hmpnm.studies import fractal
+    from hmpnm.studies import validate as v
+    from hmpnm.studies.on_pack import OnPack
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="validate --quick's sizes")
+    ap.add_argument("--packs", nargs="+", default=["square", "random"])
+    ap.add_argument("--out", type=Path, default=ROOT / "docs/data/fractal_dimension.csv")
+    args = ap.parse_args()
+    sizes = v.QUICK if args.quick else v.Sizes()
+    out = []
+    for kind in args.packs:
+        on = OnPack.from_sets({} if kind == "square" else {"network.pack": kind})
+        ns = sizes.fractal_n if on.is_square else sizes.pack_fractal_n
+        seeds = sizes.fractal_seeds if on.is_square else sizes.pack_fractal_seeds
+        t0 = time.perf_counter()
+        rows, data = fractal.dimension_rows(
+            ns, seeds, on, sizes.pack_fractal_radii_seeds, sizes.fractal_smoke
+        )
+        wall = time.perf_counter() - t0
+        load = os.getloadavg()[0]
+        for row, d in zip(rows, data, strict=True):
+            out.append(
+                {
+                    "pack": kind,
+                    "estimator": d["estimator"],
+                    "trapping": d["trapping"],
+                    "D": round(d["D"], 4),
+                    "stderr": round(d["stderr"], 4),
+                    "reference": round(d["reference"], 4),
+                    "status": row.status,
+                    "n": " ".join(map(str, ns)),
+                    "L": " ".join(f"{x:.1f}" for x in d["L"]),
+                    "samples": " ".join(map(str, seeds)),
+                    "radii_per_pack": 1 if on.is_square else sizes.pack_fractal_radii_seeds,
+                    "local_slopes": " ".join(f"{s:.3f}" for s in d["local"]),
+                    "former_validate_D": FORMER[d["trapping"]] if on.is_square else "",
+                    "wall_s": round(wall, 1),
+                    "load_average_1min": round(load, 2),
+                    "machine": f"{platform.machine()} {os.cpu_count()} cpu",
+                }
+            )
+        print(f"{kind}: {wall:.0f} s (load {load:.1f})", flush=True)
+    print(f"{'pack':7} {'estimator':12} {'trap':5} {'D':>7} {'±':>6} {'ref':>6} result  former")
+    for r in out:
+        print(
+            f"{r['pack']:7} {r['estimator']:12} {r['trapping']!s:5} {r['D']:7.3f} "
+            f"{r['stderr']:6.3f} {r['reference']:6.3f} {r['status']:7} {r['former_validate_D']}"
+        )
+    if not args.quick:
+        print("wrote", write_rows(out, args.out))
+
+
+if __name__ == "__main__":
+    main()
