@@ -5,8 +5,9 @@ and on random packs, next to validate's former estimator (one breakthrough
 cluster's M(r) over r = 3 … L/4, D∞ from D(n) = D∞ + c/n) as committed.
 
 Prints a table and writes docs/data/fractal_dimension.csv (one row per estimator,
-trapping and pack; wall: the whole pack's measurement, both trappings, and the
-machine's 1-min load average at its end).
+trapping and pack; wall and CPU seconds: the whole pack's measurement, both
+trappings; the machine's 1-min load average at its end: the wall time on a
+shared machine is the CPU time stretched by the load).
 
     python benchmarks/bench_fractal.py [--quick] [--packs square random]
 """
@@ -42,11 +43,11 @@ def main() -> None:
         on = OnPack.from_sets({} if kind == "square" else {"network.pack": kind})
         ns = sizes.fractal_n if on.is_square else sizes.pack_fractal_n
         seeds = sizes.fractal_seeds if on.is_square else sizes.pack_fractal_seeds
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         rows, data = fractal.dimension_rows(
             ns, seeds, on, sizes.pack_fractal_radii_seeds, sizes.fractal_smoke
         )
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         load = os.getloadavg()[0]
         for row, d in zip(rows, data, strict=True):
             out.append(
@@ -65,11 +66,12 @@ def main() -> None:
                     "local_slopes": " ".join(f"{s:.3f}" for s in d["local"]),
                     "former_validate_D": FORMER[d["trapping"]] if on.is_square else "",
                     "wall_s": round(wall, 1),
+                    "cpu_s": round(cpu, 1),
                     "load_average_1min": round(load, 2),
                     "machine": f"{platform.machine()} {os.cpu_count()} cpu",
                 }
             )
-        print(f"{kind}: {wall:.0f} s (load {load:.1f})", flush=True)
+        print(f"{kind}: {wall:.0f} s wall, {cpu:.0f} s CPU (load {load:.1f})", flush=True)
     print(f"{'pack':7} {'estimator':12} {'trap':5} {'D':>7} {'±':>6} {'ref':>6} result  former")
     for r in out:
         print(
