@@ -44,7 +44,8 @@ class Sizes:
     fractal_n: tuple[int, ...] = (65, 129, 257, 513, 1025)
     fractal_seeds: tuple[int, ...] = (400, 300, 200, 100, 40)
     """Throat-radius seeds per n: ln M spreads ≈ 0.4 between seeds at every n, and a
-    seed at n = 1025 costs what 300 at n = 65 do; these give D ± 0.02 in about 3 min."""
+    seed at n = 1025 costs what 300 at n = 65 do; these give D ± 0.017 in 125 s of CPU
+    (both trappings, benchmarks/bench_fractal.py)."""
     pack_fractal_n: tuple[int, ...] = (33, 65, 129)
     pack_fractal_seeds: tuple[int, ...] = (12, 6, 3)
     """Packs per n off the square lattice (``--set network.pack=…``): a random pack of
