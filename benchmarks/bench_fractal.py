@@ -10,6 +10,13 @@ trappings; the machine's 1-min load average at its end: the wall time on a
 shared machine is the CPU time stretched by the load).
 
     python benchmarks/bench_fractal.py [--quick] [--packs square random]
+    python benchmarks/bench_fractal.py --same-range   # the random packs' diagnosis
+
+``--same-range`` prints (writes nothing) the square lattice's D over the random
+packs' sizes (400 seeds each), and on random packs at the smallest n the spread of
+ln M between radius draws on one pack against the spread of the packs' means: is
+the packs' D the lattice's finite-size value at those sizes, and are the packs the
+independent unit.
 """
 
 from __future__ import annotations
@@ -36,8 +43,12 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="validate --quick's sizes")
     ap.add_argument("--packs", nargs="+", default=["square", "random"])
     ap.add_argument("--out", type=Path, default=ROOT / "docs/data/fractal_dimension.csv")
+    ap.add_argument("--same-range", action="store_true", help="the random packs' diagnosis")
     args = ap.parse_args()
     sizes = v.QUICK if args.quick else v.Sizes()
+    if args.same_range:
+        same_range(sizes)
+        return
     out = []
     for kind in args.packs:
         on = OnPack.from_sets({} if kind == "square" else {"network.pack": kind})
@@ -80,6 +91,40 @@ def main() -> None:
         )
     if not args.quick:
         print("wrote", write_rows(out, args.out))
+
+
+def same_range(sizes) -> None:
+    import numpy as np
+
+    from hmpnm.studies import fractal
+    from hmpnm.studies.on_pack import OnPack
+
+    ns = sizes.pack_fractal_n
+    _, data = fractal.dimension_rows(ns, (400,) * len(ns))
+    for d in data:
+        local = " ".join(f"{x:.3f}" for x in d["local"])
+        print(
+            f"square, n = {ns}: {d['estimator']:12} trapping={d['trapping']!s:5} "
+            f"D = {d['D']:.3f} ± {d['stderr']:.3f} (local {local})"
+        )
+    on = OnPack.from_sets({"network.pack": "random"})
+    k, draws = sizes.pack_fractal_seeds[0], sizes.pack_fractal_radii_seeds
+    logs = np.array(
+        [
+            np.log(
+                fractal.breakthrough_masses(
+                    on.ip_network(ns[0], p, "full"), range(p * draws, (p + 1) * draws), True
+                ).total
+            )
+            for p in range(k)
+        ]
+    )
+    within = float(logs.std(axis=1, ddof=1).mean())
+    print(
+        f"random, n = {ns[0]}, {k} packs × {draws} draws, trapping, ln M(L): sd within a "
+        f"pack {within:.3f}; sd of the packs' means {logs.mean(axis=1).std(ddof=1):.3f} "
+        f"(independent draws would give {within / np.sqrt(draws):.3f})"
+    )
 
 
 if __name__ == "__main__":
