@@ -477,7 +477,8 @@ class ContactBackend(ContactSolver, Backend):
         return MechanicsDidNotConverge(
             f"contact: no equilibrium found: the relaxation did not settle — {why}, with "
             f"the tangent positive definite; unbalanced force {res:.3g} N against the "
-            f"tolerance {self.tol:.3g} N (marks: {marks})",
+            f"tolerance {self.tol:.3g} N (marks: {marks}); a DEM engine (--backend liggghts "
+            "or yade, or --fidelity auto) follows the pack where contact cannot",
             history=list(self._relax_history),
         )
 
