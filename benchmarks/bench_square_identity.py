@@ -39,12 +39,19 @@ FIELDS = [
 def one(job: tuple[str, str, int]) -> dict:
     import hmpnm
     from hmpnm.case import paper
+    from hmpnm.errors import HmpnmError
 
     cid, backend, n = job
     t0 = time.perf_counter()
-    s = hmpnm.run(paper(cid).replace(**{"network.n": n}), backend=backend).summary
-    row = {"case": cid, "backend": backend, "n": n}
-    row.update({k: s[k] for k in FIELDS})
+    row: dict = {"case": cid, "backend": backend, "n": n}
+    try:
+        s = hmpnm.run(paper(cid).replace(**{"network.n": n}), backend=backend).summary
+    except HmpnmError as exc:  # a solver failure is a row of its own, never a verdict
+        row.update({k: None for k in FIELDS})
+        row["error"] = f"{type(exc).__name__}: {exc}"[:300]
+    else:
+        row.update({k: s[k] for k in FIELDS})
+        row["error"] = ""
     row["wall_s"] = time.perf_counter() - t0
     return row
 
@@ -73,6 +80,11 @@ def main() -> int:
     new = df.set_index(["case", "backend"])
     worst, differ = 0.0, 0
     for key in new.index:
+        if isinstance(new.loc[key, "error"], str) and new.loc[key, "error"]:
+            differ += 1
+            print(f"{key[0]:>4} {key[1]:<8} raised: {new.loc[key, 'error']}")
+            worst = float("inf")
+            continue
         for f in FIELDS:
             x, y = new.loc[key, f], ref.loc[key, f]
             if pd.isna(x) and pd.isna(y):
