@@ -23,14 +23,8 @@ from .network import Network
 from .network import rebuild as rebuild_network
 from .packs.geometry import cell_volumes
 from .packs.retriangulate import rebuild_reason
-from .physics.forces import throat_radii
-from .physics.pore import (
-    MIN_VOLUME_FRACTION,
-    corner_map,
-    lattice_cell_volume,
-    mirrored_corners,
-    moving_pore_volumes,
-)
+from .physics.forces import force_rule, throat_radius_rule
+from .physics.pore import MIN_VOLUME_FRACTION, moving_volume_rule
 from .physics.validity import (
     DEFAULT_LIMITS,
     ValidityLimits,
@@ -182,17 +176,14 @@ class CoupledOutcome:
 
 def _volume_rule(network: Network, x0: NDArray[np.float64]) -> Callable:
     """Pore volumes that follow the grains, x (Nq, 2) m → (Np,) m³: the lattice's mirrored
-    quadrilaterals (:func:`~hmpnm.physics.pore.moving_pore_volumes`), or on any pack
+    quadrilaterals (:func:`~hmpnm.physics.pore.moving_pore_volumes`, compiled:
+    :func:`~hmpnm.physics.pore.moving_volume_rule`), or on any pack
     V = max(V0 + s·(Vc(x) − Vc(x0)), floor·V0) with Vc the cells' void volumes and s
     the pores' shares (1 but on a rebuilt lattice's mirror lines)."""
-    a = network.grain_radius
     if network.is_lattice:
-        mirrors = network.mirror_lines
-        corners = corner_map(network.pore_particles, mirrors)
-        vc0 = lattice_cell_volume(mirrored_corners(x0, network.pore_particles, mirrors), a)
-        return lambda x: moving_pore_volumes(
-            x, x0, network.pore_particles, network.pore_volume,
-            network.pore_share, a, initial_cell_volume=vc0, corners=corners,
+        return moving_volume_rule(
+            x0, network.pore_particles, network.pore_volume, network.pore_share,
+            network.grain_radius, network.mirror_lines,
         )  # fmt: skip
     pack, cells, share = network.pack, network.cells, network.pore_share
     vc0 = cell_volumes(x0, pack.radii, cells, pack.thickness_m)
@@ -201,6 +192,12 @@ def _volume_rule(network: Network, x0: NDArray[np.float64]) -> Callable:
         v0 + share * (cell_volumes(x, pack.radii, cells, pack.thickness_m) - vc0),
         MIN_VOLUME_FRACTION * v0,
     )
+
+
+def _radius_rule(network: Network, x_ref: FloatArray, r0: FloatArray, r_min: float) -> Callable:
+    """The network's throat radii as a function of the grain positions (m → m),
+    :func:`~hmpnm.physics.forces.throat_radii` measured from ``x_ref``."""
+    return throat_radius_rule(x_ref, network.throat_particles, network.throat_direction, r0, r_min)
 
 
 def couple(
@@ -235,7 +232,8 @@ def couple(
     x = x0.copy()
     x_ref = x0  # the grain positions the network's throat radii are measured from
     radii = r0.copy()
-    fmat = network.force_map
+    forces_of = force_rule(network.force_map)
+    radii_of = _radius_rule(network, x_ref, r0, r_min)
     moved_volumes = _volume_rule(network, x0) if moving_volumes else None
     deformable = backend.deformable and policy.hold_grains is None
     n_pores = network.n_pores
@@ -296,8 +294,7 @@ def couple(
             if due or engine.done:
                 t1 = time.perf_counter()
                 p = engine.pressure
-                forces = (fmat @ p).reshape(2, -1).T
-                backend.apply_forces(forces)
+                backend.apply_forces(forces_of(p))
                 info = backend.solve()
                 if not info.converged:
                     if not info.unstable:  # never a silent non-equilibrium state
@@ -310,9 +307,7 @@ def couple(
                 mech_wall = time.perf_counter() - t1
                 out.mechanics_s += mech_wall
                 t2 = time.perf_counter()
-                new_radii = throat_radii(
-                    x, x_ref, network.throat_particles, network.throat_direction, r0, r_min
-                )
+                new_radii = radii_of(x)
                 dr = float(np.abs(new_radii - radii).max())
                 if dr > r_step_bound and policy.pressure_tol is None:
                     refined = max(1, every // 2) if policy.refine else every
@@ -366,7 +361,8 @@ def couple(
                         engine = engine.continued_on(new, state)
                         network, x_ref = new, x.copy()
                         r0, radii = new.throat_radius.copy(), new.throat_radius.copy()
-                        fmat = network.force_map
+                        forces_of = force_rule(network.force_map)
+                        radii_of = _radius_rule(network, x_ref, r0, r_min)
                         if moving_volumes:
                             moved_volumes = _volume_rule(network, x_ref)
                         p_last_mech = state.pressure.copy()

@@ -3,7 +3,10 @@ forces, grain positions to throat radii (SI)."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 FloatArray = NDArray[np.float64]
@@ -72,3 +75,78 @@ def force_matrix(pore_particles: NDArray[np.int64], radius: float, n_particles: 
         [np.tile(CORNER_SIGNS[:, 0], n_pores), np.tile(CORNER_SIGNS[:, 1], n_pores)]
     )
     return sp.csr_matrix((vals, (rows, cols)), shape=(2 * n_particles, n_pores))
+
+
+def throat_radius_rule(
+    initial_positions: ArrayLike,
+    throat_particles: NDArray[np.int64],
+    throat_direction: ArrayLike,
+    initial_radius: ArrayLike,
+    minimum_radius: float,
+) -> Callable[[FloatArray], FloatArray]:
+    """:func:`throat_radii` as a function of the positions x (Nq, 2) m alone → (Nt,) m,
+    bit for bit, with s0 and the pair indices taken once (build once per network).
+
+    Where every direction is an axis, (1, 0) or (0, 1) (the square lattice), s is
+    the difference of one coordinate: d·e with e = (1, 0) is dx·1 + dy·0 = dx
+    exactly for finite dy (the sign of a zero dx aside, which s − s0 with s0 ≠ 0
+    does not see)."""
+    x0 = np.asarray(initial_positions, dtype=float)
+    e = np.asarray(throat_direction, dtype=float)
+    r0 = np.ascontiguousarray(initial_radius, dtype=float)
+    r_min = float(minimum_radius)
+    a = np.ascontiguousarray(throat_particles[:, 0], dtype=np.int64)
+    b = np.ascontiguousarray(throat_particles[:, 1], dtype=np.int64)
+    d0 = x0[b] - x0[a]
+    s0 = d0[:, 0] * e[:, 0] + d0[:, 1] * e[:, 1]
+    ex = (e[:, 0] == 1.0) & (e[:, 1] == 0.0)
+    ey = (e[:, 0] == 0.0) & (e[:, 1] == 1.0)
+    if np.all(ex | ey):
+        ax = ey.astype(np.int64)
+        ia, ib = 2 * a + ax, 2 * b + ax  # into the flat (x0, y0, x1, y1, ...) positions
+
+        def rule(x: FloatArray) -> FloatArray:
+            flat = np.ascontiguousarray(x, dtype=float).ravel()
+            s = flat.take(ib) - flat.take(ia)
+            return np.maximum(r0 + 0.5 * (s - s0), r_min)
+
+        return rule
+    e0, e1 = np.ascontiguousarray(e[:, 0]), np.ascontiguousarray(e[:, 1])
+
+    def general(x: FloatArray) -> FloatArray:
+        flat = np.ascontiguousarray(x, dtype=float).ravel()
+        dx = flat.take(2 * b) - flat.take(2 * a)
+        dy = flat.take(2 * b + 1) - flat.take(2 * a + 1)
+        return np.maximum(r0 + 0.5 * (dx * e0 + dy * e1 - s0), r_min)
+
+    return general
+
+
+@njit(cache=True)
+def _csr_forces_into(indptr, indices, data, p, out):  # pragma: no cover - compiled
+    """out (2, Nq) = M p for M in CSR, each row summed in stored order from 0 (as
+    SciPy's ``csr_matvec``, which ``M @ p`` calls)."""
+    flat = out.ravel()
+    for i in range(indptr.size - 1):
+        acc = 0.0
+        for k in range(indptr[i], indptr[i + 1]):
+            acc += data[k] * p[indices[k]]
+        flat[i] = acc
+
+
+def force_rule(force_map) -> Callable[[FloatArray], FloatArray]:
+    """``(M @ p).reshape(2, -1).T`` for the CSR map ``M`` of :func:`force_matrix`
+    (pressures, Pa → grain forces (Nq, 2), N, Fortran-ordered as that expression),
+    compiled, bit for bit, without SciPy's per-call checks."""
+    m = force_map.tocsr()
+    indptr = np.ascontiguousarray(m.indptr, dtype=np.int64)
+    indices = np.ascontiguousarray(m.indices, dtype=np.int64)
+    data = np.ascontiguousarray(m.data, dtype=float)
+    shape = (2, m.shape[0] // 2)
+
+    def rule(pressure: FloatArray) -> FloatArray:
+        out = np.empty(shape)
+        _csr_forces_into(indptr, indices, data, np.ascontiguousarray(pressure, dtype=float), out)
+        return out.T
+
+    return rule

@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 FloatArray = NDArray[np.float64]
@@ -192,3 +193,67 @@ def moving_pore_volumes(
     dv = vc(positions) - np.asarray(vc0, dtype=float)
     v0 = np.asarray(initial_volume, dtype=float)
     return np.maximum(v0 + np.asarray(share, dtype=float) * dv, floor_fraction * v0)
+
+
+@njit(cache=True)
+def _moving_volumes_into(
+    flat, index, sign, offset, a, sphere, v0, share, vc0, floor_v0, out
+):  # pragma: no cover - compiled
+    """Compiled :func:`moving_pore_volumes` on precomputed corners (the same operations
+    in the same order as :func:`_cell_volume_kdn`, pore by pore)."""
+    n = v0.size
+    two_a = 2.0 * a
+    four_a = 4.0 * a
+    h = CELL_THICKNESS_FACTOR * a
+    lens_c = np.pi / 24.0
+    gx = np.empty(4)
+    gy = np.empty(4)
+    for p in range(n):
+        for k in range(4):
+            gx[k] = offset[k, 0, p] + sign[k, 0, p] * flat[index[k, 0, p]]
+            gy[k] = offset[k, 1, p] + sign[k, 1, p] * flat[index[k, 1, p]]
+        area = 0.5 * ((gx[3] - gx[0]) * (gy[2] - gy[1]) - (gy[3] - gy[0]) * (gx[2] - gx[1]))
+        lens = 0.0
+        for e in range(4):
+            i = _EDGES[e, 0]
+            j = _EDGES[e, 1]
+            s = min(np.hypot(gx[j] - gx[i], gy[j] - gy[i]), two_a)
+            t = two_a - s
+            lens += (four_a + s) * (t * t)
+        vc = h * area - sphere + lens_c * lens
+        out[p] = max(v0[p] + share[p] * (vc - vc0[p]), floor_v0[p])
+
+
+#: The cell edges _cell_volume_kdn walks, in its order.
+_EDGES = np.array([[0, 1], [1, 3], [3, 2], [2, 0]], dtype=np.int64)
+
+
+def moving_volume_rule(
+    initial_positions: ArrayLike,
+    pore_particles: NDArray[np.int64],
+    initial_volume: ArrayLike,
+    share: ArrayLike,
+    grain_radius: float,
+    mirrors: Sequence[Mirror] = (),
+    floor_fraction: float = MIN_VOLUME_FRACTION,
+) -> Callable[[FloatArray], FloatArray]:
+    """:func:`moving_pore_volumes` as a function of the positions x (Nq, 2) m alone →
+    (Np,) m³, compiled, bit for bit; Vc(x0) and the corner map taken once (build once
+    per network)."""
+    a = float(grain_radius)
+    index, sign, offset = corner_map(pore_particles, mirrors)
+    vc0 = lattice_cell_volume(mirrored_corners(initial_positions, pore_particles, mirrors), a)
+    v0 = np.ascontiguousarray(initial_volume, dtype=float)
+    sh = np.ascontiguousarray(np.broadcast_to(np.asarray(share, dtype=float), v0.shape))
+    floor_v0 = floor_fraction * v0
+    sphere = (4.0 / 3.0) * np.pi * a**3
+    index = np.ascontiguousarray(index)
+    sign, offset = np.ascontiguousarray(sign), np.ascontiguousarray(offset)
+
+    def rule(x: FloatArray) -> FloatArray:
+        out = np.empty(v0.size)
+        flat = np.ascontiguousarray(x, dtype=float).ravel()
+        _moving_volumes_into(flat, index, sign, offset, a, sphere, v0, sh, vc0, floor_v0, out)
+        return out
+
+    return rule
