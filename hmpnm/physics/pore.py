@@ -197,35 +197,78 @@ def moving_pore_volumes(
 
 @njit(cache=True)
 def _moving_volumes_into(
-    flat, index, sign, offset, a, sphere, v0, share, vc0, floor_v0, out
+    flat,
+    corner_idx,
+    corner_sign,
+    corner_off,
+    edge_ends,
+    pore_corner,
+    pore_edge,
+    a,
+    sphere,
+    v0,
+    share,
+    vc0,
+    floor_v0,
+    cx,
+    cy,
+    edge_len,
+    out,
 ):  # pragma: no cover - compiled
-    """Compiled :func:`moving_pore_volumes` on precomputed corners (the same operations
-    in the same order as :func:`_cell_volume_kdn`, pore by pore)."""
-    n = v0.size
+    """Compiled :func:`moving_pore_volumes` on shared corners and edges: each distinct
+    corner coordinate (offset + sign · position) once, each distinct edge's length
+    once (hypot is even in each argument, so an edge walked the other way has the
+    same length bit for bit), then per pore the operations of
+    :func:`_cell_volume_kdn` in its order."""
     two_a = 2.0 * a
     four_a = 4.0 * a
     h = CELL_THICKNESS_FACTOR * a
     lens_c = np.pi / 24.0
-    gx = np.empty(4)
-    gy = np.empty(4)
-    for p in range(n):
-        for k in range(4):
-            gx[k] = offset[k, 0, p] + sign[k, 0, p] * flat[index[k, 0, p]]
-            gy[k] = offset[k, 1, p] + sign[k, 1, p] * flat[index[k, 1, p]]
-        area = 0.5 * ((gx[3] - gx[0]) * (gy[2] - gy[1]) - (gy[3] - gy[0]) * (gx[2] - gx[1]))
+    for c in range(cx.size):
+        cx[c] = corner_off[c, 0] + corner_sign[c, 0] * flat[corner_idx[c, 0]]
+        cy[c] = corner_off[c, 1] + corner_sign[c, 1] * flat[corner_idx[c, 1]]
+    for e in range(edge_len.size):
+        i = edge_ends[e, 0]
+        j = edge_ends[e, 1]
+        edge_len[e] = min(np.hypot(cx[j] - cx[i], cy[j] - cy[i]), two_a)
+    for p in range(v0.size):
+        c0, c1, c2, c3 = pore_corner[p, 0], pore_corner[p, 1], pore_corner[p, 2], pore_corner[p, 3]
+        area = 0.5 * ((cx[c3] - cx[c0]) * (cy[c2] - cy[c1]) - (cy[c3] - cy[c0]) * (cx[c2] - cx[c1]))
         lens = 0.0
-        for e in range(4):
-            i = _EDGES[e, 0]
-            j = _EDGES[e, 1]
-            s = min(np.hypot(gx[j] - gx[i], gy[j] - gy[i]), two_a)
-            t = two_a - s
-            lens += (four_a + s) * (t * t)
+        for k in range(4):
+            sk = edge_len[pore_edge[p, k]]
+            t = two_a - sk
+            lens += (four_a + sk) * (t * t)
         vc = h * area - sphere + lens_c * lens
         out[p] = max(v0[p] + share[p] * (vc - vc0[p]), floor_v0[p])
 
 
 #: The cell edges _cell_volume_kdn walks, in its order.
-_EDGES = np.array([[0, 1], [1, 3], [3, 2], [2, 0]], dtype=np.int64)
+_EDGES = ((0, 1), (1, 3), (3, 2), (2, 0))
+
+
+def _shared_corners(index, sign, offset):
+    """The distinct corners of :func:`corner_map`'s (index, sign, offset) and the
+    distinct edges between them: (corner index, sign, offset) each (Nc, 2), the
+    edges' corner pairs (Ne, 2), and per pore its four corners and its four edges
+    (in :data:`_EDGES` order), (Np, 4) each."""
+    n = index.shape[2]
+    key = np.concatenate(
+        [np.stack([index[k, 0], index[k, 1], sign[k, 0], sign[k, 1], offset[k, 0], offset[k, 1]],
+                  axis=1) for k in range(4)]
+    ).astype(float)  # fmt: skip  # (4 Np, 6): indices < 2^53 are exact as floats
+    uniq, inv = np.unique(key, axis=0, return_inverse=True)
+    pore_corner = np.ascontiguousarray(inv.reshape(4, n).T, dtype=np.int64)
+    ends = np.stack([pore_corner[:, [i, j]] for i, j in _EDGES], axis=1).reshape(-1, 2)
+    edges, e_inv = np.unique(np.sort(ends, axis=1), axis=0, return_inverse=True)
+    return (
+        np.ascontiguousarray(uniq[:, :2], dtype=np.int64),
+        np.ascontiguousarray(uniq[:, 2:4]),
+        np.ascontiguousarray(uniq[:, 4:6]),
+        np.ascontiguousarray(edges, dtype=np.int64),
+        pore_corner,
+        np.ascontiguousarray(e_inv.reshape(n, 4), dtype=np.int64),
+    )
 
 
 def moving_volume_rule(
@@ -238,8 +281,8 @@ def moving_volume_rule(
     floor_fraction: float = MIN_VOLUME_FRACTION,
 ) -> Callable[[FloatArray], FloatArray]:
     """:func:`moving_pore_volumes` as a function of the positions x (Nq, 2) m alone →
-    (Np,) m³, compiled, bit for bit; Vc(x0) and the corner map taken once (build once
-    per network)."""
+    (Np,) m³, compiled, bit for bit; Vc(x0), the corners and edges taken once (build
+    once per network)."""
     a = float(grain_radius)
     index, sign, offset = corner_map(pore_particles, mirrors)
     vc0 = lattice_cell_volume(mirrored_corners(initial_positions, pore_particles, mirrors), a)
@@ -247,13 +290,16 @@ def moving_volume_rule(
     sh = np.ascontiguousarray(np.broadcast_to(np.asarray(share, dtype=float), v0.shape))
     floor_v0 = floor_fraction * v0
     sphere = (4.0 / 3.0) * np.pi * a**3
-    index = np.ascontiguousarray(index)
-    sign, offset = np.ascontiguousarray(sign), np.ascontiguousarray(offset)
+    geometry = _shared_corners(index, sign, offset)
+    n_corners, n_edges = geometry[0].shape[0], geometry[3].shape[0]
 
     def rule(x: FloatArray) -> FloatArray:
         out = np.empty(v0.size)
+        cx, cy, edge_len = np.empty(n_corners), np.empty(n_corners), np.empty(n_edges)
         flat = np.ascontiguousarray(x, dtype=float).ravel()
-        _moving_volumes_into(flat, index, sign, offset, a, sphere, v0, sh, vc0, floor_v0, out)
+        _moving_volumes_into(
+            flat, *geometry, a, sphere, v0, sh, vc0, floor_v0, cx, cy, edge_len, out
+        )
         return out
 
     return rule
