@@ -10,8 +10,8 @@ the engine's own numeric refactorization (``DynamicDrainage._refactor``, best of
 call; not one of the timed runs), splits the run's wall time into the flow engine's
 refactorizations, its steps (active-set solves and time advance), the rest of its
 radius update (entry pressures, conductances: ``_set_geometry``), its pore-volume
-update, the spring solve, and the rest (the coupling loop's own work: forces, throat
-radii, pore volumes, bookkeeping; and the run's set-up and summary), in wall and in
+update, the spring solve, the coupling loop's throat radii and pore volumes, and the
+rest (the loop's forces and bookkeeping, the run's set-up and summary), in wall and in
 CPU (thread) seconds, with the fastest and the median refactorization of the run.
 
 With ``--baseline PATH`` (a source tree of another hmpnm, e.g. main's) each round
@@ -39,6 +39,7 @@ from _common import write_rows
 from bench_factor_floor import timed_engine
 
 import hmpnm
+from hmpnm import coupling
 from hmpnm.backends import spring
 from hmpnm.case import paper
 from hmpnm.flow import dynamic, stepper
@@ -58,11 +59,30 @@ PARTS = (
 
 #: The split's columns, in the order printed.
 SPLIT = ("refactor_s", "flow_step_s", "geometry_s", "update_pore_volumes_s", "spring_solve_s",
-         "coupling_rest_s", "instrumented_s")  # fmt: skip
+         "radii_volumes_s", "coupling_rest_s", "instrumented_s")  # fmt: skip
 
 
 def _case(n: int):
     return paper("S17").replace(**{"network.n": n})
+
+
+RADII_VOLUMES = "radii_volumes_s"
+
+
+def _timed_call(fn, acc: dict, cpu: dict):
+    def call(*a, **k):
+        t0, c0 = time.perf_counter(), time.thread_time()
+        try:
+            return fn(*a, **k)
+        finally:
+            acc[RADII_VOLUMES] = acc.get(RADII_VOLUMES, 0.0) + time.perf_counter() - t0
+            cpu[RADII_VOLUMES] = cpu.get(RADII_VOLUMES, 0.0) + time.thread_time() - c0
+
+    return call
+
+
+def _timed_factory(factory, acc: dict, cpu: dict):
+    return lambda *a, **k: _timed_call(factory(*a, **k), acc, cpu)
 
 
 def instrumented(case) -> dict[str, float]:
@@ -88,6 +108,15 @@ def instrumented(case) -> dict[str, float]:
                     calls.append(dt)
 
         setattr(owner, name, timed)
+    # The coupling loop's throat radii and pore volumes: the per-network rules where
+    # the loop builds them (this branch), else the plain function it calls (main).
+    for name in ("_radius_rule", "_volume_rule", "throat_radii"):
+        fn = coupling.__dict__.get(name)
+        if fn is None or (name == "throat_radii" and "_radius_rule" in coupling.__dict__):
+            continue
+        saved.append((coupling, name, fn))
+        setattr(coupling, name, _timed_factory(fn, acc, cpu) if name.endswith("rule")
+                else _timed_call(fn, acc, cpu))  # fmt: skip
     try:
         t0, c0 = time.perf_counter(), time.thread_time()
         hmpnm.run(case, backend="spring")
@@ -99,6 +128,7 @@ def instrumented(case) -> dict[str, float]:
     for tag, d, total in (("", acc, wall), ("cpu_", cpu, wall_cpu)):
         d = dict(d)
         d["geometry_s"] = d.pop("update_radii_s") - d["refactor_s"]
+        d["radii_volumes_s"] = d.pop(RADII_VOLUMES, 0.0)
         d["coupling_rest_s"] = total - sum(d.values())
         d["instrumented_s"] = total
         out.update({f"{tag}{k}": v for k, v in d.items()})
