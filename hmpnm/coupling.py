@@ -23,7 +23,7 @@ from .network import Network
 from .network import rebuild as rebuild_network
 from .packs.geometry import cell_volumes
 from .packs.retriangulate import rebuild_reason
-from .physics.forces import force_rule, throat_radius_rule
+from .physics.forces import throat_radius_rule
 from .physics.pore import MIN_VOLUME_FRACTION, moving_volume_rule
 from .physics.validity import (
     DEFAULT_LIMITS,
@@ -232,7 +232,7 @@ def couple(
     x = x0.copy()
     x_ref = x0  # the grain positions the network's throat radii are measured from
     radii = r0.copy()
-    forces_of = force_rule(network.force_map)
+    fmat = network.force_map
     radii_of = _radius_rule(network, x_ref, r0, r_min)
     moved_volumes = _volume_rule(network, x0) if moving_volumes else None
     deformable = backend.deformable and policy.hold_grains is None
@@ -294,7 +294,8 @@ def couple(
             if due or engine.done:
                 t1 = time.perf_counter()
                 p = engine.pressure
-                backend.apply_forces(forces_of(p))
+                forces = (fmat @ p).reshape(2, -1).T
+                backend.apply_forces(forces)
                 info = backend.solve()
                 if not info.converged:
                     if not info.unstable:  # never a silent non-equilibrium state
@@ -361,7 +362,7 @@ def couple(
                         engine = engine.continued_on(new, state)
                         network, x_ref = new, x.copy()
                         r0, radii = new.throat_radius.copy(), new.throat_radius.copy()
-                        forces_of = force_rule(network.force_map)
+                        fmat = network.force_map
                         radii_of = _radius_rule(network, x_ref, r0, r_min)
                         if moving_volumes:
                             moved_volumes = _volume_rule(network, x_ref)

@@ -12,7 +12,7 @@ import hmpnm
 from hmpnm import coupling
 from hmpnm import network as nw
 from hmpnm.case import paper
-from hmpnm.physics.forces import force_rule, pore_forces, throat_radii, throat_radius_rule
+from hmpnm.physics.forces import throat_radii, throat_radius_rule
 from hmpnm.physics.pore import moving_pore_volumes, moving_volume_rule
 
 A = 1e-3  # grain radius, m
@@ -98,23 +98,10 @@ def test_moving_volume_rule_keeps_the_floor_bitwise():
     assert np.any(want == 0.01 * v0)
 
 
-@pytest.mark.parametrize("kind", NETS)
-def test_force_rule_equals_the_sparse_product_and_pore_forces(kind):
-    net = NETS[kind]()
-    rule = force_rule(net.force_map)
-    p = np.random.default_rng(4).uniform(-50.0, 3e4, net.n_pores)
-    got = rule(p)
-    want = (net.force_map @ p).reshape(2, -1).T
-    assert got.shape == want.shape and got.flags.f_contiguous == want.flags.f_contiguous
-    np.testing.assert_array_equal(_bits(got), _bits(want))
-    ref = pore_forces(p, net.pore_particles, A, net.n_particles)
-    np.testing.assert_allclose(got, ref, rtol=0, atol=1e-15 * np.abs(ref).max())
-
-
 def test_coupled_run_on_the_rules_equals_the_run_on_the_oracles(monkeypatch):
     """S17 at n = 12, spring every event with moving pore volumes: every history row
     and the final fields equal bit for bit a run whose coupling step calls the plain
-    functions (throat_radii, moving_pore_volumes, the sparse product)."""
+    functions (throat_radii, moving_pore_volumes)."""
     case = paper("S17").replace(**{"network.n": 12})
     fast = hmpnm.run(case, backend="spring")
 
@@ -128,7 +115,6 @@ def test_coupled_run_on_the_rules_equals_the_run_on_the_oracles(monkeypatch):
 
     monkeypatch.setattr(coupling, "_radius_rule", slow_radius)
     monkeypatch.setattr(coupling, "_volume_rule", slow_volume)
-    monkeypatch.setattr(coupling, "force_rule", lambda m: lambda p: (m @ p).reshape(2, -1).T)
     slow = hmpnm.run(case, backend="spring")
     assert fast.summary["solver"]["mechanics_iterations"] > 0
 

@@ -6,7 +6,6 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
-from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 FloatArray = NDArray[np.float64]
@@ -120,33 +119,3 @@ def throat_radius_rule(
         return np.maximum(r0 + 0.5 * (dx * e0 + dy * e1 - s0), r_min)
 
     return general
-
-
-@njit(cache=True)
-def _csr_forces_into(indptr, indices, data, p, out):  # pragma: no cover - compiled
-    """out (2, Nq) = M p for M in CSR, each row summed in stored order from 0 (as
-    SciPy's ``csr_matvec``, which ``M @ p`` calls)."""
-    flat = out.ravel()
-    for i in range(indptr.size - 1):
-        acc = 0.0
-        for k in range(indptr[i], indptr[i + 1]):
-            acc += data[k] * p[indices[k]]
-        flat[i] = acc
-
-
-def force_rule(force_map) -> Callable[[FloatArray], FloatArray]:
-    """``(M @ p).reshape(2, -1).T`` for the CSR map ``M`` of :func:`force_matrix`
-    (pressures, Pa → grain forces (Nq, 2), N, Fortran-ordered as that expression),
-    compiled, bit for bit, without SciPy's per-call checks."""
-    m = force_map.tocsr()
-    indptr = np.ascontiguousarray(m.indptr, dtype=np.int64)
-    indices = np.ascontiguousarray(m.indices, dtype=np.int64)
-    data = np.ascontiguousarray(m.data, dtype=float)
-    shape = (2, m.shape[0] // 2)
-
-    def rule(pressure: FloatArray) -> FloatArray:
-        out = np.empty(shape)
-        _csr_forces_into(indptr, indices, data, np.ascontiguousarray(pressure, dtype=float), out)
-        return out.T
-
-    return rule
