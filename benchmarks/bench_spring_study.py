@@ -7,7 +7,9 @@ less than its largest case).
 With ``--baseline PATH`` (another hmpnm source tree, e.g. main's) the same cases run
 there at the same time in a child process (``PYTHONPATH=PATH``), so both see the same
 load (two processes: the two workers of a reproduce); rows are labelled ``--label``
-and ``baseline``.  The machine's 1-minute load average is recorded at each case.
+and ``baseline``.  The machine's 1-minute load average is recorded at each case, and
+each case's summary numbers (bench_square_identity.py's fields: compare them with
+docs/data/square_identity_landed.csv).
 
     python benchmarks/bench_spring_study.py [--cases S1 S2 ...] [--workers 2]
         [--baseline /path/to/main/tree] [--label branch] [--out PATH]
@@ -24,6 +26,7 @@ import time
 from pathlib import Path
 
 from _common import write_rows
+from bench_square_identity import FIELDS
 
 import hmpnm
 from hmpnm.case import paper, paper_ids
@@ -45,8 +48,7 @@ def measure(cases: list[str], n: int) -> list[dict]:
             "coupling_steps": s["coupling_steps"],
             "factorizations": s["solver"]["flow_factorizations"],
             "wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0,
-            "saturation_at_breakthrough": s["saturation_at_breakthrough"],
-            "max_displacement_m": s["max_displacement_m"], "load_average_1min": load,
+            **{k: s[k] for k in FIELDS}, "load_average_1min": load,
         })  # fmt: skip
     return rows
 
