@@ -3,6 +3,8 @@ forces, grain positions to throat radii (SI)."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -72,3 +74,48 @@ def force_matrix(pore_particles: NDArray[np.int64], radius: float, n_particles: 
         [np.tile(CORNER_SIGNS[:, 0], n_pores), np.tile(CORNER_SIGNS[:, 1], n_pores)]
     )
     return sp.csr_matrix((vals, (rows, cols)), shape=(2 * n_particles, n_pores))
+
+
+def throat_radius_rule(
+    initial_positions: ArrayLike,
+    throat_particles: NDArray[np.int64],
+    throat_direction: ArrayLike,
+    initial_radius: ArrayLike,
+    minimum_radius: float,
+) -> Callable[[FloatArray], FloatArray]:
+    """:func:`throat_radii` as a function of the positions x (Nq, 2) m alone → (Nt,) m,
+    bit for bit, with s0 and the pair indices taken once (build once per network).
+
+    Where every direction is an axis, (1, 0) or (0, 1) (the square lattice), s is
+    the difference of one coordinate: d·e with e = (1, 0) is dx·1 + dy·0 = dx
+    exactly for finite dy (the sign of a zero dx aside, which s − s0 with s0 ≠ 0
+    does not see)."""
+    x0 = np.asarray(initial_positions, dtype=float)
+    e = np.asarray(throat_direction, dtype=float)
+    r0 = np.ascontiguousarray(initial_radius, dtype=float)
+    r_min = float(minimum_radius)
+    a = np.ascontiguousarray(throat_particles[:, 0], dtype=np.int64)
+    b = np.ascontiguousarray(throat_particles[:, 1], dtype=np.int64)
+    d0 = x0[b] - x0[a]
+    s0 = d0[:, 0] * e[:, 0] + d0[:, 1] * e[:, 1]
+    ex = (e[:, 0] == 1.0) & (e[:, 1] == 0.0)
+    ey = (e[:, 0] == 0.0) & (e[:, 1] == 1.0)
+    if np.all(ex | ey):
+        ax = ey.astype(np.int64)
+        ia, ib = 2 * a + ax, 2 * b + ax  # into the flat (x0, y0, x1, y1, ...) positions
+
+        def rule(x: FloatArray) -> FloatArray:
+            flat = np.ascontiguousarray(x, dtype=float).ravel()
+            s = flat.take(ib) - flat.take(ia)
+            return np.maximum(r0 + 0.5 * (s - s0), r_min)
+
+        return rule
+    e0, e1 = np.ascontiguousarray(e[:, 0]), np.ascontiguousarray(e[:, 1])
+
+    def general(x: FloatArray) -> FloatArray:
+        flat = np.ascontiguousarray(x, dtype=float).ravel()
+        dx = flat.take(2 * b) - flat.take(2 * a)
+        dy = flat.take(2 * b + 1) - flat.take(2 * a + 1)
+        return np.maximum(r0 + 0.5 * (dx * e0 + dy * e1 - s0), r_min)
+
+    return general
