@@ -18,7 +18,7 @@ from hmpnm.backends.contact_law import (
     generalized_forces,
 )
 from hmpnm.case import paper
-from hmpnm.errors import MechanicsDidNotConverge
+from hmpnm.errors import BackendError, MechanicsDidNotConverge
 from hmpnm.physics.contact import (
     coulomb_tangential,
     hertz_force,
@@ -314,3 +314,16 @@ def test_a_stalled_relaxation_raises_with_its_history_never_a_verdict(factorizat
     assert [h[0] for h in hist] == [0, 50, 100]
     assert hist[0][1] > 1e-4 and hist[1][1] < 1e-12  # it fell by its first mark
     assert hist[2][1] >= 0.5 * hist[1][1] and hist[2][2] - hist[1][2] < 0.1 * spec.radius
+
+
+@pytest.mark.parametrize(
+    "bad", [{"relax_windows": 0}, {"relax_move": 0.0}, {"relax_progress": 1.5}]
+)
+def test_relaxation_settings_out_of_range_are_refused_by_name(bad):
+    """relax_windows = 0 would end every relaxation as "marks ran out" before its
+    first step: refused at build, naming the settings and their ranges."""
+    _, spec = scene(4)
+    with get("contact")(**bad) as be:
+        ranges = r"relax_progress in \(0, 1\] and relax_windows ≥ 1"
+        with pytest.raises(BackendError, match=ranges):
+            be.build(spec)

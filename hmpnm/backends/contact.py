@@ -134,8 +134,10 @@ class ContactBackend(ContactSolver, Backend):
         self.relax_progress = float(o.get("relax_progress", 0.5))
         self.relax_windows = int(o.get("relax_windows", 100))
         self._relax_outcome, self._relax_history = "", []
-        if not (self.relax_move > 0 and 0 < self.relax_progress <= 1):
-            raise BackendError("contact: relax_move > 0 radii and relax_progress in (0, 1]")
+        if not (self.relax_move > 0 and 0 < self.relax_progress <= 1 and self.relax_windows >= 1):
+            raise BackendError(
+                "contact: relax_move > 0 radii, relax_progress in (0, 1] and relax_windows ≥ 1"
+            )
         self.relax_min_c = float(o.get("relax_min_c", 1e-6))
         self.relax_below = float(o.get("relax_below", 0.25))
         self.tangent = str(o.get("newton_tangent", "sym"))
