@@ -33,7 +33,7 @@ PARTS = ("factor", "event search", "radii to conductances", "throat radii", "mec
 CHILD = """
 import json, sys, time
 import hmpnm
-import hmpnm.coupling as cp
+from hmpnm.coupling import loop as cp
 from hmpnm.case import paper
 from hmpnm.flow import dynamic
 cid, n = sys.argv[1], int(sys.argv[2])
@@ -50,12 +50,21 @@ D = dynamic.DynamicDrainage
 wrap(D, "_refactor", "factor")
 wrap(D, "step", "event search")
 wrap(D, "_set_geometry", "radii to conductances")
-wrap(cp, "throat_radii", "throat radii")
+rule = cp.radius_rule
+def timed_rule(*a, **k):
+    f = rule(*a, **k)
+    def g(x):
+        t = time.process_time()
+        r = f(x)
+        acc["throat radii"] = acc.get("throat radii", 0.0) + time.process_time() - t
+        return r
+    return g
+cp.radius_rule = timed_rule
 case = paper(cid).replace(**{"network.n": n})
-hmpnm.run(case)
+hmpnm.run(case, backend="spring", coupling_every=1)
 acc.clear()
 c0, t0 = time.process_time(), time.perf_counter()
-res = hmpnm.run(case)
+res = hmpnm.run(case, backend="spring", coupling_every=1)
 cpu, wall = time.process_time() - c0, time.perf_counter() - t0
 ev = res.summary["events"]
 acc["mechanics"] = res.summary["wall_time_s"]["mechanics"] * cpu / wall

@@ -1,7 +1,8 @@
 """S17 on spring coupled at every event against its floor, one refactorization of the
 pressure matrix per event, measured in the same process.
 
-For each n (default 50): the coupled run (``hmpnm.run(case, backend="spring")``, every
+For each n (default 50): the coupled run (``hmpnm.run(case, backend="spring",
+coupling_every=1)``, every
 event, the case's moving pore volumes) best of ``--repeat-run`` runs, wall and CPU
 (process) seconds; the floor as bench_factor_floor.py measures it: the run's events ×
 the engine's own numeric refactorization (``DynamicDrainage._refactor``, best of
@@ -39,9 +40,9 @@ from _common import write_rows
 from bench_factor_floor import timed_engine
 
 import hmpnm
-from hmpnm import coupling
 from hmpnm.backends import spring
 from hmpnm.case import paper
+from hmpnm.coupling import loop as coupling
 from hmpnm.flow import dynamic, stepper
 
 DATA = Path(__file__).resolve().parents[1] / "docs/data"
@@ -108,18 +109,14 @@ def instrumented(case) -> dict[str, float]:
                     calls.append(dt)
 
         setattr(owner, name, timed)
-    # The coupling loop's throat radii and pore volumes: the per-network rules where
-    # the loop builds them (this branch), else the plain function it calls (main).
-    for name in ("_radius_rule", "_volume_rule", "throat_radii"):
-        fn = coupling.__dict__.get(name)
-        if fn is None or (name == "throat_radii" and "_radius_rule" in coupling.__dict__):
-            continue
+    # The coupling loop's throat radii and pore volumes: the per-network rules it builds.
+    for name in ("radius_rule", "volume_rule"):
+        fn = coupling.__dict__[name]
         saved.append((coupling, name, fn))
-        setattr(coupling, name, _timed_factory(fn, acc, cpu) if name.endswith("rule")
-                else _timed_call(fn, acc, cpu))  # fmt: skip
+        setattr(coupling, name, _timed_factory(fn, acc, cpu))
     try:
         t0, c0 = time.perf_counter(), time.thread_time()
-        hmpnm.run(case, backend="spring")
+        hmpnm.run(case, backend="spring", coupling_every=1)
         wall, wall_cpu = time.perf_counter() - t0, time.thread_time() - c0
     finally:
         for owner, name, fn in saved:
@@ -140,12 +137,12 @@ def instrumented(case) -> dict[str, float]:
 def measure(n: int, repeat: int, repeat_run: int) -> dict:
     """One round at size n: runs, floor and the instrumented split (seconds)."""
     case = _case(n)
-    hmpnm.run(case, backend="spring")  # warm: kernels loaded, caches filled
+    hmpnm.run(case, backend="spring", coupling_every=1)  # warm: kernels loaded, caches filled
     load0 = os.getloadavg()[0]
     walls, cpus, summary = [], [], None
     for _ in range(repeat_run):
         c0, t0 = time.process_time(), time.perf_counter()
-        summary = hmpnm.run(case, backend="spring").summary
+        summary = hmpnm.run(case, backend="spring", coupling_every=1).summary
         walls.append(time.perf_counter() - t0)
         cpus.append(time.process_time() - c0)
     _, best, *_ = timed_engine(case, repeat)

@@ -108,9 +108,12 @@ def test_architecture_dem_workers_need_no_hmpnm(name):
 
 
 def test_architecture_coupling_never_tests_a_backend_name():
-    source = (PKG / "coupling.py").read_text()
-    for needle in (".name ==", ".name !=", ".name in"):
-        assert needle not in source
+    files = sorted((PKG / "coupling").glob("*.py"))
+    assert {f.name for f in files} >= {"loop.py", "policy.py", "rules.py", "outcome.py"}
+    for f in files:
+        source = f.read_text()
+        for needle in (".name ==", ".name !=", ".name in"):
+            assert needle not in source, f.name
 
 
 def test_architecture_oracles_live_in_hmpnm_testing():

@@ -1,0 +1,348 @@
+"""The staggered loop itself: one flow event, then, when due, one mechanics step."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from ..backends.base import Backend, PackSpec, SolveInfo
+from ..errors import CaseError, MechanicsDidNotConverge
+from ..network import Network
+from ..network import rebuild as rebuild_network
+from ..packs.retriangulate import rebuild_reason
+from ..physics.validity import following_limits, mechanics_reasons
+from .outcome import CoupledOutcome, FloatArray, Snapshot
+from .policy import CouplingPolicy, RebuildPolicy
+from .rules import MIN_RADIUS_FRACTION, carried_events, radius_rule, volume_rule
+
+
+def couple(
+    network: Network,
+    engine: Any,
+    backend: Backend,
+    spec: PackSpec,
+    *,
+    policy: CouplingPolicy,
+    max_events: int,
+    save_every: int | None = None,
+    progress: Callable[[dict[str, Any]], None] | None = None,
+    moving_volumes: bool = False,
+    rebuild: RebuildPolicy | None = None,
+) -> CoupledOutcome:
+    """Run ``engine`` (a drainage stepper) to breakthrough with ``backend``'s
+    mechanics, coupled by ``policy``.  ``backend`` must be open (context).  With
+    ``moving_volumes`` every mechanics solve also gives the engine new pore volumes
+    (:func:`~hmpnm.physics.pore.moving_pore_volumes`: each cell from its grains).
+    With ``rebuild`` (:class:`RebuildPolicy`) the network follows the grains: the
+    loop then runs on the rebuilt networks and their engines (``engine`` must have
+    ``continued_on``, as :class:`~hmpnm.flow.DynamicDrainage` has)."""
+    if rebuild is not None and not hasattr(engine, "continued_on"):
+        raise CaseError("coupling: rebuilding the network needs the dynamic flow engine")
+    loop = _Loop(network, engine, backend, spec, policy, save_every, moving_volumes, rebuild)
+    while not loop.engine.done:
+        if loop.engine.events >= max_events:
+            loop.out.stop_reason = f"max_events = {max_events} reached before breakthrough"
+            break
+        ev = loop.flow_event()
+        coupled = loop.mechanics_due()
+        if coupled:
+            info = loop.solve_mechanics(ev)
+            loop.follow_grains(ev)
+            loop.follow_network(ev)
+            loop.take_totals(ev, info)
+            loop.stop_if_outside(ev)
+        row = loop.history_row(ev, coupled)
+        if progress is not None:
+            progress(row)
+        loop.save_step(ev)
+    return loop.finish()
+
+
+class _Loop:
+    """The loop's state between events and its named steps (:func:`couple`)."""
+
+    def __init__(
+        self,
+        network: Network,
+        engine: Any,
+        backend: Backend,
+        spec: PackSpec,
+        policy: CouplingPolicy,
+        save_every: int | None,
+        moving_volumes: bool,
+        rebuild: RebuildPolicy | None,
+    ) -> None:
+        self.network, self.engine, self.backend = network, engine, backend
+        self.policy, self.rebuild, self.moving_volumes = policy, rebuild, moving_volumes
+        limits = policy.stop_outside_validity
+        if rebuild is not None and limits is not None and getattr(backend, "follows_grains", True):
+            limits = following_limits(limits)  # network and contacts follow: no travel limit
+        self.limits = limits
+        self.r0 = network.throat_radius.copy()
+        self.r_min = MIN_RADIUS_FRACTION * 0.5 * network.grain_radius
+        backend.build(spec)
+        self.x0 = backend.positions()
+        self.x = self.x0.copy()
+        self.x_ref = self.x0  # the grain positions the network's throat radii are measured from
+        self.radii = self.r0.copy()
+        self.fmat = network.force_map
+        self.radii_of = radius_rule(network, self.x_ref, self.r0, self.r_min)
+        self.moved_volumes = volume_rule(network, self.x0) if moving_volumes else None
+        self.deformable = backend.deformable and policy.hold_grains is None
+        n_pores = network.n_pores
+        self.save_every = save_every or max(1, n_pores // 40)
+        self.invasion_event = np.full(n_pores, -1, dtype=np.int64)
+        self.invasion_event[network.inlet] = 0
+        self.out = CoupledOutcome(
+            history=[],
+            snapshots=[],
+            final=None,
+            initial_positions=self.x0,  # type: ignore[arg-type]
+        )
+        self.p_last_mech: FloatArray = np.zeros(n_pores)
+        self.p_solved: FloatArray = self.p_last_mech
+        self.since = 0
+        self.every = policy.every
+        self.r_step_bound = policy.max_radius_step * 0.5 * network.grain_radius
+        self.max_u_now = 0.0
+        self.open_now = 0
+        self.mech_its = 0
+        self.mech_wall = 0.0
+        self.out.snapshots.append(self.snapshot(0, 0.0))
+
+    def snapshot(self, event: int, t: float) -> Snapshot:
+        """The fields now, on the current network."""
+        return Snapshot(
+            event=event,
+            time=t,
+            pressure=self.engine.pressure.copy(),
+            saturation=self.engine.saturation.copy(),
+            status=self.engine.pore_status(),
+            positions=self.x.copy(),
+            throat_radius=self.radii.copy(),
+            network=self.network,
+            rebuild_count=len(self.out.rebuilds),
+        )
+
+    def flow_event(self) -> Any:
+        """One filling event of the flow engine; its pressures computed when the
+        mechanics, the peak tracking or a saved step will read them."""
+        out, policy, engine = self.out, self.policy, self.engine
+        t0 = time.perf_counter()
+        want_p = policy.track_peak_pressure or (
+            self.deformable
+            and out.mechanics_stopped_at is None
+            and (policy.needs_pressure_every_event or self.since + 1 >= self.every)
+        )
+        ev = engine.step(want_pressure=want_p or (engine.events + 1) % self.save_every == 0)
+        out.flow_s += time.perf_counter() - t0
+        out.flow_iterations += ev.iterations
+        self.invasion_event[ev.pore] = ev.index
+        if policy.track_peak_pressure:
+            peak = engine.pressure if out.peak_pressure is None else out.peak_pressure
+            out.peak_pressure = np.maximum(peak, engine.pressure)
+        self.since += 1
+        return ev
+
+    def mechanics_due(self) -> bool:
+        """Whether the mechanics is solved after this event: by the policy's interval
+        or pressure tolerance, and always at the last event (unless it stopped)."""
+        if not self.deformable or self.out.mechanics_stopped_at is not None:
+            return False
+        if self.policy.pressure_tol is not None:
+            change = float(np.abs(self.engine.pressure - self.p_last_mech).max())
+            due = change > self.policy.pressure_tol
+        else:
+            due = self.since >= self.every
+        return due or self.engine.done
+
+    def solve_mechanics(self, ev: Any) -> SolveInfo:
+        """The backend's equilibrium under the fluid forces of the current pressures;
+        a solve that neither converged nor showed lost stability raises."""
+        t1 = time.perf_counter()
+        backend = self.backend
+        self.p_solved = self.engine.pressure
+        backend.apply_forces((self.fmat @ self.p_solved).reshape(2, -1).T)
+        try:
+            info = backend.solve()
+        except MechanicsDidNotConverge as exc:
+            msg = f"at event {ev.index}: {exc}"
+            raise MechanicsDidNotConverge(msg, history=exc.history) from exc
+        if not info.converged:
+            if not info.unstable:  # never a silent non-equilibrium state
+                raise MechanicsDidNotConverge(
+                    f"{backend.name}: the mechanics solve at event {ev.index} did "
+                    f"not converge (residual {info.residual:.3g})"
+                )
+            self.out.limit_steps.append(int(ev.index))
+        self.x = backend.positions()
+        self.mech_wall = time.perf_counter() - t1
+        self.out.mechanics_s += self.mech_wall
+        return info
+
+    def follow_grains(self, ev: Any) -> None:
+        """Throat radii (and, with moving volumes, pore volumes) from the new grain
+        positions, into the flow engine; an interval too coarse for the radii's change
+        is reported and, with ``refine``, halved."""
+        t2 = time.perf_counter()
+        out, engine = self.out, self.engine
+        new_radii = self.radii_of(self.x)
+        dr = float(np.abs(new_radii - self.radii).max())
+        if dr > self.r_step_bound and self.policy.pressure_tol is None:
+            refined = max(1, self.every // 2) if self.policy.refine else self.every
+            out.coarse_steps.append(
+                {
+                    "event": ev.index,
+                    "every": self.every,
+                    "max_radius_change_m": dr,
+                    "bound_m": self.r_step_bound,
+                    "refined_to": refined,
+                }
+            )
+            self.every = refined
+        self.radii = new_radii
+        engine.update_radii(self.radii)
+        # After breakthrough the flow is over: the volumes stay those the last
+        # event saw, so the saturation field agrees with the breakthrough value.
+        if self.moved_volumes is not None and not engine.done:
+            vol = self.moved_volumes(self.x)
+            engine.update_pore_volumes(vol)
+            change = float(np.max(np.abs(vol / self.network.pore_volume - 1.0)))
+            out.max_volume_change = max(out.max_volume_change, change)
+        out.flow_s += time.perf_counter() - t2
+        self.p_last_mech = self.p_solved.copy()
+
+    def follow_network(self, ev: Any) -> None:
+        """With a :class:`RebuildPolicy`: rebuild the network where the grains changed
+        its triangulation (or strained a cell), carrying the flow state over."""
+        rebuild = self.rebuild
+        if rebuild is None or self.engine.done:
+            return
+        network = self.network
+        why = rebuild_reason(network.pack, network.cells, self.x_ref, self.x, strain=rebuild.strain)
+        if why is None:
+            return
+        from ..flow.transfer import transfer_state
+        from ..packs.overlap import overlap_areas
+
+        t3 = time.perf_counter()
+        out = self.out
+        new = rebuild_network(
+            network, self.x, self.radii, disorder=rebuild.disorder,
+            seed=[rebuild.seed, len(out.rebuilds) + 1],
+        )  # fmt: skip
+        # (one overlap of old and new cells serves the state and the events)
+        ov = overlap_areas(new.particle_coords, network.cells, new.cells)
+        state = transfer_state(
+            network, self.engine.state(), new, invaded_fraction=rebuild.invaded_fraction,
+            overlaps=ov,
+        )  # fmt: skip
+        self.invasion_event = carried_events(new, self.invasion_event, state, ov)
+        self.engine = self.engine.continued_on(new, state)
+        self.network, self.x_ref = new, self.x.copy()
+        self.r0, self.radii = new.throat_radius.copy(), new.throat_radius.copy()
+        self.fmat = new.force_map
+        self.radii_of = radius_rule(new, self.x_ref, self.r0, self.r_min)
+        if self.moving_volumes:
+            self.moved_volumes = volume_rule(new, self.x_ref)
+        self.p_last_mech = state.pressure.copy()
+        out.rebuilds.append(
+            {"event": ev.index, "reason": why, "pores": new.n_pores, "throats": new.n_throats}
+        )
+        out.flow_s += time.perf_counter() - t3
+
+    def take_totals(self, ev: Any, info: SolveInfo) -> None:
+        """The run's totals after a mechanics step: displacement, contacts, fracture,
+        rearrangement and lost stability (with the event of its first sign)."""
+        out = self.out
+        self.since = 0
+        out.coupling_steps += 1
+        self.mech_its = info.iterations
+        out.mechanics_iterations += info.iterations
+        u = np.hypot(*(self.x - self.x0).T)
+        self.max_u_now = float(u.max())
+        out.max_displacement = max(out.max_displacement, self.max_u_now)
+        self.open_now = info.open_contacts
+        out.fractured |= info.fractured
+        out.max_overlap = max(out.max_overlap, info.details.get("max_overlap_m", 0.0))
+        if info.rearranged and not out.rearranged:
+            out.rearranged_at.append(
+                {"event": ev.index, "time": ev.time, **info.details.get("rearranged", {})}
+            )
+        out.rearranged |= info.rearranged
+        if info.unstable and not out.unstable:
+            out.unstable_at.append(
+                {"event": ev.index, "time": ev.time, **info.details.get("unstable", {})}
+            )
+        out.unstable |= info.unstable
+
+    def stop_if_outside(self, ev: Any) -> None:
+        """Stop the mechanics past a lost stability or the model's validity limits."""
+        out = self.out
+        if out.unstable:
+            # Past a lost stability no quasi-static state is an answer (the run is
+            # outside the model's validity) and every further solve would be a
+            # relaxation that does not settle: the grains stay at the last
+            # equilibrium, the flow runs on to breakthrough.
+            out.mechanics_stopped_at = int(ev.index)
+            out.mechanics_stopped_reason = "the pack lost stability"
+        elif self.limits is not None:
+            why = mechanics_reasons(
+                radius=self.network.grain_radius,
+                domain_size=self.network.side,
+                max_overlap=out.max_overlap,
+                max_displacement=out.max_displacement,
+                fractured=out.fractured,
+                limits=self.limits,
+            )
+            if why:
+                out.mechanics_stopped_at = int(ev.index)
+                out.mechanics_stopped_reason = "; ".join(why)
+
+    def history_row(self, ev: Any, coupled: bool) -> dict[str, Any]:
+        """The event's row of the run's history (appended)."""
+        row = {
+            "event": ev.index,
+            "time_s": ev.time,
+            "injected_volume_m3": ev.injected_volume,
+            "inlet_pressure_Pa": ev.inlet_pressure,
+            "saturation": ev.saturation,
+            "filled_pore": ev.pore,
+            "filling_pores": ev.filling,
+            "newly_trapped": ev.newly_trapped,
+            "coupled": coupled,
+            "max_displacement_m": self.max_u_now,
+            "open_contacts": self.open_now,
+            "flow_iterations": ev.iterations,
+            "mechanics_iterations": self.mech_its if coupled else 0,
+            "mechanics_wall_s": self.mech_wall if coupled else 0.0,
+        }
+        self.out.history.append(row)
+        return row
+
+    def save_step(self, ev: Any) -> None:
+        """Keep every ``save_every``-th event's fields (the last one :meth:`finish` keeps)."""
+        if self.engine.events % self.save_every == 0 and not self.engine.done:
+            self.out.snapshots.append(self.snapshot(ev.index, ev.time))
+
+    def finish(self) -> CoupledOutcome:
+        """The outcome with its final step and end-of-run fields."""
+        out, engine, snaps = self.out, self.engine, self.out.snapshots
+        out.breakthrough = engine.breakthrough
+        if engine.breakthrough:
+            out.stop_reason = "breakthrough"
+        last = out.history[-1] if out.history else {"event": 0, "time_s": 0.0}
+        out.final = self.snapshot(int(last["event"]), float(last["time_s"]))
+        if snaps[-1].event == out.final.event:  # stopped (max_events) right after a saved step
+            snaps[-1] = out.final
+        else:
+            snaps.append(out.final)
+        out.invasion_event = self.invasion_event
+        out.final_every = self.every
+        out.pore_volume = np.array(engine.volume, dtype=float)
+        if self.rebuild is not None:
+            out.network = self.network
+        return out

@@ -1,0 +1,78 @@
+"""When the loop solves the mechanics, and whether the network follows the grains."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from ..errors import CaseError
+from ..physics.validity import DEFAULT_LIMITS, ValidityLimits
+
+
+@dataclass(frozen=True, kw_only=True)
+class CouplingPolicy:
+    """When to solve the mechanics.
+
+    every: solve after every ``every``-th filling event; pressure_tol (Pa): if
+    set, solve instead whenever some pore pressure changed by more than this
+    since the last mechanics solve.  The last event is always coupled (unless the
+    mechanics stopped, below).
+
+    max_radius_step: a coupling step that changes some throat radius by more
+    than this fraction of the mean radius a/2 is too coarse (the flow saw
+    stale radii for the whole interval): it is reported, and with ``refine``
+    the interval is halved from then on (down to every event).
+
+    track_peak_pressure: keep every pore's largest pressure over all events (the
+    flow engine then computes the full field at every event).
+
+    hold_grains: why the mechanics is not solved at all (the grains stay where the
+    backend built them, the flow runs alone), or None to solve it.
+
+    stop_outside_validity: after the first mechanics solve whose grains are past
+    these limits (:func:`~hmpnm.physics.validity.mechanics_reasons`) no further
+    solve is made: the grains, throat radii and pore volumes stay those of that
+    solve (the first state outside validity, which the run is flagged for) and
+    the flow runs on alone to breakthrough.  Solving on would read radii off
+    throats that a grain which left its neighbours no longer flanks, and the
+    linear spring chains would carry the grains on without bound.  With a
+    :class:`RebuildPolicy` and a backend whose contacts follow the grains
+    (``follows_grains``: not "spring") these limits lose their grain-travel ones
+    (:func:`~hmpnm.physics.validity.following_limits`).
+    None: solve to the end regardless.
+    """
+
+    every: int = 1
+    pressure_tol: float | None = None
+    max_radius_step: float = 0.05
+    refine: bool = True
+    track_peak_pressure: bool = False
+    hold_grains: str | None = None
+    stop_outside_validity: ValidityLimits | None = DEFAULT_LIMITS
+
+    def __post_init__(self) -> None:
+        if self.every < 1:
+            raise CaseError(f"coupling every = {self.every}: allowed range is [1, 1e9]")
+        if self.pressure_tol is not None and not self.pressure_tol > 0:
+            raise CaseError(
+                f"coupling pressure_tol = {self.pressure_tol}: allowed range is (0, inf) Pa"
+            )
+
+    @property
+    def needs_pressure_every_event(self) -> bool:
+        return self.pressure_tol is not None or self.track_peak_pressure
+
+
+@dataclass(frozen=True, kw_only=True)
+class RebuildPolicy:
+    """Follow the grains (issue 22): after a mechanics solve, rebuild the network from
+    the grains' current positions where the triangulation changed, or some cell's
+    area strained by more than ``strain`` since the last rebuild (None: only on a
+    changed triangulation), and carry the flow state over
+    (:func:`~hmpnm.flow.transfer.transfer_state`).  New throats draw their ξ from
+    [``seed``, rebuild count] with ``disorder`` (the case's λ).  Off unless given:
+    without it the loop is the one every landed result comes from."""
+
+    disorder: float
+    seed: int
+    strain: float | None = None
+    invaded_fraction: float = 0.5
