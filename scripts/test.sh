@@ -12,4 +12,5 @@ apt_install python3-yade liggghts libliggghts3 libsuitesparse-dev gcc python3-de
 "$PY" -m ruff format --check .
 # lint-imports (import-linter's command) through $PY, whichever environment that is.
 "$PY" -c 'import sys; from importlinter.cli import lint_imports_command as c; sys.argv[0] = "lint-imports"; c()'
-"$PY" -m pytest "$@"
+# One worker per core; a test file's tests stay on one worker (its module fixtures run once).
+"$PY" -m pytest -n auto --dist loadscope "$@"
