@@ -53,6 +53,8 @@ from ._cholmod import KrylovSolve
 from .base import Backend, FloatArray, PackSpec, SolveInfo
 from .contact_law import (
     SLIDE,
+    Attempt,
+    Evaluation,
     contact_state,
     lever_sum,
     newton_step,
@@ -236,7 +238,7 @@ class ContactBackend(ContactSolver, Backend):
         )  # fmt: skip
 
     def _eval(self, x, phi, refs, load):
-        """(residual 3·Nq, status, history s, largest overlap) by the compiled kernel."""
+        """The :class:`~.contact_law.Evaluation` at (x, phi) under ``load`` (compiled)."""
         d_ref, phi_ref, s_ref = refs
         r = np.empty(3 * self.nq)
         s_out = np.empty(len(self._ci))
@@ -246,7 +248,7 @@ class ContactBackend(ContactSolver, Backend):
             x, phi, self._ci, self._cj, d_ref, phi_ref, s_ref, load, pc.reach, pc.lever_i,
             pc.lever_j, pc.c_hertz, pc.c_mindlin, self.mu, r, s_out, status,
         )  # fmt: skip
-        return r, status, s_out, hmax
+        return Evaluation(r, status, s_out, hmax)
 
     def _stiffness(self, st):
         """K = −∂f/∂q on all 3·Nq DOFs (CSR)."""
@@ -289,9 +291,9 @@ class ContactBackend(ContactSolver, Backend):
         for it in range(1, self.max_newton + 1):
             res = float(np.abs(r[free]).max()) if free.any() else 0.0
             if not np.isfinite(res):
-                return False, x, phi, status, s_new, hmax, it, res
+                return Attempt(False, x, phi, status, s_new, hmax, it, res)
             if res < self.tol:
-                return True, x, phi, status, s_new, hmax, it - 1, res
+                return Attempt(True, x, phi, status, s_new, hmax, it - 1, res)
             slow = res > self.slow * res_prev
             exact = self.refresh_every == 0 and not (slow and fresh)
             if exact or self._lu is None or slow or self._stale(status):
@@ -303,7 +305,7 @@ class ContactBackend(ContactSolver, Backend):
                     (n_slow >= slow_budget or n_fresh >= 15) and not exact
                 ) or res > 1e3 * res_first:
                     # still slow (or diverging) on fresh tangents: let the load step halve
-                    return False, x, phi, status, s_new, hmax, it, res
+                    return Attempt(False, x, phi, status, s_new, hmax, it, res)
                 # a fresh symmetric factorization; if even that converges slowly, the
                 # full non-symmetric tangent (sliding contacts, large histories) — at
                 # once when the last slow refresh needed it too (``sticky_full``)
@@ -324,10 +326,10 @@ class ContactBackend(ContactSolver, Backend):
             dq[dofs] = self._lu.solve(rhs.astype(self._lu_dtype, copy=False))
             dq = newton_step(dq, self.a_min)
             if dq is None:
-                return False, x, phi, status, s_new, hmax, it, res
+                return Attempt(False, x, phi, status, s_new, hmax, it, res)
             x, phi, r, status, s_new, hmax = self._step(x, phi, r, dq, refs, load)
         res = float(np.abs(r[free]).max())
-        return res < self.tol, x, phi, status, s_new, hmax, self.max_newton, res
+        return Attempt(res < self.tol, x, phi, status, s_new, hmax, self.max_newton, res)
 
     # -- protocol --------------------------------------------------------------------
     def apply_forces(self, forces: FloatArray) -> None:
@@ -416,7 +418,7 @@ class ContactBackend(ContactSolver, Backend):
                     limit = f_old + lam * (f_new - f_old)
                     self._f_old = limit
                     self._at_limit = True
-                    hmax = self._eval(self._x, self._phi, self._refs(), limit)[3]
+                    hmax = self._eval(self._x, self._phi, self._refs(), limit).max_overlap
                     return self._info(
                         t0, x0_solve, gained_before, iters, substeps, halvings, res, hmax,
                         converged=False, unstable=True, load_fraction=lam,

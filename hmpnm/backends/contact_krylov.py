@@ -24,7 +24,7 @@ import scipy.sparse as sp
 
 from . import _cholmod
 from ._cholmod import KrylovSolve
-from .contact_law import OPEN, newton_step, tangent_kernel
+from .contact_law import OPEN, Attempt, Shifted, Tangent, newton_step, tangent_kernel
 
 # a GMRES solve taking more iterations than this asks for a fresh preconditioner
 KRYLOV_REFRESH_ITERATIONS = 40
@@ -84,8 +84,8 @@ class ContactKrylov:
 
     def _tangent_fast(self, x, phi, refs, *, elastic: bool, dofs=None):
         """As :meth:`_assemble` (the same matrix up to the order duplicates are
-        summed in and the compiled law's round-off), into the cached pattern.  Returns
-        (K as CSC, dofs, None)."""
+        summed in and the compiled law's round-off), into the cached pattern: a
+        :class:`~.contact_law.Tangent` with no state."""
         d_ref, phi_ref, s_ref = refs
         pc = self._pairs
         jac = np.empty((len(self._ci), 6, 6))
@@ -104,7 +104,7 @@ class ContactKrylov:
         data = np.bincount(pat["pos"], weights=-jac.ravel()[pat["keep"]], minlength=pat["nnz"])
         nd = len(dofs)
         k = sp.csc_matrix((data, pat["indices"], pat["indptr"]), shape=(nd, nd))
-        return k, dofs, None
+        return Tangent(k, dofs, None)
 
     def _kpat_diag_dofs(self) -> np.ndarray:
         ci, cj = self._ci, self._cj
@@ -113,16 +113,16 @@ class ContactKrylov:
         ).ravel()
 
     def _shifted_fast(self, x, phi, refs, shift: float):
-        """The relaxation's K + shift·I on every free DOF and its symmetric part (CSC),
-        with those DOFs; None where some free DOF has no contact (no diagonal entry
+        """The relaxation's K + shift·I on every free DOF and its symmetric part
+        (:class:`~.contact_law.Shifted`); None where some free DOF has no contact (no diagonal entry
         in the pattern: the caller assembles the slow way)."""
         dofs = np.flatnonzero(self._free)
-        k = self._tangent_fast(x, phi, refs, elastic=False, dofs=dofs)[0]
+        k = self._tangent_fast(x, phi, refs, elastic=False, dofs=dofs).matrix
         at = self._kpat["diag_at"]
         if at is None:
             return None
         k.data[at] += shift
-        return k, self._sym_part(k), dofs
+        return Shifted(k, self._sym_part(k), dofs)
 
     def _sym_part(self, k: sp.csc_matrix) -> sp.csc_matrix:
         """(K + Kᵀ)/2 on K's own (symmetric) pattern."""
@@ -202,17 +202,17 @@ class ContactKrylov:
         for it in range(1, self.max_newton + 1):
             res = float(np.abs(r[free]).max()) if free.any() else 0.0
             if not np.isfinite(res) or res > 1e3 * res_first:
-                return False, x, phi, status, s_new, hmax, it, res
+                return Attempt(False, x, phi, status, s_new, hmax, it, res)
             if res < self.tol:
-                return True, x, phi, status, s_new, hmax, it - 1, res
+                return Attempt(True, x, phi, status, s_new, hmax, it - 1, res)
             dq_dofs = None
             for _ in range(2):  # a GMRES solve that does not converge: a fresh LDLᵀ once
                 got = self._krylov_prec(x, phi, refs, status)
                 if got is None:
                     out = self._newton(load, refs, x, phi, classic=True)
-                    return (*out[:6], it - 1 + out[6], out[7])
+                    return out._replace(iterations=it - 1 + out.iterations)
                 dofs = self._kprec_dofs
-                k = self._tangent_fast(x, phi, refs, elastic=False, dofs=dofs)[0]
+                k = self._tangent_fast(x, phi, refs, elastic=False, dofs=dofs).matrix
                 # inexact Newton: each step solved only as far as it can serve (to a
                 # tenth of the tolerance were the pack linear, at most 1e-2): early
                 # steps are off by their own nonlinearity far more than that
@@ -228,7 +228,7 @@ class ContactKrylov:
             dq[dofs] = dq_dofs
             dq = newton_step(dq, self.a_min)
             if dq is None:
-                return False, x, phi, status, s_new, hmax, it, res
+                return Attempt(False, x, phi, status, s_new, hmax, it, res)
             norm0 = float(np.linalg.norm(r[free]))
             for _ in range(7):
                 x_try, phi_try = x + dq[:, 0:2], phi + dq[:, 2]
@@ -238,4 +238,4 @@ class ContactKrylov:
                 dq = dq * 0.5
             x, phi, r, status, s_new, hmax = x_try, phi_try, r_try, st_try, s_try, h_try
         res = float(np.abs(r[free]).max())
-        return res < self.tol, x, phi, status, s_new, hmax, self.max_newton, res
+        return Attempt(res < self.tol, x, phi, status, s_new, hmax, self.max_newton, res)

@@ -5,7 +5,7 @@ radii as LIGGGHTS and YADE do for polydisperse packs), SI units."""
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from numba import njit
@@ -14,6 +14,67 @@ from ..physics.contact import hertz_force, hertz_stiffness
 from .base import FloatArray
 
 OPEN, STICK, SLIDE = 0, 1, 2
+
+
+class Evaluation(NamedTuple):
+    """The pack at a trial state under a load (the compiled residual kernel)."""
+
+    residual: FloatArray
+    """Unbalanced force on every DOF (3·Nq: N, N, N·m)."""
+    status: np.ndarray
+    """Each contact's OPEN, STICK or SLIDE."""
+    slip: FloatArray
+    """Each contact's tangential history s there, m."""
+    max_overlap: float
+    """The largest overlap, m."""
+
+
+class Trial(NamedTuple):
+    """A Newton step taken: the new state and its :class:`Evaluation`'s fields."""
+
+    x: FloatArray
+    phi: FloatArray
+    residual: FloatArray
+    status: np.ndarray
+    slip: FloatArray
+    max_overlap: float
+
+
+class Attempt(NamedTuple):
+    """What one Newton solve or relaxation ended with."""
+
+    converged: bool
+    x: FloatArray
+    """Grain positions, m (Nq, 2)."""
+    phi: FloatArray
+    """Grain rotations, rad."""
+    status: np.ndarray
+    slip: FloatArray
+    max_overlap: float
+    """The largest overlap, m."""
+    iterations: int
+    residual: float
+    """The largest unbalanced force on a free DOF, N."""
+
+
+class Shifted(NamedTuple):
+    """The relaxation's shifted tangent K + c·I on every free DOF."""
+
+    matrix: Any
+    """K + c·I (CSC)."""
+    symmetric: Any
+    """Its symmetric part (CSC)."""
+    dofs: np.ndarray
+
+
+class Tangent(NamedTuple):
+    """The free DOFs' tangent stiffness and where it was assembled."""
+
+    matrix: Any
+    """K = −∂f/∂q on ``dofs`` (CSC)."""
+    dofs: np.ndarray
+    state: dict[str, Any] | None
+    """The contact state it was assembled from (its "J" the pair Jacobians), if kept."""
 
 
 @dataclass(frozen=True)

@@ -17,7 +17,7 @@ from . import _cholmod
 from ._cholmod import KrylovSolve, LdlFactor
 from .base import SolveInfo
 from .contact_krylov import KRYLOV_REFRESH_ITERATIONS
-from .contact_law import OPEN, SLIDE
+from .contact_law import OPEN, SLIDE, Attempt, Tangent, Trial
 from .contact_list import ContactList
 
 # the relaxation's pseudo-time steps by GMRES to this: a step of a path, not an answer
@@ -87,7 +87,7 @@ class ContactSolver(ContactList):
     def _step(self, x, phi, r, dq, refs, load):
         """(x, phi) + dq and the state there; on the whole tangent by GMRES (sliding
         contacts) a step that raises the unbalanced force (2-norm) is cut back,
-        halved up to six times.  Returns (x, phi, r, status, s, overlap)."""
+        halved up to six times.  Returns the :class:`~.contact_law.Trial`."""
         x_try, phi_try = x + dq[:, 0:2], phi + dq[:, 2]
         r_try, status, s_new, hmax = self._eval(x_try, phi_try, refs, load)
         if isinstance(self._lu, KrylovSolve):
@@ -99,7 +99,7 @@ class ContactSolver(ContactList):
                 dq = dq * 0.5
                 x_try, phi_try = x + dq[:, 0:2], phi + dq[:, 2]
                 r_try, status, s_new, hmax = self._eval(x_try, phi_try, refs, load)
-        return x_try, phi_try, r_try, status, s_new, hmax
+        return Trial(x_try, phi_try, r_try, status, s_new, hmax)
 
     def _assemble(self, x, phi, refs, elastic: bool = False, all_free: bool = False, dofs=None):
         """The free DOFs' tangent K = −∂f/∂q at (x, phi) as CSC, with the DOFs it
@@ -125,7 +125,7 @@ class ContactSolver(ContactList):
         rr, cc, vv = rr[keep], cc[keep], vals[keep]
         nd = len(dofs)
         k = sp.csc_matrix((vv, (rr, cc)), shape=(nd, nd))
-        return k, dofs, st
+        return Tangent(k, dofs, st)
 
     def _factor(self, x, phi, refs, full: bool = False):
         """Factorize the free DOFs' tangent at (x, phi) for Newton, and judge the
@@ -160,7 +160,7 @@ class ContactSolver(ContactList):
             # have no sliding contact and keep SuperLU)
             chol = self._cholmod.factor(sym, self.pivot_tol)
             if chol is not None:
-                k = self._assemble(x, phi, refs, dofs=dofs)[0]
+                k = self._assemble(x, phi, refs, dofs=dofs).matrix
                 self._keep_factor(KrylovSolve(k, chol), dofs, full, st, n_neg=0)
                 self._prec, self._prec_dofs, self._prec_uses = chol, dofs, 0
                 self._prec_status = st["status"].copy()
@@ -208,7 +208,7 @@ class ContactSolver(ContactList):
         # Elsewhere SuperLU's own pivoting, in double precision.
         lu = None
         if full or self.tangent == "full" or n_neg > 0 or not diag_ok:
-            k = self._assemble(x, phi, refs, dofs=dofs)[0] if sliding else ke
+            k = self._assemble(x, phi, refs, dofs=dofs).matrix if sliding else ke
         if n_neg == 0 and diag_ok and not full:
             single = self.precision == "single"
             tangent = (k if self.tangent == "full" else sym).astype(
@@ -318,17 +318,17 @@ class ContactSolver(ContactList):
             if res < self.tol:
                 self._lu = None
                 self._relax_outcome = "settled"
-                return True, x, phi, status, s_new, hmax, it - 1, res
+                return Attempt(True, x, phi, status, s_new, hmax, it - 1, res)
             if res < 0.1 * try_below:
                 # near an equilibrium stick/slide chatter can stall the path-following
                 # steps: Newton from here, the history frozen at this state
                 try_below = res
                 self._lu = None
                 out = self._newton(load, refs, x, phi)
-                if out[0]:
+                if out.converged:
                     self._lu = None
                     self._relax_outcome = "settled"
-                    return (*out[:6], it + out[6], out[7])
+                    return out._replace(iterations=it + out.iterations)
             rising = rising + 1 if res > res_prev else 0
             if self._krylov and rising >= 5 and step < 0.5 * cap:
                 # The unbalanced force has grown at every step for five: no overshoot
@@ -346,12 +346,13 @@ class ContactSolver(ContactList):
                 self.factorizations += not self._krylov
                 fast = self._shifted_fast(x, phi, refs, c * self._kn0) if self._krylov else None
                 if fast is None:
-                    k, dofs, _ = self._assemble(x, phi, refs, all_free=True)
+                    tangent = self._assemble(x, phi, refs, all_free=True)
+                    k, dofs = tangent.matrix, tangent.dofs
                     shift = sp.identity(len(dofs), format="csc") * (c * self._kn0)
                     ks = (k + shift).tocsc()
                     ks_sym = ((ks + ks.T) * 0.5).tocsc() if self._krylov else None
                 else:
-                    ks, ks_sym, dofs = fast
+                    ks, ks_sym, dofs = fast.matrix, fast.symmetric, fast.dofs
                 lu = None
                 if self._krylov:
                     # GMRES on the shifted tangent, preconditioned by the LDLᵀ of its
@@ -418,7 +419,7 @@ class ContactSolver(ContactList):
                 else:
                     travel_mark = travel  # still moving: on toward the travel mark
         self._lu = None
-        return False, x, phi, status, s_new, hmax, it, res
+        return Attempt(False, x, phi, status, s_new, hmax, it, res)
 
     def _info(
         self, t0, x0_solve, gained_before, iters, substeps, halvings, res, hmax, *,
