@@ -82,3 +82,40 @@ def test_the_lattice_refuses_the_n_the_case_refuses():
     assert str(exc.value) == f"n = {lo - 1}: allowed range is [2, 2000]"
     with pytest.raises(CaseError, match=r"allowed range is \[2, 2000\]"):
         paper("S17").replace(**{"network.n": lo - 1})
+
+
+def test_the_coupling_policy_refuses_the_interval_and_tolerance_the_case_refuses():
+    from hmpnm.coupling import CouplingPolicy
+
+    every = number_field("run", "coupling_every").range
+    with pytest.raises(CaseError) as exc:
+        CouplingPolicy(every=int(every.lo) - 1)
+    assert str(exc.value) == "coupling every = 0: allowed range is [1, 1e+09]"
+    CouplingPolicy(every=int(every.hi))  # the top end is allowed
+    with pytest.raises(CaseError) as exc:
+        CouplingPolicy(pressure_tol=0.0)
+    assert str(exc.value) == "coupling pressure_tol = 0.0: allowed range is (0, inf) Pa"
+
+
+@pytest.mark.parametrize("workers", [0, 1025])
+def test_a_sweep_and_the_workers_option_refuse_the_same_workers(tmp_path, workers):
+    from hmpnm.jobs.sweep import sweep
+
+    with pytest.raises(CaseError) as exc:
+        sweep([paper("S17")], tmp_path / "out", workers=workers)
+    assert str(exc.value) == f"workers = {workers}: allowed range is [1, 1024]"
+    with pytest.raises(argparse.ArgumentTypeError) as opt:
+        _option("sweep", "--workers").type(str(workers))
+    assert str(opt.value) == f"{workers}: allowed range is [1, 1024]"
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_scheduler_port_outside_its_range_is_refused_naming_it():
+    from hmpnm.jobs.sweep import check_scheduler_address
+
+    assert check_scheduler_address("tcp://127.0.0.1:65535") == "tcp://127.0.0.1:65535"
+    with pytest.raises(CaseError) as exc:
+        check_scheduler_address("tcp://127.0.0.1:65536")
+    assert str(exc.value) == (
+        "--scheduler 'tcp://127.0.0.1:65536': port 65536: allowed range is [1, 65535]"
+    )

@@ -57,6 +57,11 @@ class Range(NamedTuple):
         return f"{left}{self.lo:g}, {self.hi:g}{right}"
 
 
+#: Run options that are no case field: a sweep's worker processes, a dask scheduler's port.
+WORKERS_RANGE = Range(1, 1024)
+PORT_RANGE = Range(1, 65535)
+
+
 def _rng(lo: float, hi: float, lo_open: bool = False, hi_open: bool = False) -> dict:
     return {"range": Range(lo, hi, lo_open, hi_open)}
 

@@ -88,6 +88,18 @@ def case_field(section: str, name: str) -> Number:
     return Number(allowed)
 
 
+def run_option(range_name: str, kind: type) -> Number:
+    """A :class:`Number` in the range the case schema gives a run option that is no
+    case field (``WORKERS_RANGE``)."""
+
+    def allowed() -> NumberField:
+        from ..case import schema
+
+        return schema.NumberField(kind, getattr(schema, range_name))
+
+    return Number(allowed)
+
+
 #: The options that override a case field take its range from the schema.
 COUPLING_EVERY = case_field("run", "coupling_every")
 PRESSURE_TOL = case_field("run", "coupling_pressure_tol_Pa")
@@ -96,7 +108,7 @@ LATTICE_N = case_field("network", "n")
 EVENT = case_field("run", "max_events")  # a filling event of a run: 1 to max_events' top
 DEM_TOL = case_field("dem", "unbalanced_tol")  # [dem] unbalanced_tol
 CONDUCTANCE_TOL = number(float, 0, 0.5)
-WORKERS = number(int, 1, 1024)
+WORKERS = run_option("WORKERS_RANGE", int)
 
 
 def backend_name(text: str) -> str:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from ..case.schema import number_field
 from ..errors import CaseError
 from ..physics.validity import DEFAULT_LIMITS, ValidityLimits
 
@@ -50,11 +51,13 @@ class CouplingPolicy:
     stop_outside_validity: ValidityLimits | None = DEFAULT_LIMITS
 
     def __post_init__(self) -> None:
-        if self.every < 1:
-            raise CaseError(f"coupling every = {self.every}: allowed range is [1, 1e9]")
-        if self.pressure_tol is not None and not self.pressure_tol > 0:
+        every = number_field("run", "coupling_every").range
+        if not every.admits(self.every):
+            raise CaseError(f"coupling every = {self.every}: allowed range is {every}")
+        tol = number_field("run", "coupling_pressure_tol_Pa").range
+        if self.pressure_tol is not None and not tol.admits(self.pressure_tol):
             raise CaseError(
-                f"coupling pressure_tol = {self.pressure_tol}: allowed range is (0, inf) Pa"
+                f"coupling pressure_tol = {self.pressure_tol}: allowed range is {tol} Pa"
             )
 
     @property

@@ -43,6 +43,7 @@ from pathlib import Path
 from typing import Any
 
 from ..case import Case
+from ..case.schema import PORT_RANGE, WORKERS_RANGE
 from ..errors import CaseError, HmpnmError
 from ..io.atomic import write_json
 from ..io.lock import FolderBusy, folder_lock
@@ -141,8 +142,8 @@ def sweep(
     check_run_options(run_options)
     if executor not in ("process", "serial", "dask"):
         raise CaseError(f"executor = {executor!r}: must be 'process', 'serial' or 'dask'")
-    if workers is not None and (isinstance(workers, bool) or not 1 <= workers <= 1024):
-        raise CaseError(f"workers = {workers!r}: allowed range is [1, 1024]")
+    if workers is not None and (isinstance(workers, bool) or not WORKERS_RANGE.admits(workers)):
+        raise CaseError(f"workers = {workers!r}: allowed range is {WORKERS_RANGE}")
     if scheduler is not None:
         check_scheduler_address(scheduler)
     out = Path(out)
@@ -280,8 +281,8 @@ def check_scheduler_address(address: str) -> str:
     if not re.fullmatch(r"[a-z][a-z0-9+.-]*://[^\s/]+:\d{1,5}", address):
         raise CaseError(f"--scheduler {address!r}: expected an address like tcp://host:8786")
     port = int(address.rsplit(":", 1)[1])
-    if not 1 <= port <= 65535:
-        raise CaseError(f"--scheduler {address!r}: port {port}: allowed range is [1, 65535]")
+    if not PORT_RANGE.admits(port):
+        raise CaseError(f"--scheduler {address!r}: port {port}: allowed range is {PORT_RANGE}")
     return address
 
 
