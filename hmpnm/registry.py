@@ -9,6 +9,8 @@ run time with :func:`register`.
 
 from __future__ import annotations
 
+import os
+import sys
 from importlib import import_module
 from importlib.metadata import entry_points
 from typing import Any
@@ -26,6 +28,7 @@ _BUILTIN: dict[str, str] = {
     "liggghts": "hmpnm.backends.dem.liggghts:LiggghtsBackend",
 }
 _REGISTERED: dict[str, str] = {}
+_SCANNED: dict[tuple, dict[str, str]] = {}
 
 
 def register(name: str, target: str | type) -> None:
@@ -35,10 +38,31 @@ def register(name: str, target: str | type) -> None:
     _REGISTERED[name] = target
 
 
+def _path_key() -> tuple:
+    """sys.path with each folder's modification time: installing a package adds its
+    .dist-info to a folder of it (a new mtime) or adds a folder."""
+    key = []
+    for entry in sys.path:
+        try:
+            key.append((entry, os.stat(entry or ".").st_mtime_ns))
+        except OSError:
+            key.append((entry, None))
+    return tuple(key)
+
+
+def _entry_points() -> dict[str, str]:
+    # A metadata scan costs some 30 ms: once per state of sys.path, so a package
+    # installed after hmpnm was imported is still found.
+    key = _path_key()
+    if key not in _SCANNED:
+        _SCANNED.clear()
+        _SCANNED[key] = {ep.name: ep.value for ep in entry_points(group=ENTRY_POINT_GROUP)}
+    return _SCANNED[key]
+
+
 def _table() -> dict[str, str]:
-    # Entry points are read on every call (a cheap metadata scan), so a package
-    # installed after hmpnm was imported is found too; built-ins win a clash.
-    table = {ep.name: ep.value for ep in entry_points(group=ENTRY_POINT_GROUP)}
+    # built-ins win a clash
+    table = dict(_entry_points())
     table.update(_REGISTERED)
     table.update(_BUILTIN)
     return table

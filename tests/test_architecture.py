@@ -4,6 +4,7 @@ cycles, the DEM workers' standalone imports, and the backend registry."""
 from __future__ import annotations
 
 import ast
+import os
 import sys
 import textwrap
 from pathlib import Path
@@ -177,6 +178,24 @@ def test_registry_finds_a_backend_from_a_fake_distribution(tmp_path, monkeypatch
     result = hmpnm.run(case)
     assert result.summary["backend"] == "dummy"
     assert result.summary["max_displacement_m"] == 0.0
+
+
+def test_registry_scans_entry_points_once_until_a_package_is_installed(tmp_path, monkeypatch):
+    from hmpnm import registry
+
+    calls = []
+    real = registry.entry_points
+    monkeypatch.setattr(registry, "entry_points", lambda **kw: calls.append(kw) or real(**kw))
+    monkeypatch.syspath_prepend(str(tmp_path))  # a folder on the path before the install
+    for _ in range(5):
+        assert "dummy" not in registry.backend_names()
+        registry.load_backend("rigid")
+    assert len(calls) == 1
+    _fake_distribution(tmp_path)  # installed into that folder: its mtime changes
+    # (on a file system whose timestamps are coarse the write may not have ticked it)
+    os.utime(tmp_path, ns=(0, os.stat(tmp_path).st_mtime_ns + 1))
+    assert "dummy" in registry.backend_names()
+    assert len(calls) == 2
 
 
 def test_registry_unknown_backend_is_refused_by_case_validation():
