@@ -39,6 +39,7 @@ OVERRIDES = [
     ("sweep", "--coupling-every", "run", "coupling_every"),
     ("compare", "--coupling-every", "run", "coupling_every"),
     ("run", "--coupling-pressure-tol", "run", "coupling_pressure_tol_Pa"),
+    ("run", "--coupling-motion-tol", "run", "coupling_motion_tol"),
     ("run", "--max-events", "run", "max_events"),
     ("compare", "--n", "network", "n"),
     ("chart", "--n", "network", "n"),

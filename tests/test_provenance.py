@@ -32,6 +32,7 @@ RESULT_CHANGES = {
     "flow_mode": ("quasi-static", ("inputs", "run", "flow_mode"), "quasi-static"),
     "coupling_every": (2, ("inputs", "run", "coupling_every"), 2),
     "coupling_pressure_tol_Pa": (50.0, ("inputs", "run", "coupling_pressure_tol_Pa"), 50.0),
+    "coupling_motion_tol": (0.1, ("inputs", "run", "coupling_motion_tol"), 0.1),
     "max_events": (5, ("inputs", "run", "max_events"), 5),
     "pore_volumes": ("fixed", ("inputs", "run", "pore_volumes"), "fixed"),
     # an auto run's "inputs" are the case it chose; the request is under "fidelity"

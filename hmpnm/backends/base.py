@@ -182,6 +182,12 @@ class Backend(abc.ABC):
     def positions(self) -> FloatArray:
         """Grain centres, m, shape (Nq, 2), in the spec's order."""
 
+    def predict_motion(self, dforces: FloatArray) -> FloatArray | None:
+        """The grains' displacement change, m (Nq, 2), that a change ``dforces`` of the
+        fluid forces (N, (Nq, 2)) would cause from the last solve's equilibrium, on its
+        tangent; None where the backend cannot tell (the default)."""
+        return None
+
     @classmethod
     def standalone_files(
         cls,

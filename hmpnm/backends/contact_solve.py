@@ -267,6 +267,19 @@ class ContactSolver(ContactList):
         self._verdict_stale = True
         return True
 
+    def predict_motion(self, dforces):
+        """The displacement change, m (Nq, 2), of a fluid force change ``dforces`` (N,
+        (Nq, 2)) on the tangent Newton last factorized (at the current state if none is
+        kept): one solve."""
+        if self._lu is None:
+            self._factor(self._x, self._phi, self._refs())
+        rhs = np.zeros((self.nq, 3))
+        rhs[:, :2] = dforces
+        dofs = self._lu_dofs
+        dq = np.zeros(3 * self.nq)
+        dq[dofs] = self._lu.solve(rhs.ravel()[dofs].astype(self._lu_dtype, copy=False))
+        return dq.reshape(-1, 3)[:, :2]
+
     def _keep_factor(self, lu, dofs, full, st, *, n_neg: int) -> None:
         """Keep ``lu`` (anything with ``solve`` and ``dtype``) as Newton's factor."""
         self._lu, self._lu_dofs, self._lu_age, self._lu_full = lu, dofs, 0, full

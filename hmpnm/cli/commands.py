@@ -115,6 +115,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         case = with_overrides(
             case,
             coupling_pressure_tol_Pa=args.coupling_pressure_tol,
+            coupling_motion_tol=args.coupling_motion_tol,
             max_events=args.max_events,
             pore_volumes=args.pore_volumes,
         )
@@ -160,6 +161,7 @@ def _run_and_report(args: argparse.Namespace, case, out: Path, ahead) -> int:
             flow_mode=args.flow_mode,
             coupling_every=args.coupling_every,
             coupling_pressure_tol_Pa=args.coupling_pressure_tol,
+            coupling_motion_tol=args.coupling_motion_tol,
             max_events=args.max_events,
             conductance_tol=args.conductance_tol,
             fidelity=args.fidelity,

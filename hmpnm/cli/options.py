@@ -103,6 +103,7 @@ def run_option(range_name: str, kind: type) -> Number:
 #: The options that override a case field take its range from the schema.
 COUPLING_EVERY = case_field("run", "coupling_every")
 PRESSURE_TOL = case_field("run", "coupling_pressure_tol_Pa")
+MOTION_TOL = case_field("run", "coupling_motion_tol")
 MAX_EVENTS = case_field("run", "max_events")
 LATTICE_N = case_field("network", "n")
 EVENT = case_field("run", "max_events")  # a filling event of a run: 1 to max_events' top

@@ -13,6 +13,7 @@ from .options import (
     EVENT,
     LATTICE_N,
     MAX_EVENTS,
+    MOTION_TOL,
     PRESSURE_TOL,
     WORKERS,
     Parser,
@@ -88,6 +89,14 @@ def build_parser() -> argparse.ArgumentParser:
         type=PRESSURE_TOL,
         metavar="PA",
         help="solve the mechanics when a pore pressure changed by more than PA",
+    )
+    p.add_argument(
+        "--coupling-motion-tol",
+        type=MOTION_TOL,
+        metavar="FRAC",
+        help="solve the mechanics when the grains' motion since the last solve, predicted "
+        "on its tangent, exceeds FRAC of the current max |u| (contact; others couple "
+        "every --coupling-every events)",
     )
     p.add_argument(
         "--conductance-tol",

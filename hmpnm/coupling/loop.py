@@ -15,7 +15,7 @@ from ..network import rebuild as rebuild_network
 from ..packs.retriangulate import rebuild_reason
 from ..physics.validity import following_limits, mechanics_reasons
 from .outcome import CoupledOutcome, FloatArray, Snapshot
-from .policy import CouplingPolicy, RebuildPolicy
+from .policy import MOTION_FLOOR, CouplingPolicy, RebuildPolicy
 from .rules import MIN_RADIUS_FRACTION, carried_events, radius_rule, volume_rule
 
 
@@ -106,6 +106,9 @@ class _Loop:
         self.p_solved: FloatArray = self.p_last_mech
         self.since = 0
         self.every = policy.every
+        # error-controlled interval: the events after a solve at which to predict motion
+        self.adaptive = policy.motion_tol is not None
+        self.next_check = 1
         self.r_step_bound = policy.max_radius_step * 0.5 * network.grain_radius
         self.max_u_now = 0.0
         self.open_now = 0
@@ -135,7 +138,10 @@ class _Loop:
         want_p = policy.track_peak_pressure or (
             self.deformable
             and out.mechanics_stopped_at is None
-            and (policy.needs_pressure_every_event or self.since + 1 >= self.every)
+            and (
+                policy.needs_pressure_every_event
+                or self.since + 1 >= (self.next_check if self.adaptive else self.every)
+            )
         )
         ev = engine.step(want_pressure=want_p or (engine.events + 1) % self.save_every == 0)
         out.flow_s += time.perf_counter() - t0
@@ -155,9 +161,35 @@ class _Loop:
         if self.policy.pressure_tol is not None:
             change = float(np.abs(self.engine.pressure - self.p_last_mech).max())
             due = change > self.policy.pressure_tol
+        elif self.adaptive and self.since >= self.next_check:
+            due = self.motion_due()
         else:
-            due = self.since >= self.every
+            due = self.since >= self.every and not self.adaptive
         return due or self.engine.done
+
+    def motion_due(self) -> bool:
+        """Predict, on the last solve's tangent, the grains' motion the pressure change
+        since that solve causes; due past the tolerance, else the next check is placed
+        where the prediction, extrapolated in events, would reach it (a quarter to
+        twice as far as now).  A backend that cannot predict: the fixed interval from here."""
+        dp = self.engine.pressure - self.p_last_mech
+        du = self.backend.predict_motion((self.fmat @ dp).reshape(2, -1).T)
+        if du is None:
+            self.adaptive = False
+            return self.since >= self.every
+        self.out.motion_checks += 1
+        predicted = float(np.hypot(du[:, 0], du[:, 1]).max())
+        tol = self.policy.motion_tol * max(  # type: ignore[operator]
+            self.max_u_now, MOTION_FLOOR * self.network.grain_radius
+        )
+        if predicted > tol:
+            return True
+        k = self.since
+        reach = 0.8 * k * tol / predicted if predicted > 0 else float("inf")
+        # (at least a quarter further: a prediction that creeps up to the tolerance
+        # one event at a time would cost a check per event)
+        self.next_check = int(min(2 * k, max(k + max(1, k // 4), reach)))
+        return False
 
     def solve_mechanics(self, ev: Any) -> SolveInfo:
         """The backend's equilibrium under the fluid forces of the current pressures;
@@ -191,7 +223,8 @@ class _Loop:
         out, engine = self.out, self.engine
         new_radii = self.radii_of(self.x)
         dr = float(np.abs(new_radii - self.radii).max())
-        if dr > self.r_step_bound and self.policy.pressure_tol is None:
+        fixed = self.policy.pressure_tol is None and not self.adaptive
+        if dr > self.r_step_bound and fixed:
             refined = max(1, self.every // 2) if self.policy.refine else self.every
             out.coarse_steps.append(
                 {
@@ -258,6 +291,8 @@ class _Loop:
         """The run's totals after a mechanics step: displacement, contacts, fracture,
         rearrangement and lost stability (with the event of its first sign)."""
         out = self.out
+        # the next interval's first check: short of where this one ended
+        self.next_check = max(1, int(0.8 * self.since))
         self.since = 0
         out.coupling_steps += 1
         self.mech_its = info.iterations

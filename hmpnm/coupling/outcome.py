@@ -60,6 +60,9 @@ class CoupledOutcome:
     lost stability or left the model's validity (None: the mechanics ran to the end)."""
     mechanics_stopped_reason: str | None = None
     """Why the mechanics stopped at :attr:`mechanics_stopped_at`."""
+    motion_checks: int = 0
+    """With a motion tolerance: the predictions of the grains' motion made (each one
+    solve on the last mechanics solve's tangent)."""
     coarse_steps: list[dict[str, Any]] = field(default_factory=list)
     final_every: int = 1
     breakthrough: bool = False

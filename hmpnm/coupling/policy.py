@@ -8,6 +8,9 @@ from ..case.schema import number_field
 from ..errors import CaseError
 from ..physics.validity import DEFAULT_LIMITS, ValidityLimits
 
+#: The motion tolerance's floor, as a fraction of the grain radius.
+MOTION_FLOOR = 1e-3
+
 
 @dataclass(frozen=True, kw_only=True)
 class CouplingPolicy:
@@ -17,6 +20,14 @@ class CouplingPolicy:
     set, solve instead whenever some pore pressure changed by more than this
     since the last mechanics solve.  The last event is always coupled (unless the
     mechanics stopped, below).
+
+    motion_tol: if set (and the backend predicts motion,
+    :meth:`~hmpnm.backends.base.Backend.predict_motion`), an error-controlled
+    interval: at scheduled checks, predict on the last solve's tangent the grains'
+    displacement change the pressure change since that solve would cause, and solve
+    when its largest exceeds ``motion_tol`` × max(current max |u|, ``MOTION_FLOOR`` ×
+    grain radius).  Checks are spaced by extrapolating the prediction (at most
+    doubling the gap), so a coupling interval costs a few checks, not one per event.
 
     max_radius_step: a coupling step that changes some throat radius by more
     than this fraction of the mean radius a/2 is too coarse (the flow saw
@@ -44,6 +55,7 @@ class CouplingPolicy:
 
     every: int = 1
     pressure_tol: float | None = None
+    motion_tol: float | None = None
     max_radius_step: float = 0.05
     refine: bool = True
     track_peak_pressure: bool = False
@@ -54,6 +66,11 @@ class CouplingPolicy:
         every = number_field("run", "coupling_every").range
         if not every.admits(self.every):
             raise CaseError(f"coupling every = {self.every}: allowed range is {every}")
+        motion = number_field("run", "coupling_motion_tol").range
+        if self.motion_tol is not None and not motion.admits(self.motion_tol):
+            raise CaseError(f"coupling motion_tol = {self.motion_tol}: allowed range is {motion}")
+        if self.motion_tol is not None and self.pressure_tol is not None:
+            raise CaseError("coupling: motion_tol and pressure_tol exclude each other: give one")
         tol = number_field("run", "coupling_pressure_tol_Pa").range
         if self.pressure_tol is not None and not tol.admits(self.pressure_tol):
             raise CaseError(
