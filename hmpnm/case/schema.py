@@ -247,9 +247,8 @@ class RunSettings:
     )
     """If set, an error-controlled interval: solve the mechanics when the grains' motion
     the pressure change since the last solve would cause (predicted on that solve's
-    tangent) exceeds this fraction of the current max abs(u) (at least of 10⁻³ of the
-    grain radius); backends that cannot predict it (spring, rigid, DEM) couple every
-    ``coupling_every`` events instead."""
+    tangent) exceeds this fraction of the current max abs(u); backends that cannot
+    predict it (spring, rigid, DEM) couple every ``coupling_every`` events instead."""
     max_events: int = field(default=10**7, metadata={**_rng(1, 10**12), "int": True})
     """Stop (and report) after this many filling events even without breakthrough."""
     fidelity: str = field(default="fixed", metadata={"choices": FIDELITIES})

@@ -15,7 +15,7 @@ from ..network import rebuild as rebuild_network
 from ..packs.retriangulate import rebuild_reason
 from ..physics.validity import following_limits, mechanics_reasons
 from .outcome import CoupledOutcome, FloatArray, Snapshot
-from .policy import MOTION_FLOOR, CouplingPolicy, RebuildPolicy
+from .policy import CouplingPolicy, RebuildPolicy
 from .rules import MIN_RADIUS_FRACTION, carried_events, radius_rule, volume_rule
 
 
@@ -179,9 +179,7 @@ class _Loop:
             return self.since >= self.every
         self.out.motion_checks += 1
         predicted = float(np.hypot(du[:, 0], du[:, 1]).max())
-        tol = self.policy.motion_tol * max(  # type: ignore[operator]
-            self.max_u_now, MOTION_FLOOR * self.network.grain_radius
-        )
+        tol = self.policy.motion_tol * self.max_u_now  # type: ignore[operator]
         if predicted > tol:
             return True
         k = self.since

@@ -8,9 +8,6 @@ from ..case.schema import number_field
 from ..errors import CaseError
 from ..physics.validity import DEFAULT_LIMITS, ValidityLimits
 
-#: The motion tolerance's floor, as a fraction of the grain radius.
-MOTION_FLOOR = 1e-3
-
 
 @dataclass(frozen=True, kw_only=True)
 class CouplingPolicy:
@@ -25,8 +22,8 @@ class CouplingPolicy:
     :meth:`~hmpnm.backends.base.Backend.predict_motion`), an error-controlled
     interval: at scheduled checks, predict on the last solve's tangent the grains'
     displacement change the pressure change since that solve would cause, and solve
-    when its largest exceeds ``motion_tol`` × max(current max |u|, ``MOTION_FLOOR`` ×
-    grain radius).  Checks are spaced by extrapolating the prediction (at most
+    when its largest exceeds ``motion_tol`` × the current max |u| (before the first
+    solve: any motion).  Checks are spaced by extrapolating the prediction (at most
     doubling the gap), so a coupling interval costs a few checks, not one per event.
 
     max_radius_step: a coupling step that changes some throat radius by more
