@@ -9,11 +9,12 @@ tight numeric loop.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 from numpy.typing import NDArray
 
+from ._jit import kernel
 
-@njit(cache=True)
+
+@kernel
 def _symbolic(ap, ai, n):  # pragma: no cover - compiled
     """Elimination tree and the pattern of L of a symmetric matrix given by its upper
     triangle (CSC): returns (parent, lp, li), each column of L with its diagonal
@@ -78,7 +79,7 @@ def _row_patterns(lp: NDArray[np.int64], li: NDArray[np.int64], n: int) -> tuple
     return rp, col[off][order], pos[off][order]
 
 
-@njit(cache=True)
+@kernel
 def _numeric_left(lo_p, lo_i, lo_x, lp, li, rp, rk, rpos, n, lx, x):  # pragma: no cover
     """Left-looking numeric Cholesky on the fixed pattern (lp, li) of L.
 
@@ -106,7 +107,7 @@ def _numeric_left(lo_p, lo_i, lo_x, lp, li, rp, rk, rpos, n, lx, x):  # pragma: 
     return True
 
 
-@njit(cache=True)
+@kernel
 def solve_into(lp, li, lx, perm, iperm, b, work, out):  # pragma: no cover - compiled
     """out[:n] = A⁻¹ b[:n] for one right-hand side, permutations included;
     ``work`` is scratch of size n."""
@@ -127,7 +128,7 @@ def solve_into(lp, li, lx, perm, iperm, b, work, out):  # pragma: no cover - com
         out[k] = work[iperm[k]]
 
 
-@njit(cache=True)
+@kernel
 def _solve1(lp, li, lx, perm, iperm, b):  # pragma: no cover - compiled
     """x = A⁻¹ b for one right-hand side, permutations included."""
     x = np.empty(b.size)
@@ -135,7 +136,7 @@ def _solve1(lp, li, lx, perm, iperm, b):  # pragma: no cover - compiled
     return x
 
 
-@njit(cache=True)
+@kernel
 def _solve_terms(lp, li, lx, parent, iperm, ia, ja):  # pragma: no cover - compiled
     """X[:, c] = A⁻¹ (e_ia[c] − e_ja[c]) (an index < 0 drops its term), all columns.
 

@@ -14,14 +14,15 @@ costs compile time).
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 from numba.cpython.unsafe.numbers import trailing_zeros
+
+from ._jit import kernel
 
 SIGN = np.uint64(1) << np.uint64(63)
 NEG_ZERO = SIGN  # the bits of −0.0
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def sorted_throats(key):  # pragma: no cover - compiled
     """Throat indices by ascending key, ties by index (−0.0 ties with +0.0): a
     stable LSD radix sort (11-bit digits, all six histograms in one read) of the
@@ -63,7 +64,7 @@ def sorted_throats(key):  # pragma: no cover - compiled
     return idx
 
 
-@njit(cache=True, nogil=True, inline="always")
+@kernel(nogil=True, inline="always")
 def _incidence(conns, rank, n_pores):  # pragma: no cover - compiled
     """Pore → incident throats as (neighbour pore, throat rank) int32 pairs, in
     rows of fixed width (the largest degree) padded with neighbour −1; rank: (Nt,)
@@ -94,7 +95,7 @@ def _incidence(conns, rank, n_pores):  # pragma: no cover - compiled
     return adj
 
 
-@njit(cache=True, nogil=True, inline="always")
+@kernel(nogil=True, inline="always")
 def _forward(perm, conns, n_pores, inlet):  # pragma: no cover - compiled
     """Invasion order from ``inlet``: (step (Np,) int32, −1 unreached; order (m,)
     int32; rank of the throat invaded at each step (m,), −1 for the inlet; the
@@ -172,7 +173,7 @@ def _forward(perm, conns, n_pores, inlet):  # pragma: no cover - compiled
     return step, order[:m], via[:m], adj
 
 
-@njit(cache=True, nogil=True, inline="always")
+@kernel(nogil=True, inline="always")
 def _root(link, x):  # pragma: no cover - compiled
     """Root of x's set, halving the path; link[x] ≥ 0 is a parent, < 0 a root."""
     while link[x] >= 0:
@@ -183,7 +184,7 @@ def _root(link, x):  # pragma: no cover - compiled
     return x
 
 
-@njit(cache=True, nogil=True, inline="always")
+@kernel(nogil=True, inline="always")
 def _trapped(step, order, adj, outlets):  # pragma: no cover - compiled
     """Trapped pores: just before its step, the pore's defending cluster holds no
     outlet.  Outlets stay escape routes once invaded (as in OpenPNM).
@@ -221,7 +222,7 @@ def _trapped(step, order, adj, outlets):  # pragma: no cover - compiled
     return trapped
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def invade(perm, entry, conns, n_pores, inlet, outlets, trapping):  # pragma: no cover
     """Invasion percolation with (optionally) trapping from one inlet pore.
 

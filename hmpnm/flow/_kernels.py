@@ -7,10 +7,11 @@ Kernels take only numpy arrays and scalars.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+
+from ._jit import kernel
 
 
-@njit(cache=True)
+@kernel
 def search_cluster(start, blocked, outlets, indptr, neighbours, mark, stamp):  # pragma: no cover
     """Breadth-first search over unblocked pores from ``start``.
 

@@ -11,10 +11,6 @@ scattered write per entry, not one per entry and column of K), then is
 factorized densely in place.  The left-looking column kernel
 (``_cholesky._numeric_left``) is the oracle: same pattern, same matrix, the
 same factor to round-off.
-
-numba caches a caller with its callees compiled in, keyed on the caller's own
-file: after editing :func:`numeric_super`, clear the cache of ``_core`` (its
-``factor`` would otherwise keep the old code).
 """
 
 from __future__ import annotations
@@ -22,8 +18,9 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
 from numpy.typing import NDArray
+
+from ._jit import kernel
 
 IntArray = NDArray[np.int64]
 
@@ -74,7 +71,7 @@ def supernodes(lp: IntArray, li: IntArray, parent: IntArray) -> Supernodes:
     return Supernodes(sn_ptr, up_ptr, up_k, up_a, up_b, max(tmp, 1))
 
 
-@njit(cache=True)
+@kernel
 def numeric_super(
     lo_p, lo_i, lo_x, lp, li, sn_ptr, up_ptr, up_k, up_a, up_b, lx, relmap, tmp
 ):  # pragma: no cover - compiled
