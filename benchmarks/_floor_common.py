@@ -18,7 +18,6 @@ import scipy.sparse as sp
 from numba import njit
 
 from hmpnm import network
-from hmpnm.flow import _core as core
 from hmpnm.flow._cholesky import solve_into
 
 
@@ -184,7 +183,7 @@ def cholmod_update(
 def _ground(engine) -> np.ndarray:
     """The diagonal ground terms of :func:`engine_matrix` (inlet stabilizer included)."""
     ground = engine._st.ground.copy()
-    ground[engine.network.inlet] += engine._fs[core.F_STAB]
+    ground[engine.network.inlet] += engine._fs.stabilizer
     return ground
 
 

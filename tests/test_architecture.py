@@ -124,9 +124,7 @@ def test_architecture_oracles_live_in_hmpnm_testing():
 
 
 def test_architecture_no_module_over_500_lines_unless_named():
-    # The compiled drainage core is one job (a numba state machine whose kernels
-    # call each other); splitting it would only scatter its shared state layout.
-    allowed = {"flow/_core.py"}
+    allowed: set[str] = set()
     long = {
         p.relative_to(PKG).as_posix(): len(p.read_text().splitlines())
         for p in PKG.rglob("*.py")

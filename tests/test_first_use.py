@@ -125,7 +125,7 @@ def test_the_child_fills_an_empty_cache_that_another_process_then_loads(tmp_path
         check=False,
     )
     assert child.returncode == 0
-    assert list(Path(cache).rglob("_core.step-*.nbi"))
+    assert list(Path(cache).rglob("_step.step-*.nbi"))
     proc = _python(
         """
         from hmpnm.flow import _core

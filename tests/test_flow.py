@@ -302,7 +302,7 @@ def test_invasion_order_equals_openpnm():
 def test_core_small_solve_and_path_merge_match_numpy():
     """The compiled core's pivoted solve and elimination-tree path merge (which
     replace np.linalg.solve and np.unique there) against numpy."""
-    from hmpnm.flow import _core as core
+    from hmpnm.flow import _woodbury as core
 
     rng = np.random.default_rng(3)
     for k in (1, 2, 5, 17):
@@ -323,7 +323,7 @@ def test_core_small_solve_and_path_merge_match_numpy():
 def test_core_structs_share_the_arrays_they_write():
     """The kernels' structs hold the engine's own arrays (their writes are seen), and
     an array the kernels write that would have to be copied is refused."""
-    from hmpnm.flow import _core as core
+    from hmpnm.flow import _layout as core
 
     net = network.lattice(6, seed=0)
     eng = _engine(net, 1e-3, 1e-3, 1e-7)

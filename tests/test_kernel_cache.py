@@ -8,7 +8,10 @@ import subprocess
 import sys
 from pathlib import Path
 
+from hmpnm.flow import _jit
+
 ROOT = Path(__file__).resolve().parents[1]
+FLOW = ROOT / "hmpnm" / "flow"
 
 # Two packages of a caller and its callee in another file: one with hmpnm's kernel
 # decorator, one with numba's own cache=True (the control: it keeps the stale code).
@@ -53,3 +56,21 @@ def test_a_callers_cache_is_stale_when_only_its_callees_file_changes(tmp_path):
     _write(tmp_path, 2)
     assert _probe(tmp_path) == [6, 4, 0]  # numba's: 2 (1 + 1), stale
     assert _probe(tmp_path) == [6, 4, 1]
+
+
+def test_the_steps_stamp_covers_every_file_of_the_core():
+    """The step's cache stamp covers each file whose kernels it calls (directly or
+    through its callees), and a leaf kernel's stamp none of the core's."""
+    from hmpnm.flow import _ip, _step
+
+    core = {"_layout", "_woodbury", "_factor", "_interval", "_invade", "_step"}
+    leaves = {"_cholesky", "_supernodal", "_jit"}
+    assert {f.stem for f in _jit.sources(_step.__file__)} == core | leaves
+    assert {f.stem for f in _jit.sources(_ip.__file__)} == {"_ip", "_jit"}
+    stamp = _step.step._cache._impl.locator.get_source_stamp()
+    assert stamp[1] == _jit.source_stamp(_step.__file__)
+
+
+def test_every_kernel_of_the_flow_package_uses_the_covering_cache():
+    for path in FLOW.glob("*.py"):
+        assert "njit(" not in path.read_text() or path.name == "_jit.py", path.name

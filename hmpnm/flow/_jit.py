@@ -86,7 +86,7 @@ def sources(path: str | os.PathLike) -> tuple[Path, ...]:
     todo = [Path(path).resolve()]
     while todo:
         f = todo.pop()
-        if f in seen:
+        if f in seen or not f.is_file():  # (a zipped package: numba's own stamp only)
             continue
         seen.add(f)
         st = f.stat()

@@ -153,20 +153,20 @@ class DynamicDrainage(Stepper):
             f_list=np.zeros(n, dtype=np.int64),
             pend=np.zeros(n, dtype=np.int64),
         )
-        # The compiled kernels take the same arrays as structs (one pointer each).
-        self._k = tuple(core.struct(x) for x in (self._net, self._fac, self._sol, self._st))
         st = self._st
         # The Python side's views of the state (the same arrays the core updates).
         self.invaded, self.trapped, self.invader_volume = st.invaded, st.trapped, st.vol_in
         self._frozen, self._ground, self._g_now = st.frozen, st.ground, st.g_now
         self._is_open, self._cand, self._cand_pos = st.is_open, st.cand, st.cand_pos
         self._entry, self._g_in, self._g_def, self._coef = st.entry, st.g_in, st.g_def, st.coef
-        self._fs = np.zeros(core.F_LEN)
-        self._fs[core.F_RATE] = self.rate
-        self._meta = np.zeros(core.M_LEN, dtype=np.int64)
-        self._meta[core.M_INLET] = network.inlet
-        self._meta[core.M_MAXIT] = int(max_iterations)
-        self._meta[core.M_LEFT] = int(factorization == "left-looking")
+        self._fs = core.Scalars()
+        self._fs.rate = self.rate
+        self._meta = core.Meta()
+        self._meta.inlet = network.inlet
+        self._meta.max_iterations = int(max_iterations)
+        self._meta.left_looking = int(factorization == "left-looking")
+        # The compiled kernels over these arrays (as structs: one pointer each).
+        self._c = core.Core(self._net, self._fac, self._sol, st, self._meta, self._fs)
         self._dvec = np.zeros(nt)
         self.pressure = np.zeros(n)
         self._pressure_buf = np.zeros(n)
@@ -178,7 +178,7 @@ class DynamicDrainage(Stepper):
         self.invader_volume[inlet] = self.volume[inlet]
         for k in range(indptr[inlet], indptr[inlet + 1]):
             if not self.invaded[nbrs[k]]:
-                core._cand_add(int(thr[k]), self._cand, self._cand_pos, self._meta)
+                self._c.add_candidate(int(thr[k]))
         # Denominators 8 μ L of physics.conductance, in its order of operations.
         length = np.asarray(network.throat_length, dtype=float)
         self._den_in = 8.0 * np.asarray(self.mu_in) * length
@@ -186,7 +186,7 @@ class DynamicDrainage(Stepper):
         self._den_unit = 8.0 * np.asarray(1.0) * length
         self._conn_i, self._conn_j = conns[:, 0].copy(), conns[:, 1].copy()
         self._set_geometry(network.throat_radius if radius is None else radius)
-        self._fs[core.F_STAB] = float(np.median(self._g_def))
+        self._fs.stabilizer = float(np.median(self._g_def))
         # Below this the viscous pressure drops are lost in the round-off of the
         # capillary pressures; the limit the engine tends to is invasion percolation.
         drop = self.rate / float(np.median(self._g_in))
@@ -216,7 +216,7 @@ class DynamicDrainage(Stepper):
 
     def state(self) -> DrainageState:
         """The flow state to continue from (copies)."""
-        nc = int(self._meta[self._core.M_NCAND])
+        nc = self._meta.n_cand
         return DrainageState(
             invaded=self.invaded.copy(), trapped=self.trapped.copy(),
             invader_volume=self.invader_volume.copy(), frozen=self._frozen.copy(),
@@ -226,7 +226,7 @@ class DynamicDrainage(Stepper):
         )  # fmt: skip
 
     def _resume(self, s: DrainageState) -> None:
-        core, net = self._core, self.network
+        net = self.network
         n, nt = net.n_pores, net.n_throats
         inv, trp = np.asarray(s.invaded, dtype=bool), np.asarray(s.trapped, dtype=bool)
         vol = np.asarray(s.invader_volume, dtype=float)
@@ -242,17 +242,17 @@ class DynamicDrainage(Stepper):
             raise CaseError("flow state: a candidate meniscus not between invaded and free pores")
         self.invaded[:], self.trapped[:], self.invader_volume[:] = inv, trp, vol
         self._frozen[:] = np.where(trp, s.frozen, 0.0)
-        self._ground[:] = np.where(trp, self._fs[core.F_STAB], 0.0)
+        self._ground[:] = np.where(trp, self._fs.stabilizer, 0.0)
         self._cand_pos[:] = -1
-        self._meta[core.M_NCAND] = 0
+        self._meta.n_cand = 0
         for t in np.asarray(s.candidates, dtype=np.int64):
-            core._cand_add(int(t), self._cand, self._cand_pos, self._meta)
+            self._c.add_candidate(int(t))
         self._is_open[:] = False
-        cand = self._cand[: self._meta[core.M_NCAND]]
+        cand = self._cand[: self._meta.n_cand]
         self._is_open[cand] = np.asarray(s.is_open, dtype=bool)[cand]
         self.pressure = np.asarray(s.pressure, dtype=float).copy()
-        self._fs[core.F_TIME] = float(s.time)
-        self._meta[core.M_EVENTS] = int(s.events)
+        self._fs.time = float(s.time)
+        self._meta.events = int(s.events)
         self._owed = float(s.storage_owed)
         self._set_geometry(self.radius)
         self._refactor()
@@ -293,7 +293,7 @@ class DynamicDrainage(Stepper):
             if drift <= self.conductance_tol:
                 self.radius = r.copy()
                 self._entry[:] = entry_pressure(r, self.gamma, self.theta)
-                self._meta[self._core.M_STATIC_OK] = 0
+                self._meta.static_ok = 0
                 self.lagged_updates += 1
                 return
         self._set_geometry(r, pr4)
@@ -304,7 +304,7 @@ class DynamicDrainage(Stepper):
 
     def _refactor(self) -> None:
         self._g_factorized = self._g_unit
-        if not self._core.factor(*self._k, self._fs, self._meta):
+        if not self._c.factor():
             raise FlowDidNotConverge("pressure matrix is not positive definite")
 
     # -- stepping ----------------------------------------------------------------------
@@ -314,7 +314,7 @@ class DynamicDrainage(Stepper):
             core.NO_MENISCUS: "no meniscus can move: the invading cluster is sealed "
             "(all its neighbours invaded or trapped) before breakthrough",
             core.NOT_CONVERGED: "active-set solve did not converge in "
-            f"{self._meta[core.M_MAXIT]} iterations (event {self.events + 1})",
+            f"{self._meta.max_iterations} iterations (event {self.events + 1})",
             core.NOT_SPD: "pressure matrix is not positive definite",
             core.NO_FILLING: "no pore is filling although the solve converged",
         }[status]
@@ -326,36 +326,30 @@ class DynamicDrainage(Stepper):
         if self.done:
             raise StopIteration("drainage already reached breakthrough")
         core = self._core
-        status, pore, dt, p_in, nfill, iters, ntr = core.step(
-            *self._k,
-            self._fs,
-            self._meta,
-            self._dvec,
-            self._pressure_buf,
-            want_pressure,
-        )
-        if status not in (core.OK, core.BREAKTHROUGH):
-            self._fail(status)
+        ev = self._c.step(self._dvec, self._pressure_buf, want_pressure)
+        if ev.status not in (core.OK, core.BREAKTHROUGH):
+            self._fail(ev.status)
+        dt = ev.dt
         if self._owed != 0.0:  # storage of moving pore volumes (Stepper.update_pore_volumes)
             settled = self._settle(dt)
-            self._fs[core.F_TIME] += settled - dt
+            self._fs.time += settled - dt
             dt = settled
-        bt = status == core.BREAKTHROUGH
+        bt = ev.status == core.BREAKTHROUGH
         if want_pressure or bt:
             self.pressure = np.where(self.trapped, self._frozen, self._pressure_buf)
         if bt:
             self.done = self.breakthrough = True
         return FlowEvent(
             index=self.events,
-            pore=int(pore),
+            pore=int(ev.pore),
             time=self.time,
             dt=float(dt),
             injected_volume=self.rate * self.time,
-            inlet_pressure=float(p_in),
+            inlet_pressure=float(ev.inlet_pressure),
             saturation=float(self.invader_volume.sum() / self.total_volume),
-            filling=int(nfill),
-            iterations=int(iters),
-            newly_trapped=int(ntr),
+            filling=int(ev.filling),
+            iterations=int(ev.iterations),
+            newly_trapped=int(ev.newly_trapped),
             breakthrough=bt,
         )
 
@@ -366,36 +360,26 @@ class DynamicDrainage(Stepper):
             return Stepper.run(self, max_events)
         core = self._core
         limit = self.network.n_pores if max_events is None else int(max_events)
-        rec_i = np.zeros((limit, 5), dtype=np.int64)
-        rec_f = np.zeros((limit, 4))
-        k = core.run(
-            *self._k,
-            self._fs,
-            self._meta,
-            self._dvec,
-            self._pressure_buf,
-            limit,
-            rec_i,
-            rec_f,
-        )
+        rec = self._c.run(self._dvec, self._pressure_buf, limit)
+        k = rec.status.size
         first = self.events - k + 1
         out = []
         for e in range(k):
-            status = int(rec_i[e, 0])
+            status = int(rec.status[e])
             if status not in (core.OK, core.BREAKTHROUGH):
                 self._fail(status)
             out.append(
                 FlowEvent(
                     index=first + e,
-                    pore=int(rec_i[e, 1]),
-                    time=float(rec_f[e, 1]),
-                    dt=float(rec_f[e, 0]),
-                    injected_volume=self.rate * float(rec_f[e, 1]),
-                    inlet_pressure=float(rec_f[e, 2]),
-                    saturation=float(rec_f[e, 3] / self.total_volume),
-                    filling=int(rec_i[e, 2]),
-                    iterations=int(rec_i[e, 3]),
-                    newly_trapped=int(rec_i[e, 4]),
+                    pore=int(rec.pore[e]),
+                    time=float(rec.time[e]),
+                    dt=float(rec.dt[e]),
+                    injected_volume=self.rate * float(rec.time[e]),
+                    inlet_pressure=float(rec.inlet_pressure[e]),
+                    saturation=float(rec.invaded_volume[e] / self.total_volume),
+                    filling=int(rec.filling[e]),
+                    iterations=int(rec.iterations[e]),
+                    newly_trapped=int(rec.newly_trapped[e]),
                     breakthrough=status == core.BREAKTHROUGH,
                 )
             )
@@ -407,26 +391,25 @@ class DynamicDrainage(Stepper):
     # -- views -------------------------------------------------------------------------
     @property
     def time(self) -> float:
-        return float(self._fs[self._core.F_TIME])
+        return self._fs.time
 
     @property
     def events(self) -> int:
-        return int(self._meta[self._core.M_EVENTS])
+        return self._meta.events
 
     @property
     def total_iterations(self) -> int:
-        return int(self._meta[self._core.M_ITERS])
+        return self._meta.iterations
 
     @property
     def factorizations(self) -> int:
-        return int(self._meta[self._core.M_FACTORS])
+        return self._meta.factorizations
 
     @property
     def columns(self) -> int:
-        return int(self._meta[self._core.M_COLUMNS])
+        return self._meta.columns
 
     @property
     def open_menisci(self) -> NDArray[np.int64]:
-        nc = int(self._meta[self._core.M_NCAND])
-        cand = self._cand[:nc]
+        cand = self._cand[: self._meta.n_cand]
         return np.sort(cand[self._is_open[cand]])

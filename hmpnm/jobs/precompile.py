@@ -4,7 +4,7 @@ numba compiles a kernel at its first call and keeps it in its on-disk cache
 (``cache=True``).  With an empty cache a coupled run would compile its some 50
 kernels one after the other (about 20 s on one core).  When the cache lacks the
 drainage step, :func:`start` launches ``python -m hmpnm.jobs.precompile``, which
-compiles the step (``hmpnm.flow._core.step`` and every kernel it calls, about two
+compiles the step (``hmpnm.flow._step.step`` and every kernel it calls, about two
 thirds of the compile) into that cache; meanwhile this process compiles some
 leaves of the step, the backend's kernels and ``invade`` (:func:`compile_here`;
 who compiles what is ``hmpnm.flow._core.ahead_of_time()``), then builds the
