@@ -334,6 +334,27 @@ def test_core_structs_share_the_arrays_they_write():
         core.struct(bad)
 
 
+def test_core_named_slots_write_the_kernels_slots():
+    """Each name of Meta / Scalars reads and writes the one slot the kernels use."""
+    from hmpnm.flow import _layout as lay
+
+    names = [
+        (lay.Meta, "slots", lay.M_SLOTS), (lay.Meta, "static_ok", lay.M_STATIC_OK),
+        (lay.Meta, "factorizations", lay.M_FACTORS), (lay.Meta, "columns", lay.M_COLUMNS),
+        (lay.Meta, "n_cand", lay.M_NCAND), (lay.Meta, "iterations", lay.M_ITERS),
+        (lay.Meta, "inlet", lay.M_INLET), (lay.Meta, "max_iterations", lay.M_MAXIT),
+        (lay.Meta, "events", lay.M_EVENTS), (lay.Meta, "left_looking", lay.M_LEFT),
+        (lay.Scalars, "rate", lay.F_RATE), (lay.Scalars, "stabilizer", lay.F_STAB),
+        (lay.Scalars, "time", lay.F_TIME),
+    ]  # fmt: skip
+    for cls, name, index in names:
+        view = cls()
+        setattr(view, name, 7)
+        assert np.flatnonzero(view.array).tolist() == [index], name
+        view.array[index] = 3
+        assert getattr(view, name) == 3, name
+
+
 def test_radii_changed_after_breakthrough_are_taken_without_a_factorization():
     # No interval is solved after breakthrough, so nothing is factorized: the last
     # event's state can leave the matrix singular (a random pack, S13 on contact at
