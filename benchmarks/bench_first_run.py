@@ -1,5 +1,7 @@
 """First use: `hmpnm run S17` in a fresh process with an empty numba cache, then warm.
 
+The run is on the default backend (contact, coupled every 25 filling events).
+
 Each run is a child process running ``hmpnm run S17 --out TMP --quiet --no-vtk
 --no-figures`` (the CLI's ``main`` inside this script, so that it can record CPU
 marks) with ``NUMBA_CACHE_DIR`` set to a new, empty folder (so nothing this tree or
@@ -169,7 +171,9 @@ def one_run(case: str, cache: Path, profile: bool, root: Path = ROOT) -> dict:
     cmd = [sys.executable, __file__, flag, str(prof), "--", *argv]
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
-    proc = subprocess.run(cmd, env=env, capture_output=True, text=True)
+    # In the tree's folder: the ahead-of-time child (python -m hmpnm.jobs.precompile)
+    # imports hmpnm from its working folder first, and must compile the tree's own kernels.
+    proc = subprocess.run(cmd, env=env, cwd=root, capture_output=True, text=True)
     wall = time.perf_counter() - t0
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if proc.returncode != 0:
