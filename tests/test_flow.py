@@ -302,7 +302,7 @@ def test_invasion_order_equals_openpnm():
 def test_core_small_solve_and_path_merge_match_numpy():
     """The compiled core's pivoted solve and elimination-tree path merge (which
     replace np.linalg.solve and np.unique there) against numpy."""
-    from hmpnm.flow import _core as core
+    from hmpnm.flow import _woodbury as core
 
     rng = np.random.default_rng(3)
     for k in (1, 2, 5, 17):
@@ -323,7 +323,7 @@ def test_core_small_solve_and_path_merge_match_numpy():
 def test_core_structs_share_the_arrays_they_write():
     """The kernels' structs hold the engine's own arrays (their writes are seen), and
     an array the kernels write that would have to be copied is refused."""
-    from hmpnm.flow import _core as core
+    from hmpnm.flow import _layout as core
 
     net = network.lattice(6, seed=0)
     eng = _engine(net, 1e-3, 1e-3, 1e-7)
@@ -332,6 +332,27 @@ def test_core_structs_share_the_arrays_they_write():
     bad = eng._st._replace(vol_in=eng._st.vol_in.astype(np.float32))
     with pytest.raises(ValueError, match="vol_in"):
         core.struct(bad)
+
+
+def test_core_named_slots_write_the_kernels_slots():
+    """Each name of Meta / Scalars reads and writes the one slot the kernels use."""
+    from hmpnm.flow import _layout as lay
+
+    names = [
+        (lay.Meta, "slots", lay.M_SLOTS), (lay.Meta, "static_ok", lay.M_STATIC_OK),
+        (lay.Meta, "factorizations", lay.M_FACTORS), (lay.Meta, "columns", lay.M_COLUMNS),
+        (lay.Meta, "n_cand", lay.M_NCAND), (lay.Meta, "iterations", lay.M_ITERS),
+        (lay.Meta, "inlet", lay.M_INLET), (lay.Meta, "max_iterations", lay.M_MAXIT),
+        (lay.Meta, "events", lay.M_EVENTS), (lay.Meta, "left_looking", lay.M_LEFT),
+        (lay.Scalars, "rate", lay.F_RATE), (lay.Scalars, "stabilizer", lay.F_STAB),
+        (lay.Scalars, "time", lay.F_TIME),
+    ]  # fmt: skip
+    for cls, name, index in names:
+        view = cls()
+        setattr(view, name, 7)
+        assert np.flatnonzero(view.array).tolist() == [index], name
+        view.array[index] = 3
+        assert getattr(view, name) == 3, name
 
 
 def test_radii_changed_after_breakthrough_are_taken_without_a_factorization():
