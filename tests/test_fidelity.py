@@ -27,9 +27,11 @@ def _row(
     converged=True,
     failed="",
     interval=12,
+    n=20,
 ):
     return {
         "case": case,
+        "n": n,
         "load_regime": regime,
         "rung": rung,
         "method": method or f"{rung}, every event",
@@ -119,6 +121,55 @@ def test_an_unconverged_reference_never_supports_a_rung():
     _, rec, _ = choose(paper("S1"))
     assert "S1 left out: its DEM reference is not converged" in rec["reason"]
     assert rec["measured"] and all(r["case"] != "S1" for r in rec["measured"])
+
+
+def test_a_run_is_judged_on_the_measurements_at_its_own_size():
+    """A table where spring is within 10 % at n = 20 but 30 % off at n = 50: a run at
+    n = 50 climbs to contact, one at n = 20 stays on spring, and each reason names the
+    size it was judged on; a larger run is judged on the largest size, said to be
+    extrapolated, and one between two sizes on the nearer (the larger when equally near)."""
+    table = [
+        _row("S17", "mixed", "spring", 0.05, n=20),
+        _row("S17", "mixed", "contact", 0.01, n=20),
+        _row("S17", "mixed", "spring", 0.30, n=50),
+        _row("S17", "mixed", "contact", 0.02, n=50),
+    ]
+    case = paper("S17")
+    assert load_regime(case) == "mixed"
+    at = {}
+    for n in (20, 50, 100, 30, 35):
+        _, rec, _ = choose(case.replace(**{"network.n": n}), table=table)
+        at[n] = rec
+        assert {r["n"] for r in rec["measured"]} == {rec["measured_n"]}, n
+    assert (at[20]["rung"], at[20]["measured_n"]) == ("spring", 20)
+    assert (at[50]["rung"], at[50]["measured_n"]) == ("contact", 50)
+    assert "(judged on the n = 20 measurements) is spring" in at[20]["reason"]
+    assert "(judged on the n = 50 measurements) is contact" in at[50]["reason"]
+    assert "extrapolated" not in at[20]["reason"] + at[50]["reason"]
+    assert at[100]["rung"] == "contact" and (
+        "judged on the n = 50 measurements (extrapolated: measured at n ≤ 50, "
+        "applied at n = 100)" in at[100]["reason"]
+    )
+    assert (at[30]["measured_n"], at[35]["measured_n"]) == (20, 50)
+    assert "the measured size nearest n = 30" in at[30]["reason"]
+    small = fidelity.at_size(12, table)
+    assert small.n == 20 and "measured at n ≥ 20, applied at n = 12" in small.note
+
+
+def test_a_table_without_its_lattice_sizes_is_refused(tmp_path):
+    """Rows that do not say at which n they were measured cannot be matched to a run:
+    a CSV without an ``n`` column, or rows without it, are refused by name."""
+    shipped = fidelity.data_path(fidelity.MODEL_ERRORS)
+    header = shipped.read_text().splitlines()[0]
+    assert header.split(",")[:2] == ["case", "n"]  # the shipped table has it
+    cols = header.split(",")
+    bare = tmp_path / "model_errors.csv"
+    bare.write_text(",".join(c for c in cols if c != "n") + "\n")
+    with pytest.raises(ValueError, match=r"model_errors.csv: no 'n' column"):
+        fidelity.model_errors(bare)
+    rows = [{k: v for k, v in _row("S17", "mixed", "spring", 0.05).items() if k != "n"}]
+    with pytest.raises(ValueError, match=r"rows without 'n'"):
+        choose(paper("S17"), table=rows)
 
 
 def test_a_failed_measurement_never_supports_a_rung():
@@ -296,6 +347,7 @@ def test_model_errors_flag_a_run_whose_mechanics_stopped_past_validity():
 
     base = {
         "case": "S16",
+        "n": 20,
         "load_regime": "mixed",
         "rung": "contact",
         "pressure_tol_pc": np.nan,

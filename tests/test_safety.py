@@ -354,6 +354,7 @@ def test_fidelity_rigid_check_uses_every_pores_peak_pressure_over_all_events(mon
     # does: rigid's max |u| error is 100 %), to exercise the rigid check
     row = {
         "case": "X",
+        "n": 12,
         "load_regime": "none",
         "rung": "rigid",
         "method": "rigid, dynamic",

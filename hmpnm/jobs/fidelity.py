@@ -14,7 +14,11 @@ verdict with its own and its model's max |u| error within ``max_u_error``, or
 flagged itself (the run then climbs); of those configurations the one with
 the least measured wall time.  A regime with no measured case is judged on
 every measured case.  No rung qualifying means DEM (LIGGGHTS, else YADE) at
-the finest coupling interval the regime's references needed.
+the finest coupling interval the regime's references needed.  The table holds
+rows at several lattice sizes (its ``n`` column): a run is judged on the rows
+measured at the size nearest its own (:func:`at_size`; the larger of two equally
+near), and its reason says which, and that it is extrapolated when its size lies
+outside the measured ones.
 
 At run time (jobs/run.py): a rigid run is checked by one spring solve under
 every pore's largest pressure (no grain may move more than
@@ -34,6 +38,7 @@ import csv
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from functools import cache
+from pathlib import Path
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -92,38 +97,45 @@ def load_regime(case: Case, t: AutoThresholds = DEFAULT) -> str:
 
 
 @cache
-def _shipped_table() -> tuple[dict[str, str], ...]:
-    path = data_path(MODEL_ERRORS)
+def _read_table(path: Path) -> tuple[dict[str, str], ...]:
     if not path.is_file():
         raise FileNotFoundError(
             f"{path}: the measured table of fidelity auto is missing "
             "(hmpnm chart speed-accuracy writes it as model_errors.csv)"
         )
     with path.open(newline="") as fh:
-        return tuple(csv.DictReader(fh))
+        reader = csv.DictReader(fh)
+        if "n" not in (reader.fieldnames or ()):
+            raise ValueError(
+                f"{path}: no 'n' column (the lattice size each row was measured at); "
+                "write the table with hmpnm chart speed-accuracy"
+            )
+        return tuple(reader)
 
 
 def _num(text: str, missing: float = float("inf")) -> float:
     return float(text) if text not in ("", "nan", "NaN") else missing
 
 
-def model_errors() -> list[dict[str, Any]]:
-    """The measured rows of data/model_errors.csv, one per case and configuration:
-    case, load_regime, rung (its backend), method, coupling_every,
-    pressure_tol_pc (× 4γ/a, or None), conductance_tol, err_max_u (relative, vs
-    the DEM reference), model_err_max_u (the backend's every-event run's),
-    same_deformed, flagged (the run said it left its model: unstable, did not
-    converge, or its mechanics stopped past the model's validity), wall_s,
-    reference_interval (the reference's coupling interval), reference_converged
-    (False: the reference changed more than the chart's tolerance from the next
-    coarser interval, or its ladder stopped short) and failed (the exception the
-    measurement raised, "" if none)."""
+def model_errors(path: Path | None = None) -> list[dict[str, Any]]:
+    """The measured rows of ``path`` (default the shipped data/model_errors.csv; a
+    table without an ``n`` column is refused), one per lattice size, case and
+    configuration: case, n (the lattice size measured at), load_regime, rung (its
+    backend), method, coupling_every, pressure_tol_pc (× 4γ/a, or None),
+    conductance_tol, err_max_u (relative, vs the DEM reference), model_err_max_u
+    (the backend's every-event run's), same_deformed, flagged (the run said it left
+    its model: unstable, did not converge, or its mechanics stopped past the model's
+    validity), wall_s, reference_interval (the reference's coupling interval),
+    reference_converged (False: the reference changed more than the chart's
+    tolerance from the next coarser interval, or its ladder stopped short) and
+    failed (the exception the measurement raised, "" if none)."""
     out = []
-    for r in _shipped_table():
+    for r in _read_table(data_path(MODEL_ERRORS) if path is None else Path(path)):
         ptol = _num(r["pressure_tol_pc"], float("nan"))
         out.append(
             {
                 "case": r["case"],
+                "n": int(float(r["n"])),
                 "load_regime": r["load_regime"],
                 "rung": r["rung"],
                 "method": r["method"],
@@ -141,6 +153,41 @@ def model_errors() -> list[dict[str, Any]]:
             }
         )
     return out
+
+
+class Sized(NamedTuple):
+    """The measured rows at one lattice size (:func:`at_size`)."""
+
+    rows: list[dict[str, Any]]
+    """The rows measured at ``n``."""
+    n: int
+    """The measured size nearest the run's."""
+    note: str
+    """Which size the run is judged on, and whether that is extrapolated."""
+
+
+def at_size(n: int, table: Sequence[dict[str, Any]]) -> Sized:
+    """The rows of ``table`` measured at the lattice size nearest ``n`` (the larger
+    of two equally near), that size, and a phrase saying so ("judged on the n = 50
+    measurements"; "extrapolated: measured at n ≤ 50, applied at n = 100" when ``n``
+    lies outside the measured sizes).  A row without its size is refused."""
+    if any("n" not in r for r in table):
+        raise ValueError(
+            "fidelity auto's measured table has rows without 'n' (the lattice size "
+            "each was measured at): write it with hmpnm chart speed-accuracy"
+        )
+    sizes = sorted({int(r["n"]) for r in table})
+    if not sizes:
+        return Sized([], n, "no measurements")
+    size = min(sizes, key=lambda s: (abs(s - n), -s))
+    note = f"judged on the n = {size} measurements"
+    if n > sizes[-1]:
+        note += f" (extrapolated: measured at n ≤ {sizes[-1]}, applied at n = {n})"
+    elif n < sizes[0]:
+        note += f" (extrapolated: measured at n ≥ {sizes[0]}, applied at n = {n})"
+    elif n != size:
+        note += f" (the measured size nearest n = {n})"
+    return Sized([r for r in table if int(r["n"]) == size], size, note)
 
 
 def left_out(r: dict[str, Any]) -> str | None:
@@ -338,13 +385,15 @@ def choose(
         reasons.append(f"Ca = {ca:.3g} ≥ {t.ca_quasi_static:g}: dynamic drainage")
     regime = load_regime(case, t)
     config: dict[str, Any] | None = None
+    measured_n: int | None = None
     if case.run.backend in DEM_ENGINES:
         rung, used = "dem", []
         changes["run.backend"] = case.run.backend
         reasons.append(f"backend {case.run.backend} asked for by the case: kept")
         tol = 0.0
     else:
-        table = model_errors() if table is None else table
+        sized = at_size(case.network.n, model_errors() if table is None else table)
+        table = sized.rows
         rung, config, used = measured_rung(regime, table, t)
         ignored = [why for r in table if r["load_regime"] == regime and (why := left_out(r))]
         evidence = _evidence(used) + "".join(f"; {why}" for why in dict.fromkeys(ignored))
@@ -355,17 +404,19 @@ def choose(
             measured += f"; {missing_dem()}, so {rung} ran in its place"
         changes.update(rung_changes(case, rung, config, t, dem_interval(regime, table, t)))
         tol = conductance_tol(rung, config, t)
+        measured_n = sized.n
         reasons.append(
             f"load regime {regime} (Pc/Pfrac = {float(n['Pc_over_Pfrac']):.3g}, "
             f"Pv/Pfrac = {float(n['Pv_over_Pfrac']):.3g}): the lowest rung within "
             f"{100 * t.max_u_error:g} % of the DEM reference in max |u| on the measured "
-            f"cases is {measured}: " + _describe(rung, changes, tol)
+            f"cases ({sized.note}) is {measured}: " + _describe(rung, changes, tol)
         )
     changes["run.fidelity"] = "fixed"
     record = {
         "mode": "auto",
         "rung": rung,
         "load_regime": regime,
+        "measured_n": measured_n,
         "backend": changes["run.backend"],
         "flow_mode": changes["run.flow_mode"],
         "coupling_every": changes.get("run.coupling_every"),

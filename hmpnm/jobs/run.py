@@ -384,7 +384,7 @@ def _run_auto(case: Case, **kw: Any) -> RunResult:
     result, why = _run_rung(chosen, record, max(tol, user_tol), rigid, kw)
     climbs = []
     while why is not None:
-        table = fidelity.model_errors()
+        table = fidelity.at_size(case.network.n, fidelity.model_errors()).rows
         regime = record["load_regime"]
         rung, config, _ = fidelity.measured_rung(regime, table, above=record["rung"])
         changes = fidelity.rung_changes(
