@@ -75,3 +75,105 @@ def test_a_pair_with_a_run_outside_validity_is_not_judged_converged(monkeypatch)
     ref = sa.converged_reference(case, "liggghts", dem_tol=1e-5)
     assert [k for _, k in seen] == [25, 12, 6]
     assert ref["interval"] == 6 and ref["converged"]
+
+
+def test_chart_command_takes_several_lattice_sizes():
+    """`--n 20,50` asks for both sizes (comma-separated, as the CLI's other lists);
+    a size outside the case schema's range of network.n, or one named twice, is
+    refused naming the range."""
+    import pytest
+
+    from hmpnm.case.schema import number_field
+    from hmpnm.cli.parser import build_parser
+
+    p = build_parser()
+    assert p.parse_args(["chart", "speed-accuracy"]).n == [20]
+    assert p.parse_args(["chart", "speed-accuracy", "--n", "20,50"]).n == [20, 50]
+    rng = number_field("network", "n").range
+    too_big = int(rng.hi) + 1
+    with pytest.raises(Exception, match=rf"{too_big}: allowed range is \[{int(rng.lo)}, "):
+        p.parse_args(["chart", "speed-accuracy", "--n", f"20,{too_big}"])
+    with pytest.raises(Exception, match="20 named twice"):
+        p.parse_args(["chart", "speed-accuracy", "--n", "20,20"])
+
+
+def _two_size_table():
+    """A chart table of one case at n = 20 and n = 50: its every-event spring run is
+    10 % off at n = 20 and 40 % off at n = 50, the coarse run 5 % off at both."""
+    import numpy as np
+    import pandas as pd
+
+    rows = []
+    for n, model in ((20, 0.10), (50, 0.40)):
+        base = {
+            "case": "S17",
+            "regime": "mixed",
+            "n": n,
+            "load_regime": "mixed",
+            "backend": "spring",
+            "flow_mode": "dynamic",
+            "pressure_tol_pc": np.nan,
+            "conductance_tol": 0.0,
+            "failed": "",
+            "unstable": False,
+            "wall_s": 0.1 * n,
+            "max_displacement_m": 1e-4 * n,
+            "deformed": False,
+            "same_deformed": True,
+            "reference": "liggghts, every 12",
+            "reference_interval": 12,
+            "reference_converged": True,
+            "reference_change": 0.01,
+            "reference_dem_tol": 1e-5,
+            "is_reference": False,
+            "valid": True,
+            "error": 0.05,
+            "pareto": True,
+        }
+        rows += [
+            {
+                **base,
+                "rung": "spring",
+                "method": "spring, every event",
+                "coupling_every": 1,
+                "err_max_u": model,
+            },
+            {
+                **base,
+                "rung": "spring",
+                "method": "spring, every 25",
+                "coupling_every": 25,
+                "err_max_u": 0.05,
+            },
+            {
+                **base,
+                "rung": "",
+                "backend": "liggghts",
+                "method": "liggghts, every 12",
+                "coupling_every": 12,
+                "err_max_u": 0.0,
+                "is_reference": True,
+                "max_displacement_m": 2e-4 * n,
+            },
+        ]
+    return pd.DataFrame(rows)
+
+
+def test_model_errors_keep_each_size_apart():
+    """Each size's rows take their model error and reference from the same size."""
+    m = sa.model_errors(_two_size_table()).set_index(["n", "method"])
+    assert m.loc[(20, "spring, every 25"), "model_err_max_u"] == 0.10
+    assert m.loc[(50, "spring, every 25"), "model_err_max_u"] == 0.40
+    assert m.loc[(20, "spring, every 25"), "reference_max_displacement_m"] == 2e-4 * 20
+    assert m.loc[(50, "spring, every 25"), "reference_max_displacement_m"] == 2e-4 * 50
+
+
+def test_chart_draws_a_row_of_panels_per_size():
+    """Two sizes of one case: four panels (worst error and max |u| alone, per size),
+    each titled with its size."""
+    from hmpnm.io.figures import speed_accuracy_chart
+
+    fig = speed_accuracy_chart(_two_size_table())
+    titles = [ax.get_title() for ax in fig.axes if ax.get_title()]
+    assert len(titles) == 4
+    assert sum("n = 20" in x for x in titles) == 2 and sum("n = 50" in x for x in titles) == 2

@@ -183,6 +183,21 @@ def seed_list(text: str) -> list[int]:
     return seeds
 
 
+def lattice_sizes(text: str) -> list[int]:
+    """An argparse type: distinct lattice sizes, comma-separated ("20,50"), each in
+    the range the case schema gives ``network.n``."""
+    sizes = []
+    for part in text.split(","):
+        try:
+            sizes.append(int(LATTICE_N(part.strip())))
+        except argparse.ArgumentTypeError as exc:
+            raise argparse.ArgumentTypeError(f"{text}: sizes comma-separated; {exc}") from None
+    repeated = sorted({n for n in sizes if sizes.count(n) > 1})
+    if repeated:
+        raise argparse.ArgumentTypeError(f"{text}: {repeated[0]} named twice; name it once")
+    return sizes
+
+
 def file_target(path: Path, overwrite: bool) -> Path:
     """Refuse a file output that cannot be written, or would replace a file without
     ``--overwrite`` (one line, exit 2, nothing touched)."""

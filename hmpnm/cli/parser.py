@@ -20,6 +20,7 @@ from .options import (
     backend_name,
     beside_backend,
     dem_backend,
+    lattice_sizes,
     seed_list,
 )
 
@@ -240,7 +241,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--overwrite", action="store_true", help="replace an earlier chart output in --out"
     )
-    p.add_argument("--n", type=LATTICE_N, default=20, help="lattice size of every run (default 20)")
+    p.add_argument(
+        "--n",
+        type=lattice_sizes,
+        default=[20],
+        help="lattice sizes, comma-separated (e.g. 20,50): every case and method at each "
+        "(default 20)",
+    )
     p.add_argument(
         "--reference-dem-tol",
         type=DEM_TOL,

@@ -1,6 +1,7 @@
 """Speed against accuracy: every method against a converged DEM reference.
 
-For each case, at n = 20, the reference is the highest-fidelity model converged
+For each case, at each lattice size asked for (default n = 20; the rows carry
+their ``n``), the reference is the highest-fidelity model converged
 in its coupling interval: LIGGGHTS (YADE where LIGGGHTS is absent) coupled every
 25 events, the interval halved (25, 12, 6, 3, 1) until max |u| moves by less
 than ``REF_CONVERGENCE`` (2 %); the finer run of that last pair is the
@@ -29,7 +30,7 @@ table :func:`model_errors` that ``--fidelity auto`` reads (data/model_errors.csv
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -320,8 +321,13 @@ def _coupling_errors(table: pd.DataFrame) -> pd.Series:
         same = (table["backend"] == engine) & (table["method"] != "auto")
         out[same] = table.loc[same, "err_max_u"]
     fine = table[(table["coupling_every"] == 1) & ~table["method"].str.contains("Δp|auto")]
-    for (cid, be, fm), grp in table.groupby(["case", "backend", "flow_mode"]):
-        f = fine[(fine["case"] == cid) & (fine["backend"] == be) & (fine["flow_mode"] == fm)]
+    for (n, cid, be, fm), grp in table.groupby(["n", "case", "backend", "flow_mode"]):
+        f = fine[
+            (fine["n"] == n)
+            & (fine["case"] == cid)
+            & (fine["backend"] == be)
+            & (fine["flow_mode"] == fm)
+        ]
         if f.empty or "max_displacement_m" not in table:
             continue
         u_f = float(f["max_displacement_m"].iloc[0])
@@ -333,14 +339,15 @@ def study(
     out: str | Path,
     *,
     cases: tuple[tuple[str, str], ...] = CASES,
-    n: int = 20,
+    n: int | Sequence[int] = 20,
     method_list: list[Method] | None = None,
     progress: Callable[[str], None] | None = None,
     overwrite: bool = False,
     reference_dem_tol: float = REF_DEM_TOL,
 ) -> pd.DataFrame:
     """Run the reference ladder (its DEM solves relaxed to ``[dem] unbalanced_tol``
-    ``reference_dem_tol``) and every method (at the case's own tolerance) on every case; write
+    ``reference_dem_tol``) and every method (at the case's own tolerance) on every case
+    at every lattice size ``n`` (one or several, each row carrying its own); write
     speed_accuracy.csv, model_errors.csv and speed_accuracy.png into ``out`` (new,
     empty, or an earlier chart output replaced with ``overwrite``), together.  A run
     outside the model's validity is kept with ``valid`` False and its reasons, drawn
@@ -353,23 +360,26 @@ def study(
         mlist = method_list if method_list is not None else methods(engine)
         mlist = [m for m in mlist if m.fidelity == "auto" or get_backend(m.backend).available()]
         rows = []
-        for cid, regime in cases:
-            case = paper(cid).replace(**{"network.n": n})
-            ref = converged_reference(case, engine, progress=progress, dem_tol=reference_dem_tol)
-            for m, res, wall in ref["runs"]:
-                rows.append(_row(cid, regime, ref["case"], m, res, None, wall, ref))
-            for m in mlist:
-                if progress:
-                    progress(f"{cid} n={n}: {m.label}")
-                res, err, wall = _timed(case, m)
-                rows.append(_row(cid, regime, case, m, res, err, wall, ref))
+        for size in [n] if isinstance(n, int) else list(dict.fromkeys(n)):
+            for cid, regime in cases:
+                case = paper(cid).replace(**{"network.n": size})
+                ref = converged_reference(
+                    case, engine, progress=progress, dem_tol=reference_dem_tol
+                )
+                for m, res, wall in ref["runs"]:
+                    rows.append(_row(cid, regime, ref["case"], m, res, None, wall, ref))
+                for m in mlist:
+                    if progress:
+                        progress(f"{cid} n={size}: {m.label}")
+                    res, err, wall = _timed(case, m)
+                    rows.append(_row(cid, regime, case, m, res, err, wall, ref))
         table = pd.DataFrame(rows)
         if "valid" not in table:
             table["valid"] = False
         table["valid"] = table["valid"].fillna(False).astype(bool)
         table["err_max_u_coupling"] = _coupling_errors(table)
         table["pareto"] = False
-        for _, grp in table[(table["failed"] == "") & table["valid"]].groupby("case"):
+        for _, grp in table[(table["failed"] == "") & table["valid"]].groupby(["n", "case"]):
             pts = np.column_stack([grp["wall_s"], np.maximum(grp["error"], ERROR_FLOOR)])
             table.loc[grp.index[pareto(pts)], "pareto"] = True
         with replacing(out, "chart", overwrite=overwrite) as tmp:
@@ -380,8 +390,8 @@ def study(
 
 
 def model_errors(table: pd.DataFrame) -> pd.DataFrame:
-    """The rows auto's rule reads (data/model_errors.csv): per case and rung
-    configuration, max |u| error and verdict against the reference, the
+    """The rows auto's rule reads (data/model_errors.csv): per lattice size ``n``,
+    case and rung configuration, max |u| error and verdict against the reference, the
     backend's own model error (its every-event run's max |u| error), and whether
     the run flagged itself (unstable, failed to converge, or its mechanics
     stopped past the model's validity), and the exception a measurement raised
@@ -389,9 +399,10 @@ def model_errors(table: pd.DataFrame) -> pd.DataFrame:
     t = table[table["rung"].fillna("") != ""].copy()
     failed = t["failed"].fillna("") != ""
     every = t[(t["coupling_every"] == 1) & t["pressure_tol_pc"].isna()]
-    model = every.set_index(["case", "backend"])["err_max_u"]
+    model = every.set_index(["n", "case", "backend"])["err_max_u"]
     t["model_err_max_u"] = [
-        model.get((c, b), np.nan) for c, b in zip(t["case"], t["backend"], strict=True)
+        model.get((n, c, b), np.nan)
+        for n, c, b in zip(t["n"], t["case"], t["backend"], strict=True)
     ]
     unstable = t["unstable"].astype("boolean").fillna(False).astype(bool)
     # a run whose mechanics stopped past the model's validity said it left its
@@ -400,11 +411,13 @@ def model_errors(table: pd.DataFrame) -> pd.DataFrame:
     stopped = t[col].notna() if col in t else False
     t["flagged"] = failed | unstable | stopped
     t["same_deformed"] = t["same_deformed"].astype("boolean").fillna(False).astype(bool)
-    ref = table[table["is_reference"].astype(bool)].set_index("case")
-    t["reference_max_displacement_m"] = t["case"].map(ref["max_displacement_m"])
-    t["reference_deformed"] = t["case"].map(ref["deformed"])
+    ref = table[table["is_reference"].astype(bool)].set_index(["n", "case"])
+    at = pd.MultiIndex.from_arrays([t["n"], t["case"]])
+    t["reference_max_displacement_m"] = ref["max_displacement_m"].reindex(at).to_numpy()
+    t["reference_deformed"] = ref["deformed"].reindex(at).to_numpy()
     cols = [
         "case",
+        "n",
         "load_regime",
         "rung",
         "method",
@@ -432,9 +445,10 @@ def model_errors(table: pd.DataFrame) -> pd.DataFrame:
 
 
 def best_per_regime(table: pd.DataFrame, tolerance: float = 0.05) -> pd.DataFrame:
-    """The fastest method within ``tolerance`` error of the reference, per case."""
+    """The fastest method within ``tolerance`` error of the reference, per lattice
+    size and case."""
     valid = table["valid"] if "valid" in table else True
     ok = table[(table["failed"] == "") & valid & (table["error"] <= tolerance)]
-    idx = ok.groupby("case")["wall_s"].idxmin()
-    cols = ["case", "regime", "method", "wall_s", "error", "err_max_u", "reference_wall_s"]
+    idx = ok.groupby(["n", "case"], sort=False)["wall_s"].idxmin()
+    cols = ["n", "case", "regime", "method", "wall_s", "error", "err_max_u", "reference_wall_s"]
     return ok.loc[idx, cols].reset_index(drop=True)

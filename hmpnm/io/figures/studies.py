@@ -15,20 +15,27 @@ ERROR_FLOOR = 1e-7
 
 
 def speed_accuracy_chart(table) -> Figure:
-    """Log wall time against log error, a marker per method, a panel per case with
-    its reference (interval, converged or not, its DEM relaxation tolerance) in the
-    title and its Pareto front."""
+    """Log wall time against log error, a marker per method, a panel per case and
+    lattice size with its reference (interval, converged or not, its DEM relaxation
+    tolerance) in the title and its Pareto front: per size a row of the worst error
+    and a row of max |u| error alone."""
     import numpy as np
 
     plt = pyplot()
     t = table[table["failed"] == ""]
-    cases = list(t.groupby("case", sort=False))
-    # top row: the worst error; bottom row: max |u| alone (the model error shows there)
+    sizes = list(dict.fromkeys(t["n"]))
+    ncol = t.groupby("n")["case"].nunique().max()
+    # per size, a row of the worst error and a row of max |u| alone (the model error)
     ys = [("error", "error vs reference")]
     if "err_max_u" in t:
         ys.append(("err_max_u", "max |u| error vs reference"))
-    panels = [(c, g, y) for y in ys for c, g in cases]
-    ncol, nrow = len(cases), len(ys)
+    panels = []
+    for size in sizes:
+        cases = list(t[t["n"] == size].groupby("case", sort=False))
+        for y in ys:
+            row = [(c, g, y) for c, g in cases]
+            panels += row + [None] * (ncol - len(row))
+    nrow = len(sizes) * len(ys)
     fig, axes = plt.subplots(nrow, ncol, figsize=(4.0 * ncol, 3.7 * nrow + 1.8), squeeze=False)
     methods = list(dict.fromkeys(t["method"]))
     # auto has its own conspicuous marker; the others a marker and colour each
@@ -37,7 +44,11 @@ def speed_accuracy_chart(table) -> Figure:
     others = [m for m in methods if m != "auto"]
     style = {m: (markers[i % len(markers)], cmap(i % 20)) for i, m in enumerate(others)}
     style["auto"] = ("*", "k")
-    for ax, (case, grp, (ycol, ylabel)) in zip(axes.ravel(), panels, strict=False):
+    for ax, panel in zip(axes.ravel(), panels, strict=False):
+        if panel is None:
+            ax.axis("off")
+            continue
+        case, grp, (ycol, ylabel) = panel
         err = np.maximum(grp[ycol].to_numpy(dtype=float), ERROR_FLOOR)
         wall = grp["wall_s"].to_numpy(dtype=float)
         valid = grp["valid"].to_numpy(dtype=bool) if "valid" in grp else np.ones(len(grp), bool)
@@ -81,7 +92,8 @@ def speed_accuracy_chart(table) -> Figure:
             if isinstance(why, str) and why:  # the requested tolerance did not settle
                 at += f" ({r.get('reference_dem_tol_requested', float('nan')):g} did not settle)"
             title += f"\nreference {r['reference']}{at}\n({state})"
-        ax.set_title(title if ycol == "error" else f"{case}: max |u| alone", fontsize=7)
+        alone = f"{case}, n = {r['n']}: max |u| alone"
+        ax.set_title(title if ycol == "error" else alone, fontsize=7)
         ax.set_xlabel("wall time (s)")
         ax.set_ylabel(ylabel)
         ax.grid(True, which="major", lw=0.3, alpha=0.5)
