@@ -70,6 +70,7 @@ def test_readme_backend_lines_are_the_measured_errors():
     its own (every event); a case whose reference is not converged (S1) is not cited."""
     screen = _first_screen()
     table = pd.read_csv(data_path("model_errors.csv"))
+    table = table[table["n"] == 20]  # the README quotes the n = 20 rows, as it says
     ok = table[table["reference_converged"]]
     assert set(table["case"]) - set(ok["case"]) == {"S1"}
     lines = {

@@ -115,12 +115,19 @@ def test_an_unconverged_reference_never_supports_a_rung():
     converged = [{**r, "reference_converged": True} for r in table]
     assert measured_rung("none", converged)[0] == "spring"  # what S1 alone would say
     assert fidelity.dem_interval("none", converged) == 1
-    # the shipped chart: S1's reference is the unconverged one, and S1 is left out
+    # the shipped chart: at n = 20 S1's reference is the unconverged one (every
+    # halving to every event moved it ≥ 2 %); at n = 50 S16's (every LIGGGHTS run of
+    # its ladder is outside validity, so no pair is judged), and each is left out
     rows = fidelity.model_errors()
-    assert {r["case"] for r in rows if not r["reference_converged"]} == {"S1"}
-    _, rec, _ = choose(paper("S1"))
-    assert "S1 left out: its DEM reference is not converged" in rec["reason"]
-    assert rec["measured"] and all(r["case"] != "S1" for r in rec["measured"])
+    bad = {
+        n: {r["case"] for r in rows if r["n"] == n and not r["reference_converged"]}
+        for n in (20, 50)
+    }
+    assert bad == {20: {"S1"}, 50: {"S16"}}
+    for n, cid in ((20, "S1"), (50, "S16")):
+        _, rec, _ = choose(paper(cid).replace(**{"network.n": n}))
+        assert f"{cid} left out: its DEM reference is not converged" in rec["reason"]
+        assert rec["measured"] and all(r["case"] != cid for r in rec["measured"])
 
 
 def test_a_run_is_judged_on_the_measurements_at_its_own_size():
@@ -223,13 +230,16 @@ def test_a_climb_without_a_dem_engine_says_contact_ran_in_its_place(monkeypatch)
     )
 
 
-def test_shipped_table_choice_follows_its_measurements():
-    rows = fidelity.model_errors()
+@pytest.mark.parametrize("n", [20, 50])
+def test_shipped_table_choice_follows_its_measurements(n):
+    rows = [r for r in fidelity.model_errors() if r["n"] == n]
     assert {r["rung"] for r in rows} == set(fidelity.RUNGS)
-    for cid in ("S1", "S3", "S17", "S30"):
-        _, rec, _ = choose(paper(cid))
+    usable = [r for r in rows if r["reference_converged"]]
+    for cid in ("S1", "S3", "S16", "S17", "S30"):
+        _, rec, _ = choose(paper(cid).replace(**{"network.n": n}))
+        assert rec["measured_n"] == n
         lower = fidelity.RUNGS[: fidelity.RUNGS.index(rec["rung"])]
-        mine = [r for r in rows if r["load_regime"] == rec["load_regime"]]
+        mine = [r for r in usable if r["load_regime"] == rec["load_regime"]] or usable
         for rung in lower:  # every configuration below the choice failed some case
             configs = {r["method"] for r in mine if r["rung"] == rung}
             for method in configs:
@@ -244,11 +254,42 @@ def test_shipped_table_choice_follows_its_measurements():
                     if r["method"] == method
                 ), (cid, method)
         assert rec["measured"]
-        # judged on its regime's rows, or every row where the regime has none with a
-        # converged reference (S1's "none": its one reference is not converged)
+        # judged on its regime's rows at its size, or every such row where the regime
+        # has none with a converged reference (n = 20: S1's "none")
         assert all(r["reference_converged"] and not r["failed"] for r in rec["measured"])
+        assert all(r["n"] == n for r in rec["measured"])
         own = [r for r in rec["measured"] if r["load_regime"] == rec["load_regime"]]
-        assert own == rec["measured"] or (cid == "S1" and not own), cid
+        assert own == rec["measured"] or ((n, cid) == (20, "S1") and not own), cid
+
+
+def test_shipped_table_picks_contact_in_every_regime_at_both_sizes():
+    """What the committed rows give (data/model_errors.csv).  Spring's model error is
+    35-178 % on every converged case at both sizes, rigid's 100 %: contact in every
+    regime.  n = 20: contact every 25 everywhere (Δp > 3·Pc is 10.7 % off on S30, so
+    it fails "none", judged on all four converged cases; S16's every-25 run flagged
+    itself).  n = 50: capillary and mixed take Δp > 3·Pc, within 10 % on S30 (9.4 %,
+    model 7.7 %) and S17 (0.14 %, S16 left out) and faster than every 25 there
+    (1.2 s vs 6.4 s, 3.9 s vs 6.5 s); drag keeps every 25 (S3: Δp 6.2 s vs 2.4 s);
+    none takes Δp > 3·Pc on S1 (0.91 %, 0.68 s vs 0.73 s)."""
+    want = {
+        20: {r: "contact, every 25" for r in ("capillary", "drag", "mixed", "none")},
+        50: {
+            "capillary": "contact, Δp > 3·Pc",
+            "drag": "contact, every 25",
+            "mixed": "contact, Δp > 3·Pc",
+            "none": "contact, Δp > 3·Pc",
+        },
+    }
+    rows = fidelity.model_errors()
+    for n, regimes in want.items():
+        sized = fidelity.at_size(n, rows).rows
+        for regime, method in regimes.items():
+            rung, config, _ = measured_rung(regime, sized)
+            assert (rung, config["method"]) == ("contact", method), (n, regime)
+    # DEM's interval, where contact climbs: the finest its regime's references needed
+    # (n = 50 mixed: S17's 12, S16's unconverged ladder left out)
+    assert fidelity.dem_interval("mixed", fidelity.at_size(20, rows).rows) == 6
+    assert fidelity.dem_interval("mixed", fidelity.at_size(50, rows).rows) == 12
 
 
 def test_choice_records_flow_mode_and_kept_dem():
