@@ -10,7 +10,7 @@ reference.  The ladder relaxes each DEM solve to ``[dem] unbalanced_tol``
 default 1e-3 is off by 1–2 %; docs/backends.md); the DEM engines measured as
 methods run at the case's own tolerance (the default users run), and every row
 says which (``dem_tol``, ``reference_dem_tol``).  A case whose max |u| still
-moves at every-event coupling (S1) keeps the every-event run as reference,
+moves at every-event coupling (S1 at n = 20) keeps the every-event run as reference,
 flagged ``reference_converged`` False in the CSV and "NOT converged" in the
 chart.
 
