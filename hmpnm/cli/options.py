@@ -187,11 +187,13 @@ def lattice_sizes(text: str) -> list[int]:
     """An argparse type: distinct lattice sizes, comma-separated ("20,50"), each in
     the range the case schema gives ``network.n``."""
     sizes = []
-    for part in text.split(","):
+    parts = text.split(",")
+    for part in parts:
         try:
             sizes.append(int(LATTICE_N(part.strip())))
         except argparse.ArgumentTypeError as exc:
-            raise argparse.ArgumentTypeError(f"{text}: sizes comma-separated; {exc}") from None
+            # one size reads like the case field's refusal; in a list, the list first
+            raise argparse.ArgumentTypeError(exc if len(parts) == 1 else f"{text}: {exc}") from None
     repeated = sorted({n for n in sizes if sizes.count(n) > 1})
     if repeated:
         raise argparse.ArgumentTypeError(f"{text}: {repeated[0]} named twice; name it once")
