@@ -154,8 +154,8 @@ def test_a_run_is_judged_on_the_measurements_at_its_own_size():
     assert "(judged on the n = 50 measurements) is contact" in at[50]["reason"]
     assert "extrapolated" not in at[20]["reason"] + at[50]["reason"]
     assert at[100]["rung"] == "contact" and (
-        "judged on the n = 50 measurements (extrapolated: measured at n ≤ 50, "
-        "applied at n = 100)" in at[100]["reason"]
+        "(judged on the n = 50 measurements; extrapolated: measured at n ≤ 50, "
+        "applied at n = 100) is contact" in at[100]["reason"]
     )
     assert (at[30]["measured_n"], at[35]["measured_n"]) == (20, 50)
     assert "the measured size nearest n = 30" in at[30]["reason"]

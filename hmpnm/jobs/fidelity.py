@@ -169,7 +169,7 @@ class Sized(NamedTuple):
 def at_size(n: int, table: Sequence[dict[str, Any]]) -> Sized:
     """The rows of ``table`` measured at the lattice size nearest ``n`` (the larger
     of two equally near), that size, and a phrase saying so ("judged on the n = 50
-    measurements"; "extrapolated: measured at n ≤ 50, applied at n = 100" when ``n``
+    measurements"; "…; extrapolated: measured at n ≤ 50, applied at n = 100" when ``n``
     lies outside the measured sizes).  A row without its size is refused."""
     if any("n" not in r for r in table):
         raise ValueError(
@@ -182,11 +182,11 @@ def at_size(n: int, table: Sequence[dict[str, Any]]) -> Sized:
     size = min(sizes, key=lambda s: (abs(s - n), -s))
     note = f"judged on the n = {size} measurements"
     if n > sizes[-1]:
-        note += f" (extrapolated: measured at n ≤ {sizes[-1]}, applied at n = {n})"
+        note += f"; extrapolated: measured at n ≤ {sizes[-1]}, applied at n = {n}"
     elif n < sizes[0]:
-        note += f" (extrapolated: measured at n ≥ {sizes[0]}, applied at n = {n})"
+        note += f"; extrapolated: measured at n ≥ {sizes[0]}, applied at n = {n}"
     elif n != size:
-        note += f" (the measured size nearest n = {n})"
+        note += f", the measured size nearest n = {n}"
     return Sized([r for r in table if int(r["n"]) == size], size, note)
 
 
