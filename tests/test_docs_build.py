@@ -67,7 +67,7 @@ def test_the_user_pages_carry_no_lab_history():
 
 
 def test_the_manual_never_calls_the_spring_model_exact():
-    # spring is the paper's normal-only block-spring model, 35-130 % off the
+    # spring is the paper's normal-only block-spring model, 35-178 % off the
     # converged DEM references (data/model_errors.csv): never "exact".
     exact = re.compile(
         r"exact[^.;:]{0,40}(?:spring|block-spring|Hertz chains)|spring[^.;:(]{0,30}exact",

@@ -1,6 +1,6 @@
 """Backend "spring": the paper's normal-only Hertzian block-spring pack of MODEL.md §5
-(no shear, no rotation; 35–130 % off the converged DEM references in max |u|,
-data/model_errors.csv), solved to its force tolerance.
+(no shear, no rotation; 35–130 % off the converged DEM references in max |u| at
+n = 20, 66–178 % at n = 50, data/model_errors.csv), solved to its force tolerance.
 
 With small-rotation (axial) kinematics a horizontal pair's overlap depends on
 x only and a vertical pair's on y only, so the pack is a set of independent

@@ -228,8 +228,9 @@ class RunSettings:
     backend: str = field(default="contact", metadata={"choices": backend_names})
     """Mechanics backend: a name in the backend registry — contact (the default: the
     DEM engines' Hertz–Mindlin contact law, solved quasi-statically), spring (the
-    paper's normal-only block-spring model, 35–130 % off the DEM references' max abs(u),
-    data/model_errors.csv), rigid, yade, liggghts, or one a package adds."""
+    paper's normal-only block-spring model, 35–130 % off the DEM references' max abs(u)
+    at n = 20, 66–178 % at n = 50, data/model_errors.csv), rigid, yade, liggghts, or one
+    a package adds."""
     flow_mode: str = field(default="dynamic", metadata={"choices": FLOW_MODES})
     """'dynamic' (constant-rate two-phase drainage) or 'quasi-static' (invasion percolation)."""
     coupling_every: int | None = field(

@@ -71,7 +71,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--backend",
         type=backend_name,
         help="mechanics backend (default: the case's, contact; spring is the paper's "
-        "normal-only block-spring model, 35-130 %% off DEM in max |u|)",
+        "normal-only block-spring model, 35-178 %% off DEM in max |u|)",
     )
     p.add_argument("--out", type=Path, help="output folder (default runs/CASE)")
     p.add_argument(
