@@ -13,6 +13,8 @@ costs compile time).
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from numba.cpython.unsafe.numbers import trailing_zeros
 
@@ -252,3 +254,21 @@ def invade(perm, entry, conns, n_pores, inlet, outlets, trapping):  # pragma: no
         kept_entry[m] = entry[perm[via[s]]] if s > 0 else 0.0
         m += 1
     return pore_step, kept[:m], kept_entry[:m], trapped
+
+
+class Invaded(NamedTuple):
+    """What :func:`invade` returns, named."""
+
+    pore_step: np.ndarray
+    """(Np,) each pore's step, −1 trapped or unreached."""
+    order: np.ndarray
+    """(m,) the pores in invasion order, trapped ones left out."""
+    entry_pressure: np.ndarray
+    """(m,) the entry pressure overcome at each step of ``order``, Pa."""
+    trapped: np.ndarray
+    """(Np,) bool."""
+
+
+def invasion(perm, entry, conns, n_pores, inlet, outlets, trapping) -> Invaded:
+    """:func:`invade` (compiled) with its results named."""
+    return Invaded(*invade(perm, entry, conns, n_pores, inlet, outlets, trapping))

@@ -72,18 +72,19 @@ def invasion_percolation(
         perm = _ip.sorted_throats(entry)
     else:
         perm = np.argsort(entry).astype(np.int32)
-    step, order_kept, entry_kept, trapped = _ip.invade(
+    got = _ip.invasion(
         perm, entry, conns, network.n_pores, network.inlet, network.outlets, trapping
     )
+    step, order_kept = got.pore_step, got.order
     out_steps = step[network.outlets & (step >= 0)]
     bt = int(out_steps.min()) if out_steps.size else -1
     vol = network.pore_volume
     sat = float(vol[order_kept[: bt + 1]].sum() / vol.sum()) if bt >= 0 else float("nan")
     return InvasionResult(
         pore_step=step,
-        trapped=trapped,
+        trapped=got.trapped,
         order=order_kept,
-        entry_pressure=entry_kept,
+        entry_pressure=got.entry_pressure,
         breakthrough_step=bt,
         breakthrough_saturation=sat,
     )
