@@ -25,6 +25,7 @@ def _table():
 def test_bounds_take_valid_cases_only_and_say_whether_a_ratio_separates():
     b = bounds(_table())
     assert (b["valid_deformed"], b["valid_undeformed"], b["outside_validity"]) == (2, 2, 1)
+    assert b["failed"] == 1  # F: no result, counted apart, in no bound
     assert b["Pc_over_Pfrac_min_deformed"] == 0.002
     assert b["Pc_over_Pfrac_max_undeformed"] == 0.030
     assert b["Pc_over_Pfrac_separates"] is False

@@ -117,6 +117,7 @@ def test_report_puts_spring_and_contact_verdicts_beside_the_papers(report):
 # validity, and explanations that do not claim unmeasured causes
 # ---------------------------------------------------------------------------------
 FAILS, INVALID = "S35", "S3"
+NO_ANSWER = "contact: no equilibrium found: the relaxation did not settle"
 
 
 @pytest.fixture(scope="module")
@@ -125,13 +126,14 @@ def patched_report(tmp_path_factory):
     model's validity and every case coupled every 2 events (the workers are forked,
     so they run the patched function)."""
     from hmpnm.cli import main
+    from hmpnm.errors import MechanicsDidNotConverge
     from hmpnm.jobs import rows as sw
 
     real = sw.run
 
     def run(case, **kw):
-        if case.case_id == FAILS:
-            raise RuntimeError("forced failure")
+        if case.case_id == FAILS:  # a solver that finds no answer
+            raise MechanicsDidNotConverge(f"at event 25: {NO_ANSWER} (marks: step 0: 1 N)")
         result = real(case, **{**kw, "coupling_every": 2})
         bad = case.case_id == INVALID
         result.summary["valid"] = not bad
@@ -186,6 +188,25 @@ def test_cases_outside_the_validity_are_left_out_of_every_statement(patched_repo
         assert f"of {inside} cases beyond a regime bound" in a.loc["regime_bounds", "hmpnm"]
     else:  # no valid case can test it: never "agree"
         assert a.loc["regime_bounds", "agrees"] == "not checked"
+
+
+def test_a_case_whose_solver_did_not_converge_is_shown_as_such_never_as_an_outcome(
+    patched_report,
+):
+    out, _ = patched_report
+    md = (out / "report.md").read_text()
+    failed = md.split("## Failed: no result")[1].split("\n## ")[0]
+    assert f"- {FAILS}: MechanicsDidNotConverge: at event 25: {NO_ANSWER}" in failed
+    outside = md.split("## 7. Outside the model's validity")[1].split("\n## ")[0]
+    assert f"- {FAILS}:" not in outside  # no result is not a result outside validity
+    results = md.split("## Results table")[1]
+    assert f"| {FAILS} |" not in results  # and no row of outcomes
+    a = pd.read_csv(out / "agreement.csv").set_index("key")
+    assert a.loc["s46_s35", "agrees"] == "not checked"
+    assert a.loc["s46_s35", "hmpnm"] == (
+        f"{FAILS} has no result: its mechanics solver did not converge "
+        f"(MechanicsDidNotConverge: at event 25: {NO_ANSWER})"
+    )
 
 
 def test_a_regime_statement_no_valid_case_can_test_is_not_checked_never_agree():

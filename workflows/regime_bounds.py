@@ -10,7 +10,8 @@ four cases beyond the paper's bounds (BC1, BC2 past Pc/Pfrac = 0.1; BV1, BV2
 past Pv/Pfrac = 0.01) in OUT/PACK-BACKEND/beyond; then OUT/regime_bounds.csv
 (per configuration, over every run: the smallest Pc/Pfrac, Pv/Pfrac and
 P_max/Pfrac among the valid deformed runs and the largest among the valid
-undeformed ones) and OUT/regime_bounds.png.
+undeformed ones; the runs that failed, a solver that did not converge, counted
+apart) and OUT/regime_bounds.png.
 """
 
 from __future__ import annotations
@@ -115,7 +116,8 @@ def main(argv: list[str] | None = None) -> int:
         print(
             f"{config}: {len(tables[config])} runs in {time.perf_counter() - t0:.1f} s; "
             f"{info['agree']} statements agree, {info['disagree']} disagree, "
-            f"{info['not_checked']} not checked, {info['invalid']} outside validity",
+            f"{info['not_checked']} not checked, {info['invalid']} outside validity, "
+            f"{info['failed']} failed",
             flush=True,
         )
     table = bounds_table(tables)

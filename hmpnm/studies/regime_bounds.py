@@ -4,7 +4,8 @@ paper's open question (its regime bounds sit one to three orders below 1, §4).
 From a sweep's table (one row per case, or per case over seeds): for each ratio
 (Pc/Pfrac, Pv/Pfrac and the measured P_max/Pfrac) the smallest value among the
 valid deformed cases and the largest among the valid undeformed ones; the
-ratio separates the two cleanly when the first exceeds the second.
+ratio separates the two cleanly when the first exceeds the second. A case that
+failed (a solver that did not converge) has no result: counted apart, in no bound.
 """
 
 from __future__ import annotations
@@ -32,8 +33,10 @@ def with_measured_ratio(table: pd.DataFrame) -> pd.DataFrame:
 def bounds(table: pd.DataFrame) -> dict[str, float | int | bool]:
     """The regime bounds of one sweep: per ratio, ``<r>_min_deformed``,
     ``<r>_max_undeformed`` and ``<r>_separates``; the counts of valid deformed,
-    valid undeformed and outside-validity cases."""
-    t = with_measured_ratio(table[table["status"] == "ok"])
+    valid undeformed and outside-validity cases, and of the failed ones (an error, a
+    solver that did not converge: no result, in no bound)."""
+    ran = table["status"] == "ok"
+    t = with_measured_ratio(table[ran])
     valid = t["valid"].astype(bool)
     deformed = t["deformed"].astype(bool)
     yes, no = t[valid & deformed], t[valid & ~deformed]
@@ -41,6 +44,7 @@ def bounds(table: pd.DataFrame) -> dict[str, float | int | bool]:
         "valid_deformed": len(yes),
         "valid_undeformed": len(no),
         "outside_validity": int((~valid).sum()),
+        "failed": int((~ran).sum()),
     }
     for col in RATIOS:
         lo = float(pd.to_numeric(yes[col]).min()) if len(yes) else np.nan

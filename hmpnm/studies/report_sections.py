@@ -5,7 +5,7 @@ markdown lines."""
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -208,11 +208,16 @@ def contrasting_section(
 
 
 def statements_section(
-    out: Path, tv: pd.DataFrame, outside: pd.DataFrame, written: dict[str, Path]
+    out: Path,
+    tv: pd.DataFrame,
+    outside: pd.DataFrame,
+    written: dict[str, Path],
+    errors: Mapping[str, str] | None = None,
 ) -> tuple[list[str], pd.Series]:
     """§6: the paper's statements against ours (``agreement.csv``), the disagreements
-    explained and the statements not checked; and each statement's verdict."""
-    agree = pd.DataFrame([statement_row(st, tv, outside) for st in statements()])
+    explained and the statements not checked; and each statement's verdict
+    (``errors``: the error of each failed case, by case id)."""
+    agree = pd.DataFrame([statement_row(st, tv, outside, errors) for st in statements()])
     agree.to_csv(out / "agreement.csv", index=False)
     written["agreement"] = out / "agreement.csv"
     md = [
@@ -239,9 +244,13 @@ def statements_section(
     return md, agree["agrees"]
 
 
-def statement_row(st: Any, tv: pd.DataFrame, outside: pd.DataFrame) -> dict[str, str]:
+def statement_row(
+    st: Any, tv: pd.DataFrame, outside: pd.DataFrame, errors: Mapping[str, str] | None = None
+) -> dict[str, str]:
     """One statement checked on the valid cases ``tv``: a statement that needs a case
-    outside the model's validity, or one that failed, is "not checked" (never "agree")."""
+    outside the model's validity, or one that failed (its error in ``errors``), is
+    "not checked" (never "agree")."""
+    errors = errors or {}
     explanation = ""
     try:
         ok, ours_txt = st.check(tv)
@@ -255,6 +264,8 @@ def statement_row(st: Any, tv: pd.DataFrame, outside: pd.DataFrame) -> dict[str,
         if cid in outside.index:
             why = outside.loc[cid, "validity_reasons"] or "no reason given"
             ours_txt = f"{cid} is outside the model's validity ({why})"
+        elif cid in errors:
+            ours_txt = failed_text(cid, errors[cid])
         elif isinstance(cid, str) and cid in paper_ids():
             ours_txt = f"{cid} failed or did not run"
         else:
@@ -268,6 +279,39 @@ def statement_row(st: Any, tv: pd.DataFrame, outside: pd.DataFrame) -> dict[str,
         "agrees": verdict,
         "explanation": explanation,
     }
+
+
+#: The error a solver raises when it finds no answer (hmpnm.errors).
+NOT_CONVERGED = "MechanicsDidNotConverge"
+
+
+def failed_text(cid: str, error: str) -> str:
+    """A failed case in a statement's cell: what it raised, up to its first detail."""
+    head = min((error.split(sep)[0] for sep in (" (", "; ")), key=len).strip()
+    if NOT_CONVERGED in error:
+        return f"{cid} has no result: its mechanics solver did not converge ({head})"
+    return f"{cid} failed, no result ({head})"
+
+
+def failed_section(errors: Mapping[str, str]) -> list[str]:
+    """The cases that raised an error: no result, so no outcome of any kind."""
+    md = ["", "## Failed: no result", ""]
+    if not errors:
+        md.append("None: every case ran to a result.")
+        return md
+    md += [
+        (
+            "This case raised an error, so it has"
+            if len(errors) == 1
+            else f"These {len(errors)} cases raised an error, so they have"
+        )
+        + " no result: left out of every statement check (§6), of the power-law fit (§4) "
+        "and of the figures, and not counted as outside the model's validity (§7). A "
+        f"solver that did not converge ({NOT_CONVERGED}) says nothing about the physics.",
+        "",
+    ]
+    md += [f"- {cid}: {err}" for cid, err in errors.items()]
+    return md
 
 
 def outside_section(outside: pd.DataFrame) -> list[str]:

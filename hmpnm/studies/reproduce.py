@@ -9,7 +9,7 @@ run; the paper's own values come from its tables (data/).
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -128,6 +128,7 @@ def reproduce(
             table[table["status"] == "ok"],
             sweep_s=sweep_s,
             failed=", ".join(c for c, _ in failures),
+            errors={str(cid): str(err) for cid, err in bad["error"].items()},
             n=n or 50,
             run_ids=run_ids,
             seeds=seeds,
@@ -219,6 +220,7 @@ def write_report(
     *,
     sweep_s: float,
     failed: str = "",
+    errors: Mapping[str, str] | None = None,
     n: int = 50,
     run_ids: dict[str, str] | None = None,
     seeds: Sequence[int] = (),
@@ -227,7 +229,8 @@ def write_report(
     """Figures, their CSVs and report.md from a sweep's results table (one row per
     paper case; ``run_ids`` names the run folder drawn for each, ``seeds`` the
     seeds a seed-ensemble table was aggregated over; ``beside`` a second backend's
-    (name, results table of every case that ran, coupling interval, sweep seconds))."""
+    (name, results table of every case that ran, coupling interval, sweep seconds));
+    ``errors`` the error of each study case that failed, by case id)."""
     fdir = out / "figures"
     fdir.mkdir(parents=True, exist_ok=True)
     t = rs.with_validity(table)
@@ -242,7 +245,7 @@ def write_report(
     saturation = rs.saturation_section(fdir, t, written)
     displacement, (k, r2) = rs.displacement_section(fdir, t, written)
     contrasting = rs.contrasting_section(out, fdir, t, run_ids or {}, written)
-    agreement, agree = rs.statements_section(out, tv, outside, written)
+    agreement, agree = rs.statements_section(out, tv, outside, written, errors)
     md = rs.opening(
         t,
         tv,
@@ -256,6 +259,7 @@ def write_report(
     )
     md += [*numbers, *regime, *saturation, *displacement, *contrasting, *agreement]
     md += rs.outside_section(outside)
+    md += rs.failed_section(errors or {})
     if beside is not None:
         md += beside_section(out, t, backend, beside, written)
     md += rs.results_section(t, seeds)
