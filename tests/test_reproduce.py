@@ -232,6 +232,20 @@ def test_a_regime_statement_no_valid_case_can_test_is_not_checked_never_agree():
 MARKER = "Hypothesis, not measured here:"
 
 
+def test_a_hypothesis_names_the_backend_and_the_networks_the_table_records():
+    from hmpnm.studies.statements import statements
+
+    (st,) = [s for s in statements() if s.key == "estar_deform"]  # the default text
+    t = _synthetic_table(0)
+    contact = st.explain(t.assign(backend="contact", seeds=5))
+    assert "contact backend's quasi-static mechanics" in contact and "spring" not in contact
+    assert "mean and majority of 5 networks (seeds)" in contact and "seed 0" not in contact
+    spring = st.explain(t.assign(backend="spring"))
+    assert "spring model's pressure-only" in spring and "one network (seed 0)" in spring
+    (sat,) = [s for s in statements() if s.key == "sigma_saturation"]
+    assert "our contact pack" in sat.explain(t.assign(backend="contact"))
+
+
 def _synthetic_table(seed: int, scale: float = 1.0) -> pd.DataFrame:
     from hmpnm.case import paper_ids
 

@@ -32,10 +32,38 @@ class Statement:
         cause not measured here as a hypothesis (after :data:`HYPOTHESIS`)."""
         text = self.explanation(t) if callable(self.explanation) else self.explanation
         return text or (
-            f"{HYPOTHESIS} each case is one network (seed 0), a randomness that weighs "
-            "more on a small lattice; and the spring model's pressure-only, shear-free "
-            "mechanics differ from the paper's HM-PNM."
+            f"{HYPOTHESIS} {_networks(t)}, a randomness that weighs more on a small "
+            f"pack; and {MECHANICS.get(_backend(t), 'our mechanics')} differ from the "
+            "paper's HM-PNM."
         )
+
+
+#: Each backend's mechanics, as a hypothesis that blames it names it.
+MECHANICS = {
+    "spring": "the spring model's pressure-only, shear-free mechanics",
+    "contact": "the contact backend's quasi-static mechanics (a Hertz–Mindlin pack "
+    "solved for equilibrium at each coupling step, not integrated in time)",
+}
+
+
+def _backend(t: pd.DataFrame) -> str:
+    """The one backend the rows of ``t`` record ("" where none or several)."""
+    names = set(t["backend"].dropna().astype(str)) if "backend" in t else set()
+    return names.pop() if len(names) == 1 else ""
+
+
+def _networks(t: pd.DataFrame) -> str:
+    """How many networks each case of ``t`` stands on: one, or the seeds it averages."""
+    k = int(pd.to_numeric(t["seeds"]).max()) if "seeds" in t and len(t) else 1
+    if k > 1:
+        return f"each case is the mean and majority of {k} networks (seeds)"
+    return "each case is one network (seed 0)"
+
+
+def _ours(t: pd.DataFrame) -> str:
+    """Our pack, named by the backend that moved it ("our spring pack")."""
+    name = _backend(t)
+    return f"our {name} pack" if name else "our pack"
 
 
 def _u(t: pd.DataFrame, cid: str) -> float:
@@ -142,7 +170,7 @@ def _explain_q_saturation(t: pd.DataFrame) -> str:
         causes.append(
             "a faster stable front sweeps more, as on the classical Ca–M diagram, while the "
             "paper's opposite trend comes from grains pushed towards the boundaries widening "
-            "the central throats, a widening our spring pack keeps small at these rates"
+            f"the central throats, a widening {_ours(t)} keeps small at these rates"
         )
     if bool(t.loc["S8", "overlap_beyond_radius"]):
         causes.append("at S8 the overlapping pack opens a channel the fluid follows")
@@ -155,12 +183,12 @@ def _explain_sigma_saturation(t: pd.DataFrame) -> str:
         return (
             f"The direction agrees (S16 {100 * s16:.1f} % below S11 {100 * s11:.1f} %); the drop "
             f"is {100 * (s11 - s16):.1f} points against the paper's 21.3. {HYPOTHESIS} the "
-            "throats our spring pack widens at σ' = 0.25 kPa divert less of the front into "
+            f"throats {_ours(t)} widens at σ' = 0.25 kPa divert less of the front into "
             "channels."
         )
     return (
         f"Ours does not fall: S16 {100 * s16:.1f} % against S11 {100 * s11:.1f} %. "
-        f"{HYPOTHESIS} the spring pack's widened throats do not channel the front here."
+        f"{HYPOTHESIS} the throats {_ours(t)} widens do not channel the front here."
     )
 
 
