@@ -24,6 +24,7 @@ from _common import write_rows
 
 import hmpnm
 from hmpnm.case import paper
+from hmpnm.errors import MechanicsDidNotConverge
 
 #: The two validity lines a following network does not have (physics.validity).
 TRAVEL = ("of the domain", "grain diameters")
@@ -32,7 +33,11 @@ TRAVEL = ("of the domain", "grain diameters")
 def _row(label: str, n: int, rebuild: str) -> dict:
     case = paper(label).replace(**{"network.n": n, "run.rebuild": rebuild})
     t0 = time.perf_counter()
-    r = hmpnm.run(case, backend="contact", coupling_every=25)
+    try:
+        r = hmpnm.run(case, backend="contact", coupling_every=25)
+    except MechanicsDidNotConverge as exc:  # a solver failure is a row, never an outcome
+        return {"case": label, "n": n, "rebuild": rebuild, "failed": str(exc)[:300],
+                "total_s": time.perf_counter() - t0, "load": os.getloadavg()[0]}  # fmt: skip
     total = time.perf_counter() - t0
     s = r.summary
     reasons = s["validity_reasons"]
@@ -72,8 +77,8 @@ def main(argv: list[str] | None = None) -> int:
     cols += ["saturation", "mechanics_stopped_at", "valid_following", "total_s"]
     print(" ".join(f"{c:>12.12}" for c in cols))
     for r in rows:
-        print(" ".join(f"{r[c]:>12.4g}" if isinstance(r[c], float) else f"{r[c]!s:>12.12}"
-                       for c in cols))  # fmt: skip
+        print(" ".join(f"{r.get(c, ''):>12.4g}" if isinstance(r.get(c), float)
+                       else f"{r.get(c, '')!s:>12.12}" for c in cols))  # fmt: skip
     print(f"wrote {a.out}")
     return 0
 
