@@ -7,7 +7,7 @@ deformed and valid verdicts (same as the reference's or not), mechanics solves,
 motion checks, wall and CPU seconds (the machine is shared: CPU time is the
 fairer cost; the speed-up is the reference's over the run's, both in this
 process).  A run that raises (e.g. MechanicsDidNotConverge) is a row with its
-error message.  Prints a table and writes docs/data/bench_adaptive_n{N}.csv.
+error message.  Prints a table and writes docs/data/bench_adaptive_n{N}{TAG}.csv.
 
     python benchmarks/bench_adaptive.py [--n 20 50] [--cases S1-S50 | S17,S5] [--tols 0.05,0.1]
 """
@@ -57,6 +57,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--n", type=int, nargs="+", default=[20, 50])
     ap.add_argument("--cases", default="S1-S50")
     ap.add_argument("--tols", default="0.05,0.1")
+    ap.add_argument("--tag", default="", help="appended to the CSV's name")
     a = ap.parse_args(argv)
     tols = [float(t) for t in a.tols.split(",")]
     hmpnm.run(paper("S1").replace(**{"network.n": 10}), backend="contact")  # compiled, warm
@@ -91,7 +92,7 @@ def main(argv: list[str] | None = None) -> int:
                     ),
                     flush=True,
                 )
-            write_rows(rows, DATA / f"bench_adaptive_n{n}.csv")  # as it goes: a long run
+            write_rows(rows, DATA / f"bench_adaptive_n{n}{a.tag}.csv")  # as it goes: a long run
     return 0
 
 
