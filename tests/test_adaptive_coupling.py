@@ -40,6 +40,32 @@ def test_predicted_motion_is_the_linear_response_within_1_percent(scale):
     assert np.abs(predicted - solved).max() < 0.01 * np.abs(solved).max()
 
 
+def test_predicted_motion_on_a_random_pack_is_the_linear_response_after_each_solve_1_percent():
+    """Off the lattice (Newton by GMRES) the prediction is made on a factor of its own
+    at the last solve's state: within 1 % of the solved motion after each of three
+    solves, and Newton's kept factor is left as it was."""
+    case = paper("S17").replace(**{"network.n": 10, "network.pack": "random"})
+    net = from_case(case)
+    spec = pack_spec(net, case)
+    rng = np.random.default_rng(0)
+    with get("contact")() as be:
+        be.build(spec)
+        f = rng.normal(size=(net.n_particles, 2)) * 1e-3 * spec.confining_force
+        be.apply_forces(f)
+        assert be.solve().converged
+        x = be.positions()
+        for _ in range(3):
+            df = rng.normal(size=f.shape) * 1e-3 * spec.confining_force
+            newton_factor = be._lu
+            predicted = be.predict_motion(df)
+            assert be._lu is newton_factor
+            be.apply_forces(f + df)
+            assert be.solve().converged
+            solved = be.positions() - x
+            assert np.abs(predicted - solved).max() < 0.01 * np.abs(solved).max()
+            f, x = f + df, be.positions()
+
+
 def test_a_backend_that_cannot_predict_motion_says_none():
     case = paper("S17").replace(**{"network.n": 6})
     net = from_case(case)
@@ -66,7 +92,7 @@ def test_motion_tolerance_follows_every_event_coupling_where_a_fixed_interval_do
     assert adaptive["deformed"] == every["deformed"] and adaptive["valid"] == every["valid"]
     if cid == "S5":
         fixed = hmpnm.run(case, backend="contact", coupling_every=25, refine_coupling=False)
-        assert _err(fixed.summary, every) > 0.1
+        assert _err(fixed.summary, every) > 0.3
 
 
 def test_motion_tolerance_on_a_backend_that_cannot_predict_is_its_fixed_interval():
@@ -90,3 +116,14 @@ def test_motion_tolerance_is_refused_outside_its_range_and_beside_a_pressure_tol
     with pytest.raises(CaseError) as exc:
         CouplingPolicy(motion_tol=0.1, pressure_tol=10.0)
     assert str(exc.value) == "coupling: motion_tol and pressure_tol exclude each other: give one"
+    with pytest.raises(CaseError) as exc:
+        paper("S17").replace(
+            **{"run.coupling_motion_tol": 0.1, "run.coupling_pressure_tol_Pa": 10.0}
+        )
+    assert str(exc.value) == (
+        "RunSettings.coupling_motion_tol and RunSettings.coupling_pressure_tol_Pa "
+        "exclude each other: give one"
+    )
+    with pytest.raises(CaseError) as exc:
+        paper("S17").replace(**{"run.coupling_motion_tol": 0.1, "run.fidelity": "auto"})
+    assert "not with fidelity = 'auto'" in str(exc.value)

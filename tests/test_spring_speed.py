@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 import hmpnm
-from hmpnm import coupling
 from hmpnm import network as nw
 from hmpnm.case import paper
+from hmpnm.coupling import loop as coupling
 from hmpnm.physics.forces import throat_radii, throat_radius_rule
 from hmpnm.physics.pore import moving_pore_volumes, moving_volume_rule
 
@@ -113,8 +113,8 @@ def test_coupled_run_on_the_rules_equals_the_run_on_the_oracles(monkeypatch):
         args = (net.pore_particles, net.pore_volume, net.pore_share, net.grain_radius)
         return lambda x: moving_pore_volumes(x, x0, *args, net.mirror_lines)
 
-    monkeypatch.setattr(coupling, "_radius_rule", slow_radius)
-    monkeypatch.setattr(coupling, "_volume_rule", slow_volume)
+    monkeypatch.setattr(coupling, "radius_rule", slow_radius)
+    monkeypatch.setattr(coupling, "volume_rule", slow_volume)
     slow = hmpnm.run(case, backend="spring")
     assert fast.summary["solver"]["mechanics_iterations"] > 0
 

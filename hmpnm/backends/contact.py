@@ -136,6 +136,7 @@ class ContactBackend(ContactSolver, Backend):
         self.relax_progress = float(o.get("relax_progress", 0.5))
         self.relax_windows = int(o.get("relax_windows", 100))
         self._relax_outcome, self._relax_history = "", []
+        self._predict_factor = None  # predict_motion's own factor on the GMRES path
         if not (self.relax_move > 0 and 0 < self.relax_progress <= 1 and self.relax_windows >= 1):
             raise BackendError(
                 "contact: relax_move > 0 radii, relax_progress in (0, 1] and relax_windows ≥ 1"
@@ -338,7 +339,7 @@ class ContactBackend(ContactSolver, Backend):
     def solve(self) -> SolveInfo:
         self._require_spec()
         t0 = time.perf_counter()
-        self.factorizations = 0
+        self.factorizations, self._predict_factor = 0, None
         if self._lu_age >= self.refresh_every:
             self._lu = None
         f_old, f_new = self._f_old, self._f_new

@@ -269,16 +269,37 @@ class ContactSolver(ContactList):
 
     def predict_motion(self, dforces):
         """The displacement change, m (Nq, 2), of a fluid force change ``dforces`` (N,
-        (Nq, 2)) on the tangent Newton last factorized (at the current state if none is
-        kept): one solve."""
-        if self._lu is None:
-            self._factor(self._x, self._phi, self._refs())
+        (Nq, 2)): one solve on the tangent Newton last factorized where it keeps one
+        (the direct path; with none, factorized at the current state and kept for
+        Newton), else on a factor of its own at the state of the last solve, kept
+        until the next (the GMRES path: Newton's preconditioner and the stability
+        verdict stay as they are)."""
+        if self._krylov:
+            if self._predict_factor is None:
+                kept = self._kept_factor()
+                self._factor(self._x, self._phi, self._refs())
+                self._predict_factor = (self._lu, self._lu_dofs, self._lu_dtype)
+                self._restore_factor(kept)
+            lu, dofs, dtype = self._predict_factor
+        else:
+            if self._lu is None:
+                self._factor(self._x, self._phi, self._refs())
+            lu, dofs, dtype = self._lu, self._lu_dofs, self._lu_dtype
         rhs = np.zeros((self.nq, 3))
         rhs[:, :2] = dforces
-        dofs = self._lu_dofs
         dq = np.zeros(3 * self.nq)
-        dq[dofs] = self._lu.solve(rhs.ravel()[dofs].astype(self._lu_dtype, copy=False))
+        dq[dofs] = lu.solve(rhs.ravel()[dofs].astype(dtype, copy=False))
         return dq.reshape(-1, 3)[:, :2]
+
+    _KEPT = ("_lu", "_lu_dofs", "_lu_age", "_lu_full", "_lu_dtype", "_lu_status", "_n_neg",
+             "_verdict_stale", "factorizations")  # fmt: skip
+
+    def _kept_factor(self) -> tuple:
+        return tuple(getattr(self, k, None) for k in self._KEPT)
+
+    def _restore_factor(self, kept: tuple) -> None:
+        for k, v in zip(self._KEPT, kept, strict=True):
+            setattr(self, k, v)
 
     def _keep_factor(self, lu, dofs, full, st, *, n_neg: int) -> None:
         """Keep ``lu`` (anything with ``solve`` and ``dtype``) as Newton's factor."""

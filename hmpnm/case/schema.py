@@ -274,6 +274,16 @@ class RunSettings:
 
     def __post_init__(self) -> None:
         _validate(self)
+        if self.coupling_motion_tol is not None and self.coupling_pressure_tol_Pa is not None:
+            raise CaseError(
+                "RunSettings.coupling_motion_tol and RunSettings.coupling_pressure_tol_Pa "
+                "exclude each other: give one"
+            )
+        if self.coupling_motion_tol is not None and self.fidelity == "auto":
+            raise CaseError(
+                f"RunSettings.coupling_motion_tol = {self.coupling_motion_tol!r}: not with "
+                "fidelity = 'auto', which chooses the coupling itself"
+            )
         if self.rebuild == "off" and self.rebuild_strain is not None:
             raise CaseError(
                 f"RunSettings.rebuild_strain = {self.rebuild_strain!r}: needs "

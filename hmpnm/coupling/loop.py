@@ -109,6 +109,7 @@ class _Loop:
         # error-controlled interval: the events after a solve at which to predict motion
         self.adaptive = policy.motion_tol is not None
         self.next_check = 1
+        self.f_solved: FloatArray | None = None  # the solved forces, after a rebuild
         self.r_step_bound = policy.max_radius_step * 0.5 * network.grain_radius
         self.max_u_now = 0.0
         self.open_now = 0
@@ -172,13 +173,23 @@ class _Loop:
         since that solve causes; due past the tolerance, else the next check is placed
         where the prediction, extrapolated in events, would reach it (a quarter to
         twice as far as now).  A backend that cannot predict: the fixed interval from here."""
-        dp = self.engine.pressure - self.p_last_mech
-        du = self.backend.predict_motion((self.fmat @ dp).reshape(2, -1).T)
+        t0 = time.perf_counter()
+        if self.f_solved is None:
+            df = self.fmat @ (self.engine.pressure - self.p_last_mech)
+        else:  # a rebuild since the solve: its force map changed too
+            df = self.fmat @ self.engine.pressure - self.f_solved
+        du = self.backend.predict_motion(df.reshape(2, -1).T)
+        self.out.mechanics_s += time.perf_counter() - t0
         if du is None:
             self.adaptive = False
             return self.since >= self.every
         self.out.motion_checks += 1
         predicted = float(np.hypot(du[:, 0], du[:, 1]).max())
+        if not np.isfinite(predicted):
+            raise MechanicsDidNotConverge(
+                f"{self.backend.name}: the motion predicted at event {self.engine.events} "
+                f"is not finite ({predicted})"
+            )
         tol = self.policy.motion_tol * self.max_u_now  # type: ignore[operator]
         if predicted > tol:
             return True
@@ -195,7 +206,10 @@ class _Loop:
         t1 = time.perf_counter()
         backend = self.backend
         self.p_solved = self.engine.pressure
-        backend.apply_forces((self.fmat @ self.p_solved).reshape(2, -1).T)
+        self.f_solved = None
+        forces = self.fmat @ self.p_solved
+        backend.apply_forces(forces.reshape(2, -1).T)
+        self.f_applied = forces
         try:
             info = backend.solve()
         except MechanicsDidNotConverge as exc:
@@ -221,9 +235,10 @@ class _Loop:
         out, engine = self.out, self.engine
         new_radii = self.radii_of(self.x)
         dr = float(np.abs(new_radii - self.radii).max())
-        fixed = self.policy.pressure_tol is None and not self.adaptive
-        if dr > self.r_step_bound and fixed:
-            refined = max(1, self.every // 2) if self.policy.refine else self.every
+        if dr > self.r_step_bound and self.policy.pressure_tol is None:
+            # (an error-controlled interval is reported, never halved: it sets itself)
+            refine = self.policy.refine and not self.adaptive
+            refined = max(1, self.every // 2) if refine else self.every
             out.coarse_steps.append(
                 {
                     "event": ev.index,
@@ -280,6 +295,7 @@ class _Loop:
         if self.moving_volumes:
             self.moved_volumes = volume_rule(new, self.x_ref)
         self.p_last_mech = state.pressure.copy()
+        self.f_solved = self.f_applied  # what the backend holds, on the old force map
         out.rebuilds.append(
             {"event": ev.index, "reason": why, "pores": new.n_pores, "throats": new.n_throats}
         )

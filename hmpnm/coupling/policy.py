@@ -29,7 +29,8 @@ class CouplingPolicy:
     max_radius_step: a coupling step that changes some throat radius by more
     than this fraction of the mean radius a/2 is too coarse (the flow saw
     stale radii for the whole interval): it is reported, and with ``refine``
-    the interval is halved from then on (down to every event).
+    a fixed interval is halved from then on (down to every event; an interval
+    ``motion_tol`` sets is reported, never halved).
 
     track_peak_pressure: keep every pore's largest pressure over all events (the
     flow engine then computes the full field at every event).
