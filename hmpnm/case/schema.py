@@ -379,6 +379,9 @@ class Case:
         if data["run"]["rebuild"] == "off":
             data["run"].pop("rebuild")
             data["run"].pop("rebuild_strain")
+        # So is the error-controlled coupling interval.
+        if data["run"]["coupling_motion_tol"] is None:
+            data["run"].pop("coupling_motion_tol")
         text = json.dumps(data, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
