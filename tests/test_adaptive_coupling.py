@@ -4,6 +4,8 @@ it follows the every-event run where a fixed interval does not."""
 
 from __future__ import annotations
 
+from contextlib import contextmanager
+
 import numpy as np
 import pytest
 
@@ -16,22 +18,29 @@ from hmpnm.errors import CaseError
 from hmpnm.network import from_case
 
 
-@pytest.mark.parametrize("scale", [1e-2, 1e-3])
-def test_predicted_motion_is_the_linear_response_within_1_percent(scale):
-    """Superposition: from an equilibrium under forces F, the motion predicted for
-    F + dF (one solve on the last tangent) is the solved motion within 1 % of its
-    largest component, for |dF| ~ ``scale`` × the confining force."""
-    case = paper("S17").replace(**{"network.n": 10})
+@contextmanager
+def _loaded_contact_pack(**changes):
+    """S17's pack on contact (n = 10 and ``changes``), in equilibrium under random
+    forces of 10⁻³ F0: (backend, those forces N, the positions m, the rng, F0 N)."""
+    case = paper("S17").replace(**{"network.n": 10, **changes})
     net = from_case(case)
     spec = pack_spec(net, case)
     rng = np.random.default_rng(0)
     with get("contact")() as be:
         be.build(spec)
-        f1 = rng.normal(size=(net.n_particles, 2)) * 1e-3 * spec.confining_force
-        be.apply_forces(f1)
+        f = rng.normal(size=(net.n_particles, 2)) * 1e-3 * spec.confining_force
+        be.apply_forces(f)
         assert be.solve().converged
-        x1 = be.positions()
-        df = rng.normal(size=f1.shape) * scale * spec.confining_force
+        yield be, f, be.positions(), rng, spec.confining_force
+
+
+@pytest.mark.parametrize("scale", [1e-2, 1e-3])
+def test_predicted_motion_is_the_linear_response_within_1_percent(scale):
+    """Superposition: from an equilibrium under forces F, the motion predicted for
+    F + dF (one solve on the last tangent) is the solved motion within 1 % of its
+    largest component, for |dF| ~ ``scale`` × the confining force."""
+    with _loaded_contact_pack() as (be, f1, x1, rng, f0):
+        df = rng.normal(size=f1.shape) * scale * f0
         predicted = be.predict_motion(df)
         be.apply_forces(f1 + df)
         assert be.solve().converged
@@ -44,24 +53,16 @@ def test_predicted_motion_on_a_random_pack_is_the_linear_response_after_each_sol
     """Off the lattice (Newton by GMRES) the prediction is made on a factor of its own
     at the last solve's state: within 1 % of the solved motion after each of three
     solves, and Newton's kept factor is left as it was."""
-    case = paper("S17").replace(**{"network.n": 10, "network.pack": "random"})
-    net = from_case(case)
-    spec = pack_spec(net, case)
-    rng = np.random.default_rng(0)
-    with get("contact")() as be:
-        be.build(spec)
-        f = rng.normal(size=(net.n_particles, 2)) * 1e-3 * spec.confining_force
-        be.apply_forces(f)
-        assert be.solve().converged
-        x = be.positions()
+    with _loaded_contact_pack(**{"network.pack": "random"}) as (be, f, x, rng, f0):
         for _ in range(3):
-            df = rng.normal(size=f.shape) * 1e-3 * spec.confining_force
+            df = rng.normal(size=f.shape) * 1e-3 * f0
             newton_factor = be._lu
             predicted = be.predict_motion(df)
             assert be._lu is newton_factor
             be.apply_forces(f + df)
             assert be.solve().converged
             solved = be.positions() - x
+            assert np.abs(solved).max() > 0
             assert np.abs(predicted - solved).max() < 0.01 * np.abs(solved).max()
             f, x = f + df, be.positions()
 
