@@ -110,6 +110,7 @@ class _Loop:
         self.adaptive = policy.motion_tol is not None
         self.next_check = 1
         self.f_solved: FloatArray | None = None  # the solved forces, after a rebuild
+        self.f_applied: FloatArray | None = None  # the forces of the last solve, N
         self.r_step_bound = policy.max_radius_step * 0.5 * network.grain_radius
         self.max_u_now = 0.0
         self.open_now = 0
