@@ -46,6 +46,7 @@ def _row(label: str, n: int, rebuild: str) -> dict:
         "case": label, "n": n, "rebuild": rebuild, "events": s["events"],
         "breakthrough": r.outcome.breakthrough, "rebuilds": s["rebuild"]["count"],
         "final_pores": s["rebuild"]["final_pores"],
+        "flowing_solves": s["rebuild"].get("flowing_solves"),
         "max_travel_over_diameter": s["rebuild"]["max_grain_travel_over_diameter"],
         "max_u_mm": 1e3 * s["max_displacement_m"], "saturation": s["saturation_at_breakthrough"],
         "fractured": s["fractured"], "unstable": s["unstable"],

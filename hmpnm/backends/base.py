@@ -143,6 +143,11 @@ class Backend(abc.ABC):
             )
         self.options = options
         self.spec: PackSpec | None = None
+        #: Set by a coupling loop whose network follows the grains: a solve whose
+        #: grains keep moving may then return as they stand (``details["provisional"]``,
+        #: not converged), for the loop to refresh the fluid forces on the moved grains
+        #: and solve again.  A backend that cannot stop there ignores it.
+        self.provisional_ok = False
 
     def _flag(self, name: str, default: bool) -> bool:
         """The on/off option ``name``: True or False only (a string such as "no" would

@@ -394,14 +394,17 @@ class ContactBackend(ContactOutcome, ContactSolver, ContactWalls, Backend):
                 )
                 iters += it
                 relaxed += 1
-                n_neg_end, moved = 0, None
-                if not ok and self._relax_outcome != "flowed" and np.isfinite(res):
+                n_neg_end, moved, flowed = 0, None, self._relax_outcome == "flowed"
+                if not ok and not flowed and np.isfinite(res):
                     # It stalled, or its marks ran out: a solver failure (raised), or a
                     # pack kicked down its tangent's negative mode (contact_outcome)
                     att = Attempt(ok, x, phi, status, s_new, hmax, 0, res)
                     att, n_neg_end, moved = self._after_stall(load, att)
                     ok, x, phi, status, s_new, hmax, it, res = att
                     iters += it
+                if not ok and self.provisional_ok and flowed:  # (not a kicked stall's flow)
+                    att = (x, phi, status, s_new)  # moving on: the loop refreshes the forces
+                    return self._provisional(t0, x0_solve, gained_before, iters, res, att, load)
                 if not ok and len(self._ci) > n_before:
                     self._drop_contacts(n_before, g_before)  # back to the last equilibrium
                 if ok:

@@ -194,6 +194,24 @@ class ContactOutcome:
             history=list(self._relax_history),
         )
 
+    def _provisional(self, t0, x0_solve, gained_before, iters, res, att, load) -> SolveInfo:
+        """A relaxation that moved a grain ``relax_move`` radii without settling, kept as
+        it stands (with :attr:`provisional_ok`): its grains, contacts and friction
+        history become the state and ``load`` the applied one, so the next solve, under
+        the forces the flow gives on the moved grains, goes on from there."""
+        x, phi, status, s_new = att
+        moved = float(np.hypot(*(x - self._x).T).max())
+        self._x, self._phi, self._s, self._status = x, phi, s_new, status
+        self._f_old, self._at_limit, self._lu = np.array(load, dtype=float), False, None
+        self._kprec_stale = True  # (GMRES's stability verdict is the last equilibrium's)
+        hmax = self._eval(x, phi, self._refs(), load).max_overlap
+        info = self._info(
+            t0, x0_solve, gained_before, iters, 0, 0, res, hmax, converged=False,
+            unstable=False, load_fraction=1.0, non_positive=0, relaxed=1,
+        )  # fmt: skip
+        info.details["provisional"] = {"moved_radii": moved / self.a_min, "residual_N": res}
+        return info
+
     def _info(
         self, t0, x0_solve, gained_before, iters, substeps, halvings, res, hmax, *,
         converged, unstable, load_fraction, non_positive, relaxed=0, flowed=0.0,

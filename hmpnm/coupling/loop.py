@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -17,6 +18,9 @@ from ..physics.validity import following_limits, mechanics_reasons
 from .outcome import CoupledOutcome, FloatArray, Snapshot
 from .policy import CouplingPolicy, RebuildPolicy
 from .rules import MIN_RADIUS_FRACTION, carried_events, radius_rule, volume_rule
+
+#: Provisional solves in one event before a pack that keeps moving is called unstable.
+FLOWING_RESOLVES = 40
 
 
 def couple(
@@ -53,6 +57,8 @@ def couple(
             info = loop.solve_mechanics(ev)
             loop.follow_grains(ev)
             loop.follow_network(ev)
+            while info.details.get("provisional"):
+                info = loop.follow_flowing(ev, info)
             loop.take_totals(ev, info)
             loop.stop_if_outside(ev)
         row = loop.history_row(ev, coupled)
@@ -121,6 +127,11 @@ class _Loop:
         self.r_step_bound = policy.max_radius_step * 0.5 * network.grain_radius
         self.max_u_now = 0.0
         self.open_now = 0
+        self.flowing_solves = 0  # provisional solves in this event (follow_flowing)
+        self.x_event: FloatArray = self.x.copy()
+        backend.provisional_ok = (
+            rebuild is not None and getattr(engine, "refresh_pressure", None) is not None
+        )
         self.mech_its = 0
         self.mech_wall = 0.0
         self.at_stop_volume = False  # this event reached the policy's stop volume
@@ -229,6 +240,8 @@ class _Loop:
         backend = self.backend
         self.p_solved = self.engine.pressure
         self.f_solved = None
+        if self.flowing_solves == 0:
+            self.x_event = self.x.copy()
         forces = self.fmat @ self.p_solved
         backend.apply_forces(forces.reshape(2, -1).T)
         self.f_applied = forces
@@ -237,7 +250,7 @@ class _Loop:
         except MechanicsDidNotConverge as exc:
             msg = f"at event {ev.index}: {exc}"
             raise MechanicsDidNotConverge(msg, history=exc.history) from exc
-        if not info.converged:
+        if not info.converged and not info.details.get("provisional"):
             if not info.unstable:  # never a silent non-equilibrium state
                 raise MechanicsDidNotConverge(
                     f"{backend.name}: the mechanics solve at event {ev.index} did "
@@ -249,6 +262,42 @@ class _Loop:
         self.out.mechanics_s += self.mech_wall
         return info
 
+    def follow_flowing(self, ev: Any, info: SolveInfo) -> SolveInfo:
+        """A solve whose grains kept moving (a provisional state, with a network that
+        follows them): the flow's pressures on the moved grains, no pore filled, and
+        the mechanics again from there.  After ``FLOWING_RESOLVES`` such solves in one
+        event, or a grain carried the pack's side, the pack keeps flowing under the
+        event's load: unstable, with the event."""
+        self.flowing_solves += 1
+        moved = float(np.hypot(*(self.x - self.x_event).T).max())
+        if self.flowing_solves > FLOWING_RESOLVES or moved > self.network.side:
+            detail = {
+                "non_positive_pivots": 0,
+                "load_fraction": 1.0,
+                "limit_point": True,
+                "relaxation_moved_radii": moved / float(np.min(self.network.particle_radius)),
+                "relaxation_outcome": "flowed",
+                "flow_resolves": self.flowing_solves - 1,
+            }
+            self.out.limit_steps.append(int(ev.index))
+            details = {**info.details, "unstable": detail, "provisional": None}
+            return replace(info, unstable=True, details=details)
+        t0 = time.perf_counter()
+        self.engine.refresh_pressure()
+        self.out.flow_s += time.perf_counter() - t0
+        self.out.flowing_solves += 1
+        new = self.solve_mechanics(ev)
+        self.follow_grains(ev)
+        self.follow_network(ev)
+        # the event's totals count every solve of the chain
+        details = dict(new.details)
+        if "rearranged" in info.details and "rearranged" not in details:
+            details["rearranged"] = info.details["rearranged"]
+        return replace(
+            new, iterations=info.iterations + new.iterations, details=details,
+            rearranged=info.rearranged or new.rearranged,
+        )  # fmt: skip
+
     def follow_grains(self, ev: Any) -> None:
         """Throat radii (and, with moving volumes, pore volumes) from the new grain
         positions, into the flow engine; an interval too coarse for the radii's change
@@ -257,7 +306,9 @@ class _Loop:
         out, engine = self.out, self.engine
         new_radii = self.radii_of(self.x)
         dr = float(np.abs(new_radii - self.radii).max())
-        if dr > self.r_step_bound and self.policy.pressure_tol is None:
+        # (a chain of solves within one event is grains that keep moving, not a coarse
+        # interval: only the event's first solve is judged)
+        if dr > self.r_step_bound and self.policy.pressure_tol is None and not self.flowing_solves:
             # (an error-controlled interval is reported, never halved: it sets itself)
             refine = self.policy.refine and not self.adaptive
             refined = max(1, self.every // 2) if refine else self.every
@@ -332,6 +383,7 @@ class _Loop:
         self.since = 0
         out.coupling_steps += 1
         self.mech_its = info.iterations
+        self.flowing_solves = 0
         out.mechanics_iterations += info.iterations
         out.saddles_left += int(info.details.get("saddles_left", 0))
         u = np.hypot(*(self.x - self.x0).T)

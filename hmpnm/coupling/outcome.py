@@ -62,6 +62,10 @@ class CoupledOutcome:
     lost stability or left the model's validity (None: the mechanics ran to the end)."""
     mechanics_stopped_reason: str | None = None
     """Why the mechanics stopped at :attr:`mechanics_stopped_at`."""
+    flowing_solves: int = 0
+    """Mechanics solves made after a solve whose grains kept moving, under the
+    pressures the flow gave on the moved grains within the same event (a network
+    that follows the grains)."""
     motion_checks: int = 0
     """With a motion tolerance: the predictions of the grains' motion made (each one
     solve on the last mechanics solve's tangent)."""

@@ -33,6 +33,7 @@ from ._layout import (
     _I1,
     _STRUCT_TYPES,
     BREAKTHROUGH,
+    M_SLOTS,
     NO_FILLING,
     NO_MENISCUS,
     NOT_CONVERGED,
@@ -122,6 +123,17 @@ class Core:
                 want_pressure,
             )
         )  # fmt: skip
+
+    def pressure_now(self, dvec: np.ndarray, pressure: np.ndarray) -> int:
+        """The current interval's field into ``pressure`` (Pa), no pore filled (after
+        new radii); returns the active-set solve's status."""
+        k = self.structs
+        meta = self.meta.array
+        status = int(interval(k.net, k.fac, k.sol, k.st, self.fs.array, meta, dvec))
+        if status == OK:
+            slots = int(meta[M_SLOTS])
+            pressure_all(k.net, k.fac, k.sol, k.st, self.st.coef, slots, pressure, self.st.yl)
+        return status
 
     def run(self, dvec: np.ndarray, pressure: np.ndarray, max_events: int) -> Events:
         """Step until breakthrough, a failure or ``max_events`` (compiled loop)."""

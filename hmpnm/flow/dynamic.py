@@ -353,6 +353,21 @@ class DynamicDrainage(Stepper):
             breakthrough=bt,
         )
 
+    def refresh_pressure(self) -> None:
+        """:attr:`pressure` (Pa) of the current interval on the current radii, with no
+        pore filled: the fluid's answer to grains that moved within an event."""
+        if self.done:
+            return
+        status = self._c.pressure_now(self._dvec, self._pressure_buf)
+        if status == self._core.NOT_CONVERGED:
+            # Woodbury terms of conductances far from the base's (throats opened many
+            # times wider) can leave the active set cycling: once more on a fresh base
+            self._refactor()
+            status = self._c.pressure_now(self._dvec, self._pressure_buf)
+        if status != self._core.OK:
+            self._fail(status)
+        self.pressure = np.where(self.trapped, self._frozen, self._pressure_buf)
+
     def run(self, max_events: int | None = None) -> list[FlowEvent]:
         """Step until breakthrough (or ``max_events``); return the events.  Runs in
         compiled code; :attr:`pressure` is the last interval's field."""

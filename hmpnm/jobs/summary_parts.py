@@ -14,7 +14,8 @@ from ..network import Network
 
 def rebuild_summary(case: Case, outcome: CoupledOutcome, radii: np.ndarray) -> dict[str, Any]:
     """summary.json's "rebuild": the setting, the first 200 rebuilds, the final network,
-    the largest grain travel at the end, max |x − x0| (m; over each grain's diameter)."""
+    the largest grain travel at the end, max |x − x0| (m; over each grain's diameter),
+    and the mechanics solves made on grains that kept moving within an event."""
     travel = np.hypot(*(outcome.final.positions - outcome.initial_positions).T)
     final = outcome.network
     return {
@@ -26,6 +27,7 @@ def rebuild_summary(case: Case, outcome: CoupledOutcome, radii: np.ndarray) -> d
         "final_throats": None if final is None else final.n_throats,
         "max_grain_travel_m": float(travel.max(initial=0.0)),
         "max_grain_travel_over_diameter": float((travel / (2.0 * radii)).max(initial=0.0)),
+        "flowing_solves": outcome.flowing_solves,
     }
 
 

@@ -205,6 +205,12 @@ def _unstable_reason(event: int, detail: Mapping[str, Any]) -> str:
             "definite): past that point a quasi-static model does not follow the grains, "
             "which rearrange"
         )
+    if "flow_resolves" in detail:
+        return (
+            f"the pack kept flowing at event {event}: after {int(detail['flow_resolves'])} "
+            "solves under the pressures the flow gave on the moved grains, a grain had gone "
+            f"{moved:.3g} radii without settling (no equilibrium under the event's load)"
+        )
     return (
         f"the pack lost stability at event {event} (no equilibrium: the relaxation "
         f"moved a grain {moved:.3g} radii without settling): past that point a "
