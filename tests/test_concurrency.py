@@ -200,6 +200,15 @@ def _gone(paths: Callable[[], list[Path]], what: str) -> None:
 
 
 @pytest.mark.slow
+def _listed(folder: Path, pattern: str) -> list[Path]:
+    """The entries of ``folder`` matching ``pattern``; none once the folder is gone
+    (the killed run's cleanup may remove it between two looks)."""
+    try:
+        return list(folder.glob(pattern))
+    except FileNotFoundError:
+        return []
+
+
 def test_a_run_killed_in_its_write_phase_leaves_no_temporary_folder_and_no_target(tmp_path):
     case, out = _case(tmp_path), tmp_path / "new" / "T"
     first = _start("run", str(case), "--out", str(out), cwd=tmp_path)
@@ -207,7 +216,7 @@ def test_a_run_killed_in_its_write_phase_leaves_no_temporary_folder_and_no_targe
     assert out.is_dir()  # held: created with its lock
     os.kill(first.pid, signal.SIGKILL)
     first.communicate(timeout=60)
-    _gone(lambda: list((tmp_path / "new").glob(".T.tmp-*")), "the temporary folder")
+    _gone(lambda: _listed(tmp_path / "new", ".T.tmp-*"), "the temporary folder")
     _gone(lambda: [p for p in (out, out.parent) if p.exists()], "the folders the run made")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["small.toml"]
 

@@ -291,13 +291,15 @@ def test_starved_newton_raises_mechanics_did_not_converge():
 
 
 def test_pack_that_keeps_flowing_under_its_load_is_unstable_with_its_event():
-    """S8 at n = 20 with the network following (coupled every 25 events): under the
-    fluid load of event 25 (inlet grains pushed with ~10 F0) the relaxation carries a
+    """S8 at n = 20 on the fixed network (coupled every 25 events): under the fluid
+    load of event 25 (inlet grains pushed with ~10 F0) the relaxation carries a
     grain past two 3-radii marks with its unbalanced force still ~F0 (not halving):
     the pack flows.  Reported, never silent: ``unstable`` at event 25 with the
     travel (> 3 radii), "flowed", the mechanics stopped there ("the pack
-    lost stability"), the grains held at the confined state, the flow run on."""
-    case = paper("S8").replace(**{"network.n": 20, "run.rebuild": "triangulation"})
+    lost stability"), the grains held at the confined state, the flow run on.
+    (With the network following the grains the pack is followed on:
+    tests/test_follow_flowing.py.)"""
+    case = paper("S8").replace(**{"network.n": 20})
     r = hmpnm.run(case, backend="contact", coupling_every=25)
     s = r.summary
     at = s["unstable_at"][0]
