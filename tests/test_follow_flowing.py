@@ -9,12 +9,14 @@ from __future__ import annotations
 from functools import cache
 
 import numpy as np
+import pytest
 
 from hmpnm import flow
 from hmpnm.backends.base import SolveInfo, pack_spec
 from hmpnm.case import paper
 from hmpnm.coupling import CouplingPolicy, RebuildPolicy, couple
 from hmpnm.coupling.loop import FLOWING_RESOLVES
+from hmpnm.errors import FlowDidNotConverge
 from hmpnm.jobs.run import drainage_inputs, make_engine
 from hmpnm.network import from_case
 from hmpnm.physics.validity import _unstable_reason
@@ -46,6 +48,32 @@ def test_refreshed_pressure_is_the_field_the_next_event_solves_and_fills_nothing
     eng.step(want_pressure=True)
     scale = float(np.abs(eng.pressure).max())
     assert np.abs(refreshed - eng.pressure).max() <= 1e-12 * scale
+
+
+def test_refresh_retries_once_on_a_fresh_base_where_the_active_set_cycles(monkeypatch):
+    """An active-set solve that does not converge on the kept base (Woodbury terms of
+    throats opened many times wider) is solved once more after a refactorization —
+    the field is then the one a fresh engine gives; a second failure raises
+    FlowDidNotConverge, never a stale field."""
+    eng = _engine()
+    for _ in range(15):
+        eng.step()
+    eng.refresh_pressure()
+    expected = eng.pressure.copy()
+    core, real = eng._c, eng._c.pressure_now
+    calls: list[int] = []
+
+    def cycling_once(dvec, pressure):
+        calls.append(eng.factorizations)
+        return eng._core.NOT_CONVERGED if len(calls) == 1 else real(dvec, pressure)
+
+    monkeypatch.setattr(core, "pressure_now", cycling_once)
+    eng.refresh_pressure()
+    assert len(calls) == 2 and calls[1] == calls[0] + 1  # refactorized in between
+    assert np.abs(eng.pressure - expected).max() <= 1e-12 * np.abs(expected).max()
+    monkeypatch.setattr(core, "pressure_now", lambda d, p: eng._core.NOT_CONVERGED)
+    with pytest.raises(FlowDidNotConverge, match="did not converge"):
+        eng.refresh_pressure()
 
 
 class _Flowing:
