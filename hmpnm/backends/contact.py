@@ -50,6 +50,7 @@ from ..physics.contact import hertz_stiffness, mindlin_shear_modulus
 from . import _cholmod
 from ._cholmod import KrylovSolve
 from .base import Backend, FloatArray, PackSpec, SolveInfo
+from .contact_active import ContactActiveSet
 from .contact_law import (
     SLIDE,
     Attempt,
@@ -65,7 +66,7 @@ from .contact_solve import ContactSolver
 from .contact_walls import ContactWalls
 
 
-class ContactBackend(ContactOutcome, ContactSolver, ContactWalls, Backend):
+class ContactBackend(ContactOutcome, ContactActiveSet, ContactSolver, ContactWalls, Backend):
     """Hertz–Mindlin grains with rotation, solved to equilibrium by Newton.
 
     Options: ``tol`` (force tolerance relative to F0: the largest unbalanced force or
@@ -104,7 +105,8 @@ class ContactBackend(ContactOutcome, ContactSolver, ContactWalls, Backend):
     Newton reached, or a relaxation stalled, where the tangent has a negative
     eigenvalue is kicked 5 % of the initial overlap along its mode and relaxed to
     the next equilibrium, up to 3 times; ``unstable`` only if it then flows or
-    stays indefinite; False: ``unstable`` there), ``skin``
+    stays indefinite; False: ``unstable`` there), ``active_set`` (default True: a
+    stalled relaxation first tries the active-set Newton, contact_active), ``skin``
     (neighbour-list skin for new contacts, default 0.2).  Lengths in radii: the skin
     in the largest grain radius, the relaxation's travel and Newton's step bound in
     the smallest.
@@ -119,7 +121,7 @@ class ContactBackend(ContactOutcome, ContactSolver, ContactWalls, Backend):
         "tol max_newton max_halvings refresh_every slow stale_changes sticky_full relax_steps "
         "relax_move relax_progress relax_windows relax_min_c relax_below newton_tangent "
         "newton_precision pivot_tol factorization skin max_set_change full_solve "
-        "krylov_newton leave_saddles".split()
+        "krylov_newton leave_saddles active_set".split()
     )
 
     def build(self, spec: PackSpec) -> None:
@@ -157,6 +159,7 @@ class ContactBackend(ContactOutcome, ContactSolver, ContactWalls, Backend):
             )
         self.pivot_tol = float(o.get("pivot_tol", 1e-10))
         self.leave_saddles = self._flag("leave_saddles", True)
+        self.active_set = self._flag("active_set", True)  # (contact_active)
         self.factorization = str(o.get("factorization", _cholmod.default_factorization()))
         if self.factorization not in ("cholmod", "superlu"):
             raise BackendError(
@@ -212,6 +215,7 @@ class ContactBackend(ContactOutcome, ContactSolver, ContactWalls, Backend):
         self._n_neg = 0
         self.factorizations = 0
         self.saddles_left = self._saddles_at_start = 0
+        self.stalls_settled = self._stalls_at_start = 0  # (contact_active)
         self._gained: list[tuple[int, int]] = []
         self._at_limit = False
         self._kn0 = float(hertz_stiffness(spec.initial_overlap, spec.effective_modulus, a))
@@ -238,12 +242,13 @@ class ContactBackend(ContactOutcome, ContactSolver, ContactWalls, Backend):
         s_full = np.r_[s, np.zeros(len(self._ci) - len(s))]
         return x[self._cj] - x[self._ci], self._lever_sum(phi), s_full
 
-    def _state(self, x, phi, refs, tangent, elastic=False):
+    def _state(self, x, phi, refs, tangent, elastic=False, slide_sign=None):
         d_ref, phi_ref, s_ref = refs
         return contact_state(
             x, phi, self._ci, self._cj, d_ref, phi_ref, s_ref,
             radius=self.a, modulus=self.spec.effective_modulus, shear_modulus=self.gstar,
             friction=self.mu, tangent=tangent, elastic=elastic, pairs=self._pairs,
+            slide_sign=slide_sign,
         )  # fmt: skip
 
     def _eval(self, x, phi, refs, load):
@@ -341,7 +346,7 @@ class ContactBackend(ContactOutcome, ContactSolver, ContactWalls, Backend):
         self._require_spec()
         t0 = time.perf_counter()
         self.factorizations, self._predict_factor = 0, None
-        self._saddles_at_start = self.saddles_left
+        self._saddles_at_start, self._stalls_at_start = self.saddles_left, self.stalls_settled
         if self._lu_age >= self.refresh_every:
             self._lu = None
         f_old, f_new = self._f_old, self._f_new

@@ -157,6 +157,7 @@ def contact_state(
     elastic: bool = False,
     radii: FloatArray | None = None,
     pairs: PairConstants | None = None,
+    slide_sign: FloatArray | None = None,
 ) -> dict[str, Any]:
     """Forces (and optionally the 6×6 tangent blocks) of every contact.
 
@@ -168,7 +169,9 @@ def contact_state(
     a_j/ā, and with ``tangent`` J (Nc, 6, 6): the derivative of the generalized
     contact forces (f_i, −(a_i/ā)Ft, f_j, −(a_j/ā)Ft) on DOFs (x_i, y_i, φ_i, x_j,
     y_j, φ_j); with ``elastic`` sliding contacts take the sticking tangent (kt at
-    their capped history) instead."""
+    their capped history) instead.  ``slide_sign`` (Nc,) fixes the stick/slide set
+    instead of the Coulomb test: a closed contact slides with Ft = −σ·μFn where its
+    σ is ±1 and sticks where it is 0 (an active-set solve's frozen set)."""
     if pairs is None:
         r = np.full(x.shape[0], float(radius)) if radii is None else np.asarray(radii, float)
         pairs = pair_constants(
@@ -190,8 +193,12 @@ def contact_state(
     if friction > 0.0:
         cap = friction * fn
         ft = -kt * s_trial
-        slide = closed & (np.abs(ft) > cap)
-        sig = np.sign(s_trial)
+        if slide_sign is None:
+            slide = closed & (np.abs(ft) > cap)
+            sig = np.sign(s_trial)
+        else:
+            slide = closed & (slide_sign != 0.0)
+            sig = np.asarray(slide_sign, dtype=float)
         ft = np.where(slide, -sig * cap, ft)
         with np.errstate(divide="ignore", invalid="ignore"):
             s_new = np.where(slide, np.where(kt > 0, -ft / kt, 0.0), s_trial)

@@ -230,6 +230,7 @@ class ContactOutcome:
             "load_fraction": load_fraction,
             "relaxations": relaxed,
             "saddles_left": self.saddles_left - self._saddles_at_start,
+            "stalls_settled": self.stalls_settled - self._stalls_at_start,
         }
         if gained:
             details["rearranged"] = {

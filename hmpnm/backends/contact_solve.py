@@ -102,13 +102,16 @@ class ContactSolver(ContactList):
                 r_try, status, s_new, hmax = self._eval(x_try, phi_try, refs, load)
         return Trial(x_try, phi_try, r_try, status, s_new, hmax)
 
-    def _assemble(self, x, phi, refs, elastic: bool = False, all_free: bool = False, dofs=None):
+    def _assemble(
+        self, x, phi, refs, elastic: bool = False, all_free: bool = False, dofs=None,
+        slide_sign=None,
+    ):  # fmt: skip
         """The free DOFs' tangent K = −∂f/∂q at (x, phi) as CSC, with the DOFs it
         keeps (free and with a non-zero diagonal).  With ``elastic`` sliding contacts
         take their sticking tangent (the elastic comparison pack, for stability); with
         ``all_free`` every free DOF is kept (a shifted matrix is regular anyway); or
-        the given ``dofs``."""
-        st = self._state(x, phi, refs, tangent=True, elastic=elastic)
+        the given ``dofs``; ``slide_sign``: a fixed stick/slide set (contact_state)."""
+        st = self._state(x, phi, refs, tangent=True, elastic=elastic, slide_sign=slide_sign)
         ci, cj = self._ci, self._cj
         cdofs = np.column_stack([3 * ci, 3 * ci + 1, 3 * ci + 2, 3 * cj, 3 * cj + 1, 3 * cj + 2])
         rows = np.repeat(cdofs, 6, axis=1).ravel()
@@ -462,4 +465,12 @@ class ContactSolver(ContactList):
                 else:
                     travel_mark = travel  # still moving: on toward the travel mark
         self._lu = None
+        if self.active_set and self._relax_outcome in ("stalled", "budget") and np.isfinite(res):
+            # chatter at the Coulomb cap near an equilibrium: the active-set Newton
+            # from here, the history committed here (contact_active)
+            near = self._active_set(load, refs, x, phi)
+            if near is not None:
+                self._relax_outcome = "settled"
+                self.stalls_settled += 1
+                return near._replace(iterations=it + near.iterations)
         return Attempt(False, x, phi, status, s_new, hmax, it, res)

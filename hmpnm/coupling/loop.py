@@ -386,6 +386,7 @@ class _Loop:
         self.flowing_solves = 0
         out.mechanics_iterations += info.iterations
         out.saddles_left += int(info.details.get("saddles_left", 0))
+        out.stalls_settled += int(info.details.get("stalls_settled", 0))
         u = np.hypot(*(self.x - self.x0).T)
         self.max_u_now = float(u.max())
         out.max_displacement = max(out.max_displacement, self.max_u_now)

@@ -42,6 +42,8 @@ class CoupledOutcome:
     mechanics_iterations: int = 0
     saddles_left: int = 0
     """Saddle equilibria the mechanics reached and left (contact's ``leave_saddles``)."""
+    stalls_settled: int = 0
+    """Stalled relaxations contact's active-set Newton took to an equilibrium."""
     flow_iterations: int = 0
     flow_s: float = 0.0
     mechanics_s: float = 0.0

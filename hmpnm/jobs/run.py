@@ -366,6 +366,7 @@ def summarize(
             "flow_lagged_updates": int(getattr(engine, "lagged_updates", 0)),
             "mechanics_iterations": outcome.mechanics_iterations,
             "mechanics_saddles_left": outcome.saddles_left,
+            "mechanics_stalls_settled": outcome.stalls_settled,
         },
         "wall_time_s": {
             "total": wall_s,
