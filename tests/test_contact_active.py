@@ -144,3 +144,28 @@ def test_with_active_set_off_the_same_stall_raises_as_before():
             be.solve()
     finally:
         be.__exit__(None, None, None)
+
+
+@pytest.mark.parametrize("c_floor", [0.0, 1.0], ids=["plain", "off-a-saddle"])
+def test_the_active_set_is_tried_where_a_plain_relaxation_stalls_not_on_the_way_off_a_saddle(
+    c_floor, monkeypatch
+):
+    """On the way off a saddle (a shift floor c_floor > 0) Newton would climb back up
+    to the saddle, so a stall there is judged as it stands; a plain relaxation's
+    stall tries the active set first, seeded with the set of its last step."""
+    from hmpnm.backends.contact_active import ContactActiveSet
+
+    seen = []
+
+    def spy(self, load, refs, x, phi, seed):
+        seen.append(len(seed) == len(self._ci))
+        return None
+
+    monkeypatch.setattr(ContactActiveSet, "_active_set", spy)
+    be, _, _ = _stalling(2.0, 5)
+    try:
+        out = be._relax(be._f_new, be._refs(), be._x, be._phi, c_floor=c_floor)
+        assert not out.converged and be._relax_outcome == "stalled"
+    finally:
+        be.__exit__(None, None, None)
+    assert seen == ([True] if c_floor == 0.0 else [])

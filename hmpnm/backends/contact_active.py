@@ -43,27 +43,30 @@ class ContactActiveSet:
         return r
 
     def _frozen_newton(self, load, refs, x, phi, sign, x0):
-        """Newton on the set ``sign`` from (x, phi) to the force tolerance: (x, phi,
-        iterations), or None (singular, not converged, or past ``ACTIVE_REACH``)."""
-        for k in range(ACTIVE_NEWTON):
+        """Newton on the set ``sign`` from (x, phi) to the force tolerance: ((x, phi)
+        or None where it is singular, does not converge or goes past
+        ``ACTIVE_REACH``, and its iterations)."""
+        for k in range(ACTIVE_NEWTON + 1):
             r = self._frozen_residual(x, phi, refs, load, sign)
             if float(np.abs(r[self._free]).max()) < self.tol:
-                return x, phi, k
+                return (x, phi), k
+            if k == ACTIVE_NEWTON:
+                break
             tangent = self._assemble(x, phi, refs, slide_sign=sign)
             try:
                 lu = splu(tangent.matrix, permc_spec="MMD_AT_PLUS_A")
             except RuntimeError:  # a grain this set holds by nothing: no equilibrium
-                return None
+                return None, k
             self.factorizations += 1
             dq = np.zeros(3 * self.nq)
             dq[tangent.dofs] = lu.solve(r[tangent.dofs])
             dq = newton_step(dq, self.a_min)
             if dq is None:
-                return None
+                return None, k + 1
             x, phi = x + dq[:, 0:2], phi + dq[:, 2]
             if float(np.hypot(*(x - x0).T).max()) > ACTIVE_REACH * self.a_min:
-                return None
-        return None
+                return None, k + 1
+        return None, ACTIVE_NEWTON
 
     def _violation(self, x, phi, refs) -> np.ndarray:
         """How far each contact's sticking force is from the Coulomb cap, over the cap:
@@ -73,23 +76,28 @@ class ContactActiveSet:
         with np.errstate(divide="ignore", invalid="ignore"):
             return np.where(cap > 0, np.abs(np.abs(st["ft"]) - cap) / cap, 0.0)
 
-    def _active_set(self, load, refs, x, phi) -> Attempt | None:
+    def _active_set(self, load, refs, x, phi, seed) -> Attempt | None:
         """An equilibrium under ``load`` near (x, phi) with the history ``refs`` fixed,
         by the active-set method (module docstring), or None where there is none
         within ``ACTIVE_REACH`` radii or the rounds run out.  A round whose solution
         is further from equilibrium than the state it started from (a larger
         unbalanced force and more contacts the Coulomb test puts in another state) is
-        undone and retried with the half of its set's changes the test is surest of."""
+        undone and retried with the half of its set's changes the test is surest of.
+        ``seed``: the first set (the relaxation's last: with the history committed
+        at the stall, a contact that slid there sits on the cap, which the test
+        calls sticking).  Contacts it found closing are dropped again where it finds
+        no equilibrium."""
         free, x0, its = self._free, x, 0
+        n0, g0 = len(self._ci), len(self._gained)
         ev = self._eval(x, phi, refs, load)
         res = float(np.abs(ev.residual[free]).max())
-        held = target = np.where(ev.status == SLIDE, np.sign(ev.slip), 0.0)
+        held = target = seed
         flips = len(held) + 1  # (the stall's state is no set's solution)
         for _ in range(ACTIVE_ROUNDS):
-            out = self._frozen_newton(load, refs, x, phi, target, x0)
+            out, k = self._frozen_newton(load, refs, x, phi, target, x0)
+            its += k
             if out is not None:
-                xn, phin, k = out
-                its += k
+                xn, phin = out
                 ev = self._eval(xn, phin, refs, load)
                 res_n = float(np.abs(ev.residual[free]).max())
                 if res_n < self.tol:
@@ -115,10 +123,12 @@ class ContactActiveSet:
                     continue
             changed = np.flatnonzero(target != held)
             if len(changed) <= 1:
-                return None
+                break
             # undone: from the state kept, half of the changes, the surest first
             surest = changed[np.argsort(-self._violation(x, phi, refs)[changed], kind="stable")]
             keep = surest[: len(changed) // 2]
             target, held_now = held.copy(), target
             target[keep] = held_now[keep]
+        if len(self._ci) > n0:
+            self._drop_contacts(n0, g0)
         return None

@@ -465,10 +465,13 @@ class ContactSolver(ContactList):
                 else:
                     travel_mark = travel  # still moving: on toward the travel mark
         self._lu = None
-        if self.active_set and self._relax_outcome in ("stalled", "budget") and np.isfinite(res):
+        stalled = self._relax_outcome in ("stalled", "budget") and np.isfinite(res)
+        if self.active_set and stalled and c_floor == 0.0:
             # chatter at the Coulomb cap near an equilibrium: the active-set Newton
-            # from here, the history committed here (contact_active)
-            near = self._active_set(load, refs, x, phi)
+            # from here, the history committed here (contact_active); not on the way
+            # off a saddle (Newton would go back up to it)
+            seed = np.where(status == SLIDE, np.sign(s_new), 0.0)
+            near = self._active_set(load, refs, x, phi, seed)
             if near is not None:
                 self._relax_outcome = "settled"
                 self.stalls_settled += 1
