@@ -12,5 +12,13 @@ apt_install python3-yade liggghts libliggghts3 libsuitesparse-dev gcc python3-de
 "$PY" -m ruff format --check .
 # lint-imports (import-linter's command) through $PY, whichever environment that is.
 "$PY" -c 'import sys; from importlinter.cli import lint_imports_command as c; sys.argv[0] = "lint-imports"; c()'
+# Paths that follow round-off (contact's relaxations, their friction history) are
+# pinned in tests; numpy's and OpenBLAS's AVX-512 kernels sum in another order than
+# their AVX2 ones, so on x86-64 the suite runs at the AVX2 level on every machine
+# (docs/contact.md, "Round-off and the CPU").
+if grep -qw avx2 /proc/cpuinfo 2>/dev/null; then
+    export NPY_DISABLE_CPU_FEATURES="X86_V4 AVX512F AVX512CD AVX512_SKX AVX512_CLX AVX512_CNL AVX512_ICL AVX512_SPR"
+    export OPENBLAS_CORETYPE=Haswell
+fi
 # One worker per core; a test file's tests stay on one worker (its module fixtures run once).
 "$PY" -m pytest -n auto --dist loadscope "$@"

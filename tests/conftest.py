@@ -89,6 +89,21 @@ def _engine_missing(marker: str) -> str | None:
     return None if cls.available() else cls.unavailable_reason()
 
 
+def pytest_report_header(config):
+    """Whether numpy dispatches to its AVX-512 kernels: the paths the tests pin that
+    follow round-off were measured at the AVX2 level, which scripts/test.sh sets."""
+    try:
+        from numpy._core._multiarray_umath import __cpu_features__ as features
+    except ImportError:  # numpy < 2
+        from numpy.core._multiarray_umath import __cpu_features__ as features
+    avx512 = bool(features.get("AVX512_SKX"))
+    core = os.environ.get("OPENBLAS_CORETYPE", "auto")
+    line = f"numpy AVX-512 kernels: {'on' if avx512 else 'off'}; OPENBLAS_CORETYPE: {core}"
+    if avx512:
+        line += " (pinned round-off paths are AVX2's: run sh scripts/test.sh)"
+    return line
+
+
 def pytest_collection_modifyitems(config, items):
     """Skip requires_yade / requires_liggghts / requires_cholmod tests only where the
     engine or library is absent."""
