@@ -371,12 +371,7 @@ class ContactBackend(ContactOutcome, ContactActiveSet, ContactSolver, ContactWal
             if ok and small:
                 n_new = self._add_new_contacts(x)
                 if n_new:
-                    # the new contacts start with no history at the state they closed in
-                    refs = (
-                        np.r_[refs[0], x[self._cj[-n_new:]] - x[self._ci[-n_new:]]],
-                        np.r_[refs[1], self._lever_sum(phi)[-n_new:]],
-                        np.r_[refs[2], np.zeros(n_new)],
-                    )
+                    refs = self._refs_with_new(refs, x, phi, n_new)
                     self._s = refs[2].copy()
                     ok, x, phi, status, s_new, hmax, it, res = self._newton(load, refs, x, phi)
                     iters += it

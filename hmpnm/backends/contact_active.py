@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from ._superlu import splu
-from .contact_law import SLIDE, Attempt, generalized_forces, newton_step
+from .contact_law import Attempt, generalized_forces, newton_step, slide_set
 
 #: Rounds of the Coulomb test (a new stick/slide set each) and Newton iterations on
 #: one set; where the set still changes after the rounds, no equilibrium is near.
@@ -108,15 +108,11 @@ class ContactActiveSet:
                         )
                     # a pair closed on the way: it starts with no history here
                     self._s = np.r_[self._s, np.zeros(len(self._ci) - len(self._s))]
-                    refs = (
-                        np.r_[refs[0], xn[self._cj[-n_new:]] - xn[self._ci[-n_new:]]],
-                        np.r_[refs[1], self._lever_sum(phin)[-n_new:]],
-                        np.r_[refs[2], np.zeros(n_new)],
-                    )
+                    refs = self._refs_with_new(refs, xn, phin, n_new)
                     ev = self._eval(xn, phin, refs, load)
                     res_n = float(np.abs(ev.residual[free]).max())
                     held, target = np.r_[held, np.zeros(n_new)], np.r_[target, np.zeros(n_new)]
-                nat = np.where(ev.status == SLIDE, np.sign(ev.slip), 0.0)
+                nat = slide_set(ev.status, ev.slip)
                 flips_n = int(np.count_nonzero(nat != target))
                 if res_n < res or flips_n < flips:  # nearer: on from there, its set next
                     x, phi, res, flips, held, target = xn, phin, res_n, flips_n, target, nat

@@ -448,6 +448,13 @@ def tangent_kernel(
             jac[c, row, 5] = -(lev * lj * h_phi)
 
 
+def slide_set(status: np.ndarray, slip: FloatArray) -> FloatArray:
+    """The stick/slide set an evaluation shows, as :func:`contact_state`'s
+    ``slide_sign``: σ = sign(s) where a contact slides (its history s = σ·μFn/kt),
+    0 elsewhere."""
+    return np.where(status == SLIDE, np.sign(slip), 0.0)
+
+
 def newton_step(dq: np.ndarray, a_min: float) -> np.ndarray | None:
     """A Newton update (3 per grain, flat) as (N, 3), scaled down to a largest
     component of half the smallest radius ``a_min`` (m): a longer step is no Newton

@@ -71,6 +71,16 @@ class ContactList(ContactKrylov):
         self._lu = None
         return len(arr)
 
+    def _refs_with_new(self, refs, x, phi, n_new: int):
+        """``refs`` with the last ``n_new`` contacts appended: they start with no
+        history at the state (x, phi) they closed in."""
+        ci, cj = self._ci[-n_new:], self._cj[-n_new:]
+        return (
+            np.r_[refs[0], x[cj] - x[ci]],
+            np.r_[refs[1], self._lever_sum(phi)[-n_new:]],
+            np.r_[refs[2], np.zeros(n_new)],
+        )
+
     def _drop_contacts(self, n_keep: int, g_keep: int) -> None:
         """Forget the contacts added after the first ``n_keep`` (a relaxation that
         did not settle: the state goes back to the last equilibrium)."""

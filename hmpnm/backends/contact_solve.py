@@ -16,7 +16,7 @@ from . import _cholmod
 from ._cholmod import KrylovSolve, LdlFactor
 from ._superlu import splu
 from .contact_krylov import KRYLOV_REFRESH_ITERATIONS
-from .contact_law import SLIDE, Attempt, Tangent, Trial, eigenvalues_near_zero
+from .contact_law import SLIDE, Attempt, Tangent, Trial, eigenvalues_near_zero, slide_set
 from .contact_list import ContactList
 
 # the relaxation's pseudo-time steps by GMRES to this: a step of a path, not an answer
@@ -470,8 +470,7 @@ class ContactSolver(ContactList):
             # chatter at the Coulomb cap near an equilibrium: the active-set Newton
             # from here, the history committed here (contact_active); not on the way
             # off a saddle (Newton would go back up to it)
-            seed = np.where(status == SLIDE, np.sign(s_new), 0.0)
-            near = self._active_set(load, refs, x, phi, seed)
+            near = self._active_set(load, refs, x, phi, slide_set(status, s_new))
             if near is not None:
                 self._relax_outcome = "settled"
                 self.stalls_settled += 1
