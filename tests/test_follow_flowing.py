@@ -6,6 +6,7 @@ an equilibrium or a bound that says the pack keeps flowing."""
 
 from __future__ import annotations
 
+from dataclasses import replace
 from functools import cache
 
 import numpy as np
@@ -220,3 +221,22 @@ def test_contact_follows_S8_past_its_first_flow_to_hertz_range():
     inj = s["inputs"]["injection"]["rate_m3_per_s"] * s["time_s"]
     invaded = float((out.final.saturation * out.pore_volume).sum())
     assert abs(invaded - first.pore_volume[first.inlet] - inj) <= 1e-9 * inj
+
+
+class _CountingFlowing(_Flowing):
+    """_Flowing whose every solve reports one saddle left and one stall settled."""
+
+    def solve(self):
+        info = super().solve()
+        return replace(info, details={**info.details, "saddles_left": 1, "stalls_settled": 1})
+
+
+def test_a_chain_of_solves_counts_the_saddles_and_stalls_of_every_solve():
+    """Two provisional solves per coupled event and the converged one: the run's
+    saddles left and stalls settled count all three solves of each chain, not the
+    last one only."""
+    backend = _CountingFlowing(moving=2)
+    out, _, _ = _couple(backend, RebuildPolicy(disorder=0.3, seed=3))
+    assert out.flowing_solves == 2 * out.coupling_steps > 0
+    assert out.saddles_left == 3 * out.coupling_steps
+    assert out.stalls_settled == 3 * out.coupling_steps

@@ -291,6 +291,8 @@ class _Loop:
         self.follow_network(ev)
         # the event's totals count every solve of the chain
         details = dict(new.details)
+        for key in ("saddles_left", "stalls_settled"):
+            details[key] = info.details.get(key, 0) + new.details.get(key, 0)
         if "rearranged" in info.details and "rearranged" not in details:
             details["rearranged"] = info.details["rearranged"]
         return replace(
