@@ -195,7 +195,7 @@ def test_a_relaxation_stalled_on_a_negative_mode_is_kicked_down_it_s29_n20():
     assert held["unstable"] and not held["valid"]
 
 
-@pytest.mark.parametrize("name", ["leave_saddles", "sticky_full"])
+@pytest.mark.parametrize("name", ["leave_saddles", "sticky_full", "active_set"])
 @pytest.mark.parametrize("value", ["no", "false", 0, 1, None])
 def test_an_on_off_option_takes_true_or_false_only(name, value):
     """A string such as "no" would read as on: refused in one line naming the option
