@@ -40,6 +40,54 @@ def inlet_load(net, spec, fraction: float):
     return physics.pore_forces(p, net.pore_particles, spec.radius, net.n_particles)
 
 
+def stalling(fraction: float, steps: int, **options):
+    """S17's n = 8 pack under an inlet load of ``fraction``·F0 on an entered `contact`
+    backend (the caller exits it) with Newton allowed one iteration and no load
+    halving (so the relaxation runs), marked every ``steps`` steps and asked to fall
+    10⁹-fold between marks: it stalls at its first mark, short of the equilibrium,
+    with contacts sliding.  The damped dynamics after it is off unless
+    ``dynamic_steps`` is given.  Returns (backend, spec, inlet load N)."""
+    from hmpnm.backends import get
+
+    net, spec = scene(8)
+    options = {"dynamic_steps": 0, **options}
+    be = get("contact")(
+        max_newton=1, max_halvings=0, relax_steps=steps, relax_progress=1e-9, **options
+    )
+    be.__enter__()
+    be.build(spec)
+    f = inlet_load(net, spec, fraction)
+    be.apply_forces(f)
+    return be, spec, f
+
+
+def assert_equilibrium_of_the_reference_law(be, spec, load, rel: float) -> None:
+    """The unbalanced force recomputed by the reference contact law (numpy, not the
+    compiled kernel the solver tests) from ``be``'s committed state under ``load``
+    (N, (Nq, 2)) is below ``rel``·F0 on every free DOF, with no contact above the
+    Coulomb cap (|Ft| ≤ μFn (1 + 1e-12)) and some on it."""
+    import numpy as np
+
+    from hmpnm.backends.contact_law import contact_state, generalized_forces
+    from hmpnm.physics.contact import mindlin_shear_modulus
+
+    x, phi, ci, cj, s_hist = be.positions(), be._phi, be._ci, be._cj, be._s
+    st = contact_state(
+        x, phi, ci, cj, x[cj] - x[ci], be._lever_sum(phi), s_hist, radius=spec.radius,
+        modulus=spec.effective_modulus,
+        shear_modulus=mindlin_shear_modulus(spec.effective_modulus, spec.poisson_ratio),
+        friction=spec.friction_coefficient, tangent=False,
+    )  # fmt: skip
+    r = generalized_forces(st, ci, cj, spec.n_particles)
+    r[:, :2] += load
+    held = spec.fixed[:, 0] & spec.fixed[:, 1]
+    free = np.column_stack([~spec.fixed, ~held])
+    assert np.abs(r[free]).max() <= rel * spec.confining_force
+    cap = spec.friction_coefficient * st["fn"]
+    assert np.count_nonzero(np.abs(st["ft"]) >= cap * (1 - 1e-9)) > 0  # sliding
+    assert np.all(np.abs(st["ft"]) <= cap * (1 + 1e-12))
+
+
 def relaxed(names, spec, forces) -> dict:
     """{backend: (displacements (Nq, 2) m, SolveInfo)} of one solve under ``forces``."""
     from hmpnm.backends import get

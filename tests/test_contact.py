@@ -4,12 +4,15 @@ they check, each with its tolerance."""
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 from conftest import inlet_load, relaxed, scene
 
 import hmpnm
 from hmpnm.backends import get
+from hmpnm.backends.contact_dynamic import MARK_EVERY
 from hmpnm.backends.contact_law import (
     OPEN,
     SLIDE,
@@ -318,18 +321,22 @@ def test_a_stalled_relaxation_raises_with_its_history_never_a_verdict(factorizat
     relaxation brings the unbalanced force from ~1e-3 N to round-off (~1e-15 N) by
     its first mark, then it neither falls nor moves (the tangent positive definite):
     MechanicsDidNotConverge naming the stall, with the marks (step, force N, travel m)
-    as its history, not ``unstable``."""
+    as its history, not ``unstable``.  The damped dynamics tried from the stall
+    (contact_dynamic) stalls too, at its first mark; with ``dynamic_steps = 0`` it
+    is not tried."""
     net, spec = scene(8)
     options = dict(max_newton=1, max_halvings=0, tol=1e-300, relax_steps=50)
-    with get("contact")(factorization=factorization, **options) as be:
-        be.build(spec)
-        be.apply_forces(inlet_load(net, spec, 0.2))
-        with pytest.raises(MechanicsDidNotConverge, match="it stalled") as err:
-            be.solve()
-    hist = err.value.history
-    assert [h[0] for h in hist] == [0, 50, 100]
-    assert hist[0][1] > 1e-4 and hist[1][1] < 1e-12  # it fell by its first mark
-    assert hist[2][1] >= 0.5 * hist[1][1] and hist[2][2] - hist[1][2] < 0.1 * spec.radius
+    for dynamic in (0, 20000):
+        with get("contact")(factorization=factorization, dynamic_steps=dynamic, **options) as be:
+            be.build(spec)
+            be.apply_forces(inlet_load(net, spec, 0.2))
+            with pytest.raises(MechanicsDidNotConverge, match="it stalled") as err:
+                be.solve()
+        hist = err.value.history
+        assert [h[0] for h in hist] == [0, 50, 100] + ([100 + MARK_EVERY] if dynamic else [])
+        assert hist[0][1] > 1e-4 and hist[1][1] < 1e-12  # it fell by its first mark
+        for a, b in itertools.pairwise(hist[1:]):
+            assert b[1] >= 0.5 * a[1] and b[2] - a[2] < 0.1 * spec.radius
 
 
 @pytest.mark.parametrize(

@@ -6,9 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import inlet_load, scene
+from conftest import assert_equilibrium_of_the_reference_law, stalling
 
-from hmpnm.backends import get
 from hmpnm.backends.contact_law import SLIDE, contact_state, generalized_forces
 from hmpnm.errors import MechanicsDidNotConverge
 from hmpnm.physics.contact import hertz_force, mindlin_shear_modulus, mindlin_stiffness
@@ -73,22 +72,6 @@ def test_a_frozen_slide_carries_minus_sigma_mu_fn_and_its_tangent_is_the_force_g
     assert np.abs(jac - fd).max() <= 1e-6 * np.abs(jac).max()
 
 
-def _stalling(fraction, steps, **options):
-    """S17's n = 8 pack under an inlet load of ``fraction``·F0 with Newton allowed one
-    iteration and no load halving (so the relaxation runs), marked every ``steps``
-    steps and asked to fall 10⁹-fold between marks: it stalls at its first mark,
-    short of the equilibrium, with contacts sliding."""
-    net, spec = scene(8)
-    be = get("contact")(
-        max_newton=1, max_halvings=0, relax_steps=steps, relax_progress=1e-9, **options
-    )
-    be.__enter__()
-    be.build(spec)
-    f = inlet_load(net, spec, fraction)
-    be.apply_forces(f)
-    return be, spec, f
-
-
 def test_a_relaxation_stalled_at_the_coulomb_cap_is_settled_by_the_active_set_to_1e_6_f0():
     """Under 2·F0 the relaxation stalls at step 5 (unbalanced force ~1.6e-3 N, grains
     sliding); the active-set Newton from there takes it to an equilibrium: the solve
@@ -96,36 +79,24 @@ def test_a_relaxation_stalled_at_the_coulomb_cap_is_settled_by_the_active_set_to
     reference contact law (numpy, not the compiled kernel the solver tests) from the
     committed state is below the tolerance 1e-6·F0 on every free DOF, with contacts
     at the Coulomb cap and none above it (|Ft| ≤ μFn (1 + 1e-12))."""
-    be, spec, f = _stalling(2.0, 5)
+    be, spec, f = stalling(2.0, 5)
     try:
         info = be.solve()
         assert info.converged and not info.unstable
         assert info.details["stalls_settled"] == 1 and info.details["relaxations"] == 1
-        x, phi, ci, cj, s_hist = be.positions(), be._phi, be._ci, be._cj, be._s
-        st = contact_state(
-            x, phi, ci, cj, x[cj] - x[ci], be._lever_sum(phi), s_hist, radius=spec.radius,
-            modulus=spec.effective_modulus,
-            shear_modulus=mindlin_shear_modulus(spec.effective_modulus, spec.poisson_ratio),
-            friction=spec.friction_coefficient, tangent=False,
-        )  # fmt: skip
+        assert be.dynamic_steps_taken == 0  # the active set settled it
+        assert_equilibrium_of_the_reference_law(be, spec, f, 1e-6)
     finally:
         be.__exit__(None, None, None)
-    r = generalized_forces(st, ci, cj, spec.n_particles)
-    r[:, :2] += f
-    held = spec.fixed[:, 0] & spec.fixed[:, 1]
-    free = np.column_stack([~spec.fixed, ~held])
-    assert np.abs(r[free]).max() <= 1e-6 * spec.confining_force
-    assert np.abs(f).max() >= spec.confining_force
-    cap = spec.friction_coefficient * st["fn"]
-    assert np.count_nonzero(np.abs(st["ft"]) >= cap * (1 - 1e-9)) > 0  # sliding
-    assert np.all(np.abs(st["ft"]) <= cap * (1 + 1e-12))
 
 
 def test_a_stall_the_active_set_cannot_settle_still_raises_never_a_verdict():
     """Under 2·F0 marked every 3 steps the stall lies where the active set finds no
-    equilibrium within 0.1 radii: MechanicsDidNotConverge naming the stall, with the
-    marks, as before; nothing counted as settled."""
-    be, _, _ = _stalling(2.0, 3)
+    equilibrium within 0.1 radii: with the damped dynamics off (``dynamic_steps`` =
+    0; contact_dynamic settles it, tests/test_contact_dynamic.py),
+    MechanicsDidNotConverge naming the stall, with the marks; nothing counted as
+    settled."""
+    be, _, _ = stalling(2.0, 3)
     try:
         with pytest.raises(MechanicsDidNotConverge, match="it stalled") as err:
             be.solve()
@@ -138,7 +109,7 @@ def test_a_stall_the_active_set_cannot_settle_still_raises_never_a_verdict():
 def test_with_active_set_off_the_same_stall_raises_as_before():
     """``active_set = False`` (the landed behaviour): the stall the active set settles
     under 2·F0 at step 5 raises MechanicsDidNotConverge naming it."""
-    be, _, _ = _stalling(2.0, 5, active_set=False)
+    be, _, _ = stalling(2.0, 5, active_set=False)
     try:
         with pytest.raises(MechanicsDidNotConverge, match="it stalled"):
             be.solve()
@@ -162,7 +133,7 @@ def test_the_active_set_is_tried_where_a_plain_relaxation_stalls_not_on_the_way_
         return None
 
     monkeypatch.setattr(ContactActiveSet, "_active_set", spy)
-    be, _, _ = _stalling(2.0, 5)
+    be, _, _ = stalling(2.0, 5)
     try:
         out = be._relax(be._f_new, be._refs(), be._x, be._phi, c_floor=c_floor)
         assert not out.converged and be._relax_outcome == "stalled"

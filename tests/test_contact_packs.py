@@ -464,7 +464,9 @@ def test_s48_on_the_random_400_grain_pack_finds_no_equilibrium_and_says_so():
     """docs/packs.md: S48 (E* = 1 GPa, σ' = 250 Pa) on the random pack of 400
     grains (n = 19, seed 0, every 25 events) is a pack at the edge of jamming:
     contact's relaxation stalls on a positive definite tangent at event 250, and
-    the run raises MechanicsDidNotConverge naming it — never a verdict."""
+    with the damped dynamics after it off (``dynamic_steps`` = 0; with it the run
+    reaches breakthrough, tests/test_contact_dynamic.py) the run raises
+    MechanicsDidNotConverge naming it — never a verdict."""
     import hmpnm
     from hmpnm.errors import MechanicsDidNotConverge
 
@@ -473,4 +475,7 @@ def test_s48_on_the_random_400_grain_pack_finds_no_equilibrium_and_says_so():
     )
     why = r"at event 250: .*stalled.*positive definite"
     with pytest.raises(MechanicsDidNotConverge, match=why):
-        hmpnm.run(case, backend="contact", coupling_every=25, refine_coupling=False)
+        hmpnm.run(
+            case, backend="contact", coupling_every=25, refine_coupling=False,
+            backend_options={"dynamic_steps": 0},
+        )  # fmt: skip

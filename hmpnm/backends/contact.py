@@ -51,6 +51,7 @@ from . import _cholmod
 from ._cholmod import KrylovSolve
 from .base import Backend, FloatArray, PackSpec, SolveInfo
 from .contact_active import ContactActiveSet
+from .contact_dynamic import ContactDynamic
 from .contact_law import (
     SLIDE,
     Attempt,
@@ -66,7 +67,9 @@ from .contact_solve import ContactSolver
 from .contact_walls import ContactWalls
 
 
-class ContactBackend(ContactOutcome, ContactActiveSet, ContactSolver, ContactWalls, Backend):
+class ContactBackend(
+    ContactOutcome, ContactActiveSet, ContactDynamic, ContactSolver, ContactWalls, Backend
+):
     """Hertz–Mindlin grains with rotation, solved to equilibrium by Newton.
 
     Options: ``tol`` (force tolerance relative to F0: the largest unbalanced force or
@@ -106,10 +109,11 @@ class ContactBackend(ContactOutcome, ContactActiveSet, ContactSolver, ContactWal
     eigenvalue is kicked 5 % of the initial overlap along its mode and relaxed to
     the next equilibrium, up to 3 times; ``unstable`` only if it then flows or
     stays indefinite; False: ``unstable`` there), ``active_set`` (default True: a
-    stalled relaxation first tries the active-set Newton, contact_active), ``skin``
-    (neighbour-list skin for new contacts, default 0.2).  Lengths in radii: the skin
-    in the largest grain radius, the relaxation's travel and Newton's step bound in
-    the smallest.
+    stalled relaxation first tries the active-set Newton, contact_active),
+    ``dynamic_steps`` (then at most this many steps of a damped explicit dynamics,
+    contact_dynamic; default 20000, 0 off), ``skin`` (neighbour-list skin, 0.2).
+    Lengths in radii: the skin in the largest grain radius, the relaxation's travel
+    and Newton's step bound in the smallest.
     """
 
     name = "contact"
@@ -121,7 +125,7 @@ class ContactBackend(ContactOutcome, ContactActiveSet, ContactSolver, ContactWal
         "tol max_newton max_halvings refresh_every slow stale_changes sticky_full relax_steps "
         "relax_move relax_progress relax_windows relax_min_c relax_below newton_tangent "
         "newton_precision pivot_tol factorization skin max_set_change full_solve "
-        "krylov_newton leave_saddles active_set".split()
+        "krylov_newton leave_saddles active_set dynamic_steps".split()
     )
 
     def build(self, spec: PackSpec) -> None:
@@ -160,6 +164,7 @@ class ContactBackend(ContactOutcome, ContactActiveSet, ContactSolver, ContactWal
         self.pivot_tol = float(o.get("pivot_tol", 1e-10))
         self.leave_saddles = self._flag("leave_saddles", True)
         self.active_set = self._flag("active_set", True)  # (contact_active)
+        self._setup_dynamic(o)
         self.factorization = str(o.get("factorization", _cholmod.default_factorization()))
         if self.factorization not in ("cholmod", "superlu"):
             raise BackendError(

@@ -1,0 +1,69 @@
+"""contact's last try where its relaxation stalls: a damped explicit dynamics of the
+same contact law (hmpnm/backends/contact_dynamic.py, docs/contact.md)."""
+
+from __future__ import annotations
+
+import pytest
+from conftest import assert_equilibrium_of_the_reference_law, stalling
+
+from hmpnm.backends import get
+from hmpnm.case import paper
+from hmpnm.errors import BackendError, MechanicsDidNotConverge
+
+
+def test_a_stall_neither_newton_nor_the_active_set_settles_ends_in_an_equilibrium_to_1e_6_f0():
+    """Under 2·F0 marked every 3 steps the relaxation stalls where the active set
+    finds no equilibrium within 0.1 radii (test_contact_active); the damped dynamics
+    from there takes the pack to one: the solve converges, stable, one stall
+    settled, dynamic steps taken, and the reference numpy law from the committed
+    state leaves every free DOF below the tolerance 1e-6·F0, no contact above the
+    Coulomb cap."""
+    be, spec, f = stalling(2.0, 3, dynamic_steps=20000)
+    try:
+        info = be.solve()
+        assert info.converged and not info.unstable
+        assert info.details["stalls_settled"] == 1
+        assert 0 < be.dynamic_steps_taken <= 20000
+        assert_equilibrium_of_the_reference_law(be, spec, f, 1e-6)
+    finally:
+        be.__exit__(None, None, None)
+
+
+def test_a_step_budget_too_small_to_settle_raises_the_named_error_never_a_verdict():
+    """Ten damped steps cannot settle that stall: the budget is a solver limit, so
+    the solve raises MechanicsDidNotConverge naming the stall, nothing settled."""
+    be, _, _ = stalling(2.0, 3, dynamic_steps=10)
+    try:
+        with pytest.raises(MechanicsDidNotConverge, match="it stalled"):
+            be.solve()
+        assert be.stalls_settled == 0 and be.dynamic_steps_taken == 10
+    finally:
+        be.__exit__(None, None, None)
+
+
+@pytest.mark.parametrize("bad", [-1, -20000])
+def test_negative_dynamic_steps_are_refused_by_name(bad):
+    """dynamic_steps < 0 is refused at build, naming the option and its range."""
+    from conftest import scene
+
+    _, spec = scene(4)
+    with get("contact")(dynamic_steps=bad) as be:
+        with pytest.raises(BackendError, match=r"dynamic_steps = .*allowed ≥ 0"):
+            be.build(spec)
+
+
+def test_s48_on_the_random_400_grain_pack_reaches_breakthrough_where_the_relaxation_stalls():
+    """docs/packs.md: S48 (E* = 1 GPa, σ' = 250 Pa) on the random pack of 400 grains
+    (n = 19, seed 0, every 25 events), a pack at the edge of jamming.  Without the
+    damped dynamics the relaxation stalls on a positive definite tangent at event
+    250 and the run raises MechanicsDidNotConverge (tests/test_contact_packs.py);
+    with it (the default) the run reaches breakthrough inside the model's validity,
+    stalls settled counted in summary.json."""
+    import hmpnm
+
+    case = paper("S48").replace(
+        **{"network.pack": "random", "network.n": 19, "network.pack_seed": 0}
+    )
+    s = hmpnm.run(case, backend="contact", coupling_every=25, refine_coupling=False).summary
+    assert s["breakthrough"] and s["valid"] and not s["unstable"]
+    assert s["solver"]["mechanics_stalls_settled"] >= 1
