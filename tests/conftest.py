@@ -65,7 +65,9 @@ def assert_equilibrium_of_the_reference_law(be, spec, load, rel: float) -> None:
     """The unbalanced force recomputed by the reference contact law (numpy, not the
     compiled kernel the solver tests) from ``be``'s committed state under ``load``
     (N, (Nq, 2)) is below ``rel``·F0 on every free DOF, with no contact above the
-    Coulomb cap (|Ft| ≤ μFn (1 + 1e-12)) and some on it."""
+    Coulomb cap (|Ft| ≤ μFn (1 + 1e-12)) and some on it, and every pair of grains
+    that overlaps in ``be``'s contact list.  For a pack without walls (the
+    lattice's supports)."""
     import numpy as np
 
     from hmpnm.backends.contact_law import contact_state, generalized_forces
@@ -86,6 +88,11 @@ def assert_equilibrium_of_the_reference_law(be, spec, load, rel: float) -> None:
     cap = spec.friction_coefficient * st["fn"]
     assert np.count_nonzero(np.abs(st["ft"]) >= cap * (1 - 1e-9)) > 0  # sliding
     assert np.all(np.abs(st["ft"]) <= cap * (1 + 1e-12))
+    a = spec.radius
+    dist = np.hypot(*(x[:, None, :] - x[None, :, :]).transpose(2, 0, 1))
+    i, j = np.nonzero(np.triu(dist < 2 * a, k=1))
+    listed = set(zip(np.minimum(ci, cj).tolist(), np.maximum(ci, cj).tolist(), strict=True))
+    assert set(zip(i.tolist(), j.tolist(), strict=True)) <= listed
 
 
 def relaxed(names, spec, forces) -> dict:

@@ -23,7 +23,7 @@ def test_a_stall_neither_newton_nor_the_active_set_settles_ends_in_an_equilibriu
         info = be.solve()
         assert info.converged and not info.unstable
         assert info.details["stalls_settled"] == 1
-        assert 0 < be.dynamic_steps_taken <= 20000
+        assert 0 < be.dynamic_steps_taken < 20000
         assert_equilibrium_of_the_reference_law(be, spec, f, 1e-6)
     finally:
         be.__exit__(None, None, None)
@@ -31,10 +31,11 @@ def test_a_stall_neither_newton_nor_the_active_set_settles_ends_in_an_equilibriu
 
 def test_a_step_budget_too_small_to_settle_raises_the_named_error_never_a_verdict():
     """Ten damped steps cannot settle that stall: the budget is a solver limit, so
-    the solve raises MechanicsDidNotConverge naming the stall, nothing settled."""
+    the solve raises MechanicsDidNotConverge naming the spent steps, nothing
+    settled, ten steps counted."""
     be, _, _ = stalling(2.0, 3, dynamic_steps=10)
     try:
-        with pytest.raises(MechanicsDidNotConverge, match="it stalled"):
+        with pytest.raises(MechanicsDidNotConverge, match="damped dynamics' 10 steps ran out"):
             be.solve()
         assert be.stalls_settled == 0 and be.dynamic_steps_taken == 10
     finally:
@@ -58,7 +59,8 @@ def test_s48_on_the_random_400_grain_pack_reaches_breakthrough_where_the_relaxat
     damped dynamics the relaxation stalls on a positive definite tangent at event
     250 and the run raises MechanicsDidNotConverge (tests/test_contact_packs.py);
     with it (the default) the run reaches breakthrough inside the model's validity,
-    stalls settled counted in summary.json."""
+    stalls settled counted in summary.json.  (At the AVX2 level scripts/test.sh
+    runs the suite at; on an AVX-512 CPU the path differs, docs/contact.md.)"""
     import hmpnm
 
     case = paper("S48").replace(

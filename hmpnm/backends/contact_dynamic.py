@@ -9,10 +9,14 @@ contacts actually slid, and the path can stall with the unbalanced force stuck.
 Explicit steps are small enough that every contact's history follows its own
 sliding, as in YADE and LIGGGHTS: central differences with Cundall's local
 non-viscous damping (the force on a DOF reduced by ``DAMPING`` times its magnitude
-against the DOF's velocity) and density scaling (each DOF's mass the absolute row
-sum of the tangent, so that a unit step is stable: ‖M⁻¹K‖∞ ≤ 1 < 4).  The masses
-are numerical only; the equilibrium it ends in is one of the same law and history
-that Newton's residual tests, to the solver's force tolerance.  A mixin of
+against the DOF's velocity) and density scaling (each DOF's mass ``MASS_SAFETY``
+times the absolute row sum of the elastic comparison tangent: ρ(M⁻¹K) ≤ 1/2 where
+they are computed, against the unit step's limit 4/(1 + DAMPING) ≈ 2.35, a
+margin for the contacts and walls that stiffen before the next refresh).  The
+masses are numerical only; the state it ends in is an equilibrium of the same
+law, to the solver's force tolerance, with the friction history its own path
+committed (frictional equilibria depend on the path: not necessarily the one a
+DEM engine's reaches).  A mixin of
 :class:`~hmpnm.backends.contact.ContactBackend`.
 """
 
@@ -26,15 +30,18 @@ from .contact_law import Attempt
 #: Cundall's local damping coefficient (0 none, 1 quasi-static): the force on a DOF
 #: is reduced by this fraction of its magnitude where it acts along the velocity.
 DAMPING = 0.7
-#: Steps between refreshes of the masses (the tangent stiffens as overlaps grow).
+#: Steps between refreshes of the masses (the tangent stiffens as overlaps grow;
+#: also refreshed where contacts close or the walls touch other DOFs).
 MASS_EVERY = 200
+#: The masses over the elastic tangent's row sums (2: ρ(M⁻¹K) ≤ 1/2 at a refresh).
+MASS_SAFETY = 2.0
 #: A DOF whose tangent row is below this fraction of its kind's median (a grain held
 #: by nothing, a sliding grain's rotation) gets that fraction of the median as mass,
 #: so that it moves under its force instead of shooting off.
 MASS_FLOOR = 0.1
-#: Judged every this many steps: it goes on while the unbalanced force fell by the
-#: relaxation's ``relax_progress`` since the last mark where it did, or a grain went
-#: another ``RELAX_MOVING``-like tenth of a radius.
+#: Judged every this many steps, as the relaxation is: on while the unbalanced
+#: force fell by ``relax_progress`` since the last mark where it did, or a grain
+#: went another tenth of a radius toward the flow mark.
 MARK_EVERY = 1000
 
 
@@ -49,9 +56,10 @@ class ContactDynamic:
         self.dynamic_steps_taken = 0
 
     def _dynamic_masses(self, x, phi, refs) -> np.ndarray:
-        """Per-DOF masses (3·Nq,) for a unit step: the tangent's absolute row sums on
-        the free DOFs, floored per kind (x, y, rotation); inf on fixed DOFs."""
-        tangent = self._assemble(x, phi, refs, all_free=True)
+        """Per-DOF masses (3·Nq,): ``MASS_SAFETY`` times the absolute row sums of the
+        elastic comparison tangent (sliding contacts with their sticking stiffness)
+        on the free DOFs, floored per kind (x, y, rotation); inf on fixed DOFs."""
+        tangent = self._assemble(x, phi, refs, elastic=True, all_free=True)
         m = np.zeros(3 * self.nq)
         m[tangent.dofs] = np.asarray(abs(tangent.matrix).sum(axis=1)).ravel()
         m = m.reshape(-1, 3)
@@ -60,44 +68,64 @@ class ContactDynamic:
             held = col[col > 0]
             floor = MASS_FLOOR * (float(np.median(held)) if held.size else 1.0)
             m[:, c] = np.maximum(col, floor)
-        m = m.ravel()
+        m = MASS_SAFETY * m.ravel()
         m[~self._free] = np.inf
         return m
 
-    def _dynamic_relax(self, load, refs, x, phi, s, step0: int = 0) -> tuple[Attempt, str]:
+    def _dynamic_relax(
+        self, load, refs, x, phi, s, *, x_origin, step0: int = 0
+    ) -> tuple[Attempt, str]:
         """Damped explicit dynamics under ``load`` from (x, phi) with the history
-        ``refs`` committed there (``s`` its slip), contacts re-detected on the way.
-        Returns the last state's :class:`Attempt` and how it ended: "settled" (the
-        unbalanced force below the tolerance), "flowed" (a grain went ``relax_move``
-        radii without settling) or "stalled" (neither settling nor moving at a mark,
-        or ``dynamic_steps`` spent).  Its marks join ``_relax_history``, their steps
-        counted on from ``step0`` (the relaxation's last)."""
-        free = self._free
-        x0 = x
-        m = self._dynamic_masses(x, phi, refs)
+        ``refs`` committed there (``s`` its slip), contacts re-detected on the way,
+        no DOF moving more than 0.05 radii a step (the relaxation's cap).  Returns
+        the last state's :class:`Attempt` and how it ended: "settled" (the
+        unbalanced force below the tolerance), "flowed" (a grain went another
+        ``relax_move`` radii since the last mark where the force fell, without it
+        falling), "stalled" (at a mark neither falling nor moving) or
+        "dynamic_budget" (``dynamic_steps`` spent).  Travel is measured from
+        ``x_origin`` (where the relaxation started); the marks join
+        ``_relax_history``, their steps counted on from ``step0``."""
+        free, cap = self._free, 0.05 * self.a_min
+        m, touch = self._dynamic_masses(x, phi, refs), self._wall_touch(x)
         v = np.zeros(3 * self.nq)
         r, status, s_new, hmax = self._eval(x, phi, refs, load)
         res = float(np.abs(r[free]).max())
-        best_mark, travel_mark = res, 0.0
+        travel = float(np.hypot(*(x - x_origin).T).max())
+        best_mark, travel_mark = res, travel
+        flow_mark = travel + self.relax_move * self.a_min
         try_below = 1e-1 * self.spec.confining_force
-        for it in range(1, self.dynamic_steps + 1):
+        how, steps = "dynamic_budget", 0
+        while steps < self.dynamic_steps:
             if not np.isfinite(res):
-                return Attempt(False, x, phi, status, s_new, hmax, it, res), "stalled"
+                how = "stalled"
+                break
             if res < self.tol:
-                return Attempt(True, x, phi, status, s_new, hmax, it - 1, res), "settled"
+                how = "settled"
+                break
             if res < 0.1 * try_below:
-                # near an equilibrium: Newton from here, the history frozen here (the
+                # near an equilibrium: Newton from here, with this step's history (the
                 # damped steps' last digits go slowly where contacts sit at the cap)
                 try_below = res
                 self._lu = None
                 out = self._newton(load, refs, x, phi)
                 self._lu = None
-                if out.converged:
-                    return out._replace(iterations=it + out.iterations), "settled"
+                n_new = self._add_new_contacts(out.x) if out.converged else 0
+                if out.converged and not n_new:
+                    self.dynamic_steps_taken += steps
+                    return out._replace(iterations=steps + out.iterations), "settled"
+                if n_new:  # Newton's state meets a grain not in the list: on from here
+                    refs = self._refs_with_new(refs, x, phi, n_new)
+                    self._s = np.r_[self._s, np.zeros(n_new)]
+                    r, status, s_new, hmax = self._eval(x, phi, refs, load)
+                    m = self._dynamic_masses(x, phi, refs)
+            steps += 1
             # commit the history at this state: the step's sliding is the next one's
             refs = (x[self._cj] - x[self._ci], self._lever_sum(phi), s_new.copy())
             f = np.where(free, r, 0.0)
             v += (f - DAMPING * np.abs(f) * np.sign(v)) / m
+            fastest = float(np.abs(v).max())
+            if fastest > cap:
+                v *= cap / fastest
             dq = v.reshape(-1, 3)
             x = x + dq[:, 0:2]
             phi = phi + dq[:, 2]
@@ -105,19 +133,25 @@ class ContactDynamic:
             if n_new:  # they close with no history where they closed
                 refs = self._refs_with_new(refs, x, phi, n_new)
                 self._s = np.r_[self._s, np.zeros(n_new)]
-            if n_new or it % MASS_EVERY == 0:
-                m = self._dynamic_masses(x, phi, refs)
+            walls_changed = not self._walls_as_at(touch, x)
+            if n_new or walls_changed or steps % MASS_EVERY == 0:
+                m, touch = self._dynamic_masses(x, phi, refs), self._wall_touch(x)
             r, status, s_new, hmax = self._eval(x, phi, refs, load)
             res = float(np.abs(r[free]).max())
-            if it % MARK_EVERY == 0:
-                travel = float(np.hypot(*(x - x0).T).max())
-                self._relax_history.append((step0 + it, res, travel))
-                if travel > self.relax_move * self.a_min:
-                    return Attempt(False, x, phi, status, s_new, hmax, it, res), "flowed"
-                if res < self.relax_progress * best_mark:
+            if steps % MARK_EVERY == 0:
+                travel = float(np.hypot(*(x - x_origin).T).max())
+                self._relax_history.append((step0 + steps, res, travel))
+                if res < self.relax_progress * best_mark:  # progress: go on
                     best_mark, travel_mark = res, travel
+                    if travel > flow_mark:
+                        flow_mark = travel + self.relax_move * self.a_min
+                elif travel > flow_mark:
+                    how = "flowed"  # relax_move radii further without settling
+                    break
                 elif travel - travel_mark < 0.1 * self.a_min:
+                    how = "stalled"  # neither settling nor moving
                     break
                 else:
-                    travel_mark = travel
-        return Attempt(False, x, phi, status, s_new, hmax, self.dynamic_steps, res), "stalled"
+                    travel_mark = travel  # still moving: on toward the flow mark
+        self.dynamic_steps_taken += steps
+        return Attempt(how == "settled", x, phi, status, s_new, hmax, steps, res), how

@@ -181,11 +181,11 @@ class ContactOutcome:
             f"step {k}: {f:.3g} N, {d / self.a_min:.3g} radii"
             for k, f, d in self._relax_history[-8:]
         )
-        why = (
-            "it stalled (the unbalanced force did not fall and no grain moved)"
-            if self._relax_outcome == "stalled"
-            else f"its {self.relax_windows} marks of {self.relax_steps} steps ran out"
-        )
+        marks_out = f"its {self.relax_windows} marks of {self.relax_steps} steps ran out"
+        why = {
+            "stalled": "it stalled (the unbalanced force did not fall and no grain moved)",
+            "dynamic_budget": f"its damped dynamics' {self.dynamic_steps} steps ran out",
+        }.get(self._relax_outcome, marks_out)
         return MechanicsDidNotConverge(
             f"contact: no equilibrium found: the relaxation did not settle — {why}, with "
             f"the tangent positive definite; unbalanced force {res:.3g} N against the "
