@@ -39,9 +39,9 @@ MASS_SAFETY = 2.0
 #: by nothing, a sliding grain's rotation) gets that fraction of the median as mass,
 #: so that it moves under its force instead of shooting off.
 MASS_FLOOR = 0.1
-#: Judged every this many steps, as the relaxation is: on while the unbalanced
-#: force fell by ``relax_progress`` since the last mark where it did, or a grain
-#: went another tenth of a radius toward the flow mark.
+#: Judged every this many steps, as the relaxation is: on while the smallest
+#: unbalanced force so far fell by ``relax_progress`` since the last mark where it
+#: did, or a grain went another tenth of a radius toward the flow mark.
 MARK_EVERY = 1000
 
 
@@ -91,7 +91,7 @@ class ContactDynamic:
         r, status, s_new, hmax = self._eval(x, phi, refs, load)
         res = float(np.abs(r[free]).max())
         travel = float(np.hypot(*(x - x_origin).T).max())
-        best_mark, travel_mark = res, travel
+        best, best_mark, travel_mark = res, res, travel
         flow_mark = travel + self.relax_move * self.a_min
         try_below = 1e-1 * self.spec.confining_force
         how, steps = "dynamic_budget", 0
@@ -138,11 +138,12 @@ class ContactDynamic:
                 m, touch = self._dynamic_masses(x, phi, refs), self._wall_touch(x)
             r, status, s_new, hmax = self._eval(x, phi, refs, load)
             res = float(np.abs(r[free]).max())
+            best = min(best, res)
             if steps % MARK_EVERY == 0:
                 travel = float(np.hypot(*(x - x_origin).T).max())
                 self._relax_history.append((step0 + steps, res, travel))
-                if res < self.relax_progress * best_mark:  # progress: go on
-                    best_mark, travel_mark = res, travel
+                if best < self.relax_progress * best_mark:  # progress: go on
+                    best_mark, travel_mark = best, travel
                     if travel > flow_mark:
                         flow_mark = travel + self.relax_move * self.a_min
                 elif travel > flow_mark:
