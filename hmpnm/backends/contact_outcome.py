@@ -143,14 +143,37 @@ class ContactOutcome:
         return self._n_neg
 
     def _after_stall(self, load, att: Attempt) -> tuple[Attempt, int, float | None]:
-        """A relaxation that stalled (or ran out of marks) at ``att``: a solver failure
-        (raised) where the tangent there is positive definite.  Where it is not, the
-        pack is not at rest on a saddle's slope: with ``leave_saddles`` it is kicked
+        """A relaxation that stalled (or ran out of marks) at ``att``: where the
+        tangent there is positive definite, the damped dynamics from there
+        (``dynamic_steps`` > 0; its equilibrium returned as converged, or its flow
+        as 0 pivots and the distance, m), else or where that stalls too a solver
+        failure (raised).  Where the tangent is not positive definite, the pack is
+        not at rest on a saddle's slope: with ``leave_saddles`` it is kicked
         down that tangent's negative mode from there (:meth:`_leave_saddle`), and a
         positive definite equilibrium it settles in is returned as converged.
         Otherwise ``att`` comes back unconverged with the non-positive pivots (a
         limit point), or 0 pivots and the distance (m) the kicked pack flowed
         (None where it did not flow)."""
+        if self.dynamic_steps > 0:
+            self._factor(att.x, att.phi, self._refs_at(att.x, att.phi, att.slip))
+            self._lu = None
+        if self.dynamic_steps > 0 and self._n_neg == 0:
+            # positive definite, no equilibrium near: a rearrangement the implicit
+            # steps could not follow — the DEM engines' damped explicit dynamics from
+            # here (contact_dynamic), the history committed here
+            refs = self._refs_at(att.x, att.phi, att.slip)
+            step0 = self._relax_history[-1][0] if self._relax_history else 0
+            dyn, how = self._dynamic_relax(
+                load, refs, att.x, att.phi, att.slip, x_origin=self._x, step0=step0
+            )
+            self._relax_outcome = how
+            dyn = dyn._replace(iterations=att.iterations + dyn.iterations)
+            if how == "settled":
+                self.stalls_settled += 1
+                return dyn, 0, None
+            if how == "flowed":  # grains moving without bound under this load
+                return dyn, 0, float(np.hypot(*(dyn.x - self._x).T).max())
+            att = dyn
         n_neg = self._judge_stall(att)
         if not self.leave_saddles:
             return att, n_neg, None

@@ -475,11 +475,4 @@ class ContactSolver(ContactList):
                 self._relax_outcome = "settled"
                 self.stalls_settled += 1
                 return near._replace(iterations=it + near.iterations)
-        if self.dynamic_steps > 0 and stalled and c_floor == 0.0:
-            # a rearrangement the implicit steps could not follow: the DEM engines'
-            # damped explicit dynamics from here (contact_dynamic)
-            att, how = self._dynamic_relax(load, refs, x, phi, s_new, x_origin=x0, step0=it)
-            self._relax_outcome = how
-            self.stalls_settled += how == "settled"
-            return att._replace(iterations=it + att.iterations)
         return Attempt(False, x, phi, status, s_new, hmax, it, res)
