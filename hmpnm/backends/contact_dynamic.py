@@ -41,8 +41,10 @@ MASS_SAFETY = 2.0
 MASS_FLOOR = 0.1
 #: Judged every this many steps, as the relaxation is: on while the smallest
 #: unbalanced force so far fell by ``relax_progress`` since the last mark where it
-#: did, or a grain went another tenth of a radius toward the flow mark.
-MARK_EVERY = 1000
+#: did, or a grain went another tenth of a radius toward the flow mark.  (At 1000
+#: steps S29 on a random pack at n = 20, seed 4, was called stalled at the first
+#: mark with its force rising; at 4000 it settles and reaches breakthrough.)
+MARK_EVERY = 4000
 
 
 class ContactDynamic:
