@@ -75,10 +75,10 @@ class ContactDynamic:
         return m
 
     def _dynamic_relax(
-        self, load, refs, x, phi, s, *, x_origin, step0: int = 0
+        self, load, refs, x, phi, *, x_origin, step0: int = 0
     ) -> tuple[Attempt, str]:
         """Damped explicit dynamics under ``load`` from (x, phi) with the history
-        ``refs`` committed there (``s`` its slip), contacts re-detected on the way,
+        ``refs`` committed there, contacts re-detected on the way,
         no DOF moving more than 0.05 radii a step (the relaxation's cap).  Returns
         the last state's :class:`Attempt` and how it ended: "settled" (the
         unbalanced force below the tolerance), "flowed" (a grain went another

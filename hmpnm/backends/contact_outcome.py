@@ -164,7 +164,7 @@ class ContactOutcome:
             refs = self._refs_at(att.x, att.phi, att.slip)
             step0 = self._relax_history[-1][0] if self._relax_history else 0
             dyn, how = self._dynamic_relax(
-                load, refs, att.x, att.phi, att.slip, x_origin=self._x, step0=step0
+                load, refs, att.x, att.phi, x_origin=self._x, step0=step0
             )
             self._relax_outcome = how
             dyn = dyn._replace(iterations=att.iterations + dyn.iterations)
