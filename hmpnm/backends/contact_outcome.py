@@ -132,15 +132,22 @@ class ContactOutcome:
                 return SaddleExit("stable", its, kicks, 0.0)
         return SaddleExit("unstable", its, kicks, 0.0)
 
-    def _judge_stall(self, att: Attempt) -> int:
-        """The non-positive pivots of the tangent where a relaxation stalled (or ran
-        out of marks), at ``att``; none there (positive definite: neither an
-        equilibrium nor an instability shown) raises the named solver error."""
+    def _stall_pivots(self, att: Attempt) -> int:
+        """The non-positive pivots of the tangent at ``att`` (a fresh factorization,
+        not kept)."""
         self._factor(att.x, att.phi, self._refs_at(att.x, att.phi, att.slip))
         self._lu = None
-        if self._n_neg == 0:
-            raise self._relax_failure(att.residual)
         return self._n_neg
+
+    def _judge_stall(self, att: Attempt, n_neg: int | None = None) -> int:
+        """The non-positive pivots of the tangent where a relaxation stalled (or ran
+        out of marks), at ``att`` (``n_neg`` where already counted there); none there
+        (positive definite: neither an equilibrium nor an instability shown) raises
+        the named solver error."""
+        n_neg = self._stall_pivots(att) if n_neg is None else n_neg
+        if n_neg == 0:
+            raise self._relax_failure(att.residual)
+        return n_neg
 
     def _after_stall(self, load, att: Attempt) -> tuple[Attempt, int, float | None]:
         """A relaxation that stalled (or ran out of marks) at ``att``: where the
@@ -154,10 +161,8 @@ class ContactOutcome:
         Otherwise ``att`` comes back unconverged with the non-positive pivots (a
         limit point), or 0 pivots and the distance (m) the kicked pack flowed
         (None where it did not flow)."""
-        if self.dynamic_steps > 0:
-            self._factor(att.x, att.phi, self._refs_at(att.x, att.phi, att.slip))
-            self._lu = None
-        if self.dynamic_steps > 0 and self._n_neg == 0:
+        n_neg = self._stall_pivots(att)
+        if self.dynamic_steps > 0 and n_neg == 0:
             # positive definite, no equilibrium near: a rearrangement the implicit
             # steps could not follow — the DEM engines' damped explicit dynamics from
             # here (contact_dynamic), the history committed here
@@ -173,8 +178,8 @@ class ContactOutcome:
                 return dyn, 0, None
             if how == "flowed":  # grains moving without bound under this load
                 return dyn, 0, float(np.hypot(*(dyn.x - self._x).T).max())
-            att = dyn
-        n_neg = self._judge_stall(att)
+            att, n_neg = dyn, None  # judged where the dynamics stalled
+        n_neg = self._judge_stall(att, n_neg)
         if not self.leave_saddles:
             return att, n_neg, None
         kept = (self._x, self._phi, self._s, self._status)
