@@ -53,24 +53,22 @@ def test_negative_dynamic_steps_are_refused_by_name(bad):
             be.build(spec)
 
 
-def test_s48_on_the_random_400_grain_pack_gets_past_the_stall_to_a_physical_verdict():
+def test_s48_on_the_random_400_grain_pack_runs_to_breakthrough_on_the_dynamics():
     """docs/packs.md: S48 (E* = 1 GPa, σ' = 250 Pa) on the random pack of 400 grains
     (n = 19, seed 0, every 25 events), a pack at the edge of jamming where neither
-    DEM engine settles.  Without the damped dynamics the relaxation stalls on a
-    positive definite tangent at event 250 and the run raises
-    MechanicsDidNotConverge (tests/test_contact_packs.py); with it (the default)
-    that stall is settled (counted in summary.json) and the run goes on to a
-    physical verdict: at event 375 the tangent is no longer positive definite (a
-    limit point, its non-positive pivots reported) and the run says the pack lost
-    stability there — no solver error.  (At the AVX2 level scripts/test.sh runs the
-    suite at; on an AVX-512 CPU the path differs, docs/contact.md.)"""
+    DEM engine settles to its tolerance.  Off the lattice, where Newton fails at a
+    small load step the damped dynamics goes first: it takes those solves to an
+    equilibrium (each to the force tolerance; counted in summary.json) and the run
+    reaches breakthrough inside the model's validity, no solver error and no
+    verdict.  Without the dynamics the relaxation alone stalls on a tangent that
+    is not positive definite (tests/test_contact_packs.py).  (At the AVX2 level
+    scripts/test.sh runs the suite at; on an AVX-512 CPU the path differs,
+    docs/contact.md.)"""
     import hmpnm
 
     case = paper("S48").replace(
         **{"network.pack": "random", "network.n": 19, "network.pack_seed": 0}
     )
     s = hmpnm.run(case, backend="contact", coupling_every=25, refine_coupling=False).summary
-    assert s["solver"]["mechanics_stalls_settled"] >= 1
-    assert s["unstable"] and s["breakthrough"] and not s["valid"]
-    lost = s["unstable_at"][0]
-    assert lost["event"] > 250 and lost["limit_point"] and lost["non_positive_pivots"] > 0
+    assert s["solver"]["mechanics_dynamics_settled"] >= 1
+    assert s["valid"] and s["breakthrough"] and not s["unstable"]

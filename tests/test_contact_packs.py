@@ -460,22 +460,41 @@ def test_grain_pulled_off_its_contacts_travels_relax_move_radii_within_the_step_
     assert detail["relaxation_moved_radii"] >= 3.0
 
 
-def test_s48_on_the_random_400_grain_pack_finds_no_equilibrium_and_says_so():
+def test_s48_on_the_random_400_grain_pack_without_the_dynamics_is_a_limit_point():
     """docs/packs.md: S48 (E* = 1 GPa, σ' = 250 Pa) on the random pack of 400
-    grains (n = 19, seed 0, every 25 events) is a pack at the edge of jamming:
-    contact's relaxation stalls on a positive definite tangent at event 250, and
-    with the damped dynamics after it off (``dynamic_steps`` = 0; with it the run
-    reaches breakthrough, tests/test_contact_dynamic.py) the run raises
-    MechanicsDidNotConverge naming it — never a verdict."""
+    grains (n = 19, seed 0, every 25 events) is a pack at the edge of jamming.  With
+    the damped dynamics off (``dynamic_steps`` = 0; with it the run reaches
+    breakthrough, tests/test_contact_dynamic.py) the implicit relaxation stalls at
+    event 175 where the tangent's symmetric part has non-positive pivots, the kicks
+    down its negative modes find no equilibrium, and the run reports a limit point
+    at that event with the pivots — outside validity, never an answer."""
     import hmpnm
-    from hmpnm.errors import MechanicsDidNotConverge
 
     case = paper("S48").replace(
         **{"network.pack": "random", "network.n": 19, "network.pack_seed": 0}
     )
-    why = r"at event 250: .*stalled.*positive definite"
-    with pytest.raises(MechanicsDidNotConverge, match=why):
-        hmpnm.run(
-            case, backend="contact", coupling_every=25, refine_coupling=False,
-            backend_options={"dynamic_steps": 0},
-        )  # fmt: skip
+    s = hmpnm.run(
+        case, backend="contact", coupling_every=25, refine_coupling=False,
+        backend_options={"dynamic_steps": 0},
+    ).summary  # fmt: skip
+    assert s["unstable"] and not s["valid"]
+    lost = s["unstable_at"][0]
+    assert lost["event"] == 175 and lost["limit_point"] and lost["non_positive_pivots"] > 0
+    assert lost["relaxation_outcome"] == "stalled"
+
+
+def test_gmres_forcing_is_eisenstat_walker_choice_2_capped_at_1e_2():
+    """Off the lattice each Newton step is solved by GMRES to η_k = 0.9·(|r_k| /
+    |r_k−1|)² (Eisenstat & Walker 1996, choice 2), the first step to 1e-2, never
+    looser than 1e-2 nor finer than a tenth of the force tolerance over |r_k|."""
+    from types import SimpleNamespace
+
+    from hmpnm.backends.contact_krylov import FORCING_MAX, ContactKrylov
+
+    at = SimpleNamespace(tol=1e-9)
+    forcing = ContactKrylov._forcing
+    assert FORCING_MAX == 1e-2
+    assert forcing(at, 1, 1e-3, np.inf) == 1e-2
+    assert forcing(at, 2, 1e-4, 1e-3) == pytest.approx(0.9 * 1e-2, rel=1e-12)
+    assert forcing(at, 2, 5e-4, 1e-3) == 1e-2  # 0.225, capped
+    assert forcing(at, 3, 1e-6, 1e-3) == pytest.approx(1e-4, rel=1e-12)  # 0.1·tol/|r|

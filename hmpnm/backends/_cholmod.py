@@ -64,7 +64,7 @@ class KrylovSolve:
     dtype = np.dtype(np.float64)
 
     def __init__(self, a: sp.csc_matrix, prec: LdlFactor, rtol: float = 1e-8) -> None:
-        self.a = a.tocsr()
+        self.a = a
         self.prec = prec
         self.rtol = rtol
         self.iterations = 0

@@ -219,8 +219,8 @@ class ContactBackend(
         self._lu_age = 0
         self._n_neg = 0
         self.factorizations = 0
-        self.saddles_left = self._saddles_at_start = 0
-        self.stalls_settled = self._stalls_at_start = 0  # (contact_active)
+        self.saddles_left = self.stalls_settled = 0  # (contact_active)
+        self._at_start = (0, 0, 0)  # saddles left, stalls and yields settled before a solve
         self._gained: list[tuple[int, int]] = []
         self._at_limit = False
         self._kn0 = float(hertz_stiffness(spec.initial_overlap, spec.effective_modulus, a))
@@ -351,7 +351,7 @@ class ContactBackend(
         self._require_spec()
         t0 = time.perf_counter()
         self.factorizations, self._predict_factor = 0, None
-        self._saddles_at_start, self._stalls_at_start = self.saddles_left, self.stalls_settled
+        self._at_start = (self.saddles_left, self.stalls_settled, self.dynamics_settled)
         if self._lu_age >= self.refresh_every:
             self._lu = None
         f_old, f_new = self._f_old, self._f_new
@@ -389,12 +389,12 @@ class ContactBackend(
             relax_now = dlam <= max(self.relax_below, min_dlam)
             if not ok and not tried_relax and relax_now and self.relax_steps > 0:
                 # Newton stalls on a small load step (stick/slide/open flipping, a grain
-                # the fluid pushes off its contacts): follow the pack's yielding by
-                # pseudo-transient continuation to the whole remaining load
+                # the fluid pushes off its contacts): follow the pack's yielding to the
+                # whole remaining load (contact_dynamic's _yield_to)
                 tried_relax = True
                 load = f_new
                 n_before, g_before = len(self._ci), len(self._gained)
-                ok, x, phi, status, s_new, hmax, it, res = self._relax(
+                ok, x, phi, status, s_new, hmax, it, res = self._yield_to(
                     load, refs, self._x, self._phi
                 )
                 iters += it

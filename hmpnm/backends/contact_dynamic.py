@@ -56,6 +56,7 @@ class ContactDynamic:
         if self.dynamic_steps < 0:
             raise BackendError(f"contact: dynamic_steps = {self.dynamic_steps}: allowed ≥ 0")
         self.dynamic_steps_taken = 0
+        self.dynamics_settled = 0  # solves the dynamics took to an equilibrium
 
     def _dynamic_masses(self, x, phi, refs) -> np.ndarray:
         """Per-DOF masses (3·Nq,): ``MASS_SAFETY`` times the absolute row sums of the
@@ -73,6 +74,27 @@ class ContactDynamic:
         m = MASS_SAFETY * m.ravel()
         m[~self._free] = np.inf
         return m
+
+    def _yield_to(self, load, refs, x, phi) -> Attempt:
+        """Newton failed at a small load step: follow the pack's yielding to the
+        whole ``load`` from (x, phi).  Off the square lattice (GMRES's path) the
+        damped dynamics first, and where it neither settles nor flows the implicit
+        relaxation from the same start, the contacts the dynamics met forgotten; on
+        the lattice the relaxation (its results are pinned to the landed ones).
+        (S17 on a random 2 500-grain pack: the dynamics settled each of its four
+        failures in 26–2 400 steps, 0.1–2.2 s; the relaxation took 8.5 s to stall on
+        one of them before the dynamics settled it.)"""
+        if self._krylov and self.dynamic_steps > 0:
+            n_before, g_before = len(self._ci), len(self._gained)
+            r0 = self._eval(x, phi, refs, load).residual
+            self._relax_history = [(0, float(np.abs(r0[self._free]).max()), 0.0)]
+            out, how = self._dynamic_relax(load, refs, x, phi, x_origin=x)
+            if how in ("settled", "flowed"):
+                self._relax_outcome = how
+                self.dynamics_settled += how == "settled"
+                return out
+            self._drop_contacts(n_before, g_before)
+        return self._relax(load, refs, x, phi)
 
     def _dynamic_relax(
         self, load, refs, x, phi, *, x_origin, step0: int = 0

@@ -28,6 +28,16 @@ from .contact_law import OPEN, Attempt, Shifted, Tangent, newton_step, tangent_k
 
 # a GMRES solve taking more iterations than this asks for a fresh preconditioner
 KRYLOV_REFRESH_ITERATIONS = 40
+#: Newton iterations with no new smallest unbalanced force after which Newton has
+#: failed (stick/slide flips make it cycle: S17 on a random 2 500-grain pack, every
+#: failure cycled through the same states with the line search cutting each step six
+#: times until the 30 iterations ran out; none converged after this many without a
+#: new smallest force)
+NEWTON_STAGNATION = 5
+#: The loosest relative tolerance a Newton step is solved to by GMRES (on S17, random
+#: 2 500-grain pack: 1e-2 and 1e-1 gave max |u| within 0.005 % of each other and of
+#: solving every step to 0.1·tol/|r|, in 40 % less mechanics time)
+FORCING_MAX = 1e-2
 
 
 class ContactKrylov:
@@ -211,6 +221,14 @@ class ContactKrylov:
             self._kprec_stale = True
 
     # -- Newton ---------------------------------------------------------------------
+    def _forcing(self, it: int, res: float, res_prev: float) -> float:
+        """GMRES's relative tolerance for Newton's ``it``-th step: Eisenstat and
+        Walker's choice 2, 0.9·(|r_k|/|r_k−1|)² (their safeguard never acts below
+        ``FORCING_MAX``, the first step's), at most ``FORCING_MAX``, and no finer
+        than a tenth of the force tolerance were the pack linear (nor than 1e-8)."""
+        eta = FORCING_MAX if it == 1 else 0.9 * (res / res_prev) ** 2
+        return min(FORCING_MAX, max(eta, 1e-8, 0.1 * self.tol / res))
+
     def _newton_krylov(self, load, refs, x, phi):
         """Exact Newton to equilibrium under ``load`` from (x, phi), every step by
         GMRES on the whole tangent, cut back (halved up to six times) where it raises
@@ -219,13 +237,22 @@ class ContactKrylov:
         free = self._free
         r, status, s_new, hmax = self._eval(x, phi, refs, load)
         res_first = float(np.abs(r[free]).max()) if free.any() else 0.0
-        res = res_first
+        res = best = res_keep = res_first
+        since_best = 0
         for it in range(1, self.max_newton + 1):
             res = float(np.abs(r[free]).max()) if free.any() else 0.0
             if not np.isfinite(res) or res > 1e3 * res_first:
                 return Attempt(False, x, phi, status, s_new, hmax, it, res)
             if res < self.tol:
                 return Attempt(True, x, phi, status, s_new, hmax, it - 1, res)
+            res_prev, res_keep = res_keep, res
+            since_best = 0 if res < best else since_best + 1
+            best = min(best, res)
+            if since_best >= NEWTON_STAGNATION:
+                return Attempt(False, x, phi, status, s_new, hmax, it, res)
+            # inexact Newton (Eisenstat & Walker's second forcing term): each step
+            # solved only as far as Newton's own progress can use
+            eta = self._forcing(it, res, res_prev)
             dq_dofs = None
             for _ in range(2):  # a GMRES solve that does not converge: a fresh LDLᵀ once
                 got = self._krylov_prec(x, phi, refs, status)
@@ -234,10 +261,6 @@ class ContactKrylov:
                     return out._replace(iterations=it - 1 + out.iterations)
                 dofs = self._kprec_dofs
                 k = self._tangent_fast(x, phi, refs, elastic=False, dofs=dofs).matrix
-                # inexact Newton: each step solved only as far as it can serve (to a
-                # tenth of the tolerance were the pack linear, at most 1e-2): early
-                # steps are off by their own nonlinearity far more than that
-                eta = min(1e-2, max(1e-8, 0.1 * self.tol / res))
                 solver = KrylovSolve(k, self._kprec, rtol=eta)
                 dq_dofs = solver.solve(r[dofs])
                 self._kprec_stale = (

@@ -175,6 +175,7 @@ class ContactOutcome:
             dyn = dyn._replace(iterations=att.iterations + dyn.iterations)
             if how == "settled":
                 self.stalls_settled += 1
+                self.dynamics_settled += 1
                 return dyn, 0, None
             if how == "flowed":  # grains moving without bound under this load
                 return dyn, 0, float(np.hypot(*(dyn.x - self._x).T).max())
@@ -257,8 +258,9 @@ class ContactOutcome:
             "non_positive_pivots": non_positive,
             "load_fraction": load_fraction,
             "relaxations": relaxed,
-            "saddles_left": self.saddles_left - self._saddles_at_start,
-            "stalls_settled": self.stalls_settled - self._stalls_at_start,
+            "saddles_left": self.saddles_left - self._at_start[0],
+            "stalls_settled": self.stalls_settled - self._at_start[1],
+            "dynamics_settled": self.dynamics_settled - self._at_start[2],
         }
         if gained:
             details["rearranged"] = {

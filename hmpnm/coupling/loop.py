@@ -291,7 +291,7 @@ class _Loop:
         self.follow_network(ev)
         # the event's totals count every solve of the chain
         details = dict(new.details)
-        for key in ("saddles_left", "stalls_settled"):
+        for key in ("saddles_left", "stalls_settled", "dynamics_settled"):
             details[key] = info.details.get(key, 0) + new.details.get(key, 0)
         if "rearranged" in info.details and "rearranged" not in details:
             details["rearranged"] = info.details["rearranged"]
@@ -389,6 +389,7 @@ class _Loop:
         out.mechanics_iterations += info.iterations
         out.saddles_left += int(info.details.get("saddles_left", 0))
         out.stalls_settled += int(info.details.get("stalls_settled", 0))
+        out.dynamics_settled += int(info.details.get("dynamics_settled", 0))
         u = np.hypot(*(self.x - self.x0).T)
         self.max_u_now = float(u.max())
         out.max_displacement = max(out.max_displacement, self.max_u_now)

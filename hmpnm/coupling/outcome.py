@@ -43,7 +43,11 @@ class CoupledOutcome:
     saddles_left: int = 0
     """Saddle equilibria the mechanics reached and left (contact's ``leave_saddles``)."""
     stalls_settled: int = 0
-    """Stalled relaxations contact's active-set Newton took to an equilibrium."""
+    """Stalled relaxations contact's active-set Newton or damped dynamics took to an
+    equilibrium."""
+    dynamics_settled: int = 0
+    """Solves contact's damped dynamics took to an equilibrium (off the square
+    lattice where Newton failed at a small load step; after a stalled relaxation)."""
     flow_iterations: int = 0
     flow_s: float = 0.0
     mechanics_s: float = 0.0

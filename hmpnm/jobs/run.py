@@ -367,6 +367,7 @@ def summarize(
             "mechanics_iterations": outcome.mechanics_iterations,
             "mechanics_saddles_left": outcome.saddles_left,
             "mechanics_stalls_settled": outcome.stalls_settled,
+            "mechanics_dynamics_settled": outcome.dynamics_settled,
         },
         "wall_time_s": {
             "total": wall_s,
