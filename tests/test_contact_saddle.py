@@ -136,14 +136,17 @@ def test_a_saddle_that_flows_is_judged_by_its_flow_not_by_its_pivots():
 
 def test_leaving_a_saddle_is_deterministic_and_its_steps_are_counted():
     """The symmetric scene pushes the same to both sides: the mode's own sign
-    decides, the same on every call; the relaxation's steps are the solve's
-    iterations."""
+    decides, the same on every call; the saddle is left once and the steps of the
+    way off it are the solve's iterations.  (Off the lattice Newton fails where
+    the tangent turns indefinite and the damped dynamics, symmetric too, ends at
+    the saddle first: two relaxations, one saddle left.)"""
     ends = []
     for _ in range(2):
         be, _, info, _ = _disk_on_disk(0.01)
         try:
             ends.append(be.positions()[1].copy())
-            assert info.details["relaxations"] == 1 and info.iterations > 5
+            assert info.details["saddles_left"] == 1 and info.details["relaxations"] >= 1
+            assert info.iterations > 5
         finally:
             be.__exit__(None, None, None)
     assert np.array_equal(ends[0], ends[1])

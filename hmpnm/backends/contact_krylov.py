@@ -233,7 +233,8 @@ class ContactKrylov:
         """Exact Newton to equilibrium under ``load`` from (x, phi), every step by
         GMRES on the whole tangent, cut back (halved up to six times) where it raises
         the unbalanced force's 2-norm; returns what :meth:`_newton` does.  Where the
-        elastic comparison pack is not positive definite, the direct path goes on."""
+        elastic comparison pack is not positive definite, Newton has failed (with
+        ``dynamic_steps`` = 0 the direct path goes on)."""
         free = self._free
         r, status, s_new, hmax = self._eval(x, phi, refs, load)
         res_first = float(np.abs(r[free]).max()) if free.any() else 0.0
@@ -256,6 +257,12 @@ class ContactKrylov:
             dq_dofs = None
             for _ in range(2):  # a GMRES solve that does not converge: a fresh LDLᵀ once
                 got = self._krylov_prec(x, phi, refs, status)
+                if got is None and self.dynamic_steps > 0:
+                    # not positive definite on the way: Newton has failed, and the
+                    # damped dynamics (contact_dynamic._yield_to) follows the pack
+                    # downhill (S17 on a random 2 500-grain pack: SuperLU's Newton
+                    # here spent 3.5 s of one solve and failed anyway)
+                    return Attempt(False, x, phi, status, s_new, hmax, it, res)
                 if got is None:
                     out = self._newton(load, refs, x, phi, classic=True)
                     return out._replace(iterations=it - 1 + out.iterations)
