@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from ..backends.base import Backend, PackSpec, SolveInfo
-from ..errors import CaseError, MechanicsDidNotConverge
+from ..errors import CaseError, FlowDidNotConverge, MechanicsDidNotConverge
 from ..network import Network
 from ..network import rebuild as rebuild_network
 from ..packs.retriangulate import rebuild_reason
@@ -51,7 +51,21 @@ def couple(
         if loop.engine.events >= max_events:
             loop.out.stop_reason = f"max_events = {max_events} reached before breakthrough"
             break
-        ev = loop.flow_event()
+        try:
+            ev = loop.flow_event()
+        except FlowDidNotConverge as exc:
+            if loop.out.mechanics_stopped_at is None:
+                raise
+            # the grains held where the run left the model's validity (a grain moved
+            # diameters, overlaps past Hertz's range) can give the fixed network a
+            # geometry the flow cannot solve on: the run ends there, outside validity
+            # already, the flow's failure named (S8 on random packs at n = 20)
+            loop.out.stop_reason = (
+                f"the flow failed on the grains held since the mechanics stopped at event "
+                f"{loop.out.mechanics_stopped_at} ({loop.out.mechanics_stopped_reason}): "
+                f"FlowDidNotConverge: {exc}"
+            )
+            break
         coupled = loop.mechanics_due()
         if coupled:
             info = loop.solve_mechanics(ev)
