@@ -440,19 +440,27 @@ def test_pair_constants_on_equal_radii_are_the_equal_grain_law_exactly():
 def test_grain_pulled_off_its_contacts_travels_relax_move_radii_within_the_step_budget():
     """Grain 2 (free, frictionless) pressed by H0 between held grains 0 and 1 on a
     line, pulled sideways by 0.5·F0: past a sideways travel of ~0.3 a its contacts open, so no
-    equilibrium exists (the most they hold is below 0.1·F0).  The relaxation follows
-    it: its unbalanced force grows at every step as the contacts unload, which the
-    switched-evolution damping alone answered by slowing it in step (it ran out of
-    its 400 steps short of 3 radii); it now reaches ``relax_move`` = 3 radii, a pack that flows
-    (unstable, a limit point), not a step budget run out."""
+    equilibrium exists (the most they hold is below 0.1·F0).  Off the lattice the
+    damped dynamics follows it first: at its first mark (4000 steps) the force has
+    not fallen and the grain has gone past ``relax_move`` = 3 radii, a pack that
+    flows (unstable, a limit point), not a step budget run out.  With the dynamics
+    off the implicit relaxation does (its unbalanced force grows at every step as
+    the contacts unload, which the switched-evolution damping alone answered by
+    slowing it in step: it ran out of its 400 steps short of 3 radii)."""
     gap = 2 * A - H0
     x = np.array([[-gap, 0.0], [gap, 0.0], [0.0, 0.0]])
     fixed = [[True, True], [True, True], [False, False]]
     spec = _spec(x, [A, A, A], fixed, mu=0.0, contacts=np.array([[0, 2], [1, 2]]))
-    with get("contact")() as be:
-        be.build(spec)
-        be.apply_forces(np.array([[0.0, 0.0], [0.0, 0.0], [0.0, 0.5 * F0]]))
-        info = be.solve()
+    for dynamic_steps in (20000, 0):
+        with get("contact")(dynamic_steps=dynamic_steps) as be:
+            be.build(spec)
+            be.apply_forces(np.array([[0.0, 0.0], [0.0, 0.0], [0.0, 0.5 * F0]]))
+            info = be.solve()
+            assert be.dynamic_steps_taken == (4000 if dynamic_steps else 0)
+        _assert_flowed(info)
+
+
+def _assert_flowed(info) -> None:
     assert not info.converged and info.unstable
     detail = info.details["unstable"]
     assert detail["limit_point"]
