@@ -37,7 +37,15 @@ def die_with_parent():
         pass
 
 
-def stalls(history, tol, window=25):
+#: Checks (of 200 steps each) over which a ratio that fell by less than 10 % has
+#: stopped falling.  (At 25, S48 on the random 400-grain pack, every 25 events, was
+#: called stalled in LIGGGHTS at event 150 with its ratio at 5.0e-4 after 16 200
+#: steps; with 200 it settles to 1e-5 at every solve and ends within 0.03 % of
+#: contact's max |u|.)
+STALL_WINDOW = 200
+
+
+def stalls(history, tol, window=STALL_WINDOW):
     """The unbalanced ratio has stopped falling: over the last ``window`` checks it
     is still far above ``tol`` and its best value improved by less than 10 %
     (an integration that oscillates instead of relaxing)."""
