@@ -441,9 +441,10 @@ def test_grain_pulled_off_its_contacts_travels_relax_move_radii_within_the_step_
     """Grain 2 (free, frictionless) pressed by H0 between held grains 0 and 1 on a
     line, pulled sideways by 0.5·F0: past a sideways travel of ~0.3 a its contacts open, so no
     equilibrium exists (the most they hold is below 0.1·F0).  Off the lattice the
-    damped dynamics follows it first: at its first mark (4000 steps) the force has
-    not fallen and the grain has gone past ``relax_move`` = 3 radii, a pack that
-    flows (unstable, a limit point), not a step budget run out.  With the dynamics
+    damped dynamics follows it first: as soon as the grain has gone past
+    ``relax_move`` = 3 radii (its steps are at most 0.05 radii) with the force not
+    fallen, the pack flows (unstable, a limit point), not a step budget run out,
+    and no further than that.  With the dynamics
     off the implicit relaxation does (its unbalanced force grows at every step as
     the contacts unload, which the switched-evolution damping alone answered by
     slowing it in step: it ran out of its 400 steps short of 3 radii)."""
@@ -456,8 +457,13 @@ def test_grain_pulled_off_its_contacts_travels_relax_move_radii_within_the_step_
             be.build(spec)
             be.apply_forces(np.array([[0.0, 0.0], [0.0, 0.0], [0.0, 0.5 * F0]]))
             info = be.solve()
-            assert be.dynamic_steps_taken == (4000 if dynamic_steps else 0)
+            steps = be.dynamic_steps_taken
         _assert_flowed(info)
+        if dynamic_steps:
+            assert 60 <= steps < 100
+            assert info.details["unstable"]["relaxation_moved_radii"] < 3.05 + 1e-9
+        else:
+            assert steps == 0
 
 
 def _assert_flowed(info) -> None:

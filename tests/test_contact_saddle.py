@@ -145,7 +145,7 @@ def test_leaving_a_saddle_is_deterministic_and_its_steps_are_counted():
         be, _, info, _ = _disk_on_disk(0.01)
         try:
             ends.append(be.positions()[1].copy())
-            assert info.details["saddles_left"] == 1 and info.details["relaxations"] >= 1
+            assert info.details["saddles_left"] == 1 and info.details["relaxations"] == 2
             assert info.iterations > 5
         finally:
             be.__exit__(None, None, None)

@@ -1,31 +1,16 @@
 """A flow solve that fails after the mechanics left the model's validity ends the
-run there, outside validity, its failure named; inside validity it is raised."""
+run there, outside validity, its failure named; inside validity it is raised.
+(S17 at n = 8 on contact: coupled at event 25, 32 events to breakthrough.)"""
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 import hmpnm
-from hmpnm.case import on_seed, paper
+from hmpnm.case import paper
 from hmpnm.coupling.loop import _Loop
 from hmpnm.errors import FlowDidNotConverge
-
-
-def test_s8_random_pack_flow_failure_on_the_held_grains_ends_the_run_outside_validity():
-    """S8 on the random pack of seed 2 at n = 20: at event 25 the damped dynamics
-    takes the fracturing pack to an equilibrium 12.9 grain diameters away with an
-    overlap of 1.08 radii, past Hertz's range; the mechanics stops there, and on
-    those grains the fixed network's flow fails at event 157.  The run ends there:
-    no breakthrough, outside validity, summary.json's stop_reason naming the
-    flow's error and where the mechanics stopped (at the AVX2 level the suite
-    runs at)."""
-    case = on_seed(paper("S8").replace(**{"network.pack": "random", "network.n": 20}), 2)
-    s = hmpnm.run(case, backend="contact").summary
-    assert not s["valid"] and not s["breakthrough"]
-    assert s["mechanics_stopped_at_event"] == 25
-    assert "FlowDidNotConverge" in s["stop_reason"]
-    assert "stopped at event 25" in s["stop_reason"]
-    assert any("Hertz's range" in why for why in s["validity_reasons"])
 
 
 def test_a_flow_failure_while_the_mechanics_runs_is_raised(monkeypatch):
@@ -43,3 +28,41 @@ def test_a_flow_failure_while_the_mechanics_runs_is_raised(monkeypatch):
     monkeypatch.setattr(_Loop, "flow_event", failing)
     with pytest.raises(FlowDidNotConverge, match="injected"):
         hmpnm.run(paper("S17").replace(**{"network.n": 8}), backend="contact")
+
+
+def test_a_flow_failure_after_the_mechanics_stopped_ends_the_run_and_the_cli_says_so(
+    monkeypatch, tmp_path, capsys
+):
+    """The mechanics stopped by its validity limits (here an overlap of 0.6 radii
+    set at the first coupling step), then a flow solve fails: the run ends there without
+    breakthrough, stop_reason naming the error and the event the mechanics stopped
+    at; `hmpnm run` exits 3 (outside validity) and says the flow failed."""
+    from hmpnm.cli import main
+
+    stop, step = _Loop.stop_if_outside, _Loop.flow_event
+    calls = {"n": 0}
+
+    def stop_now(self, ev):
+        # an overlap past Hertz's range (0.6 radii) at the first coupling step
+        self.out.max_overlap = max(
+            self.out.max_overlap, 0.6 * float(np.max(self.network.grain_radius))
+        )
+        stop(self, ev)
+
+    def failing(self):
+        calls["n"] += 1
+        if calls["n"] == 30:
+            raise FlowDidNotConverge("active-set solve did not converge (injected)")
+        return step(self)
+
+    monkeypatch.setattr(_Loop, "stop_if_outside", stop_now)
+    monkeypatch.setattr(_Loop, "flow_event", failing)
+    s = hmpnm.run(paper("S17").replace(**{"network.n": 8}), backend="contact").summary
+    assert not s["breakthrough"] and not s["valid"]
+    assert s["mechanics_stopped_at_event"] == 25 and s["events"] == 29
+    assert s["stop_reason"].startswith("the flow failed on the grains held since the")
+    assert "(injected)" in s["stop_reason"] and "Hertz's range" in s["stop_reason"]
+    calls["n"] = 0
+    code = main(["run", "S17", "--set", "network.n=8", "--out", str(tmp_path / "out")])
+    assert code == 3
+    assert "until it failed" in capsys.readouterr().err

@@ -80,7 +80,7 @@ class KrylovSolve:
 
 
 def gmres_left(
-    a: sp.csr_matrix, psolve, b: NDArray[np.float64], rtol: float, restart: int, maxiter: int
+    a: sp.spmatrix, psolve, b: NDArray[np.float64], rtol: float, restart: int, maxiter: int
 ) -> tuple[NDArray[np.float64], int, bool]:
     """Left-preconditioned restarted GMRES from x0 = M⁻¹b, stopped where the
     preconditioned residual is below ``rtol``·|M⁻¹b| (SciPy's ``gmres`` criterion

@@ -93,7 +93,8 @@ class ContactDynamic:
                 self._relax_outcome = how
                 self.dynamics_settled += how == "settled"
                 return out
-            self._drop_contacts(n_before, g_before)
+            if len(self._ci) > n_before:
+                self._drop_contacts(n_before, g_before)
         return self._relax(load, refs, x, phi)
 
     def _dynamic_relax(
@@ -118,7 +119,7 @@ class ContactDynamic:
         best, best_mark, travel_mark = res, res, travel
         flow_mark = travel + self.relax_move * self.a_min
         try_below = 1e-1 * self.spec.confining_force
-        how, steps = "dynamic_budget", 0
+        how, steps, next_mark = "dynamic_budget", 0, MARK_EVERY
         while steps < self.dynamic_steps:
             if not np.isfinite(res):
                 how = "stalled"
@@ -163,8 +164,11 @@ class ContactDynamic:
             r, status, s_new, hmax = self._eval(x, phi, refs, load)
             res = float(np.abs(r[free]).max())
             best = min(best, res)
-            if steps % MARK_EVERY == 0:
-                travel = float(np.hypot(*(x - x_origin).T).max())
+            # judged at a travel mark (a grain gone past the flow mark) as soon as it
+            # is passed, as the relaxation is, or MARK_EVERY steps after the last mark
+            travel = float(np.hypot(*(x - x_origin).T).max())
+            if travel > flow_mark or steps >= next_mark:
+                next_mark = steps + MARK_EVERY
                 self._relax_history.append((step0 + steps, res, travel))
                 if best < self.relax_progress * best_mark:  # progress: go on
                     best_mark, travel_mark = best, travel

@@ -28,8 +28,10 @@ from .contact_law import OPEN, Attempt, Shifted, Tangent, newton_step, tangent_k
 
 # a GMRES solve taking more iterations than this asks for a fresh preconditioner
 KRYLOV_REFRESH_ITERATIONS = 40
-#: Newton iterations with no new smallest unbalanced force after which Newton has
-#: failed (stick/slide flips make it cycle: S17 on a random 2 500-grain pack, every
+#: Residuals in a row, the starting one counted, that are no new smallest
+#: unbalanced force, after which Newton has failed: four steps that leave the start
+#: the smallest, or five after a new smallest (stick/slide flips make it cycle: S17
+#: on a random 2 500-grain pack, every
 #: failure cycled through the same states with the line search cutting each step six
 #: times until the 30 iterations ran out; none converged after this many without a
 #: new smallest force)
@@ -234,7 +236,7 @@ class ContactKrylov:
         GMRES on the whole tangent, cut back (halved up to six times) where it raises
         the unbalanced force's 2-norm; returns what :meth:`_newton` does.  Where the
         elastic comparison pack is not positive definite, Newton has failed (with
-        ``dynamic_steps`` = 0 the direct path goes on)."""
+        ``dynamic_steps`` or ``relax_steps`` = 0 the direct path goes on)."""
         free = self._free
         r, status, s_new, hmax = self._eval(x, phi, refs, load)
         res_first = float(np.abs(r[free]).max()) if free.any() else 0.0
@@ -257,9 +259,10 @@ class ContactKrylov:
             dq_dofs = None
             for _ in range(2):  # a GMRES solve that does not converge: a fresh LDLᵀ once
                 got = self._krylov_prec(x, phi, refs, status)
-                if got is None and self.dynamic_steps > 0:
+                if got is None and self.dynamic_steps > 0 and self.relax_steps > 0:
                     # not positive definite on the way: Newton has failed, and the
-                    # damped dynamics (contact_dynamic._yield_to) follows the pack
+                    # damped dynamics (contact_dynamic._yield_to, tried where Newton
+                    # fails on a small load step) follows the pack
                     # downhill (S17 on a random 2 500-grain pack: SuperLU's Newton
                     # here spent 3.5 s of one solve and failed anyway)
                     return Attempt(False, x, phi, status, s_new, hmax, it, res)

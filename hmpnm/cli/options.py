@@ -261,7 +261,10 @@ def validity_status(summary: dict) -> int:
     reasons = "; ".join(summary.get("validity_reasons", [])) or "see summary.json"
     stopped = summary.get("mechanics_stopped_at_event")
     if stopped is not None and stopped < summary.get("events", 0):
-        reasons += f" (the grains were held after event {stopped}; the flow ran on alone)"
+        tail = "the flow ran on alone"
+        if str(summary.get("stop_reason") or "").startswith("the flow failed"):
+            tail += " until it failed, summary.json's stop_reason says where"
+        reasons += f" (the grains were held after event {stopped}; {tail})"
     print(f"outside the model's validity: {reasons}", file=sys.stderr)
     return EXIT_INVALID
 
