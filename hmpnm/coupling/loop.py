@@ -59,7 +59,7 @@ def couple(
             # the grains held where the run left the model's validity (a grain moved
             # diameters, overlaps past Hertz's range) can give the fixed network a
             # geometry the flow cannot solve on: the run ends there, outside validity
-            # already, the flow's failure named (S8 on random packs at n = 20)
+            # already, the flow's failure named
             loop.out.stop_reason = (
                 f"the flow failed on the grains held since the mechanics stopped at event "
                 f"{loop.out.mechanics_stopped_at} ({loop.out.mechanics_stopped_reason}): "
