@@ -1,8 +1,10 @@
 """What a random pack costs against the square lattice (contact, every 25 events).
 
 S17 on the square lattice at n = 50 and on a random pack of about 2 500 grains
-(n = 49; the pack's making timed apart), one after the other ``--repeat`` times
-in this one process; the ratio of the best totals (and of flow and mechanics).
+(n = 49), one after the other ``--repeat`` times in this one process; the ratio
+of the best totals (and of flow and mechanics).  A run makes its own pack (it
+depends on the case's E* and σ'), so the random totals include making it;
+``pack_make_s`` is that making timed alone, once, before the runs.
 
     python benchmarks/bench_pack_cost.py [--repeat 3] [--out docs/data/bench_pack_cost.csv]
 """
@@ -63,7 +65,7 @@ def main(argv: list[str] | None = None) -> int:
     rows.append({"pack": "ratio random/square (best)", **{
         k: rn[k] / sq[k] for k in ("total_s", "flow_s", "mechanics_s")}})  # fmt: skip
     write_rows(rows, a.out)
-    print(f"pack made in {make_s:.2f} s (not in the totals); wrote {a.out}")
+    print(f"pack made in {make_s:.2f} s (timed alone; each run makes it again); wrote {a.out}")
     return 0
 
 
