@@ -62,7 +62,35 @@ def test_a_flow_failure_after_the_mechanics_stopped_ends_the_run_and_the_cli_say
     assert s["mechanics_stopped_at_event"] == 25 and s["events"] == 29
     assert s["stop_reason"].startswith("the flow failed on the grains held since the")
     assert "(injected)" in s["stop_reason"] and "Hertz's range" in s["stop_reason"]
+    assert "final state holds" not in s["stop_reason"]  # (it failed before filling)
     calls["n"] = 0
     code = main(["run", "S17", "--set", "network.n=8", "--out", str(tmp_path / "out")])
     assert code == 3
     assert "until it failed" in capsys.readouterr().err
+
+
+def test_a_flow_failure_after_a_pore_filled_says_the_final_state_holds_it(monkeypatch):
+    """A flow solve can fail after its event filled a pore (the pressure matrix's
+    factorization after the invasion): the final state then holds that fill, which
+    the history has not, and stop_reason says so."""
+    stop, step = _Loop.stop_if_outside, _Loop.flow_event
+    calls = {"n": 0}
+
+    def stop_now(self, ev):
+        self.out.max_overlap = max(
+            self.out.max_overlap, 0.6 * float(np.max(self.network.grain_radius))
+        )
+        stop(self, ev)
+
+    def fills_then_fails(self):
+        calls["n"] += 1
+        ev = step(self)
+        if calls["n"] == 30:
+            raise FlowDidNotConverge("pressure matrix not positive definite (injected)")
+        return ev
+
+    monkeypatch.setattr(_Loop, "stop_if_outside", stop_now)
+    monkeypatch.setattr(_Loop, "flow_event", fills_then_fails)
+    s = hmpnm.run(paper("S17").replace(**{"network.n": 8}), backend="contact").summary
+    assert not s["breakthrough"] and not s["valid"]
+    assert s["stop_reason"].endswith("the final state holds the pore that event filled")

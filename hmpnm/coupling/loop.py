@@ -51,6 +51,7 @@ def couple(
         if loop.engine.events >= max_events:
             loop.out.stop_reason = f"max_events = {max_events} reached before breakthrough"
             break
+        events_before = loop.engine.events
         try:
             ev = loop.flow_event()
         except FlowDidNotConverge as exc:
@@ -60,10 +61,12 @@ def couple(
             # diameters, overlaps past Hertz's range) can give the fixed network a
             # geometry the flow cannot solve on: the run ends there, outside validity
             # already, the flow's failure named
+            partial = loop.engine.events > events_before  # (a pore filled, then it failed)
             loop.out.stop_reason = (
                 f"the flow failed on the grains held since the mechanics stopped at event "
                 f"{loop.out.mechanics_stopped_at} ({loop.out.mechanics_stopped_reason}): "
                 f"FlowDidNotConverge: {exc}"
+                + ("; the final state holds the pore that event filled" if partial else "")
             )
             break
         coupled = loop.mechanics_due()
