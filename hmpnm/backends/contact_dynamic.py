@@ -81,9 +81,8 @@ class ContactDynamic:
         damped dynamics first, and where it neither settles nor flows the implicit
         relaxation from the same start, the contacts the dynamics met forgotten; on
         the lattice the relaxation (its results are pinned to the landed ones).
-        (S17 on a random 2 500-grain pack: the dynamics settled each of its four
-        failures in 26–2 400 steps, 0.1–2.2 s; the relaxation took 8.5 s to stall on
-        one of them before the dynamics settled it.)"""
+        (S17 on a random 2 500-grain pack: with the Newton changes of
+        contact_krylov, mechanics 8.1 s against 25.3 s; docs/data/bench_pack_cost.csv.)"""
         if self._krylov and self.dynamic_steps > 0:
             n_before, g_before = len(self._ci), len(self._gained)
             r0 = self._eval(x, phi, refs, load).residual

@@ -30,11 +30,10 @@ from .contact_law import OPEN, Attempt, Shifted, Tangent, newton_step, tangent_k
 KRYLOV_REFRESH_ITERATIONS = 40
 #: Residuals in a row, the starting one counted, that are no new smallest
 #: unbalanced force, after which Newton has failed: four steps that leave the start
-#: the smallest, or five after a new smallest (stick/slide flips make it cycle: S17
-#: on a random 2 500-grain pack, every
-#: failure cycled through the same states with the line search cutting each step six
-#: times until the 30 iterations ran out; none converged after this many without a
-#: new smallest force)
+#: the smallest, or five after a new smallest (stick/slide flips make it cycle: on
+#: S17 on a random 2 500-grain pack every failure cycled through the same states,
+#: the line search cutting each step six times, until the 30 iterations ran out;
+#: none converged after this many without a new smallest force)
 NEWTON_STAGNATION = 5
 #: The loosest relative tolerance a Newton step is solved to by GMRES (on S17, random
 #: 2 500-grain pack: 1e-2 and 1e-1 gave max |u| within 0.005 % of each other and of
@@ -240,7 +239,7 @@ class ContactKrylov:
         free = self._free
         r, status, s_new, hmax = self._eval(x, phi, refs, load)
         res_first = float(np.abs(r[free]).max()) if free.any() else 0.0
-        res = best = res_keep = res_first
+        res = best = res_prev = res_first
         since_best = 0
         for it in range(1, self.max_newton + 1):
             res = float(np.abs(r[free]).max()) if free.any() else 0.0
@@ -248,23 +247,22 @@ class ContactKrylov:
                 return Attempt(False, x, phi, status, s_new, hmax, it, res)
             if res < self.tol:
                 return Attempt(True, x, phi, status, s_new, hmax, it - 1, res)
-            res_prev, res_keep = res_keep, res
             since_best = 0 if res < best else since_best + 1
             best = min(best, res)
             if since_best >= NEWTON_STAGNATION:
                 return Attempt(False, x, phi, status, s_new, hmax, it, res)
             # inexact Newton (Eisenstat & Walker's second forcing term): each step
             # solved only as far as Newton's own progress can use
-            eta = self._forcing(it, res, res_prev)
+            eta, res_prev = self._forcing(it, res, res_prev), res
             dq_dofs = None
             for _ in range(2):  # a GMRES solve that does not converge: a fresh LDLᵀ once
                 got = self._krylov_prec(x, phi, refs, status)
                 if got is None and self.dynamic_steps > 0 and self.relax_steps > 0:
                     # not positive definite on the way: Newton has failed, and the
                     # damped dynamics (contact_dynamic._yield_to, tried where Newton
-                    # fails on a small load step) follows the pack
-                    # downhill (S17 on a random 2 500-grain pack: SuperLU's Newton
-                    # here spent 3.5 s of one solve and failed anyway)
+                    # fails on a small load step) follows the pack downhill (S17 on
+                    # a random 2 500-grain pack: SuperLU's Newton here spent 3.5 s of
+                    # one solve and failed anyway)
                     return Attempt(False, x, phi, status, s_new, hmax, it, res)
                 if got is None:
                     out = self._newton(load, refs, x, phi, classic=True)
